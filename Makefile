@@ -1,0 +1,37 @@
+# Two commands do all set-up on a fresh machine with Python 3.11:
+#   make run    -> creates .venv when missing, installs the package, runs the main job into out/
+#   make test   -> the same set-up with the test extras, then the test suite
+PYTHON ?= python3
+VENV   ?= .venv
+PY      = $(VENV)/bin/python
+STAMP_RUN  = $(VENV)/.installed-run
+STAMP_TEST = $(VENV)/.installed-test
+
+.PHONY: run test bench lint clean
+
+$(PY):
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+
+$(STAMP_RUN): pyproject.toml | $(PY)
+	$(PY) -m pip install --quiet -e ".[data]"
+	touch $@
+
+$(STAMP_TEST): pyproject.toml | $(PY)
+	$(PY) -m pip install --quiet -e ".[test,dev]"
+	touch $@ $(STAMP_RUN)
+
+run: $(STAMP_RUN)
+	$(VENV)/bin/maglev simulate --controller pd --delay 1ms --duration 5 --out out/pd
+
+test: $(STAMP_TEST)
+	$(PY) -m pytest -q
+
+bench: $(STAMP_RUN)
+	$(PY) benchmarks/bench_engine.py
+
+lint: $(STAMP_TEST)
+	$(VENV)/bin/ruff check src tests benchmarks
+
+clean:
+	rm -rf out build *.egg-info src/*.egg-info .pytest_cache

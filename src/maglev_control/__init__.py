@@ -1,0 +1,72 @@
+"""maglev-control: levitation control of EMS maglev vehicles under delay and disturbances.
+
+The public API, by module:
+
+* plant — :class:`ElectromagnetParams` (Table 1), :class:`PlantModel`,
+  :class:`StateDelayTerm` (Eq. 17), :class:`Disturbance`
+* delay — :class:`ConstantDelay`, :class:`UniformDelay`, :func:`ages_from_arrivals`
+* sensors — :class:`SensorModel`
+* controllers — :func:`get_controller`, :class:`Controller` and the built-ins
+* engine — :func:`simulate`, :func:`simulate_batch`, :class:`TimeGrid`, :class:`RunSpec`
+* result — :class:`SimulationResult`, :class:`BatchResult`
+* metrics — pure functions over results
+"""
+
+from . import metrics
+from .controllers import (
+    ConstantCurrent,
+    Controller,
+    ControllerState,
+    Measurement,
+    PDController,
+    controller_names,
+    get_controller,
+    register_controller,
+)
+from .delay import ConstantDelay, DelayModel, UniformDelay, ages_from_arrivals
+from .disturbance import Disturbance
+from .engine import RunSpec, TimeGrid, simulate, simulate_batch
+from .errors import (
+    ConfigurationError,
+    MaglevError,
+    ParameterError,
+    RiccatiError,
+    UnknownNameError,
+)
+from .plant import ElectromagnetParams, PlantModel, StateDelayTerm
+from .result import BatchResult, SimulationResult
+from .sensors import SensorModel
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "metrics",
+    "ConstantCurrent",
+    "Controller",
+    "ControllerState",
+    "Measurement",
+    "PDController",
+    "controller_names",
+    "get_controller",
+    "register_controller",
+    "ConstantDelay",
+    "DelayModel",
+    "UniformDelay",
+    "ages_from_arrivals",
+    "Disturbance",
+    "RunSpec",
+    "TimeGrid",
+    "simulate",
+    "simulate_batch",
+    "ConfigurationError",
+    "MaglevError",
+    "ParameterError",
+    "RiccatiError",
+    "UnknownNameError",
+    "ElectromagnetParams",
+    "PlantModel",
+    "StateDelayTerm",
+    "BatchResult",
+    "SimulationResult",
+    "SensorModel",
+]

@@ -1,0 +1,197 @@
+"""The controller interface.
+
+A controller is a sampled-data law run at the controller rate under zero-order
+hold. Its state is explicit: ``init`` returns a :class:`ControllerState` and
+``update(state, t, measurement, reference) -> (command, state)`` returns a new
+one, leaving the old untouched, so replays are deterministic and comparable.
+
+The command is always a **coil-current command** [A]; the plant clips it to
+``[0, current_limit_A]`` (an attracting magnet cannot push) and its input model
+(ideal source, lagged current loop, or chopper and coil) turns it into a current.
+Force-based laws convert their force demand into a current with Eq. 12 using the
+*measured* gap (:func:`current_from_force`).
+
+Writing a new controller
+------------------------
+Subclass :class:`Controller` and
+
+1. set ``name`` (the registry key), ``signal_names`` (the internals it exposes,
+   recorded in the result) and ``n_state`` (length of its state vector);
+2. declare its parameters as ``params_spec = {"kp_N_per_m": default, ...}``
+   (units in the names) and validate them in :meth:`_validate` (raise
+   :class:`~maglev_control.errors.ParameterError` naming the value and range);
+3. implement :meth:`_pack` (parameters -> float vector, may use the nominal plant
+   and the controller period) and, if the state does not start at zero,
+   :meth:`_init_values`;
+4. implement the law once, either as a numba ``njit`` function
+   ``kernel(p, s, t, y_gap, y_vel, y_cur, ref, sig) -> i_cmd`` registered in
+   :mod:`maglev_control.controllers._dispatch` (built-ins: compiled engine), or
+   as the Python method :meth:`_update_impl` (user controllers: they run on the
+   plain-Python engine).
+
+The base class does the validation and bookkeeping; subclasses never copy state.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ..errors import ParameterError, check_finite
+from ..plant import PlantModel
+
+__all__ = ["Controller", "ControllerState", "Measurement", "current_from_force"]
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """What the controller receives at one tick (already delayed and noisy).
+
+    Attributes
+    ----------
+    gap_m : float
+        Measured air gap [m].
+    velocity_m_s : float
+        Measured gap velocity [m/s].
+    current_A : float
+        Measured coil current [A].
+    """
+
+    gap_m: float
+    velocity_m_s: float
+    current_A: float
+
+
+@dataclass(frozen=True)
+class ControllerState:
+    """Explicit controller state: packed parameters and the state vector.
+
+    ``params`` is fixed for a run; ``values`` changes at every update (a new
+    object each time).
+    """
+
+    params: np.ndarray
+    values: np.ndarray
+    period_s: float
+
+
+def current_from_force(force_N: float, gap_m: float, force_constant: float) -> float:
+    """Eq. 12: coil current [A] for a force demand [N] at a measured gap [m].
+
+    A negative demand (which an attracting magnet cannot produce) gives zero
+    current; so does a non-positive measured gap.
+    """
+    return max(gap_m, 0.0) * math.sqrt(max(force_N, 0.0) / force_constant)
+
+
+class Controller(ABC):
+    """Base class of every levitation controller (see the module docs)."""
+
+    name: ClassVar[str] = ""
+    description: ClassVar[str] = ""
+    signal_names: ClassVar[tuple[str, ...]] = ()
+    n_state: ClassVar[int] = 0
+    params_spec: ClassVar[dict[str, Any]] = {}
+    #: index in the compiled dispatcher, or -1 for a Python-only controller
+    kernel_id: ClassVar[int] = -1
+    #: the compiled law (numba dispatcher) of a built-in, or None
+    kernel: ClassVar[Any] = None
+
+    def __init__(self, **params: Any) -> None:
+        unknown = sorted(set(params) - set(self.params_spec))
+        if unknown:
+            allowed = ", ".join(sorted(self.params_spec)) or "none"
+            raise ParameterError(
+                f"unknown parameter(s) {unknown} for controller {self.name!r}; allowed: {allowed}"
+            )
+        merged = dict(self.params_spec)
+        merged.update(params)
+        self.params = self._validate(merged)
+
+    # ---- to be provided by subclasses --------------------------------------------
+    def _validate(self, params: dict[str, Any]) -> dict[str, Any]:
+        """Check and normalise parameters; default: every value finite."""
+        return {k: (check_finite(f"{self.name}.{k}", v) if isinstance(v, (int, float))
+                    and not isinstance(v, bool) else v) for k, v in params.items()}
+
+    @abstractmethod
+    def _pack(self, plant: PlantModel, period_s: float) -> np.ndarray:
+        """Packed float parameter vector read by the law."""
+
+    def _init_values(self, plant: PlantModel, period_s: float, p: np.ndarray) -> np.ndarray:
+        """Initial state vector (default zeros)."""
+        return np.zeros(self.n_state)
+
+    def _update_impl(self, p: np.ndarray, s: np.ndarray, t: float, y: Measurement,
+                     reference: float, sig: np.ndarray) -> float:
+        """The law; mutates ``s`` and ``sig`` in place, returns the current command [A]."""
+        if self.kernel is None:
+            raise TypeError(f"{type(self).__name__} must override _update_impl or set kernel")
+        return float(self.kernel(p, s, t, y.gap_m, y.velocity_m_s, y.current_A, reference, sig))
+
+    # ---- public API ---------------------------------------------------------------
+    @property
+    def compiled(self) -> bool:
+        """True when the compiled engine can run this controller."""
+        return self.kernel_id >= 0 and self.kernel is not None
+
+    def pack(self, plant: PlantModel, period_s: float) -> np.ndarray:
+        """Packed parameter vector for ``plant`` at controller period ``period_s`` [s]."""
+        p = np.asarray(self._pack(plant, float(period_s)), dtype=float)
+        if not np.all(np.isfinite(p)):
+            raise ParameterError(f"controller {self.name!r} packed non-finite parameters {p}")
+        return p
+
+    def init(self, plant: PlantModel | None = None, period_s: float = 1e-4) -> ControllerState:
+        """Initial state for ``plant`` (default plant) at period ``period_s`` [s]."""
+        plant = PlantModel() if plant is None else plant
+        p = self.pack(plant, period_s)
+        s = np.asarray(self._init_values(plant, period_s, p), dtype=float).copy()
+        if s.shape != (self.n_state,):
+            raise ParameterError(f"controller {self.name!r} state must have shape "
+                                 f"({self.n_state},), got {s.shape}")
+        return ControllerState(params=p, values=s, period_s=float(period_s))
+
+    def update(
+        self, state: ControllerState, t: float, measurement: Measurement | tuple[float, ...],
+        reference: float,
+    ) -> tuple[float, ControllerState, dict[str, float]]:
+        """One controller tick.
+
+        Parameters
+        ----------
+        state : ControllerState
+            From :meth:`init` or a previous update (not modified).
+        t : float
+            Tick time [s].
+        measurement : Measurement or (gap_m, velocity_m_s, current_A)
+        reference : float
+            Target gap [m].
+
+        Returns
+        -------
+        command : float
+            Current command [A].
+        new_state : ControllerState
+        signals : dict
+            The controller's named internals at this tick.
+        """
+        y = measurement if isinstance(measurement, Measurement) else Measurement(*measurement)
+        s = state.values.copy()
+        sig = np.zeros(len(self.signal_names))
+        cmd = self._update_impl(state.params, s, float(t), y, float(reference), sig)
+        new = ControllerState(params=state.params, values=s, period_s=state.period_s)
+        return float(cmd), new, dict(zip(self.signal_names, sig.tolist(), strict=True))
+
+    def describe(self) -> dict[str, Any]:
+        """Name, parameters and description, for reports and JSON summaries."""
+        return {"controller": self.name, "description": self.description,
+                "params": dict(self.params)}
+
+    def __repr__(self) -> str:
+        args = ", ".join(f"{k}={v!r}" for k, v in self.params.items())
+        return f"{type(self).__name__}({args})"

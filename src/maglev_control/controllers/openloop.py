@@ -1,0 +1,46 @@
+"""Open-loop constant current: no feedback (tests, free fall, lift-off studies)."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ..errors import check_nonnegative
+from ..plant import PlantModel
+from .base import Controller
+
+__all__ = ["ConstantCurrent"]
+
+
+@njit(cache=True)
+def constant_kernel(p, s, t, y_gap, y_vel, y_cur, ref, sig):
+    """p = (current [A],)."""
+    return p[0]
+
+
+class ConstantCurrent(Controller):
+    """Commands a constant coil current.
+
+    Parameters
+    ----------
+    current_A : float
+        The commanded current [A], >= 0 (the plant clips it to its current limit).
+
+    Examples
+    --------
+    >>> c = ConstantCurrent(current_A=5.0)
+    >>> c.update(c.init(), 0.0, (0.01, 0.0, 0.0), 0.0085)[0]
+    5.0
+    """
+
+    name = "constant"
+    description = "open loop: constant current command"
+    params_spec = {"current_A": 0.0}
+    kernel_id = 0
+    kernel = constant_kernel
+
+    def _validate(self, params):
+        return {"current_A": check_nonnegative("constant.current_A", params["current_A"], "A")}
+
+    def _pack(self, plant: PlantModel, period_s: float) -> np.ndarray:
+        return np.array([self.params["current_A"]])

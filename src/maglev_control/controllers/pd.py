@@ -1,0 +1,78 @@
+"""PD on the gap error with gravity feed-forward (the engine's baseline law).
+
+Force demand and current (Eq. 12, with the *measured* gap ``y``)::
+
+    e   = y - x_ref                     [m]   (positive: too far from the rail)
+    F*  = m_hat g + kp e + kd de/dt     [N]
+    i   = y sqrt(max(F*, 0) / k_F)      [A]
+
+With an ideal current source, exact measurements and continuous control the
+loop is exactly linear, ``m e'' + kd e' + kp e = 0`` (feedback linearisation by
+Eq. 12), which the tests use as an analytic reference.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ..errors import check_nonnegative, check_positive
+from ..plant import PlantModel
+from .base import Controller
+
+__all__ = ["PDController"]
+
+
+@njit(cache=True)
+def pd_kernel(p, s, t, y_gap, y_vel, y_cur, ref, sig):
+    """p = (kp [N/m], kd [N s/m], feed-forward [N], k_F [N m^2/A^2])."""
+    force = p[2] + p[0] * (y_gap - ref) + p[1] * y_vel
+    sig[0] = force
+    return max(y_gap, 0.0) * math.sqrt(max(force, 0.0) / p[3])
+
+
+class PDController(Controller):
+    """PD on the gap error plus gravity feed-forward, force -> current by Eq. 12.
+
+    Parameters
+    ----------
+    kp_N_per_m : float
+        Proportional gain [N/m], > 0. Default ``m omega_n^2`` with
+        ``omega_n = 30 rad/s`` for the 100 kg magnet.
+    kd_N_s_per_m : float
+        Derivative gain on the measured gap velocity [N s/m], >= 0. Default
+        ``2 zeta omega_n m`` with ``zeta = 0.9``.
+    feedforward : bool
+        Add the nominal weight ``m g`` to the force demand (default True).
+
+    Examples
+    --------
+    >>> c = PDController(kp_N_per_m=9.0e4, kd_N_s_per_m=5.4e3)
+    >>> st = c.init()
+    >>> cmd, st, sig = c.update(st, 0.0, (0.0085, 0.0, 9.98), 0.0085)
+    >>> round(cmd, 2)  # the equilibrium current
+    9.98
+    """
+
+    name = "pd"
+    description = "PD on gap error with gravity feed-forward; force to current by Eq. 12"
+    signal_names = ("force_cmd_N",)
+    n_state = 0
+    params_spec = {"kp_N_per_m": 9.0e4, "kd_N_s_per_m": 5.4e3, "feedforward": True}
+    kernel_id = 1
+    kernel = pd_kernel
+
+    def _validate(self, params):
+        return {
+            "kp_N_per_m": check_positive("pd.kp_N_per_m", params["kp_N_per_m"], "N/m"),
+            "kd_N_s_per_m": check_nonnegative("pd.kd_N_s_per_m", params["kd_N_s_per_m"], "N s/m"),
+            "feedforward": bool(params["feedforward"]),
+        }
+
+    def _pack(self, plant: PlantModel, period_s: float) -> np.ndarray:
+        ep = plant.params
+        ff = ep.weight_N if self.params["feedforward"] else 0.0
+        return np.array([self.params["kp_N_per_m"], self.params["kd_N_s_per_m"], ff,
+                         ep.force_constant])

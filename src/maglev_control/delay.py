@@ -1,0 +1,161 @@
+"""Delay models for the measurement path.
+
+A delay model answers one question for the engine: at each controller tick
+``t_j``, how old is the measurement the controller acts on? The engine then
+reads the plant state at ``t_j - age_j`` from its stored history (cubic Hermite
+interpolation between integration steps, exact at step multiples).
+
+Models whose samples travel individually (random per-sample delays, a CAN bus,
+a recorded trace) describe each sample by its sampling time and its delay; the
+shared helper :func:`ages_from_arrivals` turns those into ages with the rule a
+real controller follows: at each tick use the *newest sampled* value that has
+arrived by then — never an older one that happens to arrive last — and hold
+the last one when nothing new arrived (a stale measurement is physics here).
+Before the first sample arrives the controller sees the initial state.
+
+Writing a delay model: subclass :class:`DelayModel`, implement
+:meth:`_ages_impl` (``tick_times -> ages``, seconds, may use the seeded ``rng``)
+and :meth:`describe`; the base class validates the output.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any
+
+import numpy as np
+
+from .errors import ParameterError, check_nonnegative
+
+__all__ = ["DelayModel", "ConstantDelay", "UniformDelay", "ages_from_arrivals", "as_delay_model"]
+
+
+def ages_from_arrivals(sample_times: np.ndarray, delays: np.ndarray,
+                       tick_times: np.ndarray) -> np.ndarray:
+    """Measurement age at each tick under the newest-sample-arrived rule.
+
+    Parameters
+    ----------
+    sample_times : ndarray, shape (K,)
+        When each sample was taken [s], non-decreasing.
+    delays : ndarray, shape (K,)
+        Its delay to the controller [s]; NaN (or inf) marks a lost sample.
+    tick_times : ndarray, shape (J,)
+        Controller tick times [s].
+
+    Returns
+    -------
+    ndarray, shape (J,)
+        ``t_j - s_j`` where ``s_j`` is the largest sampling time among samples that
+        arrived at or before ``t_j`` (``s_j = 0`` when none has arrived yet).
+    """
+    s = np.asarray(sample_times, dtype=float)
+    d = np.asarray(delays, dtype=float)
+    t = np.asarray(tick_times, dtype=float)
+    if s.shape != d.shape or s.ndim != 1:
+        raise ParameterError(f"sample_times and delays must be 1-D of equal length, "
+                             f"got {s.shape} and {d.shape}")
+    ok = np.isfinite(d)
+    if np.any(d[ok] < 0.0):
+        raise ParameterError(f"delays must be >= 0 s, got min {d[ok].min()}")
+    arrival = s[ok] + d[ok]
+    st = s[ok]
+    order = np.argsort(arrival, kind="stable")
+    arrival, st = arrival[order], st[order]
+    newest = np.maximum.accumulate(st) if st.size else st
+    # arrivals within 1e-12 s of a tick count as arrived (float noise of k*T)
+    count = np.searchsorted(arrival, t + 1e-12, side="right")
+    have = count > 0
+    used = np.zeros_like(t)
+    used[have] = newest[count[have] - 1]
+    return np.maximum(t - used, 0.0)
+
+
+class DelayModel(ABC):
+    """Base class: per-tick measurement ages (see module docs)."""
+
+    name: str = ""
+
+    def ages(self, tick_times: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Measurement age [s] at each controller tick, shape like ``tick_times``."""
+        t = np.asarray(tick_times, dtype=float)
+        a = np.asarray(self._ages_impl(t, rng), dtype=float)
+        if a.shape != t.shape:
+            raise ParameterError(f"{type(self).__name__} returned ages of shape {a.shape}, "
+                                 f"expected {t.shape}")
+        if not np.all(np.isfinite(a)) or np.any(a < 0.0):
+            raise ParameterError(f"{type(self).__name__} returned ages outside [0, inf)")
+        return a
+
+    @property
+    def constant_value(self) -> float | None:
+        """The age if it is the same at every tick (lets the engine store one number)."""
+        return None
+
+    @abstractmethod
+    def _ages_impl(self, tick_times: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Ages at ``tick_times``."""
+
+    @abstractmethod
+    def describe(self) -> dict[str, Any]:
+        """Name and settings, for summaries."""
+
+
+class ConstantDelay(DelayModel):
+    """Every measurement is ``delay_s`` old (0: no delay).
+
+    Examples
+    --------
+    >>> ConstantDelay(1e-3).ages(np.array([0.0, 1e-4]), np.random.default_rng(0))
+    array([0.001, 0.001])
+    """
+
+    name = "constant"
+
+    def __init__(self, delay_s: float = 0.0) -> None:
+        self.delay_s = check_nonnegative("delay_s", delay_s, "s")
+
+    @property
+    def constant_value(self) -> float:
+        return self.delay_s
+
+    def _ages_impl(self, tick_times, rng):
+        return np.full_like(tick_times, self.delay_s)
+
+    def describe(self) -> dict[str, Any]:
+        return {"delay_model": self.name, "delay_s": self.delay_s}
+
+
+class UniformDelay(DelayModel):
+    """Each sample (taken at every tick) is delayed by ``U[min_s, max_s]``, seeded.
+
+    Samples may overtake each other; the controller uses the newest arrived
+    (:func:`ages_from_arrivals`), so the age at a tick lies in
+    ``[min_s, max_s + one period]`` once the first sample arrived.
+    """
+
+    name = "uniform"
+
+    def __init__(self, min_s: float, max_s: float) -> None:
+        self.min_s = check_nonnegative("min_s", min_s, "s")
+        self.max_s = check_nonnegative("max_s", max_s, "s")
+        if self.max_s < self.min_s:
+            raise ParameterError(f"max_s ({max_s}) must be >= min_s ({min_s})")
+
+    def _ages_impl(self, tick_times, rng):
+        d = rng.uniform(self.min_s, self.max_s, size=tick_times.shape)
+        return ages_from_arrivals(tick_times, d, tick_times)
+
+    def describe(self) -> dict[str, Any]:
+        return {"delay_model": self.name, "min_s": self.min_s, "max_s": self.max_s}
+
+
+def as_delay_model(spec: DelayModel | float | None) -> DelayModel:
+    """A delay model from a model, a constant delay in seconds, or None (no delay)."""
+    if spec is None:
+        return ConstantDelay(0.0)
+    if isinstance(spec, DelayModel):
+        return spec
+    if isinstance(spec, (int, float)) and not isinstance(spec, bool):
+        return ConstantDelay(float(spec))
+    raise ParameterError(f"delay must be a DelayModel, a number of seconds or None, got {spec!r}")

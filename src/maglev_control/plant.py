@@ -1,0 +1,459 @@
+"""The single-electromagnet EMS plant (paper Section 2).
+
+States and inputs (SI units inside the whole engine):
+
+=========  ===========================  ======  =====================================
+symbol     meaning                      unit    limits
+=========  ===========================  ======  =====================================
+``x``      air gap, magnet to rail      m       ``rail_gap_m < x <= skid_gap_m``
+``v``      gap velocity ``dx/dt``       m/s     positive = gap opening (falling)
+``i``      coil current                 A       ``0 <= i``; command clipped to
+                                                ``[0, current_limit_A]``
+``i_cmd``  current command (input)      A       from the controller
+=========  ===========================  ======  =====================================
+
+Dynamics (Eq. 9/10/11) with actual mass ``m_a = m + dm (+ mass step)``::
+
+    dx/dt = v                                   (+ A2 row 1 . X(t - tau))
+    dv/dt = g + (f_d - k_F (i / x)^2) / m_a     (+ A2 row 2 . X(t - tau))
+    k_F   = mu0 A N^2 / 4       (Eq. 4; the paper's kappa = k_F / m)
+
+Three input models, chosen by ``PlantModel.input``:
+
+* ``"current"`` — an ideal current source, ``i = clip(i_cmd)`` at once (Eq. 11,
+  the paper's Remark 1);
+* ``"current_lag"`` — a first-order current loop, ``di/dt = (clip(i_cmd) - i)/T``;
+* ``"voltage"`` — the coil dynamics Eq. 8/10,
+  ``di/dt = (x/L_c)(u - R i) + v i / x`` with ``L(x) = L_c / x``, ``L_c = mu0 N^2 A / 2``,
+  driven by a chopper whose proportional current loop sets
+  ``u = clip(R i_cmd + K_c (i_cmd - i), -U_max, U_max)``; the current cannot
+  reverse (``i >= 0``).
+
+Inductance. The models use the gap-dependent inductance of Eq. 6, which is
+167.5 mH at the 8.5 mm target gap. Table 1 prints 177.8 mH; that figure is kept as
+:attr:`ElectromagnetParams.printed_inductance_H` for reference only (the two
+differ by 6 %, plausibly leakage flux that Eq. 6 ignores).
+
+Physical limits the paper leaves out: the magnet only attracts (``F >= 0``,
+``i >= 0``); the current is limited; the magnet touches the rail at
+``rail_gap_m`` (default 0) and rests on its skids at ``skid_gap_m`` (default
+16 mm). The paper's initial state ``X0 = [0.0016, 0]`` is read as the magnet
+resting on its skids at 16 mm (a factor-ten typo: a 1.6 mm start is 6.9 mm
+*closer* to the rail than the target, which no levitation start looks like);
+``PlantModel.initial_state("paper-literal")`` keeps the literal 1.6 mm reachable.
+While resting on the skids the magnet stays put until the magnetic force
+exceeds its weight plus any downward disturbance.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+from typing import Literal
+
+import numpy as np
+
+from . import _layout as L
+from .disturbance import Disturbance
+from .errors import (
+    ConfigurationError,
+    ParameterError,
+    check_finite,
+    check_nonnegative,
+    check_positive,
+)
+
+__all__ = [
+    "ElectromagnetParams",
+    "StateDelayTerm",
+    "PlantModel",
+    "PLANT_INPUTS",
+]
+
+PLANT_INPUTS = ("current", "current_lag", "voltage")
+_MODEL_CODE = {"current": L.MODEL_CURRENT, "current_lag": L.MODEL_CURRENT_LAG,
+               "voltage": L.MODEL_VOLTAGE}
+
+#: Gap floor used inside the force law and coil equation to keep them finite in the
+#: last micrometres before rail contact (contact itself is declared at rail_gap_m).
+FORCE_GAP_FLOOR_M = 1e-5
+
+
+@dataclass(frozen=True)
+class ElectromagnetParams:
+    """Physical parameters of one levitation electromagnet (paper Table 1).
+
+    Parameters
+    ----------
+    mass_kg : float
+        Nominal levitated mass ``m`` [kg], Table 1: 100.
+    coil_resistance_ohm : float
+        Coil resistance ``R`` [ohm], Table 1: 0.420.
+    turns : float
+        Number of coil turns ``N``, Table 1: 340.
+    pole_width_m, pole_length_m : float
+        Magnetic pole face 28 mm x 700 mm (Table 1) [m]; ``A = width * length``.
+    mu0_H_per_m : float
+        Permeability of free space [H/m], ``4 pi 1e-7``.
+    target_gap_m : float
+        Target levitation gap [m], Table 1: 8.5 mm.
+    printed_inductance_H : float
+        The coil inductance printed in Table 1 [H] (177.8 mH). Informational: the
+        models use ``L(x)`` of Eq. 6 (see module docs).
+    gravity_m_per_s2 : float
+        Gravitational acceleration ``g`` [m/s^2].
+
+    Examples
+    --------
+    >>> p = ElectromagnetParams()
+    >>> round(p.equilibrium_current(), 2)
+    9.98
+    >>> round(p.inductance() * 1e3, 1)
+    167.5
+    """
+
+    mass_kg: float = 100.0
+    coil_resistance_ohm: float = 0.420
+    turns: float = 340.0
+    pole_width_m: float = 0.028
+    pole_length_m: float = 0.700
+    mu0_H_per_m: float = 4.0e-7 * math.pi
+    target_gap_m: float = 0.0085
+    printed_inductance_H: float = 0.1778
+    gravity_m_per_s2: float = 9.81
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            check_positive(f"ElectromagnetParams.{f.name}", getattr(self, f.name))
+
+    # ---- derived quantities ----------------------------------------------------
+    @property
+    def pole_area_m2(self) -> float:
+        """Effective pole area ``A`` [m^2]."""
+        return self.pole_width_m * self.pole_length_m
+
+    @property
+    def force_constant(self) -> float:
+        """``k_F = mu0 A N^2 / 4`` [N m^2/A^2]: ``F = k_F (i/x)^2`` (Eq. 4)."""
+        return self.mu0_H_per_m * self.pole_area_m2 * self.turns**2 / 4.0
+
+    @property
+    def kappa(self) -> float:
+        """The paper's transmission coefficient ``kappa = mu0 A N^2 / (4 m)`` [m^3/(A^2 s^2)]."""
+        return self.force_constant / self.mass_kg
+
+    @property
+    def inductance_constant(self) -> float:
+        """``L_c = mu0 N^2 A / 2`` [H m]: ``L(x) = L_c / x`` (Eq. 6)."""
+        return self.mu0_H_per_m * self.turns**2 * self.pole_area_m2 / 2.0
+
+    @property
+    def weight_N(self) -> float:
+        """Nominal weight ``m g`` [N]."""
+        return self.mass_kg * self.gravity_m_per_s2
+
+    def inductance(self, gap_m: float | None = None) -> float:
+        """Gap-dependent coil inductance ``L(x) = mu0 N^2 A / (2 x)`` [H] (Eq. 6)."""
+        x = self.target_gap_m if gap_m is None else check_positive("gap_m", gap_m, "m")
+        return self.inductance_constant / x
+
+    def force(self, current_A: np.ndarray | float, gap_m: np.ndarray | float) -> np.ndarray:
+        """Attractive magnetic force ``F = k_F (i/x)^2`` [N] (magnitude of Eq. 4)."""
+        i = np.asarray(current_A, dtype=float)
+        x = np.asarray(gap_m, dtype=float)
+        return self.force_constant * (i / x) ** 2
+
+    def equilibrium_current(self, gap_m: float | None = None, mass_kg: float | None = None) -> float:
+        """Current ``i0`` [A] whose force balances the weight at ``gap_m`` (Eq. 12)."""
+        x = self.target_gap_m if gap_m is None else check_positive("gap_m", gap_m, "m")
+        m = self.mass_kg if mass_kg is None else check_positive("mass_kg", mass_kg, "kg")
+        return x * math.sqrt(m * self.gravity_m_per_s2 / self.force_constant)
+
+    def current_for_force(self, force_N: float, gap_m: float) -> float:
+        """Eq. 12: the current that produces ``force_N`` (>= 0) at ``gap_m`` [A]."""
+        return gap_m * math.sqrt(max(force_N, 0.0) / self.force_constant)
+
+    def linearise(
+        self, gap_m: float | None = None, input: Literal["current", "voltage"] = "current"
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Linearisation about the equilibrium at ``gap_m`` (default: the target gap).
+
+        ``input="current"``: states ``(x, v)``, input ``i`` (Eq. 11); the open-loop
+        poles are ``+-sqrt(2 g / x0)`` (about +-48 1/s at 8.5 mm).
+        ``input="voltage"``: states ``(x, v, i)``, input coil voltage ``u`` (Eq. 10).
+
+        Returns
+        -------
+        A, B : ndarray
+            ``d(dX)/dt = A dX + B du``, shapes ``(n, n)`` and ``(n, 1)``.
+        """
+        x0 = self.target_gap_m if gap_m is None else check_positive("gap_m", gap_m, "m")
+        i0 = self.equilibrium_current(x0)
+        g = self.gravity_m_per_s2
+        a_x = 2.0 * g / x0  # d(dv/dt)/dx
+        a_i = -2.0 * g / i0  # d(dv/dt)/di
+        if input == "current":
+            return np.array([[0.0, 1.0], [a_x, 0.0]]), np.array([[0.0], [a_i]])
+        if input == "voltage":
+            Lc, R = self.inductance_constant, self.coil_resistance_ohm
+            # di/dt = (x/Lc)(u - R i) + v i / x; at equilibrium u0 = R i0, v0 = 0
+            A = np.array([[0.0, 1.0, 0.0], [a_x, 0.0, a_i], [0.0, i0 / x0, -x0 * R / Lc]])
+            B = np.array([[0.0], [0.0], [x0 / Lc]])
+            return A, B
+        raise ParameterError(f"input must be 'current' or 'voltage', got {input!r}")
+
+
+@dataclass(frozen=True)
+class StateDelayTerm:
+    """The paper's delayed-state plant term ``A2 X(t - tau)`` (Eq. 17).
+
+    Parameters
+    ----------
+    a2 : tuple of tuples
+        2x2 matrix ``A2`` [1/s] acting on ``X = (x, v)``.
+    tau_s : float
+        The delay ``tau`` [s]; 0 switches the term off. When on it must be at
+        least one integration step (checked by the engine).
+    form : {"deviation", "absolute"}
+        ``"deviation"`` (default) adds ``A2 (X(t - tau) - X_d)`` so the target stays
+        an equilibrium; ``"absolute"`` adds ``A2 X(t - tau)`` literally as printed,
+        which shifts the equilibrium (with the paper's A2 the gap would creep at
+        ``0.03 a x`` m/s).
+    """
+
+    a2: tuple[tuple[float, float], tuple[float, float]] = ((0.0, 0.0), (0.0, 0.0))
+    tau_s: float = 0.0
+    form: Literal["deviation", "absolute"] = "deviation"
+
+    def __post_init__(self) -> None:
+        a = np.asarray(self.a2, dtype=float)
+        if a.shape != (2, 2):
+            raise ParameterError(f"StateDelayTerm.a2 must be 2x2, got shape {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ParameterError(f"StateDelayTerm.a2 must be finite, got {self.a2!r}")
+        object.__setattr__(self, "a2", tuple(tuple(float(v) for v in row) for row in a))
+        check_nonnegative("StateDelayTerm.tau_s", self.tau_s, "s")
+        if self.form not in ("deviation", "absolute"):
+            raise ParameterError(
+                f"StateDelayTerm.form must be 'deviation' or 'absolute', got {self.form!r}"
+            )
+
+    @classmethod
+    def paper_draw(cls, seed: int | np.random.Generator, tau_s: float,
+                   form: Literal["deviation", "absolute"] = "deviation") -> StateDelayTerm:
+        """Draw ``A2 = diag(0.03 randi(10), 0.001 randi(20))`` as in Section 5.
+
+        ``randi(n)`` is MATLAB's uniform integer in ``1..n``; the draw comes from
+        ``seed`` (an int or a :class:`numpy.random.Generator`).
+        """
+        rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        a = int(rng.integers(1, 11))
+        b = int(rng.integers(1, 21))
+        return cls(a2=((0.03 * a, 0.0), (0.0, 0.001 * b)), tau_s=tau_s, form=form)
+
+    @property
+    def is_active(self) -> bool:
+        """True when the term contributes (non-zero A2 and tau > 0)."""
+        return self.tau_s > 0.0 and any(v != 0.0 for row in self.a2 for v in row)
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """``A2`` as a (2, 2) array [1/s]."""
+        return np.array(self.a2, dtype=float)
+
+
+@dataclass(frozen=True)
+class PlantModel:
+    """A complete plant: magnet parameters, input model, limits and uncertainties.
+
+    Parameters
+    ----------
+    params : ElectromagnetParams
+        Nominal physical parameters (what the controllers are designed for).
+    input : {"current", "current_lag", "voltage"}
+        Input model (see module docs). Default ``"current"`` (the paper's Eq. 11).
+    current_lag_s : float
+        Time constant ``T`` of the ``"current_lag"`` model [s].
+    chopper_gain_V_per_A : float
+        Proportional gain ``K_c`` of the chopper's current loop, ``"voltage"`` model
+        [V/A]. The default 170 V/A gives ``L/(R+K_c)`` of about 1 ms at 8.5 mm.
+    voltage_limit_V : float
+        Chopper output limit ``U_max`` [V] of the ``"voltage"`` model.
+    current_limit_A : float
+        Largest coil current the chopper delivers [A]; commands are clipped to
+        ``[0, current_limit_A]``.
+    rail_gap_m : float
+        Gap at which the magnet touches the rail [m] (default 0).
+    skid_gap_m : float
+        Gap at which the magnet rests on its skids [m] (default 16 mm).
+    mass_offset_kg : float
+        Mass uncertainty ``dm`` of Eq. 13 [kg]: the plant's actual mass is
+        ``mass_kg + mass_offset_kg`` while controllers keep the nominal mass.
+    disturbance : Disturbance
+        External force and mass step.
+    state_delay : StateDelayTerm
+        The optional ``A2 X(t - tau)`` term of Eq. 17.
+    """
+
+    params: ElectromagnetParams = field(default_factory=ElectromagnetParams)
+    input: Literal["current", "current_lag", "voltage"] = "current"
+    current_lag_s: float = 1.0e-3
+    chopper_gain_V_per_A: float = 170.0
+    voltage_limit_V: float = 300.0
+    current_limit_A: float = 30.0
+    rail_gap_m: float = 0.0
+    skid_gap_m: float = 0.016
+    mass_offset_kg: float = 0.0
+    disturbance: Disturbance = field(default_factory=Disturbance)
+    state_delay: StateDelayTerm = field(default_factory=StateDelayTerm)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.params, ElectromagnetParams):
+            raise ParameterError(
+                f"PlantModel.params must be ElectromagnetParams, got {type(self.params).__name__}"
+            )
+        if self.input not in PLANT_INPUTS:
+            raise ParameterError(
+                f"PlantModel.input must be one of {PLANT_INPUTS}, got {self.input!r}"
+            )
+        check_positive("PlantModel.current_lag_s", self.current_lag_s, "s")
+        check_nonnegative("PlantModel.chopper_gain_V_per_A", self.chopper_gain_V_per_A, "V/A")
+        check_positive("PlantModel.voltage_limit_V", self.voltage_limit_V, "V")
+        check_positive("PlantModel.current_limit_A", self.current_limit_A, "A")
+        check_nonnegative("PlantModel.rail_gap_m", self.rail_gap_m, "m")
+        check_positive("PlantModel.skid_gap_m", self.skid_gap_m, "m")
+        check_finite("PlantModel.mass_offset_kg", self.mass_offset_kg)
+        if self.skid_gap_m <= self.rail_gap_m:
+            raise ConfigurationError(
+                f"skid_gap_m ({self.skid_gap_m} m) must exceed rail_gap_m ({self.rail_gap_m} m)"
+            )
+        tg = self.params.target_gap_m
+        if not (self.rail_gap_m < tg < self.skid_gap_m):
+            raise ConfigurationError(
+                f"target gap {tg} m must lie strictly between rail_gap_m ({self.rail_gap_m} m) "
+                f"and skid_gap_m ({self.skid_gap_m} m)"
+            )
+        m = self.params.mass_kg
+        for total, what in ((m + self.mass_offset_kg, "mass_kg + mass_offset_kg"),
+                            (m + self.mass_offset_kg + self.disturbance.mass_step_kg,
+                             "mass_kg + mass_offset_kg + disturbance.mass_step_kg")):
+            if total <= 0.0:
+                raise ConfigurationError(f"{what} must stay > 0 kg, got {total} kg")
+
+    def replace(self, **changes) -> PlantModel:
+        """A copy with ``changes`` applied (``dataclasses.replace``)."""
+        return replace(self, **changes)
+
+    @property
+    def actual_mass_kg(self) -> float:
+        """Mass the plant really levitates at t = 0, ``m + dm`` [kg]."""
+        return self.params.mass_kg + self.mass_offset_kg
+
+    @property
+    def model_code(self) -> int:
+        """Integer code of the input model used by the compiled kernel."""
+        return _MODEL_CODE[self.input]
+
+    def initial_state(
+        self, start: Literal["skids", "target", "paper-literal"] | float = "skids",
+        velocity_m_s: float = 0.0, current_A: float = 0.0,
+    ) -> np.ndarray:
+        """An initial state ``(x, v, i)``.
+
+        ``"skids"`` (default) rests the magnet on its skids (the reading of the paper's
+        ``X0 = [0.0016, 0]`` as 16 mm); ``"target"`` starts at the target gap;
+        ``"paper-literal"`` starts at 1.6 mm exactly as printed; a float is a gap in m.
+        """
+        if isinstance(start, str):
+            gaps = {"skids": self.skid_gap_m, "target": self.params.target_gap_m,
+                    "paper-literal": 0.0016}
+            if start not in gaps:
+                raise ParameterError(
+                    f"start must be one of {tuple(gaps)} or a gap in m, got {start!r}"
+                )
+            x0 = gaps[start]
+        else:
+            x0 = check_finite("start gap", start)
+        return np.array([x0, check_finite("velocity_m_s", velocity_m_s),
+                         check_nonnegative("current_A", current_A, "A")])
+
+    def check_initial_state(self, x0: np.ndarray) -> np.ndarray:
+        """Validate an initial state ``(x, v, i)`` against the gap limits."""
+        x0 = np.asarray(x0, dtype=float)
+        if x0.shape != (3,):
+            raise ParameterError(f"initial state must be (gap_m, velocity_m_s, current_A), "
+                                 f"shape (3,), got shape {x0.shape}")
+        if not np.all(np.isfinite(x0)):
+            raise ParameterError(f"initial state must be finite, got {x0.tolist()}")
+        if not (self.rail_gap_m < x0[0] <= self.skid_gap_m):
+            raise ParameterError(
+                f"initial gap must lie in ({self.rail_gap_m}, {self.skid_gap_m}] m, got {x0[0]} m"
+            )
+        if x0[0] == self.skid_gap_m and x0[1] > 0.0:
+            raise ParameterError(
+                f"on the skids the initial velocity cannot be positive (downwards), got {x0[1]} m/s"
+            )
+        if x0[2] < 0.0:
+            raise ParameterError(f"initial current must be >= 0 A, got {x0[2]} A")
+        return x0
+
+    def pack(self) -> np.ndarray:
+        """The parameter vector read by the compiled kernel (layout in ``_layout``)."""
+        p = np.zeros(L.N_PLANT)
+        ep, d, sd = self.params, self.disturbance, self.state_delay
+        p[L.KF] = ep.force_constant
+        p[L.M_ACT] = self.actual_mass_kg
+        p[L.G] = ep.gravity_m_per_s2
+        p[L.RES] = ep.coil_resistance_ohm
+        p[L.LC] = ep.inductance_constant
+        p[L.TLAG] = self.current_lag_s
+        p[L.KC] = self.chopper_gain_V_per_A
+        p[L.UMAX] = self.voltage_limit_V
+        p[L.IMAX] = self.current_limit_A
+        p[L.RAIL] = self.rail_gap_m
+        p[L.SKID] = self.skid_gap_m
+        p[L.D_AMP] = d.amplitude_N
+        p[L.D_DECAY] = d.decay_per_s
+        p[L.D_OMEGA] = d.angular_frequency_rad_s
+        p[L.D_PHASE] = d.phase_rad
+        p[L.D_STEP] = d.step_force_N
+        p[L.D_STEP_T] = d.step_time_s
+        p[L.M_STEP] = d.mass_step_kg
+        p[L.M_STEP_T] = d.mass_step_time_s
+        a2 = sd.a2
+        p[L.A2_11], p[L.A2_12], p[L.A2_21], p[L.A2_22] = a2[0][0], a2[0][1], a2[1][0], a2[1][1]
+        p[L.A2_TAU] = sd.tau_s if sd.is_active else 0.0
+        p[L.A2_FORM] = 0.0 if sd.form == "deviation" else 1.0
+        p[L.A2_XREF] = ep.target_gap_m
+        p[L.XMIN] = FORCE_GAP_FLOOR_M
+        return p
+
+    def rhs(self, t: float, x: np.ndarray, u: float, delayed: np.ndarray | None = None) -> np.ndarray:
+        """Plant right-hand side ``f(t, x, u, p)`` [SI], free of the skid constraint.
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+        x : ndarray, shape (3,)
+            State ``(gap_m, velocity_m_s, current_A)``.
+        u : float
+            Current command [A] (clipped to ``[0, current_limit_A]``). For the ideal
+            ``"current"`` model the current state is ignored and ``i = clip(u)``.
+        delayed : ndarray, shape (2,), optional
+            ``X(t - tau)`` for the ``A2`` term; default: the current state.
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            ``(dx/dt, dv/dt, di/dt)``.
+        """
+        from ._physics import plant_deriv
+
+        p = self.pack()
+        x = np.asarray(x, dtype=float)
+        ucl = min(max(float(u), 0.0), self.current_limit_A)
+        i = ucl if self.model_code == L.MODEL_CURRENT else x[2]
+        dx_del = x[:2] if delayed is None else np.asarray(delayed, dtype=float)
+        return np.array(plant_deriv.py_func(self.model_code, p, t, x[0], x[1], i, ucl,
+                                            dx_del[0], dx_del[1], 0.0))

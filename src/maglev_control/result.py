@@ -1,0 +1,193 @@
+"""Simulation results: trajectories, status, and export."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["SimulationResult", "BatchResult"]
+
+_STATUS_TEXT = {
+    "completed": "ran to the end",
+    "rail_contact": "the magnet touched the rail",
+    "skid_contact": "the magnet dropped onto its skids",
+    "diverged": "the state became non-finite",
+}
+
+
+@dataclass
+class SimulationResult:
+    """One simulated run, sampled at controller ticks (plus the final instant).
+
+    Attributes
+    ----------
+    time : ndarray
+        Record times [s]; the last entry is the end of the run (the event time
+        when the run ended early).
+    gap, velocity, current : ndarray
+        Plant state [m], [m/s], [A] at those times (just before the tick's command).
+    command : ndarray
+        Current command issued at the tick [A].
+    measured : dict of ndarray
+        ``gap``, ``velocity``, ``current`` as the controller received them.
+    delay : ndarray
+        Age of the measurement used at the tick [s].
+    signals : dict of ndarray
+        The controller's named internals.
+    status : str
+        ``completed``, ``rail_contact``, ``skid_contact`` or ``diverged``.
+    t_end : float
+        When the run ended [s].
+    reference : float
+        Target gap [m].
+    force_constant : float
+        ``k_F`` of the plant [N m^2/A^2] (to compute the force).
+    meta : dict
+        Every setting that produced the run (controller, plant, delay, grid, seed,
+        interpretations), JSON-serialisable.
+    """
+
+    time: np.ndarray
+    gap: np.ndarray
+    velocity: np.ndarray
+    current: np.ndarray
+    command: np.ndarray
+    measured: dict[str, np.ndarray]
+    delay: np.ndarray
+    signals: dict[str, np.ndarray]
+    status: str
+    t_end: float
+    reference: float
+    force_constant: float
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def message(self) -> str:
+        """Human-readable status."""
+        text = _STATUS_TEXT.get(self.status, self.status)
+        if self.status == "completed":
+            lifted = bool(np.any(self.gap < self.gap[0])) or self.gap[0] < self.meta.get(
+                "skid_gap_m", math.inf)
+            extra = "" if lifted else " (the magnet never lifted off its skids)"
+            return f"{text} at t = {self.t_end:.6g} s{extra}"
+        return f"{text} at t = {self.t_end:.6g} s"
+
+    @property
+    def ok(self) -> bool:
+        """True when the run reached its end without contact or divergence."""
+        return self.status == "completed"
+
+    @property
+    def force(self) -> np.ndarray:
+        """Magnetic force ``k_F (i/x)^2`` [N] at the record times."""
+        return self.force_constant * (self.current / np.maximum(self.gap, 1e-5)) ** 2
+
+    @property
+    def error(self) -> np.ndarray:
+        """Gap error ``x - x_ref`` [m]."""
+        return self.gap - self.reference
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """All time series as named columns (SI units in the names)."""
+        cols = {
+            "time_s": self.time,
+            "gap_m": self.gap,
+            "velocity_m_s": self.velocity,
+            "current_A": self.current,
+            "force_N": self.force,
+            "command_A": self.command,
+            "measured_gap_m": self.measured["gap"],
+            "measured_velocity_m_s": self.measured["velocity"],
+            "measured_current_A": self.measured["current"],
+            "delay_s": self.delay,
+        }
+        for k, v in self.signals.items():
+            cols[f"signal_{k}"] = v
+        return cols
+
+    def to_pandas(self):
+        """The time series as a :class:`pandas.DataFrame` (needs pandas)."""
+        try:
+            import pandas as pd
+        except ImportError as exc:  # pragma: no cover - depends on the environment
+            raise ImportError("to_pandas needs pandas: pip install 'maglev-control[data]'") from exc
+        df = pd.DataFrame(self.columns())
+        df.attrs["status"] = self.status
+        df.attrs["t_end"] = self.t_end
+        return df
+
+    def to_csv(self, path: str | Path) -> Path:
+        """Write the time series as CSV (header row, SI units in the names)."""
+        path = Path(path)
+        cols = self.columns()
+        data = np.column_stack(list(cols.values()))
+        np.savetxt(path, data, delimiter=",", header=",".join(cols), comments="", fmt="%.10g")
+        return path
+
+    def to_parquet(self, path: str | Path) -> Path:
+        """Write the time series as Parquet (needs pandas and pyarrow); meta in the schema."""
+        path = Path(path)
+        try:
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+        except ImportError as exc:  # pragma: no cover
+            raise ImportError("to_parquet needs pyarrow: pip install 'maglev-control[data]'") from exc
+        table = pa.table(self.columns())
+        md = {b"maglev_control": json.dumps({"status": self.status, "t_end": self.t_end,
+                                               "meta": self.meta}, default=_json_default).encode()}
+        pq.write_table(table.replace_schema_metadata(md), path)
+        return path
+
+    def plot(self, path: str | Path | None = None, title: str | None = None):
+        """The paper's panels: air gap (reference dashed), gap velocity, coil current.
+
+        Returns the matplotlib figure; saves it to ``path`` when given.
+        """
+        from .plotting import plot_result
+
+        return plot_result(self, path=path, title=title)
+
+    def summary(self, **metric_options: Any) -> dict[str, Any]:
+        """Status and the basic step metrics (see :mod:`maglev_control.metrics`)."""
+        from .metrics import step_metrics
+
+        out = {"status": self.status, "message": self.message, "t_end_s": self.t_end}
+        out.update(step_metrics(self, **metric_options))
+        return out
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return str(o)
+
+
+@dataclass
+class BatchResult:
+    """Results of :func:`maglev_control.simulate_batch`, one per run, in order."""
+
+    runs: list[SimulationResult]
+    wall_time_s: float = 0.0
+
+    def __len__(self) -> int:
+        return len(self.runs)
+
+    def __getitem__(self, k: int) -> SimulationResult:
+        return self.runs[k]
+
+    def __iter__(self):
+        return iter(self.runs)
+
+    @property
+    def status(self) -> list[str]:
+        """Status of each run."""
+        return [r.status for r in self.runs]

@@ -36,7 +36,7 @@ import numpy as np
 from numba import njit, prange
 
 from . import _layout as L
-from ._physics import hermite, net_accel_on_skids, plant_deriv
+from ._physics import a2_terms, hermite, is_time_varying, rhs, skid_accel, stage_coeffs
 from ._rng import normal
 from .controllers._dispatch import controller_update
 
@@ -47,24 +47,85 @@ _XM, _XP, _DM, _DP = 0, 3, 6, 9
 
 
 @njit(cache=True, inline="always")
-def _hist_read(H, M, r, qf, x0, c, dt):
-    """Component ``c`` of the state at step position ``qf`` (float, in steps)."""
+def _weights(qf, M, dt):
+    """Where step position ``qf`` lies in the ring, and its Hermite weights.
+
+    Returns ``(kind, s0, s1, w00, w10, w01, w11)``: kind 0 = before the start
+    (initial state), 1 = exactly node ``s0``, 2 = inside ``[s0, s1]``.
+    """
     if qf <= 0.0:
-        return x0[r, c]
+        return 0, 0, 0, 0.0, 0.0, 0.0, 0.0
     nr = math.floor(qf + 0.5)
     if abs(qf - nr) <= 1e-7:
-        return H[int(nr) % M, _XM + c, r]
+        return 1, int(nr) % M, 0, 0.0, 0.0, 0.0, 0.0
     n = int(math.floor(qf))
     th = qf - n
+    th2 = th * th
+    th3 = th2 * th
     s0 = n % M
-    s1 = (n + 1) % M
-    return hermite(H[s0, _XP + c, r], H[s0, _DP + c, r], H[s1, _XM + c, r], H[s1, _DM + c, r],
-                   dt, th)
+    s1 = s0 + 1
+    if s1 == M:
+        s1 = 0
+    # the same basis as physics.hermite, derivative weights scaled by the step
+    return (2, s0, s1, 2.0 * th3 - 3.0 * th2 + 1.0, (th3 - 2.0 * th2 + th) * dt,
+            -2.0 * th3 + 3.0 * th2, (th3 - th2) * dt)
 
 
 @njit(cache=True, inline="always")
-def _delayed_xv(H, M, r, qf, x0, dt):
-    return _hist_read(H, M, r, qf, x0, 0, dt), _hist_read(H, M, r, qf, x0, 1, dt)
+def _interp(H, r, x0T, c, w):
+    """Component ``c`` of run ``r``'s state at the position described by ``w``."""
+    kind = w[0]
+    if kind == 0:
+        return x0T[c, r]
+    if kind == 1:
+        return H[w[1], _XM + c, r]
+    s0 = w[1]
+    s1 = w[2]
+    return (w[3] * H[s0, _XP + c, r] + w[4] * H[s0, _DP + c, r] + w[5] * H[s1, _XM + c, r]
+            + w[6] * H[s1, _DM + c, r])
+
+
+@njit(cache=True, inline="always")
+def _hist_read(H, M, r, qf, x0T, c, dt):
+    """Component ``c`` of the state at step position ``qf`` (float, in steps)."""
+    return _interp(H, r, x0T, c, _weights(qf, M, dt))
+
+
+@njit(cache=True, inline="always")
+def _interp_lanes(H, x0T, c, w, out):
+    """Component ``c`` of every run at one shared position ``w`` (vectorisable)."""
+    kind = w[0]
+    R = out.shape[0]
+    if kind == 0:
+        for r in range(R):
+            out[r] = x0T[c, r]
+    elif kind == 1:
+        s0 = w[1]
+        for r in range(R):
+            out[r] = H[s0, _XM + c, r]
+    else:
+        s0 = w[1]
+        s1 = w[2]
+        for r in range(R):
+            out[r] = (w[3] * H[s0, _XP + c, r] + w[4] * H[s0, _DP + c, r]
+                      + w[5] * H[s1, _XM + c, r] + w[6] * H[s1, _DM + c, r])
+
+
+@njit(cache=True, inline="always")
+def _delayed_xv(H, M, r, qf, x0T, dt):
+    return _hist_read(H, M, r, qf, x0T, 0, dt), _hist_read(H, M, r, qf, x0T, 1, dt)
+
+
+@njit(cache=True, inline="always")
+def _store(H, slot, base, a, b, c, da, db, dc):
+    """History node ``slot``: values at ``base``, derivatives at ``base + 6``."""
+    for r in range(a.shape[0]):
+        H[slot, base, r] = a[r]
+        H[slot, base + 1, r] = b[r]
+        H[slot, base + 2, r] = c[r]
+        H[slot, base + 6, r] = da[r]
+        H[slot, base + 7, r] = db[r]
+        H[slot, base + 8, r] = dc[r]
 
 
 @njit(cache=True)
@@ -82,6 +143,112 @@ def _cross(y0, d0, y1, d1, dt, level):
     return hi
 
 
+# rows of the per-run "lane" matrix read by the vectorised step
+_U, _FREE, _LIVE, _GE1, _KM1, _GE2, _KM2, _XMIN, _INVT, _RES, _KC, _UMAX, _INVLC, \
+    _AXH, _AVH, _AX1, _AV1, _RAIL, _SKID, _GE0, _KM0, _AX0, _AV0, _LIFT = range(24)
+_NLANE = 24
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _step(model, dt, r, x, v, cur, f1x, f1v, f1i, P):
+    """One RK4 step of run ``r``, in place.
+
+    ``f1*`` hold the first stage: the last step's end derivative (FSAL), or a
+    fresh one from :func:`_first_stage` after the command switched.
+    """
+    h2 = 0.5 * dt
+    s6 = dt / 6.0
+    xr = x[r]
+    vr = v[r]
+    ir = cur[r]
+    ur = P[_U, r]
+    fr = P[_FREE, r]
+    lv = P[_LIVE, r]
+    xm = P[_XMIN, r]
+    it = P[_INVT, r]
+    rs = P[_RES, r]
+    kc = P[_KC, r]
+    um = P[_UMAX, r]
+    il = P[_INVLC, r]
+    k1x = f1x[r]
+    k1v = f1v[r]
+    k1i = f1i[r]
+    k2x, k2v, k2i = rhs(model, P[_GE1, r], P[_KM1, r], xm, it, rs, kc, um, il,
+                        xr + h2 * k1x, vr + h2 * k1v, ir + h2 * k1i, ur,
+                        P[_AXH, r], P[_AVH, r], fr, lv)
+    k3x, k3v, k3i = rhs(model, P[_GE1, r], P[_KM1, r], xm, it, rs, kc, um, il,
+                        xr + h2 * k2x, vr + h2 * k2v, ir + h2 * k2i, ur,
+                        P[_AXH, r], P[_AVH, r], fr, lv)
+    k4x, k4v, k4i = rhs(model, P[_GE2, r], P[_KM2, r], xm, it, rs, kc, um, il,
+                        xr + dt * k3x, vr + dt * k3v, ir + dt * k3i, ur,
+                        P[_AX1, r], P[_AV1, r], fr, lv)
+    xn = xr + s6 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
+    vn = vr + s6 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
+    # (the ideal current source has di/dt = 0, so inn == ir exactly there)
+    inn = ir + s6 * (k1i + 2.0 * k2i + 2.0 * k3i + k4i)
+    e1x, e1v, e1i = rhs(model, P[_GE2, r], P[_KM2, r], xm, it, rs, kc, um, il,
+                        xn, vn, inn, ur, P[_AX1, r], P[_AV1, r], fr, lv)
+    x[r] = xn
+    v[r] = vn
+    cur[r] = inn
+    f1x[r] = e1x
+    f1v[r] = e1v
+    f1i[r] = e1i
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _first_stage(model, r, x, v, cur, f1x, f1v, f1i, P):
+    """Right-hand side of run ``r`` at the step start, into ``f1*``."""
+    f1x[r], f1v[r], f1i[r] = rhs(
+        model, P[_GE0, r], P[_KM0, r], P[_XMIN, r], P[_INVT, r], P[_RES, r], P[_KC, r],
+        P[_UMAX, r], P[_INVLC, r], x[r], v[r], cur[r], P[_U, r], P[_AX0, r], P[_AV0, r],
+        P[_FREE, r], P[_LIVE, r])
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _first_stage_lanes(model, x, v, cur, f1x, f1v, f1i, P):
+    """:func:`_first_stage` for every run (vectorised like :func:`_lanes`)."""
+    for r in range(x.shape[0]):
+        _first_stage(model, r, x, v, cur, f1x, f1v, f1i, P)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _lanes(model, dt, x, v, cur, f1x, f1v, f1i, P):
+    """One RK4 step of every run of a chunk, in place.
+
+    A separate (not inlined) function, free of branches and history stores, with
+    every read-only input in one matrix ``P`` (rows ``_U`` ..), so that LLVM
+    vectorises it across runs: with many separate arrays its run-time aliasing
+    checks give up.
+    """
+    for r in range(x.shape[0]):
+        _step(model, dt, r, x, v, cur, f1x, f1v, f1i, P)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _event_flag(r, x, v, cur, P):
+    xn = x[r]
+    bad = (xn <= P[_RAIL, r]) | ((P[_FREE, r] > 0.0) & (xn >= P[_SKID, r])) | \
+        (abs(xn) + abs(v[r]) + abs(cur[r]) > 1e300) | (xn != xn) | (v[r] != v[r]) | \
+        (cur[r] != cur[r])
+    return np.int64(bad & (P[_LIVE, r] > 0.0))
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _events(x, v, cur, P, flag, gmin):
+    """Flag live runs that touched the rail or the skids or went non-finite.
+
+    Also tracks each run's smallest gap ``gmin`` (has it lifted off its skids?).
+    """
+    n = 0
+    for r in range(x.shape[0]):
+        gmin[r] = min(gmin[r], x[r])
+        fl = _event_flag(r, x, v, cur, P)
+        flag[r] = fl
+        n += fl
+    return n
+
+
 @njit(**_OPTS)
 def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
               pp, x0, ref, cid, cp, cs, ages, sens, seeds,
@@ -93,203 +260,294 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
     nsig = out_sig.shape[2]
     H = np.zeros((M, 12, R))
     QL = k_act // spt + 2
-    cmdq = np.zeros((R, QL))
-    sig = np.zeros((R, max(nsig, 1)))
-    meas = np.zeros((R, 3))
-    cmd_last = np.zeros(R)
-    age_last = np.zeros(R)
+    cmdq = np.zeros((QL, R))
+    # controller inputs and outputs, one row per quantity, contiguous across runs
+    cpT = np.ascontiguousarray(cp.T)
+    csT = np.ascontiguousarray(cs.T)
+    sigT = np.zeros((max(nsig, 1), R))
+    x0T = np.ascontiguousarray(x0.T)
+    Y = np.zeros((3, R))
+    cmdv = np.zeros(R)
+    agev = np.zeros(R)
+    any_noise = False
+    for r in range(R):
+        for c in range(6):
+            if sens[r, c] > 0.0:
+                any_noise = True
     x = np.empty(R)
     v = np.empty(R)
     cur = np.empty(R)
-    u = np.empty(R)
-    pinned = np.zeros(R)
-    alive = np.ones(R, dtype=np.bool_)
-    fsal = np.zeros((R, 3))
+    f1x = np.empty(R)
+    f1v = np.empty(R)
+    f1i = np.empty(R)
+    flag = np.zeros(R, dtype=np.int64)
+    gmin = np.empty(R)
     ridx = np.zeros(R, dtype=np.int64)
+    # per-run inputs of the vectorised step, one matrix (see _lanes); named views
+    P = np.zeros((_NLANE, R))
+    u = P[_U]
+    free = P[_FREE]
+    live = P[_LIVE]
+    ge1 = P[_GE1]
+    km1 = P[_KM1]
+    ge2 = P[_GE2]
+    km2 = P[_KM2]
+    xmin = P[_XMIN]
+    inv_t = P[_INVT]
+    res = P[_RES]
+    kc = P[_KC]
+    umax = P[_UMAX]
+    inv_lc = P[_INVLC]
+    axh = P[_AXH]
+    avh = P[_AVH]
+    ax1 = P[_AX1]
+    av1 = P[_AV1]
+    rail = P[_RAIL]
+    skid = P[_SKID]
+    free[:] = 1.0
+    live[:] = 1.0
+    ge0 = P[_GE0]
+    km0 = P[_KM0]
+    imax = np.empty(R)
+    ax0 = P[_AX0]
+    av0 = P[_AV0]
     Ra = ages.shape[0]
     Ta = ages.shape[1]
     inv_dt = 1.0 / dt
+    h2 = 0.5 * dt
+    s6 = dt / 6.0
+    any_tv = False
+    any_a2 = False
+    n_pinned = 0
 
     for r in range(R):
         p = pp[r]
+        xmin[r] = p[L.XMIN]
+        inv_t[r] = 1.0 / p[L.TLAG]
+        res[r] = p[L.RES]
+        kc[r] = p[L.KC]
+        umax[r] = p[L.UMAX]
+        imax[r] = p[L.IMAX]
+        inv_lc[r] = 1.0 / p[L.LC]
+        rail[r] = p[L.RAIL]
+        skid[r] = p[L.SKID]
+        P[_LIFT, r] = p[L.LIFT]
+        gmin[r] = x0[r, 0]
+        if is_time_varying(p):
+            any_tv = True
+        if p[L.A2_TAU] > 0.0:
+            any_a2 = True
+        g, k = stage_coeffs(p, 0.0)
+        ge0[r] = g
+        ge1[r] = g
+        ge2[r] = g
+        km0[r] = k
+        km1[r] = k
+        km2[r] = k
         x[r] = x0[r, 0]
         v[r] = x0[r, 1]
         cur[r] = x0[r, 2]
         u[r] = min(max(x0[r, 2], 0.0), p[L.IMAX])
-        if x[r] >= p[L.SKID] and v[r] == 0.0:
-            pinned[r] = 1.0
-        xd = x[r]
-        vd = v[r]
-        d0, d1, d2 = plant_deriv(model, p, 0.0, x[r], v[r], cur[r], u[r], xd, vd, pinned[r])
+        if x[r] >= skid[r] and v[r] == 0.0:
+            free[r] = 0.0
+            n_pinned += 1
+        a_x = 0.0
+        a_v = 0.0
+        if p[L.A2_TAU] > 0.0 and x[r] < p[L.LIFT]:
+            a_x, a_v = a2_terms(p, x[r], v[r])
+        d0, d1, d2 = rhs(model, g, k, xmin[r], inv_t[r], res[r], kc[r], umax[r], inv_lc[r],
+                         x[r], v[r], cur[r], u[r], a_x, a_v, free[r], 1.0)
         H[0, _XM, r] = x[r]
         H[0, _XM + 1, r] = v[r]
         H[0, _XM + 2, r] = cur[r]
         H[0, _DM, r] = d0
         H[0, _DM + 1, r] = d1
         H[0, _DM + 2, r] = d2
-        fsal[r, 0] = d0
-        fsal[r, 1] = d1
-        fsal[r, 2] = d2
+        f1x[r] = d0
+        f1v[r] = d1
+        f1i[r] = d2
         status[r] = L.ST_COMPLETED
         t_end[r] = n_ticks * spt * dt
 
+    slot = 0
+    next_switch = k_act
     for j in range(n_ticks):
         n0 = j * spt
         tj = n0 * dt
         record = (j % rec_every) == 0
         # ---- 1-2: measurement and control -------------------------------------
-        for r in range(R):
-            if not alive[r]:
-                continue
-            a = ages[r if Ra > 1 else 0, j if Ta > 1 else 0]
-            qf = n0 - a * inv_dt
+        jq = j % QL
+        if Ra == 1:
+            age = ages[0, j if Ta > 1 else 0]
+            w = _weights(n0 - age * inv_dt, M, dt)
             for c in range(3):
-                y = _hist_read(H, M, r, qf, x0, c, dt)
-                sd = sens[r, c]
-                if sd > 0.0:
-                    y += sd * normal(seeds[r], np.uint64(j * 3 + c))
-                q = sens[r, 3 + c]
-                if q > 0.0:
-                    y = math.floor(y / q + 0.5) * q
-                meas[r, c] = y
-            cmd = controller_update(cid, cp[r], cs[r], tj, meas[r, 0], meas[r, 1], meas[r, 2],
-                                    ref[r], sig[r])
-            cmdq[r, j % QL] = cmd
-            cmd_last[r] = cmd
-            age_last[r] = a
-            if record:
+                _interp_lanes(H, x0T, c, w, Y[c])
+            for r in range(R):
+                agev[r] = age
+        else:
+            for r in range(R):
+                age = ages[r, j if Ta > 1 else 0]
+                agev[r] = age
+                w = _weights(n0 - age * inv_dt, M, dt)
+                for c in range(3):
+                    Y[c, r] = _interp(H, r, x0T, c, w)
+        if any_noise:
+            for r in range(R):
+                for c in range(3):
+                    y = Y[c, r]
+                    sd = sens[r, c]
+                    if sd > 0.0:
+                        y += sd * normal(seeds[r], np.uint64(j * 3 + c))
+                    q = sens[r, 3 + c]
+                    if q > 0.0:
+                        y = math.floor(y / q + 0.5) * q
+                    Y[c, r] = y
+        controller_update(cid, cpT, csT, sigT, tj, Y[0], Y[1], Y[2], ref, cmdv)
+        for r in range(R):
+            cmdq[jq, r] = cmdv[r]
+        if record:
+            for r in range(R):
+                if live[r] == 0.0:
+                    continue
                 k = ridx[r]
                 out_time[r, k] = tj
                 out_state[r, k, 0] = x[r]
                 out_state[r, k, 1] = v[r]
                 out_state[r, k, 2] = cur[r]
                 for c in range(3):
-                    out_meas[r, k, c] = meas[r, c]
-                out_cmd[r, k] = cmd
-                out_age[r, k] = a
+                    out_meas[r, k, c] = Y[c, r]
+                out_cmd[r, k] = cmdv[r]
+                out_age[r, k] = agev[r]
                 for c in range(nsig):
-                    out_sig[r, k, c] = sig[r, c]
+                    out_sig[r, k, c] = sigT[c, r]
                 ridx[r] = k + 1
         # ---- 3: integrate one controller period --------------------------------
         for k in range(spt):
             n = n0 + k
             t = n * dt
-            switch = n >= k_act and (n - k_act) % spt == 0
+            slot1 = slot + 1
+            if slot1 == M:
+                slot1 = 0
+            switch = n == next_switch
             if switch:
-                jj = (n - k_act) // spt
+                next_switch += spt
+                jj = ((n - k_act) // spt) % QL
                 for r in range(R):
-                    uc = min(max(cmdq[r, jj % QL], 0.0), pp[r, L.IMAX])
+                    uc = min(max(cmdq[jj, r], 0.0), imax[r])
                     u[r] = uc
-                    if model == L.MODEL_CURRENT and alive[r]:
+                    if model == L.MODEL_CURRENT and live[r] == 1.0:
                         cur[r] = uc
-            slot = n % M
-            slot1 = (n + 1) % M
-            for r in range(R):
-                if not alive[r]:
-                    continue
-                p = pp[r]
-                fresh = switch
-                if pinned[r] == 1.0 and net_accel_on_skids(p, t, x[r], cur[r]) < 0.0:
-                    pinned[r] = 0.0
-                    fresh = True
-                tau = p[L.A2_TAU]
-                xd0 = 0.0
-                vd0 = 0.0
-                xdh = 0.0
-                vdh = 0.0
-                xd1 = 0.0
-                vd1 = 0.0
-                if tau > 0.0:
-                    qt = n - tau * inv_dt
-                    xd0, vd0 = _delayed_xv(H, M, r, qt, x0, dt)
-                    xdh, vdh = _delayed_xv(H, M, r, qt + 0.5, x0, dt)
-                    xd1, vd1 = _delayed_xv(H, M, r, qt + 1.0, x0, dt)
-                pin = pinned[r]
-                xr = x[r]
-                vr = v[r]
-                ir = cur[r]
-                ur = u[r]
-                if fresh:
-                    k1x, k1v, k1i = plant_deriv(model, p, t, xr, vr, ir, ur, xd0, vd0, pin)
+            if any_tv:
+                for r in range(R):
+                    p = pp[r]
+                    if is_time_varying(p):
+                        ge0[r], km0[r] = stage_coeffs(p, t)
+                        ge1[r], km1[r] = stage_coeffs(p, t + h2)
+                        ge2[r], km2[r] = stage_coeffs(p, t + dt)
+            if any_a2:
+                for r in range(R):
+                    p = pp[r]
+                    tau = p[L.A2_TAU]
+                    if tau > 0.0 and gmin[r] < P[_LIFT, r]:  # on once lifted off the skids
+                        qt = n - tau * inv_dt
+                        xd, vd = _delayed_xv(H, M, r, qt, x0T, dt)
+                        ax0[r], av0[r] = a2_terms(p, xd, vd)
+                        xd, vd = _delayed_xv(H, M, r, qt + 0.5, x0T, dt)
+                        axh[r], avh[r] = a2_terms(p, xd, vd)
+                        xd, vd = _delayed_xv(H, M, r, qt + 1.0, x0T, dt)
+                        ax1[r], av1[r] = a2_terms(p, xd, vd)
+            if n_pinned > 0:
+                for r in range(R):
+                    if free[r] == 0.0 and live[r] == 1.0 and \
+                            skid_accel(ge0[r], km0[r], xmin[r], x[r], cur[r]) < 0.0:
+                        free[r] = 1.0
+                        n_pinned -= 1
+                        if not switch:
+                            _first_stage(model, r, x, v, cur, f1x, f1v, f1i, P)
+            if switch:
+                if R == 1:
+                    _first_stage(model, 0, x, v, cur, f1x, f1v, f1i, P)
                 else:
-                    k1x = fsal[r, 0]
-                    k1v = fsal[r, 1]
-                    k1i = fsal[r, 2]
-                H[slot, _XP, r] = xr
-                H[slot, _XP + 1, r] = vr
-                H[slot, _XP + 2, r] = ir
-                H[slot, _DP, r] = k1x
-                H[slot, _DP + 1, r] = k1v
-                H[slot, _DP + 2, r] = k1i
-                h2 = 0.5 * dt
-                th = t + h2
-                k2x, k2v, k2i = plant_deriv(model, p, th, xr + h2 * k1x, vr + h2 * k1v,
-                                            ir + h2 * k1i, ur, xdh, vdh, pin)
-                k3x, k3v, k3i = plant_deriv(model, p, th, xr + h2 * k2x, vr + h2 * k2v,
-                                            ir + h2 * k2i, ur, xdh, vdh, pin)
-                t1 = t + dt
-                k4x, k4v, k4i = plant_deriv(model, p, t1, xr + dt * k3x, vr + dt * k3v,
-                                            ir + dt * k3i, ur, xd1, vd1, pin)
-                s6 = dt / 6.0
-                xn = xr + s6 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
-                vn = vr + s6 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
-                if model == L.MODEL_CURRENT:
-                    inn = ir
-                else:
-                    inn = ir + s6 * (k1i + 2.0 * k2i + 2.0 * k3i + k4i)
-                if not (math.isfinite(xn) and math.isfinite(vn) and math.isfinite(inn)):
-                    status[r] = L.ST_DIVERGED
-                    t_end[r] = t
-                    alive[r] = False
-                    _final_record(r, t, xr, vr, ir, meas, cmd_last, age_last, sig, nsig,
-                                  ridx, out_time, out_state, out_meas, out_cmd, out_age, out_sig)
-                    continue
-                e1x, e1v, e1i = plant_deriv(model, p, t1, xn, vn, inn, ur, xd1, vd1, pin)
-                hit = -1
-                level = 0.0
-                if xn <= p[L.RAIL]:
-                    hit = L.ST_RAIL
-                    level = p[L.RAIL]
-                elif pin == 0.0 and xn >= p[L.SKID]:
-                    hit = L.ST_SKID
-                    level = p[L.SKID]
-                if hit >= 0:
-                    fr = _cross(xr, k1x, xn, e1x, dt, level)
-                    te = t + fr * dt
-                    ve = hermite(vr, k1v, vn, e1v, dt, fr)
-                    ie = hermite(ir, k1i, inn, e1i, dt, fr)
+                    _first_stage_lanes(model, x, v, cur, f1x, f1v, f1i, P)
+            # history stores live in their own copy loops: inside the step loop they
+            # would keep LLVM from vectorising it across runs (aliasing checks)
+            _store(H, slot, _XP, x, v, cur, f1x, f1v, f1i)
+            if R == 1:  # the same arithmetic, inlined: no call overhead for one run
+                _step(model, dt, 0, x, v, cur, f1x, f1v, f1i, P)
+                nflag = _event_flag(0, x, v, cur, P)
+                flag[0] = nflag
+                gmin[0] = min(gmin[0], x[0])
+            else:
+                _lanes(model, dt, x, v, cur, f1x, f1v, f1i, P)
+                nflag = _events(x, v, cur, P, flag, gmin)
+            _store(H, slot1, _XM, x, v, cur, f1x, f1v, f1i)
+            if nflag > 0:
+                for r in range(R):
+                    if flag[r] == 0:
+                        continue
+                    if x[r] >= skid[r] and gmin[r] >= P[_LIFT, r] and math.isfinite(v[r]) \
+                            and math.isfinite(cur[r]):
+                        # not lifted yet: an inelastic landing, it rests on the skids again
+                        x[r] = skid[r]
+                        v[r] = 0.0
+                        free[r] = 0.0
+                        n_pinned += 1
+                        _first_stage(model, r, x, v, cur, f1x, f1v, f1i, P)
+                        H[slot1, _XM, r] = x[r]
+                        H[slot1, _XM + 1, r] = 0.0
+                        H[slot1, _DM, r] = f1x[r]
+                        H[slot1, _DM + 1, r] = f1v[r]
+                        H[slot1, _DM + 2, r] = f1i[r]
+                        continue
+                    live[r] = 0.0
+                    xr = H[slot, _XP, r]
+                    vr = H[slot, _XP + 1, r]
+                    ir = H[slot, _XP + 2, r]
+                    xn = x[r]
+                    vn = v[r]
+                    inn = cur[r]
+                    finite = math.isfinite(xn) and math.isfinite(vn) and math.isfinite(inn)
+                    if not finite:
+                        status[r] = L.ST_DIVERGED
+                        t_end[r] = t
+                        x[r] = xr
+                        v[r] = vr
+                        cur[r] = ir
+                        _final_record(r, t, xr, vr, ir, Y, cmdv, agev, sigT, nsig,
+                                      ridx, out_time, out_state, out_meas, out_cmd, out_age,
+                                      out_sig)
+                        continue
+                    if xn <= rail[r]:
+                        hit = L.ST_RAIL
+                        level = rail[r]
+                    else:
+                        hit = L.ST_SKID
+                        level = skid[r]
+                    th = _cross(xr, H[slot, _DP, r], xn, f1x[r], dt, level)
+                    te = t + th * dt
+                    ve = hermite(vr, H[slot, _DP + 1, r], vn, f1v[r], dt, th)
+                    ie = hermite(ir, H[slot, _DP + 2, r], inn, f1i[r], dt, th)
                     status[r] = hit
                     t_end[r] = te
-                    alive[r] = False
                     x[r] = level
                     v[r] = ve
                     cur[r] = ie
-                    _final_record(r, te, level, ve, ie, meas, cmd_last, age_last, sig, nsig,
+                    _final_record(r, te, level, ve, ie, Y, cmdv, agev, sigT, nsig,
                                   ridx, out_time, out_state, out_meas, out_cmd, out_age, out_sig)
-                    continue
-                x[r] = xn
-                v[r] = vn
-                cur[r] = inn
-                fsal[r, 0] = e1x
-                fsal[r, 1] = e1v
-                fsal[r, 2] = e1i
-                H[slot1, _XM, r] = xn
-                H[slot1, _XM + 1, r] = vn
-                H[slot1, _XM + 2, r] = inn
-                H[slot1, _DM, r] = e1x
-                H[slot1, _DM + 1, r] = e1v
-                H[slot1, _DM + 2, r] = e1i
+            slot = slot1
 
     tf = n_ticks * spt * dt
     for r in range(R):
-        if alive[r]:
-            _final_record(r, tf, x[r], v[r], cur[r], meas, cmd_last, age_last, sig, nsig,
+        if live[r] == 1.0:
+            _final_record(r, tf, x[r], v[r], cur[r], Y, cmdv, agev, sigT, nsig,
                           ridx, out_time, out_state, out_meas, out_cmd, out_age, out_sig)
         n_valid[r] = ridx[r]
+        for c in range(cs.shape[1]):
+            cs[r, c] = csT[c, r]
 
 
 @njit(cache=True, inline="always")
-def _final_record(r, t, xr, vr, ir, meas, cmd_last, age_last, sig, nsig,
+def _final_record(r, t, xr, vr, ir, Y, cmdv, agev, sigT, nsig,
                   ridx, out_time, out_state, out_meas, out_cmd, out_age, out_sig):
     k = ridx[r]
     out_time[r, k] = t
@@ -297,11 +555,11 @@ def _final_record(r, t, xr, vr, ir, meas, cmd_last, age_last, sig, nsig,
     out_state[r, k, 1] = vr
     out_state[r, k, 2] = ir
     for c in range(3):
-        out_meas[r, k, c] = meas[r, c]
-    out_cmd[r, k] = cmd_last[r]
-    out_age[r, k] = age_last[r]
+        out_meas[r, k, c] = Y[c, r]
+    out_cmd[r, k] = cmdv[r]
+    out_age[r, k] = agev[r]
     for c in range(nsig):
-        out_sig[r, k, c] = sig[r, c]
+        out_sig[r, k, c] = sigT[c, r]
     ridx[r] = k + 1
 
 

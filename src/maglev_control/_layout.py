@@ -32,7 +32,8 @@ A2_TAU = 23  # its delay tau (0: term off)            [s]
 A2_FORM = 24  # 0: A2 (X(t-tau) - X_d), 1: A2 X(t-tau) literally
 A2_XREF = 25  # target gap used by the deviation form [m]
 XMIN = 26  # floor of the gap inside the force law   [m]
-N_PLANT = 27
+LIFT = 27  # gap below which the magnet counts as lifted off its skids [m]
+N_PLANT = 28
 
 # ---- plant input models -------------------------------------------------------
 MODEL_CURRENT = 0  # ideal current source: i follows the command at once (Eq. 11)

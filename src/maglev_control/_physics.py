@@ -2,6 +2,16 @@
 
 Every function here is a numba ``njit`` function; the reference engine calls the
 same source through ``.py_func`` so both paths evaluate identical formulas.
+
+The right-hand side is split for speed: the time-dependent part (disturbance
+force, mass step) enters through two stage coefficients computed by
+:func:`stage_coeffs`,
+
+* ``ge = g + f_d(t) / m(t)``  [m/s^2], and
+* ``km = k_F / m(t)``         [m^3/(A^2 s^2)],
+
+so that :func:`rhs` needs one division and no transcendental function, and the
+compiled kernel can vectorise it across runs.
 """
 
 from __future__ import annotations
@@ -27,54 +37,59 @@ def disturbance_force(p, t):
 
 
 @njit(**_JIT)
-def actual_mass(p, t):
-    """Levitated mass [kg] at time t, including a mass step."""
+def stage_coeffs(p, t):
+    """``(ge, km)`` at time t: ``g + f_d(t)/m(t)`` and ``k_F/m(t)``."""
     m = p[L.M_ACT]
     if p[L.M_STEP] != 0.0 and t >= p[L.M_STEP_T]:
         m += p[L.M_STEP]
-    return m
+    return p[L.G] + disturbance_force(p, t) / m, p[L.KF] / m
 
 
 @njit(**_JIT)
-def plant_deriv(model, p, t, x, v, i, icmd, xd, vd, pinned):
-    """Right-hand side (dx/dt, dv/dt, di/dt) of the plant.
+def is_time_varying(p):
+    """True when f_d or the mass change with time (stage coefficients not constant)."""
+    return p[L.D_AMP] != 0.0 or p[L.D_STEP] != 0.0 or p[L.M_STEP] != 0.0
 
-    ``icmd`` is the current command already clipped to [0, I_max]; ``xd, vd`` is
-    X(t - tau) for the A2 term (ignored when A2_TAU == 0); ``pinned`` is 1.0 while
-    the magnet rests on its skids (no motion), else 0.0.
+
+@njit(**_JIT)
+def rhs(model, ge, km, xmin, inv_t, res, kc, umax, inv_lc,
+        x, v, i, icmd, a2x, a2v, free, live):
+    """Right-hand side ``(dx/dt, dv/dt, di/dt)``.
+
+    ``icmd`` is the clipped current command [A]; ``a2x, a2v`` the rows of
+    ``A2 (X(t - tau) - X_d)`` (0 when off); ``free`` is 0 while the magnet rests on
+    its skids, else 1; ``live`` is 0 once a run has ended (freezes the state).
     """
-    xf = max(x, p[L.XMIN])
-    r = i / xf
-    force = p[L.KF] * r * r
-    m = actual_mass(p, t)
-    dx = v
-    dv = p[L.G] + (disturbance_force(p, t) - force) / m
-    if p[L.A2_TAU] > 0.0:
-        ex = xd - p[L.A2_XREF] * (1.0 - p[L.A2_FORM])
-        dx += p[L.A2_11] * ex + p[L.A2_12] * vd
-        dv += p[L.A2_21] * ex + p[L.A2_22] * vd
-    free = 1.0 - pinned
-    dx *= free
-    dv *= free
+    xf = max(x, xmin)
+    ix = 1.0 / xf
+    r = i * ix
+    dx = (v + a2x) * free * live
+    dv = (ge - km * r * r + a2v) * free * live
     if model == L.MODEL_CURRENT:
         di = 0.0
     elif model == L.MODEL_CURRENT_LAG:
-        di = (icmd - i) / p[L.TLAG]
+        di = (icmd - i) * inv_t * live
     else:
-        u = p[L.RES] * icmd + p[L.KC] * (icmd - i)
-        u = min(max(u, -p[L.UMAX]), p[L.UMAX])
-        di = (xf / p[L.LC]) * (u - p[L.RES] * i) + v * free * i / xf
-        if i <= 0.0 and di < 0.0:
-            di = 0.0
+        u = res * icmd + kc * (icmd - i)
+        u = min(max(u, -umax), umax)
+        di = (xf * inv_lc * (u - res * i) + v * free * r) * live
+        if i <= 0.0:
+            di = max(di, 0.0)
     return dx, dv, di
 
 
 @njit(**_JIT)
-def net_accel_on_skids(p, t, x, i):
+def skid_accel(ge, km, xmin, x, i):
     """Acceleration the magnet would have at rest on its skids (> 0: pressed down)."""
-    xf = max(x, p[L.XMIN])
-    r = i / xf
-    return p[L.G] + (disturbance_force(p, t) - p[L.KF] * r * r) / actual_mass(p, t)
+    r = i / max(x, xmin)
+    return ge - km * r * r
+
+
+@njit(**_JIT)
+def a2_terms(p, xd, vd):
+    """Rows of ``A2 (X(t - tau) - X_d)`` (deviation form) or ``A2 X(t - tau)`` (absolute)."""
+    ex = xd - p[L.A2_XREF] * (1.0 - p[L.A2_FORM])
+    return p[L.A2_11] * ex + p[L.A2_12] * vd, p[L.A2_21] * ex + p[L.A2_22] * vd
 
 
 @njit(**_JIT)
@@ -89,9 +104,10 @@ def hermite(y0, d0, y1, d1, h, th):
     return h00 * y0 + h10 * h * d0 + h01 * y1 + h11 * h * d1
 
 
-@njit(**_JIT)
-def magnetic_force(p, x, i):
-    """Magnetic force [N] at gap x and current i."""
-    xf = max(x, p[L.XMIN])
-    r = i / xf
-    return p[L.KF] * r * r
+def plant_rhs_py(model: int, p, t: float, x: float, v: float, i: float, icmd: float,
+                 xd: float, vd: float, pinned: float) -> tuple[float, float, float]:
+    """Convenience: the full right-hand side from a packed parameter vector (Python)."""
+    ge, km = stage_coeffs.py_func(p, t)
+    a2x, a2v = (a2_terms.py_func(p, xd, vd) if p[L.A2_TAU] > 0.0 else (0.0, 0.0))
+    return rhs.py_func(model, ge, km, p[L.XMIN], 1.0 / p[L.TLAG], p[L.RES], p[L.KC], p[L.UMAX],
+                       1.0 / p[L.LC], x, v, i, icmd, a2x, a2v, 1.0 - pinned, 1.0)

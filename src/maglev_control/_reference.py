@@ -13,13 +13,15 @@ import math
 import numpy as np
 
 from . import _layout as L
-from ._physics import hermite, net_accel_on_skids, plant_deriv
+from ._physics import a2_terms, hermite, rhs, skid_accel, stage_coeffs
 from ._rng import normal_py
 from .controllers.base import Controller, Measurement
 
-_deriv = plant_deriv.py_func
+_rhs = rhs.py_func
 _herm = hermite.py_func
-_skid_accel = net_accel_on_skids.py_func
+_skid_accel = skid_accel.py_func
+_coeffs = stage_coeffs.py_func
+_a2 = a2_terms.py_func
 
 
 class _History:
@@ -75,13 +77,22 @@ def run_reference(controller: Controller, model: int, grid, pk, out: dict, r: in
 
     x, v, i = (float(c) for c in pk.x0)
     u = min(max(i, 0.0), p[L.IMAX])
-    pinned = 1.0 if (x >= p[L.SKID] and v == 0.0) else 0.0
+    free = 0.0 if (x >= p[L.SKID] and v == 0.0) else 1.0
+    gmin = x
     tau = float(p[L.A2_TAU])
-    d0 = _deriv(model, p, 0.0, x, v, i, u, x, v, pinned)
+    consts = (p[L.XMIN], 1.0 / p[L.TLAG], p[L.RES], p[L.KC], p[L.UMAX], 1.0 / p[L.LC])
+
+    def f(ge_km, xs, vs, is_, a2):
+        return _rhs(model, ge_km[0], ge_km[1], *consts, xs, vs, is_, u, a2[0], a2[1], free, 1.0)
+
+    a2_init = _a2(p, x, v) if (tau > 0.0 and x < p[L.LIFT]) else (0.0, 0.0)
+    d0 = f(_coeffs(p, 0.0), x, v, i, a2_init)
     hist = _History(pk.x0, d0, dt)
     fsal = d0
     commands: list[float] = []
     sig = np.zeros(max(nsig, 1))
+    cp2, cs2, sig2 = cp.reshape(-1, 1), cs.reshape(-1, 1), sig.reshape(-1, 1)
+    cmd1 = np.zeros(1)
     meas = [0.0, 0.0, 0.0]
     last_cmd = 0.0
     last_age = 0.0
@@ -99,11 +110,11 @@ def run_reference(controller: Controller, model: int, grid, pk, out: dict, r: in
         out["out_sig"][r, k_rec] = sig[:nsig]
         k_rec += 1
 
-    def delayed(pos):
-        if tau <= 0.0:
+    def a2_at(pos):
+        if tau <= 0.0 or gmin >= p[L.LIFT]:  # the A2 term acts once lifted off the skids
             return 0.0, 0.0
         s = hist.at(pos)
-        return s[0], s[1]
+        return _a2(p, s[0], s[1])
 
     ages = pk.ages
     alive = True
@@ -119,7 +130,9 @@ def run_reference(controller: Controller, model: int, grid, pk, out: dict, r: in
                 y[c] = math.floor(y[c] / sens[3 + c] + 0.5) * sens[3 + c]
         meas = y
         if law is not None:
-            cmd = float(law(cp, cs, tj, y[0], y[1], y[2], pk.ref, sig))
+            law(cp2, cs2, sig2, tj, np.array([y[0]]), np.array([y[1]]), np.array([y[2]]),
+                np.array([pk.ref]), cmd1)
+            cmd = float(cmd1[0])
         else:
             cmd = float(controller._update_impl(cp, cs, tj, Measurement(*y), pk.ref, sig))
         commands.append(cmd)
@@ -135,37 +148,40 @@ def run_reference(controller: Controller, model: int, grid, pk, out: dict, r: in
                 if model == L.MODEL_CURRENT:
                     i = u
                 fresh = True
-            if pinned == 1.0 and _skid_accel(p, t, x, i) < 0.0:
-                pinned = 0.0
-                fresh = True
+            c0, ch, c1 = _coeffs(p, t), _coeffs(p, t + 0.5 * dt), _coeffs(p, t + dt)
             pos = n - tau / dt
-            xd0, vd0 = delayed(pos)
-            xdh, vdh = delayed(pos + 0.5)
-            xd1, vd1 = delayed(pos + 1.0)
-            k1 = _deriv(model, p, t, x, v, i, u, xd0, vd0, pinned) if fresh else fsal
+            a0, ah, a1 = a2_at(pos), a2_at(pos + 0.5), a2_at(pos + 1.0)
+            if free == 0.0 and _skid_accel(c0[0], c0[1], p[L.XMIN], x, i) < 0.0:
+                free = 1.0
+                fresh = True
+            k1 = f(c0, x, v, i, a0) if fresh else fsal
             hist.xp.append([x, v, i])
             hist.dp.append(list(k1))
             h2 = 0.5 * dt
-            k2 = _deriv(model, p, t + h2, x + h2 * k1[0], v + h2 * k1[1], i + h2 * k1[2], u,
-                        xdh, vdh, pinned)
-            k3 = _deriv(model, p, t + h2, x + h2 * k2[0], v + h2 * k2[1], i + h2 * k2[2], u,
-                        xdh, vdh, pinned)
-            k4 = _deriv(model, p, t + dt, x + dt * k3[0], v + dt * k3[1], i + dt * k3[2], u,
-                        xd1, vd1, pinned)
+            k2 = f(ch, x + h2 * k1[0], v + h2 * k1[1], i + h2 * k1[2], ah)
+            k3 = f(ch, x + h2 * k2[0], v + h2 * k2[1], i + h2 * k2[2], ah)
+            k4 = f(c1, x + dt * k3[0], v + dt * k3[1], i + dt * k3[2], a1)
             s6 = dt / 6.0
             xn = x + s6 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
             vn = v + s6 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
-            inn = i if model == L.MODEL_CURRENT else i + s6 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2]
-                                                               + k4[2])
+            inn = i + s6 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
             if not (math.isfinite(xn) and math.isfinite(vn) and math.isfinite(inn)):
                 status, t_end, alive = L.ST_DIVERGED, t, False
                 record(t, x, v, i)
                 break
-            e1 = _deriv(model, p, t + dt, xn, vn, inn, u, xd1, vd1, pinned)
+            e1 = f(c1, xn, vn, inn, a1)
+            gmin = min(gmin, xn)
+            if free == 1.0 and xn >= p[L.SKID] and gmin >= p[L.LIFT] and xn > p[L.RAIL]:
+                # not lifted yet: an inelastic landing, it rests on the skids again
+                x, v, i, free = p[L.SKID], 0.0, inn, 0.0
+                fsal = f(c1, x, v, i, a1)
+                hist.xm.append([x, v, i])
+                hist.dm.append(list(fsal))
+                continue
             hit = -1
             if xn <= p[L.RAIL]:
                 hit, level = L.ST_RAIL, p[L.RAIL]
-            elif pinned == 0.0 and xn >= p[L.SKID]:
+            elif free == 1.0 and xn >= p[L.SKID]:
                 hit, level = L.ST_SKID, p[L.SKID]
             if hit >= 0:
                 fr = _cross(x, k1[0], xn, e1[0], dt, level)

@@ -219,6 +219,11 @@ class StateDelayTerm:
         an equilibrium; ``"absolute"`` adds ``A2 X(t - tau)`` literally as printed,
         which shifts the equilibrium (with the paper's A2 the gap would creep at
         ``0.03 a x`` m/s).
+
+    The term acts once the magnet has lifted off its skids (see
+    ``PlantModel.liftoff_margin_m``): on a magnet at rest it would be a velocity
+    with nothing to move, and in the deviation form it would hold the magnet on
+    its skids for ever (``dx/dt = 0.03 a (x - x_d) > 0`` at ``v = 0``).
     """
 
     a2: tuple[tuple[float, float], tuple[float, float]] = ((0.0, 0.0), (0.0, 0.0))
@@ -286,6 +291,11 @@ class PlantModel:
         Gap at which the magnet touches the rail [m] (default 0).
     skid_gap_m : float
         Gap at which the magnet rests on its skids [m] (default 16 mm).
+    liftoff_margin_m : float
+        The magnet counts as lifted once its gap is below ``skid_gap_m -
+        liftoff_margin_m`` [m] (default 0.1 mm). Before that, touching the skids
+        again is an inelastic landing: it rests there again and the run goes on;
+        after it, dropping onto the skids ends the run with ``skid_contact``.
     mass_offset_kg : float
         Mass uncertainty ``dm`` of Eq. 13 [kg]: the plant's actual mass is
         ``mass_kg + mass_offset_kg`` while controllers keep the nominal mass.
@@ -303,6 +313,7 @@ class PlantModel:
     current_limit_A: float = 30.0
     rail_gap_m: float = 0.0
     skid_gap_m: float = 0.016
+    liftoff_margin_m: float = 1.0e-4
     mass_offset_kg: float = 0.0
     disturbance: Disturbance = field(default_factory=Disturbance)
     state_delay: StateDelayTerm = field(default_factory=StateDelayTerm)
@@ -322,12 +333,18 @@ class PlantModel:
         check_positive("PlantModel.current_limit_A", self.current_limit_A, "A")
         check_nonnegative("PlantModel.rail_gap_m", self.rail_gap_m, "m")
         check_positive("PlantModel.skid_gap_m", self.skid_gap_m, "m")
+        check_nonnegative("PlantModel.liftoff_margin_m", self.liftoff_margin_m, "m")
         check_finite("PlantModel.mass_offset_kg", self.mass_offset_kg)
         if self.skid_gap_m <= self.rail_gap_m:
             raise ConfigurationError(
                 f"skid_gap_m ({self.skid_gap_m} m) must exceed rail_gap_m ({self.rail_gap_m} m)"
             )
         tg = self.params.target_gap_m
+        if self.liftoff_margin_m >= self.skid_gap_m - tg:
+            raise ConfigurationError(
+                f"liftoff_margin_m ({self.liftoff_margin_m} m) must be smaller than the distance "
+                f"from the skids to the target gap ({self.skid_gap_m - tg} m)"
+            )
         if not (self.rail_gap_m < tg < self.skid_gap_m):
             raise ConfigurationError(
                 f"target gap {tg} m must lie strictly between rail_gap_m ({self.rail_gap_m} m) "
@@ -426,6 +443,7 @@ class PlantModel:
         p[L.A2_FORM] = 0.0 if sd.form == "deviation" else 1.0
         p[L.A2_XREF] = ep.target_gap_m
         p[L.XMIN] = FORCE_GAP_FLOOR_M
+        p[L.LIFT] = self.skid_gap_m - self.liftoff_margin_m
         return p
 
     def rhs(self, t: float, x: np.ndarray, u: float, delayed: np.ndarray | None = None) -> np.ndarray:
@@ -448,12 +466,12 @@ class PlantModel:
         ndarray, shape (3,)
             ``(dx/dt, dv/dt, di/dt)``.
         """
-        from ._physics import plant_deriv
+        from ._physics import plant_rhs_py
 
         p = self.pack()
         x = np.asarray(x, dtype=float)
         ucl = min(max(float(u), 0.0), self.current_limit_A)
         i = ucl if self.model_code == L.MODEL_CURRENT else x[2]
         dx_del = x[:2] if delayed is None else np.asarray(delayed, dtype=float)
-        return np.array(plant_deriv.py_func(self.model_code, p, t, x[0], x[1], i, ucl,
-                                            dx_del[0], dx_del[1], 0.0))
+        return np.array(plant_rhs_py(self.model_code, p, t, x[0], x[1], i, ucl,
+                                     dx_del[0], dx_del[1], 0.0))

@@ -15,10 +15,13 @@ from .pd import pd_kernel
 
 
 @njit(cache=True)
-def controller_update(cid, p, s, t, y_gap, y_vel, y_cur, ref, sig):
-    """Run the law of controller ``cid``; mutates ``s`` and ``sig``, returns i_cmd [A]."""
+def controller_update(cid, p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd):
+    """Run the law of controller ``cid`` for every run of a chunk.
+
+    ``p`` (parameters), ``s`` (state) and ``sig`` (signals) are (quantity x runs)
+    arrays; the measurements, the reference and the output ``cmd`` [A] have one entry
+    per run. Each law loops over the runs itself so that LLVM can vectorise it."""
     if cid == 0:
-        return constant_kernel(p, s, t, y_gap, y_vel, y_cur, ref, sig)
+        constant_kernel(p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd)
     elif cid == 1:
-        return pd_kernel(p, s, t, y_gap, y_vel, y_cur, ref, sig)
-    return 0.0
+        pd_kernel(p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd)

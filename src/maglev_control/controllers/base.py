@@ -24,7 +24,11 @@ Subclass :class:`Controller` and
    and the controller period) and, if the state does not start at zero,
    :meth:`_init_values`;
 4. implement the law once, either as a numba ``njit`` function
-   ``kernel(p, s, t, y_gap, y_vel, y_cur, ref, sig) -> i_cmd`` registered in
+   ``kernel(p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd)`` that loops over the runs
+   ``r`` of a chunk: ``p[k, r]`` parameters, ``s[k, r]`` state (updated in place),
+   ``sig[k, r]`` signals, ``y_*[r]`` measurements, ``ref[r]`` target gap, writing the
+   current command ``cmd[r]`` [A] (keep the loop free of data-dependent branches
+   where you can: it then vectorises); registered in
    :mod:`maglev_control.controllers._dispatch` (built-ins: compiled engine), or
    as the Python method :meth:`_update_impl` (user controllers: they run on the
    plain-Python engine).
@@ -131,7 +135,11 @@ class Controller(ABC):
         """The law; mutates ``s`` and ``sig`` in place, returns the current command [A]."""
         if self.kernel is None:
             raise TypeError(f"{type(self).__name__} must override _update_impl or set kernel")
-        return float(self.kernel(p, s, t, y.gap_m, y.velocity_m_s, y.current_A, reference, sig))
+        out = np.zeros(1)
+        self.kernel(p.reshape(-1, 1), s.reshape(-1, 1), sig.reshape(-1, 1), t,
+                    np.array([y.gap_m]), np.array([y.velocity_m_s]), np.array([y.current_A]),
+                    np.array([reference]), out)
+        return float(out[0])
 
     # ---- public API ---------------------------------------------------------------
     @property

@@ -13,9 +13,10 @@ __all__ = ["ConstantCurrent"]
 
 
 @njit(cache=True)
-def constant_kernel(p, s, t, y_gap, y_vel, y_cur, ref, sig):
-    """p = (current [A],)."""
-    return p[0]
+def constant_kernel(p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd):
+    """Row 0 of p: the current [A]."""
+    for r in range(cmd.shape[0]):
+        cmd[r] = p[0, r]
 
 
 class ConstantCurrent(Controller):

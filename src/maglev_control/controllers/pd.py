@@ -25,12 +25,13 @@ from .base import Controller
 __all__ = ["PDController"]
 
 
-@njit(cache=True)
-def pd_kernel(p, s, t, y_gap, y_vel, y_cur, ref, sig):
-    """p = (kp [N/m], kd [N s/m], feed-forward [N], k_F [N m^2/A^2])."""
-    force = p[2] + p[0] * (y_gap - ref) + p[1] * y_vel
-    sig[0] = force
-    return max(y_gap, 0.0) * math.sqrt(max(force, 0.0) / p[3])
+@njit(cache=True, error_model="numpy")
+def pd_kernel(p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd):
+    """Rows of p: kp [N/m], kd [N s/m], feed-forward [N], k_F [N m^2/A^2]."""
+    for r in range(cmd.shape[0]):
+        force = p[2, r] + p[0, r] * (y_gap[r] - ref[r]) + p[1, r] * y_vel[r]
+        sig[0, r] = force
+        cmd[r] = max(y_gap[r], 0.0) * math.sqrt(max(force, 0.0) / p[3, r])
 
 
 class PDController(Controller):

@@ -315,7 +315,6 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
     Ta = ages.shape[1]
     inv_dt = 1.0 / dt
     h2 = 0.5 * dt
-    s6 = dt / 6.0
     any_tv = False
     any_a2 = False
     n_pinned = 0

@@ -78,8 +78,8 @@ class Disturbance:
     def paper(cls, scale: float = 1.0) -> Disturbance:
         """The paper's ``n_u = scale * e^(-0.5 t) sin(t)`` [N] (Section 5).
 
-        Taken literally (``scale = 1``) it peaks at about 0.46 N, i.e. 0.05 % of the
-        981 N weight of the 100 kg magnet.
+        Taken literally (``scale = 1``) it peaks at 0.514 N (at ``t = atan 2``), i.e.
+        0.05 % of the 981 N weight of the 100 kg magnet.
         """
         return cls(amplitude_N=float(scale), decay_per_s=0.5, angular_frequency_rad_s=1.0)
 

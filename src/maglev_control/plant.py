@@ -163,7 +163,8 @@ class ElectromagnetParams:
         x = np.asarray(gap_m, dtype=float)
         return self.force_constant * (i / x) ** 2
 
-    def equilibrium_current(self, gap_m: float | None = None, mass_kg: float | None = None) -> float:
+    def equilibrium_current(self, gap_m: float | None = None,
+                            mass_kg: float | None = None) -> float:
         """Current ``i0`` [A] whose force balances the weight at ``gap_m`` (Eq. 12)."""
         x = self.target_gap_m if gap_m is None else check_positive("gap_m", gap_m, "m")
         m = self.mass_kg if mass_kg is None else check_positive("mass_kg", mass_kg, "kg")
@@ -340,15 +341,15 @@ class PlantModel:
                 f"skid_gap_m ({self.skid_gap_m} m) must exceed rail_gap_m ({self.rail_gap_m} m)"
             )
         tg = self.params.target_gap_m
-        if self.liftoff_margin_m >= self.skid_gap_m - tg:
-            raise ConfigurationError(
-                f"liftoff_margin_m ({self.liftoff_margin_m} m) must be smaller than the distance "
-                f"from the skids to the target gap ({self.skid_gap_m - tg} m)"
-            )
         if not (self.rail_gap_m < tg < self.skid_gap_m):
             raise ConfigurationError(
                 f"target gap {tg} m must lie strictly between rail_gap_m ({self.rail_gap_m} m) "
                 f"and skid_gap_m ({self.skid_gap_m} m)"
+            )
+        if self.liftoff_margin_m >= self.skid_gap_m - tg:
+            raise ConfigurationError(
+                f"liftoff_margin_m ({self.liftoff_margin_m} m) must be smaller than the distance "
+                f"from the skids to the target gap ({self.skid_gap_m - tg} m)"
             )
         m = self.params.mass_kg
         for total, what in ((m + self.mass_offset_kg, "mass_kg + mass_offset_kg"),
@@ -446,7 +447,8 @@ class PlantModel:
         p[L.LIFT] = self.skid_gap_m - self.liftoff_margin_m
         return p
 
-    def rhs(self, t: float, x: np.ndarray, u: float, delayed: np.ndarray | None = None) -> np.ndarray:
+    def rhs(self, t: float, x: np.ndarray, u: float,
+            delayed: np.ndarray | None = None) -> np.ndarray:
         """Plant right-hand side ``f(t, x, u, p)`` [SI], free of the skid constraint.
 
         Parameters

@@ -136,7 +136,8 @@ class SimulationResult:
             import pyarrow as pa
             import pyarrow.parquet as pq
         except ImportError as exc:  # pragma: no cover
-            raise ImportError("to_parquet needs pyarrow: pip install 'maglev-control[data]'") from exc
+            raise ImportError(
+                "to_parquet needs pyarrow: pip install 'maglev-control[data]'") from exc
         table = pa.table(self.columns())
         md = {b"maglev_control": json.dumps({"status": self.status, "t_end": self.t_end,
                                                "meta": self.meta}, default=_json_default).encode()}

@@ -38,7 +38,7 @@ class ConstantCurrent(Controller):
     description = "open loop: constant current command"
     params_spec = {"current_A": 0.0}
     kernel_id = 0
-    kernel = constant_kernel
+    kernel = staticmethod(constant_kernel)
 
     def _validate(self, params):
         return {"current_A": check_nonnegative("constant.current_A", params["current_A"], "A")}

@@ -63,7 +63,7 @@ class PDController(Controller):
     n_state = 0
     params_spec = {"kp_N_per_m": 9.0e4, "kd_N_s_per_m": 5.4e3, "feedforward": True}
     kernel_id = 1
-    kernel = pd_kernel
+    kernel = staticmethod(pd_kernel)
 
     def _validate(self, params):
         return {

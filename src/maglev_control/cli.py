@@ -1,0 +1,202 @@
+"""The ``maglev`` command line.
+
+``maglev --help`` lists the commands; ``maglev COMMAND --help`` their options.
+Quantities take units: ``--delay 1ms``, ``--initial-gap 16mm``, ``--dt 10us``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from .errors import MaglevError, ParameterError
+
+_TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "ns": 1e-9}
+_GAP_UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6}
+_FREQ_UNITS = {"hz": 1.0, "khz": 1e3, "mhz": 1e6}
+
+
+def parse_quantity(text: str, units: dict[str, float], default_unit: str) -> float:
+    """Parse ``"1.5ms"``, ``"2e-3"`` (in ``default_unit``) or ``"250 us"`` into SI."""
+    m = re.fullmatch(r"\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([a-zA-Zµ]*)\s*", text)
+    if not m:
+        raise argparse.ArgumentTypeError(f"cannot read {text!r} as a number with a unit")
+    value, unit = float(m.group(1)), (m.group(2) or default_unit)
+    key = unit if unit in units else unit.lower()
+    if key not in units:
+        raise argparse.ArgumentTypeError(
+            f"unknown unit {unit!r} in {text!r}; use one of {', '.join(units)}")
+    return value * units[key]
+
+
+def _time(text: str) -> float:
+    return parse_quantity(text, _TIME_UNITS, "s")
+
+
+def _gap(text: str) -> float:
+    return parse_quantity(text, _GAP_UNITS, "m")
+
+
+def _freq(text: str) -> float:
+    return parse_quantity(text, _FREQ_UNITS, "hz")
+
+
+def _param(text: str) -> tuple[str, Any]:
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"controller parameter must be NAME=VALUE, got {text!r}")
+    k, v = text.split("=", 1)
+    low = v.strip().lower()
+    if low in ("true", "false"):
+        return k.strip(), low == "true"
+    try:
+        return k.strip(), float(v)
+    except ValueError:
+        return k.strip(), v.strip()
+
+
+def _json_safe(o: Any) -> Any:
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    if isinstance(o, dict):
+        return {k: _json_safe(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_json_safe(v) for v in o]
+    if hasattr(o, "item"):
+        return _json_safe(o.item())
+    return o
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from .controllers import get_controller
+    from .engine import simulate
+    from .plant import PlantModel
+    from .sensors import SensorModel
+
+    plant = PlantModel(input=args.plant_input, current_limit_A=args.current_limit)
+    ctrl = get_controller(args.controller, **dict(args.param or []))
+    start: Any = args.start if args.initial_gap is None else args.initial_gap
+    sensor = SensorModel(gap_noise_m=args.gap_noise, velocity_noise_m_s=args.velocity_noise,
+                         current_noise_A=args.current_noise)
+    print(f"maglev: simulating {args.duration:g} s with controller {ctrl.name!r}, delay "
+          f"{args.delay * 1e3:g} ms, dt {args.dt:g} s, {args.rate:g} Hz "
+          f"(the first run in a fresh environment compiles the kernel, ~10 s)", file=sys.stderr)
+    t0 = time.perf_counter()
+    res = simulate(ctrl, plant, duration_s=args.duration, dt_s=args.dt,
+                   controller_rate_Hz=args.rate, target_gap_m=args.target_gap, start=start,
+                   delay=args.delay, actuation_delay_s=args.actuation_delay, sensor=sensor,
+                   seed=args.seed, record_every=args.record_every, engine=args.engine)
+    wall = time.perf_counter() - t0
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    csv = res.to_csv(out / "trajectory.csv")
+    png = out / "trajectory.png"
+    res.plot(png)
+    summary = res.summary()
+    summary.update({"wall_time_s": wall, "settings": res.meta})
+    js = out / "summary.json"
+    js.write_text(json.dumps(_json_safe(summary), indent=2, default=str))
+    print(f"status: {res.status} — {res.message}")
+    st = summary["settling_time_s"]
+    print(f"settling time (2 %): {st:.4g} s" if math.isfinite(st) else "settling time: not settled")
+    print(f"overshoot: {summary['overshoot_percent']:.3g} %   "
+          f"steady-state error: {summary['steady_state_error_m'] * 1e3:.4g} mm   "
+          f"peak current: {summary['peak_current_A']:.4g} A")
+    print(f"wrote {csv}\n      {png}\n      {js}")
+    return 0
+
+
+def _cmd_plant(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .plant import ElectromagnetParams
+
+    p = ElectromagnetParams()
+    x0 = args.gap if args.gap is not None else p.target_gap_m
+    A, _ = p.linearise(x0)
+    print("Table 1 electromagnet (derived quantities)")
+    print(f"  pole area A            {p.pole_area_m2:.6g} m^2")
+    print(f"  force constant k_F     {p.force_constant:.6g} N m^2/A^2  (F = k_F (i/x)^2, Eq. 4)")
+    print(f"  kappa = k_F/m          {p.kappa:.6g} m^3/(A^2 s^2)")
+    print(f"  L(x) at {x0 * 1e3:g} mm        {p.inductance(x0) * 1e3:.2f} mH (Eq. 6; used by the "
+          f"models)  vs printed {p.printed_inductance_H * 1e3:.1f} mH")
+    print(f"  equilibrium current    {p.equilibrium_current(x0):.4f} A")
+    poles = ", ".join(f"{z.real:+.3f}" for z in np.linalg.eigvals(A))
+    print(f"  open-loop poles        {poles} 1/s")
+    return 0
+
+
+def _cmd_controllers(args: argparse.Namespace) -> int:
+    from .controllers import _REGISTRY
+
+    for name in sorted(_REGISTRY):
+        cls = _REGISTRY[name]
+        params = ", ".join(f"{k}={v}" for k, v in cls.params_spec.items()) or "-"
+        print(f"{name:12s} {cls.description}\n{'':12s} parameters: {params}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="maglev",
+        description="Model, simulate and compare levitation controllers for EMS maglev "
+                    "vehicles under time delay and disturbances.")
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND")
+
+    s = sub.add_parser("simulate", help="simulate one closed-loop run; write CSV, PNG, JSON",
+                       description="Simulate one closed-loop levitation run.")
+    s.add_argument("--controller", default="pd", help="registered controller name (default pd)")
+    s.add_argument("--param", action="append", type=_param, metavar="NAME=VALUE",
+                   help="controller parameter, repeatable (e.g. kp_N_per_m=9e4)")
+    s.add_argument("--target-gap", type=_gap, default=None, help="target gap (default 8.5mm)")
+    s.add_argument("--start", default="skids", choices=["skids", "target", "paper-literal"],
+                   help="initial gap: on the skids at 16 mm (default), at the target, or the "
+                        "paper's literal 1.6 mm")
+    s.add_argument("--initial-gap", type=_gap, default=None, help="explicit initial gap")
+    s.add_argument("--delay", type=_time, default=0.0, help="constant measurement delay (1ms)")
+    s.add_argument("--actuation-delay", type=_time, default=0.0, help="command delay")
+    s.add_argument("--duration", type=_time, default=5.0, help="simulated time (default 5 s)")
+    s.add_argument("--dt", type=_time, default=1e-5, help="RK4 step (default 10us)")
+    s.add_argument("--rate", type=_freq, default=1e4, help="controller rate (default 10kHz)")
+    s.add_argument("--plant-input", default="current", choices=["current", "current_lag",
+                                                                 "voltage"])
+    s.add_argument("--current-limit", type=float, default=30.0, help="A (default 30)")
+    s.add_argument("--gap-noise", type=_gap, default=0.0, help="gap sensor noise std")
+    s.add_argument("--velocity-noise", type=float, default=0.0, help="m/s std")
+    s.add_argument("--current-noise", type=float, default=0.0, help="A std")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--record-every", type=int, default=1, help="record one tick in N")
+    s.add_argument("--engine", default="auto", choices=["auto", "compiled", "python"])
+    s.add_argument("--out", default="out/simulate", help="output directory")
+    s.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("plant", help="print the Table 1 magnet's derived quantities")
+    p.add_argument("--gap", type=_gap, default=None, help="operating gap (default 8.5mm)")
+    p.set_defaults(func=_cmd_plant)
+
+    c = sub.add_parser("controllers", help="list the registered controllers")
+    c.set_defaults(func=_cmd_controllers)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``maglev`` console script."""
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    if not getattr(args, "func", None):
+        ap.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except (MaglevError, ParameterError, TypeError, ValueError) as exc:
+        print(f"maglev {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,34 @@
+"""Shared fixtures and helpers."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from maglev_control import PlantModel, SimulationResult
+
+
+@pytest.fixture
+def plant() -> PlantModel:
+    return PlantModel()
+
+
+@pytest.fixture(autouse=True)
+def _quiet_python_engine_warning():
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="the plain-Python engine")
+        yield
+
+
+def make_result(time, gap, reference, current=None, status="completed") -> SimulationResult:
+    """A SimulationResult built from given signals (for metric tests)."""
+    time = np.asarray(time, float)
+    gap = np.asarray(gap, float)
+    cur = np.zeros_like(time) if current is None else np.asarray(current, float)
+    z = np.zeros_like(time)
+    return SimulationResult(time=time, gap=gap, velocity=np.gradient(gap, time), current=cur,
+                            command=cur, measured={"gap": gap, "velocity": z, "current": cur},
+                            delay=z, signals={}, status=status, t_end=float(time[-1]),
+                            reference=float(reference), force_constant=7.118e-4)

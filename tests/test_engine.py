@@ -1,0 +1,255 @@
+"""Engine: accuracy, delays, events, agreement of the two implementations, errors."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import maglev_control as mc
+from maglev_control import (
+    ConfigurationError,
+    Controller,
+    Disturbance,
+    ParameterError,
+    PlantModel,
+    RunSpec,
+    SensorModel,
+    StateDelayTerm,
+    TimeGrid,
+    UniformDelay,
+    UnknownNameError,
+    simulate,
+    simulate_batch,
+)
+from maglev_control.controllers.base import current_from_force
+
+G = 9.81
+
+
+def test_rk4_is_fourth_order_on_a_smooth_open_loop_case():
+    """Lagged current loop, constant command above i0: smooth, no events."""
+    plant = PlantModel(input="current_lag", current_lag_s=1e-3)
+    ep = plant.params
+    i0 = ep.equilibrium_current()
+    icmd = 1.05 * i0
+    T = 0.04
+
+    def f(t, z):
+        x, v, i = z
+        return [v, G - ep.force_constant * (i / x) ** 2 / ep.mass_kg, (icmd - i) / 1e-3]
+
+    ref = solve_ivp(f, (0, T), [0.0085, 0.0, i0], method="DOP853", rtol=1e-13, atol=1e-16)
+    exact = ref.y[:, -1]
+    dts = np.array([4e-4, 2e-4, 1e-4, 5e-5])
+    errs = []
+    for dt in dts:
+        r = simulate("constant", plant, controller_params={"current_A": icmd}, duration_s=T,
+                     dt_s=dt, controller_rate_Hz=2500.0, initial_state=[0.0085, 0.0, i0])
+        assert r.status == "completed"
+        errs.append(abs(r.current[-1] - exact[2]) / exact[2] + abs(r.gap[-1] - exact[0]) / 0.0085)
+    slope = np.polyfit(np.log(dts), np.log(errs), 1)[0]
+    assert 3.7 <= slope <= 4.3, (slope, errs)
+
+
+def test_pd_near_equilibrium_matches_closed_form_linear_response():
+    """With Eq. 12 feedback linearisation the PD loop is m e'' + kd e' + kp e = 0."""
+    kp, kd, m = 9.0e4, 5.4e3, 100.0
+    e0 = 1e-4
+    p = mc.ElectromagnetParams()
+    x0 = 0.0085 + e0
+    r = simulate("pd", controller_params={"kp_N_per_m": kp, "kd_N_s_per_m": kd},
+                 initial_state=[x0, 0.0, p.current_for_force(m * G, x0)], duration_s=0.3)
+    wn = math.sqrt(kp / m)
+    zeta = kd / (2 * math.sqrt(kp * m))
+    wd = wn * math.sqrt(1 - zeta**2)
+    t = r.time
+    e = e0 * np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta / math.sqrt(1 - zeta**2)
+                                       * np.sin(wd * t))
+    assert np.max(np.abs((r.gap - 0.0085) - e)) <= 0.01 * e0
+
+
+def test_free_fall_onto_the_skids_at_the_analytic_time():
+    r = simulate("constant", controller_params={"current_A": 0.0}, start="target",
+                 duration_s=0.2)
+    assert r.status == "skid_contact"
+    t_fall = math.sqrt(2 * (0.016 - 0.0085) / G)
+    assert abs(r.t_end - t_fall) <= 1e-5  # one step
+    assert r.gap[-1] == 0.016 and np.all(np.isfinite(r.gap))
+    assert "skids" in r.message
+
+
+def test_too_little_current_leaves_the_magnet_on_its_skids():
+    i_lift = mc.ElectromagnetParams().equilibrium_current(0.016)
+    r = simulate("constant", controller_params={"current_A": 0.95 * i_lift}, duration_s=0.2)
+    assert r.status == "completed"
+    assert np.all(r.gap == 0.016) and np.all(r.velocity == 0.0)
+    assert "never lifted" in r.message
+
+
+def test_large_current_pulls_the_magnet_onto_the_rail():
+    r = simulate("constant", controller_params={"current_A": 30.0}, duration_s=0.5)
+    assert r.status == "rail_contact"
+    assert 0.0 < r.t_end < 0.5
+    assert r.gap[-1] == 0.0
+    for arr in (r.gap, r.velocity, r.current, r.command, r.force):
+        assert np.all(np.isfinite(arr))
+
+
+def test_constant_delay_of_whole_ticks_is_the_shifted_history():
+    r = simulate("pd", delay=3e-4, duration_s=0.2)  # three controller periods
+    k = 3
+    np.testing.assert_array_equal(r.measured["gap"][k:-1], r.gap[:-1 - k])
+    np.testing.assert_array_equal(r.measured["velocity"][k:-1], r.velocity[:-1 - k])
+    # before the first delayed sample exists the controller sees the initial state
+    assert np.all(r.measured["gap"][:k] == r.gap[0])
+
+
+def test_delay_of_whole_steps_and_interpolated_delays():
+    """Controller at 1/dt so every step is recorded: 3 dt is exact, 2.5 dt in between."""
+    kw = dict(duration_s=0.05, dt_s=1e-5, controller_rate_Hz=1e5)
+    r3 = simulate("pd", delay=3e-5, **kw)
+    np.testing.assert_array_equal(r3.measured["gap"][3:-1], r3.gap[:-4])
+    r25 = simulate("pd", delay=2.5e-5, **kw)
+    y = r25.measured["gap"][3:-1]
+    lo = np.minimum(r25.gap[:-4], r25.gap[1:-3])
+    hi = np.maximum(r25.gap[:-4], r25.gap[1:-3])
+    moving = np.abs(r25.velocity[:-4]) > 1e-3  # where the gap is strictly monotone
+    assert moving.sum() > 1000
+    assert np.all((y[moving] >= lo[moving]) & (y[moving] <= hi[moving]))
+    assert np.all((y[moving] > lo[moving]) | (y[moving] < hi[moving]))  # not a copy
+
+
+def _case_params():
+    return {
+        "current": dict(),
+        "current_lag": dict(plant=PlantModel(input="current_lag")),
+        "voltage": dict(plant=PlantModel(input="voltage")),
+        "noise+uniform": dict(sensor=SensorModel(gap_noise_m=2e-5, velocity_noise_m_s=1e-3,
+                                                 current_noise_A=0.05, gap_step_m=1e-6),
+                              delay=UniformDelay(2e-4, 1.7e-3), seed=11),
+        "a2+disturbance": dict(plant=PlantModel(
+            state_delay=StateDelayTerm.paper_draw(3, tau_s=2.05e-3),
+            disturbance=Disturbance(amplitude_N=50, decay_per_s=0.5, angular_frequency_rad_s=8,
+                                    mass_step_kg=20, mass_step_time_s=0.06))),
+        "actuation": dict(delay=1.23e-3, actuation_delay_s=3e-4),
+        "rail": dict(start="target", controller_params={"kp_N_per_m": 9e4,
+                                                          "feedforward": True}),
+    }
+
+
+@pytest.mark.parametrize("case", list(_case_params()))
+def test_compiled_and_reference_paths_agree(case):
+    kw = _case_params()[case]
+    a = simulate("pd", duration_s=0.1, engine="compiled", **kw)
+    b = simulate("pd", duration_s=0.1, engine="python", **kw)
+    assert a.status == b.status
+    assert len(a.time) == len(b.time)
+    for name in ("gap", "velocity", "current", "command", "delay"):
+        x, y = getattr(a, name), getattr(b, name)
+        scale = max(np.max(np.abs(y)), 1e-30)
+        assert np.max(np.abs(x - y)) <= 1e-12 * scale, name
+    np.testing.assert_allclose(a.signals["force_cmd_N"], b.signals["force_cmd_N"], rtol=1e-12)
+
+
+def test_equal_seeds_give_identical_results_and_different_seeds_differ():
+    kw = dict(sensor=SensorModel(gap_noise_m=1e-5), delay=UniformDelay(0.5e-3, 1.5e-3),
+              duration_s=0.1)
+    a = simulate("pd", seed=4, **kw)
+    b = simulate("pd", seed=4, **kw)
+    c = simulate("pd", seed=5, **kw)
+    np.testing.assert_array_equal(a.gap, b.gap)
+    np.testing.assert_array_equal(a.measured["gap"], b.measured["gap"])
+    assert not np.array_equal(a.measured["gap"], c.measured["gap"])
+    noise = a.measured["gap"] - np.interp(a.time - a.delay, a.time, a.gap)
+    assert np.std(noise[100:]) == pytest.approx(1e-5, rel=0.1)
+
+
+def test_batch_runs_equal_single_runs():
+    grid = TimeGrid(duration_s=0.1, record_every=5)
+    specs = [RunSpec(controller=mc.get_controller("pd", kp_N_per_m=kp), delay=d, seed=s,
+                     sensor=SensorModel(gap_noise_m=1e-6 * s))
+             for kp, d, s in [(8e4, 1e-3, 0), (9e4, 5e-4, 1), (1e5, UniformDelay(1e-4, 9e-4), 2),
+                              (7e4, 0.0, 3), (9.5e4, 2e-3, 4)]]
+    batch = simulate_batch(specs, grid, chunk=2)
+    for spec, rb in zip(specs, batch, strict=True):
+        rs = simulate_batch([spec], grid)[0]
+        np.testing.assert_array_equal(rb.gap, rs.gap)
+        np.testing.assert_array_equal(rb.current, rs.current)
+        assert rb.status == rs.status
+
+
+def test_batch_progress_callback_reports_every_run():
+    calls = []
+    grid = TimeGrid(duration_s=0.02)
+    specs = [RunSpec(controller=mc.get_controller("pd")) for _ in range(5)]
+    simulate_batch(specs, grid, progress=lambda d, n: calls.append((d, n)), chunk=1)
+    assert calls[-1] == (5, 5)
+
+
+class PythonPD(Controller):
+    """A user's controller that exists only in Python (same law as the built-in PD)."""
+
+    name = "python-pd"
+    signal_names = ("force_cmd_N",)
+    params_spec = {"kp_N_per_m": 9.0e4, "kd_N_s_per_m": 5.4e3}
+
+    def _pack(self, plant, period_s):
+        ep = plant.params
+        return np.array([self.params["kp_N_per_m"], self.params["kd_N_s_per_m"], ep.weight_N,
+                         ep.force_constant])
+
+    def _update_impl(self, p, s, t, y, ref, sig):
+        force = p[2] + p[0] * (y.gap_m - ref) + p[1] * y.velocity_m_s
+        sig[0] = force
+        return current_from_force(force, y.gap_m, p[3])
+
+
+def test_a_python_controller_runs_on_the_reference_engine_and_matches():
+    a = simulate(PythonPD, duration_s=0.1, delay=1e-3)
+    b = simulate("pd", duration_s=0.1, delay=1e-3)
+    assert a.meta["engine"] == "python" and b.meta["engine"] == "compiled"
+    np.testing.assert_allclose(a.gap, b.gap, rtol=1e-12)
+    with pytest.raises(ConfigurationError, match="no compiled kernel"):
+        simulate(PythonPD, duration_s=0.01, engine="compiled")
+
+
+def test_controller_state_is_explicit():
+    c = mc.get_controller("pd")
+    st = c.init()
+    cmd1, st1, sig1 = c.update(st, 0.0, (0.009, 0.0, 10.0), 0.0085)
+    cmd2, st2, _ = c.update(st, 0.0, (0.009, 0.0, 10.0), 0.0085)
+    assert cmd1 == cmd2 and st1 is not st
+    assert sig1["force_cmd_N"] == pytest.approx(981.0 + 9.0e4 * 0.0005)
+
+
+def test_bad_input_gets_clear_errors():
+    with pytest.raises(ParameterError, match="mass_kg"):
+        mc.ElectromagnetParams(mass_kg=-100.0)
+    with pytest.raises(ParameterError, match="finite"):
+        simulate("pd", initial_state=[float("nan"), 0.0, 0.0], duration_s=0.01)
+    with pytest.raises(ConfigurationError, match="divide the controller period"):
+        simulate("pd", dt_s=3e-5, duration_s=0.01)
+    with pytest.raises(ConfigurationError, match="whole number"):
+        simulate("pd", duration_s=0.01234567)
+    with pytest.raises(UnknownNameError, match="unknown controller 'nope'"):
+        simulate("nope")
+    with pytest.raises(KeyError):
+        simulate("nope")
+    with pytest.raises(TypeError):
+        simulate("pd", bogus=1)  # unknown keyword
+    with pytest.raises(ParameterError, match="unknown parameter"):
+        simulate("pd", controller_params={"kq": 1.0})
+    with pytest.raises(ParameterError, match="kp_N_per_m"):
+        mc.get_controller("pd", kp_N_per_m=-5.0)
+    with pytest.raises(ConfigurationError, match="actuation_delay_s"):
+        simulate("pd", actuation_delay_s=1.5e-5, duration_s=0.01)
+    with pytest.raises(ConfigurationError, match="tau_s"):
+        simulate("pd", plant=PlantModel(state_delay=StateDelayTerm(((0.1, 0), (0, 0.1)), 1e-6)),
+                 duration_s=0.01)
+    with pytest.raises(ParameterError, match="delay_s"):
+        simulate("pd", delay=-1e-3, duration_s=0.01)
+    with pytest.raises(ParameterError, match="seed"):
+        simulate("pd", seed=-1, duration_s=0.01)

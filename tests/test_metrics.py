@@ -1,0 +1,43 @@
+"""Metrics on signals with known answers."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from conftest import make_result
+from maglev_control import metrics
+
+
+def test_first_order_settling_time():
+    tau = 0.05
+    t = np.linspace(0.0, 1.0, 200001)
+    x = 0.0085 + 0.0075 * np.exp(-t / tau)
+    r = make_result(t, x, 0.0085)
+    assert metrics.settling_time(r, band=0.02) == pytest.approx(tau * math.log(50), abs=1e-5)
+    assert metrics.settling_time(r, band=0.05) == pytest.approx(tau * math.log(20), abs=1e-5)
+    assert metrics.overshoot_percent(r) == 0.0
+
+
+@pytest.mark.parametrize("zeta", [0.2, 0.5, 0.7])
+def test_second_order_overshoot(zeta):
+    wn = 30.0
+    t = np.linspace(0.0, 2.0, 400001)
+    wd = wn * math.sqrt(1 - zeta**2)
+    e = np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta / math.sqrt(1 - zeta**2) * np.sin(wd * t))
+    r = make_result(t, 0.0085 + 0.0075 * e, 0.0085)
+    expected = 100 * math.exp(-zeta * math.pi / math.sqrt(1 - zeta**2))
+    assert metrics.overshoot_percent(r) == pytest.approx(expected, rel=1e-6)
+
+
+def test_steady_state_error_and_failed_runs():
+    t = np.linspace(0, 2, 2001)
+    r = make_result(t, np.full_like(t, 0.0086), 0.0085)
+    assert metrics.steady_state_error(r, final_window_s=0.5) == pytest.approx(1e-4)
+    bad = make_result(t, np.full_like(t, 0.0086), 0.0085, status="rail_contact")
+    assert metrics.settling_time(bad) == math.inf
+    assert metrics.steady_state_error(bad) == math.inf
+    r2 = make_result(t, 0.0085 + 0.0075 * np.exp(-t), 0.0085, current=5 + np.sin(t))
+    assert metrics.peak_current(r2) == pytest.approx(6.0, abs=1e-6)

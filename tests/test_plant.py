@@ -1,0 +1,152 @@
+"""Plant: parameters, derived quantities, linearisation, validation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from maglev_control import (
+    ConfigurationError,
+    Disturbance,
+    ElectromagnetParams,
+    ParameterError,
+    PlantModel,
+    StateDelayTerm,
+)
+
+MU0 = 4e-7 * math.pi
+
+
+def test_derived_quantities_against_hand_computation():
+    p = ElectromagnetParams()
+    area = 0.028 * 0.700
+    kf = MU0 * area * 340**2 / 4.0
+    assert p.pole_area_m2 == pytest.approx(0.0196, rel=1e-15)
+    assert p.force_constant == pytest.approx(kf, rel=1e-15)
+    assert p.force_constant == pytest.approx(7.11809e-4, rel=1e-5)
+    assert p.kappa == pytest.approx(kf / 100.0, rel=1e-15)
+    # i0 = x0 sqrt(m g / k_F) = 9.9786 A at 8.5 mm
+    assert p.equilibrium_current() == pytest.approx(0.0085 * math.sqrt(981.0 / kf), rel=1e-14)
+    assert p.equilibrium_current() == pytest.approx(9.98, abs=5e-3)
+    # Eq. 6 at the target gap, against the printed Table 1 value
+    assert p.inductance() == pytest.approx(MU0 * 340**2 * area / (2 * 0.0085), rel=1e-14)
+    assert p.inductance() * 1e3 == pytest.approx(167.5, abs=0.05)
+    assert p.printed_inductance_H == 0.1778
+    # force law Eq. 4 at a hand-picked point
+    assert float(p.force(10.0, 0.01)) == pytest.approx(kf * 1e6, rel=1e-14)
+
+
+def test_equilibrium_is_exact_fixed_point(plant):
+    p = plant.params
+    i0 = p.equilibrium_current()
+    d = plant.rhs(0.0, np.array([p.target_gap_m, 0.0, i0]), i0)
+    assert d[0] == 0.0
+    assert abs(d[1]) < 1e-12  # m/s^2, against g = 9.81
+    assert d[2] == 0.0
+    for model in ("current_lag", "voltage"):
+        d = plant.replace(input=model).rhs(0.0, np.array([p.target_gap_m, 0.0, i0]), i0)
+        assert abs(d[1]) < 1e-12 and abs(d[2]) < 1e-9
+
+
+def test_open_loop_poles():
+    A, B = ElectromagnetParams().linearise()
+    poles = np.sort(np.linalg.eigvals(A).real)
+    expected = math.sqrt(2 * 9.81 / 0.0085)
+    assert poles == pytest.approx([-expected, expected], rel=1e-12)
+    assert expected == pytest.approx(48.04, abs=0.01)
+
+
+@pytest.mark.parametrize("model", ["current", "voltage"])
+@pytest.mark.parametrize("gap", [0.006, 0.0085, 0.012])
+def test_linearisation_matches_finite_differences(model, gap):
+    p = ElectromagnetParams()
+    plant = PlantModel(input="voltage" if model == "voltage" else "current",
+                       chopper_gain_V_per_A=0.0, voltage_limit_V=1e6)
+    i0 = p.equilibrium_current(gap)
+    A, B = p.linearise(gap, input=model)
+    R = p.coil_resistance_ohm
+    if model == "current":
+        def f(z, u):
+            return plant.rhs(0.0, np.array([z[0], z[1], u]), u)[:2]
+        z0, u0 = np.array([gap, 0.0]), i0
+    else:
+        # with K_c = 0 the chopper applies u = R i_cmd, so a command i_cmd is a voltage R i_cmd
+        def f(z, u):
+            return plant.rhs(0.0, z, u / R)
+        z0, u0 = np.array([gap, 0.0, i0]), R * i0
+    n = z0.size
+    J = np.zeros((n, n))
+    for k in range(n):
+        h = 1e-7 * max(abs(z0[k]), 1e-3)
+        e = np.zeros(n)
+        e[k] = h
+        J[:, k] = (f(z0 + e, u0) - f(z0 - e, u0)) / (2 * h)
+    hu = 1e-6 * u0
+    Bfd = (f(z0, u0 + hu) - f(z0, u0 - hu)) / (2 * hu)
+    np.testing.assert_allclose(J, A, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(Bfd, B[:, 0], rtol=1e-5, atol=1e-9)
+
+
+def test_force_is_attractive_only_and_current_clipped(plant):
+    d = plant.rhs(0.0, np.array([0.0085, 0.0, 5.0]), -10.0)  # negative command -> zero current
+    assert d[1] == pytest.approx(9.81)
+    d_hi = plant.rhs(0.0, np.array([0.0085, 0.0, 0.0]), 1e6)
+    d_lim = plant.rhs(0.0, np.array([0.0085, 0.0, 0.0]), plant.current_limit_A)
+    assert d_hi[1] == d_lim[1]
+
+
+def test_initial_states(plant):
+    assert plant.initial_state()[0] == 0.016
+    assert plant.initial_state("target")[0] == 0.0085
+    assert plant.initial_state("paper-literal")[0] == 0.0016
+    assert plant.initial_state(0.01)[0] == 0.01
+
+
+@pytest.mark.parametrize("field,value", [("mass_kg", -1.0), ("turns", 0.0),
+                                         ("coil_resistance_ohm", float("nan")),
+                                         ("target_gap_m", float("inf"))])
+def test_bad_parameters_name_the_field(field, value):
+    with pytest.raises(ParameterError, match=field):
+        ElectromagnetParams(**{field: value})
+    with pytest.raises(ValueError):  # a builtin subclass
+        ElectromagnetParams(**{field: value})
+
+
+def test_bad_plant_settings():
+    with pytest.raises(ParameterError, match="input"):
+        PlantModel(input="hydraulic")
+    with pytest.raises(ConfigurationError, match="skid_gap_m"):
+        PlantModel(skid_gap_m=0.005)
+    with pytest.raises(ConfigurationError, match="mass"):
+        PlantModel(mass_offset_kg=-150.0)
+    with pytest.raises(ParameterError, match="finite"):
+        PlantModel().check_initial_state([float("nan"), 0.0, 0.0])
+    with pytest.raises(ParameterError, match="initial gap"):
+        PlantModel().check_initial_state([0.02, 0.0, 0.0])
+    with pytest.raises(ParameterError, match="2x2"):
+        StateDelayTerm(a2=((1.0, 2.0, 3.0), (0.0, 0.0, 0.0)))
+    with pytest.raises(ParameterError, match="decay_per_s"):
+        Disturbance(decay_per_s=-1.0)
+
+
+def test_paper_a2_draw_is_seeded_and_in_range():
+    a = StateDelayTerm.paper_draw(7, tau_s=1e-3)
+    b = StateDelayTerm.paper_draw(7, tau_s=1e-3)
+    assert a == b
+    draws = [StateDelayTerm.paper_draw(s, tau_s=1e-3).matrix for s in range(200)]
+    a11 = {round(d[0, 0] / 0.03) for d in draws}
+    a22 = {round(d[1, 1] / 0.001) for d in draws}
+    assert a11 <= set(range(1, 11)) and len(a11) == 10
+    assert a22 <= set(range(1, 21)) and len(a22) == 20
+    assert all(d[0, 1] == 0.0 and d[1, 0] == 0.0 for d in draws)
+
+
+def test_paper_disturbance_is_tiny_against_the_weight():
+    d = Disturbance.paper()
+    t = np.linspace(0, 10, 100001)
+    peak = float(np.max(np.abs(d.force(t))))
+    t_peak = math.atan(2.0)  # d/dt e^(-t/2) sin t = 0
+    assert peak == pytest.approx(math.exp(-0.5 * t_peak) * math.sin(t_peak), rel=1e-6)
+    assert peak / ElectromagnetParams().weight_N < 1e-3

@@ -1,0 +1,60 @@
+"""Result export and the command line."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from maglev_control import simulate
+from maglev_control.cli import main, parse_quantity
+
+
+@pytest.fixture(scope="module")
+def result():
+    return simulate("pd", duration_s=0.2, delay=1e-3)
+
+
+def test_exports_round_trip(result, tmp_path):
+    df = result.to_pandas()
+    assert list(df.columns[:4]) == ["time_s", "gap_m", "velocity_m_s", "current_A"]
+    np.testing.assert_array_equal(df["gap_m"].to_numpy(), result.gap)
+    csv = result.to_csv(tmp_path / "r.csv")
+    back = np.genfromtxt(csv, delimiter=",", names=True)
+    np.testing.assert_allclose(back["gap_m"], result.gap, rtol=1e-9)
+    import pandas as pd
+
+    pq = result.to_parquet(tmp_path / "r.parquet")
+    np.testing.assert_array_equal(pd.read_parquet(pq)["current_A"].to_numpy(), result.current)
+    png = tmp_path / "r.png"
+    result.plot(png)
+    assert png.stat().st_size > 10_000
+    assert np.all(result.force >= 0.0)
+
+
+def test_cli_simulate_writes_outputs(tmp_path, capsys):
+    out = tmp_path / "pd"
+    rc = main(["simulate", "--controller", "pd", "--delay", "1ms", "--duration", "0.3",
+               "--dt", "1e-5", "--out", str(out)])
+    assert rc == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "completed"
+    assert 0.0 < summary["settling_time_s"] < 0.3
+    assert (out / "trajectory.csv").stat().st_size > 0
+    assert (out / "trajectory.png").stat().st_size > 0
+    assert "wrote" in capsys.readouterr().out
+
+
+def test_cli_reports_bad_input(capsys):
+    assert main(["simulate", "--controller", "nope", "--duration", "0.01"]) == 2
+    assert "unknown controller" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["simulate", "--delay", "3 parsecs"])
+
+
+def test_quantities_with_units():
+    units = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
+    assert parse_quantity("1ms", units, "s") == pytest.approx(1e-3)
+    assert parse_quantity("250 us", units, "s") == pytest.approx(2.5e-4)
+    assert parse_quantity("2e-3", units, "s") == pytest.approx(2e-3)

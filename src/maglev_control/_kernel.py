@@ -47,17 +47,19 @@ _XM, _XP, _DM, _DP = 0, 3, 6, 9
 
 
 @njit(cache=True, inline="always")
-def _weights(qf, M, dt):
+def _weights(qf, M, dt, jumped):
     """Where step position ``qf`` lies in the ring, and its Hermite weights.
 
-    Returns ``(kind, s0, s1, w00, w10, w01, w11)``: kind 0 = before the start
-    (initial state), 1 = exactly node ``s0``, 2 = inside ``[s0, s1]``.
+    Returns ``(kind, s0, s1, w00, w10, w01, w11, b0)``: kind 0 = before the start
+    (initial state), 1 = exactly node ``s0``, 2 = inside ``[s0, s1]``; ``b0`` is where
+    the left node's after-jump values live (``_XP`` if something jumped there, else
+    they equal the before-jump ones at ``_XM`` and were not stored twice).
     """
     if qf <= 0.0:
-        return 0, 0, 0, 0.0, 0.0, 0.0, 0.0
+        return 0, 0, 0, 0.0, 0.0, 0.0, 0.0, _XM
     nr = math.floor(qf + 0.5)
     if abs(qf - nr) <= 1e-7:
-        return 1, int(nr) % M, 0, 0.0, 0.0, 0.0, 0.0
+        return 1, int(nr) % M, 0, 0.0, 0.0, 0.0, 0.0, _XM
     n = int(math.floor(qf))
     th = qf - n
     th2 = th * th
@@ -68,7 +70,7 @@ def _weights(qf, M, dt):
         s1 = 0
     # the same basis as physics.hermite, derivative weights scaled by the step
     return (2, s0, s1, 2.0 * th3 - 3.0 * th2 + 1.0, (th3 - 2.0 * th2 + th) * dt,
-            -2.0 * th3 + 3.0 * th2, (th3 - th2) * dt)
+            -2.0 * th3 + 3.0 * th2, (th3 - th2) * dt, _XP if jumped[s0] else _XM)
 
 
 @njit(cache=True, inline="always")
@@ -81,14 +83,15 @@ def _interp(H, r, x0T, c, w):
         return H[w[1], _XM + c, r]
     s0 = w[1]
     s1 = w[2]
-    return (w[3] * H[s0, _XP + c, r] + w[4] * H[s0, _DP + c, r] + w[5] * H[s1, _XM + c, r]
+    b0 = w[7]
+    return (w[3] * H[s0, b0 + c, r] + w[4] * H[s0, b0 + 6 + c, r] + w[5] * H[s1, _XM + c, r]
             + w[6] * H[s1, _DM + c, r])
 
 
 @njit(cache=True, inline="always")
-def _hist_read(H, M, r, qf, x0T, c, dt):
+def _hist_read(H, M, r, qf, x0T, c, dt, jumped):
     """Component ``c`` of the state at step position ``qf`` (float, in steps)."""
-    return _interp(H, r, x0T, c, _weights(qf, M, dt))
+    return _interp(H, r, x0T, c, _weights(qf, M, dt, jumped))
 
 
 @njit(cache=True, inline="always")
@@ -106,14 +109,16 @@ def _interp_lanes(H, x0T, c, w, out):
     else:
         s0 = w[1]
         s1 = w[2]
+        b0 = w[7]
         for r in range(R):
-            out[r] = (w[3] * H[s0, _XP + c, r] + w[4] * H[s0, _DP + c, r]
+            out[r] = (w[3] * H[s0, b0 + c, r] + w[4] * H[s0, b0 + 6 + c, r]
                       + w[5] * H[s1, _XM + c, r] + w[6] * H[s1, _DM + c, r])
 
 
 @njit(cache=True, inline="always")
-def _delayed_xv(H, M, r, qf, x0T, dt):
-    return _hist_read(H, M, r, qf, x0T, 0, dt), _hist_read(H, M, r, qf, x0T, 1, dt)
+def _delayed_xv(H, M, r, qf, x0T, dt, jumped):
+    return (_hist_read(H, M, r, qf, x0T, 0, dt, jumped),
+            _hist_read(H, M, r, qf, x0T, 1, dt, jumped))
 
 
 @njit(cache=True, inline="always")
@@ -259,6 +264,7 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
     M = ring
     nsig = out_sig.shape[2]
     H = np.zeros((M, 12, R))
+    jumped = np.zeros(M, dtype=np.bool_)
     QL = k_act // spt + 2
     cmdq = np.zeros((QL, R))
     # controller inputs and outputs, one row per quantity, contiguous across runs
@@ -378,7 +384,7 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
         jq = j % QL
         if Ra == 1:
             age = ages[0, j if Ta > 1 else 0]
-            w = _weights(n0 - age * inv_dt, M, dt)
+            w = _weights(n0 - age * inv_dt, M, dt, jumped)
             for c in range(3):
                 _interp_lanes(H, x0T, c, w, Y[c])
             for r in range(R):
@@ -387,7 +393,7 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
             for r in range(R):
                 age = ages[r, j if Ta > 1 else 0]
                 agev[r] = age
-                w = _weights(n0 - age * inv_dt, M, dt)
+                w = _weights(n0 - age * inv_dt, M, dt, jumped)
                 for c in range(3):
                     Y[c, r] = _interp(H, r, x0T, c, w)
         if any_noise:
@@ -449,18 +455,20 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
                     tau = p[L.A2_TAU]
                     if tau > 0.0 and gmin[r] < P[_LIFT, r]:  # on once lifted off the skids
                         qt = n - tau * inv_dt
-                        xd, vd = _delayed_xv(H, M, r, qt, x0T, dt)
+                        xd, vd = _delayed_xv(H, M, r, qt, x0T, dt, jumped)
                         ax0[r], av0[r] = a2_terms(p, xd, vd)
-                        xd, vd = _delayed_xv(H, M, r, qt + 0.5, x0T, dt)
+                        xd, vd = _delayed_xv(H, M, r, qt + 0.5, x0T, dt, jumped)
                         axh[r], avh[r] = a2_terms(p, xd, vd)
-                        xd, vd = _delayed_xv(H, M, r, qt + 1.0, x0T, dt)
+                        xd, vd = _delayed_xv(H, M, r, qt + 1.0, x0T, dt, jumped)
                         ax1[r], av1[r] = a2_terms(p, xd, vd)
+            node_jump = switch
             if n_pinned > 0:
                 for r in range(R):
                     if free[r] == 0.0 and live[r] == 1.0 and \
                             skid_accel(ge0[r], km0[r], xmin[r], x[r], cur[r]) < 0.0:
                         free[r] = 1.0
                         n_pinned -= 1
+                        node_jump = True
                         if not switch:
                             _first_stage(model, r, x, v, cur, f1x, f1v, f1i, P)
             if switch:
@@ -469,8 +477,11 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
                 else:
                     _first_stage_lanes(model, x, v, cur, f1x, f1v, f1i, P)
             # history stores live in their own copy loops: inside the step loop they
-            # would keep LLVM from vectorising it across runs (aliasing checks)
-            _store(H, slot, _XP, x, v, cur, f1x, f1v, f1i)
+            # would keep LLVM from vectorising it across runs (aliasing checks). The
+            # after-jump values are stored only where something jumped.
+            jumped[slot] = node_jump
+            if node_jump:
+                _store(H, slot, _XP, x, v, cur, f1x, f1v, f1i)
             if R == 1:  # the same arithmetic, inlined: no call overhead for one run
                 _step(model, dt, 0, x, v, cur, f1x, f1v, f1i, P)
                 nflag = _event_flag(0, x, v, cur, P)
@@ -499,9 +510,10 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
                         H[slot1, _DM + 2, r] = f1i[r]
                         continue
                     live[r] = 0.0
-                    xr = H[slot, _XP, r]
-                    vr = H[slot, _XP + 1, r]
-                    ir = H[slot, _XP + 2, r]
+                    b0 = _XP if node_jump else _XM
+                    xr = H[slot, b0, r]
+                    vr = H[slot, b0 + 1, r]
+                    ir = H[slot, b0 + 2, r]
                     xn = x[r]
                     vn = v[r]
                     inn = cur[r]
@@ -522,10 +534,10 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
                     else:
                         hit = L.ST_SKID
                         level = skid[r]
-                    th = _cross(xr, H[slot, _DP, r], xn, f1x[r], dt, level)
+                    th = _cross(xr, H[slot, b0 + 6, r], xn, f1x[r], dt, level)
                     te = t + th * dt
-                    ve = hermite(vr, H[slot, _DP + 1, r], vn, f1v[r], dt, th)
-                    ie = hermite(ir, H[slot, _DP + 2, r], inn, f1i[r], dt, th)
+                    ve = hermite(vr, H[slot, b0 + 7, r], vn, f1v[r], dt, th)
+                    ie = hermite(ir, H[slot, b0 + 8, r], inn, f1i[r], dt, th)
                     status[r] = hit
                     t_end[r] = te
                     x[r] = level

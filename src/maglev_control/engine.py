@@ -356,7 +356,7 @@ def _run_python(specs: Sequence[RunSpec], grid: TimeGrid, packed: Sequence[_Pack
 
 def simulate_batch(
     specs: Sequence[RunSpec], grid: TimeGrid | None = None, *, engine: EngineName = "auto",
-    progress: bool | Callable[[int, int], None] = False, chunk: int = 16,
+    progress: bool | Callable[[int, int], None] = False, chunk: int = 64,
 ) -> BatchResult:
     """Simulate many runs that share a time grid, in parallel across cores.
 
@@ -372,7 +372,7 @@ def simulate_batch(
     progress : bool or callable
         ``True`` prints a progress line to stderr; a callable gets ``(done, total)``.
     chunk : int
-        Runs advanced in lockstep by one worker (default 16).
+        Runs advanced in lockstep by one worker (default 64).
 
     Returns
     -------

@@ -12,8 +12,12 @@ The public API, by module:
 * metrics — pure functions over results
 """
 
-from . import metrics
-from .controllers import (
+from . import _cache
+
+_cache.configure()  # before any compiled module is imported
+
+from . import metrics  # noqa: E402
+from .controllers import (  # noqa: E402
     ConstantCurrent,
     Controller,
     ControllerState,
@@ -23,19 +27,19 @@ from .controllers import (
     get_controller,
     register_controller,
 )
-from .delay import ConstantDelay, DelayModel, UniformDelay, ages_from_arrivals
-from .disturbance import Disturbance
-from .engine import RunSpec, TimeGrid, simulate, simulate_batch
-from .errors import (
+from .delay import ConstantDelay, DelayModel, UniformDelay, ages_from_arrivals  # noqa: E402
+from .disturbance import Disturbance  # noqa: E402
+from .engine import RunSpec, TimeGrid, simulate, simulate_batch  # noqa: E402
+from .errors import (  # noqa: E402
     ConfigurationError,
     MaglevError,
     ParameterError,
     RiccatiError,
     UnknownNameError,
 )
-from .plant import ElectromagnetParams, PlantModel, StateDelayTerm
-from .result import BatchResult, SimulationResult
-from .sensors import SensorModel
+from .plant import ElectromagnetParams, PlantModel, StateDelayTerm  # noqa: E402
+from .result import BatchResult, SimulationResult  # noqa: E402
+from .sensors import SensorModel  # noqa: E402
 
 __version__ = "0.1.0"
 

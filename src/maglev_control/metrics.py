@@ -14,6 +14,7 @@ import numpy as np
 from .result import SimulationResult
 
 __all__ = [
+    "chattering",
     "settling_time",
     "overshoot_percent",
     "steady_state_error",
@@ -82,3 +83,49 @@ def step_metrics(result: SimulationResult, *, band: float = 0.02,
         "settling_band": band,
         "final_window_s": final_window_s,
     }
+
+
+#: Default threshold of :func:`chattering`: RMS of the coil current above the cut-off.
+CHATTER_THRESHOLD_A = 0.05
+
+
+def chattering(result: SimulationResult, *, cutoff_Hz: float = 200.0,
+               start_s: float | None = None,
+               threshold_A: float = CHATTER_THRESHOLD_A) -> dict[str, Any]:
+    """How much the coil current chatters, and whether it counts as chattering.
+
+    Over the window ``t >= start_s`` (default: the second half of the run, after
+    the transient) the current is split by FFT into the part below and above
+    ``cutoff_Hz``:
+
+    * ``hf_rms_A`` — RMS of the part above the cut-off [A];
+    * ``hf_power_share`` — its share of the current's variance (0..1);
+    * ``total_variation_A_per_s`` — sum of |i(t_k+1) - i(t_k)| per second [A/s].
+
+    ``chattering`` is True when ``hf_rms_A > threshold_A`` (default 0.05 A, 0.5 % of
+    the 10 A operating current: far above what sensor-free smooth laws produce,
+    far below the +-1 A of a sign-switching law at 10 kHz). The figure needs
+    records at the controller rate (``record_every=1``) to see the switching.
+    """
+    t, i = result.time, result.current
+    if start_s is None:
+        start_s = t[0] + 0.5 * (t[-1] - t[0])
+    sel = t >= start_s
+    tw, iw = t[sel], i[sel]
+    out = {"cutoff_Hz": cutoff_Hz, "threshold_A": threshold_A, "window_start_s": float(start_s)}
+    if tw.size < 8:
+        out.update(hf_rms_A=math.nan, hf_power_share=math.nan,
+                   total_variation_A_per_s=math.nan, chattering=False)
+        return out
+    dtr = float(np.median(np.diff(tw)))
+    x = iw - iw.mean()
+    spec = np.fft.rfft(x)
+    freq = np.fft.rfftfreq(x.size, dtr)
+    hf = np.fft.irfft(np.where(freq > cutoff_Hz, spec, 0.0), n=x.size)
+    hf_rms = float(np.sqrt(np.mean(hf**2)))
+    var = float(np.mean(x**2))
+    span = float(tw[-1] - tw[0]) or dtr
+    out.update(hf_rms_A=hf_rms, hf_power_share=(hf_rms**2 / var) if var > 0 else 0.0,
+               total_variation_A_per_s=float(np.sum(np.abs(np.diff(iw))) / span),
+               chattering=bool(hf_rms > threshold_A))
+    return out

@@ -10,8 +10,12 @@ from typing import Any
 
 from ..errors import UnknownNameError
 from .base import Controller, ControllerState, Measurement, current_from_force
+from .arc import ARC, ARCPaper
+from .lqr import LQRController
 from .openloop import ConstantCurrent
 from .pd import PDController
+from .pid import PIDController
+from .smc import SMCController
 
 __all__ = [
     "Controller",
@@ -20,6 +24,11 @@ __all__ = [
     "current_from_force",
     "ConstantCurrent",
     "PDController",
+    "PIDController",
+    "SMCController",
+    "LQRController",
+    "ARC",
+    "ARCPaper",
     "register_controller",
     "get_controller",
     "controller_names",
@@ -62,5 +71,6 @@ def get_controller(spec: str | type[Controller] | Controller, **params: Any) -> 
     raise TypeError(f"controller must be a name, a Controller subclass or instance, got {spec!r}")
 
 
-for _cls in (ConstantCurrent, PDController):
+for _cls in (ConstantCurrent, PDController, PIDController, SMCController, LQRController, ARC,
+             ARCPaper):
     register_controller(_cls)

@@ -10,8 +10,12 @@ from __future__ import annotations
 
 from numba import njit
 
+from .arc import arc_kernel
+from .lqr import lqr_kernel
 from .openloop import constant_kernel
 from .pd import pd_kernel
+from .pid import pid_kernel
+from .smc import smc_kernel
 
 
 @njit(cache=True)
@@ -25,3 +29,11 @@ def controller_update(cid, p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd):
         constant_kernel(p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd)
     elif cid == 1:
         pd_kernel(p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd)
+    elif cid == 2:
+        arc_kernel(p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd)
+    elif cid == 3:
+        pid_kernel(p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd)
+    elif cid == 4:
+        smc_kernel(p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd)
+    elif cid == 5:
+        lqr_kernel(p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd)

@@ -1,0 +1,89 @@
+"""LQR on the linearised current-driven plant (after MacLeod & Goodall, 1996).
+
+About the target gap, ``d/dt [e, v] = A [e, v] + B di`` with
+``A = [[0, 1], [2g/x0, 0]]``, ``B = [0, -2g/i0]`` (Eq. 11 linearised); optionally an
+integral state ``int e``. ``K`` minimises ``int (z^T Q z + r di^2) dt`` (scipy's
+continuous ARE) and the law is ``i = i0 - K z`` with the measured state. Default
+weights by Bryson's rule: 1 mm of gap error, 50 mm/s of velocity and 2 A of
+current deviation cost the same; no integral action. Signals: ``delta_i_A``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as sla
+from numba import njit
+
+from ..errors import ParameterError, check_nonnegative, check_positive
+from ..plant import PlantModel
+from .base import Controller
+
+__all__ = ["LQRController", "lqr_gain"]
+
+
+@njit(cache=True, error_model="numpy")
+def lqr_kernel(p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd):
+    """Rows of p: K_e, K_v, K_int, i0, T. State row 0: integral of e."""
+    for r in range(cmd.shape[0]):
+        e = y_gap[r] - ref[r]
+        di = -(p[0, r] * e + p[1, r] * y_vel[r] + p[2, r] * s[0, r])
+        s[0, r] += p[4, r] * e
+        sig[0, r] = di
+        cmd[r] = p[3, r] + di
+
+
+def lqr_gain(plant: PlantModel, q_gap: float, q_vel: float, q_int: float, r: float,
+             ) -> np.ndarray:
+    """LQR gain ``[K_e, K_v, K_int]`` (``K_int = 0`` when ``q_int == 0``)."""
+    A, B = plant.params.linearise()
+    if q_int > 0.0:
+        A = np.block([[A, np.zeros((2, 1))], [np.array([[1.0, 0.0, 0.0]])]])
+        B = np.vstack([B, [[0.0]]])
+        Q = np.diag([q_gap, q_vel, q_int])
+    else:
+        Q = np.diag([q_gap, q_vel])
+    X = sla.solve_continuous_are(A, B, Q, np.array([[r]]))
+    K = (B.T @ X / r).reshape(-1)
+    return np.append(K, 0.0) if K.size == 2 else K
+
+
+class LQRController(Controller):
+    """LQR current law about the target gap.
+
+    Parameters
+    ----------
+    q_gap_per_m2, q_vel_per_m2_s2, q_int_per_m2_s2 : float
+        State weights (>= 0; q_gap > 0). Default 1/(1 mm)^2, 1/(50 mm/s)^2, 0.
+    r_per_A2 : float
+        Input weight (> 0), default 1/(2 A)^2.
+    """
+
+    name = "lqr"
+    description = "LQR on the linearised current-driven plant (current law about i0)"
+    signal_names = ("delta_i_A",)
+    n_state = 1
+    params_spec = {"q_gap_per_m2": 1e6, "q_vel_per_m2_s2": 400.0, "q_int_per_m2_s2": 0.0,
+                   "r_per_A2": 0.25}
+    kernel_id = 5
+    kernel = staticmethod(lqr_kernel)
+
+    def _validate(self, params):
+        out = dict(params)
+        out["q_gap_per_m2"] = check_positive("lqr.q_gap_per_m2", out["q_gap_per_m2"])
+        out["q_vel_per_m2_s2"] = check_nonnegative("lqr.q_vel_per_m2_s2", out["q_vel_per_m2_s2"])
+        out["q_int_per_m2_s2"] = check_nonnegative("lqr.q_int_per_m2_s2", out["q_int_per_m2_s2"])
+        out["r_per_A2"] = check_positive("lqr.r_per_A2", out["r_per_A2"])
+        return out
+
+    def gain(self, plant: PlantModel | None = None) -> np.ndarray:
+        """``[K_e, K_v, K_int]`` for ``plant`` [A/m, A s/m, A/(m s)]."""
+        plant = PlantModel() if plant is None else plant
+        try:
+            return lqr_gain(plant, self.params["q_gap_per_m2"], self.params["q_vel_per_m2_s2"],
+                            self.params["q_int_per_m2_s2"], self.params["r_per_A2"])
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            raise ParameterError(f"lqr: the Riccati equation has no solution ({exc})") from exc
+
+    def _pack(self, plant: PlantModel, period_s: float) -> np.ndarray:
+        K = self.gain(plant)
+        return np.array([K[0], K[1], K[2], plant.params.equilibrium_current(), period_s])

@@ -131,6 +131,71 @@ def _cmd_plant(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fmt(a) -> str:
+    import numpy as np
+
+    a = np.atleast_1d(np.asarray(a))
+    if np.iscomplexobj(a):
+        return "[" + ", ".join(f"{z.real:+.4g}{z.imag:+.4g}j" if abs(z.imag) > 1e-12
+                               else f"{z.real:+.4g}" for z in a) + "]"
+    return np.array2string(a, precision=6, suppress_small=False, max_line_width=100)
+
+
+def _cmd_design(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .design import design_arc
+    from .errors import RiccatiError
+    from .plant import StateDelayTerm
+
+    if args.a2 is not None:
+        a2 = np.diag(args.a2)
+        a2_note = "given"
+    elif args.a2_seed is not None:
+        a2 = StateDelayTerm.paper_draw(args.a2_seed, tau_s=1e-3).matrix
+        a2_note = f"paper draw diag(0.03 randi(10), 0.001 randi(20)), seed {args.a2_seed}"
+    else:
+        a2 = None
+        a2_note = "zero"
+    q = None if args.q is None else np.diag(args.q)
+    j = None if args.j is None else np.diag(args.j)
+    qs = "I" if q is None else _fmt(np.diag(q))
+    js = "I" if j is None else _fmt(np.diag(j))
+    print(f"ARC design (Eq. 21), gain units: {args.units}; A2: {a2_note}; Q = {qs}, J = {js}")
+    try:
+        d = design_arc(K2=args.k2, A2=a2, Q=q, J=j, units=args.units)
+    except RiccatiError as exc:
+        print(f"  no stabilising solution: {exc}")
+        return 1
+    print(f"  A2 =\n{_fmt(d.A2)}")
+    print(f"  P =\n{_fmt(d.P)}")
+    print(f"  eig(P) = {_fmt(np.linalg.eigvalsh(d.P))}   relative residual = {d.residual:.2e}")
+    print(f"  K1 = {_fmt(d.K1)}   K2 = {_fmt(d.K2)}   K3 = {_fmt(d.K3)}   sigma = {_fmt(d.sigma)}")
+    print(f"  B^T P = {_fmt(d.pb)}  (s = B^T P E; on s = 0 the error decays at "
+          f"{d.pb[0] / d.pb[1]:.4g} 1/s)")
+    print(f"  closed-loop poles of A1 - B K2: {_fmt(d.closed_loop_poles)} 1/s")
+    if args.baselines:
+        from .controllers import get_controller
+        from .plant import ElectromagnetParams
+
+        ep = ElectromagnetParams()
+        a = 2 * ep.gravity_m_per_s2 / ep.target_gap_m
+        b = 2 * ep.gravity_m_per_s2 / ep.equilibrium_current()
+        m = ep.mass_kg
+        kp, ki, kd = 1800.0, 150.0, 1150.0
+        print("PID kp = 1800, ki = 150, kd = 1150, linearised closed-loop poles [1/s]:")
+        for name, sc in (("force-si", 1.0), ("force-mm", 1e3)):
+            print(f"  {name:11s} {_fmt(np.roots([m, kd * sc, kp * sc, ki * sc]))}")
+        for name, sc in (("current-si", 1.0), ("current-mm", 1e3)):
+            poly = [1.0, b * kd * sc, b * kp * sc - a, b * ki * sc]
+            print(f"  {name:11s} {_fmt(np.roots(poly))}")
+        print("SMC c1 = 20, c2 = 5: surface 'pd' decays at c1/c2 = 4 1/s; surface 'pid' roots "
+              f"{_fmt(np.roots([1.0, 20.0, 5.0]))} 1/s")
+        K = get_controller("lqr").gain()
+        print(f"LQR (default weights): K = {_fmt(K)} [A/m, A s/m, A/(m s)]")
+    return 0
+
+
 def _cmd_controllers(args: argparse.Namespace) -> int:
     from .controllers import _REGISTRY
 
@@ -150,7 +215,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("simulate", help="simulate one closed-loop run; write CSV, PNG, JSON",
                        description="Simulate one closed-loop levitation run.")
-    s.add_argument("--controller", default="pd", help="registered controller name (default pd)")
+    s.add_argument("--controller", default="pd",
+                   help="registered controller: pd, pid, smc, lqr, arc, arc-paper, constant "
+                        "(default pd)")
     s.add_argument("--param", action="append", type=_param, metavar="NAME=VALUE",
                    help="controller parameter, repeatable (e.g. kp_N_per_m=9e4)")
     s.add_argument("--target-gap", type=_gap, default=None, help="target gap (default 8.5mm)")
@@ -178,6 +245,21 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plant", help="print the Table 1 magnet's derived quantities")
     p.add_argument("--gap", type=_gap, default=None, help="operating gap (default 8.5mm)")
     p.set_defaults(func=_cmd_plant)
+
+    d = sub.add_parser("design", help="solve the ARC's delay-Riccati equation (Eq. 21)",
+                       description="Solve Eq. 21 and print P, its eigenvalues, the residual, "
+                                   "K1, K2, K3 and the closed-loop poles of the linear part.")
+    d.add_argument("--units", default="mm", choices=["mm", "si"], help="gain units")
+    d.add_argument("--k2", type=float, nargs=2, default=[35.4, 8.12], metavar=("KP", "KD"))
+    d.add_argument("--a2", type=float, nargs=2, default=None, metavar=("A11", "A22"),
+                   help="diagonal of A2 [1/s]")
+    d.add_argument("--a2-seed", type=int, default=None,
+                   help="draw the paper's random A2 from this seed")
+    d.add_argument("--q", type=float, nargs=2, default=None, help="diagonal of Q (default I)")
+    d.add_argument("--j", type=float, nargs=2, default=None, help="diagonal of J (default I)")
+    d.add_argument("--baselines", action="store_true",
+                   help="also print the PID interpretations' poles, SMC and LQR gains")
+    d.set_defaults(func=_cmd_design)
 
     c = sub.add_parser("controllers", help="list the registered controllers")
     c.set_defaults(func=_cmd_controllers)

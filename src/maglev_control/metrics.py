@@ -96,7 +96,7 @@ def chattering(result: SimulationResult, *, cutoff_Hz: float = 200.0,
 
     Over the window ``t >= start_s`` (default: the second half of the run, after
     the transient) the current is split by FFT into the part below and above
-    ``cutoff_Hz``:
+    ``cutoff_Hz`` (after removing the linear trend of the window):
 
     * ``hf_rms_A`` — RMS of the part above the cut-off [A];
     * ``hf_power_share`` — its share of the current's variance (0..1);
@@ -118,7 +118,9 @@ def chattering(result: SimulationResult, *, cutoff_Hz: float = 200.0,
                    total_variation_A_per_s=math.nan, chattering=False)
         return out
     dtr = float(np.median(np.diff(tw)))
-    x = iw - iw.mean()
+    # remove the linear trend: a slow drift across a non-periodic window would leak
+    # into the high frequencies of the FFT
+    x = iw - np.polyval(np.polyfit(tw - tw[0], iw, 1), tw - tw[0])
     spec = np.fft.rfft(x)
     freq = np.fft.rfftfreq(x.size, dtr)
     hf = np.fft.irfft(np.where(freq > cutoff_Hz, spec, 0.0), n=x.size)

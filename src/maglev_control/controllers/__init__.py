@@ -9,8 +9,8 @@ from __future__ import annotations
 from typing import Any
 
 from ..errors import UnknownNameError
-from .base import Controller, ControllerState, Measurement, current_from_force
 from .arc import ARC, ARCPaper
+from .base import Controller, ControllerState, Measurement, current_from_force
 from .lqr import LQRController
 from .openloop import ConstantCurrent
 from .pd import PDController

@@ -33,7 +33,6 @@ Exposed signals: ``eta_hat_N``, ``s``, ``force_cmd_N``.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np

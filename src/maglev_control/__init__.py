@@ -27,7 +27,13 @@ from .controllers import (  # noqa: E402
     get_controller,
     register_controller,
 )
-from .delay import ConstantDelay, DelayModel, UniformDelay, ages_from_arrivals  # noqa: E402
+from .delay import (  # noqa: E402
+    ConstantDelay,
+    DelayModel,
+    TraceDelay,
+    UniformDelay,
+    ages_from_arrivals,
+)
 from .disturbance import Disturbance  # noqa: E402
 from .engine import RunSpec, TimeGrid, simulate, simulate_batch  # noqa: E402
 from .errors import (  # noqa: E402
@@ -56,6 +62,7 @@ __all__ = [
     "ConstantDelay",
     "DelayModel",
     "UniformDelay",
+    "TraceDelay",
     "ages_from_arrivals",
     "Disturbance",
     "RunSpec",

@@ -72,6 +72,94 @@ def _json_safe(o: Any) -> Any:
     return o
 
 
+def _delay_arg(text: str):
+    if text.strip().lower() == "can":
+        return "can"
+    return _time(text)
+
+
+def _cmd_canbus(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .canbus import CanBus, background_messages, loop_messages, parse_bitrate, response_times
+
+    rate = parse_bitrate(args.bitrate)
+    loop = loop_messages(args.period, args.priority, command=args.command_frame,
+                         buffer=args.buffer)
+    bg = background_messages(rate, args.load, reserved=loop, seed=args.traffic_seed,
+                             jitter_fraction=args.jitter)
+    bus = CanBus(loop + bg, rate, bit_error_rate=args.ber, hop_latency_s=args.hop_latency,
+                 seed=args.seed)
+    print(f"maglev canbus: {rate} bit/s, target load {args.load:g}, {len(bg)} background "
+          f"messages, sensor frame id 0x{loop[0].can_id:03X} every {args.period * 1e3:g} ms, "
+          f"{args.seconds:g} s of traffic ...", file=sys.stderr)
+    res = bus.run(args.seconds)
+    rt = response_times(bus.messages, rate)
+    sensor = loop[0].name
+    d = res.delays(sensor)
+    log = res.logs[sensor]
+    ok = ~log.lost
+    dl = d[ok]
+    bound = rt[sensor].R_s + res.hop_latency_s
+    unsched = [r.name for r in rt.values() if not r.schedulable]
+    print(f"achieved load: {res.load:.4f} (target {args.load:g}); frames sent {res.frames_sent}, "
+          f"error frames {res.error_frames}; {res.frames_sent / max(res.wall_s, 1e-9):.0f} "
+          f"frames per second of wall time ({res.wall_s:.2f} s)")
+    if dl.size:
+        print(f"{sensor} delay [ms]: mean {dl.mean() * 1e3:.4f}  p50 {np.median(dl) * 1e3:.4f}  "
+              f"p99 {np.percentile(dl, 99) * 1e3:.4f}  max {dl.max() * 1e3:.4f}")
+    print(f"analytic worst case (Davis et al. 2007, incl. {res.hop_latency_s * 1e3:g} ms of "
+          f"hops): {bound * 1e3:.4f} ms" + ("" if np.isfinite(bound) else " (unschedulable)"))
+    print(f"samples lost or overwritten: {int((~ok).sum())} of {ok.size}")
+    if unsched:
+        print(f"unschedulable messages: {', '.join(unsched[:8])}"
+              + (" ..." if len(unsched) > 8 else ""))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    csv = out / "delays.csv"
+    np.savetxt(csv, np.column_stack([log.activation, d, log.lost.astype(int)]), delimiter=",",
+               header="sample_time_s,delay_s,lost", comments="", fmt="%.9g")
+    png = out / "delays.png"
+    _plot_delays(dl, bound, png, f"{sensor} over {rate // 1000} kbit/s, load {res.load:.2f}")
+    summary = {"bitrate": rate, "target_load": args.load, "achieved_load": res.load,
+               "frames_sent": res.frames_sent, "error_frames": res.error_frames,
+               "delay_s": {"mean": float(dl.mean()) if dl.size else None,
+                           "p50": float(np.median(dl)) if dl.size else None,
+                           "p99": float(np.percentile(dl, 99)) if dl.size else None,
+                           "max": float(dl.max()) if dl.size else None},
+               "analytic_bound_s": bound, "samples": int(ok.size), "lost": int((~ok).sum()),
+               "unschedulable": unsched, "wall_s": res.wall_s}
+    (out / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2))
+    print(f"wrote {csv}\n      {png}\n      {out / 'summary.json'}")
+    return 0
+
+
+def _plot_delays(d, bound, path, title):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
+    if d.size:
+        a.hist(d * 1e3, bins=60, color="tab:blue")
+        x = np.sort(d) * 1e3
+        b.plot(x, np.arange(1, x.size + 1) / x.size, color="tab:blue")
+    for ax in (a, b):
+        if np.isfinite(bound):
+            ax.axvline(bound * 1e3, color="tab:red", ls="--", label="analytic bound")
+        ax.set_xlabel("delay [ms]")
+        ax.grid(True, alpha=0.3)
+    a.set_ylabel("samples")
+    b.set_ylabel("cumulative share")
+    b.legend(loc="lower right")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from .controllers import get_controller
     from .engine import simulate
@@ -83,13 +171,23 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     start: Any = args.start if args.initial_gap is None else args.initial_gap
     sensor = SensorModel(gap_noise_m=args.gap_noise, velocity_noise_m_s=args.velocity_noise,
                          current_noise_A=args.current_noise)
+    if args.delay == "can":
+        from .canbus import CanBusDelay
+
+        delay = CanBusDelay(load=args.bus_load, bitrate=args.bitrate, priority=args.priority,
+                            period_s=args.sensor_period)
+        delay_text = (f"CAN bus {args.bitrate} at load {args.bus_load:g}, sensor every "
+                      f"{args.sensor_period * 1e3:g} ms")
+    else:
+        delay = args.delay
+        delay_text = f"{args.delay * 1e3:g} ms"
     print(f"maglev: simulating {args.duration:g} s with controller {ctrl.name!r}, delay "
-          f"{args.delay * 1e3:g} ms, dt {args.dt:g} s, {args.rate:g} Hz "
+          f"{delay_text}, dt {args.dt:g} s, {args.rate:g} Hz "
           f"(the first run in a fresh environment compiles the kernel, ~10 s)", file=sys.stderr)
     t0 = time.perf_counter()
     res = simulate(ctrl, plant, duration_s=args.duration, dt_s=args.dt,
                    controller_rate_Hz=args.rate, target_gap_m=args.target_gap, start=start,
-                   delay=args.delay, actuation_delay_s=args.actuation_delay, sensor=sensor,
+                   delay=delay, actuation_delay_s=args.actuation_delay, sensor=sensor,
                    seed=args.seed, record_every=args.record_every, engine=args.engine)
     wall = time.perf_counter() - t0
     out = Path(args.out)
@@ -225,7 +323,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="initial gap: on the skids at 16 mm (default), at the target, or the "
                         "paper's literal 1.6 mm")
     s.add_argument("--initial-gap", type=_gap, default=None, help="explicit initial gap")
-    s.add_argument("--delay", type=_time, default=0.0, help="constant measurement delay (1ms)")
+    s.add_argument("--delay", type=_delay_arg, default=0.0,
+                   help="constant measurement delay (1ms), or 'can' for the CAN-bus model")
+    s.add_argument("--bus-load", type=float, default=0.6, help="with --delay can (default 0.6)")
+    s.add_argument("--bitrate", default="500k", help="with --delay can (default 500k)")
+    s.add_argument("--priority", default="lowest", help="with --delay can: lowest or highest")
+    s.add_argument("--sensor-period", type=_time, default=1e-3,
+                   help="with --delay can: gap-sensor frame period (default 1ms)")
     s.add_argument("--actuation-delay", type=_time, default=0.0, help="command delay")
     s.add_argument("--duration", type=_time, default=5.0, help="simulated time (default 5 s)")
     s.add_argument("--dt", type=_time, default=1e-5, help="RK4 step (default 10us)")
@@ -260,6 +364,25 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--baselines", action="store_true",
                    help="also print the PID interpretations' poles, SMC and LQR gains")
     d.set_defaults(func=_cmd_design)
+
+    b = sub.add_parser("canbus", help="simulate CAN traffic; delay statistics of the gap "
+                                      "sensor frame against the analytic bound",
+                       description="Discrete-event CAN bus with background load.")
+    b.add_argument("--bitrate", default="500k", help="125k, 250k, 500k or 1M (default 500k)")
+    b.add_argument("--load", type=float, default=0.6, help="target total bus load (0..1)")
+    b.add_argument("--period", type=_time, default=1e-3, help="sensor frame period (1ms)")
+    b.add_argument("--priority", default="lowest", help="lowest, highest or an identifier")
+    b.add_argument("--seconds", type=_time, default=20.0, help="traffic to simulate (20 s)")
+    b.add_argument("--buffer", default="overwrite", choices=["overwrite", "fifo"])
+    b.add_argument("--command-frame", action="store_true", help="also send the command frame")
+    b.add_argument("--ber", type=float, default=0.0, help="bit error rate")
+    b.add_argument("--jitter", type=float, default=0.0,
+                   help="background release jitter as a fraction of the period")
+    b.add_argument("--hop-latency", type=_time, default=20e-6, help="software latency per hop")
+    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--traffic-seed", type=int, default=0)
+    b.add_argument("--out", default="out/canbus")
+    b.set_defaults(func=_cmd_canbus)
 
     c = sub.add_parser("controllers", help="list the registered controllers")
     c.set_defaults(func=_cmd_controllers)

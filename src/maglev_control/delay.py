@@ -20,6 +20,7 @@ and :meth:`describe`; the base class validates the output.
 
 from __future__ import annotations
 
+import warnings
 from abc import ABC, abstractmethod
 from typing import Any
 
@@ -27,7 +28,8 @@ import numpy as np
 
 from .errors import ParameterError, check_nonnegative
 
-__all__ = ["DelayModel", "ConstantDelay", "UniformDelay", "ages_from_arrivals", "as_delay_model"]
+__all__ = ["DelayModel", "ConstantDelay", "UniformDelay", "TraceDelay", "ages_from_arrivals",
+           "as_delay_model"]
 
 
 def ages_from_arrivals(sample_times: np.ndarray, delays: np.ndarray,
@@ -148,6 +150,60 @@ class UniformDelay(DelayModel):
 
     def describe(self) -> dict[str, Any]:
         return {"delay_model": self.name, "min_s": self.min_s, "max_s": self.max_s}
+
+
+class TraceDelay(DelayModel):
+    """Per-sample delays from a recorded trace (e.g. a real bus log).
+
+    The sensor samples at every controller tick; sample ``k`` gets ``delays[k]``
+    (NaN: lost). A trace shorter than the run repeats from its start (with a
+    warning). A CSV file needs a ``delay_s`` column (one header row).
+
+    Parameters
+    ----------
+    delays : array-like or path
+        Delays [s] or the CSV file.
+    """
+
+    name = "trace"
+
+    def __init__(self, delays) -> None:
+        import os
+
+        if isinstance(delays, (str, os.PathLike)):
+            self.source = str(delays)
+            try:
+                data = np.genfromtxt(delays, delimiter=",", names=True)
+            except OSError as exc:
+                raise ParameterError(f"cannot read delay trace {delays!r}: {exc}") from exc
+            if data.dtype.names is None or "delay_s" not in data.dtype.names:
+                raise ParameterError(f"delay trace {delays!r} needs a 'delay_s' column, "
+                                     f"found {data.dtype.names}")
+            arr = np.atleast_1d(np.asarray(data["delay_s"], dtype=float))
+        else:
+            self.source = "array"
+            arr = np.asarray(delays, dtype=float).reshape(-1)
+        if arr.size == 0:
+            raise ParameterError("a delay trace needs at least one delay")
+        ok = np.isfinite(arr)
+        if np.any(arr[ok] < 0.0):
+            raise ParameterError(f"trace delays must be >= 0 s, got min {arr[ok].min()}")
+        if not ok.any():
+            raise ParameterError("every delay of the trace is NaN (all samples lost)")
+        self.delays = arr
+
+    def _ages_impl(self, tick_times, rng):
+        n = tick_times.size
+        if n > self.delays.size:
+            warnings.warn(f"delay trace has {self.delays.size} samples for {n} ticks; it "
+                          f"repeats from its start", stacklevel=3)
+        d = np.resize(self.delays, n)
+        return ages_from_arrivals(tick_times, d, tick_times)
+
+    def describe(self) -> dict[str, Any]:
+        ok = np.isfinite(self.delays)
+        return {"delay_model": self.name, "source": self.source, "samples": int(self.delays.size),
+                "mean_s": float(self.delays[ok].mean()), "max_s": float(self.delays[ok].max())}
 
 
 def as_delay_model(spec: DelayModel | float | None) -> DelayModel:

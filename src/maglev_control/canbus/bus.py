@@ -1,0 +1,330 @@
+"""A discrete-event CAN bus: arbitration, non-preemptive frames, errors, buffers.
+
+The kernel follows SimPy's idea (``simpy/core.py``): a heap of
+``(time, priority, sequence, event)``, where the sequence number breaks ties so
+equal-time events keep their order. It is a dedicated loop rather than SimPy
+processes: the bus has only three kinds of events, and the loop runs several
+times faster than the same model written with SimPy generators (see
+``benchmarks/bench_canbus.py``).
+
+Model:
+
+* every :class:`Message` has its own transmit buffer at its node: ``"fifo"`` (a
+  queue of ``queue_length`` frames; a release into a full queue is dropped) or
+  ``"overwrite"`` (a one-frame mailbox whose content a new release replaces: the
+  older sample is lost);
+* periodic messages are activated every ``period_s * (1 + drift_ppm 1e-6)`` from
+  ``phase_s`` (the sample is taken at activation) and released after a uniform
+  jitter in ``[0, jitter_s]``; sporadic messages have exponential inter-arrival
+  times of mean ``period_s``;
+* whenever the bus goes idle, the pending frame with the lowest identifier wins
+  arbitration and is sent without preemption; its duration is its exact stuffed
+  length (actual payload bits) over the bit rate, interframe space included;
+* with a bit-error rate, a frame is hit with probability ``1 - (1 - ber)^bits``; it
+  is then aborted at a random bit, an error frame (20 bits) and the interframe
+  space follow, and the frame competes again (automatic retransmission);
+* a receiver has the frame at the end of its end-of-frame field (before the
+  interframe space); the delay of a sample is reception minus activation plus the
+  software latency of the two hops.
+"""
+
+from __future__ import annotations
+
+import heapq
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from ..errors import ConfigurationError, ParameterError, check_nonnegative, check_positive
+from .frames import BITRATES, _stuffed_body_bits_jit, parse_bitrate, worst_case_bits
+
+__all__ = ["Message", "CanBus", "BusResult", "MessageLog"]
+
+_ERROR_FRAME_BITS = 20  # error flag (6), echo (up to 6), delimiter (8)
+_IFS = 3
+_TAIL_NO_IFS = 10  # CRC delimiter, ACK slot, ACK delimiter, EOF
+
+
+@dataclass(frozen=True)
+class Message:
+    """A message stream on the bus.
+
+    Parameters
+    ----------
+    name : str
+    can_id : int
+        Identifier: lower wins arbitration (11-bit unless ``extended``).
+    n_bytes : int
+        Data bytes, 0..8.
+    period_s : float
+        Period (periodic) or mean inter-arrival time (sporadic) [s].
+    phase_s, jitter_s : float
+        First activation [s] and largest release jitter [s].
+    drift_ppm : float
+        Clock drift of the sending node [ppm] (periodic messages).
+    kind : {"periodic", "sporadic"}
+    buffer : {"fifo", "overwrite"}
+    queue_length : int
+        Capacity of the FIFO buffer.
+    extended : bool
+        29-bit identifier.
+    payload : callable or None
+        ``payload(k, rng) -> bytes`` for instance ``k``; default: uniformly random bytes.
+    """
+
+    name: str
+    can_id: int
+    n_bytes: int = 8
+    period_s: float = 1e-3
+    phase_s: float = 0.0
+    jitter_s: float = 0.0
+    drift_ppm: float = 0.0
+    kind: Literal["periodic", "sporadic"] = "periodic"
+    buffer: Literal["fifo", "overwrite"] = "fifo"
+    queue_length: int = 16
+    extended: bool = False
+    payload: Callable[[int, np.random.Generator], bytes] | None = field(default=None,
+                                                                       compare=False)
+
+    def __post_init__(self) -> None:
+        lim = 1 << (29 if self.extended else 11)
+        if not isinstance(self.can_id, (int, np.integer)) or not 0 <= self.can_id < lim:
+            raise ParameterError(f"message {self.name!r}: can_id must lie in [0, {lim}), "
+                                 f"got {self.can_id!r}")
+        if not isinstance(self.n_bytes, (int, np.integer)) or not 0 <= self.n_bytes <= 8:
+            raise ParameterError(f"message {self.name!r}: n_bytes must be 0..8, got "
+                                 f"{self.n_bytes!r}")
+        check_positive(f"message {self.name!r}: period_s", self.period_s, "s")
+        check_nonnegative(f"message {self.name!r}: phase_s", self.phase_s, "s")
+        check_nonnegative(f"message {self.name!r}: jitter_s", self.jitter_s, "s")
+        if self.kind not in ("periodic", "sporadic"):
+            raise ParameterError(f"message {self.name!r}: kind must be 'periodic' or "
+                                 f"'sporadic', got {self.kind!r}")
+        if self.buffer not in ("fifo", "overwrite"):
+            raise ParameterError(f"message {self.name!r}: buffer must be 'fifo' or "
+                                 f"'overwrite', got {self.buffer!r}")
+        if not isinstance(self.queue_length, (int, np.integer)) or self.queue_length < 1:
+            raise ParameterError(f"message {self.name!r}: queue_length must be >= 1")
+
+    def worst_case_time(self, bitrate: int) -> float:
+        """Worst-case frame time C [s] (Davis et al.), interframe space included."""
+        return worst_case_bits(self.n_bytes, self.extended) / bitrate
+
+
+@dataclass
+class MessageLog:
+    """What happened to every instance of one message (arrays, one entry per instance)."""
+
+    activation: np.ndarray  # sample time [s]
+    release: np.ndarray  # queued for transmission [s]
+    start: np.ndarray  # transmission start (last attempt) [s], NaN if never sent
+    reception: np.ndarray  # received [s], NaN if lost
+    lost: np.ndarray  # bool: overwritten, dropped from a full queue, or unsent at the end
+    retransmissions: np.ndarray
+
+    @property
+    def delay(self) -> np.ndarray:
+        """Reception minus activation [s] (NaN for lost instances), no hop latency."""
+        return self.reception - self.activation
+
+
+@dataclass
+class BusResult:
+    """Output of :meth:`CanBus.run`."""
+
+    bitrate: int
+    duration_s: float
+    busy_s: float
+    frames_sent: int
+    error_frames: int
+    logs: dict[str, MessageLog]
+    hop_latency_s: float
+    wall_s: float = 0.0
+
+    @property
+    def load(self) -> float:
+        """Achieved bus load: busy time over simulated time."""
+        return self.busy_s / self.duration_s
+
+    def delays(self, name: str) -> np.ndarray:
+        """Per-instance delay of message ``name`` incl. both hops' latency [s], NaN = lost."""
+        return self.logs[name].delay + self.hop_latency_s
+
+
+class CanBus:
+    """A CAN bus carrying ``messages`` at ``bitrate``.
+
+    Parameters
+    ----------
+    messages : list of Message
+        Identifiers must be unique.
+    bitrate : str or int
+        ``"125k"``, ``"250k"``, ``"500k"``, ``"1M"`` or the number [bit/s].
+    bit_error_rate : float
+        Probability that a bit is corrupted, 0 <= ber < 1 (default 0).
+    hop_latency_s : float
+        Software latency per hop [s]; sender and receiver add ``2 * hop_latency_s``.
+    seed : int
+        Seeds jitter, sporadic arrivals, payloads and errors.
+    """
+
+    def __init__(self, messages: list[Message], bitrate: str | int = "500k",
+                 bit_error_rate: float = 0.0, hop_latency_s: float = 0.0,
+                 seed: int = 0) -> None:
+        self.bitrate = parse_bitrate(bitrate, BITRATES)
+        self.messages = list(messages)
+        if not self.messages:
+            raise ParameterError("a bus needs at least one message")
+        ids = [m.can_id for m in self.messages]
+        dup = sorted({i for i in ids if ids.count(i) > 1})
+        if dup:
+            raise ParameterError(f"duplicate CAN identifiers {dup}: arbitration needs "
+                                 f"unique identifiers")
+        names = [m.name for m in self.messages]
+        if len(set(names)) != len(names):
+            raise ParameterError(f"duplicate message names in {names}")
+        self.bit_error_rate = float(bit_error_rate)
+        if not 0.0 <= self.bit_error_rate < 1.0:
+            raise ParameterError(f"bit_error_rate must lie in [0, 1), got {bit_error_rate}")
+        self.hop_latency_s = check_nonnegative("hop_latency_s", hop_latency_s, "s")
+        if not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ParameterError(f"seed must be an integer >= 0, got {seed!r}")
+        self.seed = int(seed)
+
+    @property
+    def nominal_load(self) -> float:
+        """Sum of worst-case frame time over period (an upper bound of the load)."""
+        return sum(m.worst_case_time(self.bitrate) / m.period_s for m in self.messages)
+
+    def run(self, duration_s: float) -> BusResult:
+        """Simulate ``duration_s`` of traffic."""
+        import time as _time
+
+        duration_s = check_positive("duration_s", duration_s, "s")
+        t_wall = _time.perf_counter()
+        rng = np.random.default_rng([self.seed, 7])
+        bit_t = 1.0 / self.bitrate
+        msgs = self.messages
+        M = len(msgs)
+        # per-message instance records (lists, converted at the end)
+        act: list[list[float]] = [[] for _ in range(M)]
+        rel: list[list[float]] = [[] for _ in range(M)]
+        start: list[list[float]] = [[] for _ in range(M)]
+        recv: list[list[float]] = [[] for _ in range(M)]
+        lost: list[list[bool]] = [[] for _ in range(M)]
+        retx: list[list[int]] = [[] for _ in range(M)]
+        queues: list[deque] = [deque() for _ in range(M)]
+        ber = self.bit_error_rate
+        heap: list[tuple[float, int, int, int, int]] = []
+        seq = 0
+        # event kinds: 0 activation (sample), 1 release into the buffer, 2 bus idle
+        for k, m in enumerate(msgs):
+            heapq.heappush(heap, (m.phase_s, 0, seq, k, 0))
+            seq += 1
+        busy_until = 0.0
+        busy = 0.0
+        bus_busy = False
+        sent = 0
+        errors = 0
+        counters = [0] * M
+        # the bus-idle event has priority 2 so that releases at the same instant are
+        # queued before arbitration
+        while heap:
+            t, kind, _, k, inst = heapq.heappop(heap)
+            if t > duration_s:
+                break
+            if kind == 0:  # activation: take the sample, schedule the release
+                m = msgs[k]
+                i = counters[k]
+                counters[k] += 1
+                act[k].append(t)
+                rel[k].append(np.nan)
+                start[k].append(np.nan)
+                recv[k].append(np.nan)
+                lost[k].append(False)
+                retx[k].append(0)
+                jit = rng.uniform(0.0, m.jitter_s) if m.jitter_s > 0.0 else 0.0
+                heapq.heappush(heap, (t + jit, 1, seq, k, i))
+                seq += 1
+                if m.kind == "periodic":
+                    nxt = t + m.period_s * (1.0 + 1e-6 * m.drift_ppm)
+                else:
+                    nxt = t + rng.exponential(m.period_s)
+                heapq.heappush(heap, (nxt, 0, seq, k, 0))
+                seq += 1
+            elif kind == 1:  # release into the transmit buffer
+                m = msgs[k]
+                rel[k][inst] = t
+                q = queues[k]
+                if m.buffer == "overwrite":
+                    if q:
+                        old = q.popleft()
+                        lost[k][old[0]] = True
+                    q.append((inst, self._payload(m, inst, rng)))
+                elif len(q) >= m.queue_length:
+                    lost[k][inst] = True
+                else:
+                    q.append((inst, self._payload(m, inst, rng)))
+                if not bus_busy:
+                    bus_busy = True
+                    heapq.heappush(heap, (max(t, busy_until), 2, seq, -1, 0))
+                    seq += 1
+            else:  # bus idle: arbitrate
+                best = -1
+                best_id = 1 << 30
+                for j in range(M):
+                    if queues[j] and msgs[j].can_id < best_id:
+                        best, best_id = j, msgs[j].can_id
+                if best < 0:
+                    bus_busy = False
+                    busy_until = t
+                    continue
+                m = msgs[best]
+                inst, nbits_body = queues[best][0]
+                nbits = nbits_body + _TAIL_NO_IFS + _IFS
+                start[best][inst] = t
+                if ber > 0.0 and rng.random() < 1.0 - (1.0 - ber) ** nbits:
+                    errors += 1
+                    hit = int(rng.integers(1, nbits - _IFS + 1))
+                    dur = (hit + _ERROR_FRAME_BITS + _IFS) * bit_t
+                    retx[best][inst] += 1
+                else:
+                    queues[best].popleft()
+                    dur = nbits * bit_t
+                    recv[best][inst] = t + (nbits - _IFS) * bit_t
+                    sent += 1
+                end = t + dur
+                busy += min(end, duration_s) - t
+                busy_until = end
+                heapq.heappush(heap, (end, 2, seq, -1, 0))
+                seq += 1
+        for k in range(M):  # what is still queued at the end never arrived
+            for inst, _ in queues[k]:
+                lost[k][inst] = True
+        logs = {}
+        for k, m in enumerate(msgs):
+            logs[m.name] = MessageLog(
+                activation=np.array(act[k]), release=np.array(rel[k]),
+                start=np.array(start[k]), reception=np.array(recv[k]),
+                lost=np.array(lost[k], dtype=bool) | np.isnan(np.array(recv[k])),
+                retransmissions=np.array(retx[k], dtype=np.int64))
+        return BusResult(bitrate=self.bitrate, duration_s=duration_s, busy_s=busy,
+                         frames_sent=sent, error_frames=errors, logs=logs,
+                         hop_latency_s=2.0 * self.hop_latency_s,
+                         wall_s=_time.perf_counter() - t_wall)
+
+    @staticmethod
+    def _payload(m: Message, inst: int, rng: np.random.Generator) -> int:
+        """Stuffed bits of SOF..CRC for instance ``inst`` (computed when queued)."""
+        if m.payload is not None:
+            raw = bytes(m.payload(inst, rng))
+            if len(raw) != m.n_bytes:
+                raise ConfigurationError(f"message {m.name!r}: payload has {len(raw)} bytes, "
+                                         f"expected {m.n_bytes}")
+            data = np.frombuffer(raw, dtype=np.uint8)
+        else:
+            data = rng.integers(0, 256, m.n_bytes, dtype=np.uint8)
+        return int(_stuffed_body_bits_jit(m.can_id, m.extended, data))

@@ -1,0 +1,111 @@
+"""The CAN bus as a delay model for the engine's measurement path."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import numpy as np
+
+from ..delay import DelayModel, ages_from_arrivals
+from ..errors import ParameterError, check_nonnegative
+from .bus import BusResult, CanBus
+from .frames import BITRATES, parse_bitrate
+from .rta import response_times
+from .traffic import SENSOR_NAME, background_messages, loop_messages
+
+__all__ = ["CanBusDelay"]
+
+
+class CanBusDelay(DelayModel):
+    """Measurement delay of the gap-sensor frame crossing a loaded CAN bus.
+
+    The sensor samples every ``period_s`` (default 1 ms: an 8-byte frame takes about
+    0.23 ms at 500 kbit/s, so a sensor frame at the 10 kHz controller rate would need
+    more than the whole bus) and sends the ``GapSensor`` frame of the shipped DBC;
+    background traffic brings the bus to ``load``. The controller uses the newest
+    received sample (:func:`~maglev_control.delay.ages_from_arrivals`); lost or
+    overwritten samples leave it with the previous one.
+
+    Parameters
+    ----------
+    load : float
+        Target total bus load in [0, 1).
+    bitrate : str or int
+        ``"125k"``, ``"250k"``, ``"500k"`` (default), ``"1M"``.
+    priority : {"lowest", "highest"} or int
+        The sensor frame's identifier relative to the background traffic.
+    period_s : float or None
+        Sensor period [s] (default 1 ms); None: the controller period.
+    command_frame : bool
+        Also carry the controller-to-chopper frame (it loads the bus; its own
+        delay is not applied to the plant: the engine's actuation delay is constant).
+    buffer : {"overwrite", "fifo"}
+        The sensor node's transmit buffer (default overwrite-latest mailbox).
+    hop_latency_s : float
+        Software latency per hop [s] (sender and receiver: twice this).
+    bit_error_rate : float
+    jitter_fraction : float
+        Release jitter of the background messages, as a fraction of their period.
+    traffic_seed : int
+        Seeds the background message set (the bus run itself uses the run's seed).
+    """
+
+    name = "can"
+
+    def __init__(self, load: float = 0.6, bitrate: str | int = "500k",
+                 priority: Literal["lowest", "highest"] | int = "lowest",
+                 period_s: float | None = 1e-3, command_frame: bool = False,
+                 buffer: Literal["overwrite", "fifo"] = "overwrite",
+                 hop_latency_s: float = 20e-6, bit_error_rate: float = 0.0,
+                 jitter_fraction: float = 0.0, traffic_seed: int = 0) -> None:
+        self.bitrate = parse_bitrate(bitrate, BITRATES)
+        self.load = float(load)
+        if not 0.0 <= self.load < 1.0:
+            raise ParameterError(f"bus load must lie in [0, 1), got {load}")
+        self.priority = priority
+        self.period_s = None if period_s is None else float(period_s)
+        self.command_frame = bool(command_frame)
+        self.buffer = buffer
+        self.hop_latency_s = check_nonnegative("hop_latency_s", hop_latency_s, "s")
+        self.bit_error_rate = float(bit_error_rate)
+        self.jitter_fraction = check_nonnegative("jitter_fraction", jitter_fraction)
+        self.traffic_seed = int(traffic_seed)
+        self.last_result: BusResult | None = None
+        self.last_bound_s: float | None = None
+
+    def messages(self, period_s: float):
+        """The loop's frames and the background set for a sensor period."""
+        loop = loop_messages(period_s, self.priority, command=self.command_frame,
+                             buffer=self.buffer)
+        bg = background_messages(self.bitrate, self.load, reserved=loop,
+                                 jitter_fraction=self.jitter_fraction, seed=self.traffic_seed)
+        return loop, bg
+
+    def bus(self, period_s: float, seed: int) -> CanBus:
+        loop, bg = self.messages(period_s)
+        return CanBus(loop + bg, self.bitrate, bit_error_rate=self.bit_error_rate,
+                      hop_latency_s=self.hop_latency_s, seed=seed)
+
+    def _ages_impl(self, tick_times: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        if tick_times.size < 2 and self.period_s is None:
+            raise ParameterError("CanBusDelay needs at least two ticks or an explicit period_s")
+        period = self.period_s or float(tick_times[1] - tick_times[0])
+        bus = self.bus(period, int(rng.integers(0, 2**31 - 1)))
+        res = bus.run(float(tick_times[-1]) + 2 * period)
+        rt = response_times(bus.messages, bus.bitrate)[SENSOR_NAME]
+        self.last_result = res
+        self.last_bound_s = rt.R_s + 2 * self.hop_latency_s
+        log = res.logs[SENSOR_NAME]
+        delays = np.where(log.lost, np.nan, res.delays(SENSOR_NAME))
+        return ages_from_arrivals(log.activation, delays, tick_times)
+
+    def describe(self) -> dict[str, Any]:
+        d = {"delay_model": self.name, "bitrate": self.bitrate, "target_load": self.load,
+             "priority": self.priority, "period_s": self.period_s,
+             "command_frame": self.command_frame, "buffer": self.buffer,
+             "hop_latency_s": self.hop_latency_s, "bit_error_rate": self.bit_error_rate,
+             "traffic_seed": self.traffic_seed}
+        if self.last_result is not None:
+            d["achieved_load"] = self.last_result.load
+            d["analytic_bound_s"] = self.last_bound_s
+        return d

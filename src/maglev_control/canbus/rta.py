@@ -1,0 +1,92 @@
+"""Worst-case response times of fixed-priority CAN (Davis, Burns, Bril & Lukkien 2007).
+
+For message ``m`` with worst-case frame time ``C_m``, period ``T_m``, release
+jitter ``J_m`` and deadline ``D_m`` (default ``T_m``), with ``hp(m)`` the messages
+of higher priority (lower identifier) and ``lp(m)`` those of lower priority:
+
+* blocking ``B_m = max(C_k, k in lp(m))`` (0 for the lowest priority);
+* the priority level-m busy period ``t_m = B_m + sum_{k in hp(m) + m}
+  ceil((t_m + J_k) / T_k) C_k`` (fixed point);
+* ``Q_m = ceil((t_m + J_m) / T_m)`` instances in it; for ``q = 0 .. Q_m - 1`` the
+  queuing delay ``w_m(q) = B_m + q C_m + sum_{k in hp(m)} ceil((w_m(q) + J_k +
+  tau_bit) / T_k) C_k`` and ``R_m(q) = J_m + w_m(q) - q T_m + C_m``;
+* ``R_m = max_q R_m(q)``; the set is schedulable when every ``R_m <= D_m``.
+
+``R_m`` is measured from the activation (the sample) to the end of the frame's
+interframe space, so a simulated reception time never exceeds it. Error frames
+are not included (the bound holds for ``bit_error_rate = 0``). Sporadic messages
+enter with their mean inter-arrival time as the period, which is not a bound.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+from .bus import Message
+
+__all__ = ["ResponseTime", "response_times"]
+
+
+@dataclass(frozen=True)
+class ResponseTime:
+    """Worst-case response time of one message."""
+
+    name: str
+    can_id: int
+    C_s: float
+    blocking_s: float
+    busy_period_s: float
+    instances: int
+    R_s: float
+    deadline_s: float
+
+    @property
+    def schedulable(self) -> bool:
+        return self.R_s <= self.deadline_s
+
+
+def response_times(messages: list[Message], bitrate: int,
+                   deadlines: dict[str, float] | None = None,
+                   max_iterations: int = 100_000) -> dict[str, ResponseTime]:
+    """Davis et al.'s revised analysis for every message; ``inf`` where it diverges.
+
+    A set whose utilisation reaches 1 has unbounded busy periods: those messages
+    get ``R_s = inf`` and are unschedulable.
+    """
+    tau_bit = 1.0 / bitrate
+    # a fast clock (negative drift) shortens the period: use the period the bus sees
+    msgs = [replace(m, period_s=m.period_s * (1.0 + 1e-6 * m.drift_ppm), drift_ppm=0.0)
+            if m.kind == "periodic" and m.drift_ppm else m
+            for m in sorted(messages, key=lambda m: m.can_id)]
+    C = {m.name: m.worst_case_time(bitrate) for m in msgs}
+    out: dict[str, ResponseTime] = {}
+    for idx, m in enumerate(msgs):
+        hp = msgs[:idx]
+        lp = msgs[idx + 1:]
+        B = max((C[k.name] for k in lp), default=0.0)
+        D = (deadlines or {}).get(m.name, m.period_s)
+        util = sum(C[k.name] / k.period_s for k in hp + [m])
+        if util >= 1.0:
+            out[m.name] = ResponseTime(m.name, m.can_id, C[m.name], B, math.inf, 0, math.inf, D)
+            continue
+        # busy period
+        t = C[m.name] + B
+        for _ in range(max_iterations):
+            nt = B + sum(math.ceil((t + k.jitter_s) / k.period_s) * C[k.name] for k in hp + [m])
+            if nt <= t + 1e-15:
+                break
+            t = nt
+        Q = math.ceil((t + m.jitter_s) / m.period_s)
+        R = 0.0
+        for q in range(Q):
+            w = B + q * C[m.name]
+            for _ in range(max_iterations):
+                nw = B + q * C[m.name] + sum(
+                    math.ceil((w + k.jitter_s + tau_bit) / k.period_s) * C[k.name] for k in hp)
+                if nw <= w + 1e-15:
+                    break
+                w = nw
+            R = max(R, m.jitter_s + w - q * m.period_s + C[m.name])
+        out[m.name] = ResponseTime(m.name, m.can_id, C[m.name], B, t, Q, R, D)
+    return out

@@ -1,0 +1,288 @@
+"""CAN bus: frame lengths, stuffing, CRC, arbitration, load, analysis, delay models."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import maglev_control as mc
+from maglev_control import ConfigurationError, ParameterError, TraceDelay
+from maglev_control.canbus import (
+    CanBus,
+    CanBusDelay,
+    Message,
+    background_messages,
+    crc15,
+    load_dbc,
+    loop_messages,
+    parse_bitrate,
+    response_times,
+    stuffed_body_bits,
+    stuffed_frame_bits,
+    unstuffed_bits,
+    worst_case_bits,
+)
+from maglev_control.canbus.frames import count_stuff_bits, fd_frame_time, frame_bits
+
+
+def test_frame_length_formulas():
+    assert unstuffed_bits(8) == 111 and worst_case_bits(8) == 135
+    for n in range(9):
+        assert unstuffed_bits(n) == 47 + 8 * n
+        assert unstuffed_bits(n, extended=True) == 67 + 8 * n
+        for ext, g in ((False, 34), (True, 54)):
+            assert worst_case_bits(n, ext) == g + 8 * n + 13 + (g + 8 * n - 1) // 4
+        # the exact unstuffed body matches the formula
+        assert len(frame_bits(0x123, bytes(n))) + 13 == unstuffed_bits(n)
+        assert len(frame_bits(0x1234567, bytes(n), True)) + 13 == unstuffed_bits(n, True)
+
+
+def _stuff(bits):
+    out, run_val, run_len = [], -1, 0
+    for b in bits:
+        out.append(b)
+        run_len = run_len + 1 if b == run_val else 1
+        run_val = b
+        if run_len == 5:
+            out.append(1 - b)
+            run_val, run_len = 1 - b, 1
+    return out
+
+
+def _destuff(stream):
+    out, run_val, run_len, skip = [], -1, 0, False
+    for b in stream:
+        if skip:
+            skip = False
+            run_val, run_len = b, 1
+            continue
+        out.append(b)
+        run_len = run_len + 1 if b == run_val else 1
+        run_val = b
+        if run_len == 5:
+            skip = True
+    return out
+
+
+def test_hand_stuffed_examples():
+    assert count_stuff_bits([0] * 4) == 0
+    assert count_stuff_bits([0] * 5) == 1
+    assert count_stuff_bits([0] * 9) == 1
+    assert count_stuff_bits([0] * 10) == 2
+    # the stuff bit (1) after five 0s joins four 1s: a run of five, stuffed again
+    assert count_stuff_bits([0] * 5 + [1] * 4) == 2
+    assert count_stuff_bits([0, 1] * 20) == 0
+    assert _stuff([0] * 5 + [1] * 4) == [0] * 5 + [1] + [1] * 4 + [0]
+
+
+def test_stuffing_against_an_independent_stuffer():
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        ext = bool(rng.integers(0, 2))
+        cid = int(rng.integers(0, 1 << (29 if ext else 11)))
+        data = rng.integers(0, 256, int(rng.integers(0, 9)), dtype=np.uint8).tobytes()
+        bits = frame_bits(cid, data, ext)
+        stream = _stuff(bits)
+        runs = np.diff(np.flatnonzero(np.diff(np.r_[-1, stream, -1]) != 0))
+        assert runs.max() <= 5
+        assert _destuff(stream) == bits
+        assert stuffed_frame_bits(cid, data, ext) == len(stream) + 13
+        assert stuffed_body_bits(cid, data, ext) == len(stream)  # compiled twin
+        assert len(stream) + 13 <= worst_case_bits(len(data), ext)
+
+
+def test_uniform_payloads_stuff_most():
+    """All-zero and all-one payloads stuff more than any random payload of the same id."""
+    rng = np.random.default_rng(5)
+    for cid in (0x010, 0x3A5, 0x7F0):
+        rand = [stuffed_frame_bits(cid, rng.integers(0, 256, 8, dtype=np.uint8).tobytes())
+                for _ in range(500)]
+        assert stuffed_frame_bits(cid, bytes(8)) > max(rand)
+        assert stuffed_frame_bits(cid, b"\xff" * 8) > max(rand)
+
+
+def test_crc15_is_polynomial_division():
+    rng = np.random.default_rng(9)
+    for _ in range(50):
+        bits = rng.integers(0, 2, int(rng.integers(1, 120))).tolist()
+        value = int("".join(map(str, bits)), 2) << 15
+        poly = 0xC599  # x^15 + x^14 + x^10 + x^8 + x^7 + x^4 + x^3 + 1
+        while value.bit_length() > 15:
+            value ^= poly << (value.bit_length() - 16)
+        assert crc15(bits) == value
+
+
+def test_bitrates_and_fd():
+    assert parse_bitrate("500k") == 500_000 and parse_bitrate("1M") == 1_000_000
+    assert parse_bitrate(250000) == 250_000
+    with pytest.raises(ParameterError, match="unknown bit rate"):
+        parse_bitrate("300k")
+    # CAN FD with bit-rate switch is faster than without, and grows with the payload
+    assert fd_frame_time(64, 500_000, 2_000_000) < fd_frame_time(64, 500_000, 500_000, brs=False)
+    assert fd_frame_time(8, 500_000, 2_000_000) < fd_frame_time(64, 500_000, 2_000_000)
+    with pytest.raises(ParameterError):
+        fd_frame_time(9, 500_000, 2_000_000)
+
+
+def _fixed(data: bytes):
+    return lambda k, rng: data
+
+
+def test_arbitration_order_on_a_hand_built_timeline():
+    rate = 500_000
+    data = bytes(8)
+    msgs = [Message(f"m{i}", cid, 8, period_s=1.0, payload=_fixed(data))
+            for i, cid in ((3, 3), (1, 1), (2, 2))]
+    res = CanBus(msgs, rate).run(0.01)
+    C = {m.name: stuffed_frame_bits(m.can_id, data) / rate for m in msgs}
+    s = {m.name: res.logs[m.name].start[0] for m in msgs}
+    assert s["m1"] == 0.0
+    assert s["m2"] == pytest.approx(C["m1"], abs=1e-12)
+    assert s["m3"] == pytest.approx(C["m1"] + C["m2"], abs=1e-12)
+    # reception is at the end of EOF, 3 bits (the interframe space) before the bus frees
+    assert res.logs["m1"].reception[0] == pytest.approx(C["m1"] - 3 / rate, abs=1e-12)
+    # non-preemptive: a high-priority frame released during a low one waits for it
+    msgs2 = [Message("low", 0x700, 8, period_s=1.0, payload=_fixed(data)),
+             Message("high", 0x001, 8, period_s=1.0, phase_s=10e-6, payload=_fixed(data))]
+    r2 = CanBus(msgs2, rate).run(0.01)
+    c_low = stuffed_frame_bits(0x700, data) / rate
+    assert r2.logs["high"].start[0] == pytest.approx(c_low, abs=1e-12)
+
+
+@pytest.mark.parametrize("load", [0.3, 0.6, 0.9])
+def test_achieved_load_within_two_percent(load):
+    loop = loop_messages(1e-3, "lowest")
+    bg = background_messages(500_000, load, reserved=loop, seed=2)
+    res = CanBus(loop + bg, "500k", seed=1).run(10.0)
+    assert abs(res.load - load) <= 0.02
+
+
+def test_response_times_hand_example():
+    rate = 500_000
+    hi = Message("hi", 1, 8, period_s=10e-3)
+    lo = Message("lo", 2, 8, period_s=10e-3)
+    C = 135 / rate
+    rt = response_times([hi, lo], rate)
+    assert rt["hi"].blocking_s == pytest.approx(C)
+    assert rt["hi"].R_s == pytest.approx(2 * C)  # blocked by one lo frame, then itself
+    assert rt["lo"].R_s == pytest.approx(2 * C)  # waits for one hi frame
+    assert rt["hi"].schedulable and rt["lo"].schedulable
+    over = [Message(f"m{k}", k, 8, period_s=0.5e-3) for k in range(3)]  # 3 x 0.27 ms / 0.5 ms
+    assert not response_times(over, rate)["m2"].schedulable
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.integers(1, 2000), st.sampled_from([1, 2, 5, 10, 20]),
+                          st.integers(0, 8), st.floats(0.0, 0.3)),
+                min_size=2, max_size=7, unique_by=lambda t: t[0]),
+       st.integers(0, 1000))
+def test_simulated_delay_never_exceeds_the_analytic_bound(spec, seed):
+    msgs = [Message(f"m{cid}", cid, n, period_s=p * 1e-3, jitter_s=j * p * 1e-3,
+                    phase_s=0.0) for cid, p, n, j in spec]
+    rt = response_times(msgs, 500_000)
+    if not all(r.schedulable for r in rt.values()):
+        return
+    res = CanBus(msgs, "500k", seed=seed).run(0.5)
+    for m in msgs:
+        d = res.logs[m.name].delay
+        d = d[np.isfinite(d)]
+        if d.size:
+            assert d.max() <= rt[m.name].R_s + 1e-12
+
+
+def test_highest_priority_delay_is_at_most_one_blocking_frame_plus_its_own():
+    loop = loop_messages(1e-3, "highest")
+    bg = background_messages(500_000, 0.9, reserved=loop, seed=4)
+    res = CanBus(loop + bg, "500k", seed=2).run(5.0)
+    d = res.logs["GapSensor"].delay
+    c_max_lp = max(m.worst_case_time(500_000) for m in bg)
+    assert np.nanmax(d) <= c_max_lp + loop[0].worst_case_time(500_000)
+    assert not res.logs["GapSensor"].lost.any()
+
+
+def test_overwrite_and_fifo_differ_under_overload():
+    bg = [Message(f"hp{k}", 0x010 + k, 8, period_s=1e-3) for k in range(3)]  # ~0.7 load
+    out = {}
+    for policy in ("fifo", "overwrite"):
+        victim = Message("victim", 0x700, 8, period_s=0.5e-3, buffer=policy, queue_length=64)
+        res = CanBus(bg + [victim], "500k", seed=0).run(1.0)
+        log = res.logs["victim"]
+        out[policy] = (np.nanmax(log.delay), log.lost.mean())
+    assert out["fifo"][0] > 5 * out["overwrite"][0]  # the queue fills: stale data
+    assert out["overwrite"][1] > 0.3  # the mailbox loses old samples instead
+    assert out["overwrite"][0] < 2e-3
+
+
+def test_bus_is_deterministic_by_seed():
+    loop = loop_messages(1e-3, "lowest")
+    bg = background_messages(500_000, 0.6, reserved=loop, seed=1, jitter_fraction=0.1)
+    a = CanBus(loop + bg, "500k", seed=5, bit_error_rate=1e-4).run(1.0)
+    b = CanBus(loop + bg, "500k", seed=5, bit_error_rate=1e-4).run(1.0)
+    c = CanBus(loop + bg, "500k", seed=6, bit_error_rate=1e-4).run(1.0)
+    np.testing.assert_array_equal(a.logs["GapSensor"].reception, b.logs["GapSensor"].reception)
+    assert not np.array_equal(a.logs["GapSensor"].reception, c.logs["GapSensor"].reception,
+                              equal_nan=True)
+    assert a.error_frames > 0
+
+
+def test_bad_bus_input():
+    with pytest.raises(ParameterError, match="bus load"):
+        background_messages(500_000, 1.0)
+    with pytest.raises(ParameterError, match="bus load"):
+        CanBusDelay(load=1.2)
+    with pytest.raises(ConfigurationError, match="already load the bus"):
+        background_messages(500_000, 0.3, reserved=loop_messages(0.2e-3, "lowest"))
+    with pytest.raises(ParameterError, match="unknown bit rate"):
+        CanBus([Message("a", 1)], "333k")
+    with pytest.raises(ParameterError, match="period_s"):
+        Message("a", 1, period_s=-1e-3)
+    with pytest.raises(ParameterError, match="duplicate CAN identifiers"):
+        CanBus([Message("a", 5), Message("b", 5)])
+    with pytest.raises(ParameterError, match="can_id"):
+        Message("a", 4096)
+
+
+def test_dbc_frames_round_trip():
+    db = load_dbc()
+    msg = db.get_message_by_name("GapSensor")
+    assert msg.length == 8
+    raw = db.encode_message("GapSensor", {"Gap": 8.5, "Velocity": -1.25, "Current": 9.98,
+                                          "Counter": 7, "Status": 1})
+    dec = db.decode_message("GapSensor", raw)
+    assert dec["Gap"] == pytest.approx(8.5) and dec["Velocity"] == pytest.approx(-1.25)
+    assert dec["Counter"] == 7
+    assert db.get_message_by_name("CurrentCommand").length == 8
+
+
+def test_can_delay_model_in_the_closed_loop():
+    dm = CanBusDelay(load=0.6, priority="lowest")
+    r1 = mc.simulate("pd", delay=dm, duration_s=0.5, seed=3)
+    r2 = mc.simulate("pd", delay=CanBusDelay(load=0.6, priority="lowest"), duration_s=0.5,
+                     seed=3)
+    assert r1.status == "completed"
+    np.testing.assert_array_equal(r1.delay, r2.delay)
+    settled = r1.delay[20:]
+    assert settled.min() >= 111 / 500_000  # at least one frame time
+    assert settled.max() <= dm.last_bound_s + 1e-3  # plus at most one sensor period of hold
+    assert dm.describe()["achieved_load"] == pytest.approx(0.6, abs=0.05)
+
+
+def test_trace_delay_from_csv(tmp_path):
+    f = tmp_path / "trace.csv"
+    f.write_text("delay_s\n0.0012\n0.0008\nnan\n0.0010\n")
+    tr = TraceDelay(f)
+    ticks = np.arange(6) * 1e-3
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        ages = tr.ages(ticks, np.random.default_rng(0))
+    assert any("repeats" in str(x.message) for x in w)
+    expected = mc.ages_from_arrivals(ticks, np.resize(tr.delays, 6), ticks)
+    np.testing.assert_array_equal(ages, expected)
+    with pytest.raises(ParameterError, match="delay_s"):
+        bad = tmp_path / "bad.csv"
+        bad.write_text("latency\n0.001\n")
+        TraceDelay(bad)

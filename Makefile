@@ -28,7 +28,10 @@ test: $(STAMP_TEST)
 	$(PY) -m pytest -q
 
 bench: $(STAMP_RUN)
+	$(PY) -m pip install --quiet -e ".[bench]"
 	$(PY) benchmarks/bench_engine.py
+	$(PY) benchmarks/bench_canbus.py
+	$(PY) benchmarks/controller_table.py
 
 lint: $(STAMP_TEST)
 	$(VENV)/bin/ruff check src tests benchmarks

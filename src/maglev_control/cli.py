@@ -102,7 +102,8 @@ def _cmd_canbus(args: argparse.Namespace) -> int:
     dl = d[ok]
     bound = rt[sensor].R_s + res.hop_latency_s
     unsched = [r.name for r in rt.values() if not r.schedulable]
-    print(f"achieved load: {res.load:.4f} (target {args.load:g}); frames sent {res.frames_sent}, "
+    print(f"achieved load: offered {res.offered_load:.4f}, carried {res.load:.4f} (target "
+          f"{args.load:g}); frames sent {res.frames_sent}, "
           f"error frames {res.error_frames}; {res.frames_sent / max(res.wall_s, 1e-9):.0f} "
           f"frames per second of wall time ({res.wall_s:.2f} s)")
     if dl.size:
@@ -121,7 +122,8 @@ def _cmd_canbus(args: argparse.Namespace) -> int:
                header="sample_time_s,delay_s,lost", comments="", fmt="%.9g")
     png = out / "delays.png"
     _plot_delays(dl, bound, png, f"{sensor} over {rate // 1000} kbit/s, load {res.load:.2f}")
-    summary = {"bitrate": rate, "target_load": args.load, "achieved_load": res.load,
+    summary = {"bitrate": rate, "target_load": args.load, "offered_load": res.offered_load,
+               "carried_load": res.load,
                "frames_sent": res.frames_sent, "error_frames": res.error_frames,
                "delay_s": {"mean": float(dl.mean()) if dl.size else None,
                            "p50": float(np.median(dl)) if dl.size else None,

@@ -3,9 +3,11 @@
 The kernel follows SimPy's idea (``simpy/core.py``): a heap of
 ``(time, priority, sequence, event)``, where the sequence number breaks ties so
 equal-time events keep their order. It is a dedicated loop rather than SimPy
-processes: the bus has only three kinds of events, and the loop runs several
-times faster than the same model written with SimPy generators (see
-``benchmarks/bench_canbus.py``).
+processes: the bus has only three kinds of events, and it keeps SimPy out of the
+dependencies. Measured (``benchmarks/bench_canbus.py``), a simplified SimPy version
+of the same bus (no jitter, errors or per-instance logs) runs at about the same
+speed (the dedicated loop at 0.8x to 1x of it, while doing more): speed was not
+the reason, and either meets the 3 s budget for 20 s at 90 % load.
 
 Model:
 
@@ -144,10 +146,18 @@ class BusResult:
     hop_latency_s: float
     wall_s: float = 0.0
 
+    offered_s: float = 0.0
+
     @property
     def load(self) -> float:
-        """Achieved bus load: busy time over simulated time."""
+        """Carried bus load: busy time over simulated time."""
         return self.busy_s / self.duration_s
+
+    @property
+    def offered_load(self) -> float:
+        """Offered load: the frame time of every released frame (also those later
+        overwritten or dropped) over simulated time."""
+        return self.offered_s / self.duration_s
 
     def delays(self, name: str) -> np.ndarray:
         """Per-instance delay of message ``name`` incl. both hops' latency [s], NaN = lost."""
@@ -226,6 +236,7 @@ class CanBus:
             seq += 1
         busy_until = 0.0
         busy = 0.0
+        offered = 0.0
         bus_busy = False
         sent = 0
         errors = 0
@@ -259,15 +270,17 @@ class CanBus:
                 m = msgs[k]
                 rel[k][inst] = t
                 q = queues[k]
+                body = self._payload(m, inst, rng)
+                offered += (body + _TAIL_NO_IFS + _IFS) * bit_t
                 if m.buffer == "overwrite":
                     if q:
                         old = q.popleft()
                         lost[k][old[0]] = True
-                    q.append((inst, self._payload(m, inst, rng)))
+                    q.append((inst, body))
                 elif len(q) >= m.queue_length:
                     lost[k][inst] = True
                 else:
-                    q.append((inst, self._payload(m, inst, rng)))
+                    q.append((inst, body))
                 if not bus_busy:
                     bus_busy = True
                     heapq.heappush(heap, (max(t, busy_until), 2, seq, -1, 0))
@@ -314,7 +327,7 @@ class CanBus:
         return BusResult(bitrate=self.bitrate, duration_s=duration_s, busy_s=busy,
                          frames_sent=sent, error_frames=errors, logs=logs,
                          hop_latency_s=2.0 * self.hop_latency_s,
-                         wall_s=_time.perf_counter() - t_wall)
+                         wall_s=_time.perf_counter() - t_wall, offered_s=offered)
 
     @staticmethod
     def _payload(m: Message, inst: int, rng: np.random.Generator) -> int:

@@ -106,6 +106,7 @@ class CanBusDelay(DelayModel):
              "hop_latency_s": self.hop_latency_s, "bit_error_rate": self.bit_error_rate,
              "traffic_seed": self.traffic_seed}
         if self.last_result is not None:
-            d["achieved_load"] = self.last_result.load
+            d["achieved_load"] = self.last_result.offered_load
+            d["carried_load"] = self.last_result.load
             d["analytic_bound_s"] = self.last_bound_s
         return d

@@ -22,7 +22,7 @@ $(STAMP_TEST): pyproject.toml | $(PY)
 	touch $@ $(STAMP_RUN)
 
 run: $(STAMP_RUN)
-	$(VENV)/bin/maglev simulate --controller pd --delay 1ms --duration 5 --out out/pd
+	$(VENV)/bin/maglev reproduce --out out
 
 test: $(STAMP_TEST)
 	$(PY) -m pytest -q

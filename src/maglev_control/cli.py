@@ -162,11 +162,50 @@ def _plot_delays(d, bound, path, title):
     plt.close(fig)
 
 
+def _simulate_scenario(args: argparse.Namespace) -> int:
+    from .engine import simulate_batch
+    from .scenario import load_scenario
+
+    sc = load_scenario(args.scenario)
+    ctrl = sc.controller(args.controller, **dict(args.param or [])) if args.controller_given \
+        else sc.controller()
+    grid = sc.grid(**({"duration_s": args.duration} if args.duration_given else {}))
+    print(f"maglev: scenario {sc.name!r} ({sc.path}) with controller {ctrl.name!r}, "
+          f"{grid.duration_s:g} s", file=sys.stderr)
+    t0 = time.perf_counter()
+    res = simulate_batch([sc.run_spec(ctrl)], grid)[0]
+    res.meta["scenario"] = sc.describe()
+    return _write_run(res, args, time.perf_counter() - t0)
+
+
+def _write_run(res, args: argparse.Namespace, wall: float) -> int:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    csv = res.to_csv(out / "trajectory.csv")
+    png = out / "trajectory.png"
+    res.plot(png)
+    summary = res.summary()
+    summary.update({"wall_time_s": wall, "settings": res.meta})
+    js = out / "summary.json"
+    js.write_text(json.dumps(_json_safe(summary), indent=2, default=str))
+    print(f"status: {res.status} — {res.message}")
+    st = summary["settling_time_s"]
+    print(f"settling time (2 %): {st:.4g} s" if math.isfinite(st) else "settling time: not settled")
+    print(f"overshoot: {summary['overshoot_percent']:.3g} %   "
+          f"steady-state error: {summary['steady_state_error_m'] * 1e3:.4g} mm   "
+          f"peak current: {summary['peak_current_A']:.4g} A")
+    print(f"wrote {csv}\n      {png}\n      {js}")
+    return 0
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from .controllers import get_controller
     from .engine import simulate
     from .plant import PlantModel
     from .sensors import SensorModel
+
+    if args.scenario:
+        return _simulate_scenario(args)
 
     plant = PlantModel(input=args.plant_input, current_limit_A=args.current_limit)
     ctrl = get_controller(args.controller, **dict(args.param or []))
@@ -191,24 +230,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                    controller_rate_Hz=args.rate, target_gap_m=args.target_gap, start=start,
                    delay=delay, actuation_delay_s=args.actuation_delay, sensor=sensor,
                    seed=args.seed, record_every=args.record_every, engine=args.engine)
-    wall = time.perf_counter() - t0
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    csv = res.to_csv(out / "trajectory.csv")
-    png = out / "trajectory.png"
-    res.plot(png)
-    summary = res.summary()
-    summary.update({"wall_time_s": wall, "settings": res.meta})
-    js = out / "summary.json"
-    js.write_text(json.dumps(_json_safe(summary), indent=2, default=str))
-    print(f"status: {res.status} — {res.message}")
-    st = summary["settling_time_s"]
-    print(f"settling time (2 %): {st:.4g} s" if math.isfinite(st) else "settling time: not settled")
-    print(f"overshoot: {summary['overshoot_percent']:.3g} %   "
-          f"steady-state error: {summary['steady_state_error_m'] * 1e3:.4g} mm   "
-          f"peak current: {summary['peak_current_A']:.4g} A")
-    print(f"wrote {csv}\n      {png}\n      {js}")
-    return 0
+    return _write_run(res, args, time.perf_counter() - t0)
 
 
 def _cmd_plant(args: argparse.Namespace) -> int:
@@ -296,6 +318,26 @@ def _cmd_design(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from .reproduce import reproduce
+
+    print(f"maglev reproduce: PID, SMC, arc and arc-paper on Cases 1 and 2 (+ variants), "
+          f"sweeps, report -> {args.out}/", file=sys.stderr)
+    study = reproduce(args.out, quick=args.quick)
+    print(f"report: {Path(args.out) / 'report.html'} (self-contained) and report.md; "
+          f"Table 2: table2.md/.csv/.json; {study.wall_s:.1f} s")
+    return 0
+
+
+def _cmd_scenarios(args: argparse.Namespace) -> int:
+    from .scenario import load_scenario, scenario_path, shipped_scenarios
+
+    for name in shipped_scenarios():
+        sc = load_scenario(name)
+        print(f"{name:16s} {sc.title}\n{'':16s} {scenario_path(name)}")
+    return 0
+
+
 def _cmd_controllers(args: argparse.Namespace) -> int:
     from .controllers import _REGISTRY
 
@@ -315,6 +357,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("simulate", help="simulate one closed-loop run; write CSV, PNG, JSON",
                        description="Simulate one closed-loop levitation run.")
+    s.add_argument("--scenario", default=None,
+                   help="a scenario TOML file or the name of a shipped one (maglev scenarios)")
     s.add_argument("--controller", default="pd",
                    help="registered controller: pd, pid, smc, lqr, arc, arc-paper, constant "
                         "(default pd)")
@@ -386,6 +430,17 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--out", default="out/canbus")
     b.set_defaults(func=_cmd_canbus)
 
+    r = sub.add_parser("reproduce", help="reproduce the paper's simulation study (Table 2, "
+                                         "Figures 4-9) and write the report",
+                       description="Run PID, SMC, arc and arc-paper on Cases 1 and 2 and write "
+                                   "figures, Table 2 side by side, sweeps and report.html.")
+    r.add_argument("--out", default="out", help="output directory (default out)")
+    r.add_argument("--quick", action="store_true", help="short runs (tests, a first look)")
+    r.set_defaults(func=_cmd_reproduce)
+
+    sc = sub.add_parser("scenarios", help="list the shipped scenarios")
+    sc.set_defaults(func=_cmd_scenarios)
+
     c = sub.add_parser("controllers", help="list the registered controllers")
     c.set_defaults(func=_cmd_controllers)
     return ap
@@ -394,7 +449,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``maglev`` console script."""
     ap = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = ap.parse_args(argv)
+    args.controller_given = any(a == "--controller" or a.startswith("--controller=")
+                                for a in argv)
+    args.duration_given = any(a == "--duration" or a.startswith("--duration=") for a in argv)
     if not getattr(args, "func", None):
         ap.print_help()
         return 2

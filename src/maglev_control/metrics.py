@@ -14,6 +14,14 @@ import numpy as np
 from .result import SimulationResult
 
 __all__ = [
+    "performance_metrics",
+    "max_error_after_settling",
+    "gap_fluctuation_percent",
+    "iae",
+    "ise",
+    "rms_current",
+    "control_effort",
+    "levitation_lost",
     "chattering",
     "settling_time",
     "overshoot_percent",
@@ -131,3 +139,86 @@ def chattering(result: SimulationResult, *, cutoff_Hz: float = 200.0,
                total_variation_A_per_s=float(np.sum(np.abs(np.diff(iw))) / span),
                chattering=bool(hf_rms > threshold_A))
     return out
+
+
+def _window(result: SimulationResult, start_s: float | None) -> np.ndarray:
+    t = result.time
+    if start_s is None:
+        start_s = t[0] + 0.5 * (t[-1] - t[0])
+    return t >= start_s
+
+
+def max_error_after_settling(result: SimulationResult, *, start_s: float | None = None) -> float:
+    """Largest |x - x_ref| [m] once the transient is over: from ``start_s`` (default the
+    second half of the run, the window of :func:`chattering`); inf if levitation was lost.
+
+    (Measured from the settling time it would be bounded by the settling band itself.)
+    """
+    if not result.ok:
+        return math.inf
+    sel = _window(result, start_s)
+    return float(np.max(np.abs(result.gap[sel] - result.reference)))
+
+
+def gap_fluctuation_percent(result: SimulationResult, *, start_s: float | None = None) -> float:
+    """Air-gap fluctuation: :func:`max_error_after_settling` in % of the target gap."""
+    return max_error_after_settling(result, start_s=start_s) / result.reference * 100.0
+
+
+def _integral(t: np.ndarray, y: np.ndarray) -> float:
+    return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t))) if t.size > 1 else 0.0
+
+
+def iae(result: SimulationResult) -> float:
+    """Integral of |x - x_ref| dt [m s] over the run (up to its end or event)."""
+    return _integral(result.time, np.abs(result.gap - result.reference))
+
+
+def ise(result: SimulationResult) -> float:
+    """Integral of (x - x_ref)^2 dt [m^2 s]."""
+    return _integral(result.time, (result.gap - result.reference) ** 2)
+
+
+def rms_current(result: SimulationResult) -> float:
+    """RMS coil current [A] over the run."""
+    span = result.time[-1] - result.time[0]
+    return math.sqrt(_integral(result.time, result.current**2) / span) if span > 0 else 0.0
+
+
+def control_effort(result: SimulationResult, resistance_ohm: float = 0.420) -> float:
+    """Energy dissipated in the coil, integral of R i^2 dt [J] (default Table 1's R)."""
+    return resistance_ohm * _integral(result.time, result.current**2)
+
+
+def levitation_lost(result: SimulationResult) -> dict[str, Any]:
+    """Whether levitation was lost, how and when."""
+    return {"lost": not result.ok, "status": result.status,
+            "time_s": None if result.ok else result.t_end}
+
+
+def performance_metrics(result: SimulationResult, *, band: float = 0.02,
+                        final_window_s: float = 0.5, cutoff_Hz: float = 200.0,
+                        window_start_s: float | None = None) -> dict[str, Any]:
+    """Every metric of a run in one flat dict (SI units in the keys)."""
+    ch = chattering(result, cutoff_Hz=cutoff_Hz, start_s=window_start_s)
+    lost = levitation_lost(result)
+    return {
+        "status": result.status,
+        "levitation_lost": lost["lost"],
+        "lost_at_s": lost["time_s"],
+        "settling_time_s": settling_time(result, band=band),
+        "overshoot_percent": overshoot_percent(result),
+        "steady_state_error_m": steady_state_error(result, final_window_s=final_window_s),
+        "max_error_after_settling_m": max_error_after_settling(result, start_s=window_start_s),
+        "gap_fluctuation_percent": gap_fluctuation_percent(result, start_s=window_start_s),
+        "iae_m_s": iae(result),
+        "ise_m2_s": ise(result),
+        "rms_current_A": rms_current(result),
+        "peak_current_A": peak_current(result),
+        "control_effort_J": control_effort(result),
+        "chattering_hf_rms_A": ch["hf_rms_A"],
+        "chattering_tv_A_per_s": ch["total_variation_A_per_s"],
+        "chattering": ch["chattering"],
+        "settling_band": band,
+        "final_window_s": final_window_s,
+    }

@@ -48,3 +48,95 @@ def plot_result(result: SimulationResult, path: str | Path | None = None,
         fig.savefig(path, dpi=120)
         plt.close(fig)
     return fig
+
+
+def plot_overlay(results: dict, path: str | Path, title: str = ""):
+    """Air gap and coil current of several controllers on one case."""
+    plt = _plt()
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
+    ref = None
+    for name, r in results.items():
+        lab = name if r.ok else f"{name} ({r.status} at {r.t_end:.2f} s)"
+        axes[0].plot(r.time, r.gap * 1e3, lw=1.1, label=lab)
+        axes[1].plot(r.time, r.current, lw=0.8, label=name)
+        ref = r.reference
+    if ref is not None:
+        axes[0].axhline(ref * 1e3, ls="--", color="k", lw=1.0, label="reference")
+    axes[0].set_ylabel("air gap [mm]")
+    axes[1].set_ylabel("coil current [A]")
+    axes[1].set_xlabel("time [s]")
+    axes[0].legend(fontsize=8, loc="best")
+    for a in axes:
+        a.grid(True, alpha=0.3)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _curves(ax, data: dict, key: str, scale: float, xscale: float):
+    import math
+
+    for c, rows in data.items():
+        xs = [p["x"] * xscale for p in rows]
+        ys = [p[key] * scale if math.isfinite(p[key]) else float("nan") for p in rows]
+        line, = ax.plot(xs, ys, marker="o", ms=3, label=c)
+        lost = [p["x"] * xscale for p in rows if p["lost"]]
+        if lost:
+            ax.plot(lost, [0] * len(lost), "x", color=line.get_color(), ms=8)
+
+
+def plot_sweep_load(sw: dict, path: str | Path):
+    """Settling time and steady-state error against CAN bus load."""
+    plt = _plt()
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
+    _curves(a, sw["load"], "settling_time_s", 1.0, 1.0)
+    _curves(b, sw["load"], "steady_state_error_m", 1e3, 1.0)
+    a.set_ylabel("settling time [s]")
+    b.set_ylabel("steady-state error [mm]")
+    for ax in (a, b):
+        ax.set_xlabel("CAN bus load (500 kbit/s, sensor frame lowest priority)")
+        ax.grid(True, alpha=0.3)
+    a.legend(fontsize=8)
+    fig.suptitle("Delay sweep over the CAN bus load (x at 0: levitation lost)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_sweep_delay(sw: dict, path: str | Path):
+    """Settling time and steady-state error against a constant measurement delay."""
+    plt = _plt()
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
+    _curves(a, sw["delay"], "settling_time_s", 1.0, 1e3)
+    _curves(b, sw["delay"], "steady_state_error_m", 1e3, 1e3)
+    a.set_ylabel("settling time [s]")
+    b.set_ylabel("steady-state error [mm]")
+    for ax in (a, b):
+        ax.set_xlabel("constant measurement delay [ms]")
+        ax.set_xscale("symlog", linthresh=1.0)
+        ax.grid(True, alpha=0.3)
+    a.legend(fontsize=8)
+    fig.suptitle("Constant-delay sweep until levitation is lost (x at 0: lost; no marker "
+                 "value: not settled)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_noise(sw: dict, path: str | Path):
+    """Chattering figure against gap-sensor noise."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for c, rows in sw["noise"].items():
+        ax.plot([p["x"] * 1e6 for p in rows], [max(p["hf_rms_A"], 1e-9) for p in rows],
+                marker="o", ms=3, label=c)
+    ax.axhline(0.05, ls="--", color="k", lw=0.8, label="chattering threshold")
+    ax.set_yscale("log")
+    ax.set_xlabel("gap-sensor noise std [um] (velocity noise 200/s times it)")
+    ax.set_ylabel("coil-current RMS above 200 Hz [A]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,222 @@
+"""The reproduction report: Table 2 side by side, figures, interpretations (md + html)."""
+
+from __future__ import annotations
+
+import base64
+import html
+import math
+from pathlib import Path
+from typing import Any
+
+__all__ = ["table2_markdown", "write_report", "summary_table"]
+
+_MARK = {"yes": "✔", "partly": "≈", "no": "✘", "n/a": "–"}
+
+
+def _v(x: Any, nd: int = 3, unit: str = "") -> str:
+    if x is None:
+        return "—"
+    if isinstance(x, bool):
+        return "yes" if x else "none"
+    if isinstance(x, float) and not math.isfinite(x):
+        return "not settled"
+    return f"{x:.{nd}g}{unit}"
+
+
+def _case_rows(rows: list[dict], case: str) -> list[dict]:
+    return [r for r in rows if r["case"] == case]
+
+
+def table2_markdown(rows: list[dict]) -> str:
+    """Table 2, reproduced (ours | paper | verdict per cell), one table per case."""
+    out = []
+    for case in dict.fromkeys(r["case"] for r in rows):
+        rs = _case_rows(rows, case)
+        role = rs[0]["role"]
+        out.append(f"### {case}" + (" (documented variant, compared with the paper's Case 2)"
+                                    if role == "variant" else ""))
+        out.append("")
+        if "error_mm" in rs[0]:
+            out.append("| controller | status | settling time: ours / paper | error: ours / paper "
+                       "| overshoot: ours / paper | chattering: ours / paper | verdict |")
+            out.append("|---|---|---|---|---|---|---|")
+            for r in rs:
+                out.append(
+                    f"| {r['controller']} | {r['status']} | {_v(r['time_s'], 3, ' s')} / "
+                    f"{r['paper_time_s']} {_MARK[r['v_time']]} | {_v(r['error_mm'], 3, ' mm')} / "
+                    f"{r['paper_error_mm']} {_MARK[r['v_error']]} | "
+                    f"{_v(r['overshoot_percent'], 3, ' %')} / {r['paper_overshoot_percent']} "
+                    f"{_MARK[r['v_overshoot']]} | {_v(r['chattering'])} "
+                    f"({r['chattering_hf_rms_A']:.2g} A) / {r['paper_chattering']} "
+                    f"{_MARK[r['v_chattering']]} | **{r['verdict']}** |")
+        else:
+            out.append("| controller | status | settling time: ours / paper | max error: ours / "
+                       "paper | air-gap fluctuation: ours / paper | chattering: ours / paper "
+                       "| verdict |")
+            out.append("|---|---|---|---|---|---|---|")
+            for r in rs:
+                status = r["status"] + (f" at {r['lost_at_s']:.3g} s" if r["lost_at_s"] else "")
+                out.append(
+                    f"| {r['controller']} | {status} | {_v(r['time_s'], 3, ' s')} / "
+                    f"{r['paper_time_s']} {_MARK[r['v_time']]} | "
+                    f"{_v(r['max_error_mm'], 3, ' mm')} / {r['paper_max_error_mm']} "
+                    f"{_MARK[r['v_max_error']]} | {_v(r['fluctuation_percent'], 3, ' %')} / "
+                    f"{r['paper_fluctuation_percent']} {_MARK[r['v_fluctuation']]} | "
+                    f"{_v(r['chattering'])} ({r['chattering_hf_rms_A']:.2g} A) / "
+                    f"{r['paper_chattering']} {_MARK[r['v_chattering']]} | **{r['verdict']}** |")
+        out.append("")
+    out.append("✔ reproduced (within 20 %, or the bound holds), ≈ partly (within 50 %, or "
+               "within twice the bound), ✘ not reproduced, – not applicable. 'Proposed method' "
+               "rows compare both `arc` and `arc-paper` with the paper's column.")
+    return "\n".join(out) + "\n"
+
+
+def summary_table(study) -> str:
+    """A compact text table for the terminal."""
+    lines = [f"{'case':15s} {'controller':10s} {'status':13s} {'settling':>11s} "
+             f"{'overshoot':>9s} {'error':>10s} {'chatter':>7s}  verdict"]
+    for r in study.table:
+        err = r.get("error_mm", r.get("max_error_mm"))
+        ovs = study.metrics[(r["case"], r["controller"])]["overshoot_percent"]
+        lines.append(f"{r['case']:15s} {r['controller']:10s} {r['status']:13s} "
+                     f"{_v(r['time_s'], 3, ' s'):>11s} "
+                     f"{_v(ovs, 3):>8s}%"
+                     f" {_v(err, 3, ' mm'):>10s} {_v(r['chattering']):>7s}  {r['verdict']}")
+    return "\n".join(lines)
+
+
+def _claims(study) -> list[str]:
+    """Sentences naming what did and did not reproduce, with the numbers."""
+    out = []
+    for r in study.table:
+        if r["role"] != "paper":
+            continue
+        what = "reproduced" if r["verdict"] == "reproduced" else (
+            "partly reproduced" if r["verdict"] == "partly" else "NOT reproduced")
+        bits = [f"settling {_v(r['time_s'], 3, ' s')} vs {r['paper_time_s']}"]
+        if "error_mm" in r:
+            bits += [f"error {_v(r['error_mm'], 3, ' mm')} vs {r['paper_error_mm']}",
+                     f"overshoot {_v(r['overshoot_percent'], 3, ' %')} vs "
+                     f"{r['paper_overshoot_percent']}"]
+        else:
+            bits += [f"max error {_v(r['max_error_mm'], 3, ' mm')} vs {r['paper_max_error_mm']}",
+                     f"fluctuation {_v(r['fluctuation_percent'], 3, ' %')} vs "
+                     f"{r['paper_fluctuation_percent']}"]
+        bits.append(f"chattering {_v(r['chattering'])} vs {r['paper_chattering']}")
+        extra = f" (status {r['status']})" if r["status"] != "completed" else ""
+        out.append(f"{r['case']} / {r['controller']}: {what}{extra} — " + "; ".join(bits) + ".")
+    return out
+
+
+def _sweep_text(sw: dict) -> list[str]:
+    out = []
+    for c, d in sw.get("critical_delay_s", {}).items():
+        rows = sw["delay"][c]
+        ok = [p["x"] for p in rows if not p["lost"]]
+        if d is None:
+            out.append(f"{c}: kept levitation up to the largest constant delay tried "
+                       f"({max(ok) * 1e3:g} ms).")
+        else:
+            last_ok = max((x for x in ok if x < d), default=0.0)
+            out.append(f"{c}: levitation held at {last_ok * 1e3:g} ms and was lost at "
+                       f"{d * 1e3:g} ms of constant measurement delay.")
+    return out
+
+
+def write_report(study, scenarios: dict, interpretations: list) -> list[Path]:
+    """Write report.md and the self-contained report.html; return their paths."""
+    out: Path = study.out
+    figs = [p for p in study.files if p.suffix == ".png"]
+    md = ["# Reproduction of Sun, Xie, Xu & Lin (2020), Section 5", "",
+          "Every number in our columns is a metric of a simulation made by this run "
+          f"(maglev-control, {study.wall_s:.0f} s of wall time); the paper's column is copied "
+          "from its Table 2. Where the paper is silent or inconsistent an interpretation was "
+          "made; each is listed below with its reason and is a named option in the code.", "",
+          "## Verdicts on the paper's claims", ""]
+    md += [f"- {s}" for s in _claims(study)]
+    md += ["", "## Table 2, reproduced", "", table2_markdown(study.table),
+           "## Scenarios", ""]
+    for name, sc in scenarios.items():
+        a2 = sc.describe()["a2_draw"]
+        a2s = (f" A2 draw: randi(10) = {a2['randi10']}, randi(20) = {a2['randi20']}, "
+               f"A2 = {a2['A2']}." if a2 else "")
+        md.append(f"- **{name}** — {sc.title}. {' '.join(sc.description.split())}{a2s} "
+                  f"Seed {sc.seed}.")
+    md += ["", "## Interpretations", "", "| what | chosen | why |", "|---|---|---|"]
+    md += [f"| {a} | {b} | {c} |" for a, b, c in interpretations]
+    sw = study.sweeps
+    md += ["", "## Beyond the paper", "",
+           f"Delay sweeps on Case 1 ({sw.get('duration_s', 0):g} s runs): each controller's "
+           "settling time and steady-state error as the CAN bus load rises (from 0.25: the 1 ms "
+           "gap-sensor frame alone loads the 500 kbit/s bus to 0.23), and as a constant "
+           "measurement delay rises until levitation is lost. `arc-paper` is left out of the "
+           "sweeps: it does not lift off its skids within a run of this length.", ""]
+    md += [f"- {s}" for s in _sweep_text(sw)]
+    md += ["", "Sensor noise: the chattering figure (current RMS above 200 Hz) against the "
+           "gap-sensor noise.", "", "## Figures", ""]
+    for p in figs:
+        md.append(f"![{p.stem}]({p.name})")
+        md.append("")
+    mdp = out / "report.md"
+    mdp.write_text("\n".join(md))
+    hp = out / "report.html"
+    hp.write_text(_html("\n".join(md), figs))
+    return [mdp, hp]
+
+
+def _inline(text: str) -> str:
+    import re
+
+    t = html.escape(text)
+    t = re.sub(r"\*\*(.+?)\*\*", r"<b>\1</b>", t)
+    t = re.sub(r"`(.+?)`", r"<code>\1</code>", t)
+    return t
+
+
+def _html(md: str, figs: list[Path]) -> str:
+    """A minimal Markdown-to-HTML for our own report, figures embedded as base64."""
+    data = {p.name: base64.b64encode(p.read_bytes()).decode() for p in figs}
+    body, table, in_list = [], [], False
+    for line in md.split("\n") + [""]:
+        if line.startswith("|"):
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            if all(set(c) <= {"-"} for c in cells):
+                continue
+            table.append(cells)
+            continue
+        if table:
+            head, *rows = table
+            body.append("<table><tr>" + "".join(f"<th>{_inline(c)}</th>" for c in head)
+                        + "</tr>" + "".join("<tr>" + "".join(f"<td>{_inline(c)}</td>"
+                                                             for c in r) + "</tr>"
+                                            for r in rows) + "</table>")
+            table = []
+        if line.startswith("- "):
+            if not in_list:
+                body.append("<ul>")
+                in_list = True
+            body.append(f"<li>{_inline(line[2:])}</li>")
+            continue
+        if in_list:
+            body.append("</ul>")
+            in_list = False
+        if line.startswith("!["):
+            name = line[line.index("(") + 1:-1]
+            body.append(f'<figure><img alt="{html.escape(name)}" '
+                        f'src="data:image/png;base64,{data[name]}"><figcaption>'
+                        f"{html.escape(name)}</figcaption></figure>")
+        elif line.startswith("### "):
+            body.append(f"<h3>{_inline(line[4:])}</h3>")
+        elif line.startswith("## "):
+            body.append(f"<h2>{_inline(line[3:])}</h2>")
+        elif line.startswith("# "):
+            body.append(f"<h1>{_inline(line[2:])}</h1>")
+        elif line.strip():
+            body.append(f"<p>{_inline(line)}</p>")
+    css = ("body{font-family:sans-serif;max-width:1100px;margin:2em auto;line-height:1.4}"
+           "table{border-collapse:collapse;margin:1em 0;font-size:0.9em}"
+           "td,th{border:1px solid #bbb;padding:3px 6px}th{background:#eee}"
+           "img{max-width:100%}figure{margin:1em 0}code{background:#f4f4f4}")
+    return ("<!DOCTYPE html><html><head><meta charset='utf-8'><title>maglev-control "
+            f"reproduction</title><style>{css}</style></head><body>" + "\n".join(body)
+            + "</body></html>")

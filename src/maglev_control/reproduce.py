@@ -1,0 +1,387 @@
+"""Reproduce the paper's simulation study (Section 5, Figures 4-9, Table 2) and go beyond.
+
+:func:`reproduce` runs PID, SMC and the adaptive robust controller (both the
+careful ``arc`` and the literal ``arc-paper``) on the shipped Case 1 and Case 2
+scenarios (and Case 2's documented variants), writes the figures, Table 2 next to
+the paper's values with a verdict per claim, delay and noise sweeps, and a
+report (``report.md`` and a self-contained ``report.html``). Every number in the
+table is a metric of a run made here; nothing is copied from the paper but the
+paper's own column.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import metrics
+from .engine import simulate_batch
+from .result import SimulationResult
+from .scenario import Scenario, load_scenario
+
+__all__ = ["PAPER_TABLE2", "CONTROLLERS", "CASES", "reproduce", "verdict", "StudyResult"]
+
+#: The paper's Table 2. Tuples are bounds ("<", x) / (">", x); "unstable" a failure.
+PAPER_TABLE2: dict[str, dict[str, dict[str, Any]]] = {
+    "case1": {
+        "pid": {"time_s": 2.10, "error_mm": 0.248, "overshoot_percent": 29.4,
+                "chattering": False},
+        "smc": {"time_s": 1.05, "error_mm": 0.07, "overshoot_percent": 0.0, "chattering": True},
+        "proposed": {"time_s": 0.82, "error_mm": ("<", 0.01), "overshoot_percent": 0.0,
+                     "chattering": False},
+    },
+    "case2": {
+        "pid": {"time_s": 2.18, "max_error_mm": "unstable", "fluctuation_percent": "unstable",
+                "chattering": None},
+        "smc": {"time_s": 1.12, "max_error_mm": 0.3, "fluctuation_percent": (">", 3.5),
+                "chattering": True},
+        "proposed": {"time_s": 0.91, "max_error_mm": ("<", 0.1),
+                     "fluctuation_percent": ("<", 1.0), "chattering": False},
+    },
+}
+
+#: Controllers of the study and the paper column each is compared with.
+CONTROLLERS = (("pid", "pid"), ("smc", "smc"), ("arc", "proposed"), ("arc-paper", "proposed"))
+#: Cases: (scenario, which paper case its table rows compare with, role).
+CASES = (("case1", "case1", "paper"), ("case2", "case2", "paper"),
+         ("case2-scaled", "case2", "variant"), ("case2-boarding", "case2", "variant"))
+
+INTERPRETATIONS = [
+    ("Units of the ARC gains", "K2 = [35.4, 8.12] in N/mm and N s/mm, the state in mm",
+     "only then does A1 - B K2 have the stable, well-damped poles -4.62 and -76.58 1/s "
+     "(2 % settling 0.85 s, close to Table 2's 0.82 s); in SI the poles are -0.04 +- 0.59j and "
+     "Eq. 21 has no stabilising solution for most of the paper's A2 (`maglev design --units si`)"),
+    ("B", "B = [0, 1/m]^T (scaled to mm)", "Eq. 16 prints [1, 1/m]^T, which contradicts Eq. 15"),
+    ("K3", "the second 'K2 = [0.065 0.0971]' is K3; K1 = 0, sigma = [0.6, 0]^T",
+     "K2 is printed twice with different values; K3 is otherwise missing"),
+    ("Q and J", "Q = J = I (in mm units)", "not given in the paper"),
+    ("arc-paper", "Eq. 24 and Eq. 25 exactly, sgn, eta_hat(0) = 0, F >= 0, current by Eq. 12",
+     "the literal law"),
+    ("arc", "nominal m g feed-forward + K2 E + eta_hat sat(s/phi), phi = 1, leaky bounded "
+     "adaptation (lambda = 0.2 1/s, eta <= 500 N)",
+     "as printed, Eq. 24 leaves the 680 N the linear part does not supply to eta_hat sgn(s), "
+     "which must first grow from 0 (the magnet waits seconds on its skids) and chatters"),
+    ("PID structure", "the PID drives the force (error in m) with m g feed-forward; current by "
+     "Eq. 12; filtered derivative (1 ms), conditional-integration anti-windup",
+     "with these gains the force/SI reading is stable with realistic damping (poles -9.65, "
+     "-1.76, -0.088 1/s); the current/mm reading saturates onto the rail; all four are options"),
+    ("SMC surface", "s = c1 e + c2 de/dt (e in m), reaching law ds/dt = -k sgn(s) - xi s",
+     "on s = 0 the error decays at c1/c2 = 4 1/s: about 1 s settling, the paper's 1.05 s; the "
+     "integral surface (the other option) would settle in about 16 s"),
+    ("Initial gap", "X0 = [0.0016, 0] read as 16 mm: the magnet rests on its skids",
+     "1.6 mm is closer to the rail than the target; a levitation start lifts from the skids"),
+    ("Disturbance", "Case 2 is n_u = exp(-0.5 t) sin(t) in N, literally (peak 0.51 N); "
+     "variants: the same shape at 10 % of the weight (case2-scaled) and a 30 kg boarding step "
+     "(case2-boarding)", "literally it is 0.05 % of the weight and cannot make a stabilising "
+     "controller fail, as the paper reports for PID"),
+    ("CAN settings", "500 kbit/s, 60 % load of periodic background traffic, the gap-sensor frame "
+     "(8 bytes, DBC) at the lowest priority every 1 ms, overwrite-latest mailbox, 20 us software "
+     "latency per hop; the controller runs at 10 kHz on the newest received sample",
+     "the paper gives no numbers for its SimEvents CAN model"),
+    ("A2 and tau", "A2 = diag(0.03 randi(10), 0.001 randi(20)) drawn from the scenario seed, "
+     "acting on X(t - tau) - X_d with tau = 1 ms, once the magnet has lifted",
+     "the paper gives no tau; the deviation form keeps the target an equilibrium"),
+    ("Plant", "ideal current source (Eq. 11), current limit 30 A, skids at 16 mm, L(x) of Eq. 6",
+     "Remark 1; the limits are physics the paper leaves out"),
+    ("Metrics", "settling: last exit from the 2 % band of the 7.5 mm step; error: mean |e| over "
+     "the last 0.5 s; max error and air-gap fluctuation (max |e| in % of 8.5 mm) and chattering "
+     "(RMS of the current above 200 Hz, > 0.05 A counts) over the second half of the run",
+     "Table 2 does not define its measures"),
+]
+
+
+def verdict(paper: Any, measured: float | bool | None, *, lost: bool = False) -> str:
+    """Compare one claim: "yes" (reproduced), "partly", "no", or "n/a".
+
+    Numbers: within 20 % -> yes, within 50 % -> partly (zero targets: < 1 / < 5 absolute).
+    Bounds ("<", x): measured < x -> yes, < 2x -> partly. (">", x): > x -> yes, > x/2 -> partly.
+    "unstable": levitation lost -> yes. Booleans: equal -> yes.
+    """
+    if paper is None:
+        return "n/a"
+    if paper == "unstable":
+        return "yes" if lost else "no"
+    if isinstance(paper, bool):
+        return "n/a" if measured is None else ("yes" if bool(measured) == paper else "no")
+    if measured is None or (isinstance(measured, float) and not math.isfinite(measured)):
+        return "no"
+    m = float(measured)
+    if isinstance(paper, tuple):
+        op, x = paper
+        if op == "<":
+            return "yes" if m < x else ("partly" if m < 2 * x else "no")
+        return "yes" if m > x else ("partly" if m > x / 2 else "no")
+    v = float(paper)
+    if v == 0.0:
+        return "yes" if abs(m) < 1.0 else ("partly" if abs(m) < 5.0 else "no")
+    rel = abs(m - v) / abs(v)
+    return "yes" if rel <= 0.2 else ("partly" if rel <= 0.5 else "no")
+
+
+def _row_verdict(cells: list[str]) -> str:
+    cells = [c for c in cells if c != "n/a"]
+    if cells and all(c == "yes" for c in cells):
+        return "reproduced"
+    if any(c in ("yes", "partly") for c in cells):
+        return "partly"
+    return "not reproduced"
+
+
+def _fmt_paper(v: Any, unit: str = "") -> str:
+    if v is None:
+        return "/"
+    if v == "unstable":
+        return "unstable"
+    if isinstance(v, bool):
+        return "yes" if v else "none"
+    if isinstance(v, tuple):
+        return f"{v[0]}{v[1]:g}{unit}"
+    return f"{v:g}{unit}"
+
+
+def _fmt(v: Any, unit: str = "", nd: int = 3) -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, bool):
+        return "yes" if v else "none"
+    if isinstance(v, float) and not math.isfinite(v):
+        return "not settled"
+    return f"{v:.{nd}g}{unit}"
+
+
+@dataclass
+class StudyResult:
+    """Everything :func:`reproduce` produced (also written to disk)."""
+
+    out: Path
+    runs: dict[tuple[str, str], SimulationResult] = field(default_factory=dict)
+    metrics: dict[tuple[str, str], dict[str, Any]] = field(default_factory=dict)
+    table: list[dict[str, Any]] = field(default_factory=list)
+    sweeps: dict[str, Any] = field(default_factory=dict)
+    files: list[Path] = field(default_factory=list)
+    wall_s: float = 0.0
+
+
+def _table_rows(case: str, paper_case: str, role: str, ctrl: str, col: str,
+                m: dict[str, Any]) -> dict[str, Any]:
+    paper = PAPER_TABLE2[paper_case][col]
+    lost = bool(m["levitation_lost"])
+    row: dict[str, Any] = {"case": case, "role": role, "controller": ctrl, "paper_column": col,
+                           "status": m["status"], "lost_at_s": m["lost_at_s"]}
+    cells = []
+    row["time_s"] = m["settling_time_s"]
+    row["paper_time_s"] = _fmt_paper(paper["time_s"], " s")
+    row["v_time"] = verdict(paper["time_s"], m["settling_time_s"])
+    cells.append(row["v_time"])
+    if paper_case == "case1":
+        row["error_mm"] = m["steady_state_error_m"] * 1e3
+        row["paper_error_mm"] = _fmt_paper(paper["error_mm"], " mm")
+        row["v_error"] = verdict(paper["error_mm"], row["error_mm"], lost=lost)
+        row["overshoot_percent"] = m["overshoot_percent"]
+        row["paper_overshoot_percent"] = _fmt_paper(paper["overshoot_percent"], " %")
+        row["v_overshoot"] = verdict(paper["overshoot_percent"], m["overshoot_percent"])
+        cells += [row["v_error"], row["v_overshoot"]]
+    else:
+        row["max_error_mm"] = m["max_error_after_settling_m"] * 1e3
+        row["paper_max_error_mm"] = _fmt_paper(paper["max_error_mm"], " mm")
+        row["v_max_error"] = verdict(paper["max_error_mm"], row["max_error_mm"], lost=lost)
+        row["fluctuation_percent"] = m["gap_fluctuation_percent"]
+        row["paper_fluctuation_percent"] = _fmt_paper(paper["fluctuation_percent"], " %")
+        row["v_fluctuation"] = verdict(paper["fluctuation_percent"], m["gap_fluctuation_percent"],
+                                       lost=lost)
+        cells += [row["v_max_error"], row["v_fluctuation"]]
+        if paper["time_s"] is not None and paper["max_error_mm"] == "unstable":
+            # the paper reports a time and "unstable" for PID: levitation failure is the claim
+            row["v_time"] = "n/a"
+            cells[0] = "n/a"
+    row["chattering"] = m["chattering"]
+    row["chattering_hf_rms_A"] = m["chattering_hf_rms_A"]
+    row["paper_chattering"] = _fmt_paper(paper["chattering"])
+    row["v_chattering"] = verdict(paper["chattering"], None if lost else m["chattering"])
+    cells.append(row["v_chattering"])
+    row["verdict"] = _row_verdict(cells)
+    return row
+
+
+def _progress(msg: str, quiet: bool) -> None:
+    if not quiet:
+        print(msg, file=sys.stderr, flush=True)
+
+
+def reproduce(out: str | Path = "out", *, quick: bool = False, quiet: bool = False,
+              cases: tuple = CASES, controllers: tuple = CONTROLLERS,
+              progress: Callable[[str], None] | None = None) -> StudyResult:
+    """Run the study and write every output under ``out``.
+
+    ``quick=True`` shortens the runs (1.5 s) and the sweeps, for tests.
+    """
+    from . import plotting, report
+
+    t0 = time.perf_counter()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    say = progress or (lambda s: _progress(s, quiet))
+    study = StudyResult(out=out)
+    duration = 1.5 if quick else 5.0
+    scenarios: dict[str, Scenario] = {}
+    total = len(cases) * len(controllers)
+    k = 0
+    for case, paper_case, role in cases:
+        sc = load_scenario(case)
+        scenarios[case] = sc
+        grid = sc.grid(duration_s=duration)
+        for ctrl, col in controllers:
+            k += 1
+            t1 = time.perf_counter()
+            r = simulate_batch([sc.run_spec(sc.controller(ctrl))], grid)[0]
+            r.meta["scenario"] = sc.describe()
+            m = metrics.performance_metrics(r)
+            study.runs[(case, ctrl)] = r
+            study.metrics[(case, ctrl)] = m
+            study.table.append(_table_rows(case, paper_case, role, ctrl, col, m))
+            say(f"[{k:2d}/{total}] {case:15s} {ctrl:10s} {r.status:13s} settling "
+                f"{_fmt(m['settling_time_s'], ' s'):>12s}  overshoot "
+                f"{m['overshoot_percent']:6.2f} %  ({time.perf_counter() - t1:.1f} s)")
+    # ---- figures of the runs --------------------------------------------------------
+    for (case, ctrl), r in study.runs.items():
+        p = out / f"fig_{case}_{ctrl}.png"
+        plotting.plot_result(r, p, title=f"{scenarios[case].title}\n{ctrl}: {r.message}")
+        study.files.append(p)
+    for case, _, _ in cases:
+        p = out / f"overlay_{case}.png"
+        plotting.plot_overlay({c: study.runs[(case, c)] for c, _ in controllers}, p,
+                              title=scenarios[case].title)
+        study.files.append(p)
+    # ---- beyond the paper -----------------------------------------------------------
+    say("sweeps: bus load, constant delay, sensor noise ...")
+    study.sweeps = _sweeps(scenarios[cases[0][0]], quick, say)
+    for name, fig in (("sweep_bus_load", plotting.plot_sweep_load),
+                      ("sweep_delay", plotting.plot_sweep_delay),
+                      ("noise_chattering", plotting.plot_noise)):
+        p = out / f"{name}.png"
+        fig(study.sweeps, p)
+        study.files.append(p)
+    # ---- tables and report ----------------------------------------------------------
+    study.files += _write_tables(study, out)
+    study.wall_s = time.perf_counter() - t0
+    study.files += report.write_report(study, scenarios, INTERPRETATIONS)
+    say(report.summary_table(study))
+    say(f"wrote {len(study.files)} files to {out}/ in {study.wall_s:.1f} s")
+    return study
+
+
+def _sweeps(sc: Scenario, quick: bool, say) -> dict[str, Any]:
+    from .canbus import CanBusDelay
+    from .delay import ConstantDelay
+    from .engine import RunSpec
+    from .sensors import SensorModel
+
+    dur = 1.5 if quick else 3.0
+    grid = sc.grid(duration_s=dur)
+    ctrls = ("pid", "smc", "arc", "lqr") if not quick else ("pid", "arc")
+    # the 1 ms gap-sensor frame alone loads a 500 kbit/s bus to 0.23: the sweep starts there
+    loads = (0.25, 0.6, 0.9) if quick else (0.25, 0.35, 0.45, 0.55, 0.65, 0.75, 0.85, 0.95)
+    delays = (0.0, 2e-3, 10e-3) if quick else (0.0, 0.5e-3, 1e-3, 2e-3, 3e-3, 5e-3, 7e-3,
+                                                 10e-3, 15e-3, 20e-3, 30e-3, 50e-3)
+    noises = (0.0, 20e-6) if quick else (0.0, 5e-6, 10e-6, 20e-6, 40e-6)
+    res: dict[str, Any] = {"controllers": ctrls, "loads": loads, "delays_s": delays,
+                           "noise_m": noises, "duration_s": dur, "load": {}, "delay": {},
+                           "noise": {}}
+    x0 = sc.initial_state()
+    for c in ctrls:
+        rows = []
+        for ld in loads:
+            spec = RunSpec(controller=sc.controller(c), plant=sc.plant, initial_state=x0,
+                           delay=CanBusDelay(load=ld, traffic_seed=sc.seed), seed=sc.seed)
+            r = simulate_batch([spec], grid)[0]
+            rows.append(_sweep_point(r, ld))
+        res["load"][c] = rows
+        rows = []
+        for d in delays:
+            spec = RunSpec(controller=sc.controller(c), plant=sc.plant, initial_state=x0,
+                           delay=ConstantDelay(d), seed=sc.seed)
+            r = simulate_batch([spec], grid)[0]
+            rows.append(_sweep_point(r, d))
+        res["delay"][c] = rows
+        first_loss = next((p["x"] for p in rows if p["lost"]), None)
+        res.setdefault("critical_delay_s", {})[c] = first_loss
+        lost_txt = "none tried" if first_loss is None else f"{first_loss * 1e3:g} ms"
+        say(f"  {c:6s} bus load {loads[0]:g}..{loads[-1]:g} done; constant delay: levitation "
+            f"lost first at {lost_txt}")
+    for c in ("pid", "smc", "arc", "smc-sat") if not quick else ("smc", "arc"):
+        rows = []
+        name, params = (("smc", {"switching": "sat"}) if c == "smc-sat" else (c, {}))
+        for s in noises:
+            sensor = SensorModel(gap_noise_m=s, velocity_noise_m_s=200.0 * s)
+            spec = RunSpec(controller=sc.controller(name, **params), plant=sc.plant,
+                           initial_state=x0, delay=sc.delay_model(), sensor=sensor,
+                           seed=sc.seed)
+            r = simulate_batch([spec], grid)[0]
+            ch = metrics.chattering(r)
+            rows.append({"x": s, "hf_rms_A": ch["hf_rms_A"], "chattering": ch["chattering"],
+                         "status": r.status,
+                         "tv_A_per_s": ch["total_variation_A_per_s"]})
+        res["noise"][c] = rows
+    return res
+
+
+def _sweep_point(r: SimulationResult, x: float) -> dict[str, Any]:
+    return {"x": x, "status": r.status, "lost": not r.ok,
+            "settling_time_s": metrics.settling_time(r),
+            "steady_state_error_m": metrics.steady_state_error(r),
+            "mean_delay_s": float(np.mean(r.delay))}
+
+
+def _json_safe(o: Any) -> Any:
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    if isinstance(o, dict):
+        return {str(k): _json_safe(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_json_safe(v) for v in o]
+    if isinstance(o, (np.floating, np.integer, np.bool_)):
+        return o.item()
+    return o
+
+
+def _write_tables(study: StudyResult, out: Path) -> list[Path]:
+    from .report import table2_markdown
+
+    files = []
+    md = out / "table2.md"
+    md.write_text(table2_markdown(study.table))
+    files.append(md)
+    cols = sorted({k for row in study.table for k in row})
+    first = ["case", "role", "controller", "paper_column", "status", "verdict"]
+    cols = first + [c for c in cols if c not in first]
+    cp = out / "table2.csv"
+    with cp.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=cols)
+        w.writeheader()
+        for row in study.table:
+            w.writerow({k: ("" if v is None else v) for k, v in row.items()})
+    files.append(cp)
+    jp = out / "table2.json"
+    jp.write_text(json.dumps(_json_safe({"paper": {c: {k: {kk: list(vv) if isinstance(vv, tuple)
+                                                          else vv for kk, vv in d.items()}
+                                                       for k, d in v.items()}
+                                                   for c, v in PAPER_TABLE2.items()},
+                                         "rows": study.table}), indent=2))
+    files.append(jp)
+    mp = out / "metrics.json"
+    mp.write_text(json.dumps(_json_safe({f"{c}/{k}": m for (c, k), m in study.metrics.items()}),
+                             indent=2))
+    files.append(mp)
+    sp = out / "sweeps.json"
+    sp.write_text(json.dumps(_json_safe(study.sweeps), indent=2))
+    files.append(sp)
+    return files

@@ -1,0 +1,321 @@
+"""Scenarios as data: a TOML file describes one simulation study case.
+
+Sections and keys (every key optional unless marked; unknown keys are errors)::
+
+    name = "case1"            # required, text
+    title, description        # text
+    seed = 0                  # integer >= 0: A2 draw, noise, CAN traffic
+
+    [plant]        input = "current" | "current_lag" | "voltage", current_limit_A,
+                   mass_offset_kg, current_lag_s, chopper_gain_V_per_A,
+                   voltage_limit_V, skid_gap_m, rail_gap_m
+    [plant.params] mass_kg, coil_resistance_ohm, turns, pole_width_m, pole_length_m,
+                   target_gap_m
+    [plant.state_delay]  a2 = "paper" | [[a11, a12], [a21, a22]], tau_s, form
+    [disturbance]  kind = "none" | "paper" | "custom", scale (paper), and for custom the
+                   fields of Disturbance (amplitude_N, decay_per_s, ...)
+    [initial]      start = "skids" | "target" | "paper-literal", or gap_m; velocity_m_s
+    [target]       gap_m
+    [delay]        model = "none" | "constant" | "uniform" | "can" | "trace";
+                   delay_s (constant), min_s/max_s (uniform), load/bitrate/priority/
+                   period_s/buffer/hop_latency_s/bit_error_rate (can), file (trace)
+    [sensor]       the fields of SensorModel
+    [simulation]   duration_s, dt_s, controller_rate_Hz, actuation_delay_s, record_every
+    [controller]   name; [controller.params] its parameters
+
+``a2 = "paper"`` draws ``diag(0.03 randi(10), 0.001 randi(20))`` from the seed; the
+draw is recorded in :attr:`Scenario.a2_draw` and in every result's metadata.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .controllers import Controller, get_controller
+from .delay import ConstantDelay, DelayModel, TraceDelay, UniformDelay
+from .disturbance import Disturbance
+from .engine import RunSpec, TimeGrid
+from .errors import ConfigurationError, MaglevError, ParameterError
+from .plant import ElectromagnetParams, PlantModel, StateDelayTerm
+from .sensors import SensorModel
+
+__all__ = ["Scenario", "ScenarioError", "load_scenario", "shipped_scenarios", "scenario_path"]
+
+
+class ScenarioError(MaglevError, ValueError):
+    """A scenario file is malformed: the message names the file, the key and the rule."""
+
+
+_NUM = (int, float)
+# key -> (types, (lo, hi) or None)
+_SCHEMA: dict[str, Any] = {
+    "name": (str, None), "title": (str, None), "description": (str, None),
+    "seed": (int, (0, 2**63 - 1)),
+    "plant": {
+        "input": (str, ("current", "current_lag", "voltage")),
+        "current_limit_A": (_NUM, (1e-3, 1e4)), "mass_offset_kg": (_NUM, (-1e4, 1e4)),
+        "current_lag_s": (_NUM, (1e-7, 10.0)), "chopper_gain_V_per_A": (_NUM, (0.0, 1e6)),
+        "voltage_limit_V": (_NUM, (1e-3, 1e5)), "skid_gap_m": (_NUM, (1e-4, 0.1)),
+        "rail_gap_m": (_NUM, (0.0, 0.1)), "liftoff_margin_m": (_NUM, (0.0, 0.01)),
+        "params": {
+            "mass_kg": (_NUM, (1e-3, 1e5)), "coil_resistance_ohm": (_NUM, (1e-6, 1e3)),
+            "turns": (_NUM, (1, 1e6)), "pole_width_m": (_NUM, (1e-4, 10.0)),
+            "pole_length_m": (_NUM, (1e-4, 10.0)), "target_gap_m": (_NUM, (1e-4, 0.1)),
+        },
+        "state_delay": {
+            "a2": ((str, list), None), "tau_s": (_NUM, (0.0, 1.0)),
+            "form": (str, ("deviation", "absolute")),
+        },
+    },
+    "disturbance": {
+        "kind": (str, ("none", "paper", "custom")), "scale": (_NUM, (-1e6, 1e6)),
+        "amplitude_N": (_NUM, (-1e6, 1e6)), "decay_per_s": (_NUM, (0.0, 1e6)),
+        "angular_frequency_rad_s": (_NUM, (-1e6, 1e6)), "phase_rad": (_NUM, (-1e3, 1e3)),
+        "step_force_N": (_NUM, (-1e6, 1e6)), "step_time_s": (_NUM, (0.0, 1e6)),
+        "mass_step_kg": (_NUM, (-1e4, 1e4)), "mass_step_time_s": (_NUM, (0.0, 1e6)),
+    },
+    "initial": {
+        "start": (str, ("skids", "target", "paper-literal")), "gap_m": (_NUM, (0.0, 0.1)),
+        "velocity_m_s": (_NUM, (-10.0, 10.0)), "current_A": (_NUM, (0.0, 1e4)),
+    },
+    "target": {"gap_m": (_NUM, (1e-4, 0.1))},
+    "delay": {
+        "model": (str, ("none", "constant", "uniform", "can", "trace")),
+        "delay_s": (_NUM, (0.0, 1.0)), "min_s": (_NUM, (0.0, 1.0)), "max_s": (_NUM, (0.0, 1.0)),
+        "load": (_NUM, (0.0, 0.999)), "bitrate": ((str, int), None),
+        "priority": ((str, int), None), "period_s": (_NUM, (1e-5, 1.0)),
+        "buffer": (str, ("overwrite", "fifo")), "hop_latency_s": (_NUM, (0.0, 0.1)),
+        "bit_error_rate": (_NUM, (0.0, 0.1)), "file": (str, None),
+        "command_frame": (bool, None),
+    },
+    "sensor": {
+        "gap_noise_m": (_NUM, (0.0, 0.01)), "velocity_noise_m_s": (_NUM, (0.0, 10.0)),
+        "current_noise_A": (_NUM, (0.0, 100.0)), "gap_step_m": (_NUM, (0.0, 0.01)),
+        "velocity_step_m_s": (_NUM, (0.0, 10.0)), "current_step_A": (_NUM, (0.0, 100.0)),
+    },
+    "simulation": {
+        "duration_s": (_NUM, (1e-4, 3600.0)), "dt_s": (_NUM, (1e-8, 1e-2)),
+        "controller_rate_Hz": (_NUM, (1.0, 1e7)), "actuation_delay_s": (_NUM, (0.0, 1.0)),
+        "record_every": (int, (1, 10**6)),
+    },
+    "controller": {"name": (str, None), "params": ("any-table", None)},
+}
+
+
+def _validate(data: dict, schema: dict, where: str, path: str) -> None:
+    for key, value in data.items():
+        full = f"{where}.{key}" if where else key
+        if key not in schema:
+            allowed = ", ".join(sorted(schema))
+            raise ScenarioError(f"{path}: unknown key '{full}'; allowed here: {allowed}")
+        rule = schema[key]
+        if isinstance(rule, dict):
+            if not isinstance(value, dict):
+                raise ScenarioError(f"{path}: '{full}' must be a table [{full}]")
+            _validate(value, rule, full, path)
+            continue
+        types, rng = rule
+        if types == "any-table":
+            if not isinstance(value, dict):
+                raise ScenarioError(f"{path}: '{full}' must be a table")
+            continue
+        if isinstance(value, bool) and bool not in (types if isinstance(types, tuple)
+                                                     else (types,)):
+            raise ScenarioError(f"{path}: '{full}' must be {_tname(types)}, got {value!r}")
+        if not isinstance(value, types):
+            raise ScenarioError(f"{path}: '{full}' must be {_tname(types)}, got "
+                                f"{type(value).__name__} {value!r}")
+        if isinstance(rng, tuple) and rng and isinstance(rng[0], str):
+            if value not in rng:
+                raise ScenarioError(f"{path}: '{full}' must be one of {rng}, got {value!r}")
+        elif rng is not None and isinstance(value, _NUM):
+            lo, hi = rng
+            if not (lo <= value <= hi):
+                raise ScenarioError(f"{path}: '{full}' = {value!r} is out of range "
+                                    f"[{lo:g}, {hi:g}]")
+
+
+def _tname(types) -> str:
+    ts = types if isinstance(types, tuple) else (types,)
+    names = {int: "an integer", float: "a number", str: "a string", list: "a list",
+             bool: "true/false"}
+    return " or ".join(dict.fromkeys(names.get(t, t.__name__) for t in ts))
+
+
+@dataclass
+class Scenario:
+    """A validated scenario (see the module docs for the file format)."""
+
+    name: str
+    data: dict[str, Any]
+    path: str = "<dict>"
+    title: str = ""
+    description: str = ""
+    seed: int = 0
+    a2_draw: tuple[int, int] | None = None
+    plant: PlantModel = field(default_factory=PlantModel)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], path: str = "<dict>") -> Scenario:
+        _validate(data, _SCHEMA, "", path)
+        if "name" not in data:
+            raise ScenarioError(f"{path}: missing required key 'name'")
+        sc = cls(name=data["name"], data=data, path=path, title=data.get("title", data["name"]),
+                 description=data.get("description", "").strip(), seed=int(data.get("seed", 0)))
+        try:
+            sc.plant = sc._build_plant()
+            sc.grid()
+            sc.delay_model()
+            sc.initial_state()
+            if "controller" in data:
+                sc.controller()
+        except ScenarioError:
+            raise
+        except (ParameterError, ConfigurationError, ValueError, TypeError) as exc:
+            raise ScenarioError(f"{path}: {exc}") from exc
+        return sc
+
+    # ---- builders ------------------------------------------------------------------
+    def _build_plant(self) -> PlantModel:
+        pd = dict(self.data.get("plant", {}))
+        params = ElectromagnetParams(**pd.pop("params", {}))
+        sd = pd.pop("state_delay", None)
+        state_delay = StateDelayTerm()
+        if sd is not None:
+            tau = float(sd.get("tau_s", 0.0))
+            form = sd.get("form", "deviation")
+            a2 = sd.get("a2", "paper")
+            if a2 == "paper":
+                rng = np.random.default_rng([self.seed, 17])
+                a, b = int(rng.integers(1, 11)), int(rng.integers(1, 21))
+                self.a2_draw = (a, b)
+                state_delay = StateDelayTerm(((0.03 * a, 0.0), (0.0, 0.001 * b)), tau, form)
+            elif isinstance(a2, str):
+                raise ScenarioError(f"{self.path}: 'plant.state_delay.a2' must be \"paper\" or "
+                                    f"a 2x2 list, got {a2!r}")
+            else:
+                state_delay = StateDelayTerm(tuple(tuple(r) for r in a2), tau, form)
+        return PlantModel(params=params, disturbance=self._disturbance(),
+                          state_delay=state_delay, **pd)
+
+    def _disturbance(self) -> Disturbance:
+        d = dict(self.data.get("disturbance", {}))
+        kind = d.pop("kind", "custom" if d else "none")
+        if kind == "none":
+            if d:
+                raise ScenarioError(f"{self.path}: disturbance kind 'none' takes no other keys, "
+                                    f"got {sorted(d)}")
+            return Disturbance()
+        if kind == "paper":
+            extra = set(d) - {"scale"}
+            if extra:
+                raise ScenarioError(f"{self.path}: disturbance kind 'paper' takes only 'scale', "
+                                    f"got {sorted(extra)}")
+            return Disturbance.paper(scale=float(d.get("scale", 1.0)))
+        if "scale" in d:
+            raise ScenarioError(f"{self.path}: 'disturbance.scale' goes with kind = \"paper\"")
+        return Disturbance(**d)
+
+    def grid(self, **overrides: Any) -> TimeGrid:
+        sim = dict(self.data.get("simulation", {}))
+        sim.update(overrides)
+        return TimeGrid(**sim)
+
+    def delay_model(self) -> DelayModel:
+        d = dict(self.data.get("delay", {}))
+        model = d.pop("model", "none")
+        allowed = {"none": set(), "constant": {"delay_s"}, "uniform": {"min_s", "max_s"},
+                   "can": {"load", "bitrate", "priority", "period_s", "buffer",
+                           "hop_latency_s", "bit_error_rate", "command_frame"},
+                   "trace": {"file"}}[model]
+        extra = set(d) - allowed
+        if extra:
+            raise ScenarioError(f"{self.path}: delay model '{model}' does not take "
+                                f"{sorted(extra)}; it takes {sorted(allowed) or 'no keys'}")
+        if model == "none":
+            return ConstantDelay(0.0)
+        if model == "constant":
+            return ConstantDelay(d.get("delay_s", 0.0))
+        if model == "uniform":
+            return UniformDelay(d.get("min_s", 0.0), d.get("max_s", 0.0))
+        if model == "trace":
+            if "file" not in d:
+                raise ScenarioError(f"{self.path}: delay model 'trace' needs 'delay.file'")
+            f = Path(d["file"])
+            if not f.is_absolute() and self.path not in ("<dict>",):
+                f = Path(self.path).parent / f
+            return TraceDelay(f)
+        from .canbus import CanBusDelay
+
+        return CanBusDelay(traffic_seed=self.seed, **d)
+
+    def initial_state(self) -> np.ndarray:
+        ini = self.data.get("initial", {})
+        start = ini.get("gap_m", ini.get("start", "skids"))
+        if "gap_m" in ini and "start" in ini:
+            raise ScenarioError(f"{self.path}: give 'initial.start' or 'initial.gap_m', not both")
+        return self.plant.initial_state(start, velocity_m_s=ini.get("velocity_m_s", 0.0),
+                                        current_A=ini.get("current_A", 0.0))
+
+    def sensor(self) -> SensorModel:
+        return SensorModel(**self.data.get("sensor", {}))
+
+    def controller(self, name: str | None = None, **params: Any) -> Controller:
+        """The scenario's controller, or ``name`` with ``params`` instead."""
+        if name is not None:
+            return get_controller(name, **params)
+        c = self.data.get("controller", {})
+        if "name" not in c:
+            raise ScenarioError(f"{self.path}: no [controller] name given")
+        return get_controller(c["name"], **c.get("params", {}))
+
+    def run_spec(self, controller: Controller | None = None, seed: int | None = None) -> RunSpec:
+        """The RunSpec of this scenario (controller from the file unless given)."""
+        tg = self.data.get("target", {}).get("gap_m")
+        return RunSpec(controller=controller or self.controller(), plant=self.plant,
+                       initial_state=self.initial_state(), target_gap_m=tg,
+                       delay=self.delay_model(), sensor=self.sensor(),
+                       seed=self.seed if seed is None else seed)
+
+    def describe(self) -> dict[str, Any]:
+        return {"name": self.name, "title": self.title, "file": self.path, "seed": self.seed,
+                "a2_draw": None if self.a2_draw is None else
+                {"randi10": self.a2_draw[0], "randi20": self.a2_draw[1],
+                 "A2": self.plant.state_delay.a2}}
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file (a path, or the name of a shipped scenario)."""
+    p = Path(path)
+    if not p.exists() and not p.suffix:
+        p = scenario_path(str(path))
+    try:
+        data = tomllib.loads(p.read_text())
+    except FileNotFoundError:
+        raise ScenarioError(f"scenario file {str(path)!r} not found; shipped: "
+                            f"{', '.join(shipped_scenarios())}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
+    return Scenario.from_dict(data, str(p))
+
+
+def shipped_scenarios() -> list[str]:
+    """Names of the scenarios shipped with the package."""
+    root = resources.files("maglev_control.scenarios")
+    return sorted(f.name[:-5] for f in root.iterdir() if f.name.endswith(".toml"))
+
+
+def scenario_path(name: str) -> Path:
+    """Path of a shipped scenario."""
+    root = resources.files("maglev_control.scenarios")
+    p = Path(str(root.joinpath(f"{name}.toml")))
+    if not p.exists():
+        raise ScenarioError(f"no shipped scenario {name!r}; shipped: "
+                            f"{', '.join(shipped_scenarios())}")
+    return p

@@ -202,8 +202,10 @@ def performance_metrics(result: SimulationResult, *, band: float = 0.02,
     """Every metric of a run in one flat dict (SI units in the keys)."""
     ch = chattering(result, cutoff_Hz=cutoff_Hz, start_s=window_start_s)
     lost = levitation_lost(result)
+    g = result.gap
     return {
         "status": result.status,
+        "lifted": bool(np.min(g) < g[0] - 1e-4 or g[0] < result.meta.get("skid_gap_m", np.inf)),
         "levitation_lost": lost["lost"],
         "lost_at_s": lost["time_s"],
         "settling_time_s": settling_time(result, band=band),

@@ -209,6 +209,12 @@ def _table_rows(case: str, paper_case: str, role: str, ctrl: str, col: str,
     row["v_chattering"] = verdict(paper["chattering"], None if lost else m["chattering"])
     cells.append(row["v_chattering"])
     row["verdict"] = _row_verdict(cells)
+    if not m["lifted"]:
+        # a magnet that never left its skids neither overshoots nor chatters: no claim holds
+        row["status"] = "never lifted"
+        for k in [k for k in row if k.startswith("v_")]:
+            row[k] = "no" if row[k] != "n/a" else "n/a"
+        row["verdict"] = "not reproduced"
     return row
 
 

@@ -143,6 +143,8 @@ def _validate(data: dict, schema: dict, where: str, path: str) -> None:
 
 def _tname(types) -> str:
     ts = types if isinstance(types, tuple) else (types,)
+    if set(ts) == {int, float}:
+        return "a number"
     names = {int: "an integer", float: "a number", str: "a string", list: "a list",
              bool: "true/false"}
     return " or ".join(dict.fromkeys(names.get(t, t.__name__) for t in ts))
@@ -287,7 +289,7 @@ class Scenario:
         return {"name": self.name, "title": self.title, "file": self.path, "seed": self.seed,
                 "a2_draw": None if self.a2_draw is None else
                 {"randi10": self.a2_draw[0], "randi20": self.a2_draw[1],
-                 "A2": self.plant.state_delay.a2}}
+                 "A2": [[round(v, 12) for v in row] for row in self.plant.state_delay.a2]}}
 
 
 def load_scenario(path: str | Path) -> Scenario:

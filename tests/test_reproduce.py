@@ -1,0 +1,148 @@
+"""Scenarios, the full metric set, verdicts and `maglev reproduce` end to end."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import maglev_control as mc
+from conftest import make_result
+from maglev_control import metrics
+from maglev_control.reproduce import reproduce, verdict
+from maglev_control.scenario import Scenario, ScenarioError, load_scenario, shipped_scenarios
+
+
+def test_integral_metrics_on_an_exponential():
+    tau, step, T = 0.1, 0.0075, 2.0
+    t = np.linspace(0, T, 400001)
+    r = make_result(t, 0.0085 + step * np.exp(-t / tau), 0.0085, current=np.full_like(t, 10.0))
+    assert metrics.iae(r) == pytest.approx(step * tau * (1 - math.exp(-T / tau)), rel=1e-8)
+    assert metrics.ise(r) == pytest.approx(step**2 * tau / 2 * (1 - math.exp(-2 * T / tau)),
+                                           rel=1e-8)
+    assert metrics.rms_current(r) == pytest.approx(10.0)
+    assert metrics.control_effort(r, 0.42) == pytest.approx(0.42 * 100.0 * T)
+    # the second half of the run: the largest error there is at t = 1 s
+    assert metrics.max_error_after_settling(r) == pytest.approx(step * math.exp(-1.0 / tau),
+                                                                rel=1e-6)
+    assert metrics.gap_fluctuation_percent(r) == pytest.approx(
+        step * math.exp(-10.0) / 0.0085 * 100, rel=1e-6)
+    lost = make_result(t, np.full_like(t, 0.0085), 0.0085, status="skid_contact")
+    assert metrics.levitation_lost(lost) == {"lost": True, "status": "skid_contact",
+                                             "time_s": T}
+    assert metrics.gap_fluctuation_percent(lost) == math.inf
+
+
+def test_verdict_rules():
+    assert verdict(2.10, 2.3) == "yes" and verdict(2.10, 3.0) == "partly"
+    assert verdict(2.10, 4.0) == "no" and verdict(2.10, math.inf) == "no"
+    assert verdict(0.0, 0.5) == "yes" and verdict(0.0, 3.0) == "partly"
+    assert verdict(("<", 0.01), 0.005) == "yes" and verdict(("<", 0.01), 0.015) == "partly"
+    assert verdict((">", 3.5), 4.0) == "yes" and verdict((">", 3.5), 1.0) == "no"
+    assert verdict("unstable", 0.2, lost=True) == "yes"
+    assert verdict("unstable", 0.2, lost=False) == "no"
+    assert verdict(True, True) == "yes" and verdict(False, True) == "no"
+    assert verdict(None, 1.0) == "n/a"
+
+
+def _write(tmp_path, text):
+    p = tmp_path / "s.toml"
+    p.write_text(text)
+    return p
+
+
+def test_scenario_validation_names_file_key_and_range(tmp_path):
+    with pytest.raises(ScenarioError, match=r"s\.toml: unknown key 'plant\.masss'"):
+        load_scenario(_write(tmp_path, 'name = "x"\n[plant]\nmasss = 3\n'))
+    with pytest.raises(ScenarioError, match=r"'simulation\.dt_s' must be a number"):
+        load_scenario(_write(tmp_path, 'name = "x"\n[simulation]\ndt_s = "fast"\n'))
+    with pytest.raises(ScenarioError, match=r"'delay\.load' = 1\.5 is out of range \[0, 0\.999\]"):
+        load_scenario(_write(tmp_path, 'name = "x"\n[delay]\nmodel = "can"\nload = 1.5\n'))
+    with pytest.raises(ScenarioError, match=r"'plant\.input' must be one of"):
+        load_scenario(_write(tmp_path, 'name = "x"\n[plant]\ninput = "steam"\n'))
+    with pytest.raises(ScenarioError, match="missing required key 'name'"):
+        load_scenario(_write(tmp_path, "seed = 1\n"))
+    with pytest.raises(ScenarioError, match="does not take"):
+        load_scenario(_write(tmp_path, 'name = "x"\n[delay]\nmodel = "constant"\nload = 0.5\n'))
+    with pytest.raises(ScenarioError, match="not valid TOML"):
+        load_scenario(_write(tmp_path, "name = \n"))
+    with pytest.raises(ScenarioError, match="dt_s"):  # engine-level check surfaces too
+        load_scenario(_write(tmp_path, 'name = "x"\n[simulation]\ndt_s = 3e-5\n'))
+    with pytest.raises(ScenarioError, match="not found"):
+        load_scenario(tmp_path / "nope.toml")
+    with pytest.raises(ValueError):  # a builtin subclass
+        Scenario.from_dict({"name": "x", "seed": -1})
+
+
+def test_paper_a2_draw_is_recorded_and_seeded():
+    a = load_scenario("case1")
+    b = Scenario.from_dict(dict(a.data, seed=a.seed))
+    assert a.a2_draw == b.a2_draw
+    ra, rb = a.a2_draw
+    assert a.plant.state_delay.matrix[0, 0] == pytest.approx(0.03 * ra)
+    assert a.plant.state_delay.matrix[1, 1] == pytest.approx(0.001 * rb)
+    assert 1 <= ra <= 10 and 1 <= rb <= 20
+    other = Scenario.from_dict(dict(a.data, seed=a.seed + 1))
+    assert other.describe()["a2_draw"]["randi10"] >= 1
+
+
+@pytest.mark.parametrize("name", shipped_scenarios())
+def test_each_shipped_scenario_runs_a_smoke_version(name):
+    sc = load_scenario(name)
+    r = mc.simulate_batch([sc.run_spec()], sc.grid(duration_s=0.05))[0]
+    assert r.status == "completed"
+    assert len(r.time) > 100 and np.all(np.isfinite(r.gap))
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    out = tmp_path_factory.mktemp("repro")
+    return reproduce(out, quick=True, quiet=True)
+
+
+def test_reproduce_writes_every_promised_file(study):
+    out = study.out
+    names = ["table2.md", "table2.csv", "table2.json", "report.md", "report.html",
+             "sweep_bus_load.png", "sweep_delay.png", "noise_chattering.png",
+             "overlay_case1.png", "overlay_case2.png"]
+    names += [f"fig_{c}_{k}.png" for c in ("case1", "case2") for k in
+              ("pid", "smc", "arc", "arc-paper")]
+    for n in names:
+        assert (out / n).stat().st_size > 0, n
+    html = (out / "report.html").read_text()
+    pngs = sorted(out.glob("*.png"))
+    assert html.count("data:image/png;base64,") == len(pngs)
+    assert "<img" in html and "src=\"fig_" not in html  # embedded, not linked
+    md = (out / "report.md").read_text()
+    for word in ("Interpretations", "Units of the ARC gains", "PID structure", "SMC surface",
+                 "Initial gap", "Disturbance", "CAN settings", "Q and J", "K3"):
+        assert word in md
+    assert "NOT reproduced" in md or "not reproduced" in md
+
+
+def test_table_numbers_are_the_metrics_of_the_runs(study):
+    rows = json.loads((study.out / "table2.json").read_text())["rows"]
+    assert len(rows) == len(study.runs)
+    for row in rows:
+        r = study.runs[(row["case"], row["controller"])]
+        m = metrics.performance_metrics(r)  # recomputed here, not read back
+        ts = m["settling_time_s"]
+        assert (row["time_s"] is None and not math.isfinite(ts)) or row["time_s"] == ts
+        if row["case"] == "case1":
+            assert row["error_mm"] == pytest.approx(m["steady_state_error_m"] * 1e3)
+            assert row["overshoot_percent"] == pytest.approx(m["overshoot_percent"])
+        else:
+            fl = m["gap_fluctuation_percent"]
+            assert (row["fluctuation_percent"] is None and not math.isfinite(fl)) or \
+                row["fluctuation_percent"] == pytest.approx(fl)
+        assert row["chattering"] == m["chattering"]
+
+
+def test_reproduce_is_deterministic(study, tmp_path):
+    again = reproduce(tmp_path, quick=True, quiet=True,
+                      cases=(("case1", "case1", "paper"),), controllers=(("smc", "smc"),))
+    a = study.runs[("case1", "smc")]
+    b = again.runs[("case1", "smc")]
+    np.testing.assert_array_equal(a.gap, b.gap)

@@ -89,12 +89,6 @@ def _interp(H, r, x0T, c, w):
 
 
 @njit(cache=True, inline="always")
-def _hist_read(H, M, r, qf, x0T, c, dt, jumped):
-    """Component ``c`` of the state at step position ``qf`` (float, in steps)."""
-    return _interp(H, r, x0T, c, _weights(qf, M, dt, jumped))
-
-
-@njit(cache=True, inline="always")
 def _interp_lanes(H, x0T, c, w, out):
     """Component ``c`` of every run at one shared position ``w`` (vectorisable)."""
     kind = w[0]
@@ -117,8 +111,8 @@ def _interp_lanes(H, x0T, c, w, out):
 
 @njit(cache=True, inline="always")
 def _delayed_xv(H, M, r, qf, x0T, dt, jumped):
-    return (_hist_read(H, M, r, qf, x0T, 0, dt, jumped),
-            _hist_read(H, M, r, qf, x0T, 1, dt, jumped))
+    w = _weights(qf, M, dt, jumped)
+    return _interp(H, r, x0T, 0, w), _interp(H, r, x0T, 1, w)
 
 
 @njit(cache=True, inline="always")

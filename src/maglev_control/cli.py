@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import MaglevError, ParameterError
+from .result import json_safe as _json_safe
 
 _TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "ns": 1e-9}
 _GAP_UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6}
@@ -58,18 +59,6 @@ def _param(text: str) -> tuple[str, Any]:
         return k.strip(), float(v)
     except ValueError:
         return k.strip(), v.strip()
-
-
-def _json_safe(o: Any) -> Any:
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    if isinstance(o, dict):
-        return {k: _json_safe(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_json_safe(v) for v in o]
-    if hasattr(o, "item"):
-        return _json_safe(o.item())
-    return o
 
 
 def _delay_arg(text: str):

@@ -86,42 +86,37 @@ def _curves(ax, data: dict, key: str, scale: float, xscale: float):
             ax.plot(lost, [0] * len(lost), "x", color=line.get_color(), ms=8)
 
 
-def plot_sweep_load(sw: dict, path: str | Path):
-    """Settling time and steady-state error against CAN bus load."""
+def _plot_sweep(data: dict, path: str | Path, xlabel: str, xscale: float, title: str,
+                log_x: bool = False):
     plt = _plt()
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
-    _curves(a, sw["load"], "settling_time_s", 1.0, 1.0)
-    _curves(b, sw["load"], "steady_state_error_m", 1e3, 1.0)
+    _curves(a, data, "settling_time_s", 1.0, xscale)
+    _curves(b, data, "steady_state_error_m", 1e3, xscale)
     a.set_ylabel("settling time [s]")
     b.set_ylabel("steady-state error [mm]")
     for ax in (a, b):
-        ax.set_xlabel("CAN bus load (500 kbit/s, sensor frame lowest priority)")
+        ax.set_xlabel(xlabel)
+        if log_x:
+            ax.set_xscale("symlog", linthresh=1.0)
         ax.grid(True, alpha=0.3)
     a.legend(fontsize=8)
-    fig.suptitle("Delay sweep over the CAN bus load (x at 0: levitation lost)", fontsize=10)
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def plot_sweep_load(sw: dict, path: str | Path):
+    """Settling time and steady-state error against CAN bus load."""
+    _plot_sweep(sw["load"], path, "CAN bus load (500 kbit/s, sensor frame lowest priority)", 1.0,
+                "Delay sweep over the CAN bus load (x at 0: levitation lost)")
 
 
 def plot_sweep_delay(sw: dict, path: str | Path):
     """Settling time and steady-state error against a constant measurement delay."""
-    plt = _plt()
-    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
-    _curves(a, sw["delay"], "settling_time_s", 1.0, 1e3)
-    _curves(b, sw["delay"], "steady_state_error_m", 1e3, 1e3)
-    a.set_ylabel("settling time [s]")
-    b.set_ylabel("steady-state error [mm]")
-    for ax in (a, b):
-        ax.set_xlabel("constant measurement delay [ms]")
-        ax.set_xscale("symlog", linthresh=1.0)
-        ax.grid(True, alpha=0.3)
-    a.legend(fontsize=8)
-    fig.suptitle("Constant-delay sweep until levitation is lost (x at 0: lost; no marker "
-                 "value: not settled)", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _plot_sweep(sw["delay"], path, "constant measurement delay [ms]", 1e3,
+                "Constant-delay sweep until levitation is lost (x at 0: lost; a missing point: "
+                "not settled)", log_x=True)
 
 
 def plot_noise(sw: dict, path: str | Path):

@@ -8,12 +8,13 @@ import math
 from pathlib import Path
 from typing import Any
 
-__all__ = ["table2_markdown", "write_report", "summary_table"]
+__all__ = ["table2_markdown", "write_report", "summary_table", "fmt_value"]
 
 _MARK = {"yes": "✔", "partly": "≈", "no": "✘", "n/a": "–"}
 
 
-def _v(x: Any, nd: int = 3, unit: str = "") -> str:
+def fmt_value(x: Any, nd: int = 3, unit: str = "") -> str:
+    """A number for a table: 3 significant digits, "not settled" for inf, "—" for None."""
     if x is None:
         return "—"
     if isinstance(x, bool):
@@ -21,6 +22,9 @@ def _v(x: Any, nd: int = 3, unit: str = "") -> str:
     if isinstance(x, float) and not math.isfinite(x):
         return "not settled"
     return f"{x:.{nd}g}{unit}"
+
+
+_v = fmt_value
 
 
 def _case_rows(rows: list[dict], case: str) -> list[dict]:

@@ -23,9 +23,11 @@ from typing import Any
 
 import numpy as np
 
-from . import metrics
+from . import metrics, report
 from .engine import simulate_batch
+from .report import fmt_value
 from .result import SimulationResult
+from .result import json_safe as _json_safe
 from .scenario import Scenario, load_scenario
 
 __all__ = ["PAPER_TABLE2", "CONTROLLERS", "CASES", "reproduce", "verdict", "StudyResult"]
@@ -148,16 +150,6 @@ def _fmt_paper(v: Any, unit: str = "") -> str:
     return f"{v:g}{unit}"
 
 
-def _fmt(v: Any, unit: str = "", nd: int = 3) -> str:
-    if v is None:
-        return "—"
-    if isinstance(v, bool):
-        return "yes" if v else "none"
-    if isinstance(v, float) and not math.isfinite(v):
-        return "not settled"
-    return f"{v:.{nd}g}{unit}"
-
-
 @dataclass
 class StudyResult:
     """Everything :func:`reproduce` produced (also written to disk)."""
@@ -230,7 +222,7 @@ def reproduce(out: str | Path = "out", *, quick: bool = False, quiet: bool = Fal
 
     ``quick=True`` shortens the runs (1.5 s) and the sweeps, for tests.
     """
-    from . import plotting, report
+    from . import plotting
 
     t0 = time.perf_counter()
     out = Path(out)
@@ -255,7 +247,7 @@ def reproduce(out: str | Path = "out", *, quick: bool = False, quiet: bool = Fal
             study.metrics[(case, ctrl)] = m
             study.table.append(_table_rows(case, paper_case, role, ctrl, col, m))
             say(f"[{k:2d}/{total}] {case:15s} {ctrl:10s} {r.status:13s} settling "
-                f"{_fmt(m['settling_time_s'], ' s'):>12s}  overshoot "
+                f"{fmt_value(m['settling_time_s'], 3, ' s'):>12s}  overshoot "
                 f"{m['overshoot_percent']:6.2f} %  ({time.perf_counter() - t1:.1f} s)")
     # ---- figures of the runs --------------------------------------------------------
     for (case, ctrl), r in study.runs.items():
@@ -345,18 +337,6 @@ def _sweep_point(r: SimulationResult, x: float) -> dict[str, Any]:
             "settling_time_s": metrics.settling_time(r),
             "steady_state_error_m": metrics.steady_state_error(r),
             "mean_delay_s": float(np.mean(r.delay))}
-
-
-def _json_safe(o: Any) -> Any:
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    if isinstance(o, dict):
-        return {str(k): _json_safe(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_json_safe(v) for v in o]
-    if isinstance(o, (np.floating, np.integer, np.bool_)):
-        return o.item()
-    return o
 
 
 def _write_tables(study: StudyResult, out: Path) -> list[Path]:

@@ -139,8 +139,8 @@ class SimulationResult:
             raise ImportError(
                 "to_parquet needs pyarrow: pip install 'maglev-control[data]'") from exc
         table = pa.table(self.columns())
-        md = {b"maglev_control": json.dumps({"status": self.status, "t_end": self.t_end,
-                                               "meta": self.meta}, default=_json_default).encode()}
+        md = {b"maglev_control": json.dumps(json_safe({"status": self.status, "t_end": self.t_end,
+                                                         "meta": self.meta}), default=str).encode()}
         pq.write_table(table.replace_schema_metadata(md), path)
         return path
 
@@ -162,14 +162,19 @@ class SimulationResult:
         return out
 
 
-def _json_default(o: Any) -> Any:
+def json_safe(o: Any) -> Any:
+    """``o`` with numpy values made plain and non-finite floats made None (JSON null)."""
     if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
+        return json_safe(o.tolist())
+    if isinstance(o, (np.floating, np.integer, np.bool_)):
+        o = o.item()
     if isinstance(o, float) and not math.isfinite(o):
         return None
-    return str(o)
+    if isinstance(o, dict):
+        return {str(k): json_safe(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [json_safe(v) for v in o]
+    return o
 
 
 @dataclass

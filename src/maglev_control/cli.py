@@ -318,6 +318,97 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_margin(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .analysis import (
+        delay_margin,
+        loop_model,
+        nonlinear_critical_delay,
+        rightmost_roots,
+        stability_chart,
+    )
+    from .plant import PlantModel
+    from .plotting import plot_roots, plot_stability_chart
+
+    if args.scenario:
+        from .scenario import load_scenario
+
+        sc = load_scenario(args.scenario)
+        plant = sc.plant
+        ctrl = sc.controller(args.controller, **dict(args.param or []))
+        where = f"scenario {sc.name} (its plant; the linear model leaves out A2 and f_d)"
+    else:
+        plant = PlantModel()
+        from .controllers import get_controller
+
+        ctrl = get_controller(args.controller, **dict(args.param or []))
+        where = "the Table 1 plant"
+    period = 1.0 / args.rate
+    loop = loop_model(ctrl, plant, period)
+    dm = delay_margin(loop)
+    print(f"maglev margin: {ctrl.name} on {where}, delay on the measurement (= on the "
+          f"actuation for this single loop)")
+    for n in loop.notes:
+        print(f"  note: {n}")
+    print(f"  poles without delay: "
+          f"{', '.join(f'{z.real:+.4g}{z.imag:+.4g}j' for z in loop.roots_without_delay())}")
+    if not dm.stable_without_delay:
+        print("  the linearised loop is unstable without delay: margin 0")
+        return 1
+    if not np.isfinite(dm.tau_s):
+        print("  stable for every delay (no crossing frequency)")
+    else:
+        print(f"  linear delay margin (exact): {dm.tau_s * 1e3:.4f} ms, crossing at "
+              f"{dm.omega_rad_s:.4g} rad/s ({dm.frequency_Hz:.4g} Hz)")
+        print(f"  with the sampled controller's half period ({period / 2 * 1e3:g} ms): "
+              f"{(dm.tau_s - period / 2) * 1e3:.4f} ms")
+        for w, t in dm.crossings[1:4]:
+            print(f"  further crossing: {w:.4g} rad/s at {t * 1e3:.4f} ms")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    figs = []
+    if np.isfinite(dm.tau_s):
+        taus = np.linspace(0.0, 1.5 * dm.tau_s, 61)
+        roots = rightmost_roots(loop, taus, n=4)
+        p = out / f"roots_{ctrl.name}.png"
+        plot_roots(taus, roots, dm, p, title=f"{ctrl.name}: rightmost roots against the delay")
+        figs.append(p)
+        gains = np.linspace(0.2, 3.0, 57)
+        tgrid = np.linspace(0.0, 3.0 * dm.tau_s, 121)
+        chart = stability_chart(loop, gains, tgrid)
+        p = out / f"stability_{ctrl.name}.png"
+        plot_stability_chart(gains, tgrid, chart, p,
+                             title=f"{ctrl.name}: stability over loop gain and delay")
+        figs.append(p)
+    if not args.linear_only and np.isfinite(dm.tau_s):
+        window = math.ceil(max(1.0, 3.0 / max(dm.frequency_Hz, 1e-3)) * 10) / 10  # 0.1 s grid
+        cd = nonlinear_critical_delay(ctrl, plant, tau_hi_s=1.2 * dm.tau_s, window_s=window,
+                                      duration_s=3 * window + 0.5, controller_rate_Hz=args.rate)
+        at = cd.at
+        desc = (f"sustained oscillation, amplitude {cd.amplitude_m * 1e6:.3g} um at "
+                f"{cd.frequency_Hz:.3g} Hz" if cd.mode == "oscillating"
+                else f"levitation lost ({at.status})")
+        print(f"  nonlinear critical delay: {cd.tau_s * 1e3:.4f} ms (stable at "
+              f"{cd.lower_s * 1e3:.4f} ms): {desc}")
+        ref = dm.tau_s - period / 2
+        ratio = cd.tau_s / ref
+        if abs(ratio - 1) <= 0.05:
+            why = "agrees with the linear margin (small oscillation, linear regime)"
+        elif cd.mode == "oscillating" and cd.frequency_Hz > 3 * dm.frequency_Hz:
+            why = ("a fast oscillation the linear model does not have: a switching term's "
+                   "limit cycle (left out of the linearisation)")
+        elif at.current_saturated or at.current_zero:
+            why = ("the current hits its limit or zero (F >= 0): saturation changes the loop "
+                   "before the linear margin")
+        else:
+            why = "nonlinearity of the force law at the oscillation's amplitude"
+        print(f"  nonlinear / linear (with T/2): {ratio:.3f} — {why}")
+    for p in figs:
+        print(f"wrote {p}")
+    return 0
+
+
 def _cmd_scenarios(args: argparse.Namespace) -> int:
     from .scenario import load_scenario, scenario_path, shipped_scenarios
 
@@ -426,6 +517,17 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="out", help="output directory (default out)")
     r.add_argument("--quick", action="store_true", help="short runs (tests, a first look)")
     r.set_defaults(func=_cmd_reproduce)
+
+    mg = sub.add_parser("margin", help="delay margin: exact linear margin, crossing frequency, "
+                                       "rightmost roots, stability chart, nonlinear critical "
+                                       "delay")
+    mg.add_argument("--controller", default="arc")
+    mg.add_argument("--param", action="append", type=_param, metavar="NAME=VALUE")
+    mg.add_argument("--scenario", default=None, help="take the plant from a scenario")
+    mg.add_argument("--rate", type=_freq, default=1e4, help="controller rate (10kHz)")
+    mg.add_argument("--linear-only", action="store_true", help="skip the nonlinear bisection")
+    mg.add_argument("--out", default="out/margin")
+    mg.set_defaults(func=_cmd_margin)
 
     sc = sub.add_parser("scenarios", help="list the shipped scenarios")
     sc.set_defaults(func=_cmd_scenarios)

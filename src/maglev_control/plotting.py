@@ -135,3 +135,39 @@ def plot_noise(sw: dict, path: str | Path):
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def plot_roots(taus, roots, dm, path: str | Path, title: str = ""):
+    """Real parts of the rightmost characteristic roots against the delay."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for k in range(roots.shape[1]):
+        ax.plot(taus * 1e3, roots[:, k].real, lw=1.2, label=f"root {k + 1}")
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.axvline(dm.tau_s * 1e3, color="tab:red", ls="--",
+               label=f"margin {dm.tau_s * 1e3:.3f} ms ({dm.frequency_Hz:.3g} Hz)")
+    ax.set_xlabel("delay [ms]")
+    ax.set_ylabel("Re(s) [1/s]")
+    ax.set_ylim(max(ax.get_ylim()[0], -200.0), None)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_stability_chart(gains, taus, chart, path: str | Path, title: str = ""):
+    """Stable (light) and unstable (dark) regions over loop-gain factor and delay."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    ax.pcolormesh(taus * 1e3, gains, chart.astype(float), cmap="RdYlGn", vmin=0, vmax=1,
+                  shading="auto")
+    ax.axhline(1.0, color="k", ls="--", lw=0.8, label="design gain")
+    ax.set_xlabel("delay [ms]")
+    ax.set_ylabel("loop-gain factor")
+    ax.legend(fontsize=8, loc="upper right")
+    ax.set_title(title + " (green: stable)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

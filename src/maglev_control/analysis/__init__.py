@@ -1,5 +1,18 @@
-"""Analysis of controllers and trajectories."""
+"""Analysis of controllers and trajectories: Lyapunov-Krasovskii function, linear delay
+margins, the nonlinear critical delay."""
 
+from .critical import CriticalDelay, classify, nonlinear_critical_delay
+from .linear import (
+    DelayMargin,
+    LoopModel,
+    delay_margin,
+    loop_model,
+    quasi_polynomial_root,
+    rightmost_roots,
+    stability_chart,
+)
 from .lyapunov import lyapunov_krasovskii
 
-__all__ = ["lyapunov_krasovskii"]
+__all__ = ["lyapunov_krasovskii", "DelayMargin", "LoopModel", "delay_margin", "loop_model",
+           "quasi_polynomial_root", "rightmost_roots", "stability_chart", "CriticalDelay",
+           "classify", "nonlinear_critical_delay"]

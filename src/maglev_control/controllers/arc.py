@@ -42,7 +42,7 @@ from ..design import PAPER_K2, PAPER_K3, PAPER_SIGMA, PAPER_XI, ArcDesign, desig
 from ..errors import ParameterError, check_nonnegative, check_positive
 from ..plant import PlantModel
 from ._common import SWITCH_CODES, force_to_current, switch_fn
-from .base import Controller
+from .base import Controller, force_law_tf
 
 __all__ = ["ARC", "ARCPaper"]
 
@@ -224,6 +224,27 @@ class ARC(_ArcBase):
     @property
     def absolute_state(self) -> float:  # type: ignore[override]
         return 0.0 if self.params["feedforward"] else 1.0
+
+    def linearise(self, plant, period_s=1e-4, eta_hat_N: float | None = None):
+        """Linear part about the target with the adaptive gain frozen at ``eta_hat_N``
+        (default its equilibrium 0: with leakage and no disturbance it decays to 0)."""
+        from ..errors import ConfigurationError
+
+        if not self.params["feedforward"]:
+            raise ConfigurationError("arc without feed-forward holds the weight with its "
+                                     "switching term: no linearisation about the target")
+        d = self.design(plant)
+        ell = d.length_scale
+        eta = 0.0 if eta_hat_N is None else float(eta_hat_N)
+        sw = self.params["switching"]
+        slope = 0.0 if sw == "sgn" else 1.0 / self.params["boundary_layer"]
+        gain = eta * slope
+        Fn = np.array([d.K2[1] + gain * d.pb[1], d.K2[0] + gain * d.pb[0]]) / ell
+        notes = [f"adaptive gain frozen at eta_hat = {eta:g} N"]
+        if sw == "sgn":
+            notes.append("sgn switching term left out (not linearisable)")
+        num, den = force_law_tf(Fn, [1.0], plant)
+        return num, den, notes
 
     def _pack(self, plant: PlantModel, period_s: float) -> np.ndarray:
         bias = plant.params.weight_N if self.params["feedforward"] else 0.0

@@ -48,7 +48,7 @@ import numpy as np
 from ..errors import ParameterError, check_finite
 from ..plant import PlantModel
 
-__all__ = ["Controller", "ControllerState", "Measurement", "current_from_force"]
+__all__ = ["Controller", "ControllerState", "Measurement", "current_from_force", "force_law_tf"]
 
 
 @dataclass(frozen=True)
@@ -81,6 +81,16 @@ class ControllerState:
     params: np.ndarray
     values: np.ndarray
     period_s: float
+
+
+def force_law_tf(Fn, Fd, plant: PlantModel) -> tuple[np.ndarray, np.ndarray]:
+    """``C(s)`` of a force law ``dF = Fn/Fd E_m`` through Eq. 12 linearised:
+    ``dI = (i0/x0) dx_m + i0/(2 m g) dF``."""
+    ep = plant.params
+    i0, x0 = ep.equilibrium_current(), ep.target_gap_m
+    Fn, Fd = np.atleast_1d(np.asarray(Fn, float)), np.atleast_1d(np.asarray(Fd, float))
+    num = np.polyadd((i0 / x0) * Fd, (i0 / (2.0 * ep.weight_N)) * Fn)
+    return num, Fd
 
 
 def current_from_force(force_N: float, gap_m: float, force_constant: float) -> float:
@@ -194,6 +204,20 @@ class Controller(ABC):
         cmd = self._update_impl(state.params, s, float(t), y, float(reference), sig)
         new = ControllerState(params=state.params, values=s, period_s=state.period_s)
         return float(cmd), new, dict(zip(self.signal_names, sig.tolist(), strict=True))
+
+    def linearise(self, plant: PlantModel, period_s: float = 1e-4
+                  ) -> tuple[np.ndarray, np.ndarray, list[str]]:
+        """The law linearised about the target gap: ``dI = C(s) E_m``.
+
+        Returns ``(num, den, notes)``, polynomial coefficients of ``C(s)`` (highest
+        power first) from the measured gap deviation [m] to the current command [A]
+        (the velocity measurement enters as ``s E_m``), and notes on what the
+        linearisation left out. Controllers that cannot be linearised raise
+        :class:`~maglev_control.errors.ConfigurationError`.
+        """
+        from ..errors import ConfigurationError
+
+        raise ConfigurationError(f"controller {self.name!r} has no linearisation")
 
     def describe(self) -> dict[str, Any]:
         """Name, parameters and description, for reports and JSON summaries."""

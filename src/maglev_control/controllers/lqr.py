@@ -84,6 +84,13 @@ class LQRController(Controller):
         except (np.linalg.LinAlgError, ValueError) as exc:
             raise ParameterError(f"lqr: the Riccati equation has no solution ({exc})") from exc
 
+    def linearise(self, plant, period_s=1e-4):
+        K = self.gain(plant)
+        # dI = -(K_e e + K_v s e + K_int e / s) = -(K_v s^2 + K_e s + K_int) / s
+        if K[2] == 0.0:
+            return -np.array([K[1], K[0]]), np.array([1.0]), []
+        return -np.array([K[1], K[0], K[2]]), np.array([1.0, 0.0]), []
+
     def _pack(self, plant: PlantModel, period_s: float) -> np.ndarray:
         K = self.gain(plant)
         return np.array([K[0], K[1], K[2], plant.params.equilibrium_current(), period_s])

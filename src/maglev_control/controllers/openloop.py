@@ -43,5 +43,8 @@ class ConstantCurrent(Controller):
     def _validate(self, params):
         return {"current_A": check_nonnegative("constant.current_A", params["current_A"], "A")}
 
+    def linearise(self, plant, period_s=1e-4):
+        return np.zeros(1), np.ones(1), ["open loop: no feedback"]
+
     def _pack(self, plant: PlantModel, period_s: float) -> np.ndarray:
         return np.array([self.params["current_A"]])

@@ -20,7 +20,7 @@ from numba import njit
 
 from ..errors import check_nonnegative, check_positive
 from ..plant import PlantModel
-from .base import Controller
+from .base import Controller, force_law_tf
 
 __all__ = ["PDController"]
 
@@ -71,6 +71,14 @@ class PDController(Controller):
             "kd_N_s_per_m": check_nonnegative("pd.kd_N_s_per_m", params["kd_N_s_per_m"], "N s/m"),
             "feedforward": bool(params["feedforward"]),
         }
+
+    def linearise(self, plant, period_s=1e-4):
+        num, den = force_law_tf([self.params["kd_N_s_per_m"], self.params["kp_N_per_m"]], [1.0],
+                                plant)
+        notes = [] if self.params["feedforward"] else [
+            "without feed-forward the equilibrium needs F = kp e != 0: linearised at e = 0 "
+            "anyway"]
+        return num, den, notes
 
     def _pack(self, plant: PlantModel, period_s: float) -> np.ndarray:
         ep = plant.params

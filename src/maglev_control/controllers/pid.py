@@ -32,7 +32,7 @@ from numba import njit
 
 from ..errors import ParameterError, check_nonnegative, check_positive
 from ..plant import PlantModel
-from .base import Controller
+from .base import Controller, force_law_tf
 
 __all__ = ["PIDController", "PID_STRUCTURES"]
 
@@ -127,6 +127,24 @@ class PIDController(Controller):
         out["feedforward"] = bool(out["feedforward"])
         out["anti_windup"] = bool(out["anti_windup"])
         return out
+
+    def linearise(self, plant, period_s=1e-4):
+        st = self.params["structure"]
+        sc = 1e-3 if st.endswith("mm") else 1.0
+        kp, ki, kd = (self.params[k] / sc for k in ("kp", "ki", "kd"))
+        if self.params["derivative"] == "velocity":
+            num, den = np.array([kd, kp, ki]), np.array([1.0, 0.0])  # (kd s^2 + kp s + ki)/s
+        else:
+            tf = self.params["derivative_filter_s"]
+            # kp + ki/s + kd s/(tf s + 1) over s (tf s + 1)
+            num = np.polyadd(np.polyadd(kp * np.array([tf, 1.0, 0.0]), ki * np.array([tf, 1.0])),
+                             kd * np.array([1.0, 0.0, 0.0]))
+            den = np.array([tf, 1.0, 0.0])
+        notes = ["derivative filter as the continuous 1/(1 + T_f s); anti-windup inactive "
+                 "near the equilibrium"]
+        if st.startswith("force"):
+            num, den = force_law_tf(num, den, plant)
+        return num, den, notes
 
     def _pack(self, plant: PlantModel, period_s: float) -> np.ndarray:
         st = self.params["structure"]

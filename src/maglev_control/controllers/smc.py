@@ -25,7 +25,7 @@ from numba import njit
 from ..errors import ParameterError, check_nonnegative, check_positive
 from ..plant import PlantModel
 from ._common import SWITCH_CODES, force_to_current, switch_fn
-from .base import Controller
+from .base import Controller, force_law_tf
 
 __all__ = ["SMCController"]
 
@@ -95,6 +95,30 @@ class SMCController(Controller):
             if out[k] not in allowed:
                 raise ParameterError(f"smc.{k} must be one of {allowed}, got {out[k]!r}")
         return out
+
+    def linearise(self, plant, period_s=1e-4):
+        m = plant.params.mass_kg
+        c1, c2 = self.params["c1"], self.params["c2"]
+        k, xi = self.params["k_smc"], self.params["xi_smc"]
+        notes = []
+        if self.params["switching"] == "sgn":
+            slope = 0.0
+            notes.append("sgn has no linearisation: its term k sgn(s) is left out (a "
+                         "describing-function analysis would be needed for the chattering)")
+        else:
+            slope = 1.0 / self.params["boundary_layer"]
+            if self.params["units"] == "mm":
+                slope *= 1.0  # s and phi are both in design units: the slope is unit-free
+        g = xi + k * slope
+        if self.params["surface"] == "pd":
+            Fn = (m / c2) * np.array([c1 + g * c2, g * c1])  # (m/c2)(c1 s + g (c1 + c2 s))
+            Fd = np.array([1.0])
+        else:
+            # m (c1 s + c2 + g (s + c1 + c2/s)) over s
+            Fn = m * np.array([c1 + g, c2 + g * c1, g * c2])
+            Fd = np.array([1.0, 0.0])
+        num, den = force_law_tf(Fn, Fd, plant)
+        return num, den, notes
 
     def _pack(self, plant: PlantModel, period_s: float) -> np.ndarray:
         ep = plant.params

@@ -1,0 +1,145 @@
+"""The nonlinear critical delay: bisection on a constant delay with the full simulation.
+
+A run is *unstable* when levitation is lost (rail or skid contact) or a sustained
+oscillation appears: over the last ``window_s`` of the run the error's amplitude
+(half its peak-to-peak) is at least ``sustain_ratio`` (0.9) of its amplitude in the
+window before, and above ``min_amplitude_m`` (1 um). The critical delay is the
+smallest unstable delay, bracketed to ``tol_s``. Runs start off the target by
+``start_offset_m`` (default 0.1 mm, a small-amplitude start, so the result can be
+compared with the linear margin), at rest, with the equilibrium current.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..controllers import Controller
+from ..delay import ConstantDelay
+from ..engine import RunSpec, TimeGrid, simulate_batch
+from ..errors import ParameterError
+from ..plant import PlantModel
+from ..result import SimulationResult
+
+__all__ = ["Outcome", "CriticalDelay", "classify", "nonlinear_critical_delay"]
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """Classification of one run."""
+
+    delay_s: float
+    kind: str  # "stable", "lost", "oscillating"
+    status: str
+    amplitude_m: float
+    frequency_Hz: float
+    current_saturated: bool
+    current_zero: bool
+
+    @property
+    def unstable(self) -> bool:
+        return self.kind != "stable"
+
+
+@dataclass(frozen=True)
+class CriticalDelay:
+    """Result of :func:`nonlinear_critical_delay`."""
+
+    tau_s: float  # the smallest unstable delay found (upper end of the bracket)
+    lower_s: float  # the largest stable delay found
+    mode: str  # "lost" or "oscillating" at tau_s
+    amplitude_m: float
+    frequency_Hz: float
+    outcomes: tuple[Outcome, ...] = field(default=())
+
+    @property
+    def at(self) -> Outcome:
+        return min((o for o in self.outcomes if o.unstable), key=lambda o: o.delay_s)
+
+
+def classify(result: SimulationResult, *, window_s: float = 1.0,
+             sustain_ratio: float = 0.9, min_amplitude_m: float = 1e-6,
+             current_limit_A: float = math.inf) -> Outcome:
+    """Stable, lost or oscillating (see the module docs)."""
+    cur = result.current
+    sat = bool(np.max(cur) >= current_limit_A * (1 - 1e-9))
+    zero = bool(np.min(cur[1:]) <= 1e-9) if cur.size > 1 else False
+    delay = float(result.delay[-1]) if result.delay.size else 0.0
+    if not result.ok:
+        return Outcome(delay, "lost", result.status, math.nan, math.nan, sat, zero)
+    t, e = result.time, result.gap - result.reference
+    last = t >= t[-1] - window_s
+    prev = (t >= t[-1] - 2 * window_s) & ~last
+    if prev.sum() < 4 or last.sum() < 4:
+        raise ParameterError(f"the run ({t[-1]:g} s) is too short for two windows of "
+                             f"{window_s:g} s")
+    amp_last = 0.5 * float(np.ptp(e[last]))
+    amp_prev = 0.5 * float(np.ptp(e[prev]))
+    sustained = amp_last > min_amplitude_m and amp_last >= sustain_ratio * amp_prev
+    freq = math.nan
+    if sustained:
+        sel = t >= t[-1] - 2 * window_s
+        x = e[sel] - e[sel].mean()
+        dtr = float(np.median(np.diff(t[sel])))
+        spec = np.abs(np.fft.rfft(x * np.hanning(x.size)))
+        f = np.fft.rfftfreq(x.size, dtr)
+        freq = float(f[1 + np.argmax(spec[1:])])
+    return Outcome(delay, "oscillating" if sustained else "stable", result.status,
+                   amp_last, freq, sat, zero)
+
+
+def _run(controller: Controller, plant: PlantModel, tau: float, start_offset_m: float,
+         duration_s: float, grid_kw: dict) -> SimulationResult:
+    ep = plant.params
+    x0 = ep.target_gap_m + start_offset_m
+    spec = RunSpec(controller=controller, plant=plant,
+                   initial_state=[x0, 0.0, ep.equilibrium_current(x0)],
+                   delay=ConstantDelay(tau))
+    grid = TimeGrid(duration_s=duration_s, **grid_kw)
+    return simulate_batch([spec], grid)[0]
+
+
+def nonlinear_critical_delay(controller: Controller, plant: PlantModel | None = None, *,
+                             tau_hi_s: float = 0.02, tol_s: float = 5e-5,
+                             start_offset_m: float = 1e-4, duration_s: float = 3.0,
+                             window_s: float = 1.0, dt_s: float = 1e-5,
+                             controller_rate_Hz: float = 1e4) -> CriticalDelay:
+    """Smallest constant measurement delay that loses levitation or sustains an oscillation.
+
+    ``tau_hi_s`` is a first guess of an unstable delay; it doubles (up to 1 s) until a
+    run is unstable. The delay grid is the step ``dt_s`` (delays are interpolated
+    otherwise, so any value works).
+    """
+    plant = PlantModel() if plant is None else plant
+    if tol_s <= 0 or tau_hi_s <= 0:
+        raise ParameterError("tau_hi_s and tol_s must be > 0")
+    kw = dict(dt_s=dt_s, controller_rate_Hz=controller_rate_Hz, record_every=10)
+    outcomes = []
+
+    def test(tau: float) -> Outcome:
+        r = _run(controller, plant, tau, start_offset_m, duration_s, kw)
+        o = classify(r, window_s=window_s, current_limit_A=plant.current_limit_A)
+        o = Outcome(tau, o.kind, o.status, o.amplitude_m, o.frequency_Hz,
+                    o.current_saturated, o.current_zero)
+        outcomes.append(o)
+        return o
+
+    if test(0.0).unstable:
+        o = outcomes[-1]
+        return CriticalDelay(0.0, 0.0, o.kind, o.amplitude_m, o.frequency_Hz, tuple(outcomes))
+    lo, hi = 0.0, float(tau_hi_s)
+    while not test(hi).unstable:
+        lo = hi
+        hi *= 2.0
+        if hi > 1.0:
+            raise ParameterError("no unstable delay up to 1 s")
+    while hi - lo > tol_s:
+        mid = 0.5 * (lo + hi)
+        if test(mid).unstable:
+            hi = mid
+        else:
+            lo = mid
+    at = min((o for o in outcomes if o.unstable and o.delay_s == hi), key=lambda o: o.delay_s)
+    return CriticalDelay(hi, lo, at.kind, at.amplitude_m, at.frequency_Hz, tuple(outcomes))

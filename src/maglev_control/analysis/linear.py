@@ -1,0 +1,192 @@
+"""Linear delay analysis of a levitation loop: exact delay margin, roots, stability chart.
+
+About the target gap the ideal current-driven plant (Eq. 11) is
+``(s^2 - a) X = -b I`` with ``a = 2 g / x0`` and ``b = 2 g / i0`` (``T s + 1`` more
+for the lagged current loop). A controller linearises to ``I = C(s) E_m`` from the
+measured gap deviation (its velocity measurement is ``s E_m``); force laws go
+through Eq. 12 linearised, ``dI = (i0/x0) dx_m + i0/(2 m g) dF``
+(:meth:`~maglev_control.controllers.Controller.linearise`). A delay ``tau`` in the
+loop — on the measurement or on the actuation: in a single loop both give the same
+characteristic equation — makes it the quasi-polynomial
+
+    ``Delta(s) = P(s) + Q(s) e^(-s tau)``,  ``P = D_p D_c``, ``Q = N_p N_c``.
+
+The delay margin is exact (no Padé approximation): a root reaches ``s = j w`` only
+where ``|P(j w)| = |Q(j w)|``, a polynomial equation in ``w^2``; at each such crossing
+frequency the delays are ``tau_k = (arg(-Q(jw)/P(jw)) mod 2 pi + 2 pi k) / w``, and
+the smallest over all crossings, for a loop stable at ``tau = 0``, is the margin. The
+sampled controller adds about half a period of effective delay (``T/2``), which is
+not part of this continuous-time margin.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..controllers import Controller
+from ..errors import ParameterError
+from ..plant import PlantModel
+
+__all__ = ["LoopModel", "DelayMargin", "loop_model", "delay_margin", "rightmost_roots",
+           "quasi_polynomial_root", "stability_chart"]
+
+
+@dataclass(frozen=True)
+class LoopModel:
+    """``Delta(s) = P(s) + Q(s) e^(-s tau)``; coefficients highest power first."""
+
+    P: np.ndarray
+    Q: np.ndarray
+    controller: str = ""
+    notes: tuple[str, ...] = ()
+
+    def delta(self, s: complex, tau: float) -> complex:
+        return np.polyval(self.P, s) + np.polyval(self.Q, s) * np.exp(-s * tau)
+
+    def roots_without_delay(self) -> np.ndarray:
+        return np.roots(np.polyadd(self.P, self.Q))
+
+
+@dataclass(frozen=True)
+class DelayMargin:
+    """Result of :func:`delay_margin`."""
+
+    tau_s: float  # inf: delay-independent stability; 0: unstable without delay
+    omega_rad_s: float  # frequency of the oscillation born at the margin (nan if none)
+    stable_without_delay: bool
+    crossings: tuple[tuple[float, float], ...] = field(default=())  # (omega, first tau)
+
+    @property
+    def frequency_Hz(self) -> float:
+        return self.omega_rad_s / (2 * math.pi)
+
+
+def loop_model(controller: Controller, plant: PlantModel | None = None,
+               period_s: float = 1e-4) -> LoopModel:
+    """The closed loop of ``controller`` on ``plant`` about the target gap."""
+    plant = PlantModel() if plant is None else plant
+    if plant.input not in ("current", "current_lag"):
+        raise ParameterError(f"linear delay analysis supports the 'current' and 'current_lag' "
+                             f"plant inputs, got {plant.input!r}")
+    ep = plant.params
+    a = 2 * ep.gravity_m_per_s2 / ep.target_gap_m
+    b = 2 * ep.gravity_m_per_s2 / ep.equilibrium_current()
+    Dp = np.array([1.0, 0.0, -a])
+    if plant.input == "current_lag":
+        Dp = np.polymul(Dp, [plant.current_lag_s, 1.0])
+    Np = np.array([b])  # with the sign convention I = C E_m: (s^2 - a) X = -b I
+    Nc, Dc, notes = controller.linearise(plant, period_s)
+    P = np.polymul(Dp, Dc)
+    Q = np.polymul(Np, Nc)
+    return LoopModel(P=np.trim_zeros(P, "f"), Q=np.trim_zeros(Q, "f") if np.any(Q) else
+                     np.zeros(1), controller=controller.name, notes=tuple(notes))
+
+
+def delay_margin(loop: LoopModel) -> DelayMargin:
+    """Exact delay margin of ``P(s) + Q(s) e^(-s tau)`` (see the module docs)."""
+    P, Q = loop.P, loop.Q
+    stable0 = bool(np.all(loop.roots_without_delay().real < 0))
+    if not stable0:
+        return DelayMargin(0.0, math.nan, False)
+    # |P(jw)|^2 - |Q(jw)|^2 as a polynomial in w: P(jw) P(-jw) - Q(jw) Q(-jw)
+    def mag2(c):
+        c = np.asarray(c, dtype=complex)
+        n = len(c) - 1
+        cj = c * (1j) ** np.arange(n, -1, -1)  # coefficients of c(j w) in w
+        cmj = c * (-1j) ** np.arange(n, -1, -1)
+        return np.polymul(cj, cmj)
+    W = np.polysub(mag2(P), mag2(Q)).real
+    W = np.trim_zeros(W, "f")
+    crossings = []
+    if W.size > 1:
+        for w in np.roots(W):
+            if abs(w.imag) > 1e-7 * max(1.0, abs(w)) or w.real <= 0:
+                continue
+            w = float(w.real)
+            # polish on |P|^2 - |Q|^2
+            for _ in range(3):
+                f = np.polyval(W, w)
+                df = np.polyval(np.polyder(W), w)
+                if df == 0:
+                    break
+                w -= f / df
+            ratio = -np.polyval(P, 1j * w) / np.polyval(Q, 1j * w)  # = e^{-j w tau}
+            phase = (-np.angle(ratio)) % (2 * math.pi)
+            crossings.append((w, phase / w))
+    if not crossings:
+        return DelayMargin(math.inf, math.nan, True)
+    crossings.sort(key=lambda c: c[1])
+    w, tau = crossings[0]
+    return DelayMargin(float(tau), float(w), True, tuple(crossings))
+
+
+def quasi_polynomial_root(loop: LoopModel, tau: float, s0: complex, tol: float = 1e-12,
+                          max_iter: int = 100) -> complex:
+    """A root of ``Delta(s)`` near ``s0`` by Newton's method."""
+    P, Q = loop.P, loop.Q
+    dP, dQ = np.polyder(P), np.polyder(Q) if len(Q) > 1 else np.zeros(1)
+    s = complex(s0)
+    for _ in range(max_iter):
+        z = np.exp(-s * tau)
+        f = np.polyval(P, s) + np.polyval(Q, s) * z
+        df = np.polyval(dP, s) + (np.polyval(dQ, s) - tau * np.polyval(Q, s)) * z
+        step = f / df
+        if abs(step) > 0.5 * max(1.0, abs(s)):  # damped: never jump across the plane
+            step *= 0.5 * max(1.0, abs(s)) / abs(step)
+        s -= step
+        if abs(step) <= tol * max(1.0, abs(s)):
+            return s
+    raise ArithmeticError(f"Newton did not converge near {s0} (tau = {tau})")
+
+
+def rightmost_roots(loop: LoopModel, taus: np.ndarray, n: int = 4) -> np.ndarray:
+    """The ``n`` rightmost roots continued from ``tau = 0`` along ``taus`` (ascending).
+
+    Returns an array (len(taus), n) of complex roots. Each root of ``P + Q`` at
+    ``tau = 0`` is followed by Newton's method in small steps of ``tau`` (roots of a
+    retarded system that appear from ``Re s = -inf`` as ``tau`` grows stay far left
+    over the delays of interest and are not followed).
+    """
+    taus = np.asarray(taus, dtype=float)
+    if np.any(np.diff(taus) < 0) or taus[0] < 0:
+        raise ParameterError("taus must be ascending and >= 0")
+    r0 = loop.roots_without_delay()
+    r0 = r0[np.argsort(-r0.real)][:n]
+    out = np.empty((taus.size, r0.size), dtype=complex)
+    cur = r0.astype(complex)
+    t_prev = 0.0
+
+    def follow(tk, k, s):
+        # real roots may meet and split into a complex pair: seed them off the axis,
+        # alternately up and down
+        if abs(s.imag) < 1e-9 * max(1.0, abs(s)):
+            s = s + (1 if k % 2 == 0 else -1) * 1e-4j * max(1.0, abs(s))
+        try:
+            return quasi_polynomial_root(loop, tk, s)
+        except ArithmeticError:
+            return quasi_polynomial_root(loop, tk, s.conjugate() + 1e-3 * max(1.0, abs(s)))
+
+    for i, t in enumerate(taus):
+        steps = max(1, int(math.ceil((t - t_prev) / max(t_prev, 1e-6) * 20)))
+        for k in range(1, steps + 1):
+            tk = t_prev + (t - t_prev) * k / steps
+            cur = np.array([follow(tk, j, s) for j, s in enumerate(cur)])
+        out[i] = cur
+        t_prev = t
+    return out
+
+
+def stability_chart(loop: LoopModel, gains: np.ndarray, taus: np.ndarray) -> np.ndarray:
+    """Stable (True) / unstable grid over (loop-gain factor, delay).
+
+    Row ``i`` is the loop ``P + g_i Q e^(-s tau)`` (the controller's linear part scaled by
+    ``g_i``): stable where it is stable without delay and ``tau`` is below its margin.
+    """
+    grid = np.zeros((len(gains), len(taus)), dtype=bool)
+    for i, g in enumerate(gains):
+        dm = delay_margin(LoopModel(P=loop.P, Q=float(g) * loop.Q, controller=loop.controller))
+        grid[i] = dm.stable_without_delay & (np.asarray(taus) < dm.tau_s)
+    return grid

@@ -1,0 +1,118 @@
+"""Linear delay margins against closed forms, roots, and the nonlinear critical delay."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import root
+
+import maglev_control as mc
+from maglev_control import ConfigurationError, ParameterError, PlantModel
+from maglev_control.analysis import (
+    LoopModel,
+    delay_margin,
+    loop_model,
+    nonlinear_critical_delay,
+    quasi_polynomial_root,
+    rightmost_roots,
+    stability_chart,
+)
+
+
+@pytest.mark.parametrize("k", [0.5, 2.0, 40.0])
+def test_integrator_with_delay(k):
+    """k e^(-s tau)/s: crossing at w = k, margin pi / (2 k)."""
+    dm = delay_margin(LoopModel(P=np.array([1.0, 0.0]), Q=np.array([k])))
+    assert dm.tau_s == pytest.approx(math.pi / (2 * k), rel=1e-12)
+    assert dm.omega_rad_s == pytest.approx(k, rel=1e-12)
+
+
+@pytest.mark.parametrize("K,T", [(2.0, 1.0), (10.0, 0.05), (1.5, 3.0)])
+def test_first_order_plus_delay(K, T):
+    """K e^(-s tau)/(T s + 1): w = sqrt(K^2 - 1)/T, tau = (pi - atan(w T))/w."""
+    dm = delay_margin(LoopModel(P=np.array([T, 1.0]), Q=np.array([K])))
+    w = math.sqrt(K**2 - 1) / T
+    assert dm.omega_rad_s == pytest.approx(w, rel=1e-10)
+    assert dm.tau_s == pytest.approx((math.pi - math.atan(w * T)) / w, rel=1e-10)
+    # K < 1: stable for every delay
+    assert delay_margin(LoopModel(P=np.array([T, 1.0]), Q=np.array([0.5]))).tau_s == math.inf
+
+
+def test_pd_loop_model_by_hand():
+    """PD through Eq. 12: m s^2 - k_s + (k_s + kp + kd s) e^(-s tau), k_s = 2 m g / x0."""
+    kp, kd = 9.0e4, 5.4e3
+    loop = loop_model(mc.get_controller("pd", kp_N_per_m=kp, kd_N_s_per_m=kd))
+    ep = mc.ElectromagnetParams()
+    m, g, x0 = ep.mass_kg, ep.gravity_m_per_s2, ep.target_gap_m
+    ks = 2 * m * g / x0
+    scale = loop.P[0] / m
+    np.testing.assert_allclose(loop.P / scale, [m, 0.0, -ks], rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(loop.Q / scale, [kd, ks + kp], rtol=1e-12)
+
+
+def test_pd_margin_against_an_independent_root_solve():
+    loop = loop_model(mc.get_controller("pd"))
+    dm = delay_margin(loop)
+    assert 0.005 < dm.tau_s < 0.05
+
+    def F(z, tau):
+        s = complex(z[0], z[1])
+        with np.errstate(all="ignore"):  # the solver may probe far out in the plane
+            d = loop.delta(s, tau)
+        return [d.real, d.imag]
+
+    # scipy's hybrid solver, started off the axis near the predicted crossing
+    sol = root(F, [0.3, 1.05 * dm.omega_rad_s], args=(dm.tau_s,), tol=1e-14)
+    assert sol.success
+    assert abs(sol.x[0]) < 1e-8
+    assert sol.x[1] == pytest.approx(dm.omega_rad_s, rel=1e-9)
+    # just below the margin the root is stable, just above it is not
+    below = root(F, sol.x, args=(0.98 * dm.tau_s,), tol=1e-14).x[0]
+    above = root(F, sol.x, args=(1.02 * dm.tau_s,), tol=1e-14).x[0]
+    assert below < 0 < above
+    s = quasi_polynomial_root(loop, dm.tau_s, complex(0.3, 1.05 * dm.omega_rad_s))
+    assert abs(s.real) < 1e-8 and s.imag == pytest.approx(dm.omega_rad_s, rel=1e-9)
+
+
+def test_rightmost_roots_start_at_the_poles_and_cross_at_the_margin():
+    loop = loop_model(mc.get_controller("smc"))
+    dm = delay_margin(loop)
+    taus = np.linspace(0.0, 1.5 * dm.tau_s, 31)
+    r = rightmost_roots(loop, taus, n=2)
+    np.testing.assert_allclose(np.sort(r[0].real), np.sort(loop.roots_without_delay().real),
+                               rtol=1e-9)
+    lead = r.real.max(axis=1)
+    assert np.all(lead[taus < 0.99 * dm.tau_s] < 0) and np.all(lead[taus > 1.01 * dm.tau_s] > 0)
+
+
+def test_stability_chart_matches_the_margin():
+    loop = loop_model(mc.get_controller("arc"))
+    dm = delay_margin(loop)
+    taus = np.array([0.5, 0.99, 1.01]) * dm.tau_s
+    chart = stability_chart(loop, np.array([1.0]), taus)
+    assert chart[0].tolist() == [True, True, False]
+
+
+@pytest.mark.parametrize("name", ["pd", "lqr"])
+def test_nonlinear_critical_delay_brackets_the_linear_margin(name):
+    c = mc.get_controller(name)
+    dm = delay_margin(loop_model(c))
+    ref = dm.tau_s - 0.5e-4  # the sampled controller adds half a period
+    cd = nonlinear_critical_delay(c, tau_hi_s=1.2 * dm.tau_s, tol_s=2e-5)
+    assert cd.lower_s < cd.tau_s and cd.tau_s - cd.lower_s <= 2e-5
+    # stated tolerance: within 1 % of the linear margin (the oscillation test calls an
+    # oscillation sustained when it decays by less than 10 % a second)
+    assert abs(cd.tau_s - ref) <= 0.01 * dm.tau_s
+    assert cd.mode == "oscillating"
+    assert cd.frequency_Hz == pytest.approx(dm.frequency_Hz, rel=0.2)
+
+
+def test_linearisation_errors():
+    with pytest.raises(ConfigurationError, match="no linearisation"):
+        loop_model(mc.get_controller("arc-paper"))
+    with pytest.raises(ParameterError, match="plant inputs"):
+        loop_model(mc.get_controller("pd"), PlantModel(input="voltage"))
+    dm = delay_margin(loop_model(mc.get_controller("constant")))
+    assert not dm.stable_without_delay and dm.tau_s == 0.0

@@ -58,3 +58,29 @@ def test_quantities_with_units():
     assert parse_quantity("1ms", units, "s") == pytest.approx(1e-3)
     assert parse_quantity("250 us", units, "s") == pytest.approx(2.5e-4)
     assert parse_quantity("2e-3", units, "s") == pytest.approx(2e-3)
+
+
+def test_cli_margin_and_design(tmp_path, capsys):
+    assert main(["margin", "--controller", "pd", "--linear-only", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "linear delay margin (exact): 14.88" in out
+    assert (tmp_path / "roots_pd.png").stat().st_size > 0
+    assert (tmp_path / "stability_pd.png").stat().st_size > 0
+    assert main(["design"]) == 0
+    assert "-76.577" in capsys.readouterr().out
+    assert main(["design", "--units", "si", "--a2", "0.3", "0.02"]) == 1
+
+
+def test_cli_sweep(tmp_path, capsys):
+    f = tmp_path / "s.toml"
+    f.write_text('name = "cli"\nscenario = "case1"\ncontroller = "pd"\nruns = 4\n'
+                 'duration_s = 0.2\n[params.delay_s]\ndist = "uniform"\nlow = 0.0\n'
+                 'high = 0.002\n')
+    out = tmp_path / "o"
+    assert main(["sweep", str(f), "--out", str(out)]) == 0
+    assert "failures: 0" in capsys.readouterr().out
+    for n in ("results.sqlite", "runs.csv", "summary.json", "histograms.png", "failures.png"):
+        assert (out / n).stat().st_size > 0
+    assert main(["sweep", str(f), "--out", str(out)]) == 2  # exists without --resume
+    assert "--resume" in capsys.readouterr().err
+    assert main(["sweep", str(f), "--out", str(out), "--resume"]) == 0

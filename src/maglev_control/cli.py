@@ -409,6 +409,51 @@ def _cmd_margin(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .plotting import plot_sweep_failures, plot_sweep_histograms
+    from .sweep import SweepStore, load_sweep, run_sweep, summarize
+
+    sw = load_sweep(args.file)
+    if args.runs is not None:
+        from dataclasses import replace
+
+        sw = replace(sw, runs=args.runs)
+    out = Path(args.out)
+    print(f"maglev sweep: {sw.name!r}, {sw.runs} runs of {sw.scenario} "
+          f"({sw.controller or 'scenario controller'}), executor {args.executor}"
+          + (" (resuming)" if args.resume else ""), file=sys.stderr)
+    t0 = time.perf_counter()
+    path = run_sweep(sw, out, resume=args.resume, executor=args.executor,
+                     workers=args.workers, scheduler=args.scheduler)
+    wall = time.perf_counter() - t0
+    store = SweepStore(path, sw, resume=True)
+    rows = store.rows()
+    store.close()
+    s = summarize(rows)
+    lo, hi = s["failure_ci95"]
+    print(f"runs: {s['runs']}; failures: {s['failures']} -> probability "
+          f"{s['failure_probability']:.4f} (95 % CI {lo:.4f} .. {hi:.4f}); {wall:.1f} s")
+    for k, st in s["metrics"].items():
+        if st.get("n"):
+            print(f"  {k:22s} mean {st['mean']:.4g}  p50 {st['p50']:.4g}  p95 {st['p95']:.4g}  "
+                  f"max {st['max']:.4g}")
+    (out / "summary.json").write_text(json.dumps(_json_safe(dict(s, wall_s=wall,
+                                                                 sweep=sw.name)), indent=2))
+    with (out / "runs.csv").open("w") as fh:
+        pkeys = sorted({n for _, p, _ in rows for n in p})
+        mkeys = sorted({n for _, _, m in rows for n in m})
+        fh.write(",".join(["run"] + pkeys + mkeys) + "\n")
+        for k, p, m in rows:
+            fh.write(",".join([str(k)] + [json.dumps(p.get(n)).replace(",", ";")
+                                          for n in pkeys]
+                              + [str(m.get(n)) for n in mkeys]) + "\n")
+    plot_sweep_histograms(rows, out / "histograms.png", title=sw.name)
+    plot_sweep_failures(rows, out / "failures.png", title=f"{sw.name}: failures")
+    print(f"wrote {path}\n      {out / 'runs.csv'}\n      {out / 'summary.json'}\n      "
+          f"{out / 'histograms.png'}\n      {out / 'failures.png'}")
+    return 0
+
+
 def _cmd_scenarios(args: argparse.Namespace) -> int:
     from .scenario import load_scenario, scenario_path, shipped_scenarios
 
@@ -529,6 +574,19 @@ def build_parser() -> argparse.ArgumentParser:
     mg.add_argument("--out", default="out/margin")
     mg.set_defaults(func=_cmd_margin)
 
+    sw = sub.add_parser("sweep", help="Monte Carlo sweep from a TOML file; resumable store, "
+                                      "local processes or a Dask cluster")
+    sw.add_argument("file", help="sweep file (see maglev_control.sweep)")
+    sw.add_argument("--out", default="out/sweep")
+    sw.add_argument("--resume", action="store_true", help="continue an interrupted sweep")
+    sw.add_argument("--executor", default="inprocess", choices=["inprocess", "processes",
+                                                                 "dask"])
+    sw.add_argument("--workers", type=int, default=2, help="local processes (--executor "
+                                                           "processes)")
+    sw.add_argument("--scheduler", default=None, help="Dask scheduler address (tcp://...)")
+    sw.add_argument("--runs", type=int, default=None, help="override the file's run count")
+    sw.set_defaults(func=_cmd_sweep)
+
     sc = sub.add_parser("scenarios", help="list the shipped scenarios")
     sc.set_defaults(func=_cmd_scenarios)
 
@@ -545,6 +603,8 @@ def main(argv: list[str] | None = None) -> int:
     args.controller_given = any(a == "--controller" or a.startswith("--controller=")
                                 for a in argv)
     args.duration_given = any(a == "--duration" or a.startswith("--duration=") for a in argv)
+    if args.command == "sweep" and args.executor == "processes" and args.workers < 1:
+        ap.error("--workers must be >= 1")
     if not getattr(args, "func", None):
         ap.print_help()
         return 2

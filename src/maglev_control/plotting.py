@@ -171,3 +171,50 @@ def plot_stability_chart(gains, taus, chart, path: str | Path, title: str = ""):
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def plot_sweep_histograms(rows, path: str | Path, title: str = ""):
+    """Histograms of a Monte Carlo sweep's metrics (completed runs)."""
+    import numpy as np
+
+    plt = _plt()
+    keys = [("settling_time_s", "settling time [s]", 1.0),
+            ("steady_state_error_m", "steady-state error [mm]", 1e3),
+            ("peak_current_A", "peak current [A]", 1.0),
+            ("overshoot_percent", "overshoot [%]", 1.0)]
+    fig, axes = plt.subplots(2, 2, figsize=(9, 6))
+    for ax, (k, lab, sc) in zip(axes.ravel(), keys, strict=True):
+        v = np.array([m[k] for _, _, m in rows if m.get(k) is not None], float) * sc
+        v = v[np.isfinite(v)]
+        if v.size:
+            ax.hist(v, bins=30, color="tab:blue")
+        ax.set_xlabel(lab)
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_sweep_failures(rows, path: str | Path, title: str = ""):
+    """Each drawn parameter against the run index, failures marked."""
+    plt = _plt()
+    names = sorted({n for _, p, _ in rows for n, v in p.items()
+                    if isinstance(v, (int, float)) and not isinstance(v, bool)})
+    n = max(len(names), 1)
+    fig, axes = plt.subplots(1, n, figsize=(4 * n, 3.6), squeeze=False)
+    for ax, name in zip(axes[0], names, strict=False):
+        ok = [(k, p[name]) for k, p, m in rows if not m["failed"]]
+        bad = [(k, p[name]) for k, p, m in rows if m["failed"]]
+        if ok:
+            ax.plot(*zip(*ok, strict=True), ".", ms=3, color="tab:green", label="ok")
+        if bad:
+            ax.plot(*zip(*bad, strict=True), "x", ms=6, color="tab:red", label="failed")
+        ax.set_xlabel("run")
+        ax.set_ylabel(name)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

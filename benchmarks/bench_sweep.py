@@ -1,0 +1,48 @@
+"""Monte Carlo sweep throughput: runs per second in-process, against a single run.
+
+``.venv/bin/python benchmarks/bench_sweep.py [--runs N]`` (default 2000; the issue's
+figure is 10 000 runs). Each run: the ``nominal`` scenario, 5 s at dt = 10 us, PD at 10 kHz,
+1 ms constant delay, random kp and mass, records every 10th tick (the batch kernel's
+path); the store and the metrics are included, as in `maglev sweep`. Scenarios with
+the paper's A2 term or a CAN bus cost more per run (history reads in every RK4 stage;
+a bus simulation per run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+
+import maglev_control as mc
+from maglev_control.sweep import Sweep, run_sweep
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--runs", type=int, default=2000)
+    args = ap.parse_args()
+    sw = Sweep.from_dict({
+        "name": "bench", "scenario": "nominal", "controller": "pd", "runs": args.runs,
+        "seed": 1, "duration_s": 5.0, "record_every": 10,
+        "params": {"delay_s": {"dist": "constant", "value": 1e-3},
+                   "mass_offset_kg": {"dist": "uniform", "low": -10.0, "high": 10.0},
+                   "controller.kp_N_per_m": {"dist": "uniform", "low": 7e4, "high": 1.1e5}}})
+    with tempfile.TemporaryDirectory() as d:
+        warm = {k: getattr(sw, k) for k in ("name", "scenario", "controller", "seed",
+                                            "record_every", "params")}
+        run_sweep(Sweep.from_dict({**warm, "runs": 64, "duration_s": 5.0}), d + "/warm",
+                  progress=False)  # compile / load the kernels
+        t0 = time.perf_counter()
+        run_sweep(sw, d + "/run", progress=True, block_size=256)
+        wall = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    mc.simulate("pd", delay=1e-3, duration_s=5.0, start="skids", record_every=10)
+    single = time.perf_counter() - t1
+    print(f"{args.runs} runs of 5 s in-process: {wall:.1f} s = {args.runs / wall:.1f} runs/s, "
+          f"{wall / args.runs * 1e3:.2f} ms per run; a single run alone takes "
+          f"{single * 1e3:.1f} ms ({single / (wall / args.runs):.1f}x the per-run cost)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,451 @@
+"""Monte Carlo sweeps: distributions over parameters, a resumable store, three executors.
+
+A sweep file (TOML)::
+
+    name = "arc-robustness"
+    scenario = "case1"        # a shipped scenario name or a path: the base of every run
+    controller = "arc"        # optional: override the scenario's controller
+    runs = 500
+    seed = 1
+    duration_s = 3.0          # optional: override the scenario's duration
+    record_every = 10         # optional: record one controller tick in N (speed; the
+                              #   chattering figure then sees up to rate / (2 N))
+    failure_sse_m = 5e-4      # optional: a completed run with a larger steady-state
+                              #   error also counts as a failure (default: only contact)
+
+    [params.mass_offset_kg]   dist = "uniform", low = -20.0, high = 20.0
+    [params.bus_load]         dist = "uniform", low = 0.3, high = 0.9      # CAN delay
+    [params.delay_s]          dist = "uniform", low = 0.0, high = 0.01     # constant delay
+    [params.gap_noise_m]      dist = "normal", mean = 1e-5, std = 3e-6, min = 0.0
+    [params.a2]               dist = "paper"          # diag(0.03 randi(10), 0.001 randi(20))
+    [params."controller.xi"]  dist = "loguniform", low = 10.0, high = 200.0
+
+Distributions: ``uniform`` (low, high), ``loguniform`` (low, high > 0), ``normal``
+(mean, std, optional min/max clipping), ``choice`` (values), ``constant`` (value) and
+``paper`` (for ``a2`` only). Parameters: ``mass_offset_kg``, ``bus_load``,
+``delay_s``, ``delay_min_s``/``delay_max_s`` (a uniform per-sample delay range; give
+both), ``gap_noise_m``, ``velocity_noise_m_s``, ``current_noise_A``, ``a2`` and
+``controller.<name>`` for any controller parameter.
+
+Run ``k`` draws its parameters from ``numpy.random.default_rng([seed, k])`` and is
+simulated with seed ``seed + k``: its numbers depend on nothing but the file and
+``k``, so every executor (in-process batches, local processes, a Dask cluster)
+gives identical results, and an interrupted sweep resumes exactly. Results go to
+an SQLite store keyed by run index, one transaction per finished block; a resumed
+sweep computes only the missing runs and refuses a store made by another file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import sqlite3
+import sys
+import time
+import tomllib
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import metrics
+from .errors import MaglevError
+from .result import json_safe
+
+__all__ = ["SweepError", "Sweep", "load_sweep", "run_sweep", "SweepStore", "summarize",
+           "wilson_interval"]
+
+_PARAMS = {"mass_offset_kg", "bus_load", "delay_s", "delay_min_s", "delay_max_s",
+           "gap_noise_m", "velocity_noise_m_s", "current_noise_A", "a2"}
+_DISTS = {"uniform": {"low", "high"}, "loguniform": {"low", "high"},
+          "normal": {"mean", "std", "min", "max"}, "choice": {"values"},
+          "constant": {"value"}, "paper": set()}
+_TOP = {"name", "scenario", "controller", "runs", "seed", "duration_s", "params",
+        "failure_sse_m", "description", "record_every"}
+_METRIC_KEYS = ("status", "settling_time_s", "overshoot_percent", "steady_state_error_m",
+                "max_error_after_settling_m", "iae_m_s", "peak_current_A", "rms_current_A",
+                "chattering_hf_rms_A", "lost_at_s")
+
+
+class SweepError(MaglevError, ValueError):
+    """A sweep file or store is malformed: the message names the file and the key."""
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A validated sweep (see the module docs)."""
+
+    name: str
+    scenario: str
+    controller: str | None
+    runs: int
+    seed: int
+    params: dict[str, dict[str, Any]]
+    duration_s: float | None = None
+    failure_sse_m: float | None = None
+    record_every: int | None = None
+    path: str = "<dict>"
+    digest: str = ""
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], path: str = "<dict>") -> Sweep:
+        for k in data:
+            if k not in _TOP:
+                raise SweepError(f"{path}: unknown key '{k}'; allowed: {', '.join(sorted(_TOP))}")
+        for k in ("name", "scenario", "runs"):
+            if k not in data:
+                raise SweepError(f"{path}: missing required key '{k}'")
+        runs = data["runs"]
+        if not isinstance(runs, int) or isinstance(runs, bool) or not 1 <= runs <= 10_000_000:
+            raise SweepError(f"{path}: 'runs' must be an integer in [1, 10000000], got {runs!r}")
+        seed = data.get("seed", 0)
+        if not isinstance(seed, int) or seed < 0:
+            raise SweepError(f"{path}: 'seed' must be an integer >= 0, got {seed!r}")
+        params = data.get("params", {})
+        if not isinstance(params, dict):
+            raise SweepError(f"{path}: 'params' must be a table")
+        for name, spec in params.items():
+            where = f"params.{name}"
+            if name not in _PARAMS and not name.startswith("controller."):
+                raise SweepError(f"{path}: unknown parameter '{where}'; allowed: "
+                                 f"{', '.join(sorted(_PARAMS))} or controller.<name>")
+            if not isinstance(spec, dict) or "dist" not in spec:
+                raise SweepError(f"{path}: '{where}' must be a table with a 'dist' key")
+            dist = spec["dist"]
+            if dist not in _DISTS:
+                raise SweepError(f"{path}: '{where}.dist' must be one of {sorted(_DISTS)}, "
+                                 f"got {dist!r}")
+            extra = set(spec) - {"dist"} - _DISTS[dist]
+            if extra:
+                raise SweepError(f"{path}: '{where}' ({dist}) does not take {sorted(extra)}")
+            need = {"uniform": {"low", "high"}, "loguniform": {"low", "high"},
+                    "normal": {"mean", "std"}, "choice": {"values"},
+                    "constant": {"value"}, "paper": set()}[dist]
+            missing = need - set(spec)
+            if missing:
+                raise SweepError(f"{path}: '{where}' ({dist}) needs {sorted(missing)}")
+            if dist in ("uniform", "loguniform") and not spec["low"] <= spec["high"]:
+                raise SweepError(f"{path}: '{where}': low ({spec['low']}) must be <= high "
+                                 f"({spec['high']})")
+            if dist == "loguniform" and spec["low"] <= 0:
+                raise SweepError(f"{path}: '{where}': loguniform needs low > 0")
+            if dist == "normal" and spec["std"] < 0:
+                raise SweepError(f"{path}: '{where}': std must be >= 0")
+            if (dist == "paper") != (name == "a2"):
+                raise SweepError(f"{path}: '{where}': dist 'paper' is for 'a2' only, and 'a2' "
+                                 f"takes only dist 'paper'")
+        if ("delay_min_s" in params) != ("delay_max_s" in params):
+            raise SweepError(f"{path}: give both params.delay_min_s and params.delay_max_s")
+        exclusive = [p for p in ("bus_load", "delay_s", "delay_min_s") if p in params]
+        if len(exclusive) > 1:
+            raise SweepError(f"{path}: {exclusive} each set the delay model: choose one")
+        digest = hashlib.sha1(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()
+        sw = cls(name=str(data["name"]), scenario=str(data["scenario"]),
+                 controller=data.get("controller"), runs=runs, seed=seed, params=params,
+                 duration_s=data.get("duration_s"), failure_sse_m=data.get("failure_sse_m"),
+                 record_every=data.get("record_every"), path=path, digest=digest)
+        try:  # the base scenario and one draw must build
+            sw.build(0)
+        except SweepError:
+            raise
+        except (MaglevError, ValueError, TypeError) as exc:
+            raise SweepError(f"{path}: {exc}") from exc
+        return sw
+
+    # ---- one run ------------------------------------------------------------------------
+    def draw(self, k: int) -> dict[str, Any]:
+        """The parameters of run ``k`` (a pure function of the file and ``k``)."""
+        rng = np.random.default_rng([self.seed, int(k)])
+        out: dict[str, Any] = {}
+        for name in sorted(self.params):
+            spec = self.params[name]
+            d = spec["dist"]
+            if d == "uniform":
+                v = float(rng.uniform(spec["low"], spec["high"]))
+            elif d == "loguniform":
+                v = float(math.exp(rng.uniform(math.log(spec["low"]), math.log(spec["high"]))))
+            elif d == "normal":
+                v = float(rng.normal(spec["mean"], spec["std"]))
+                v = min(max(v, spec.get("min", -math.inf)), spec.get("max", math.inf))
+            elif d == "choice":
+                v = spec["values"][int(rng.integers(0, len(spec["values"])))]
+            elif d == "constant":
+                v = spec["value"]
+            else:  # paper A2
+                v = [int(rng.integers(1, 11)), int(rng.integers(1, 21))]
+            out[name] = v
+        return out
+
+    def _base(self):
+        from .scenario import load_scenario
+
+        return load_scenario(self.scenario)
+
+    def grid(self):
+        over = {}
+        if self.duration_s is not None:
+            over["duration_s"] = self.duration_s
+        if self.record_every is not None:
+            over["record_every"] = self.record_every
+        return self._base().grid(**over)
+
+    def build(self, k: int, base=None):
+        """RunSpec of run ``k``."""
+        from .canbus import CanBusDelay
+        from .delay import ConstantDelay, UniformDelay
+        from .plant import StateDelayTerm
+
+        sc = base or self._base()
+        p = self.draw(k)
+        plant = sc.plant
+        if "mass_offset_kg" in p:
+            plant = replace(plant, mass_offset_kg=p["mass_offset_kg"])
+        if "a2" in p:
+            a, b = p["a2"]
+            tau = plant.state_delay.tau_s or 1e-3
+            plant = replace(plant, state_delay=StateDelayTerm(((0.03 * a, 0.0),
+                                                               (0.0, 0.001 * b)), tau,
+                                                              plant.state_delay.form))
+        cparams = {n.split(".", 1)[1]: v for n, v in p.items() if n.startswith("controller.")}
+        if self.controller is not None:
+            base_params = (sc.data.get("controller", {}).get("params", {})
+                           if sc.data.get("controller", {}).get("name") == self.controller
+                           else {})
+            ctrl = sc.controller(self.controller, **{**base_params, **cparams})
+        else:
+            c = sc.data.get("controller", {})
+            ctrl = sc.controller(c.get("name"), **{**c.get("params", {}), **cparams}) \
+                if "name" in c else None
+            if ctrl is None:
+                raise SweepError(f"{self.path}: the scenario has no controller; set 'controller'")
+        delay = sc.delay_model()
+        if "bus_load" in p:
+            if isinstance(delay, CanBusDelay):
+                delay = CanBusDelay(load=p["bus_load"], bitrate=delay.bitrate,
+                                    priority=delay.priority, period_s=delay.period_s,
+                                    buffer=delay.buffer, hop_latency_s=delay.hop_latency_s,
+                                    traffic_seed=delay.traffic_seed)
+            else:
+                delay = CanBusDelay(load=p["bus_load"], traffic_seed=sc.seed)
+        if "delay_s" in p:
+            delay = ConstantDelay(p["delay_s"])
+        if "delay_min_s" in p:
+            lo, hi = sorted((p["delay_min_s"], p["delay_max_s"]))
+            delay = UniformDelay(lo, hi)
+        sensor = sc.sensor()
+        noise = {f: p[f] for f in ("gap_noise_m", "velocity_noise_m_s", "current_noise_A")
+                 if f in p}
+        if noise:
+            sensor = replace(sensor, **noise)
+        from .engine import RunSpec
+
+        tg = sc.data.get("target", {}).get("gap_m")
+        return RunSpec(controller=ctrl, plant=plant, initial_state=sc.initial_state(),
+                       target_gap_m=tg, delay=delay, sensor=sensor, seed=self.seed + int(k))
+
+
+def load_sweep(path: str | Path) -> Sweep:
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text())
+    except FileNotFoundError:
+        raise SweepError(f"sweep file {str(path)!r} not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SweepError(f"{p}: not valid TOML: {exc}") from None
+    return Sweep.from_dict(data, str(p))
+
+
+# ---- executing blocks ---------------------------------------------------------------------
+def run_block(sweep: Sweep, indices: list[int]) -> list[tuple[int, dict, dict]]:
+    """Simulate runs ``indices``; return ``(k, params, metrics)`` rows (any process)."""
+    from .engine import simulate_batch
+
+    base = sweep._base()
+    grid = sweep.grid()
+    specs = [sweep.build(k, base) for k in indices]
+    res = simulate_batch(specs, grid)
+    rows = []
+    for k, r in zip(indices, res, strict=True):
+        m = metrics.performance_metrics(r)
+        row = {key: m[key] for key in _METRIC_KEYS}
+        row["failed"] = _failed(sweep, m)
+        rows.append((k, sweep.draw(k), json_safe(row)))
+    return rows
+
+
+def _failed(sweep: Sweep, m: dict) -> bool:
+    if m["status"] != "completed":
+        return True
+    if sweep.failure_sse_m is not None and not (m["steady_state_error_m"] <= sweep.failure_sse_m):
+        return True
+    return False
+
+
+class SweepStore:
+    """SQLite store of a sweep's results, keyed by run index."""
+
+    def __init__(self, path: str | Path, sweep: Sweep, resume: bool) -> None:
+        self.path = Path(path)
+        exists = self.path.exists()
+        if exists and not resume:
+            raise SweepError(f"{self.path} exists: use --resume to continue it, or another "
+                             f"output directory")
+        self.db = sqlite3.connect(self.path)
+        self.db.execute("CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT)")
+        self.db.execute("CREATE TABLE IF NOT EXISTS runs (idx INTEGER PRIMARY KEY, "
+                        "params TEXT NOT NULL, metrics TEXT NOT NULL)")
+        row = self.db.execute("SELECT value FROM meta WHERE key = 'digest'").fetchone()
+        if row is None:
+            self.db.execute("INSERT INTO meta VALUES ('digest', ?)", (sweep.digest,))
+            self.db.execute("INSERT INTO meta VALUES ('sweep', ?)", (sweep.name,))
+            self.db.commit()
+        elif row[0] != sweep.digest:
+            raise SweepError(f"{self.path} holds results of another sweep file (digest "
+                             f"{row[0][:8]} != {sweep.digest[:8]}): refusing to mix them")
+
+    def done(self) -> set[int]:
+        return {r[0] for r in self.db.execute("SELECT idx FROM runs")}
+
+    def write(self, rows: Iterable[tuple[int, dict, dict]]) -> None:
+        with self.db:
+            self.db.executemany("INSERT OR REPLACE INTO runs VALUES (?, ?, ?)",
+                                [(k, json.dumps(p), json.dumps(m)) for k, p, m in rows])
+
+    def rows(self) -> list[tuple[int, dict, dict]]:
+        return [(k, json.loads(p), json.loads(m)) for k, p, m in
+                self.db.execute("SELECT idx, params, metrics FROM runs ORDER BY idx")]
+
+    def close(self) -> None:
+        self.db.close()
+
+
+def _blocks(todo: list[int], size: int) -> list[list[int]]:
+    return [todo[i:i + size] for i in range(0, len(todo), size)]
+
+
+def run_sweep(sweep: Sweep, out: str | Path, *, resume: bool = False,
+              executor: str = "inprocess", workers: int = 2, scheduler: str | None = None,
+              block_size: int = 64, progress: bool | Callable[[int, int], None] = True,
+              stop_after_blocks: int | None = None) -> Path:
+    """Run (or resume) ``sweep`` into ``out/results.sqlite``; return the store's path.
+
+    ``executor``: ``"inprocess"`` (batches on the engine's parallel path),
+    ``"processes"`` (``workers`` local processes) or ``"dask"`` (an existing
+    dask.distributed cluster at ``scheduler``; a ``Client`` object also works).
+    ``stop_after_blocks`` stops early (what an interruption does; for tests).
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    store = SweepStore(out / "results.sqlite", sweep, resume)
+    try:
+        todo = sorted(set(range(sweep.runs)) - store.done())
+        total, done0 = sweep.runs, sweep.runs - len(todo)
+        blocks = _blocks(todo, block_size)
+        if stop_after_blocks is not None:
+            blocks = blocks[:stop_after_blocks]
+        cb = _printer() if progress is True else (progress or None)
+        done = done0
+        if cb and done0:
+            cb(done0, total)
+        for rows in _execute(sweep, blocks, executor, workers, scheduler):
+            store.write(rows)
+            done += len(rows)
+            if cb:
+                cb(done, total)
+    finally:
+        store.close()
+    return out / "results.sqlite"
+
+
+def _execute(sweep: Sweep, blocks, executor: str, workers: int, scheduler):
+    if executor == "inprocess":
+        for b in blocks:
+            yield run_block(sweep, b)
+    elif executor == "processes":
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        if not isinstance(workers, int) or workers < 1:
+            raise SweepError(f"workers must be an integer >= 1, got {workers!r}")
+        import multiprocessing
+
+        # spawn, not fork: a forked child inherits numba's thread pool in an unusable state
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            futs = [pool.submit(run_block, sweep, b) for b in blocks]
+            for f in as_completed(futs):
+                yield f.result()
+    elif executor == "dask":
+        try:
+            from dask.distributed import Client, as_completed
+        except ImportError as exc:
+            raise ImportError("the dask executor needs dask.distributed: "
+                              "pip install 'maglev-control[dask]'") from exc
+        if scheduler is None:
+            raise SweepError("the dask executor needs a scheduler address (--scheduler)")
+        own = not isinstance(scheduler, Client)
+        client = Client(scheduler) if own else scheduler
+        try:
+            futs = client.map(run_block, [sweep] * len(blocks), blocks, pure=False)
+            for f in as_completed(futs):
+                yield f.result()
+        finally:
+            if own:
+                client.close()
+    else:
+        raise SweepError(f"executor must be 'inprocess', 'processes' or 'dask', got "
+                         f"{executor!r}")
+
+
+def _printer():
+    t0 = time.perf_counter()
+    first = [None]
+
+    def cb(done: int, total: int) -> None:
+        now = time.perf_counter()
+        if first[0] is None:
+            first[0] = (done, now)
+        d0, t_start = first[0]
+        rate = (done - d0) / (now - t_start) if now > t_start else 0.0
+        eta = (total - done) / rate if rate > 0 else math.inf
+        width = 30
+        fill = int(width * done / max(total, 1))
+        sys.stderr.write(f"\r  [{'#' * fill}{'.' * (width - fill)}] {done}/{total} "
+                         f"{rate:7.1f} runs/s  ETA {eta:6.1f} s  ({now - t0:.0f} s)")
+        if done >= total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+    return cb
+
+
+# ---- summary --------------------------------------------------------------------------------
+def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (95 % by default)."""
+    if n == 0:
+        return 0.0, 1.0
+    p = k / n
+    den = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / den
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return max(0.0, c - h), min(1.0, c + h)
+
+
+def summarize(rows: list[tuple[int, dict, dict]]) -> dict[str, Any]:
+    """Failure probability with its 95 % interval, and statistics of each metric."""
+    n = len(rows)
+    fails = sum(1 for _, _, m in rows if m["failed"])
+    lo, hi = wilson_interval(fails, n)
+    stats = {}
+    for key in ("settling_time_s", "overshoot_percent", "steady_state_error_m",
+                "peak_current_A", "chattering_hf_rms_A"):
+        v = np.array([m[key] for _, _, m in rows if m.get(key) is not None], dtype=float)
+        v = v[np.isfinite(v)]
+        stats[key] = ({"n": int(v.size), "mean": float(v.mean()), "std": float(v.std()),
+                       "p05": float(np.percentile(v, 5)), "p50": float(np.median(v)),
+                       "p95": float(np.percentile(v, 95)), "max": float(v.max())}
+                      if v.size else {"n": 0})
+    return {"runs": n, "failures": fails, "failure_probability": fails / n if n else math.nan,
+            "failure_ci95": [lo, hi], "metrics": stats}

@@ -116,3 +116,28 @@ def test_linearisation_errors():
         loop_model(mc.get_controller("pd"), PlantModel(input="voltage"))
     dm = delay_margin(loop_model(mc.get_controller("constant")))
     assert not dm.stable_without_delay and dm.tau_s == 0.0
+
+
+def test_state_delay_term_closed_form_and_paper_case():
+    from maglev_control.analysis import state_delay_loop
+
+    # decoupled (s - l1 - a1 z)(s - l2 - a2 z): the first factor crosses at
+    # w = sqrt(a1^2 - l1^2), tau = arccos(l1 / |a1|) / w (a1 < l1 < 0)
+    l1, l2, a1, a2 = -2.0, -3.0, -5.0, -0.5
+    P = np.polymul([1, -l1], [1, -l2])
+    Q = -np.polyadd(a1 * np.array([1, -l2]), a2 * np.array([1, -l1]))
+    dm = delay_margin(LoopModel(P=P, Q=Q, R=a1 * a2))
+    w = math.sqrt(a1**2 - l1**2)
+    assert dm.omega_rad_s == pytest.approx(w, rel=1e-9)
+    assert dm.tau_s == pytest.approx(math.acos(l1 / abs(a1)) / w, rel=1e-9)
+    # the paper's largest A2 cannot destabilise the ARC's loop at any delay
+    loop = state_delay_loop(mc.get_controller("arc"), A2=np.diag([0.3, 0.02]))
+    assert delay_margin(loop).tau_s == math.inf
+    # a large (negative) A2 does, and the root found there sits on the imaginary axis
+    big = state_delay_loop(mc.get_controller("arc"), A2=np.diag([-100.0, -100.0]))
+    dmb = delay_margin(big)
+    assert 0 < dmb.tau_s < 1
+    s = quasi_polynomial_root(big, dmb.tau_s, complex(0.1, 1.01 * dmb.omega_rad_s))
+    assert abs(s.real) < 1e-7 and s.imag == pytest.approx(dmb.omega_rad_s, rel=1e-8)
+    with pytest.raises(ParameterError, match="static law"):
+        state_delay_loop(mc.get_controller("pid"), A2=np.eye(2))

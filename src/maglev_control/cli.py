@@ -327,6 +327,7 @@ def _cmd_margin(args: argparse.Namespace) -> int:
         nonlinear_critical_delay,
         rightmost_roots,
         stability_chart,
+        state_delay_loop,
     )
     from .plant import PlantModel
     from .plotting import plot_roots, plot_stability_chart
@@ -345,10 +346,17 @@ def _cmd_margin(args: argparse.Namespace) -> int:
         ctrl = get_controller(args.controller, **dict(args.param or []))
         where = "the Table 1 plant"
     period = 1.0 / args.rate
-    loop = loop_model(ctrl, plant, period)
+    if args.delay_location == "state":
+        a2 = (np.diag(args.a2) if args.a2 is not None else
+              plant.state_delay.matrix if plant.state_delay.is_active else np.diag([0.3, 0.02]))
+        loop = state_delay_loop(ctrl, plant, a2, period)
+        what = (f"the delayed-state term A2 X(t - tau) of Eq. 17, A2 = {a2.tolist()} (default: "
+                f"the scenario's, else the paper's largest draw diag(0.3, 0.02))")
+    else:
+        loop = loop_model(ctrl, plant, period)
+        what = "delay on the measurement (= on the actuation for this single loop)"
     dm = delay_margin(loop)
-    print(f"maglev margin: {ctrl.name} on {where}, delay on the measurement (= on the "
-          f"actuation for this single loop)")
+    print(f"maglev margin: {ctrl.name} on {where}, {what}")
     for n in loop.notes:
         print(f"  note: {n}")
     print(f"  poles without delay: "
@@ -381,7 +389,7 @@ def _cmd_margin(args: argparse.Namespace) -> int:
         plot_stability_chart(gains, tgrid, chart, p,
                              title=f"{ctrl.name}: stability over loop gain and delay")
         figs.append(p)
-    if not args.linear_only and np.isfinite(dm.tau_s):
+    if not args.linear_only and np.isfinite(dm.tau_s) and args.delay_location == "measurement":
         window = math.ceil(max(1.0, 3.0 / max(dm.frequency_Hz, 1e-3)) * 10) / 10  # 0.1 s grid
         cd = nonlinear_critical_delay(ctrl, plant, tau_hi_s=1.2 * dm.tau_s, window_s=window,
                                       duration_s=3 * window + 0.5, controller_rate_Hz=args.rate)
@@ -571,6 +579,11 @@ def build_parser() -> argparse.ArgumentParser:
     mg.add_argument("--scenario", default=None, help="take the plant from a scenario")
     mg.add_argument("--rate", type=_freq, default=1e4, help="controller rate (10kHz)")
     mg.add_argument("--linear-only", action="store_true", help="skip the nonlinear bisection")
+    mg.add_argument("--delay-location", default="measurement", choices=["measurement", "state"],
+                    help="where the delay acts: the measurement/actuation path, or the "
+                         "paper's A2 X(t - tau) term")
+    mg.add_argument("--a2", type=float, nargs=2, default=None, metavar=("A11", "A22"),
+                    help="diagonal of A2 for --delay-location state")
     mg.add_argument("--out", default="out/margin")
     mg.set_defaults(func=_cmd_margin)
 

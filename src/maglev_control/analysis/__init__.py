@@ -10,9 +10,10 @@ from .linear import (
     quasi_polynomial_root,
     rightmost_roots,
     stability_chart,
+    state_delay_loop,
 )
 from .lyapunov import lyapunov_krasovskii
 
 __all__ = ["lyapunov_krasovskii", "DelayMargin", "LoopModel", "delay_margin", "loop_model",
-           "quasi_polynomial_root", "rightmost_roots", "stability_chart", "CriticalDelay",
-           "classify", "nonlinear_critical_delay"]
+           "quasi_polynomial_root", "rightmost_roots", "stability_chart", "state_delay_loop",
+           "CriticalDelay", "classify", "nonlinear_critical_delay"]

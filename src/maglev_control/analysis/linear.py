@@ -30,24 +30,28 @@ from ..controllers import Controller
 from ..errors import ParameterError
 from ..plant import PlantModel
 
-__all__ = ["LoopModel", "DelayMargin", "loop_model", "delay_margin", "rightmost_roots",
-           "quasi_polynomial_root", "stability_chart"]
+__all__ = ["LoopModel", "DelayMargin", "loop_model", "state_delay_loop", "delay_margin",
+           "rightmost_roots", "quasi_polynomial_root", "stability_chart"]
 
 
 @dataclass(frozen=True)
 class LoopModel:
-    """``Delta(s) = P(s) + Q(s) e^(-s tau)``; coefficients highest power first."""
+    """``Delta(s) = P(s) + Q(s) e^(-s tau) + R e^(-2 s tau)``; coefficients highest power
+    first. ``R`` (a constant, ``det A2``) appears only for the 2x2 state-delay term."""
 
     P: np.ndarray
     Q: np.ndarray
     controller: str = ""
     notes: tuple[str, ...] = ()
+    R: float = 0.0
+    location: str = "measurement"
 
     def delta(self, s: complex, tau: float) -> complex:
-        return np.polyval(self.P, s) + np.polyval(self.Q, s) * np.exp(-s * tau)
+        z = np.exp(-s * tau)
+        return np.polyval(self.P, s) + np.polyval(self.Q, s) * z + self.R * z * z
 
     def roots_without_delay(self) -> np.ndarray:
-        return np.roots(np.polyadd(self.P, self.Q))
+        return np.roots(np.polyadd(np.polyadd(self.P, self.Q), [self.R]))
 
 
 @dataclass(frozen=True)
@@ -85,12 +89,42 @@ def loop_model(controller: Controller, plant: PlantModel | None = None,
                      np.zeros(1), controller=controller.name, notes=tuple(notes))
 
 
+def _margin_quadratic(loop: LoopModel) -> DelayMargin:
+    """Crossings of ``P + Q z + R z^2`` with ``z = e^(-j w tau)`` on the unit circle.
+
+    For each frequency the two roots ``z(w)`` of the quadratic are computed exactly; a
+    crossing is where one has ``|z| = 1`` (found by sign changes of ``|z| - 1`` on a
+    fine logarithmic grid, refined by bisection); there ``tau = -arg(z) / w``.
+    """
+    from scipy.optimize import brentq
+
+    def zroots(w):
+        s = 1j * w
+        r = np.roots([loop.R, np.polyval(loop.Q, s), np.polyval(loop.P, s)])
+        return r[np.argsort(np.abs(r))]
+
+    ws = np.logspace(-4, 6, 20001)
+    crossings = []
+    for k in range(2):
+        f = np.array([abs(zroots(w)[k]) - 1.0 for w in ws])
+        for i in np.nonzero(np.sign(f[:-1]) * np.sign(f[1:]) < 0)[0]:
+            w = brentq(lambda x, k=k: abs(zroots(x)[k]) - 1.0, ws[i], ws[i + 1], xtol=1e-14)
+            z = zroots(w)[k]
+            crossings.append((float(w), float(((-np.angle(z)) % (2 * math.pi)) / w)))
+    if not crossings:
+        return DelayMargin(math.inf, math.nan, True)
+    crossings.sort(key=lambda c: c[1])
+    return DelayMargin(crossings[0][1], crossings[0][0], True, tuple(crossings))
+
+
 def delay_margin(loop: LoopModel) -> DelayMargin:
-    """Exact delay margin of ``P(s) + Q(s) e^(-s tau)`` (see the module docs)."""
+    """Exact delay margin of ``P(s) + Q(s) e^(-s tau) [+ R e^(-2 s tau)]`` (module docs)."""
     P, Q = loop.P, loop.Q
     stable0 = bool(np.all(loop.roots_without_delay().real < 0))
     if not stable0:
         return DelayMargin(0.0, math.nan, False)
+    if loop.R != 0.0:
+        return _margin_quadratic(loop)
     # |P(jw)|^2 - |Q(jw)|^2 as a polynomial in w: P(jw) P(-jw) - Q(jw) Q(-jw)
     def mag2(c):
         c = np.asarray(c, dtype=complex)
@@ -123,16 +157,54 @@ def delay_margin(loop: LoopModel) -> DelayMargin:
     return DelayMargin(float(tau), float(w), True, tuple(crossings))
 
 
+def state_delay_loop(controller: Controller, plant: PlantModel | None = None,
+                     A2=None, period_s: float = 1e-4) -> LoopModel:
+    """The paper's delayed-state term: ``dX/dt = A_cl X + A2 X(t - tau)`` (Eq. 17).
+
+    ``A_cl`` is the loop closed by a static law ``I = (c0 + c1 s) E`` (pd, smc with the
+    pd surface, lqr without integral, arc) without measurement delay; ``A2`` defaults
+    to the plant's. ``det(sI - A_cl - A2 z) = P(s) + Q(s) z + det(A2) z^2``.
+    """
+    plant = PlantModel() if plant is None else plant
+    if plant.input != "current":
+        raise ParameterError("the state-delay analysis supports the 'current' plant input")
+    A2 = plant.state_delay.matrix if A2 is None else np.asarray(A2, dtype=float)
+    if A2.shape != (2, 2):
+        raise ParameterError(f"A2 must be 2x2, got shape {A2.shape}")
+    num, den, notes = controller.linearise(plant, period_s)
+    num, den = np.trim_zeros(np.atleast_1d(num), "f"), np.trim_zeros(np.atleast_1d(den), "f")
+    if den.size != 1 or num.size > 2:
+        raise ParameterError(f"controller {controller.name!r} has dynamics of its own: the "
+                             f"state-delay analysis needs a static law (c0 + c1 s)")
+    c = np.concatenate([np.zeros(2 - num.size), num]) / den[0]
+    c1, c0 = c
+    ep = plant.params
+    a = 2 * ep.gravity_m_per_s2 / ep.target_gap_m
+    b = 2 * ep.gravity_m_per_s2 / ep.equilibrium_current()
+    Acl = np.array([[0.0, 1.0], [a - b * c0, -b * c1]])
+    m11, m12 = np.array([1.0, -Acl[0, 0]]), np.array([-Acl[0, 1]])
+    m21, m22 = np.array([-Acl[1, 0]]), np.array([1.0, -Acl[1, 1]])
+    P = np.polysub(np.polymul(m11, m22), np.polymul(m12, m21))
+    Q = np.polyadd(-np.polyadd(A2[0, 0] * m22, A2[1, 1] * m11),
+                   np.polyadd(A2[0, 1] * m21, A2[1, 0] * m12))
+    R = float(A2[0, 0] * A2[1, 1] - A2[0, 1] * A2[1, 0])
+    Q = np.trim_zeros(Q, "f")
+    return LoopModel(P=P, Q=Q if Q.size else np.zeros(1), controller=controller.name,
+                     notes=tuple(notes) + (f"A2 = {A2.tolist()}",), R=R, location="state")
+
+
 def quasi_polynomial_root(loop: LoopModel, tau: float, s0: complex, tol: float = 1e-12,
                           max_iter: int = 100) -> complex:
     """A root of ``Delta(s)`` near ``s0`` by Newton's method."""
     P, Q = loop.P, loop.Q
     dP, dQ = np.polyder(P), np.polyder(Q) if len(Q) > 1 else np.zeros(1)
     s = complex(s0)
+    R = loop.R
     for _ in range(max_iter):
         z = np.exp(-s * tau)
-        f = np.polyval(P, s) + np.polyval(Q, s) * z
-        df = np.polyval(dP, s) + (np.polyval(dQ, s) - tau * np.polyval(Q, s)) * z
+        f = np.polyval(P, s) + np.polyval(Q, s) * z + R * z * z
+        df = (np.polyval(dP, s) + (np.polyval(dQ, s) - tau * np.polyval(Q, s)) * z
+              - 2.0 * tau * R * z * z)
         step = f / df
         if abs(step) > 0.5 * max(1.0, abs(s)):  # damped: never jump across the plane
             step *= 0.5 * max(1.0, abs(s)) / abs(step)
@@ -187,6 +259,7 @@ def stability_chart(loop: LoopModel, gains: np.ndarray, taus: np.ndarray) -> np.
     """
     grid = np.zeros((len(gains), len(taus)), dtype=bool)
     for i, g in enumerate(gains):
-        dm = delay_margin(LoopModel(P=loop.P, Q=float(g) * loop.Q, controller=loop.controller))
+        dm = delay_margin(LoopModel(P=loop.P, Q=float(g) * loop.Q, controller=loop.controller,
+                                    R=loop.R))
         grid[i] = dm.stable_without_delay & (np.asarray(taus) < dm.tau_s)
     return grid

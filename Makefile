@@ -32,6 +32,7 @@ bench: $(STAMP_RUN)
 	$(PY) benchmarks/bench_engine.py
 	$(PY) benchmarks/bench_canbus.py
 	$(PY) benchmarks/controller_table.py
+	$(PY) benchmarks/bench_sweep.py
 
 lint: $(STAMP_TEST)
 	$(VENV)/bin/ruff check src tests benchmarks

@@ -370,12 +370,17 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
 
     slot = 0
     next_switch = k_act
+    jq = 0  # j % QL, kept as counters: integer division is slow in this loop
+    jj = 0  # queue slot of the next command to take effect
+    rec_count = 0
     for j in range(n_ticks):
         n0 = j * spt
         tj = n0 * dt
-        record = (j % rec_every) == 0
+        record = rec_count == 0
+        rec_count += 1
+        if rec_count == rec_every:
+            rec_count = 0
         # ---- 1-2: measurement and control -------------------------------------
-        jq = j % QL
         if Ra == 1:
             age = ages[0, j if Ta > 1 else 0]
             w = _weights(n0 - age * inv_dt, M, dt, jumped)
@@ -404,6 +409,9 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
         controller_update(cid, cpT, csT, sigT, tj, Y[0], Y[1], Y[2], ref, cmdv)
         for r in range(R):
             cmdq[jq, r] = cmdv[r]
+        jq += 1
+        if jq == QL:
+            jq = 0
         if record:
             for r in range(R):
                 if live[r] == 0.0:
@@ -430,12 +438,14 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
             switch = n == next_switch
             if switch:
                 next_switch += spt
-                jj = ((n - k_act) // spt) % QL
                 for r in range(R):
                     uc = min(max(cmdq[jj, r], 0.0), imax[r])
                     u[r] = uc
                     if model == L.MODEL_CURRENT and live[r] == 1.0:
                         cur[r] = uc
+                jj += 1
+                if jj == QL:
+                    jj = 0
             if any_tv:
                 for r in range(R):
                     p = pp[r]

@@ -18,7 +18,7 @@ from .pid import pid_kernel
 from .smc import smc_kernel
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def controller_update(cid, p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd):
     """Run the law of controller ``cid`` for every run of a chunk.
 

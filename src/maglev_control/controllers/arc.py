@@ -51,7 +51,7 @@ _L, _PB0, _PB1, _K20, _K21, _BIAS, _XI, _LEAK, _ETAMAX, _PHI, _KIND, _KF, _T, _A
 _NP = 14
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def arc_kernel(p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd):
     """Rows of p: see ``_L`` ...; state row 0: eta_hat [N]."""
     for r in range(cmd.shape[0]):

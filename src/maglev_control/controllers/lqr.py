@@ -21,7 +21,7 @@ from .base import Controller
 __all__ = ["LQRController", "lqr_gain"]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def lqr_kernel(p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd):
     """Rows of p: K_e, K_v, K_int, i0, T. State row 0: integral of e."""
     for r in range(cmd.shape[0]):

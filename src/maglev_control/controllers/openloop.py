@@ -12,7 +12,7 @@ from .base import Controller
 __all__ = ["ConstantCurrent"]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def constant_kernel(p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd):
     """Row 0 of p: the current [A]."""
     for r in range(cmd.shape[0]):

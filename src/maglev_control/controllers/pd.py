@@ -25,7 +25,7 @@ from .base import Controller, force_law_tf
 __all__ = ["PDController"]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def pd_kernel(p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd):
     """Rows of p: kp [N/m], kd [N s/m], feed-forward [N], k_F [N m^2/A^2]."""
     for r in range(cmd.shape[0]):

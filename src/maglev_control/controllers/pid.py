@@ -42,7 +42,7 @@ _KP, _KI, _KD, _L, _TF, _T, _BIAS, _ISFORCE, _KF, _IMAX, _DVEL, _AW = range(12)
 _NP = 12
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def pid_kernel(p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd):
     """State rows: 0 integral of e, 1 filtered derivative, 2 previous e, 3 started flag."""
     for r in range(cmd.shape[0]):

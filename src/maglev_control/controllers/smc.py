@@ -33,7 +33,7 @@ _C1, _C2, _K, _XI, _L, _M, _G, _KF, _PHI, _KIND, _PIDSURF, _T = range(12)
 _NP = 12
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def smc_kernel(p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd):
     """State row 0: integral of e (pid surface)."""
     for r in range(cmd.shape[0]):

@@ -220,8 +220,48 @@ def _lanes(model, dt, x, v, cur, f1x, f1v, f1i, P):
     vectorises it across runs: with many separate arrays its run-time aliasing
     checks give up.
     """
+    # The body is _step's, written out: numba's inlining of _step here would keep LLVM
+    # from vectorising the loop (measured: 13 ns instead of 5 ns per step and run). The
+    # batch-equals-single-run test checks that both give the same bits.
     for r in range(x.shape[0]):
-        _step(model, dt, r, x, v, cur, f1x, f1v, f1i, P)
+        h2 = 0.5 * dt
+        s6 = dt / 6.0
+        xr = x[r]
+        vr = v[r]
+        ir = cur[r]
+        ur = P[_U, r]
+        fr = P[_FREE, r]
+        lv = P[_LIVE, r]
+        xm = P[_XMIN, r]
+        it = P[_INVT, r]
+        rs = P[_RES, r]
+        kc = P[_KC, r]
+        um = P[_UMAX, r]
+        il = P[_INVLC, r]
+        k1x = f1x[r]
+        k1v = f1v[r]
+        k1i = f1i[r]
+        k2x, k2v, k2i = rhs(model, P[_GE1, r], P[_KM1, r], xm, it, rs, kc, um, il,
+                            xr + h2 * k1x, vr + h2 * k1v, ir + h2 * k1i, ur,
+                            P[_AXH, r], P[_AVH, r], fr, lv)
+        k3x, k3v, k3i = rhs(model, P[_GE1, r], P[_KM1, r], xm, it, rs, kc, um, il,
+                            xr + h2 * k2x, vr + h2 * k2v, ir + h2 * k2i, ur,
+                            P[_AXH, r], P[_AVH, r], fr, lv)
+        k4x, k4v, k4i = rhs(model, P[_GE2, r], P[_KM2, r], xm, it, rs, kc, um, il,
+                            xr + dt * k3x, vr + dt * k3v, ir + dt * k3i, ur,
+                            P[_AX1, r], P[_AV1, r], fr, lv)
+        xn = xr + s6 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
+        vn = vr + s6 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
+        # (the ideal current source has di/dt = 0, so inn == ir exactly there)
+        inn = ir + s6 * (k1i + 2.0 * k2i + 2.0 * k3i + k4i)
+        e1x, e1v, e1i = rhs(model, P[_GE2, r], P[_KM2, r], xm, it, rs, kc, um, il,
+                            xn, vn, inn, ur, P[_AX1, r], P[_AV1, r], fr, lv)
+        x[r] = xn
+        v[r] = vn
+        cur[r] = inn
+        f1x[r] = e1x
+        f1v[r] = e1v
+        f1i[r] = e1i
 
 
 @njit(cache=True, error_model="numpy", inline="always")

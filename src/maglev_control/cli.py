@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .errors import MaglevError, ParameterError
+from .errors import MaglevError
 from .result import json_safe as _json_safe
 
 _TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "ns": 1e-9}
@@ -623,7 +623,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return int(args.func(args) or 0)
-    except (MaglevError, ParameterError, TypeError, ValueError) as exc:
+    except (MaglevError, ValueError, ImportError) as exc:
         print(f"maglev {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

@@ -115,16 +115,19 @@ def _delayed_xv(H, M, r, qf, x0T, dt, jumped):
     return _interp(H, r, x0T, 0, w), _interp(H, r, x0T, 1, w)
 
 
-@njit(cache=True, inline="always")
-def _store(H, slot, base, a, b, c, da, db, dc):
-    """History node ``slot``: values at ``base``, derivatives at ``base + 6``."""
-    for r in range(a.shape[0]):
-        H[slot, base, r] = a[r]
-        H[slot, base + 1, r] = b[r]
-        H[slot, base + 2, r] = c[r]
-        H[slot, base + 6, r] = da[r]
-        H[slot, base + 7, r] = db[r]
-        H[slot, base + 8, r] = dc[r]
+@njit(cache=True, error_model="numpy", nogil=True)
+def _store(H, slot, base, S):
+    """History node ``slot``: the values (rows 0-2 of ``S``) at ``base``, the first
+    stage (rows 3-5) at ``base + 6``. Not inlined: inlined, its loop is not vectorised."""
+    Hs = H[slot]
+    for q in range(3):
+        src = S[q]
+        dst = Hs[base + q]
+        dsrc = S[3 + q]
+        ddst = Hs[base + 6 + q]
+        for r in range(src.shape[0]):
+            dst[r] = src[r]
+            ddst[r] = dsrc[r]
 
 
 @njit(cache=True)
@@ -205,14 +208,20 @@ def _first_stage(model, r, x, v, cur, f1x, f1v, f1i, P):
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
-def _first_stage_lanes(model, x, v, cur, f1x, f1v, f1i, P):
+def _first_stage_lanes(model, S, P):
     """:func:`_first_stage` for every run (vectorised like :func:`_lanes`)."""
+    x = S[0]
+    v = S[1]
+    cur = S[2]
+    f1x = S[3]
+    f1v = S[4]
+    f1i = S[5]
     for r in range(x.shape[0]):
         _first_stage(model, r, x, v, cur, f1x, f1v, f1i, P)
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
-def _lanes(model, dt, x, v, cur, f1x, f1v, f1i, P):
+def _lanes(model, dt, S, P):
     """One RK4 step of every run of a chunk, in place.
 
     A separate (not inlined) function, free of branches and history stores, with
@@ -220,6 +229,12 @@ def _lanes(model, dt, x, v, cur, f1x, f1v, f1i, P):
     vectorises it across runs: with many separate arrays its run-time aliasing
     checks give up.
     """
+    x = S[0]
+    v = S[1]
+    cur = S[2]
+    f1x = S[3]
+    f1v = S[4]
+    f1i = S[5]
     # The body is _step's, written out: numba's inlining of _step here would keep LLVM
     # from vectorising the loop (measured: 13 ns instead of 5 ns per step and run). The
     # batch-equals-single-run test checks that both give the same bits.
@@ -274,11 +289,14 @@ def _event_flag(r, x, v, cur, P):
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
-def _events(x, v, cur, P, flag, gmin):
+def _events(S, P, flag, gmin):
     """Flag live runs that touched the rail or the skids or went non-finite.
 
     Also tracks each run's smallest gap ``gmin`` (has it lifted off its skids?).
     """
+    x = S[0]
+    v = S[1]
+    cur = S[2]
     n = 0
     for r in range(x.shape[0]):
         gmin[r] = min(gmin[r], x[r])
@@ -314,12 +332,14 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
         for c in range(6):
             if sens[r, c] > 0.0:
                 any_noise = True
-    x = np.empty(R)
-    v = np.empty(R)
-    cur = np.empty(R)
-    f1x = np.empty(R)
-    f1v = np.empty(R)
-    f1i = np.empty(R)
+    # state and first stage of every run, rows of one matrix (see _lanes)
+    S = np.empty((6, R))
+    x = S[0]
+    v = S[1]
+    cur = S[2]
+    f1x = S[3]
+    f1v = S[4]
+    f1i = S[5]
     flag = np.zeros(R, dtype=np.int64)
     gmin = np.empty(R)
     ridx = np.zeros(R, dtype=np.int64)
@@ -519,22 +539,24 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
                 if R == 1:
                     _first_stage(model, 0, x, v, cur, f1x, f1v, f1i, P)
                 else:
-                    _first_stage_lanes(model, x, v, cur, f1x, f1v, f1i, P)
+                    _first_stage_lanes(model, S, P)
             # history stores live in their own copy loops: inside the step loop they
             # would keep LLVM from vectorising it across runs (aliasing checks). The
             # after-jump values are stored only where something jumped.
             jumped[slot] = node_jump
             if node_jump:
-                _store(H, slot, _XP, x, v, cur, f1x, f1v, f1i)
+                _store(H, slot, _XP, S)
             if R == 1:  # the same arithmetic, inlined: no call overhead for one run
                 _step(model, dt, 0, x, v, cur, f1x, f1v, f1i, P)
                 nflag = _event_flag(0, x, v, cur, P)
                 flag[0] = nflag
                 gmin[0] = min(gmin[0], x[0])
             else:
-                _lanes(model, dt, x, v, cur, f1x, f1v, f1i, P)
-                nflag = _events(x, v, cur, P, flag, gmin)
-            _store(H, slot1, _XM, x, v, cur, f1x, f1v, f1i)
+                # two array arguments only: every array argument costs reference counting
+                # at the call, which dominates for chunks of a few dozen runs
+                _lanes(model, dt, S, P)
+                nflag = _events(S, P, flag, gmin)
+            _store(H, slot1, _XM, S)
             if nflag > 0:
                 for r in range(R):
                     if flag[r] == 0:

@@ -22,6 +22,13 @@ def _plt():
     return plt
 
 
+def _save(fig, path: str | Path, dpi: int = 110) -> None:
+    """Lay out, write and close a figure."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    _plt().close(fig)
+
+
 def plot_result(result: SimulationResult, path: str | Path | None = None,
                 title: str | None = None):
     """Air gap (reference dashed), gap velocity and coil current, stacked."""
@@ -69,9 +76,7 @@ def plot_overlay(results: dict, path: str | Path, title: str = ""):
     for a in axes:
         a.grid(True, alpha=0.3)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def _curves(ax, data: dict, key: str, scale: float, xscale: float):
@@ -101,9 +106,7 @@ def _plot_sweep(data: dict, path: str | Path, xlabel: str, xscale: float, title:
         ax.grid(True, alpha=0.3)
     a.legend(fontsize=8)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_sweep_load(sw: dict, path: str | Path):
@@ -132,9 +135,7 @@ def plot_noise(sw: dict, path: str | Path):
     ax.set_ylabel("coil-current RMS above 200 Hz [A]")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_roots(taus, roots, dm, path: str | Path, title: str = ""):
@@ -152,9 +153,7 @@ def plot_roots(taus, roots, dm, path: str | Path, title: str = ""):
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_stability_chart(gains, taus, chart, path: str | Path, title: str = ""):
@@ -168,9 +167,7 @@ def plot_stability_chart(gains, taus, chart, path: str | Path, title: str = ""):
     ax.set_ylabel("loop-gain factor")
     ax.legend(fontsize=8, loc="upper right")
     ax.set_title(title + " (green: stable)", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_sweep_histograms(rows, path: str | Path, title: str = ""):
@@ -191,9 +188,7 @@ def plot_sweep_histograms(rows, path: str | Path, title: str = ""):
         ax.set_xlabel(lab)
         ax.grid(True, alpha=0.3)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_sweep_failures(rows, path: str | Path, title: str = ""):
@@ -215,6 +210,4 @@ def plot_sweep_failures(rows, path: str | Path, title: str = ""):
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)

@@ -175,53 +175,37 @@ def fd_frame_time(n_bytes: int, nominal_bps: int, data_bps: int, extended: bool 
     return phase_nom / nominal_bps + phase_data / rate
 
 
+@njit(cache=True, inline="always")
+def _put(bits, k, value, width):
+    """Write ``value`` MSB first as ``width`` bits at ``bits[k:]``; return the next index."""
+    for j in range(width):
+        bits[k + j] = (value >> (width - 1 - j)) & 1
+    return k + width
+
+
 @njit(cache=True)
 def _stuffed_body_bits_jit(can_id, extended, data):
     """SOF..CRC bits plus stuff bits of a data frame (compiled twin of the Python path)."""
     n = data.shape[0]
     bits = np.empty(54 + 8 * 8 + 15, dtype=np.int64)
-    k = 0
-    bits[k] = 0
-    k += 1
+    k = _put(bits, 0, 0, 1)  # SOF
     if extended:
-        base = can_id >> 18
-        for j in range(11):
-            bits[k] = (base >> (10 - j)) & 1
-            k += 1
-        bits[k] = 1
-        bits[k + 1] = 1
-        k += 2
-        ext = can_id & 0x3FFFF
-        for j in range(18):
-            bits[k] = (ext >> (17 - j)) & 1
-            k += 1
-        for _ in range(3):
-            bits[k] = 0
-            k += 1
+        k = _put(bits, k, can_id >> 18, 11)  # base identifier
+        k = _put(bits, k, 3, 2)  # SRR, IDE
+        k = _put(bits, k, can_id & 0x3FFFF, 18)  # identifier extension
     else:
-        for j in range(11):
-            bits[k] = (can_id >> (10 - j)) & 1
-            k += 1
-        for _ in range(3):
-            bits[k] = 0
-            k += 1
-    for j in range(4):
-        bits[k] = (n >> (3 - j)) & 1
-        k += 1
+        k = _put(bits, k, can_id, 11)
+    k = _put(bits, k, 0, 3)  # RTR, (r1,) r0 / RTR, IDE, r0
+    k = _put(bits, k, n, 4)  # DLC
     for b in range(n):
-        byte = data[b]
-        for j in range(8):
-            bits[k] = (byte >> (7 - j)) & 1
-            k += 1
+        k = _put(bits, k, data[b], 8)
     crc = 0
     for j in range(k):
         nxt = bits[j] ^ ((crc >> 14) & 1)
         crc = (crc << 1) & 0x7FFF
         if nxt:
             crc ^= 0x4599
-    for j in range(15):
-        bits[k] = (crc >> (14 - j)) & 1
-        k += 1
+    k = _put(bits, k, crc, 15)
     stuffed = 0
     run_val = -1
     run_len = 0

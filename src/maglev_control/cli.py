@@ -40,6 +40,12 @@ def _time(text: str) -> float:
     return parse_quantity(text, _TIME_UNITS, "s")
 
 
+def _time_range(text: str) -> tuple[float, float]:
+    """``2ms`` (constant) or ``1ms..3ms`` (uniform range)."""
+    lo, sep, hi = text.partition("..")
+    return (_time(lo), _time(hi) if sep else 0.0)
+
+
 def _gap(text: str) -> float:
     return parse_quantity(text, _GAP_UNITS, "m")
 
@@ -462,6 +468,70 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _num(v: float | None) -> str:
+    return "n/a" if v is None else f"{v:.3g}"
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    import json
+
+    from .bench import BenchConfig, compare_offline, replay_offline, run_bench
+    from .plotting import plot_bench
+
+    lo, hi = args.extra_delay
+    cfg = BenchConfig(
+        controller=args.controller, controller_params=dict(args.param or []),
+        duration_s=args.duration, rate_Hz=args.rate, interface=args.interface,
+        channel=args.channel, bitrate=int(args.bitrate), port=args.port,
+        extra_delay_s=lo, extra_delay_max_s=hi,
+        bus_load=args.bus_load, background_frames=not args.no_background_frames,
+        mass_offset_kg=args.mass_offset, gap_noise_m=args.gap_noise,
+        watchdog_s=args.watchdog, spin_s=args.spin, seed=args.seed, live=not args.quiet)
+    where = "threads of one process" if not cfg.cross_process else "two processes"
+    print(f"maglev bench: {cfg.controller} at {cfg.rate_Hz:g} Hz for {cfg.duration_s:g} s over "
+          f"{cfg.interface} ({where}); watchdog {cfg.watchdog_s * 1e3:g} ms -> {args.out}/",
+          file=sys.stderr)
+    try:
+        res = run_bench(cfg, args.out)
+    except KeyboardInterrupt:
+        print(f"maglev bench: interrupted; the data recorded so far is in {args.out}/",
+              file=sys.stderr)
+        return 130
+    t = res.timing
+
+    def ms(d, k):
+        v = d.get(k)
+        return f"{v * 1e3:.3f}" if v is not None else "n/a"
+
+    print(f"status: {res.run.message}")
+    print(f"control rate: {t['achieved_rate_Hz']:.1f} Hz achieved (nominal {cfg.rate_Hz:g}); "
+          f"missed deadlines {t['missed_deadlines']}, skipped ticks {t['skipped_ticks']}")
+    for key, label in (("tick_jitter", "tick jitter"), ("period", "control period"),
+                       ("sensor_latency", "sensor latency"),
+                       ("measurement_age", "measurement age"),
+                       ("actuation_latency", "actuation latency"),
+                       ("loop_latency", "sensor-to-actuation")):
+        d = t[key]
+        if d.get("n"):
+            print(f"  {label:20s} median {ms(d, 'median')} ms  p99 {ms(d, 'p99')} ms  "
+                  f"max {ms(d, 'max')} ms  std {ms(d, 'std')} ms  (n={d['n']})")
+    print(f"  lost frames: sensor {t['lost_sensor_frames']}, command "
+          f"{t['lost_command_frames']}")
+    if not args.no_replay and res.run.time.size > 2 and res.ticks:
+        off = replay_offline(res)
+        cmp = compare_offline(res, off)
+        plot_bench(res, Path(args.out) / "bench_vs_offline.png", offline=off)
+        off.to_csv(Path(args.out) / "offline_replay.csv")
+        (Path(args.out) / "bench_vs_offline.json").write_text(json.dumps(cmp, indent=1))
+        print(f"offline replay of the recorded latency trace: {off.message}; gap differs by "
+              f"{cmp['gap_rms_diff_um']:.3g} um RMS, {cmp['gap_max_diff_um']:.3g} um at most "
+              f"({cmp['gap_max_diff_pct_of_lift']:.2g} % of the lift), "
+              f"{_num(cmp['gap_rms_diff_after_settle_um'])} um RMS after "
+              f"{cmp['settle_after_s']:g} s")
+    print(f"files: {', '.join(sorted(Path(f).name for f in res.files.values()))}")
+    return 0 if res.run.status == "completed" else 1
+
+
 def _cmd_scenarios(args: argparse.Namespace) -> int:
     from .scenario import load_scenario, scenario_path, shipped_scenarios
 
@@ -599,6 +669,37 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--scheduler", default=None, help="Dask scheduler address (tcp://...)")
     sw.add_argument("--runs", type=int, default=None, help="override the file's run count")
     sw.set_defaults(func=_cmd_sweep)
+
+    bn = sub.add_parser("bench", help="real-time test bench: controller and plant nodes over "
+                                      "a CAN interface (python-can)",
+                        description="Run a controller in real time against the plant emulator "
+                                    "over python-can; record timing; replay offline.")
+    bn.add_argument("--controller", default="pd")
+    bn.add_argument("--param", action="append", type=_param, metavar="NAME=VALUE")
+    bn.add_argument("--duration", type=_time, default=20.0, help="wall-clock seconds (20)")
+    bn.add_argument("--rate", type=_freq, default=1000.0, help="controller rate (1kHz)")
+    bn.add_argument("--interface", default="virtual",
+                    help="virtual (threads), udp_multicast (processes, loopback), or a "
+                         "python-can hardware interface (socketcan, pcan, ...) with --channel")
+    bn.add_argument("--channel", default=None, help="interface channel (hardware: e.g. can0)")
+    bn.add_argument("--bitrate", default=500000, help="bit/s (hardware, emulated arbitration)")
+    bn.add_argument("--port", type=int, default=None, help="udp_multicast port (default free)")
+    bn.add_argument("--extra-delay", type=_time_range, default=(0.0, 0.0),
+                    help="injected sensor-frame delay: 2ms, or a uniform range 1ms..3ms")
+    bn.add_argument("--bus-load", type=float, default=0.0,
+                    help="background CAN load 0..1: real frames + emulated arbitration delay")
+    bn.add_argument("--no-background-frames", action="store_true",
+                    help="with --bus-load: only the emulated arbitration delay")
+    bn.add_argument("--mass-offset", type=float, default=0.0, help="plant mass offset [kg]")
+    bn.add_argument("--gap-noise", type=_gap, default=0.0, help="gap sensor noise std")
+    bn.add_argument("--watchdog", type=_time, default=0.05, help="command timeout (50ms)")
+    bn.add_argument("--spin", type=_time, default=3e-4,
+                    help="busy-wait before each tick (0.3ms; 0 sleeps: more jitter)")
+    bn.add_argument("--seed", type=int, default=0)
+    bn.add_argument("--quiet", action="store_true", help="no live status line")
+    bn.add_argument("--no-replay", action="store_true", help="skip the offline replay")
+    bn.add_argument("--out", default="out/bench")
+    bn.set_defaults(func=_cmd_bench)
 
     sc = sub.add_parser("scenarios", help="list the shipped scenarios")
     sc.set_defaults(func=_cmd_scenarios)

@@ -153,36 +153,53 @@ class UniformDelay(DelayModel):
 
 
 class TraceDelay(DelayModel):
-    """Per-sample delays from a recorded trace (e.g. a real bus log).
+    """Delays from a recorded trace (a real bus log, a bench run).
 
-    The sensor samples at every controller tick; sample ``k`` gets ``delays[k]``
-    (NaN: lost). A trace shorter than the run repeats from its start (with a
-    warning). A CSV file needs a ``delay_s`` column (one header row).
+    Two kinds of trace:
+
+    * ``of="sample"`` (default): per-sample transport delays. The sensor samples at
+      every controller tick; sample ``k`` gets ``delays[k]`` (NaN: lost), and the
+      ages follow the newest-sample-arrived rule. CSV column ``delay_s``.
+    * ``of="tick"``: the measurement age at each controller tick, used as is (what
+      the bench records). CSV column ``age_s``.
+
+    A trace shorter than the run repeats from its start (with a warning). A CSV
+    file has one header row; ``of`` defaults to the kind its columns name.
 
     Parameters
     ----------
     delays : array-like or path
-        Delays [s] or the CSV file.
+        Delays or ages [s], or the CSV file.
+    of : {"sample", "tick"} or None
+        What the numbers are (None: ``"sample"``, or what the CSV's columns say).
     """
 
     name = "trace"
+    _COLUMNS = {"sample": "delay_s", "tick": "age_s"}
 
-    def __init__(self, delays) -> None:
+    def __init__(self, delays, of: str | None = None) -> None:
         import os
 
+        if of is not None and of not in self._COLUMNS:
+            raise ParameterError(f"TraceDelay of= must be 'sample' or 'tick', got {of!r}")
         if isinstance(delays, (str, os.PathLike)):
             self.source = str(delays)
             try:
                 data = np.genfromtxt(delays, delimiter=",", names=True)
             except OSError as exc:
                 raise ParameterError(f"cannot read delay trace {delays!r}: {exc}") from exc
-            if data.dtype.names is None or "delay_s" not in data.dtype.names:
-                raise ParameterError(f"delay trace {delays!r} needs a 'delay_s' column, "
-                                     f"found {data.dtype.names}")
-            arr = np.atleast_1d(np.asarray(data["delay_s"], dtype=float))
+            names = data.dtype.names or ()
+            if of is None:
+                of = "tick" if ("age_s" in names and "delay_s" not in names) else "sample"
+            col = self._COLUMNS[of]
+            if col not in names:
+                raise ParameterError(f"delay trace {delays!r} needs a {col!r} column "
+                                     f"(of={of!r}), found {names or None}")
+            arr = np.atleast_1d(np.asarray(data[col], dtype=float))
         else:
             self.source = "array"
             arr = np.asarray(delays, dtype=float).reshape(-1)
+        self.of = of or "sample"
         if arr.size == 0:
             raise ParameterError("a delay trace needs at least one delay")
         ok = np.isfinite(arr)
@@ -190,6 +207,9 @@ class TraceDelay(DelayModel):
             raise ParameterError(f"trace delays must be >= 0 s, got min {arr[ok].min()}")
         if not ok.any():
             raise ParameterError("every delay of the trace is NaN (all samples lost)")
+        if self.of == "tick" and not ok.all():
+            raise ParameterError("a tick-age trace must be finite at every tick "
+                                 f"({int((~ok).sum())} NaN)")
         self.delays = arr
 
     def _ages_impl(self, tick_times, rng):
@@ -198,11 +218,14 @@ class TraceDelay(DelayModel):
             warnings.warn(f"delay trace has {self.delays.size} samples for {n} ticks; it "
                           f"repeats from its start", stacklevel=3)
         d = np.resize(self.delays, n)
+        if self.of == "tick":
+            return d
         return ages_from_arrivals(tick_times, d, tick_times)
 
     def describe(self) -> dict[str, Any]:
         ok = np.isfinite(self.delays)
-        return {"delay_model": self.name, "source": self.source, "samples": int(self.delays.size),
+        return {"delay_model": self.name, "of": self.of, "source": self.source,
+                "samples": int(self.delays.size),
                 "mean_s": float(self.delays[ok].mean()), "max_s": float(self.delays[ok].max())}
 
 

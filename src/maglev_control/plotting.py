@@ -211,3 +211,69 @@ def plot_sweep_failures(rows, path: str | Path, title: str = ""):
         ax.legend(fontsize=7)
     fig.suptitle(title, fontsize=10)
     _save(fig, path)
+
+
+def plot_bench(bench, path: str | Path, offline=None, title: str | None = None):
+    """The paper's hardware figures (11-16): air gap, coil current and electromagnet
+    acceleration of a bench run; the offline replay dashed when given."""
+    import numpy as np
+
+    plt = _plt()
+    r = bench.run
+    fig, axes = plt.subplots(3, 1, figsize=(7.5, 7.5), sharex=True)
+    acc = np.gradient(r.velocity, r.time) if r.time.size > 2 else np.zeros_like(r.time)
+    axes[0].plot(r.time, r.gap * 1e3, lw=1.1, label="bench")
+    axes[0].axhline(r.reference * 1e3, ls="--", color="k", lw=0.9, label="reference")
+    axes[1].plot(r.time, r.current, lw=0.9, color="tab:red", label="bench")
+    axes[2].plot(r.time, acc, lw=0.7, color="tab:purple", label="bench")
+    if offline is not None:
+        axes[0].plot(offline.time, offline.gap * 1e3, ls=":", lw=1.2, color="tab:orange",
+                     label="offline replay")
+        axes[1].plot(offline.time, offline.current, ls=":", lw=1.0, color="tab:orange",
+                     label="offline replay")
+    axes[0].set_ylabel("air gap [mm]")
+    axes[1].set_ylabel("coil current [A]")
+    axes[2].set_ylabel("acceleration [m/s$^2$]")
+    axes[2].set_xlabel("time [s]")
+    for a in axes:
+        a.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=8, loc="best")
+    cfg = bench.config
+    fig.suptitle(title or f"bench, {cfg.controller} at {cfg.rate_Hz:g} Hz over "
+                 f"{cfg.interface}: {r.message}", fontsize=9)
+    _save(fig, path)
+    return Path(path)
+
+
+def plot_bench_timing(bench, path: str | Path):
+    """Histograms of the bench's timing: tick jitter, control period, measurement age
+    and the sensor-to-actuation loop latency."""
+    import numpy as np
+
+    plt = _plt()
+    tk, cm = bench.ticks, bench.commands
+    T = bench.config.period_s
+    panels = []
+    if tk and tk["tick"].size > 1:
+        panels.append(("tick jitter [us]", 1e6 * (tk["t_start"] - tk["t_sched"])))
+        per = np.diff(tk["t_start"])[np.diff(tk["tick"]) == 1]
+        panels.append((f"control period [ms] (nominal {T * 1e3:g})", 1e3 * per))
+    if cm and cm["latency"].size:
+        panels.append(("sensor-to-actuation latency [ms]", 1e3 * cm["latency"]))
+    if bench.run.delay.size:
+        panels.append(("loop latency acting, per sample [ms]", 1e3 * bench.run.delay))
+    fig, axes = plt.subplots(1, max(len(panels), 1), figsize=(3.2 * max(len(panels), 1), 3.0))
+    axes = np.atleast_1d(axes)
+    for ax, (lab, x) in zip(axes, panels, strict=False):
+        x = x[np.isfinite(x)]
+        ax.hist(x, bins=60, color="tab:blue", alpha=0.8)
+        ax.set_yscale("log")
+        ax.set_xlabel(lab, fontsize=8)
+        ax.grid(True, alpha=0.3)
+        if x.size:
+            ax.set_title(f"median {np.median(x):.3g}, p99 {np.percentile(x, 99):.3g}",
+                         fontsize=8)
+    fig.suptitle(f"bench timing: {bench.config.controller}, {bench.config.interface}",
+                 fontsize=9)
+    _save(fig, path)
+    return Path(path)

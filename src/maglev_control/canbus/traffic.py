@@ -67,7 +67,7 @@ def _sensor_payload(k: int, rng: np.random.Generator) -> bytes:
 def _command_payload(k: int, rng: np.random.Generator) -> bytes:
     return load_dbc().encode_message(COMMAND_NAME, {
         "CurrentCmd": float(np.clip(9.98 + rng.normal(0.0, 0.05), 0.0, 65.0)),
-        "Counter": k % 256, "Reserved": 0})
+        "Counter": k % 256, "Tick": k % 65536, "Reserved": 0})
 
 
 def _priority_id(priority: str | int, offset: int) -> int:

@@ -1,0 +1,145 @@
+"""The message path: python-can buses and the DBC frames the nodes exchange.
+
+* :func:`open_bus` opens the configured python-can interface for one node.
+  ``virtual`` connects threads of one process; ``udp_multicast`` connects
+  processes — here confined to the loopback interface (``IP_MULTICAST_IF`` and
+  the group membership on 127.0.0.1) and to a port of its own, so a bench never
+  talks to the network or to another bench; hardware interfaces get the channel
+  and bit rate and are otherwise python-can's business.
+* :class:`Codec` encodes and decodes the two loop frames of the shipped DBC with
+  cantools: ``GapSensor`` (gap in um, velocity in 0.01 mm/s, current in mA, an
+  8-bit sample counter) and ``CurrentCommand`` (command in mA, the echoed sample
+  counter, a 16-bit tick counter).
+"""
+
+from __future__ import annotations
+
+import socket
+import struct
+import uuid
+from typing import Any
+
+from ..errors import ConfigurationError
+from .config import BenchConfig
+
+__all__ = ["open_bus", "Codec", "free_udp_port", "SENSOR_ID", "COMMAND_ID", "Unwrapper"]
+
+SENSOR_ID = 0x100
+COMMAND_ID = 0x110
+MULTICAST_GROUP_V4 = "239.74.163.2"
+
+
+def free_udp_port() -> int:
+    """A UDP port nothing listens on now (bound on loopback, then released)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def resolve_channel(cfg: BenchConfig) -> dict[str, Any]:
+    """Interface settings both nodes use (fresh channel and port when not given)."""
+    if cfg.interface == "virtual":
+        return {"interface": "virtual", "channel": cfg.channel or f"maglev-{uuid.uuid4().hex}"}
+    if cfg.interface == "udp_multicast":
+        return {"interface": "udp_multicast", "channel": cfg.channel or MULTICAST_GROUP_V4,
+                "port": cfg.port or free_udp_port(), "loopback_only": cfg.loopback_only}
+    return {"interface": cfg.interface, "channel": cfg.channel, "bitrate": cfg.bitrate}
+
+
+def _confine_to_loopback(bus, group: str) -> None:
+    sock = bus._multicast._socket  # python-can keeps the socket here (4.x)
+    if sock.family != socket.AF_INET:
+        raise ConfigurationError("loopback confinement needs an IPv4 multicast group, got "
+                                 f"{group!r}")
+    g = socket.inet_aton(group)
+    sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, socket.inet_aton("127.0.0.1"))
+    sock.setsockopt(socket.IPPROTO_IP, socket.IP_DROP_MEMBERSHIP,
+                    g + struct.pack("@I", socket.INADDR_ANY))
+    sock.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP, g + socket.inet_aton("127.0.0.1"))
+    sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
+
+
+def open_bus(link: dict[str, Any], receive_ids: tuple[int, ...] = ()):
+    """A python-can bus for one node; ``receive_ids`` filters what it receives."""
+    try:
+        import can
+    except ImportError as exc:  # pragma: no cover - a core dependency
+        raise ImportError("the bench needs python-can: pip install python-can") from exc
+    filters = [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in receive_ids] or None
+    kw = dict(link)
+    loopback = kw.pop("loopback_only", False)
+    try:
+        if kw["interface"] == "udp_multicast":
+            import can.interfaces.udp_multicast  # noqa: F401 - registers nothing, imports msgpack
+
+            bus = can.Bus(interface="udp_multicast", channel=kw["channel"], port=kw["port"],
+                          fd=False, can_filters=filters)
+            if loopback:
+                _confine_to_loopback(bus, kw["channel"])
+            return bus
+        return can.Bus(**kw, can_filters=filters)
+    except (can.CanError, OSError, ImportError, ValueError) as exc:
+        raise ConfigurationError(f"cannot open CAN interface {kw['interface']!r} on channel "
+                                 f"{kw.get('channel')!r}: {exc}") from exc
+
+
+class Unwrapper:
+    """Turns a wrapping counter (mod ``modulus``) into a growing index."""
+
+    def __init__(self, modulus: int) -> None:
+        self.modulus = modulus
+        self.last = -1
+
+    def __call__(self, c: int) -> int:
+        if self.last < 0:
+            self.last = c
+        else:
+            self.last += (c - self.last) % self.modulus
+        return self.last
+
+
+class Codec:
+    """DBC encoding of the loop frames (SI units in and out)."""
+
+    #: resolutions of the DBC signals, SI: gap 1 um, velocity 10 um/s, current 1 mA
+    GAP_STEP_M = 1e-6
+    VELOCITY_STEP_M_S = 1e-5
+    CURRENT_STEP_A = 1e-3
+
+    def __init__(self) -> None:
+        from ..canbus.traffic import COMMAND_NAME, SENSOR_NAME, load_dbc
+
+        db = load_dbc()
+        self._sensor = db.get_message_by_name(SENSOR_NAME)
+        self._command = db.get_message_by_name(COMMAND_NAME)
+        if (self._sensor.frame_id, self._command.frame_id) != (SENSOR_ID, COMMAND_ID):
+            raise ConfigurationError("the shipped DBC's loop frame identifiers changed")
+
+    @staticmethod
+    def _clip(v: float, lo: float, hi: float) -> float:
+        return lo if v < lo else hi if v > hi else v
+
+    def encode_sensor(self, gap_m: float, velocity_m_s: float, current_A: float,
+                      counter: int, status: int = 1) -> bytes:
+        return self._sensor.encode({
+            "Gap": self._clip(gap_m * 1e3, 0.0, 65.535),
+            "Velocity": self._clip(velocity_m_s * 1e3, -327.68, 327.67),
+            "Current": self._clip(current_A, 0.0, 65.535),
+            "Counter": counter % 256, "Status": status})
+
+    def decode_sensor(self, data: bytes) -> tuple[float, float, float, int]:
+        d = self._sensor.decode(data, decode_choices=False)
+        return d["Gap"] * 1e-3, d["Velocity"] * 1e-3, d["Current"], int(d["Counter"])
+
+    def encode_command(self, current_A: float, sample_counter: int, tick: int) -> bytes:
+        """``sample_counter < 0``: computed before any sample arrived (flag, no echo)."""
+        return self._command.encode({"CurrentCmd": self._clip(current_A, 0.0, 65.535),
+                                     "Counter": max(sample_counter, 0) % 256,
+                                     "Tick": tick % 65536,
+                                     "Reserved": 1 if sample_counter < 0 else 0})
+
+    def decode_command(self, data: bytes) -> tuple[float, int, int]:
+        """``(current_A, sample_counter or -1 when flagged, tick mod 65536)``."""
+        d = self._command.decode(data, decode_choices=False)
+        echo = -1 if int(d["Reserved"]) & 1 else int(d["Counter"])
+        return d["CurrentCmd"], echo, int(d["Tick"])

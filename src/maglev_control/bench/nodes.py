@@ -1,0 +1,504 @@
+"""The bench's nodes: plant, controller and background traffic.
+
+Each node is a plain function run as a thread (``virtual`` interface) or as a
+process (every other interface). They share nothing but the bus, a start time
+on the system-wide monotonic clock (``time.perf_counter``: CLOCK_MONOTONIC on
+Linux, one clock for every process of a machine) and a stop event. Each writes
+its records to ``run_dir`` as it goes (:class:`ChunkLog`, flushed every 0.2 s),
+so a node that is killed loses at most its last fraction of a second.
+
+Plant node
+    Advances the :class:`~.emulator.PlantEmulator` to the wall clock, applies
+    each command frame when it arrives (zero-order hold), samples the gap sensor
+    every sensor period (noise, DBC quantisation) and sends ``GapSensor`` —
+    after an injected extra delay and the emulated arbitration delay when
+    configured. Watchdog: no command for ``watchdog_s`` -> zero current, the
+    magnet lands on its skids, status ``watchdog_landing``; once lifted, a gap
+    outside ``safe_band_m`` does the same with ``safe_band_landing``.
+
+Controller node
+    Ticks at ``rate_Hz`` (phase ``controller_phase`` after the samples), drains
+    the bus, runs the controller's compiled law (the offline code) on the newest
+    sample and sends ``CurrentCommand`` echoing that sample's counter.
+"""
+
+from __future__ import annotations
+
+import heapq
+import json
+import math
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["ChunkLog", "read_log", "plant_node", "controller_node", "background_node",
+           "SAMPLE_COLUMNS", "TX_COLUMNS", "CMD_COLUMNS", "TICK_COLUMNS"]
+
+clock = time.perf_counter
+
+SAMPLE_COLUMNS = ("k", "t_sched", "t_sample", "gap", "velocity", "current", "command",
+                  "meas_gap", "meas_velocity", "meas_current", "extra_delay", "tick_in_effect",
+                  "latency_in_effect")
+TX_COLUMNS = ("k", "t_tx")
+CMD_COLUMNS = ("t_rx", "tick", "k_echo", "command", "latency")
+TICK_COLUMNS = ("tick", "t_sched", "t_start", "t_sent", "k_used", "t_rx_used", "meas_gap",
+                "meas_velocity", "meas_current", "command")
+RX_COLUMNS = ("k", "t_rx")
+
+
+class ChunkLog:
+    """Rows of floats appended to ``<dir>/<name>.f64``, flushed in chunks.
+
+    ``<name>.json`` names the columns. :func:`read_log` reads whatever was
+    flushed, dropping a half-written last row.
+    """
+
+    def __init__(self, run_dir: Path, name: str, columns: tuple[str, ...],
+                 flush_every_s: float = 0.2, capacity: int = 4096) -> None:
+        self.path = Path(run_dir) / f"{name}.f64"
+        (Path(run_dir) / f"{name}.json").write_text(json.dumps({"columns": list(columns)}))
+        self._f = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        self._buf = np.zeros((capacity, len(columns)))
+        self._n = 0
+        self._every = flush_every_s
+        self._last = clock()
+
+    def add(self, *row: float) -> None:
+        self._buf[self._n] = row
+        self._n += 1
+        if self._n == self._buf.shape[0] or clock() - self._last > self._every:
+            self.flush()
+
+    def flush(self) -> None:
+        if self._n:
+            self._f.write(self._buf[: self._n].tobytes())
+            self._f.flush()
+            self._n = 0
+        self._last = clock()
+
+    def close(self) -> None:
+        if not self._f.closed:
+            self.flush()
+            self._f.close()
+
+
+def read_log(run_dir: Path, name: str) -> dict[str, np.ndarray]:
+    """Columns of a :class:`ChunkLog` (empty arrays when nothing was written)."""
+    run_dir = Path(run_dir)
+    head = run_dir / f"{name}.json"
+    if not head.exists():
+        return {}
+    cols = json.loads(head.read_text())["columns"]
+    path = run_dir / f"{name}.f64"
+    raw = np.fromfile(path, dtype=np.float64) if path.exists() else np.zeros(0)
+    n = raw.size // len(cols)
+    data = raw[: n * len(cols)].reshape(n, len(cols))
+    return {c: data[:, k].copy() for k, c in enumerate(cols)}
+
+
+def _write_json(path: Path, obj: dict[str, Any]) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(obj))
+    os.replace(tmp, path)
+
+
+def _as_process_child() -> None:
+    """In a node process: ignore Ctrl-C (the supervisor decides), end on SIGTERM, and
+    get SIGTERM when the supervisor dies (Linux)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    def _term(signum, frame):  # noqa: ARG001
+        raise SystemExit(143)
+
+    signal.signal(signal.SIGTERM, _term)
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+        except OSError:  # pragma: no cover - no libc: the parent-pid check below still works
+            pass
+
+
+def _wait_start(ctl: dict[str, Any]) -> float | None:
+    """Report ready, wait for the start time; None when told to stop first."""
+    ctl["ready"].set()
+    while not ctl["go"].wait(0.05):
+        if ctl["stop"].is_set():
+            return None
+    t0 = float(ctl["t0"].value)
+    while clock() < t0 - 0.002:
+        time.sleep(0.001)
+    while clock() < t0:
+        pass
+    return t0
+
+
+def _extra_delays(cfg, n: int) -> np.ndarray:
+    """Per-sample injected delay [s]: constant/uniform extra delay plus the emulated CAN
+    arbitration delay at ``bus_load`` (NaN: the bus model lost the frame)."""
+    rng = np.random.default_rng([cfg.seed, 61])
+    lo, hi = cfg.extra_delay_s, max(cfg.extra_delay_s, cfg.extra_delay_max_s)
+    d = np.full(n, lo) if hi <= lo else rng.uniform(lo, hi, n)
+    if cfg.bus_load > 0.0:
+        d = d + arbitration_delays(cfg, n)
+    return d
+
+
+def arbitration_delays(cfg, n: int) -> np.ndarray:
+    """Queueing + transmission delay of the sensor frame on a CAN bus at ``bitrate``
+    carrying the loop frames and background traffic at ``bus_load`` (the package's
+    discrete-event bus; no hop latency: the real software path adds its own)."""
+    from ..canbus.bus import CanBus
+    from ..canbus.traffic import SENSOR_NAME, background_messages, loop_messages
+
+    loop = loop_messages(cfg.sensor_period_s, "lowest", command=True)
+    bg = background_messages(cfg.bitrate, cfg.bus_load, reserved=loop, seed=cfg.seed)
+    bus = CanBus(loop + bg, cfg.bitrate, hop_latency_s=0.0, seed=cfg.seed)
+    res = bus.run(n * cfg.sensor_period_s + 0.01)
+    log = res.logs[SENSOR_NAME]
+    d = np.where(log.lost, np.nan, res.delays(SENSOR_NAME))
+    return np.resize(d, n)
+
+
+def plant_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
+               ctl: dict[str, Any], as_process: bool) -> None:
+    """The plant node (see module docs); writes ``plant_*`` logs and ``plant_status.json``."""
+    from .._rng import normal_py
+    from .config import BenchConfig
+    from .emulator import PlantEmulator
+    from .link import COMMAND_ID, Codec, Unwrapper, open_bus
+
+    if as_process:
+        _as_process_child()
+    cfg = BenchConfig(**cfg_dict)
+    run_dir = Path(run_dir)
+    final: dict[str, Any] = {"status": "not_started", "t_end": 0.0, "message": ""}
+    logs: list[ChunkLog] = []
+    bus = None
+    parent = os.getppid()
+    try:
+        em = PlantEmulator(cfg.plant_model(), cfg.dt_s)
+        codec = Codec()
+        bus = open_bus(link, (COMMAND_ID,))
+        Ts = cfg.sensor_period_s
+        n_samples = int(math.ceil(cfg.duration_s / Ts)) + 2
+        extra = _extra_delays(cfg, n_samples)
+        sd = (cfg.gap_noise_m, cfg.velocity_noise_m_s, cfg.current_noise_A)
+        seed = int(np.random.SeedSequence(cfg.seed).generate_state(1, np.uint64)[0])
+        samples = ChunkLog(run_dir, "plant_samples", SAMPLE_COLUMNS)
+        tx = ChunkLog(run_dir, "plant_tx", TX_COLUMNS)
+        cmds = ChunkLog(run_dir, "plant_commands", CMD_COLUMNS)
+        logs = [samples, tx, cmds]
+        sample_time = np.full(n_samples, np.nan)
+        unwrap_k, unwrap_tick = Unwrapper(256), Unwrapper(65536)
+        lo, hi = cfg.safe_band_m
+        t0 = _wait_start(ctl)
+        if t0 is None:
+            final.update(status="interrupted", message="stopped before the start")
+            return
+        pending: list[tuple[float, int, bytes]] = []
+        k = 0
+        next_sample = 0.0
+        last_cmd = 0.0  # watchdog armed from the start
+        tick_eff, lat_eff = -1.0, 0.0
+        landing = ""
+        t_land = 0.0
+        band_armed = False  # the safe band acts once the gap has entered it
+        missed = 0
+        status = "completed"
+        next_live = 0.0
+        while True:
+            now = clock() - t0
+            if ctl["stop"].is_set():
+                status = "interrupted"
+                break
+            if as_process and os.getppid() != parent:
+                status = "supervisor_lost"
+                break
+            if now >= cfg.duration_s:
+                break
+            due = min(next_sample, pending[0][0] if pending else math.inf, cfg.duration_s)
+            msg = bus.recv(timeout=max(0.0, due - now))
+            now = clock() - t0
+            st = em.advance_to(now)
+            if st != "completed":
+                status = st
+                break
+            if msg is not None and msg.arbitration_id == COMMAND_ID and not landing:
+                cmd, ce, tick = codec.decode_command(msg.data)
+                kk = unwrap_k(ce) if ce >= 0 else -1
+                tk = unwrap_tick(tick)
+                lat = now - sample_time[kk] if 0 <= kk < n_samples else math.nan
+                em.command_A = cmd
+                last_cmd = now
+                tick_eff, lat_eff = float(tk), lat
+                cmds.add(now, tk, kk, cmd, lat)
+            if not landing:
+                x = em.state[0]
+                if now - last_cmd > cfg.watchdog_s:
+                    landing = "watchdog_landing"
+                elif band_armed and not lo <= x <= hi:
+                    landing = "safe_band_landing"
+                band_armed = band_armed or (em.lifted and lo <= x <= hi)
+                if landing:
+                    em.command_A = 0.0
+                    t_land = now
+                    if not em.lifted:  # still on the skids: nothing to land
+                        status = landing
+                        break
+            if landing and now - t_land > 2.0:  # should have reached the skids long ago
+                status = landing
+                break
+            if now >= next_sample:
+                x, v, i = em.state
+                y = [x, v, i]
+                for c in range(3):
+                    if sd[c] > 0.0:
+                        y[c] += sd[c] * normal_py(seed, 3 * k + c)
+                sample_time[k] = em.t
+                payload = codec.encode_sensor(y[0], y[1], y[2], k, status=0 if landing else 1)
+                mg, mv, mi, _ = codec.decode_sensor(payload)
+                samples.add(k, next_sample, em.t, x, v, i, em.command_A, mg, mv, mi, extra[k],
+                            tick_eff, lat_eff)
+                if math.isfinite(extra[k]):
+                    heapq.heappush(pending, (now + extra[k], k, payload))
+                k += 1
+                next_sample += Ts
+                if now - next_sample > Ts:  # fell behind: skip, do not burst
+                    skip = int((now - next_sample) / Ts)
+                    missed += skip
+                    next_sample += skip * Ts
+                    k += skip
+                if now >= next_live:
+                    next_live = now + 0.25
+                    _put(ctl, ("plant", now, x, i, em.command_A))
+            while pending and pending[0][0] <= now:
+                _, kk, payload = heapq.heappop(pending)
+                _send(bus, payload, 0x100)
+                tx.add(kk, clock() - t0)
+        if landing and status in ("skid_contact", "completed"):
+            status = landing
+        t_end = em.t
+        msg_text = {
+            "completed": "ran to the end",
+            "watchdog_landing": f"no command for {cfg.watchdog_s * 1e3:g} ms at t = "
+                                f"{t_land:.4g} s: current cut, magnet landed on its skids",
+            "safe_band_landing": f"gap left the safe band {lo * 1e3:g}-{hi * 1e3:g} mm at t = "
+                                 f"{t_land:.4g} s: current cut, magnet landed on its skids",
+            "interrupted": "stopped by the supervisor",
+            "supervisor_lost": "the supervisor disappeared",
+        }.get(status, status.replace("_", " "))
+        final.update(status=status, t_end=t_end, message=f"{msg_text} (t_end = {t_end:.4g} s)",
+                     samples_missed=missed, steps=em.steps, landing_started_s=t_land if landing
+                     else None)
+    except SystemExit:
+        final.update(status="terminated", message="plant node terminated by a signal")
+    except BaseException as exc:  # noqa: BLE001 - recorded, then the bench ends
+        final.update(status="plant_error", message=f"{type(exc).__name__}: {exc}")
+        ctl["stop"].set()
+        raise
+    finally:
+        for lg in logs:
+            lg.close()
+        if bus is not None:
+            bus.shutdown()
+        _write_json(run_dir / "plant_status.json", final)
+        ctl["stop"].set()  # the run is over for everyone
+
+
+def _put(ctl: dict[str, Any], item: tuple) -> None:
+    q = ctl.get("status_q")
+    if q is not None:
+        try:
+            q.put_nowait(item)
+        except Exception:  # noqa: BLE001 - a full status queue only loses a live line
+            pass
+
+
+def _send(bus, payload: bytes, can_id: int) -> None:
+    import can
+
+    bus.send(can.Message(arbitration_id=can_id, data=payload, is_extended_id=False))
+
+
+def controller_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
+                    ctl: dict[str, Any], as_process: bool) -> None:
+    """The controller node (see module docs); writes ``controller_*`` logs."""
+    from ..controllers import Measurement, get_controller
+    from .config import BenchConfig
+    from .link import COMMAND_ID, SENSOR_ID, Codec, Unwrapper, open_bus
+
+    if as_process:
+        _as_process_child()
+    cfg = BenchConfig(**cfg_dict)
+    run_dir = Path(run_dir)
+    final: dict[str, Any] = {"status": "not_started"}
+    logs: list[ChunkLog] = []
+    bus = None
+    parent = os.getppid()
+    try:
+        import can
+
+        ctrl = get_controller(cfg.controller, **cfg.controller_params)
+        plant = cfg.plant_model()
+        T = cfg.period_s
+        state = ctrl.init(plant, T)
+        p2 = state.params.reshape(-1, 1).copy() if state.params.size else np.zeros((1, 1))
+        s2 = state.values.reshape(-1, 1).copy() if state.values.size else np.zeros((1, 1))
+        nsig = len(ctrl.signal_names)
+        sig2 = np.zeros((max(nsig, 1), 1))
+        yg, yv, yc = np.zeros(1), np.zeros(1), np.zeros(1)
+        ref = np.array([plant.params.target_gap_m])
+        out = np.zeros(1)
+        if ctrl.compiled:
+            law = ctrl.kernel
+            law(p2.copy(), s2.copy(), sig2.copy(), 0.0, yg, yv, yc, ref, out)  # compile/load
+        else:
+            law = None
+        codec = Codec()
+        bus = open_bus(link, (SENSOR_ID,))
+        ticks = ChunkLog(run_dir, "controller_ticks", TICK_COLUMNS + tuple(
+            f"signal_{s}" for s in ctrl.signal_names))
+        rx = ChunkLog(run_dir, "controller_rx", RX_COLUMNS)
+        logs = [ticks, rx]
+        unwrap = Unwrapper(256)
+        x_init = plant.initial_state("skids")
+        latest = (float(x_init[0]), float(x_init[1]), float(x_init[2]), -1, math.nan)
+        t0 = _wait_start(ctl)
+        if t0 is None:
+            final.update(status="interrupted")
+            return
+
+        def take(msg) -> None:
+            nonlocal latest
+            if msg is None or msg.arbitration_id != SENSOR_ID:
+                return
+            g, v, c, cnt = codec.decode_sensor(msg.data)
+            kk = unwrap(cnt)
+            t_rx = clock() - t0
+            rx.add(kk, t_rx)
+            if kk > latest[3]:
+                latest = (g, v, c, kk, t_rx)
+
+        j = 0
+        skipped = 0
+        silent = False
+        status = "completed"
+        next_live = 0.0
+        while True:
+            t_sched = (j + cfg.controller_phase) * T
+            while True:
+                now = clock() - t0
+                if ctl["stop"].is_set() or now >= cfg.duration_s:
+                    break
+                wait = t_sched - now - cfg.spin_s
+                if wait <= 0.0:
+                    break
+                take(bus.recv(timeout=wait))
+            if ctl["stop"].is_set():
+                status = "stopped"
+                break
+            if as_process and os.getppid() != parent:
+                status = "supervisor_lost"
+                break
+            if clock() - t0 >= cfg.duration_s:
+                break
+            while clock() - t0 < t_sched:  # spin phase (spin_s > 0)
+                take(bus.recv(timeout=0.0))
+            msg = bus.recv(timeout=0.0)
+            while msg is not None:  # drain: use the newest sample
+                take(msg)
+                msg = bus.recv(timeout=0.0)
+            t_start = clock() - t0
+            g, v, c, kk, t_rx = latest
+            if law is not None:
+                yg[0], yv[0], yc[0] = g, v, c
+                law(p2, s2, sig2, t_sched, yg, yv, yc, ref, out)
+                cmd = float(out[0])
+            else:
+                cmd = float(ctrl._update_impl(p2[:, 0], s2[:, 0], t_sched,
+                                              Measurement(g, v, c), float(ref[0]), sig2[:, 0]))
+            if cfg.stop_commands_at_s is not None and t_start >= cfg.stop_commands_at_s:
+                silent = True
+            t_sent = clock() - t0  # handed to the interface
+            if not silent:
+                bus.send(can.Message(arbitration_id=COMMAND_ID, is_extended_id=False,
+                                     data=codec.encode_command(cmd, kk, j)))
+            ticks.add(j, t_sched, t_start, t_sent if not silent else math.nan, kk, t_rx, g, v,
+                      c, cmd, *sig2[:nsig, 0])
+            if t_start >= next_live:
+                next_live = t_start + 0.25
+                _put(ctl, ("controller", t_start, j, skipped))
+            j += 1
+            late = (clock() - t0) - (j + cfg.controller_phase) * T
+            if late > T:  # fell more than a period behind: skip ticks, do not burst
+                n = int(late / T)
+                skipped += n
+                j += n
+        final.update(status=status, ticks=j, skipped=skipped, silent_from=(
+            cfg.stop_commands_at_s if silent else None))
+    except SystemExit:
+        final.update(status="terminated")
+    except BaseException as exc:  # noqa: BLE001
+        final.update(status="controller_error", message=f"{type(exc).__name__}: {exc}")
+        raise
+    finally:
+        for lg in logs:
+            lg.close()
+        if bus is not None:
+            bus.shutdown()
+        _write_json(run_dir / "controller_status.json", final)
+
+
+def background_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
+                    ctl: dict[str, Any], as_process: bool) -> None:
+    """Background frames at ``bus_load`` (rate-monotonic set of the CAN model)."""
+    from ..canbus.traffic import background_messages, loop_messages
+    from .config import BenchConfig
+    from .link import open_bus
+
+    if as_process:
+        _as_process_child()
+    cfg = BenchConfig(**cfg_dict)
+    final: dict[str, Any] = {"status": "not_started", "frames": 0}
+    bus = None
+    try:
+        import can
+
+        loop = loop_messages(cfg.sensor_period_s, "lowest", command=True)
+        msgs = background_messages(cfg.bitrate, cfg.bus_load, reserved=loop, seed=cfg.seed)
+        rng = np.random.default_rng([cfg.seed, 71])
+        bus = open_bus(link, (0x7FF,))  # receives nothing it cares about
+        heap = [(m.phase_s, q) for q, m in enumerate(msgs)]
+        heapq.heapify(heap)
+        t0 = _wait_start(ctl)
+        if t0 is None:
+            return
+        sent = 0
+        while heap and not ctl["stop"].is_set():
+            t_next, q = heap[0]
+            now = clock() - t0
+            if now >= cfg.duration_s:
+                break
+            if t_next > now:
+                time.sleep(min(t_next - now, 0.01))
+                continue
+            heapq.heapreplace(heap, (t_next + msgs[q].period_s, q))
+            bus.send(can.Message(arbitration_id=msgs[q].can_id, is_extended_id=False,
+                                 data=rng.integers(0, 256, msgs[q].n_bytes,
+                                                   dtype=np.uint8).tobytes()))
+            sent += 1
+        final.update(status="completed", frames=sent, messages=len(msgs),
+                     frames_per_s=sent / max(cfg.duration_s, 1e-9))
+    except SystemExit:
+        final.update(status="terminated")
+    finally:
+        if bus is not None:
+            bus.shutdown()
+        _write_json(Path(run_dir) / "background_status.json", final)

@@ -1,0 +1,180 @@
+"""Start, watch and stop the bench's nodes: one call, no process left behind.
+
+``virtual`` runs the nodes as threads of this process (python-can's virtual bus
+does not cross processes); every other interface runs each node in its own
+process (``spawn``). The supervisor waits until every node has compiled and
+opened its bus, gives them a common start time, prints a live line, and ends
+the run when the plant node ends (completed, contact, watchdog landing) or on
+Ctrl-C. A node that dies is reported; the plant's watchdog — not the
+supervisor — lands the magnet when the controller goes, as on a rig. At the end
+every node is stopped (stop event, then SIGTERM, then SIGKILL) and joined.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from ..errors import ConfigurationError, MaglevError
+from .config import BenchConfig
+from .link import resolve_channel
+from .nodes import background_node, controller_node, plant_node
+
+__all__ = ["run_bench", "BenchError"]
+
+_READY_TIMEOUT_S = 120.0  # first start compiles the kernels (cold cache: about 20 s here)
+
+
+class BenchError(MaglevError, RuntimeError):
+    """A bench node failed to start or crashed."""
+
+
+class _Value:
+    def __init__(self) -> None:
+        self.value = 0.0
+
+
+def _live_printer(cfg: BenchConfig, stream) -> Any:
+    state = {"plant": None, "controller": None, "last": 0.0}
+
+    def feed(item: tuple) -> None:
+        state[item[0]] = item
+        now = time.monotonic()
+        if now - state["last"] < 0.5 or stream is None:
+            return
+        state["last"] = now
+        p, c = state["plant"], state["controller"]
+        txt = []
+        if p:
+            txt.append(f"t={p[1]:6.2f} s  gap={p[2] * 1e3:6.3f} mm  i={p[3]:6.2f} A")
+        if c:
+            txt.append(f"ticks={int(c[2]):6d}  skipped={int(c[3])}")
+        stream.write("\r  " + "  ".join(txt) + "   ")
+        stream.flush()
+
+    return feed
+
+
+def run_bench(cfg: BenchConfig, out_dir: str | Path, *, live: bool | None = None,
+              _after_start=None):
+    """Run the bench once; return a :class:`~.result.BenchResult` (also written to
+    ``out_dir``: raw node logs under ``out_dir/raw``).
+
+    ``_after_start(nodes)`` is a test hook called once the nodes run (e.g. to kill one).
+    """
+    from .result import assemble
+
+    if not isinstance(cfg, BenchConfig):
+        raise ConfigurationError(f"run_bench needs a BenchConfig, got {type(cfg).__name__}")
+    out_dir = Path(out_dir)
+    raw = out_dir / "raw"
+    raw.mkdir(parents=True, exist_ok=True)
+    for old in raw.glob("*"):
+        old.unlink()
+    link = resolve_channel(cfg)
+    (raw / "config.json").write_text(json.dumps({"config": cfg.to_dict(), "link": link},
+                                                indent=1))
+    cfg_dict = cfg.to_dict()
+    cfg_dict["safe_band_m"] = tuple(cfg_dict["safe_band_m"])
+    live = cfg.live if live is None else live
+    stream = sys.stderr if live else None
+    targets = [("plant", plant_node), ("controller", controller_node)]
+    if cfg.bus_load > 0.0 and cfg.background_frames:
+        targets.append(("background", background_node))
+    if cfg.cross_process:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn")
+        ctl = {"ready": None, "go": ctx.Event(), "stop": ctx.Event(), "t0": ctx.Value("d", 0.0),
+               "status_q": ctx.Queue(maxsize=256)}
+        make = ctx.Process
+    else:
+        ctl = {"ready": None, "go": threading.Event(), "stop": threading.Event(),
+               "t0": _Value(), "status_q": queue.Queue(maxsize=256)}
+        make = threading.Thread
+    nodes = []
+    readies = []
+    for name, fn in targets:
+        node_ctl = dict(ctl)
+        node_ctl["ready"] = ctx.Event() if cfg.cross_process else threading.Event()
+        readies.append(node_ctl["ready"])
+        kw = {"target": fn, "args": (cfg_dict, link, str(raw), node_ctl, cfg.cross_process),
+              "name": f"maglev-bench-{name}", "daemon": True}
+        nodes.append((name, make(**kw)))
+    feed = _live_printer(cfg, stream)
+    interrupted = False
+    deaths: dict[str, Any] = {}
+    t_wall = time.perf_counter()
+    try:
+        for _, n in nodes:
+            n.start()
+        t_ready = time.monotonic()
+        while not all(r.is_set() for r in readies):
+            dead = [name for name, n in nodes if not n.is_alive()]
+            if dead:
+                raise BenchError(f"bench node(s) {dead} ended before the start; see "
+                                 f"{raw}/*_status.json")
+            if time.monotonic() - t_ready > _READY_TIMEOUT_S:
+                raise BenchError(f"bench nodes not ready after {_READY_TIMEOUT_S:g} s")
+            time.sleep(0.02)
+        ctl["t0"].value = time.perf_counter() + 0.2
+        ctl["go"].set()
+        if _after_start is not None:
+            _after_start(dict(nodes))
+        plant = nodes[0][1]
+        limit = time.monotonic() + cfg.duration_s + 30.0
+        while plant.is_alive():
+            try:
+                feed(ctl["status_q"].get(timeout=0.1))
+            except queue.Empty:
+                pass
+            for name, n in nodes[1:]:
+                if name not in deaths and not n.is_alive():
+                    deaths[name] = getattr(n, "exitcode", None)
+            if time.monotonic() > limit:
+                ctl["stop"].set()
+                break
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        ctl["stop"].set()
+        _shutdown(nodes, cfg.cross_process)
+        if stream is not None:
+            stream.write("\n")
+        if cfg.cross_process:
+            ctl["status_q"].cancel_join_thread()
+            ctl["status_q"].close()
+    for name, n in nodes:
+        code = getattr(n, "exitcode", None)
+        if name not in deaths and code not in (None, 0):
+            deaths[name] = code
+    res = assemble(raw, wall_s=time.perf_counter() - t_wall, interrupted=interrupted,
+                   deaths=deaths)
+    res.write(out_dir)
+    if interrupted:
+        raise KeyboardInterrupt  # after the data is safe
+    return res
+
+
+def _shutdown(nodes, processes: bool) -> None:
+    deadline = time.monotonic() + 5.0
+    for _, n in nodes:
+        n.join(max(0.0, deadline - time.monotonic()))
+    if not processes:
+        stuck = [name for name, n in nodes if n.is_alive()]
+        if stuck:  # pragma: no cover - a thread that ignores the stop event
+            raise BenchError(f"bench threads {stuck} did not stop")
+        return
+    for _, n in nodes:
+        if n.is_alive():
+            n.terminate()
+    for _, n in nodes:
+        n.join(2.0)
+        if n.is_alive():  # pragma: no cover - ignores SIGTERM
+            n.kill()
+            n.join(2.0)

@@ -221,7 +221,10 @@ def plot_bench(bench, path: str | Path, offline=None, title: str | None = None):
     plt = _plt()
     r = bench.run
     fig, axes = plt.subplots(3, 1, figsize=(7.5, 7.5), sharex=True)
-    acc = np.gradient(r.velocity, r.time) if r.time.size > 2 else np.zeros_like(r.time)
+    acc = np.zeros_like(r.time)
+    ok = np.concatenate([[True], np.diff(r.time) > 0])  # the final record may repeat a time
+    if ok.sum() > 2:
+        acc[ok] = np.gradient(r.velocity[ok], r.time[ok])
     axes[0].plot(r.time, r.gap * 1e3, lw=1.1, label="bench")
     axes[0].axhline(r.reference * 1e3, ls="--", color="k", lw=0.9, label="reference")
     axes[1].plot(r.time, r.current, lw=0.9, color="tab:red", label="bench")

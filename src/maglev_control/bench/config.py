@@ -138,6 +138,11 @@ class BenchConfig:
             raise ParameterError(f"extra delay must stay below 0.25 s, got {max(ed, edm)} s")
         if not 0.0 <= self.bus_load < 1.0:
             raise ParameterError(f"bus_load must lie in [0, 1), got {self.bus_load}")
+        if self.bus_load > 0.0:  # the loop's own frames must fit under the load
+            from ..canbus.traffic import background_messages, loop_messages
+
+            background_messages(self.bitrate, self.bus_load, reserved=loop_messages(
+                self.sensor_period_s, "lowest", command=True))
         check_positive("dt_s", self.dt_s, "s")
         w = check_positive("watchdog_s", self.watchdog_s, "s")
         if w < 2.0 / r:

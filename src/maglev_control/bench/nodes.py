@@ -284,6 +284,11 @@ def plant_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
                 tx.add(kk, clock() - t0)
         if landing and status in ("skid_contact", "completed"):
             status = landing
+        if k == 0 or em.t > np.nanmax(sample_time[:k]):  # the final instant
+            x, v, i = em.state
+            mg, mv, mi, _ = codec.decode_sensor(codec.encode_sensor(x, v, i, k))
+            samples.add(k, em.t, em.t, x, v, i, em.command_A, mg, mv, mi, math.nan, tick_eff,
+                        lat_eff)
         t_end = em.t
         msg_text = {
             "completed": "ran to the end",

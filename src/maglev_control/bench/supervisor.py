@@ -117,8 +117,8 @@ def run_bench(cfg: BenchConfig, out_dir: str | Path, *, live: bool | None = None
         while not all(r.is_set() for r in readies):
             dead = [name for name, n in nodes if not n.is_alive()]
             if dead:
-                raise BenchError(f"bench node(s) {dead} ended before the start; see "
-                                 f"{raw}/*_status.json")
+                why = "; ".join(f"{d}: {_status_text(raw, d)}" for d in dead)
+                raise BenchError(f"bench node(s) {dead} ended before the start ({why})")
             if time.monotonic() - t_ready > _READY_TIMEOUT_S:
                 raise BenchError(f"bench nodes not ready after {_READY_TIMEOUT_S:g} s")
             time.sleep(0.02)
@@ -159,6 +159,14 @@ def run_bench(cfg: BenchConfig, out_dir: str | Path, *, live: bool | None = None
     if interrupted:
         raise KeyboardInterrupt  # after the data is safe
     return res
+
+
+def _status_text(raw: Path, name: str) -> str:
+    p = raw / f"{name}_status.json"
+    if not p.exists():
+        return "no status written"
+    st = json.loads(p.read_text())
+    return st.get("message") or st.get("status", "?")
 
 
 def _shutdown(nodes, processes: bool) -> None:

@@ -1,0 +1,254 @@
+"""The real-time bench: emulator, codec, configuration, short real-time runs.
+
+The real-time runs are short (1-2 s of wall clock each) and their assertions
+have wide margins: CI machines have 2 shared cores. What must hold anyway:
+levitation, the watchdog, clean shutdown, saved data, and replay agreement.
+"""
+
+from __future__ import annotations
+
+import _thread
+import json
+import math
+import multiprocessing
+import os
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from maglev_control import ConfigurationError, ParameterError, PlantModel, TraceDelay, simulate
+from maglev_control.bench import (
+    BenchConfig,
+    PlantEmulator,
+    assemble,
+    compare_offline,
+    replay_offline,
+    run_bench,
+)
+from maglev_control.bench.link import Codec, Unwrapper, resolve_channel
+
+# ---- emulator -----------------------------------------------------------------------
+
+
+def test_emulator_matches_offline_engine_under_constant_command():
+    """Same RK4 on the same right-hand side: the offline engine with a constant
+    command and the emulator advanced in uneven chunks agree to rounding."""
+    plant = PlantModel(input="current_lag", current_lag_s=1e-3)
+    i_cmd = 1.02 * plant.params.equilibrium_current()
+    x0 = plant.initial_state("target", current_A=plant.params.equilibrium_current())
+    off = simulate("constant", plant, controller_params={"current_A": i_cmd}, duration_s=0.05,
+                   controller_rate_Hz=1e3, initial_state=x0)
+    em = PlantEmulator(plant, 1e-5, initial_state=x0)
+    em.command_A = i_cmd
+    rng = np.random.default_rng(3)
+    t = 0.0
+    for t_rec, g_off in zip(off.time[1:], off.gap[1:], strict=True):
+        while em.t < t_rec - 1e-12:  # uneven wall-clock chunks, as in real time
+            t = min(t_rec, em.t + rng.uniform(1e-5, 4e-4))
+            em.advance_to(t + 1e-12)
+        assert em.state[0] == pytest.approx(g_off, rel=1e-9, abs=1e-12)
+    assert em.status == "completed"
+
+
+def test_emulator_rests_on_skids_then_hits_the_rail():
+    plant = PlantModel(input="current")
+    em = PlantEmulator(plant)
+    em.command_A = 5.0  # far below the ~18.8 A that lifts at 16 mm
+    em.advance_to(0.05)
+    assert em.state[0] == plant.skid_gap_m and not em.lifted
+    em.command_A = 40.0  # clipped to the 30 A limit: pulls it onto the rail
+    assert em.advance_to(1.0) == "rail_contact"
+    assert em.state[0] == plant.rail_gap_m
+    t_hit = em.t
+    em.advance_to(2.0)  # an ended run stays put
+    assert em.t == t_hit
+
+
+def test_emulator_rejects_the_state_delay_term():
+    from maglev_control import StateDelayTerm
+
+    with pytest.raises(ConfigurationError, match="A2"):
+        PlantEmulator(PlantModel(state_delay=StateDelayTerm(a2=((0.3, 0.0), (0.0, 0.02)), tau_s=1e-3)))
+
+
+# ---- codec, counters, configuration ---------------------------------------------------
+
+
+def test_codec_quantises_to_the_dbc_resolution_and_round_trips():
+    c = Codec()
+    g, v, i, k = c.decode_sensor(c.encode_sensor(0.0085004, -0.0123456, 9.98765, 258))
+    assert (g, v, i, k) == (pytest.approx(0.0085), pytest.approx(-0.01235),
+                            pytest.approx(9.988), 2)
+    # saturates instead of wrapping
+    assert c.decode_sensor(c.encode_sensor(0.1, 1.0, 99.0, 0))[:3] == (
+        pytest.approx(0.065535), pytest.approx(0.32767), pytest.approx(65.535))
+    assert c.decode_command(c.encode_command(12.3456, 300, 70000)) == (
+        pytest.approx(12.346), 44, 70000 % 65536)
+    assert c.decode_command(c.encode_command(1.0, -1, 5))[1] == -1  # no-sample flag
+
+
+def test_unwrapper_follows_a_wrapping_counter():
+    u = Unwrapper(256)
+    seq = [u(k % 256) for k in (250, 251, 255, 256, 300, 302)]
+    assert seq == [250, 251, 255, 256, 300, 302]
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"rate_Hz": 20000}, "rate_Hz"),
+    ({"duration_s": 0.01}, "duration_s"),
+    ({"interface": "carrier-pigeon"}, "interface"),
+    ({"interface": "socketcan"}, "channel"),
+    ({"watchdog_s": 1e-3}, "watchdog_s"),
+    ({"bus_load": 1.0}, "bus_load"),
+    ({"safe_band_m": (0.01, 0.005)}, "safe_band_m"),
+    ({"extra_delay_s": 1.0}, "extra delay"),
+    ({"controller_phase": 1.0}, "controller_phase"),
+])
+def test_config_rejects_bad_values(kw, match):
+    with pytest.raises((ParameterError, ConfigurationError), match=match):
+        BenchConfig(**kw)
+
+
+def test_udp_links_get_their_own_port():
+    a = resolve_channel(BenchConfig(interface="udp_multicast"))
+    b = resolve_channel(BenchConfig(interface="udp_multicast"))
+    assert a["loopback_only"] and a["channel"] == b["channel"]
+    v1, v2 = resolve_channel(BenchConfig()), resolve_channel(BenchConfig())
+    assert v1["channel"] != v2["channel"]
+
+
+def test_trace_delay_of_tick_uses_ages_as_given(tmp_path):
+    ages = np.array([1e-3, 2e-3, 0.5e-3, 0.0])
+    f = tmp_path / "trace.csv"
+    np.savetxt(f, ages, header="age_s", comments="")
+    tr = TraceDelay(f)
+    assert tr.of == "tick"
+    got = tr.ages(np.arange(4) * 1e-3, np.random.default_rng(0))
+    np.testing.assert_array_equal(got, ages)
+    with pytest.raises(ParameterError, match="finite"):
+        TraceDelay([1e-3, np.nan], of="tick")
+
+
+# ---- real-time runs -------------------------------------------------------------------
+
+
+def _no_children_left():
+    deadline = time.monotonic() + 5.0
+    while multiprocessing.active_children() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return not multiprocessing.active_children()
+
+
+def _check_levitates(res, duration):
+    r = res.run
+    assert r.status == "completed", r.message
+    assert abs(r.gap[-1] - 0.0085) < 1e-4  # holds 8.5 mm within 0.1 mm
+    assert np.all(np.isfinite(r.gap))
+    t = res.timing
+    assert abs(t["achieved_rate_Hz"] - 1000.0) < 50.0
+    assert t["tick_jitter"]["n"] > 0.8 * duration * 1000
+    assert 0.0 < t["loop_latency"]["median"] < 5e-3
+    assert t["sensor_latency"]["n"] > 0.8 * duration * 1000
+    for name in ("trajectory_csv", "ticks_csv", "latency_trace_csv", "summary_json", "figure",
+                 "timing_figure"):
+        assert os.path.exists(res.files[name]), name
+
+
+def test_bench_over_the_virtual_bus_levitates_and_replays(tmp_path):
+    res = run_bench(BenchConfig(controller="pd", duration_s=2.0), tmp_path)
+    _check_levitates(res, 2.0)
+    # the recorded trace replays offline; the trajectories agree closely
+    off = replay_offline(res)
+    cmp = compare_offline(res, off, settle_after_s=1.0)
+    assert off.status == "completed"
+    assert cmp["gap_rms_diff_after_settle_um"] < 20.0
+    assert cmp["gap_max_diff_pct_of_lift"] < 10.0
+    # ... also from the files alone: the raw logs and the CSV trace
+    again = assemble(tmp_path / "raw")
+    np.testing.assert_array_equal(again.run.gap, res.run.gap)
+    tr = TraceDelay(res.files["latency_trace_csv"])
+    assert tr.of == "tick" and tr.delays.size == res.latency_trace()[0].size
+    summary = json.loads((tmp_path / "bench_summary.json").read_text())
+    assert summary["status"] == "completed" and summary["timing"]["loop_latency"]["n"] > 0
+
+
+def test_bench_across_processes_over_udp_multicast(tmp_path):
+    pids = []
+    res = run_bench(BenchConfig(controller="pd", duration_s=2.0, interface="udp_multicast"),
+                    tmp_path, _after_start=lambda nodes: pids.extend(n.pid for n in
+                                                                     nodes.values()))
+    _check_levitates(res, 2.0)
+    assert len(pids) == 2 and len(set(pids) | {os.getpid()}) == 3  # really two processes
+    assert _no_children_left()
+    for pid in pids:
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+
+
+def test_watchdog_lands_the_magnet_when_the_controller_process_is_killed(tmp_path):
+    kill_at = 1.0
+    killed = {}
+
+    def killer(nodes):
+        def go():
+            time.sleep(kill_at + 0.2)  # t0 is 0.2 s after the hook
+            killed["t"] = time.perf_counter()
+            os.kill(nodes["controller"].pid, signal.SIGKILL)
+
+        threading.Thread(target=go, daemon=True).start()
+
+    cfg = BenchConfig(controller="pd", duration_s=4.0, interface="udp_multicast",
+                      watchdog_s=0.05)
+    res = run_bench(cfg, tmp_path, _after_start=killer)
+    r = res.run
+    assert r.status == "watchdog_landing", r.message
+    assert r.gap[-1] >= 0.0159  # back on its skids
+    assert r.t_end < 3.0  # ended long before the 4 s
+    land = res.node_status["plant"]["landing_started_s"]
+    assert kill_at < land < kill_at + 0.05 + 0.3  # watchdog + slack for a loaded machine
+    # the gap was held until the kill, and the controller's data up to then is saved
+    before = r.time < kill_at
+    assert np.all(np.abs(r.gap[before & (r.time > 0.5)] - 0.0085) < 2e-4)
+    assert res.ticks["tick"].size > 0.6 * kill_at * 1000
+    assert res.node_status["controller"]["exit_code"] == -signal.SIGKILL
+    assert _no_children_left()
+
+
+def test_watchdog_and_safe_band_in_process(tmp_path):
+    res = run_bench(BenchConfig(controller="pd", duration_s=3.0, stop_commands_at_s=0.6),
+                    tmp_path / "silent")
+    assert res.run.status == "watchdog_landing"
+    assert 0.6 < res.node_status["plant"]["landing_started_s"] < 0.6 + 0.05 + 0.3
+    assert res.run.gap[-1] >= 0.0159
+    # a constant 19.5 A (18.8 A holds it at 16 mm) lifts the magnet and pulls it up, ever
+    # faster; leaving a 12-15.5 mm band cuts the current and it drops back onto the skids
+    res = run_bench(BenchConfig(controller="constant", controller_params={"current_A": 19.5},
+                                duration_s=2.0, safe_band_m=(0.012, 0.0155)),
+                    tmp_path / "band")
+    assert res.run.status == "safe_band_landing", res.run.message
+    assert res.run.gap.min() > 0.0 and res.run.gap[-1] >= 0.0159
+
+
+def test_injected_delay_and_bus_load_show_in_the_latency(tmp_path):
+    cfg = BenchConfig(controller="pd", duration_s=1.5, extra_delay_s=2e-3, bus_load=0.6)
+    res = run_bench(cfg, tmp_path)
+    assert res.run.status == "completed", res.run.message
+    sl, tl = res.timing["sensor_latency"], res.timing["transport_latency"]
+    # 2 ms injected + arbitration at 60 % load (a frame is ~0.25 ms at 500 kbit/s)
+    assert 2.1e-3 < sl["median"] < 4e-3
+    assert tl["median"] < sl["median"] - 2e-3
+    assert res.node_status["background"]["frames"] > 0.5 * 1.5 * 1000
+
+
+def test_ctrl_c_stops_the_bench_and_keeps_the_data(tmp_path):
+    threading.Timer(1.2, _thread.interrupt_main).start()
+    with pytest.raises(KeyboardInterrupt):
+        run_bench(BenchConfig(controller="pd", duration_s=10.0), tmp_path)
+    summary = json.loads((tmp_path / "bench_summary.json").read_text())
+    assert summary["status"] == "interrupted"
+    data = np.genfromtxt(tmp_path / "bench_trajectory.csv", delimiter=",", names=True)
+    assert data.size > 300 and math.isfinite(float(data["gap_m"][-1]))
+    assert data["time_s"][-1] < 5.0

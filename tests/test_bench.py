@@ -71,7 +71,8 @@ def test_emulator_rejects_the_state_delay_term():
     from maglev_control import StateDelayTerm
 
     with pytest.raises(ConfigurationError, match="A2"):
-        PlantEmulator(PlantModel(state_delay=StateDelayTerm(a2=((0.3, 0.0), (0.0, 0.02)), tau_s=1e-3)))
+        term = StateDelayTerm(a2=((0.3, 0.0), (0.0, 0.02)), tau_s=1e-3)
+        PlantEmulator(PlantModel(state_delay=term))
 
 
 # ---- codec, counters, configuration ---------------------------------------------------

@@ -93,8 +93,8 @@ def test_codec_quantises_to_the_dbc_resolution_and_round_trips():
 
 def test_unwrapper_follows_a_wrapping_counter():
     u = Unwrapper(256)
-    seq = [u(k % 256) for k in (250, 251, 255, 256, 300, 302)]
-    assert seq == [250, 251, 255, 256, 300, 302]
+    seq = [u(k % 256) for k in (250, 251, 255, 256, 300, 302, 299, 303, 400)]
+    assert seq == [250, 251, 255, 256, 300, 302, 299, 303, 400]  # late frames stay old
 
 
 @pytest.mark.parametrize("kw, match", [

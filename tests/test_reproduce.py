@@ -122,6 +122,19 @@ def test_reproduce_writes_every_promised_file(study):
     assert "NOT reproduced" in md or "not reproduced" in md
 
 
+def test_report_has_the_bench_section(study):
+    md = (study.out / "report.md").read_text()
+    assert "## Bench: the hardware test, in software" in md
+    for ctrl in ("pid", "arc"):
+        assert (study.out / f"fig_bench_{ctrl}.png").stat().st_size > 0
+        assert (study.out / "bench" / ctrl / "bench_trajectory.csv").exists()
+        run = study.bench["runs"][ctrl]
+        assert run["timing"]["loop_latency"]["n"] > 0
+        assert f"| {ctrl} | {run['summary']['status']}" in md
+    data = json.loads((study.out / "bench" / "bench_study.json").read_text())
+    assert set(data["runs"]) == {"pid", "arc"} and data["settings"]["bus_load"] == 0.6
+
+
 def test_table_numbers_are_the_metrics_of_the_runs(study):
     rows = json.loads((study.out / "table2.json").read_text())["rows"]
     assert len(rows) == len(study.runs)
@@ -142,7 +155,8 @@ def test_table_numbers_are_the_metrics_of_the_runs(study):
 
 def test_reproduce_is_deterministic(study, tmp_path):
     again = reproduce(tmp_path, quick=True, quiet=True,
-                      cases=(("case1", "case1", "paper"),), controllers=(("smc", "smc"),))
+                      cases=(("case1", "case1", "paper"),), controllers=(("smc", "smc"),),
+                      bench=False)
     a = study.runs[("case1", "smc")]
     b = again.runs[("case1", "smc")]
     np.testing.assert_array_equal(a.gap, b.gap)

@@ -127,6 +127,58 @@ def _sweep_text(sw: dict) -> list[str]:
     return out
 
 
+def _bench_text(bench: dict | None) -> list[str]:
+    """The report's bench section: PID and ARC in real time, and their offline replay."""
+    if not bench:
+        return []
+    st = bench["settings"]
+    md = ["## Bench: the hardware test, in software", "",
+          f"Section 6 of the paper runs the controllers on a dSPACE rig with uncertain delay; "
+          f"PID became unstable after about 14 s, the proposed controller held the gap. Here "
+          f"each controller ran for {bench['duration_s']:g} s of wall clock as a real-time node "
+          f"at {st['rate_Hz']:g} Hz against the plant emulator (chopper current loop, 1 ms), "
+          f"over python-can's `{st['interface']}` bus with the DBC frames; the delay is the "
+          f"real message path plus, on purpose (the paper gives no values: our choice), a "
+          f"uniform {st['extra_delay_s'] * 1e3:g}-{st['extra_delay_max_s'] * 1e3:g} ms extra "
+          f"sensor delay and the arbitration delay of a CAN bus at {st['bus_load']:g} load. "
+          "Each run's recorded latency trace was replayed by the offline engine.", "",
+          "| controller | bench status | settling | ss error | loop latency median / p99 / max "
+          "| tick jitter p99 | missed | offline replay: gap RMS diff (after 1 s) | max diff |",
+          "|---|---|---|---|---|---|---|---|---|"]
+    for ctrl, row in bench["runs"].items():
+        s, c, m, t = row["summary"], row["compare"], row["metrics"], row["timing"]
+        ll = t.get("loop_latency", {})
+        md.append(
+            f"| {ctrl} | {s['status']} ({s['t_end_s']:.2f} s) | "
+            f"{fmt_value(m.get('settling_time_s'), 3, ' s')} | "
+            f"{fmt_value(_scale(m.get('steady_state_error_m'), 1e3), 3, ' mm')} | "
+            f"{fmt_value(_scale(ll.get('median'), 1e3), 3)} / "
+            f"{fmt_value(_scale(ll.get('p99'), 1e3), 3)} / "
+            f"{fmt_value(_scale(ll.get('max'), 1e3), 3)} ms | "
+            f"{fmt_value(s.get('jitter_p99_us'), 3, ' us')} | {s.get('missed_deadlines')} | "
+            f"{fmt_value(c.get('gap_rms_diff_um'), 3, ' um')} "
+            f"({fmt_value(c.get('gap_rms_diff_after_settle_um'), 3, ' um')}) | "
+            f"{fmt_value(c.get('gap_max_diff_pct_of_lift'), 2, ' % of lift')} |")
+    runs = bench["runs"]
+    pid_ok = runs.get("pid", {}).get("summary", {}).get("status") == "completed"
+    arc_ok = runs.get("arc", {}).get("summary", {}).get("status") == "completed"
+    pid_end = runs.get("pid", {}).get("summary", {}).get("t_end_s")
+    claim = (f"**reproduced in kind**: PID lost the gap (at {pid_end:.2f} s here, the paper: "
+             f"after about 14 s), ARC held it" if (not pid_ok and arc_ok) else
+             "**not reproduced** on this bench: " + ("both held the gap" if pid_ok and arc_ok
+                                                     else "PID held, ARC did not" if pid_ok
+                                                     else "neither held the gap"))
+    md += ["", f"The paper's hardware claim (PID unstable after about 14 s, the proposed "
+           f"controller stable): {claim}, with these settings and this machine's delays. "
+           "The replay keeps each tick's sensor-to-actuation latency and puts the ticks on the "
+           "nominal grid; what remains of the difference is the tick-instant jitter.", ""]
+    return md
+
+
+def _scale(v, k: float):
+    return None if v is None else k * v
+
+
 def write_report(study, scenarios: dict, interpretations: list) -> list[Path]:
     """Write report.md and the self-contained report.html; return their paths."""
     out: Path = study.out
@@ -157,7 +209,9 @@ def write_report(study, scenarios: dict, interpretations: list) -> list[Path]:
            "sweeps: it does not lift off its skids within a run of this length.", ""]
     md += [f"- {s}" for s in _sweep_text(sw)]
     md += ["", "Sensor noise: the chattering figure (current RMS above 200 Hz) against the "
-           "gap-sensor noise.", "", "## Figures", ""]
+           "gap-sensor noise.", ""]
+    md += _bench_text(getattr(study, "bench", None))
+    md += ["## Figures", ""]
     for p in figs:
         md.append(f"![{p.stem}]({p.name})")
         md.append("")

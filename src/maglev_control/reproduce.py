@@ -161,6 +161,37 @@ class StudyResult:
     sweeps: dict[str, Any] = field(default_factory=dict)
     files: list[Path] = field(default_factory=list)
     wall_s: float = 0.0
+    bench: dict[str, Any] = field(default_factory=dict)
+
+
+def _bench_study(out: Path, duration: float, say: Callable[[str], None]) -> dict[str, Any]:
+    """PID and ARC on the real-time bench, each replayed offline."""
+    from .bench import BenchConfig, compare_offline, replay_offline, run_bench
+    from .plotting import plot_bench
+
+    rows: dict[str, Any] = {}
+    figures: list[str] = []
+    for ctrl in BENCH_CONTROLLERS:
+        say(f"bench: {ctrl} for {duration:g} s in real time ({BENCH_SETTINGS['interface']}, "
+            f"{BENCH_SETTINGS['rate_Hz']:g} Hz, extra delay 1-3 ms, bus load 0.6) ...")
+        res = run_bench(BenchConfig(controller=ctrl, duration_s=duration, **BENCH_SETTINGS),
+                        out / ctrl, live=False)
+        off = replay_offline(res)
+        cmp = compare_offline(res, off)
+        fig = out.parent / f"fig_bench_{ctrl}.png"  # beside the other figures
+        plot_bench(res, fig, offline=off,
+                   title=f"bench, {ctrl}: {res.run.message}; offline replay dotted")
+        figures.append(str(fig))
+        m = metrics.performance_metrics(res.run)
+        rows[ctrl] = {"summary": res.summary(), "compare": cmp, "metrics": _json_safe(m),
+                      "timing": _json_safe(res.timing)}
+        say(f"bench: {ctrl} {res.run.status} at {res.run.t_end:.2f} s; loop latency median "
+            f"{res.timing['loop_latency'].get('median', math.nan) * 1e3:.2f} ms; offline "
+            f"replay gap RMS diff {cmp['gap_rms_diff_um']:.3g} um")
+    (out / "bench_study.json").write_text(json.dumps(_json_safe(
+        {"settings": BENCH_SETTINGS, "duration_s": duration, "runs": rows}), indent=1))
+    return {"settings": BENCH_SETTINGS, "duration_s": duration, "runs": rows,
+            "figures": figures}
 
 
 def _table_rows(case: str, paper_case: str, role: str, ctrl: str, col: str,
@@ -215,12 +246,25 @@ def _progress(msg: str, quiet: bool) -> None:
         print(msg, file=sys.stderr, flush=True)
 
 
+#: The bench comparison of the report (section 6 of the paper, in software): the
+#: paper gives no delay values for its rig, so the "uncertain delay" is our choice:
+#: a uniform 1-3 ms extra sensor-frame delay plus the arbitration delay of a
+#: 500 kbit/s CAN bus at 60 % load, over the in-process virtual bus at 1 kHz.
+BENCH_SETTINGS = {"interface": "virtual", "rate_Hz": 1000.0, "extra_delay_s": 1e-3,
+                  "extra_delay_max_s": 3e-3, "bus_load": 0.6}
+BENCH_CONTROLLERS = ("pid", "arc")
+
+
 def reproduce(out: str | Path = "out", *, quick: bool = False, quiet: bool = False,
               cases: tuple = CASES, controllers: tuple = CONTROLLERS,
-              progress: Callable[[str], None] | None = None) -> StudyResult:
+              progress: Callable[[str], None] | None = None,
+              bench: bool = True, bench_duration_s: float | None = None) -> StudyResult:
     """Run the study and write every output under ``out``.
 
     ``quick=True`` shortens the runs (1.5 s) and the sweeps, for tests.
+    ``bench`` adds the real-time bench comparison of PID and ARC
+    (:data:`BENCH_SETTINGS`, ``bench_duration_s`` of wall clock each: 20 s, or
+    2 s with ``quick``).
     """
     from . import plotting
 
@@ -268,6 +312,10 @@ def reproduce(out: str | Path = "out", *, quick: bool = False, quiet: bool = Fal
         p = out / f"{name}.png"
         fig(study.sweeps, p)
         study.files.append(p)
+    if bench:
+        study.bench = _bench_study(out / "bench", bench_duration_s or (2.0 if quick else 20.0),
+                                   say)
+        study.files += [Path(p) for p in study.bench["figures"]]
     # ---- tables and report ----------------------------------------------------------
     study.files += _write_tables(study, out)
     study.wall_s = time.perf_counter() - t0

@@ -84,18 +84,24 @@ def open_bus(link: dict[str, Any], receive_ids: tuple[int, ...] = ()):
 
 
 class Unwrapper:
-    """Turns a wrapping counter (mod ``modulus``) into a growing index."""
+    """Turns a wrapping counter (mod ``modulus``) into a growing index.
+
+    Frames can arrive out of order (random delays): a counter within half the
+    modulus behind the newest maps to an older index, not a full wrap ahead.
+    """
 
     def __init__(self, modulus: int) -> None:
         self.modulus = modulus
+        self.half = modulus // 2
         self.last = -1
 
     def __call__(self, c: int) -> int:
         if self.last < 0:
             self.last = c
-        else:
-            self.last += (c - self.last) % self.modulus
-        return self.last
+            return c
+        full = self.last + ((c - self.last + self.half) % self.modulus) - self.half
+        self.last = max(self.last, full)
+        return full
 
 
 class Codec:

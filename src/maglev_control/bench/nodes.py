@@ -24,6 +24,7 @@ Controller node
 
 from __future__ import annotations
 
+import gc
 import heapq
 import json
 import math
@@ -126,7 +127,14 @@ def _as_process_child() -> None:
 
 
 def _wait_start(ctl: dict[str, Any]) -> float | None:
-    """Report ready, wait for the start time; None when told to stop first."""
+    """Report ready, wait for the start time; None when told to stop first.
+
+    In a node process the garbage collector is frozen and paused from here on (the
+    supervisor does the same for threads): a collection would stall the loop."""
+    if ctl.get("own_process"):
+        gc.collect()
+        gc.freeze()
+        gc.disable()
     ctl["ready"].set()
     while not ctl["go"].wait(0.05):
         if ctl["stop"].is_set():

@@ -12,6 +12,7 @@ every node is stopped (stop event, then SIGTERM, then SIGKILL) and joined.
 
 from __future__ import annotations
 
+import gc
 import json
 import queue
 import sys
@@ -102,12 +103,20 @@ def run_bench(cfg: BenchConfig, out_dir: str | Path, *, live: bool | None = None
     for name, fn in targets:
         node_ctl = dict(ctl)
         node_ctl["ready"] = ctx.Event() if cfg.cross_process else threading.Event()
+        node_ctl["own_process"] = cfg.cross_process
         readies.append(node_ctl["ready"])
         kw = {"target": fn, "args": (cfg_dict, link, str(raw), node_ctl, cfg.cross_process),
               "name": f"maglev-bench-{name}", "daemon": True}
         nodes.append((name, make(**kw)))
     feed = _live_printer(cfg, stream)
     interrupted = False
+    # a full collection walks every object of this process (after a long study, millions):
+    # measured here, a 160 ms stall of both node threads. Freeze what exists, pause the
+    # collector while the nodes run (they make little cyclic garbage), restore after.
+    gc_was_enabled = gc.isenabled()
+    gc.collect()
+    gc.freeze()
+    gc.disable()
     deaths: dict[str, Any] = {}
     t_wall = time.perf_counter()
     try:
@@ -144,6 +153,9 @@ def run_bench(cfg: BenchConfig, out_dir: str | Path, *, live: bool | None = None
     finally:
         ctl["stop"].set()
         _shutdown(nodes, cfg.cross_process)
+        gc.unfreeze()
+        if gc_was_enabled:
+            gc.enable()
         if stream is not None:
             stream.write("\n")
         if cfg.cross_process:

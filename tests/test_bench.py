@@ -218,6 +218,26 @@ def test_watchdog_lands_the_magnet_when_the_controller_process_is_killed(tmp_pat
     assert _no_children_left()
 
 
+def test_a_killed_plant_process_ends_the_run_and_nothing_survives(tmp_path):
+    pids = {}
+
+    def killer(nodes):
+        pids.update({k: n.pid for k, n in nodes.items()})
+        threading.Timer(0.8, os.kill, (nodes["plant"].pid, signal.SIGKILL)).start()
+
+    t = time.perf_counter()
+    res = run_bench(BenchConfig(controller="pd", duration_s=5.0, interface="udp_multicast"),
+                    tmp_path, _after_start=killer)
+    assert time.perf_counter() - t < 4.5  # ended at the kill, not after 5 s
+    assert res.run.status == "plant_lost"
+    assert res.node_status["plant"]["exit_code"] == -signal.SIGKILL
+    assert res.run.time.size > 200  # the plant's records up to its last flush are kept
+    assert _no_children_left()
+    for pid in pids.values():
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+
+
 def test_watchdog_and_safe_band_in_process(tmp_path):
     res = run_bench(BenchConfig(controller="pd", duration_s=3.0, stop_commands_at_s=0.6),
                     tmp_path / "silent")

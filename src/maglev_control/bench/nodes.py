@@ -180,7 +180,7 @@ def plant_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
     from .._rng import normal_py
     from .config import BenchConfig
     from .emulator import PlantEmulator
-    from .link import COMMAND_ID, Codec, Unwrapper, open_bus
+    from .link import COMMAND_ID, SENSOR_ID, Codec, Unwrapper, open_bus
 
     if as_process:
         _as_process_child()
@@ -288,7 +288,7 @@ def plant_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
                     _put(ctl, ("plant", now, x, i, em.command_A))
             while pending and pending[0][0] <= now:
                 _, kk, payload = heapq.heappop(pending)
-                _send(bus, payload, 0x100)
+                _send(bus, payload, SENSOR_ID)
                 tx.add(kk, clock() - t0)
         if landing and status in ("skid_contact", "completed"):
             status = landing

@@ -253,3 +253,32 @@ def test_bad_input_gets_clear_errors():
         simulate("pd", delay=-1e-3, duration_s=0.01)
     with pytest.raises(ParameterError, match="seed"):
         simulate("pd", seed=-1, duration_s=0.01)
+
+
+@pytest.mark.parametrize("delay", [1.23e-3, 1.255e-3, 0.0])
+def test_shared_constant_delay_chunks_equal_the_reference(delay):
+    """A chunk sharing one constant delay stores only the history nodes its
+    measurements read; runs that hit the rail, land back on the skids or levitate
+    must still match the reference engine and single runs bit for bit."""
+    grid = TimeGrid(duration_s=0.12, record_every=3)
+    plant = PlantModel()
+    starts = [(plant.initial_state("skids"), 9e4),  # lifts and levitates
+              (plant.initial_state(0.003, velocity_m_s=-0.6, current_A=12.0), 9e4),  # rail
+              (plant.initial_state(0.012, velocity_m_s=1.5, current_A=5.0), 3e4),  # skids
+              (plant.initial_state(0.010), 1.1e5)]
+    specs = [RunSpec(controller=mc.get_controller("pd", kp_N_per_m=kp), plant=plant,
+                     delay=delay, initial_state=x0) for x0, kp in starts]
+    batch = simulate_batch(specs, grid, chunk=4)
+    ref = simulate_batch(specs, grid, engine="python")
+    statuses = {r.status for r in batch}
+    assert {"rail_contact", "skid_contact", "completed"} <= statuses, statuses
+    for spec, rb, rr in zip(specs, batch, ref, strict=True):
+        rs = simulate_batch([spec], grid)[0]
+        assert rs.status == rb.status and rs.t_end == rb.t_end
+        for name in ("gap", "current", "velocity"):
+            np.testing.assert_array_equal(getattr(rb, name), getattr(rs, name))
+        np.testing.assert_array_equal(rb.measured["gap"], rs.measured["gap"])
+        # the reference: same status and event time, values to 1e-12 relative
+        assert rr.status == rb.status and rr.t_end == pytest.approx(rb.t_end, rel=1e-12)
+        np.testing.assert_allclose(rb.gap, rr.gap, rtol=1e-12, atol=0)
+        np.testing.assert_allclose(rb.measured["gap"], rr.measured["gap"], rtol=1e-12, atol=0)

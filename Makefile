@@ -33,6 +33,7 @@ bench: $(STAMP_RUN)
 	$(PY) benchmarks/bench_canbus.py
 	$(PY) benchmarks/controller_table.py
 	$(PY) benchmarks/bench_sweep.py
+	$(PY) benchmarks/bench_realtime.py
 
 lint: $(STAMP_TEST)
 	$(VENV)/bin/ruff check src tests benchmarks

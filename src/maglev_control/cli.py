@@ -318,7 +318,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
     print(f"maglev reproduce: PID, SMC, arc and arc-paper on Cases 1 and 2 (+ variants), "
           f"sweeps, report -> {args.out}/", file=sys.stderr)
-    study = reproduce(args.out, quick=args.quick)
+    study = reproduce(args.out, quick=args.quick, bench=not args.no_bench)
     print(f"report: {Path(args.out) / 'report.html'} (self-contained) and report.md; "
           f"Table 2: table2.md/.csv/.json; {study.wall_s:.1f} s")
     return 0
@@ -639,6 +639,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "figures, Table 2 side by side, sweeps and report.html.")
     r.add_argument("--out", default="out", help="output directory (default out)")
     r.add_argument("--quick", action="store_true", help="short runs (tests, a first look)")
+    r.add_argument("--no-bench", action="store_true",
+                   help="skip the real-time bench section (PID and ARC, 20 s each)")
     r.set_defaults(func=_cmd_reproduce)
 
     mg = sub.add_parser("margin", help="delay margin: exact linear margin, crossing frequency, "

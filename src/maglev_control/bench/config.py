@@ -12,7 +12,7 @@ __all__ = ["BenchConfig", "INTERFACES"]
 #: interfaces known to work here (the first two are tested) and the hardware ones
 #: reached through the same setting (untested here: no hardware)
 INTERFACES = ("virtual", "udp_multicast", "socketcan", "pcan", "kvaser", "vector", "ixxat",
-              "slcan", "neovi", "gs_usb", "socketcand")
+              "slcan", "neovi", "gs_usb", "socketcand", "remote")
 
 @dataclass(frozen=True)
 class BenchConfig:

@@ -275,3 +275,40 @@ def test_ctrl_c_stops_the_bench_and_keeps_the_data(tmp_path):
     data = np.genfromtxt(tmp_path / "bench_trajectory.csv", delimiter=",", names=True)
     assert data.size > 300 and math.isfinite(float(data["gap_m"][-1]))
     assert data["time_s"][-1] < 5.0
+
+
+def test_controller_alone_against_a_separate_plant_rig(tmp_path):
+    """The hardware path: the controller node alone on the interface, the plant a
+    separate program (here the emulator started as a software rig by the CLI)."""
+    import subprocess
+    import sys
+
+    from maglev_control.bench.link import free_udp_port
+
+    port = free_udp_port()
+    rig = subprocess.Popen(
+        [sys.executable, "-m", "maglev_control.cli", "bench", "--nodes", "plant", "--interface",
+         "udp_multicast", "--port", str(port), "--duration", "8", "--quiet",
+         "--out", str(tmp_path / "rig")], stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        res = run_bench(BenchConfig(controller="pd", duration_s=2.5, interface="udp_multicast",
+                                    port=port, nodes="controller"), tmp_path / "ctrl")
+        out, _ = rig.communicate(timeout=30)
+    finally:
+        if rig.poll() is None:
+            rig.kill()
+    r = res.run
+    assert r.status == "completed", r.message
+    assert r.meta["interpretation"].startswith("bench, controller node alone")
+    assert abs(r.gap[-1] - 0.0085) < 2e-4  # what it measured: the rig levitates
+    assert res.timing["tick_jitter"]["n"] > 1500
+    # the rig: lifted, held while the controller ran, landed when it went silent
+    rig_summary = json.loads((tmp_path / "rig" / "bench_summary.json").read_text())
+    assert rig_summary["status"] == "watchdog_landing", out.decode()[-2000:]
+    rig_traj = np.genfromtxt(tmp_path / "rig" / "bench_trajectory.csv", delimiter=",",
+                             names=True)
+    assert rig_traj["gap_m"].min() < 0.0087 and rig_traj["gap_m"][-1] >= 0.0159
+    with pytest.raises(ConfigurationError, match="nodes='both'"):
+        replay_offline(res)
+    with pytest.raises(ConfigurationError, match="port"):
+        BenchConfig(interface="udp_multicast", nodes="controller")

@@ -486,8 +486,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         extra_delay_s=lo, extra_delay_max_s=hi,
         bus_load=args.bus_load, background_frames=not args.no_background_frames,
         mass_offset_kg=args.mass_offset, gap_noise_m=args.gap_noise,
-        watchdog_s=args.watchdog, spin_s=args.spin, seed=args.seed, live=not args.quiet)
-    where = "threads of one process" if not cfg.cross_process else "two processes"
+        watchdog_s=args.watchdog, spin_s=args.spin, seed=args.seed, live=not args.quiet,
+        nodes=args.nodes)
+    where = ("threads of one process" if not cfg.cross_process else
+             "two processes" if cfg.nodes == "both" else f"the {cfg.nodes} node alone")
     print(f"maglev bench: {cfg.controller} at {cfg.rate_Hz:g} Hz for {cfg.duration_s:g} s over "
           f"{cfg.interface} ({where}); watchdog {cfg.watchdog_s * 1e3:g} ms -> {args.out}/",
           file=sys.stderr)
@@ -517,7 +519,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                   f"max {ms(d, 'max')} ms  std {ms(d, 'std')} ms  (n={d['n']})")
     print(f"  lost frames: sensor {t['lost_sensor_frames']}, command "
           f"{t['lost_command_frames']}")
-    if not args.no_replay and res.run.time.size > 2 and res.ticks:
+    if not args.no_replay and cfg.nodes == "both" and res.run.time.size > 2 and res.ticks:
         off = replay_offline(res)
         cmp = compare_offline(res, off)
         plot_bench(res, Path(args.out) / "bench_vs_offline.png", offline=off)
@@ -698,6 +700,10 @@ def build_parser() -> argparse.ArgumentParser:
     bn.add_argument("--spin", type=_time, default=3e-4,
                     help="busy-wait before each tick (0.3ms; 0 sleeps: more jitter)")
     bn.add_argument("--seed", type=int, default=0)
+    bn.add_argument("--nodes", default="both", choices=["both", "controller", "plant"],
+                    help="run both nodes (default), the controller alone against a plant "
+                         "elsewhere on the interface (a rig), or the plant emulator alone "
+                         "(a software rig for a controller elsewhere)")
     bn.add_argument("--quiet", action="store_true", help="no live status line")
     bn.add_argument("--no-replay", action="store_true", help="skip the offline replay")
     bn.add_argument("--out", default="out/bench")

@@ -76,6 +76,13 @@ class BenchConfig:
     spin_s : float
         Busy-wait this long before each controller tick instead of sleeping (less
         jitter, more CPU; default 0).
+    nodes : {"both", "controller", "plant"}
+        Which nodes this bench runs. ``both`` (default): controller and plant
+        emulator. ``controller``: the controller alone, against a plant elsewhere on
+        the interface — a rig, or a plant emulator started with ``nodes="plant"``
+        (the result then holds what the controller measured; there is no true
+        state). ``plant``: the emulator alone, as a software rig for a controller
+        elsewhere; its watchdog arms at the first command.
     live : bool
         Print a live status line.
     seed : int
@@ -107,6 +114,7 @@ class BenchConfig:
     safe_band_m: tuple[float, float] = (0.002, 0.0155)
     stop_commands_at_s: float | None = None
     spin_s: float = 3e-4
+    nodes: str = "both"
     live: bool = False
     seed: int = 0
 
@@ -125,6 +133,16 @@ class BenchConfig:
         if not 0.0 <= self.controller_phase < 1.0:
             raise ParameterError(f"controller_phase must lie in [0, 1), got "
                                  f"{self.controller_phase}")
+        if self.nodes not in ("both", "controller", "plant"):
+            raise ConfigurationError(f"nodes must be 'both', 'controller' or 'plant', got "
+                                     f"{self.nodes!r}")
+        if self.nodes != "both" and self.interface == "virtual":
+            raise ConfigurationError(f"nodes={self.nodes!r} talks to a node in another "
+                                     f"process: use a cross-process interface (udp_multicast "
+                                     f"with a fixed port, or hardware), not 'virtual'")
+        if self.nodes != "both" and self.interface == "udp_multicast" and not self.port:
+            raise ConfigurationError(f"nodes={self.nodes!r} over udp_multicast needs the port "
+                                     f"the other side uses (port=...)")
         if self.interface not in INTERFACES:
             raise ConfigurationError(f"interface must be one of {INTERFACES}, got "
                                      f"{self.interface!r}")

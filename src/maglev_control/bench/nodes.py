@@ -213,7 +213,8 @@ def plant_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
         pending: list[tuple[float, int, bytes]] = []
         k = 0
         next_sample = 0.0
-        last_cmd = 0.0  # watchdog armed from the start
+        last_cmd = 0.0  # watchdog armed from the start (alone: at the first command)
+        armed = cfg.nodes == "both"
         tick_eff, lat_eff = -1.0, 0.0
         landing = ""
         t_land = 0.0
@@ -245,11 +246,12 @@ def plant_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
                 lat = now - sample_time[kk] if 0 <= kk < n_samples else math.nan
                 em.command_A = cmd
                 last_cmd = now
+                armed = True
                 tick_eff, lat_eff = float(tk), lat
                 cmds.add(now, tk, kk, cmd, lat)
             if not landing:
                 x = em.state[0]
-                if now - last_cmd > cfg.watchdog_s:
+                if armed and now - last_cmd > cfg.watchdog_s:
                     landing = "watchdog_landing"
                 elif band_armed and not lo <= x <= hi:
                     landing = "safe_band_landing"

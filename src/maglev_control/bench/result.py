@@ -134,12 +134,13 @@ class BenchResult:
             np.savetxt(out / "bench_ticks.csv", np.column_stack([self.ticks[c] for c in cols]),
                        delimiter=",", header=",".join(cols), comments="", fmt="%.10g")
             files["ticks_csv"] = str(out / "bench_ticks.csv")
-        ages, d = self.latency_trace()
-        np.savetxt(out / "bench_latency_trace.csv", ages, header="age_s", comments="",
-                   fmt="%.9g")
-        files["latency_trace_csv"] = str(out / "bench_latency_trace.csv")
         summary = self.summary()
-        summary["replay_actuation_delay_s"] = d
+        if self.config.nodes == "both":  # the trace needs both ends' records
+            ages, d = self.latency_trace()
+            np.savetxt(out / "bench_latency_trace.csv", ages, header="age_s", comments="",
+                       fmt="%.9g")
+            files["latency_trace_csv"] = str(out / "bench_latency_trace.csv")
+            summary["replay_actuation_delay_s"] = d
         summary["timing"] = json_safe(self.timing)
         summary["config"] = self.config.to_dict()
         (out / "bench_summary.json").write_text(json.dumps(summary, indent=1))
@@ -173,14 +174,22 @@ def assemble(raw: str | Path, wall_s: float = 0.0, interrupted: bool = False,
     cm = read_log(raw, "plant_commands")
     tk = read_log(raw, "controller_ticks")
     rx = read_log(raw, "controller_rx")
-    nstat = {n: _status(raw, n) for n in ("plant", "controller")}
+    ran = {"both": ("plant", "controller"), "controller": ("controller",),
+           "plant": ("plant",)}[cfg.nodes]
+    nstat = {n: _status(raw, n) for n in ran}
     if cfg.bus_load > 0 and cfg.background_frames:
         nstat["background"] = _status(raw, "background")
     for name, code in (deaths or {}).items():
         nstat.setdefault(name, {})["exit_code"] = code
     T = cfg.period_s
-    plant_st = nstat["plant"]
-    status = plant_st.get("status", "unknown")
+    plant_st = nstat.get("plant", {})
+    if cfg.nodes == "controller":  # the plant is elsewhere: the controller's word
+        status = nstat["controller"].get("status", "unknown")
+        status = {"stopped": "completed", "terminated": "interrupted"}.get(status, status)
+        if status.startswith("no status"):
+            status = "controller_lost"
+    else:
+        status = plant_st.get("status", "unknown")
     if status in ("not_started", "no status written (the node was killed)"):
         status = "plant_lost"
     if interrupted and status in ("completed", "interrupted", "terminated"):
@@ -259,6 +268,10 @@ def assemble(raw: str | Path, wall_s: float = 0.0, interrupted: bool = False,
                 okj = (te >= 0) & (te < lut.size)
                 vals[okj] = lut[te[okj]]
             signals[name] = vals
+    if cfg.nodes == "controller":
+        run = _controller_view(tk, ctrl, plant, status, cfg, meta, nstat)
+        return BenchResult(run=run, timing=timing, ticks=tk, samples=s, commands=cm,
+                           config=cfg, link=meta["link"], node_status=nstat, wall_s=wall_s)
     t_end = float(plant_st.get("t_end", s["t_sample"][-1] if n else 0.0))
     run = SimulationResult(
         time=s.get("t_sample", empty), gap=s.get("gap", empty), velocity=s.get("velocity", empty),
@@ -279,6 +292,28 @@ def assemble(raw: str | Path, wall_s: float = 0.0, interrupted: bool = False,
                        link=meta["link"], node_status=nstat, wall_s=wall_s)
 
 
+def _controller_view(tk, ctrl, plant, status, cfg, meta, nstat) -> SimulationResult:
+    """The trajectory as the controller saw it, for a plant elsewhere (a rig): at the
+    tick instants, the measurements it used stand in for the state (there is no true
+    state here) and ``delay`` is the time since that sample arrived."""
+    empty = np.zeros(0)
+    t = tk.get("t_start", empty)
+    mg, mv, mc = (tk.get(k, empty) for k in ("meas_gap", "meas_velocity", "meas_current"))
+    age = np.nan_to_num(t - tk.get("t_rx_used", empty), nan=0.0) if t.size else empty
+    return SimulationResult(
+        time=t, gap=mg, velocity=mv, current=mc, command=tk.get("command", empty),
+        measured={"gap": mg, "velocity": mv, "current": mc}, delay=age,
+        signals={k: tk.get(f"signal_{k}", np.zeros(t.size)) for k in ctrl.signal_names},
+        status=status, t_end=float(t[-1]) if t.size else 0.0,
+        reference=plant.params.target_gap_m, force_constant=plant.params.force_constant,
+        meta={"engine": "bench", "bench": cfg.to_dict(), "link": meta["link"],
+              "controller": ctrl.describe(), "skid_gap_m": plant.skid_gap_m,
+              "node_status": nstat,
+              "interpretation": "bench, controller node alone: gap, velocity and current "
+                                "are the controller's measurements (the plant is external); "
+                                "delay = time since the sample used arrived"})
+
+
 def replay_offline(bench: BenchResult) -> SimulationResult:
     """The bench run replayed by the offline engine (see module docs)."""
     from ..delay import TraceDelay
@@ -287,6 +322,11 @@ def replay_offline(bench: BenchResult) -> SimulationResult:
     from .link import Codec
 
     cfg = bench.config
+    if cfg.nodes != "both":
+        from ..errors import ConfigurationError
+
+        raise ConfigurationError(f"a bench run with nodes={cfg.nodes!r} has one end's records "
+                                 f"only: replay needs nodes='both'")
     ages, d = bench.latency_trace()
     if ages.size < 2:
         from ..errors import ConfigurationError

@@ -84,7 +84,9 @@ def run_bench(cfg: BenchConfig, out_dir: str | Path, *, live: bool | None = None
     cfg_dict["safe_band_m"] = tuple(cfg_dict["safe_band_m"])
     live = cfg.live if live is None else live
     stream = sys.stderr if live else None
-    targets = [("plant", plant_node), ("controller", controller_node)]
+    targets = {"both": [("plant", plant_node), ("controller", controller_node)],
+               "controller": [("controller", controller_node)],
+               "plant": [("plant", plant_node)]}[cfg.nodes]
     if cfg.bus_load > 0.0 and cfg.background_frames:
         targets.append(("background", background_node))
     if cfg.cross_process:
@@ -135,9 +137,9 @@ def run_bench(cfg: BenchConfig, out_dir: str | Path, *, live: bool | None = None
         ctl["go"].set()
         if _after_start is not None:
             _after_start(dict(nodes))
-        plant = nodes[0][1]
+        main = nodes[0][1]  # the plant ends the run (the controller when it runs alone)
         limit = time.monotonic() + cfg.duration_s + 30.0
-        while plant.is_alive():
+        while main.is_alive():
             try:
                 feed(ctl["status_q"].get(timeout=0.1))
             except queue.Empty:

@@ -126,6 +126,42 @@ def _as_process_child() -> None:
             pass
 
 
+class _NodeRun:
+    """What every node does around its loop: the process set-up, its logs, its bus,
+    and ``<name>_status.json`` written at the end whatever happened."""
+
+    def __init__(self, name: str, cfg_dict: dict[str, Any], run_dir: str, as_process: bool,
+                 **status: Any) -> None:
+        from .config import BenchConfig
+
+        if as_process:
+            _as_process_child()
+        self.name = name
+        self.as_process = as_process
+        self.cfg = BenchConfig(**cfg_dict)
+        self.run_dir = Path(run_dir)
+        self.final: dict[str, Any] = {"status": "not_started", **status}
+        self.logs: list[ChunkLog] = []
+        self.bus = None
+        self._parent = os.getppid()
+
+    def log(self, name: str, columns: tuple[str, ...]) -> ChunkLog:
+        lg = ChunkLog(self.run_dir, name, columns)
+        self.logs.append(lg)
+        return lg
+
+    def orphaned(self) -> bool:
+        """A node process whose supervisor is gone."""
+        return self.as_process and os.getppid() != self._parent
+
+    def close(self) -> None:
+        for lg in self.logs:
+            lg.close()
+        if self.bus is not None:
+            self.bus.shutdown()
+        _write_json(self.run_dir / f"{self.name}_status.json", self.final)
+
+
 def _wait_start(ctl: dict[str, Any]) -> float | None:
     """Report ready, wait for the start time; None when told to stop first.
 
@@ -178,31 +214,23 @@ def plant_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
                ctl: dict[str, Any], as_process: bool) -> None:
     """The plant node (see module docs); writes ``plant_*`` logs and ``plant_status.json``."""
     from .._rng import normal_py
-    from .config import BenchConfig
     from .emulator import PlantEmulator
     from .link import COMMAND_ID, SENSOR_ID, Codec, Unwrapper, open_bus
 
-    if as_process:
-        _as_process_child()
-    cfg = BenchConfig(**cfg_dict)
-    run_dir = Path(run_dir)
-    final: dict[str, Any] = {"status": "not_started", "t_end": 0.0, "message": ""}
-    logs: list[ChunkLog] = []
-    bus = None
-    parent = os.getppid()
+    node = _NodeRun("plant", cfg_dict, run_dir, as_process, t_end=0.0, message="")
+    cfg, final = node.cfg, node.final
     try:
         em = PlantEmulator(cfg.plant_model(), cfg.dt_s)
         codec = Codec()
-        bus = open_bus(link, (COMMAND_ID,))
+        bus = node.bus = open_bus(link, (COMMAND_ID,))
         Ts = cfg.sensor_period_s
         n_samples = int(math.ceil(cfg.duration_s / Ts)) + 2
         extra = _extra_delays(cfg, n_samples)
         sd = (cfg.gap_noise_m, cfg.velocity_noise_m_s, cfg.current_noise_A)
         seed = int(np.random.SeedSequence(cfg.seed).generate_state(1, np.uint64)[0])
-        samples = ChunkLog(run_dir, "plant_samples", SAMPLE_COLUMNS)
-        tx = ChunkLog(run_dir, "plant_tx", TX_COLUMNS)
-        cmds = ChunkLog(run_dir, "plant_commands", CMD_COLUMNS)
-        logs = [samples, tx, cmds]
+        samples = node.log("plant_samples", SAMPLE_COLUMNS)
+        tx = node.log("plant_tx", TX_COLUMNS)
+        cmds = node.log("plant_commands", CMD_COLUMNS)
         sample_time = np.full(n_samples, np.nan)
         unwrap_k, unwrap_tick = Unwrapper(256), Unwrapper(65536)
         lo, hi = cfg.safe_band_m
@@ -227,7 +255,7 @@ def plant_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
             if ctl["stop"].is_set():
                 status = "interrupted"
                 break
-            if as_process and os.getppid() != parent:
+            if node.orphaned():
                 status = "supervisor_lost"
                 break
             if now >= cfg.duration_s:
@@ -319,11 +347,7 @@ def plant_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
         ctl["stop"].set()
         raise
     finally:
-        for lg in logs:
-            lg.close()
-        if bus is not None:
-            bus.shutdown()
-        _write_json(run_dir / "plant_status.json", final)
+        node.close()
         ctl["stop"].set()  # the run is over for everyone
 
 
@@ -346,17 +370,10 @@ def controller_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str
                     ctl: dict[str, Any], as_process: bool) -> None:
     """The controller node (see module docs); writes ``controller_*`` logs."""
     from ..controllers import Measurement, get_controller
-    from .config import BenchConfig
     from .link import COMMAND_ID, SENSOR_ID, Codec, Unwrapper, open_bus
 
-    if as_process:
-        _as_process_child()
-    cfg = BenchConfig(**cfg_dict)
-    run_dir = Path(run_dir)
-    final: dict[str, Any] = {"status": "not_started"}
-    logs: list[ChunkLog] = []
-    bus = None
-    parent = os.getppid()
+    node = _NodeRun("controller", cfg_dict, run_dir, as_process)
+    cfg, final = node.cfg, node.final
     try:
         import can
 
@@ -377,11 +394,10 @@ def controller_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str
         else:
             law = None
         codec = Codec()
-        bus = open_bus(link, (SENSOR_ID,))
-        ticks = ChunkLog(run_dir, "controller_ticks", TICK_COLUMNS + tuple(
+        bus = node.bus = open_bus(link, (SENSOR_ID,))
+        ticks = node.log("controller_ticks", TICK_COLUMNS + tuple(
             f"signal_{s}" for s in ctrl.signal_names))
-        rx = ChunkLog(run_dir, "controller_rx", RX_COLUMNS)
-        logs = [ticks, rx]
+        rx = node.log("controller_rx", RX_COLUMNS)
         unwrap = Unwrapper(256)
         x_init = plant.initial_state("skids")
         latest = (float(x_init[0]), float(x_init[1]), float(x_init[2]), -1, math.nan)
@@ -419,7 +435,7 @@ def controller_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str
             if ctl["stop"].is_set():
                 status = "stopped"
                 break
-            if as_process and os.getppid() != parent:
+            if node.orphaned():
                 status = "supervisor_lost"
                 break
             if clock() - t0 >= cfg.duration_s:
@@ -464,32 +480,24 @@ def controller_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str
         final.update(status="controller_error", message=f"{type(exc).__name__}: {exc}")
         raise
     finally:
-        for lg in logs:
-            lg.close()
-        if bus is not None:
-            bus.shutdown()
-        _write_json(run_dir / "controller_status.json", final)
+        node.close()
 
 
 def background_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
                     ctl: dict[str, Any], as_process: bool) -> None:
     """Background frames at ``bus_load`` (rate-monotonic set of the CAN model)."""
     from ..canbus.traffic import background_messages, loop_messages
-    from .config import BenchConfig
     from .link import open_bus
 
-    if as_process:
-        _as_process_child()
-    cfg = BenchConfig(**cfg_dict)
-    final: dict[str, Any] = {"status": "not_started", "frames": 0}
-    bus = None
+    node = _NodeRun("background", cfg_dict, run_dir, as_process, frames=0)
+    cfg, final = node.cfg, node.final
     try:
         import can
 
         loop = loop_messages(cfg.sensor_period_s, "lowest", command=True)
         msgs = background_messages(cfg.bitrate, cfg.bus_load, reserved=loop, seed=cfg.seed)
         rng = np.random.default_rng([cfg.seed, 71])
-        bus = open_bus(link, (0x7FF,))  # receives nothing it cares about
+        bus = node.bus = open_bus(link, (0x7FF,))  # receives nothing it cares about
         heap = [(m.phase_s, q) for q, m in enumerate(msgs)]
         heapq.heapify(heap)
         t0 = _wait_start(ctl)
@@ -514,6 +522,4 @@ def background_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str
     except SystemExit:
         final.update(status="terminated")
     finally:
-        if bus is not None:
-            bus.shutdown()
-        _write_json(Path(run_dir) / "background_status.json", final)
+        node.close()

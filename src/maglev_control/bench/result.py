@@ -199,11 +199,13 @@ def assemble(raw: str | Path, wall_s: float = 0.0, interrupted: bool = False,
     n_k = int(s["k"].max()) + 1 if n else 1  # sample indices skip when the plant fell behind
     # -- timing ----------------------------------------------------------------------
     timing: dict[str, Any] = {}
+    st = np.full(n_k, np.nan)  # sample instant by sample index
+    if n:
+        st[s["k"].astype(int)] = s["t_sample"]
     if tk:
-        valid = np.ones(tk["tick"].size, bool)
         jitter = tk["t_start"] - tk["t_sched"]
         per = np.diff(tk["t_start"])[np.diff(tk["tick"]) == 1]
-        timing["tick_jitter"] = _stats(jitter[valid])
+        timing["tick_jitter"] = _stats(jitter)
         timing["period"] = _stats(per)
         sent = np.isfinite(tk["t_sent"])
         timing["compute_and_send"] = _stats((tk["t_sent"] - tk["t_start"])[sent])
@@ -212,9 +214,6 @@ def assemble(raw: str | Path, wall_s: float = 0.0, interrupted: bool = False,
         span = tk["t_start"][-1] - tk["t_start"][0] if tk["tick"].size > 1 else math.nan
         timing["achieved_rate_Hz"] = (tk["tick"].size - 1) / span if span > 0 else math.nan
         used = tk["k_used"] >= 0
-        st = np.full(n_k, np.nan)
-        if n:
-            st[s["k"].astype(int)] = s["t_sample"]
         ku = tk["k_used"][used].astype(int)
         okk = ku < st.size
         timing["measurement_age"] = _stats(tk["t_start"][used][okk] - st[ku[okk]])
@@ -222,7 +221,6 @@ def assemble(raw: str | Path, wall_s: float = 0.0, interrupted: bool = False,
         for key in ("tick_jitter", "period", "compute_and_send", "measurement_age"):
             timing[key] = {"n": 0}
         timing.update(missed_deadlines=0, skipped_ticks=0, achieved_rate_Hz=math.nan)
-        st = np.full(n_k, np.nan)
     if rx and n:
         k = rx["k"].astype(int)
         ok = k < st.size

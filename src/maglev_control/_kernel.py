@@ -545,7 +545,12 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
             # after-jump values are stored only where something jumped.
             jumped[slot] = node_jump
             if node_jump:
-                _store(H, slot, _XP, S)
+                if R == 1:
+                    for q in range(3):
+                        H[slot, _XP + q, 0] = S[q, 0]
+                        H[slot, _DP + q, 0] = S[3 + q, 0]
+                else:
+                    _store(H, slot, _XP, S)
             if R == 1:  # the same arithmetic, inlined: no call overhead for one run
                 _step(model, dt, 0, x, v, cur, f1x, f1v, f1i, P)
                 nflag = _event_flag(0, x, v, cur, P)
@@ -556,7 +561,12 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
                 # at the call, which dominates for chunks of a few dozen runs
                 _lanes(model, dt, S, P)
                 nflag = _events(S, P, flag, gmin)
-            _store(H, slot1, _XM, S)
+            if R == 1:  # scalar stores, inlined (nothing to vectorise for one run)
+                for q in range(3):
+                    H[slot1, _XM + q, 0] = S[q, 0]
+                    H[slot1, _DM + q, 0] = S[3 + q, 0]
+            else:
+                _store(H, slot1, _XM, S)
             if nflag > 0:
                 for r in range(R):
                     if flag[r] == 0:

@@ -420,6 +420,7 @@ def controller_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str
         j = 0
         skipped = 0
         silent = False
+        late_max = 0.0  # tick lateness over the live window (the jitter on the live line)
         status = "completed"
         next_live = 0.0
         while True:
@@ -463,9 +464,11 @@ def controller_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str
                                      data=codec.encode_command(cmd, kk, j)))
             ticks.add(j, t_sched, t_start, t_sent if not silent else math.nan, kk, t_rx, g, v,
                       c, cmd, *sig2[:nsig, 0])
+            late_max = max(late_max, t_start - t_sched)
             if t_start >= next_live:
                 next_live = t_start + 0.25
-                _put(ctl, ("controller", t_start, j, skipped))
+                _put(ctl, ("controller", t_start, j, skipped, late_max))
+                late_max = 0.0
             j += 1
             late = (clock() - t0) - (j + cfg.controller_phase) * T
             if late > T:  # fell more than a period behind: skip ticks, do not burst

@@ -54,7 +54,8 @@ def _live_printer(cfg: BenchConfig, stream) -> Any:
         if p:
             txt.append(f"t={p[1]:6.2f} s  gap={p[2] * 1e3:6.3f} mm  i={p[3]:6.2f} A")
         if c:
-            txt.append(f"ticks={int(c[2]):6d}  skipped={int(c[3])}")
+            txt.append(f"ticks={int(c[2]):6d}  skipped={int(c[3])}  "
+                       f"jitter max {c[4] * 1e6:5.0f} us")
         stream.write("\r  " + "  ".join(txt) + "   ")
         stream.flush()
 

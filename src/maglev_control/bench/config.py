@@ -157,10 +157,7 @@ class BenchConfig:
         if not 0.0 <= self.bus_load < 1.0:
             raise ParameterError(f"bus_load must lie in [0, 1), got {self.bus_load}")
         if self.bus_load > 0.0:  # the loop's own frames must fit under the load
-            from ..canbus.traffic import background_messages, loop_messages
-
-            background_messages(self.bitrate, self.bus_load, reserved=loop_messages(
-                self.sensor_period_s, "lowest", command=True))
+            self.can_model().messages(self.sensor_period_s)
         check_positive("dt_s", self.dt_s, "s")
         w = check_positive("watchdog_s", self.watchdog_s, "s")
         if w < 2.0 / r:
@@ -196,6 +193,14 @@ class BenchConfig:
 
         return PlantModel(input=self.plant_input, current_lag_s=self.current_lag_s or 1e-3,
                           mass_offset_kg=self.mass_offset_kg)
+
+    def can_model(self):
+        """The CAN bus model behind ``bus_load``: the loop's sensor and command frames
+        plus background traffic (no hop latency: the real software path adds its own)."""
+        from ..canbus.delaymodel import CanBusDelay
+
+        return CanBusDelay(load=self.bus_load, bitrate=self.bitrate, command_frame=True,
+                           hop_latency_s=0.0, traffic_seed=self.seed)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)

@@ -150,9 +150,14 @@ class _NodeRun:
         self.logs.append(lg)
         return lg
 
-    def orphaned(self) -> bool:
-        """A node process whose supervisor is gone."""
-        return self.as_process and os.getppid() != self._parent
+    def stop_reason(self, ctl: dict[str, Any], stopped: str) -> str | None:
+        """``stopped`` when the stop event is set, ``supervisor_lost`` when a node
+        process's supervisor is gone, else None."""
+        if ctl["stop"].is_set():
+            return stopped
+        if self.as_process and os.getppid() != self._parent:
+            return "supervisor_lost"
+        return None
 
     def close(self) -> None:
         for lg in self.logs:
@@ -197,13 +202,10 @@ def _extra_delays(cfg, n: int) -> np.ndarray:
 def arbitration_delays(cfg, n: int) -> np.ndarray:
     """Queueing + transmission delay of the sensor frame on a CAN bus at ``bitrate``
     carrying the loop frames and background traffic at ``bus_load`` (the package's
-    discrete-event bus; no hop latency: the real software path adds its own)."""
-    from ..canbus.bus import CanBus
-    from ..canbus.traffic import SENSOR_NAME, background_messages, loop_messages
+    discrete-event bus, :meth:`BenchConfig.can_model`)."""
+    from ..canbus.traffic import SENSOR_NAME
 
-    loop = loop_messages(cfg.sensor_period_s, "lowest", command=True)
-    bg = background_messages(cfg.bitrate, cfg.bus_load, reserved=loop, seed=cfg.seed)
-    bus = CanBus(loop + bg, cfg.bitrate, hop_latency_s=0.0, seed=cfg.seed)
+    bus = cfg.can_model().bus(cfg.sensor_period_s, cfg.seed)
     res = bus.run(n * cfg.sensor_period_s + 0.01)
     log = res.logs[SENSOR_NAME]
     d = np.where(log.lost, np.nan, res.delays(SENSOR_NAME))
@@ -252,11 +254,9 @@ def plant_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
         next_live = 0.0
         while True:
             now = clock() - t0
-            if ctl["stop"].is_set():
-                status = "interrupted"
-                break
-            if node.orphaned():
-                status = "supervisor_lost"
+            why = node.stop_reason(ctl, "interrupted")
+            if why:
+                status = why
                 break
             if now >= cfg.duration_s:
                 break
@@ -375,8 +375,6 @@ def controller_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str
     node = _NodeRun("controller", cfg_dict, run_dir, as_process)
     cfg, final = node.cfg, node.final
     try:
-        import can
-
         ctrl = get_controller(cfg.controller, **cfg.controller_params)
         plant = cfg.plant_model()
         T = cfg.period_s
@@ -433,11 +431,9 @@ def controller_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str
                 if wait <= 0.0:
                     break
                 take(bus.recv(timeout=wait))
-            if ctl["stop"].is_set():
-                status = "stopped"
-                break
-            if node.orphaned():
-                status = "supervisor_lost"
+            why = node.stop_reason(ctl, "stopped")
+            if why:
+                status = why
                 break
             if clock() - t0 >= cfg.duration_s:
                 break
@@ -460,8 +456,7 @@ def controller_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str
                 silent = True
             t_sent = clock() - t0  # handed to the interface
             if not silent:
-                bus.send(can.Message(arbitration_id=COMMAND_ID, is_extended_id=False,
-                                     data=codec.encode_command(cmd, kk, j)))
+                _send(bus, codec.encode_command(cmd, kk, j), COMMAND_ID)
             ticks.add(j, t_sched, t_start, t_sent if not silent else math.nan, kk, t_rx, g, v,
                       c, cmd, *sig2[:nsig, 0])
             late_max = max(late_max, t_start - t_sched)
@@ -489,7 +484,6 @@ def controller_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str
 def background_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
                     ctl: dict[str, Any], as_process: bool) -> None:
     """Background frames at ``bus_load`` (rate-monotonic set of the CAN model)."""
-    from ..canbus.traffic import background_messages, loop_messages
     from .link import open_bus
 
     node = _NodeRun("background", cfg_dict, run_dir, as_process, frames=0)
@@ -497,8 +491,7 @@ def background_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str
     try:
         import can
 
-        loop = loop_messages(cfg.sensor_period_s, "lowest", command=True)
-        msgs = background_messages(cfg.bitrate, cfg.bus_load, reserved=loop, seed=cfg.seed)
+        _, msgs = cfg.can_model().messages(cfg.sensor_period_s)
         rng = np.random.default_rng([cfg.seed, 71])
         bus = node.bus = open_bus(link, (0x7FF,))  # receives nothing it cares about
         heap = [(m.phase_s, q) for q, m in enumerate(msgs)]

@@ -19,6 +19,7 @@ from maglev_control import (
     SensorModel,
     StateDelayTerm,
     TimeGrid,
+    TraceDelay,
     UniformDelay,
     UnknownNameError,
     simulate,
@@ -253,6 +254,30 @@ def test_bad_input_gets_clear_errors():
         simulate("pd", delay=-1e-3, duration_s=0.01)
     with pytest.raises(ParameterError, match="seed"):
         simulate("pd", seed=-1, duration_s=0.01)
+
+
+def test_shared_random_age_trace_chunk_equals_single_runs_and_reference():
+    """Runs that share one random trace of ages share one ages row: the chunk
+    stores only the nodes its interpolated measurements read (after-jump values
+    included: an actuation delay puts command switches between ticks)."""
+    grid = TimeGrid(duration_s=0.08, record_every=2, actuation_delay_s=3.7e-4)
+    rng = np.random.default_rng(3)
+    delay = TraceDelay(rng.uniform(2.3e-4, 1.9e-3, grid.n_ticks), of="tick")
+    specs = [RunSpec(controller=mc.get_controller("pd", kp_N_per_m=kp), delay=delay, seed=7)
+             for kp in (7.5e4, 9e4, 1.05e5)]
+    batch = simulate_batch(specs, grid, chunk=3)
+    ref = simulate_batch(specs, grid, engine="python")
+    ages = batch[0].delay
+    assert np.ptp(ages[1:]) > 1e-3 and np.any(np.abs(ages / 1e-5 - np.round(ages / 1e-5)) > 0.1)
+    for spec, rb, rr in zip(specs, batch, ref, strict=True):
+        np.testing.assert_array_equal(rb.delay, ages)  # one shared trace
+        rs = simulate_batch([spec], grid)[0]
+        for name in ("gap", "velocity", "current"):
+            np.testing.assert_array_equal(getattr(rb, name), getattr(rs, name))
+            np.testing.assert_array_equal(rb.measured[name], rs.measured[name])
+        np.testing.assert_allclose(rb.measured["gap"], rr.measured["gap"], rtol=1e-12, atol=0)
+        np.testing.assert_allclose(rb.gap, rr.gap, rtol=1e-12, atol=0)
+    assert not np.array_equal(batch[0].gap, batch[2].gap)
 
 
 @pytest.mark.parametrize("delay", [1.23e-3, 1.255e-3, 0.0])

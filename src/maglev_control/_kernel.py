@@ -20,7 +20,9 @@ jump at that node (``xm``), just after (``xp``), and the right-hand sides with t
 old (``dm``) and new (``dp``) command, so interpolation on ``[t_n, t_n+1]`` uses
 ``xp[n], dp[n], xm[n+1], dm[n+1]`` and stays fourth order across command switches.
 The end-of-step right-hand side doubles as the next step's first stage (FSAL)
-when nothing switched.
+when nothing switched. When the runs of a chunk share one row of ages and have no
+A2 term, only the nodes a measurement will read reach the ring (marked a few
+ticks ahead); every step works on a pair of nodes that stays in the L1 cache.
 
 Events end a run: the gap reaching the rail (``rail_contact``) or, once lifted,
 the skids (``skid_contact``), located inside the step by bisection on the Hermite
@@ -130,6 +132,39 @@ def _store(H, slot, base, S):
             ddst[r] = dsrc[r]
 
 
+@njit(cache=True, error_model="numpy", nogil=True)
+def _copy_node(H, slot, B, ws, base, derivs):
+    """Copy history node ``ws`` of ``B`` (values at ``base``, and with ``derivs`` the
+    first stage at ``base + 6``) into node ``slot`` of ``H``."""
+    for q in range(3):
+        src = B[ws, base + q]
+        dst = H[slot, base + q]
+        for r in range(src.shape[0]):
+            dst[r] = src[r]
+    if derivs:
+        for q in range(3):
+            src = B[ws, base + 6 + q]
+            dst = H[slot, base + 6 + q]
+            for r in range(src.shape[0]):
+                dst[r] = src[r]
+
+
+@njit(cache=True, inline="always")
+def _mark(need, M, qf):
+    """Mark the ring nodes that :func:`_weights` will read for step position ``qf``:
+    1 = the values at the node, 2 = values and first stages, after-jump ones included."""
+    if qf <= 0.0:
+        return
+    nr = math.floor(qf + 0.5)
+    if abs(qf - nr) <= 1e-7:
+        s = int(nr) % M
+        need[s] = max(need[s], 1)
+        return
+    n = int(math.floor(qf))
+    need[n % M] = 2
+    need[(n + 1) % M] = 2
+
+
 @njit(cache=True)
 def _cross(y0, d0, y1, d1, dt, level):
     """Fraction of the step at which the Hermite interpolant crosses ``level``."""
@@ -186,8 +221,8 @@ def _step(model, dt, r, x, v, cur, f1x, f1v, f1i, P):
                         P[_AX1, r], P[_AV1, r], fr, lv)
     xn = xr + s6 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
     vn = vr + s6 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
-    # (the ideal current source has di/dt = 0, so inn == ir exactly there)
-    inn = ir + s6 * (k1i + 2.0 * k2i + 2.0 * k3i + k4i)
+    # the ideal current source has di/dt = 0: its current stays as it is
+    inn = ir if model == L.MODEL_CURRENT else ir + s6 * (k1i + 2.0 * k2i + 2.0 * k3i + k4i)
     e1x, e1v, e1i = rhs(model, P[_GE2, r], P[_KM2, r], xm, it, rs, kc, um, il,
                         xn, vn, inn, ur, P[_AX1, r], P[_AV1, r], fr, lv)
     x[r] = xn
@@ -207,7 +242,7 @@ def _first_stage(model, r, x, v, cur, f1x, f1v, f1i, P):
         P[_FREE, r], P[_LIVE, r])
 
 
-@njit(cache=True, error_model="numpy", nogil=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def _first_stage_lanes(model, S, P):
     """:func:`_first_stage` for every run (vectorised like :func:`_lanes`)."""
     x = S[0]
@@ -220,14 +255,17 @@ def _first_stage_lanes(model, S, P):
         _first_stage(model, r, x, v, cur, f1x, f1v, f1i, P)
 
 
-@njit(cache=True, error_model="numpy", nogil=True)
-def _lanes(model, dt, S, P):
-    """One RK4 step of every run of a chunk, in place.
+@njit(cache=True, error_model="numpy", inline="always")
+def _lanes(model, plain, dt, S, P):
+    """One RK4 step of every run of a chunk, in place; returns how many live runs
+    touched the rail or the skids or went non-finite (their flags: :func:`_events`).
 
-    A separate (not inlined) function, free of branches and history stores, with
-    every read-only input in one matrix ``P`` (rows ``_U`` ..), so that LLVM
-    vectorises it across runs: with many separate arrays its run-time aliasing
-    checks give up.
+    Also lowers each run's smallest gap (row 6 of ``S``: has it lifted off its skids?).
+    Free of branches and history stores, with every read-only input in one matrix
+    ``P`` (rows ``_U`` ..), so that LLVM vectorises it across runs: with many separate
+    arrays its run-time aliasing checks give up. Called through the wrappers below,
+    which make ``model`` and ``plain`` compile-time constants: ``plain`` (no A2 term,
+    constant stage coefficients) reads the stage coefficients once and no A2 rows.
     """
     x = S[0]
     v = S[1]
@@ -235,6 +273,8 @@ def _lanes(model, dt, S, P):
     f1x = S[3]
     f1v = S[4]
     f1i = S[5]
+    gmin = S[6]
+    n = 0
     # The body is _step's, written out: numba's inlining of _step here would keep LLVM
     # from vectorising the loop (measured: 13 ns instead of 5 ns per step and run). The
     # batch-equals-single-run test checks that both give the same bits.
@@ -253,30 +293,115 @@ def _lanes(model, dt, S, P):
         kc = P[_KC, r]
         um = P[_UMAX, r]
         il = P[_INVLC, r]
+        ge1 = P[_GE1, r]
+        km1 = P[_KM1, r]
+        if plain:  # (adding 0.0 keeps the bits of the full path, -0.0 included)
+            ge2 = ge1
+            km2 = km1
+            axh = 0.0
+            avh = 0.0
+            ax1 = 0.0
+            av1 = 0.0
+        else:
+            ge2 = P[_GE2, r]
+            km2 = P[_KM2, r]
+            axh = P[_AXH, r]
+            avh = P[_AVH, r]
+            ax1 = P[_AX1, r]
+            av1 = P[_AV1, r]
         k1x = f1x[r]
         k1v = f1v[r]
         k1i = f1i[r]
-        k2x, k2v, k2i = rhs(model, P[_GE1, r], P[_KM1, r], xm, it, rs, kc, um, il,
-                            xr + h2 * k1x, vr + h2 * k1v, ir + h2 * k1i, ur,
-                            P[_AXH, r], P[_AVH, r], fr, lv)
-        k3x, k3v, k3i = rhs(model, P[_GE1, r], P[_KM1, r], xm, it, rs, kc, um, il,
-                            xr + h2 * k2x, vr + h2 * k2v, ir + h2 * k2i, ur,
-                            P[_AXH, r], P[_AVH, r], fr, lv)
-        k4x, k4v, k4i = rhs(model, P[_GE2, r], P[_KM2, r], xm, it, rs, kc, um, il,
-                            xr + dt * k3x, vr + dt * k3v, ir + dt * k3i, ur,
-                            P[_AX1, r], P[_AV1, r], fr, lv)
+        k2x, k2v, k2i = rhs(model, ge1, km1, xm, it, rs, kc, um, il,
+                            xr + h2 * k1x, vr + h2 * k1v, ir + h2 * k1i, ur, axh, avh, fr, lv)
+        k3x, k3v, k3i = rhs(model, ge1, km1, xm, it, rs, kc, um, il,
+                            xr + h2 * k2x, vr + h2 * k2v, ir + h2 * k2i, ur, axh, avh, fr, lv)
+        k4x, k4v, k4i = rhs(model, ge2, km2, xm, it, rs, kc, um, il,
+                            xr + dt * k3x, vr + dt * k3v, ir + dt * k3i, ur, ax1, av1, fr, lv)
         xn = xr + s6 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
         vn = vr + s6 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
-        # (the ideal current source has di/dt = 0, so inn == ir exactly there)
-        inn = ir + s6 * (k1i + 2.0 * k2i + 2.0 * k3i + k4i)
-        e1x, e1v, e1i = rhs(model, P[_GE2, r], P[_KM2, r], xm, it, rs, kc, um, il,
-                            xn, vn, inn, ur, P[_AX1, r], P[_AV1, r], fr, lv)
+        # the ideal current source has di/dt = 0: its current stays as it is
+        inn = ir if model == L.MODEL_CURRENT else ir + s6 * (k1i + 2.0 * k2i + 2.0 * k3i + k4i)
+        e1x, e1v, e1i = rhs(model, ge2, km2, xm, it, rs, kc, um, il,
+                            xn, vn, inn, ur, ax1, av1, fr, lv)
         x[r] = xn
         v[r] = vn
-        cur[r] = inn
         f1x[r] = e1x
         f1v[r] = e1v
-        f1i[r] = e1i
+        if model != L.MODEL_CURRENT:  # (else i and its zero derivative stay as they are)
+            cur[r] = inn
+            f1i[r] = e1i
+        gmin[r] = min(gmin[r], xn)
+        # the event test of _event_flag; (s <= 1e300) is false for inf and NaN alike
+        bad = (xn <= P[_RAIL, r]) | ((fr > 0.0) & (xn >= P[_SKID, r])) | \
+            (not (abs(xn) + abs(vn) + abs(inn) <= 1e300))
+        n += np.int64(bad & (lv > 0.0))
+    return n
+
+
+# The plant input model and ``plain`` as compile-time constants: LLVM folds the model
+# branches of rhs away (measured: 7.0 -> 4.1 ns per step and run for the ideal current
+# source, 160 runs; with ``model`` a run-time value it computes the unused current
+# dynamics and loads their inputs).
+@njit(cache=True, error_model="numpy", nogil=True)
+def _lanes_current(dt, S, P):
+    return _lanes(L.MODEL_CURRENT, False, dt, S, P)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _lanes_lag(dt, S, P):
+    return _lanes(L.MODEL_CURRENT_LAG, False, dt, S, P)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _lanes_voltage(dt, S, P):
+    return _lanes(L.MODEL_VOLTAGE, False, dt, S, P)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _lanes_current_plain(dt, S, P):
+    return _lanes(L.MODEL_CURRENT, True, dt, S, P)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _lanes_lag_plain(dt, S, P):
+    return _lanes(L.MODEL_CURRENT_LAG, True, dt, S, P)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _lanes_voltage_plain(dt, S, P):
+    return _lanes(L.MODEL_VOLTAGE, True, dt, S, P)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _lanes_any(model, plain, dt, S, P):
+    """Dispatch to the specialised step; returns the number of flagged runs."""
+    if plain:
+        if model == L.MODEL_CURRENT:
+            return _lanes_current_plain(dt, S, P)
+        if model == L.MODEL_CURRENT_LAG:
+            return _lanes_lag_plain(dt, S, P)
+        return _lanes_voltage_plain(dt, S, P)
+    if model == L.MODEL_CURRENT:
+        return _lanes_current(dt, S, P)
+    if model == L.MODEL_CURRENT_LAG:
+        return _lanes_lag(dt, S, P)
+    return _lanes_voltage(dt, S, P)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _first_stage_current(S, P):
+    _first_stage_lanes(L.MODEL_CURRENT, S, P)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _first_stage_lag(S, P):
+    _first_stage_lanes(L.MODEL_CURRENT_LAG, S, P)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _first_stage_voltage(S, P):
+    _first_stage_lanes(L.MODEL_VOLTAGE, S, P)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -289,21 +414,14 @@ def _event_flag(r, x, v, cur, P):
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
-def _events(S, P, flag, gmin):
-    """Flag live runs that touched the rail or the skids or went non-finite.
-
-    Also tracks each run's smallest gap ``gmin`` (has it lifted off its skids?).
-    """
+def _events(S, P, flag):
+    """Flag the live runs that touched the rail or the skids or went non-finite
+    (called when :func:`_lanes` counted some)."""
     x = S[0]
     v = S[1]
     cur = S[2]
-    n = 0
     for r in range(x.shape[0]):
-        gmin[r] = min(gmin[r], x[r])
-        fl = _event_flag(r, x, v, cur, P)
-        flag[r] = fl
-        n += fl
-    return n
+        flag[r] = _event_flag(r, x, v, cur, P)
 
 
 @njit(**_OPTS)
@@ -313,10 +431,9 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
               status, t_end, n_valid):
     """Simulate R runs in lockstep; see the module docstring. Outputs are filled in place."""
     R = pp.shape[0]
-    M = ring
     nsig = out_sig.shape[2]
-    H = np.zeros((M, 12, R))
-    jumped = np.zeros(M, dtype=np.bool_)
+    # the working pair of history nodes (step start and end; see "sparse" below)
+    B = np.zeros((2, 12, R))
     QL = k_act // spt + 2
     cmdq = np.zeros((QL, R))
     # controller inputs and outputs, one row per quantity, contiguous across runs
@@ -333,7 +450,7 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
             if sens[r, c] > 0.0:
                 any_noise = True
     # state and first stage of every run, rows of one matrix (see _lanes)
-    S = np.empty((6, R))
+    S = np.empty((7, R))
     x = S[0]
     v = S[1]
     cur = S[2]
@@ -341,7 +458,7 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
     f1v = S[4]
     f1i = S[5]
     flag = np.zeros(R, dtype=np.int64)
-    gmin = np.empty(R)
+    gmin = S[6]
     ridx = np.zeros(R, dtype=np.int64)
     # per-run inputs of the vectorised step, one matrix (see _lanes); named views
     P = np.zeros((_NLANE, R))
@@ -416,18 +533,42 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
             a_x, a_v = a2_terms(p, x[r], v[r])
         d0, d1, d2 = rhs(model, g, k, xmin[r], inv_t[r], res[r], kc[r], umax[r], inv_lc[r],
                          x[r], v[r], cur[r], u[r], a_x, a_v, free[r], 1.0)
-        H[0, _XM, r] = x[r]
-        H[0, _XM + 1, r] = v[r]
-        H[0, _XM + 2, r] = cur[r]
-        H[0, _DM, r] = d0
-        H[0, _DM + 1, r] = d1
-        H[0, _DM + 2, r] = d2
+        B[0, _XM, r] = x[r]
+        B[0, _XM + 1, r] = v[r]
+        B[0, _XM + 2, r] = cur[r]
+        B[0, _DM, r] = d0
+        B[0, _DM + 1, r] = d1
+        B[0, _DM + 2, r] = d2
         f1x[r] = d0
         f1v[r] = d1
         f1i[r] = d2
         status[r] = L.ST_COMPLETED
         t_end[r] = n_ticks * spt * dt
 
+    plain = not any_tv and not any_a2
+    # History. Dense: every node goes into the ring H (the A2 term reads it in every
+    # stage; per-run ages read any node). Sparse (shared ages, no A2 term): only the
+    # nodes a measurement will read are copied into H, marked ``look`` ticks ahead;
+    # every step works on the pair B (step start for the event location, step end).
+    # Storing every node of a ring that outgrows the L1 cache cost about a fifth of
+    # the batch step (measured: 1.5 ns per step and run at 160 runs).
+    dense = Ra > 1 or any_a2
+    M = ring
+    look = 0
+    if not dense:
+        max_steps = 0
+        for jt in range(Ta):
+            max_steps = max(max_steps, int(math.ceil(ages[0, jt] * inv_dt)))
+        look = (max_steps + 2) // spt + 2
+        M = max(ring, look * spt + max_steps + 4)
+    H = np.zeros((M, 12, R))
+    H[0] = B[0]
+    jumped = np.zeros(M, dtype=np.bool_)
+    need = np.zeros(M, dtype=np.uint8)
+    if not dense:
+        for jt in range(min(look, n_ticks)):
+            _mark(need, M, jt * spt - ages[0, jt if Ta > 1 else 0] * inv_dt)
+    Wk = H if dense else B
     slot = 0
     next_switch = k_act
     jq = 0  # j % QL, kept as counters: integer division is slow in this loop
@@ -440,6 +581,9 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
         rec_count += 1
         if rec_count == rec_every:
             rec_count = 0
+        if look > 0 and j + look < n_ticks:
+            ja = j + look
+            _mark(need, M, ja * spt - ages[0, ja if Ta > 1 else 0] * inv_dt)
         # ---- 1-2: measurement and control -------------------------------------
         if Ra == 1:
             age = ages[0, j if Ta > 1 else 0]
@@ -495,6 +639,12 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
             slot1 = slot + 1
             if slot1 == M:
                 slot1 = 0
+            if dense:
+                ws = slot
+                ws1 = slot1
+            else:
+                ws = n & 1
+                ws1 = 1 - ws
             switch = n == next_switch
             if switch:
                 next_switch += spt
@@ -538,8 +688,12 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
             if switch:
                 if R == 1:
                     _first_stage(model, 0, x, v, cur, f1x, f1v, f1i, P)
+                elif model == L.MODEL_CURRENT:
+                    _first_stage_current(S, P)
+                elif model == L.MODEL_CURRENT_LAG:
+                    _first_stage_lag(S, P)
                 else:
-                    _first_stage_lanes(model, S, P)
+                    _first_stage_voltage(S, P)
             # history stores live in their own copy loops: inside the step loop they
             # would keep LLVM from vectorising it across runs (aliasing checks). The
             # after-jump values are stored only where something jumped.
@@ -547,10 +701,14 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
             if node_jump:
                 if R == 1:
                     for q in range(3):
-                        H[slot, _XP + q, 0] = S[q, 0]
-                        H[slot, _DP + q, 0] = S[3 + q, 0]
+                        Wk[ws, _XP + q, 0] = S[q, 0]
+                        Wk[ws, _DP + q, 0] = S[3 + q, 0]
                 else:
-                    _store(H, slot, _XP, S)
+                    _store(Wk, ws, _XP, S)
+            if not dense and need[slot] > 0:
+                if node_jump and need[slot] == 2:
+                    _copy_node(H, slot, B, ws, _XP, True)
+                need[slot] = 0
             if R == 1:  # the same arithmetic, inlined: no call overhead for one run
                 _step(model, dt, 0, x, v, cur, f1x, f1v, f1i, P)
                 nflag = _event_flag(0, x, v, cur, P)
@@ -559,14 +717,15 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
             else:
                 # two array arguments only: every array argument costs reference counting
                 # at the call, which dominates for chunks of a few dozen runs
-                _lanes(model, dt, S, P)
-                nflag = _events(S, P, flag, gmin)
+                nflag = _lanes_any(model, plain, dt, S, P)
+                if nflag > 0:
+                    _events(S, P, flag)
             if R == 1:  # scalar stores, inlined (nothing to vectorise for one run)
                 for q in range(3):
-                    H[slot1, _XM + q, 0] = S[q, 0]
-                    H[slot1, _DM + q, 0] = S[3 + q, 0]
+                    Wk[ws1, _XM + q, 0] = S[q, 0]
+                    Wk[ws1, _DM + q, 0] = S[3 + q, 0]
             else:
-                _store(H, slot1, _XM, S)
+                _store(Wk, ws1, _XM, S)
             if nflag > 0:
                 for r in range(R):
                     if flag[r] == 0:
@@ -579,17 +738,17 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
                         free[r] = 0.0
                         n_pinned += 1
                         _first_stage(model, r, x, v, cur, f1x, f1v, f1i, P)
-                        H[slot1, _XM, r] = x[r]
-                        H[slot1, _XM + 1, r] = 0.0
-                        H[slot1, _DM, r] = f1x[r]
-                        H[slot1, _DM + 1, r] = f1v[r]
-                        H[slot1, _DM + 2, r] = f1i[r]
+                        Wk[ws1, _XM, r] = x[r]
+                        Wk[ws1, _XM + 1, r] = 0.0
+                        Wk[ws1, _DM, r] = f1x[r]
+                        Wk[ws1, _DM + 1, r] = f1v[r]
+                        Wk[ws1, _DM + 2, r] = f1i[r]
                         continue
                     live[r] = 0.0
                     b0 = _XP if node_jump else _XM
-                    xr = H[slot, b0, r]
-                    vr = H[slot, b0 + 1, r]
-                    ir = H[slot, b0 + 2, r]
+                    xr = Wk[ws, b0, r]
+                    vr = Wk[ws, b0 + 1, r]
+                    ir = Wk[ws, b0 + 2, r]
                     xn = x[r]
                     vn = v[r]
                     inn = cur[r]
@@ -610,10 +769,10 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
                     else:
                         hit = L.ST_SKID
                         level = skid[r]
-                    th = _cross(xr, H[slot, b0 + 6, r], xn, f1x[r], dt, level)
+                    th = _cross(xr, Wk[ws, b0 + 6, r], xn, f1x[r], dt, level)
                     te = t + th * dt
-                    ve = hermite(vr, H[slot, b0 + 7, r], vn, f1v[r], dt, th)
-                    ie = hermite(ir, H[slot, b0 + 8, r], inn, f1i[r], dt, th)
+                    ve = hermite(vr, Wk[ws, b0 + 7, r], vn, f1v[r], dt, th)
+                    ie = hermite(ir, Wk[ws, b0 + 8, r], inn, f1i[r], dt, th)
                     status[r] = hit
                     t_end[r] = te
                     x[r] = level
@@ -621,6 +780,8 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
                     cur[r] = ie
                     _final_record(r, te, level, ve, ie, Y, cmdv, agev, sigT, nsig,
                                   ridx, out_time, out_state, out_meas, out_cmd, out_age, out_sig)
+            if not dense and need[slot1] > 0:
+                _copy_node(H, slot1, B, ws1, _XM, need[slot1] == 2)
             slot = slot1
 
     tf = n_ticks * spt * dt

@@ -63,8 +63,11 @@ def rhs(model, ge, km, xmin, inv_t, res, kc, umax, inv_lc,
     xf = max(x, xmin)
     ix = 1.0 / xf
     r = i * ix
-    dx = (v + a2x) * free * live
-    dv = (ge - km * r * r + a2v) * free * live
+    # free and live are 0 or 1, so grouping them changes no bit; as one factor the
+    # compiler computes it once for all four stages of a step
+    fl = free * live
+    dx = (v + a2x) * fl
+    dv = (ge - km * r * r + a2v) * fl
     if model == L.MODEL_CURRENT:
         di = 0.0
     elif model == L.MODEL_CURRENT_LAG:

@@ -164,7 +164,9 @@ def run_reference(controller: Controller, model: int, grid, pk, out: dict, r: in
             s6 = dt / 6.0
             xn = x + s6 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
             vn = v + s6 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
-            inn = i + s6 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
+            # the ideal current source has di/dt = 0: its current stays as it is
+            inn = i if model == L.MODEL_CURRENT else i + s6 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2]
+                                                               + k4[2])
             if not (math.isfinite(xn) and math.isfinite(vn) and math.isfinite(inn)):
                 status, t_end, alive = L.ST_DIVERGED, t, False
                 record(t, x, v, i)

@@ -267,8 +267,10 @@ def _alloc(R: int, grid: TimeGrid, nsig: int) -> dict[str, np.ndarray]:
 
 def _stack(packed: Sequence[_Packed]) -> dict[str, np.ndarray]:
     ages_all = [p.ages for p in packed]
-    if all(a.shape == (1,) for a in ages_all) and len({float(a[0]) for a in ages_all}) == 1:
-        ages = ages_all[0].reshape(1, 1)
+    first = ages_all[0]
+    if all(a.shape == first.shape and np.array_equal(a, first) for a in ages_all[1:]):
+        # one shared row: the kernel then stores only the history nodes it will read
+        ages = first.reshape(1, -1)
     else:
         width = max(a.shape[0] for a in ages_all)
         ages = np.stack([np.broadcast_to(a, (width,)) for a in ages_all])

@@ -38,11 +38,13 @@ import numpy as np
 from numba import njit, prange
 
 from . import _layout as L
-from ._physics import a2_terms, hermite, is_time_varying, rhs, skid_accel, stage_coeffs
+from ._physics import a2_terms, hermite, is_time_varying, rhs, rk4, skid_accel, stage_coeffs
 from ._rng import normal
 from .controllers._dispatch import controller_update
 
 _OPTS = dict(cache=True, error_model="numpy", nogil=True)
+
+_STAGE = 32  # records staged per block before they are copied out (see run_chunk)
 
 # history ring slots (second index of the ring array)
 _XM, _XP, _DM, _DP = 0, 3, 6, 9
@@ -193,38 +195,11 @@ def _step(model, dt, r, x, v, cur, f1x, f1v, f1i, P):
     ``f1*`` hold the first stage: the last step's end derivative (FSAL), or a
     fresh one from :func:`_first_stage` after the command switched.
     """
-    h2 = 0.5 * dt
-    s6 = dt / 6.0
-    xr = x[r]
-    vr = v[r]
-    ir = cur[r]
-    ur = P[_U, r]
-    fr = P[_FREE, r]
-    lv = P[_LIVE, r]
-    xm = P[_XMIN, r]
-    it = P[_INVT, r]
-    rs = P[_RES, r]
-    kc = P[_KC, r]
-    um = P[_UMAX, r]
-    il = P[_INVLC, r]
-    k1x = f1x[r]
-    k1v = f1v[r]
-    k1i = f1i[r]
-    k2x, k2v, k2i = rhs(model, P[_GE1, r], P[_KM1, r], xm, it, rs, kc, um, il,
-                        xr + h2 * k1x, vr + h2 * k1v, ir + h2 * k1i, ur,
-                        P[_AXH, r], P[_AVH, r], fr, lv)
-    k3x, k3v, k3i = rhs(model, P[_GE1, r], P[_KM1, r], xm, it, rs, kc, um, il,
-                        xr + h2 * k2x, vr + h2 * k2v, ir + h2 * k2i, ur,
-                        P[_AXH, r], P[_AVH, r], fr, lv)
-    k4x, k4v, k4i = rhs(model, P[_GE2, r], P[_KM2, r], xm, it, rs, kc, um, il,
-                        xr + dt * k3x, vr + dt * k3v, ir + dt * k3i, ur,
-                        P[_AX1, r], P[_AV1, r], fr, lv)
-    xn = xr + s6 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
-    vn = vr + s6 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
-    # the ideal current source has di/dt = 0: its current stays as it is
-    inn = ir if model == L.MODEL_CURRENT else ir + s6 * (k1i + 2.0 * k2i + 2.0 * k3i + k4i)
-    e1x, e1v, e1i = rhs(model, P[_GE2, r], P[_KM2, r], xm, it, rs, kc, um, il,
-                        xn, vn, inn, ur, P[_AX1, r], P[_AV1, r], fr, lv)
+    xn, vn, inn, e1x, e1v, e1i = rk4(
+        model, dt, P[_GE1, r], P[_KM1, r], P[_GE2, r], P[_KM2, r], P[_XMIN, r], P[_INVT, r],
+        P[_RES, r], P[_KC, r], P[_UMAX, r], P[_INVLC, r], x[r], v[r], cur[r],
+        f1x[r], f1v[r], f1i[r], P[_U, r], P[_AXH, r], P[_AVH, r], P[_AX1, r], P[_AV1, r],
+        P[_FREE, r], P[_LIVE, r])
     x[r] = xn
     v[r] = vn
     cur[r] = inn
@@ -275,24 +250,13 @@ def _lanes(model, plain, dt, S, P):
     f1i = S[5]
     gmin = S[6]
     n = 0
-    # The body is _step's, written out: numba's inlining of _step here would keep LLVM
-    # from vectorising the loop (measured: 13 ns instead of 5 ns per step and run). The
-    # batch-equals-single-run test checks that both give the same bits.
+    # _step's arithmetic (physics.rk4) on scalars: inlining _step itself, which indexes
+    # its arrays, kept LLVM from vectorising the loop (measured: 13 ns instead of 5 ns
+    # per step and run). The batch-equals-single-run tests check that both give the
+    # same bits.
     for r in range(x.shape[0]):
-        h2 = 0.5 * dt
-        s6 = dt / 6.0
-        xr = x[r]
-        vr = v[r]
-        ir = cur[r]
-        ur = P[_U, r]
         fr = P[_FREE, r]
         lv = P[_LIVE, r]
-        xm = P[_XMIN, r]
-        it = P[_INVT, r]
-        rs = P[_RES, r]
-        kc = P[_KC, r]
-        um = P[_UMAX, r]
-        il = P[_INVLC, r]
         ge1 = P[_GE1, r]
         km1 = P[_KM1, r]
         if plain:  # (adding 0.0 keeps the bits of the full path, -0.0 included)
@@ -309,21 +273,10 @@ def _lanes(model, plain, dt, S, P):
             avh = P[_AVH, r]
             ax1 = P[_AX1, r]
             av1 = P[_AV1, r]
-        k1x = f1x[r]
-        k1v = f1v[r]
-        k1i = f1i[r]
-        k2x, k2v, k2i = rhs(model, ge1, km1, xm, it, rs, kc, um, il,
-                            xr + h2 * k1x, vr + h2 * k1v, ir + h2 * k1i, ur, axh, avh, fr, lv)
-        k3x, k3v, k3i = rhs(model, ge1, km1, xm, it, rs, kc, um, il,
-                            xr + h2 * k2x, vr + h2 * k2v, ir + h2 * k2i, ur, axh, avh, fr, lv)
-        k4x, k4v, k4i = rhs(model, ge2, km2, xm, it, rs, kc, um, il,
-                            xr + dt * k3x, vr + dt * k3v, ir + dt * k3i, ur, ax1, av1, fr, lv)
-        xn = xr + s6 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
-        vn = vr + s6 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
-        # the ideal current source has di/dt = 0: its current stays as it is
-        inn = ir if model == L.MODEL_CURRENT else ir + s6 * (k1i + 2.0 * k2i + 2.0 * k3i + k4i)
-        e1x, e1v, e1i = rhs(model, ge2, km2, xm, it, rs, kc, um, il,
-                            xn, vn, inn, ur, ax1, av1, fr, lv)
+        xn, vn, inn, e1x, e1v, e1i = rk4(
+            model, dt, ge1, km1, ge2, km2, P[_XMIN, r], P[_INVT, r], P[_RES, r], P[_KC, r],
+            P[_UMAX, r], P[_INVLC, r], x[r], v[r], cur[r], f1x[r], f1v[r], f1i[r], P[_U, r],
+            axh, avh, ax1, av1, fr, lv)
         x[r] = xn
         v[r] = vn
         f1x[r] = e1x
@@ -574,6 +527,9 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
     jq = 0  # j % QL, kept as counters: integer division is slow in this loop
     jj = 0  # queue slot of the next command to take effect
     rec_count = 0
+    STG = np.empty((_STAGE, 8 + nsig, R))
+    stg_t = np.empty(_STAGE)
+    nfill = 0  # records staged in STG and not yet copied out
     for j in range(n_ticks):
         n0 = j * spt
         tj = n0 * dt
@@ -617,21 +573,32 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
         if jq == QL:
             jq = 0
         if record:
+            # staged across runs, copied out per run a block at a time: written
+            # directly, every record touches a page per run and output array (measured:
+            # recording every tick cost 55 ns per record and run at 160 runs)
+            stg_t[nfill] = tj
             for r in range(R):
-                if live[r] == 0.0:
-                    continue
-                k = ridx[r]
-                out_time[r, k] = tj
-                out_state[r, k, 0] = x[r]
-                out_state[r, k, 1] = v[r]
-                out_state[r, k, 2] = cur[r]
-                for c in range(3):
-                    out_meas[r, k, c] = Y[c, r]
-                out_cmd[r, k] = cmdv[r]
-                out_age[r, k] = agev[r]
-                for c in range(nsig):
-                    out_sig[r, k, c] = sigT[c, r]
-                ridx[r] = k + 1
+                STG[nfill, 0, r] = x[r]
+                STG[nfill, 1, r] = v[r]
+                STG[nfill, 2, r] = cur[r]
+                STG[nfill, 3, r] = Y[0, r]
+                STG[nfill, 4, r] = Y[1, r]
+                STG[nfill, 5, r] = Y[2, r]
+                STG[nfill, 6, r] = cmdv[r]
+                STG[nfill, 7, r] = agev[r]
+            for c in range(nsig):
+                for r in range(R):
+                    STG[nfill, 8 + c, r] = sigT[c, r]
+            for r in range(R):
+                if live[r] == 1.0:
+                    ridx[r] += 1
+            nfill += 1
+            if nfill == _STAGE:
+                for r in range(R):
+                    if live[r] == 1.0:
+                        _flush_run(r, nfill, STG, stg_t, ridx, nsig, out_time, out_state,
+                                   out_meas, out_cmd, out_age, out_sig)
+                nfill = 0
         # ---- 3: integrate one controller period --------------------------------
         for k in range(spt):
             n = n0 + k
@@ -759,6 +726,8 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
                         x[r] = xr
                         v[r] = vr
                         cur[r] = ir
+                        _flush_run(r, nfill, STG, stg_t, ridx, nsig, out_time, out_state,
+                                   out_meas, out_cmd, out_age, out_sig)
                         _final_record(r, t, xr, vr, ir, Y, cmdv, agev, sigT, nsig,
                                       ridx, out_time, out_state, out_meas, out_cmd, out_age,
                                       out_sig)
@@ -778,6 +747,8 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
                     x[r] = level
                     v[r] = ve
                     cur[r] = ie
+                    _flush_run(r, nfill, STG, stg_t, ridx, nsig, out_time, out_state,
+                               out_meas, out_cmd, out_age, out_sig)
                     _final_record(r, te, level, ve, ie, Y, cmdv, agev, sigT, nsig,
                                   ridx, out_time, out_state, out_meas, out_cmd, out_age, out_sig)
             if not dense and need[slot1] > 0:
@@ -787,11 +758,31 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
     tf = n_ticks * spt * dt
     for r in range(R):
         if live[r] == 1.0:
+            _flush_run(r, nfill, STG, stg_t, ridx, nsig, out_time, out_state, out_meas,
+                       out_cmd, out_age, out_sig)
             _final_record(r, tf, x[r], v[r], cur[r], Y, cmdv, agev, sigT, nsig,
                           ridx, out_time, out_state, out_meas, out_cmd, out_age, out_sig)
         n_valid[r] = ridx[r]
         for c in range(cs.shape[1]):
             cs[r, c] = csT[c, r]
+
+
+@njit(cache=True, inline="always")
+def _flush_run(r, nfill, STG, stg_t, ridx, nsig, out_time, out_state, out_meas, out_cmd,
+               out_age, out_sig):
+    """Copy run ``r``'s ``nfill`` staged records to its output rows (the last ones
+    counted in ``ridx[r]``)."""
+    k0 = ridx[r] - nfill
+    for b in range(nfill):
+        k = k0 + b
+        out_time[r, k] = stg_t[b]
+        for c in range(3):
+            out_state[r, k, c] = STG[b, c, r]
+            out_meas[r, k, c] = STG[b, 3 + c, r]
+        out_cmd[r, k] = STG[b, 6, r]
+        out_age[r, k] = STG[b, 7, r]
+        for c in range(nsig):
+            out_sig[r, k, c] = STG[b, 8 + c, r]
 
 
 @njit(cache=True, inline="always")

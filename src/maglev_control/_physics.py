@@ -82,6 +82,36 @@ def rhs(model, ge, km, xmin, inv_t, res, kc, umax, inv_lc,
 
 
 @njit(**_JIT)
+def rk4(model, dt, ge1, km1, ge2, km2, xmin, inv_t, res, kc, umax, inv_lc,
+        x, v, i, k1x, k1v, k1i, icmd, axh, avh, ax1, av1, free, live):
+    """One classical RK4 step of :func:`rhs` from ``(x, v, i)`` with first stage ``k1``.
+
+    ``ge1, km1, axh, avh`` act at the half step, ``ge2, km2, ax1, av1`` at its end.
+    Returns the new state and the right-hand side there (the next step's first stage
+    when nothing switches). The ideal current source has di/dt = 0: its current stays
+    as it is and every stage sees it exactly.
+    """
+    h2 = 0.5 * dt
+    s6 = dt / 6.0
+    ideal = model == L.MODEL_CURRENT
+    k2x, k2v, k2i = rhs(model, ge1, km1, xmin, inv_t, res, kc, umax, inv_lc,
+                        x + h2 * k1x, v + h2 * k1v, i if ideal else i + h2 * k1i, icmd,
+                        axh, avh, free, live)
+    k3x, k3v, k3i = rhs(model, ge1, km1, xmin, inv_t, res, kc, umax, inv_lc,
+                        x + h2 * k2x, v + h2 * k2v, i if ideal else i + h2 * k2i, icmd,
+                        axh, avh, free, live)
+    k4x, k4v, k4i = rhs(model, ge2, km2, xmin, inv_t, res, kc, umax, inv_lc,
+                        x + dt * k3x, v + dt * k3v, i if ideal else i + dt * k3i, icmd,
+                        ax1, av1, free, live)
+    xn = x + s6 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
+    vn = v + s6 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
+    inn = i if ideal else i + s6 * (k1i + 2.0 * k2i + 2.0 * k3i + k4i)
+    e1x, e1v, e1i = rhs(model, ge2, km2, xmin, inv_t, res, kc, umax, inv_lc,
+                        xn, vn, inn, icmd, ax1, av1, free, live)
+    return xn, vn, inn, e1x, e1v, e1i
+
+
+@njit(**_JIT)
 def skid_accel(ge, km, xmin, x, i):
     """Acceleration the magnet would have at rest on its skids (> 0: pressed down)."""
     r = i / max(x, xmin)

@@ -34,7 +34,7 @@ def main() -> None:
         run_sweep(Sweep.from_dict({**warm, "runs": 64, "duration_s": 5.0}), d + "/warm",
                   progress=False)  # compile / load the kernels
         t0 = time.perf_counter()
-        run_sweep(sw, d + "/run", progress=True, block_size=256)
+        run_sweep(sw, d + "/run", progress=True)  # the default blocks, as `maglev sweep`
         wall = time.perf_counter() - t0
     t1 = time.perf_counter()
     mc.simulate("pd", delay=1e-3, duration_s=5.0, start="skids", record_every=10)

@@ -137,3 +137,19 @@ def test_load_sweep_from_file(tmp_path):
     f.write_text("name = ")
     with pytest.raises(SweepError, match="not valid TOML"):
         load_sweep(f)
+
+
+@pytest.mark.parametrize("block_size", [None, 1, 5])
+def test_block_size_does_not_change_results(sweep, reference, tmp_path, block_size):
+    """Blocks decide how runs share a batch (shared or per-run delays, chunk sizes):
+    the stored results must not depend on it."""
+    small = Sweep.from_dict(dict(BASE, runs=6)) if block_size == 1 else sweep
+    rows = _rows(run_sweep(small, tmp_path, block_size=block_size, progress=False))
+    assert rows == reference[:len(rows)]
+
+
+@pytest.mark.parametrize("bad", [0, -3, 2.5, True])
+def test_bad_block_size_is_refused(sweep, tmp_path, bad):
+    with pytest.raises(SweepError, match="block_size"):
+        run_sweep(sweep, tmp_path, block_size=bad, progress=False)
+    assert not (tmp_path / "results.sqlite").exists()

@@ -438,7 +438,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
           + (" (resuming)" if args.resume else ""), file=sys.stderr)
     t0 = time.perf_counter()
     path = run_sweep(sw, out, resume=args.resume, executor=args.executor,
-                     workers=args.workers, scheduler=args.scheduler)
+                     workers=args.workers, scheduler=args.scheduler,
+                     block_size=args.block_size)
     wall = time.perf_counter() - t0
     store = SweepStore(path, sw, resume=True)
     rows = store.rows()
@@ -671,6 +672,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--workers", type=int, default=2, help="local processes (--executor "
                                                            "processes)")
     sw.add_argument("--scheduler", default=None, help="Dask scheduler address (tcp://...)")
+    sw.add_argument("--block-size", type=int, default=None,
+                    help="runs per unit of work and store write (default: 128 per core)")
     sw.add_argument("--runs", type=int, default=None, help="override the file's run count")
     sw.set_defaults(func=_cmd_sweep)
 

@@ -40,6 +40,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 import sqlite3
 import sys
 import time
@@ -328,15 +329,25 @@ def _blocks(todo: list[int], size: int) -> list[list[int]]:
 
 def run_sweep(sweep: Sweep, out: str | Path, *, resume: bool = False,
               executor: str = "inprocess", workers: int = 2, scheduler: str | None = None,
-              block_size: int = 64, progress: bool | Callable[[int, int], None] = True,
+              block_size: int | None = None,
+              progress: bool | Callable[[int, int], None] = True,
               stop_after_blocks: int | None = None) -> Path:
     """Run (or resume) ``sweep`` into ``out/results.sqlite``; return the store's path.
+
+    ``block_size``: runs per unit of work, written to the store together (an
+    interruption loses at most the blocks in flight). Default: 128 per core, so that
+    the engine's batch path gets chunks of about 128 runs per thread (measured: chunks
+    of 32 cost 1.8x the step time of chunks of 128).
 
     ``executor``: ``"inprocess"`` (batches on the engine's parallel path),
     ``"processes"`` (``workers`` local processes) or ``"dask"`` (an existing
     dask.distributed cluster at ``scheduler``; a ``Client`` object also works).
     ``stop_after_blocks`` stops early (what an interruption does; for tests).
     """
+    if block_size is None:
+        block_size = 128 * (os.cpu_count() or 1)
+    if isinstance(block_size, bool) or not isinstance(block_size, int) or block_size < 1:
+        raise SweepError(f"block_size must be an integer >= 1, got {block_size!r}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     store = SweepStore(out / "results.sqlite", sweep, resume)

@@ -134,6 +134,16 @@ def _store(H, slot, base, S):
             ddst[r] = dsrc[r]
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _copy_node_one(H, slot, B, ws, base, derivs):
+    """:func:`_copy_node` for a chunk of one run, inlined (no call per tick)."""
+    for q in range(3):
+        H[slot, base + q, 0] = B[ws, base + q, 0]
+    if derivs:
+        for q in range(3):
+            H[slot, base + 6 + q, 0] = B[ws, base + 6 + q, 0]
+
+
 @njit(cache=True, error_model="numpy", nogil=True)
 def _copy_node(H, slot, B, ws, base, derivs):
     """Copy history node ``ws`` of ``B`` (values at ``base``, and with ``derivs`` the
@@ -259,13 +269,13 @@ def _lanes(model, plain, dt, S, P):
         lv = P[_LIVE, r]
         ge1 = P[_GE1, r]
         km1 = P[_KM1, r]
-        if plain:  # (adding 0.0 keeps the bits of the full path, -0.0 included)
+        if plain:  # no A2 term: adding -0.0 changes no bit, so the compiler drops it
             ge2 = ge1
             km2 = km1
-            axh = 0.0
-            avh = 0.0
-            ax1 = 0.0
-            av1 = 0.0
+            axh = -0.0
+            avh = -0.0
+            ax1 = -0.0
+            av1 = -0.0
         else:
             ge2 = P[_GE2, r]
             km2 = P[_KM2, r]
@@ -527,6 +537,7 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
     jq = 0  # j % QL, kept as counters: integer division is slow in this loop
     jj = 0  # queue slot of the next command to take effect
     rec_count = 0
+    n_live = R
     STG = np.empty((_STAGE, 8 + nsig, R))
     stg_t = np.empty(_STAGE)
     nfill = 0  # records staged in STG and not yet copied out
@@ -572,7 +583,11 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
         jq += 1
         if jq == QL:
             jq = 0
-        if record:
+        if record and R == 1:  # one run: its rows are contiguous, written in place
+            if live[0] == 1.0:
+                _final_record(0, tj, x[0], v[0], cur[0], Y, cmdv, agev, sigT, nsig,
+                              ridx, out_time, out_state, out_meas, out_cmd, out_age, out_sig)
+        elif record:
             # staged across runs, copied out per run a block at a time: written
             # directly, every record touches a page per run and output array (measured:
             # recording every tick cost 55 ns per record and run at 160 runs)
@@ -674,7 +689,10 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
                     _store(Wk, ws, _XP, S)
             if not dense and need[slot] > 0:
                 if node_jump and need[slot] == 2:
-                    _copy_node(H, slot, B, ws, _XP, True)
+                    if R == 1:
+                        _copy_node_one(H, slot, B, ws, _XP, True)
+                    else:
+                        _copy_node(H, slot, B, ws, _XP, True)
                 need[slot] = 0
             if R == 1:  # the same arithmetic, inlined: no call overhead for one run
                 _step(model, dt, 0, x, v, cur, f1x, f1v, f1i, P)
@@ -712,6 +730,7 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
                         Wk[ws1, _DM + 2, r] = f1i[r]
                         continue
                     live[r] = 0.0
+                    n_live -= 1
                     b0 = _XP if node_jump else _XM
                     xr = Wk[ws, b0, r]
                     vr = Wk[ws, b0 + 1, r]
@@ -752,8 +771,13 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
                     _final_record(r, te, level, ve, ie, Y, cmdv, agev, sigT, nsig,
                                   ridx, out_time, out_state, out_meas, out_cmd, out_age, out_sig)
             if not dense and need[slot1] > 0:
-                _copy_node(H, slot1, B, ws1, _XM, need[slot1] == 2)
+                if R == 1:
+                    _copy_node_one(H, slot1, B, ws1, _XM, need[slot1] == 2)
+                else:
+                    _copy_node(H, slot1, B, ws1, _XM, need[slot1] == 2)
             slot = slot1
+        if n_live == 0:  # every run has ended: nothing left to integrate
+            break
 
     tf = n_ticks * spt * dt
     for r in range(R):

@@ -11,6 +11,7 @@ a bus simulation per run).
 from __future__ import annotations
 
 import argparse
+import statistics
 import tempfile
 import time
 
@@ -36,12 +37,18 @@ def main() -> None:
         t0 = time.perf_counter()
         run_sweep(sw, d + "/run", progress=True)  # the default blocks, as `maglev sweep`
         wall = time.perf_counter() - t0
-    t1 = time.perf_counter()
-    mc.simulate("pd", delay=1e-3, duration_s=5.0, start="skids", record_every=10)
-    single = time.perf_counter() - t1
+    kw = dict(delay=1e-3, duration_s=5.0, start="skids", record_every=10)
+    mc.simulate("pd", **kw)  # load the single-run kernel
+    singles = []
+    for _ in range(5):
+        t1 = time.perf_counter()
+        mc.simulate("pd", **kw)
+        singles.append(time.perf_counter() - t1)
+    single = statistics.median(singles)
     print(f"{args.runs} runs of 5 s in-process: {wall:.1f} s = {args.runs / wall:.1f} runs/s, "
           f"{wall / args.runs * 1e3:.2f} ms per run; a single run alone takes "
-          f"{single * 1e3:.1f} ms ({single / (wall / args.runs):.1f}x the per-run cost)")
+          f"{single * 1e3:.1f} ms, median of 5 ({single / (wall / args.runs):.1f}x the "
+          f"per-run cost)")
 
 
 if __name__ == "__main__":

@@ -377,8 +377,9 @@ def simulate_batch(
         Runs advanced in lockstep by one worker. ``"auto"`` (default) splits the batch
         evenly over the cores in chunks of at most about 160 runs: the vectorised step
         needs about a hundred runs to hide its dependency chain, and much larger
-        chunks fall out of the L2 cache (measured: 20, 12, 9.1, 8.8, 10.8 ns per step
-        and run at 16, 32, 128, 192, 512 runs).
+        chunks fall out of the L2 cache (measured on one core, PD at 10 kHz recording
+        every 10th tick: 11.4, 6.4, 6.2, 7.1, 6.8 ns per step and run at 32, 64, 128,
+        256, 512 runs).
 
     Returns
     -------

@@ -241,6 +241,15 @@ def _first_stage_lanes(model, S, P):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _is_event(x, v, i, rail, skid, free, live):
+    """1 if a live run touched the rail, or the skids while free, or went non-finite
+    (``s <= 1e300`` is false for inf and NaN alike), else 0."""
+    bad = (x <= rail) | ((free > 0.0) & (x >= skid)) | \
+        (not (abs(x) + abs(v) + abs(i) <= 1e300))
+    return np.int64(bad & (live > 0.0))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _lanes(model, plain, dt, S, P):
     """One RK4 step of every run of a chunk, in place; returns how many live runs
     touched the rail or the skids or went non-finite (their flags: :func:`_events`).
@@ -295,10 +304,7 @@ def _lanes(model, plain, dt, S, P):
             cur[r] = inn
             f1i[r] = e1i
         gmin[r] = min(gmin[r], xn)
-        # the event test of _event_flag; (s <= 1e300) is false for inf and NaN alike
-        bad = (xn <= P[_RAIL, r]) | ((fr > 0.0) & (xn >= P[_SKID, r])) | \
-            (not (abs(xn) + abs(vn) + abs(inn) <= 1e300))
-        n += np.int64(bad & (lv > 0.0))
+        n += _is_event(xn, vn, inn, P[_RAIL, r], P[_SKID, r], fr, lv)
     return n
 
 
@@ -369,11 +375,7 @@ def _first_stage_voltage(S, P):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _event_flag(r, x, v, cur, P):
-    xn = x[r]
-    bad = (xn <= P[_RAIL, r]) | ((P[_FREE, r] > 0.0) & (xn >= P[_SKID, r])) | \
-        (abs(xn) + abs(v[r]) + abs(cur[r]) > 1e300) | (xn != xn) | (v[r] != v[r]) | \
-        (cur[r] != cur[r])
-    return np.int64(bad & (P[_LIVE, r] > 0.0))
+    return _is_event(x[r], v[r], cur[r], P[_RAIL, r], P[_SKID, r], P[_FREE, r], P[_LIVE, r])
 
 
 @njit(cache=True, error_model="numpy", nogil=True)

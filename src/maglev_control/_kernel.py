@@ -135,19 +135,10 @@ def _store(H, slot, base, S):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _copy_node_one(H, slot, B, ws, base, derivs):
-    """:func:`_copy_node` for a chunk of one run, inlined (no call per tick)."""
-    for q in range(3):
-        H[slot, base + q, 0] = B[ws, base + q, 0]
-    if derivs:
-        for q in range(3):
-            H[slot, base + 6 + q, 0] = B[ws, base + 6 + q, 0]
-
-
-@njit(cache=True, error_model="numpy", nogil=True)
 def _copy_node(H, slot, B, ws, base, derivs):
     """Copy history node ``ws`` of ``B`` (values at ``base``, and with ``derivs`` the
-    first stage at ``base + 6``) into node ``slot`` of ``H``."""
+    first stage at ``base + 6``) into node ``slot`` of ``H``. Inlined: it runs once per
+    tick, and a call (reference counts of its arrays) cost a single run more."""
     for q in range(3):
         src = B[ws, base + q]
         dst = H[slot, base + q]
@@ -227,9 +218,10 @@ def _first_stage(model, r, x, v, cur, f1x, f1v, f1i, P):
         P[_FREE, r], P[_LIVE, r])
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", nogil=True)
 def _first_stage_lanes(model, S, P):
-    """:func:`_first_stage` for every run (vectorised like :func:`_lanes`)."""
+    """:func:`_first_stage` for every run, once per controller tick (vectorised like
+    :func:`_lanes`; not specialised per model: it runs a tenth as often)."""
     x = S[0]
     v = S[1]
     cur = S[2]
@@ -356,21 +348,6 @@ def _lanes_any(model, plain, dt, S, P):
     if model == L.MODEL_CURRENT_LAG:
         return _lanes_lag(dt, S, P)
     return _lanes_voltage(dt, S, P)
-
-
-@njit(cache=True, error_model="numpy", nogil=True)
-def _first_stage_current(S, P):
-    _first_stage_lanes(L.MODEL_CURRENT, S, P)
-
-
-@njit(cache=True, error_model="numpy", nogil=True)
-def _first_stage_lag(S, P):
-    _first_stage_lanes(L.MODEL_CURRENT_LAG, S, P)
-
-
-@njit(cache=True, error_model="numpy", nogil=True)
-def _first_stage_voltage(S, P):
-    _first_stage_lanes(L.MODEL_VOLTAGE, S, P)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -672,12 +649,8 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
             if switch:
                 if R == 1:
                     _first_stage(model, 0, x, v, cur, f1x, f1v, f1i, P)
-                elif model == L.MODEL_CURRENT:
-                    _first_stage_current(S, P)
-                elif model == L.MODEL_CURRENT_LAG:
-                    _first_stage_lag(S, P)
                 else:
-                    _first_stage_voltage(S, P)
+                    _first_stage_lanes(model, S, P)
             # history stores live in their own copy loops: inside the step loop they
             # would keep LLVM from vectorising it across runs (aliasing checks). The
             # after-jump values are stored only where something jumped.
@@ -691,10 +664,7 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
                     _store(Wk, ws, _XP, S)
             if not dense and need[slot] > 0:
                 if node_jump and need[slot] == 2:
-                    if R == 1:
-                        _copy_node_one(H, slot, B, ws, _XP, True)
-                    else:
-                        _copy_node(H, slot, B, ws, _XP, True)
+                    _copy_node(H, slot, B, ws, _XP, True)
                 need[slot] = 0
             if R == 1:  # the same arithmetic, inlined: no call overhead for one run
                 _step(model, dt, 0, x, v, cur, f1x, f1v, f1i, P)
@@ -773,10 +743,7 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
                     _final_record(r, te, level, ve, ie, Y, cmdv, agev, sigT, nsig,
                                   ridx, out_time, out_state, out_meas, out_cmd, out_age, out_sig)
             if not dense and need[slot1] > 0:
-                if R == 1:
-                    _copy_node_one(H, slot1, B, ws1, _XM, need[slot1] == 2)
-                else:
-                    _copy_node(H, slot1, B, ws1, _XM, need[slot1] == 2)
+                _copy_node(H, slot1, B, ws1, _XM, need[slot1] == 2)
             slot = slot1
         if n_live == 0:  # every run has ended: nothing left to integrate
             break

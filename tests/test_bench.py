@@ -8,6 +8,7 @@ levitation, the watchdog, clean shutdown, saved data, and replay agreement.
 from __future__ import annotations
 
 import _thread
+import contextlib
 import json
 import math
 import multiprocessing
@@ -15,6 +16,7 @@ import os
 import signal
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -107,10 +109,46 @@ def test_unwrapper_follows_a_wrapping_counter():
     ({"safe_band_m": (0.01, 0.005)}, "safe_band_m"),
     ({"extra_delay_s": 1.0}, "extra delay"),
     ({"controller_phase": 1.0}, "controller_phase"),
+    ({"scheduling": "fast"}, "scheduling"),
+    ({"scheduling": "realtime", "rate_Hz": 2000, "spin_s": 3e-4}, "spin_s"),
 ])
 def test_config_rejects_bad_values(kw, match):
     with pytest.raises((ParameterError, ConfigurationError), match=match):
         BenchConfig(**kw)
+
+
+def _scheduling_in_a_child(mode, spin_ok=True):
+    """What ``set_scheduling`` reports in a fresh process, and the policy it then has."""
+    import subprocess
+    import sys
+
+    code = ("import os, sys\n"
+            "from maglev_control.bench.nodes import set_scheduling\n"
+            "from maglev_control import ConfigurationError\n"
+            "try:\n"
+            f"    got = set_scheduling({mode!r}, {spin_ok!r})\n"
+            "except ConfigurationError as e:\n"
+            "    got = 'refused: ' + str(e)\n"
+            "print(got + '|' + str(os.sched_getscheduler(0) == os.SCHED_FIFO))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    got, fifo = out.rsplit("|", 1)
+    return got, fifo == "True"
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setscheduler"), reason="Linux scheduling API")
+def test_node_scheduling_reports_what_the_os_gave():
+    auto, fifo = _scheduling_in_a_child("auto")
+    assert (auto, fifo) == ("SCHED_FIFO 10", True) or (
+        auto.startswith("normal (SCHED_FIFO refused") and not fifo)
+    assert _scheduling_in_a_child("normal") == ("normal", False)
+    assert _scheduling_in_a_child("auto", spin_ok=False) == (
+        "normal (spin_s is half a controller period or more)", False)
+    rt, rt_fifo = _scheduling_in_a_child("realtime")
+    if fifo:
+        assert (rt, rt_fifo) == ("SCHED_FIFO 10", True)
+    else:  # required and refused: an error naming the setting, the policy unchanged
+        assert rt.startswith("refused: scheduling='realtime'") and not rt_fifo
 
 
 def test_udp_links_get_their_own_port():
@@ -143,9 +181,29 @@ def _no_children_left():
     return not multiprocessing.active_children()
 
 
+def _why(res):
+    """A failed run's message with what the bench measured of the machine."""
+    return (f"{res.run.message}; warnings {res.warnings()}; stalls {res.timing.get('stalls')}; "
+            f"scheduling { {n: s.get('scheduling') for n, s in res.node_status.items()} }")
+
+
+def _bench(cfg, path, expect, hook=None):
+    """``run_bench`` that allows the machine one stall. When a run misses the
+    ``expect``ed status *and* its own diagnostics (``BenchResult.warnings``) name a node
+    held off the CPU shortly before it ended, the run is repeated once, in a fresh
+    folder: the lift from the skids reaches the rail in about 50 ms under a stale
+    command, so one long pause of a shared CI machine ends a run that the bench did
+    right. A miss without a diagnosed stall, or a second miss, fails the test."""
+    res = run_bench(cfg, path / "try1", _after_start=hook)
+    if res.run.status != expect and res.warnings():
+        print(f"repeating once after a diagnosed machine stall: {_why(res)}")
+        res = run_bench(cfg, path / "try2", _after_start=hook)
+    return res
+
+
 def _check_levitates(res, duration):
     r = res.run
-    assert r.status == "completed", r.message
+    assert r.status == "completed", _why(res)
     assert abs(r.gap[-1] - 0.0085) < 1e-4  # holds 8.5 mm within 0.1 mm
     assert np.all(np.isfinite(r.gap))
     t = res.timing
@@ -161,8 +219,9 @@ def _check_levitates(res, duration):
 
 
 def test_bench_over_the_virtual_bus_levitates_and_replays(tmp_path):
-    res = run_bench(BenchConfig(controller="pd", duration_s=2.0), tmp_path)
+    res = _bench(BenchConfig(controller="pd", duration_s=2.0), tmp_path, "completed")
     _check_levitates(res, 2.0)
+    tmp_path = Path(res.files["summary_json"]).parent
     # the recorded trace replays offline; the trajectories agree closely
     off = replay_offline(res)
     cmp = compare_offline(res, off, settle_after_s=1.0)
@@ -180,11 +239,17 @@ def test_bench_over_the_virtual_bus_levitates_and_replays(tmp_path):
 
 def test_bench_across_processes_over_udp_multicast(tmp_path):
     pids = []
-    res = run_bench(BenchConfig(controller="pd", duration_s=2.0, interface="udp_multicast"),
-                    tmp_path, _after_start=lambda nodes: pids.extend(n.pid for n in
-                                                                     nodes.values()))
+
+    def note_pids(nodes):
+        pids[:] = [n.pid for n in nodes.values()]
+
+    res = _bench(BenchConfig(controller="pd", duration_s=2.0, interface="udp_multicast"),
+                 tmp_path, "completed", note_pids)
     _check_levitates(res, 2.0)
     assert len(pids) == 2 and len(set(pids) | {os.getpid()}) == 3  # really two processes
+    if hasattr(os, "sched_setscheduler"):  # each node took what the OS gives a new process
+        want = _scheduling_in_a_child("auto")[0]
+        assert [res.node_status[n]["scheduling"] for n in ("plant", "controller")] == [want] * 2
     assert _no_children_left()
     for pid in pids:
         with pytest.raises(ProcessLookupError):
@@ -199,15 +264,16 @@ def test_watchdog_lands_the_magnet_when_the_controller_process_is_killed(tmp_pat
         def go():
             time.sleep(kill_at + 0.2)  # t0 is 0.2 s after the hook
             killed["t"] = time.perf_counter()
-            os.kill(nodes["controller"].pid, signal.SIGKILL)
+            with contextlib.suppress(ProcessLookupError):  # that run ended before
+                os.kill(nodes["controller"].pid, signal.SIGKILL)
 
         threading.Thread(target=go, daemon=True).start()
 
     cfg = BenchConfig(controller="pd", duration_s=4.0, interface="udp_multicast",
                       watchdog_s=0.05)
-    res = run_bench(cfg, tmp_path, _after_start=killer)
+    res = _bench(cfg, tmp_path, "watchdog_landing", killer)
     r = res.run
-    assert r.status == "watchdog_landing", r.message
+    assert r.status == "watchdog_landing", _why(res)
     assert r.gap[-1] >= 0.0159  # back on its skids
     assert r.t_end < 3.0  # ended long before the 4 s
     land = res.node_status["plant"]["landing_started_s"]
@@ -225,13 +291,12 @@ def test_a_killed_plant_process_ends_the_run_and_nothing_survives(tmp_path):
 
     def killer(nodes):
         pids.update({k: n.pid for k, n in nodes.items()})
-        threading.Timer(0.8, os.kill, (nodes["plant"].pid, signal.SIGKILL)).start()
+        threading.Timer(0.8, _signal, (nodes["plant"].pid, signal.SIGKILL)).start()
 
-    t = time.perf_counter()
-    res = run_bench(BenchConfig(controller="pd", duration_s=5.0, interface="udp_multicast"),
-                    tmp_path, _after_start=killer)
-    assert time.perf_counter() - t < 4.5  # ended at the kill, not after 5 s
-    assert res.run.status == "plant_lost"
+    res = _bench(BenchConfig(controller="pd", duration_s=5.0, interface="udp_multicast"),
+                 tmp_path, "plant_lost", killer)
+    assert res.wall_s < 4.5  # ended at the kill, not after 5 s
+    assert res.run.status == "plant_lost", _why(res)
     assert res.node_status["plant"]["exit_code"] == -signal.SIGKILL
     assert res.run.time.size > 200  # the plant's records up to its last flush are kept
     assert _no_children_left()
@@ -240,10 +305,45 @@ def test_a_killed_plant_process_ends_the_run_and_nothing_survives(tmp_path):
             os.kill(pid, 0)
 
 
+def _signal(pid, sig):
+    with contextlib.suppress(ProcessLookupError):  # that run ended before
+        os.kill(pid, sig)
+
+
+def _pause(pid, at_s, for_s):
+    """SIGSTOP the process ``at_s`` after the start (0.2 s after the hook), SIGCONT it
+    ``for_s`` later: a node held off the CPU, as a loaded machine does."""
+    threading.Timer(0.2 + at_s, _signal, (pid, signal.SIGSTOP)).start()
+    threading.Timer(0.2 + at_s + for_s, _signal, (pid, signal.SIGCONT)).start()
+
+
+def test_a_node_held_off_the_cpu_shows_as_a_stall_and_is_named_when_the_run_fails(tmp_path):
+    def pauses(nodes):
+        _pause(nodes["plant"].pid, 0.6, 0.03)  # short: the loop rides it out
+        _pause(nodes["controller"].pid, 1.2, 0.15)  # longer than the 50 ms watchdog
+
+    res = run_bench(BenchConfig(controller="pd", duration_s=3.0, interface="udp_multicast"),
+                    tmp_path, _after_start=pauses)
+    st = res.timing["stalls"]
+    assert res.run.status == "watchdog_landing", _why(res)
+    land = res.node_status["plant"]["landing_started_s"]
+    assert 1.2 + 0.05 - 0.01 < land < 1.2 + 0.15  # the watchdog, during the pause
+    # the pauses, measured from the nodes' own records (signals land within a few ms)
+    assert 0.02 < st["plant"]["max_s"] < 0.06 and 0.55 < st["plant"]["at_s"] < 0.7
+    assert 0.12 < st["controller"]["max_s"] < 0.2 and 1.15 < st["controller"]["at_s"] < 1.3
+    assert st["plant"]["n_over_warn"] >= 1 and st["controller"]["n_over_warn"] >= 1
+    # only the controller's pause came shortly before the landing: it alone is named
+    (w,) = res.warnings()
+    assert w.startswith("the controller node was held off the CPU for 1")
+    summary = json.loads(Path(res.files["summary_json"]).read_text())
+    assert summary["warnings"] == [w]
+    assert _no_children_left()
+
+
 def test_watchdog_and_safe_band_in_process(tmp_path):
-    res = run_bench(BenchConfig(controller="pd", duration_s=3.0, stop_commands_at_s=0.6),
-                    tmp_path / "silent")
-    assert res.run.status == "watchdog_landing"
+    res = _bench(BenchConfig(controller="pd", duration_s=3.0, stop_commands_at_s=0.6),
+                 tmp_path / "silent", "watchdog_landing")
+    assert res.run.status == "watchdog_landing", _why(res)
     assert 0.6 < res.node_status["plant"]["landing_started_s"] < 0.6 + 0.05 + 0.3
     assert res.run.gap[-1] >= 0.0159
     # a constant 19.5 A (18.8 A holds it at 16 mm) lifts the magnet and pulls it up, ever
@@ -257,8 +357,8 @@ def test_watchdog_and_safe_band_in_process(tmp_path):
 
 def test_injected_delay_and_bus_load_show_in_the_latency(tmp_path):
     cfg = BenchConfig(controller="pd", duration_s=1.5, extra_delay_s=2e-3, bus_load=0.6)
-    res = run_bench(cfg, tmp_path)
-    assert res.run.status == "completed", res.run.message
+    res = _bench(cfg, tmp_path, "completed")
+    assert res.run.status == "completed", _why(res)
     sl, tl = res.timing["sensor_latency"], res.timing["transport_latency"]
     # 2 ms injected + arbitration at 60 % load (a frame is ~0.25 ms at 500 kbit/s)
     assert 2.1e-3 < sl["median"] < 4e-3

@@ -488,7 +488,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         bus_load=args.bus_load, background_frames=not args.no_background_frames,
         mass_offset_kg=args.mass_offset, gap_noise_m=args.gap_noise,
         watchdog_s=args.watchdog, spin_s=args.spin, seed=args.seed, live=not args.quiet,
-        nodes=args.nodes)
+        nodes=args.nodes, scheduling=args.scheduling)
     where = ("threads of one process" if not cfg.cross_process else
              "two processes" if cfg.nodes == "both" else f"the {cfg.nodes} node alone")
     print(f"maglev bench: {cfg.controller} at {cfg.rate_Hz:g} Hz for {cfg.duration_s:g} s over "
@@ -520,6 +520,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                   f"max {ms(d, 'max')} ms  std {ms(d, 'std')} ms  (n={d['n']})")
     print(f"  lost frames: sensor {t['lost_sensor_frames']}, command "
           f"{t['lost_command_frames']}")
+    sched = {n: st.get("scheduling") for n, st in res.node_status.items() if st.get("scheduling")}
+    if sched:
+        print("  scheduling: " + ", ".join(f"{n} {v}" for n, v in sched.items()))
+    for w in res.warnings():
+        print(f"  warning: {w}")
     if not args.no_replay and cfg.nodes == "both" and res.run.time.size > 2 and res.ticks:
         off = replay_offline(res)
         cmp = compare_offline(res, off)
@@ -702,6 +707,9 @@ def build_parser() -> argparse.ArgumentParser:
     bn.add_argument("--watchdog", type=_time, default=0.05, help="command timeout (50ms)")
     bn.add_argument("--spin", type=_time, default=3e-4,
                     help="busy-wait before each tick (0.3ms; 0 sleeps: more jitter)")
+    bn.add_argument("--scheduling", default="auto", choices=["auto", "realtime", "normal"],
+                    help="node processes: SCHED_FIFO where allowed (auto, default), "
+                         "required (realtime: root or CAP_SYS_NICE), or the normal scheduler")
     bn.add_argument("--seed", type=int, default=0)
     bn.add_argument("--nodes", default="both", choices=["both", "controller", "plant"],
                     help="run both nodes (default), the controller alone against a plant "

@@ -172,6 +172,10 @@ def _bench_text(bench: dict | None) -> list[str]:
            f"controller stable): {claim}, with these settings and this machine's delays. "
            "The replay keeps each tick's sensor-to-actuation latency and puts the ticks on the "
            "nominal grid; what remains of the difference is the tick-instant jitter.", ""]
+    warn = [f"- {ctrl}: {w}" for ctrl, row in runs.items()
+            for w in row["summary"].get("warnings") or []]
+    if warn:
+        md += ["Node stalls the bench measured shortly before a run ended:", "", *warn, ""]
     return md
 
 

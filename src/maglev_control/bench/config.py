@@ -7,12 +7,19 @@ from typing import Any
 
 from ..errors import ConfigurationError, ParameterError, check_nonnegative, check_positive
 
-__all__ = ["BenchConfig", "INTERFACES"]
+__all__ = ["BenchConfig", "INTERFACES", "SCHEDULING", "REALTIME_PRIORITY"]
 
 #: interfaces known to work here (the first two are tested) and the hardware ones
 #: reached through the same setting (untested here: no hardware)
 INTERFACES = ("virtual", "udp_multicast", "socketcan", "pcan", "kvaser", "vector", "ixxat",
               "slcan", "neovi", "gs_usb", "socketcand", "remote")
+
+#: node scheduling settings (see ``BenchConfig.scheduling``)
+SCHEDULING = ("auto", "realtime", "normal")
+#: SCHED_FIFO priority of real-time node processes (1 lowest .. 99; the kernel's own
+#: real-time threads run at 50 and above)
+REALTIME_PRIORITY = 10
+
 
 @dataclass(frozen=True)
 class BenchConfig:
@@ -75,7 +82,17 @@ class BenchConfig:
         watchdog without killing a process).
     spin_s : float
         Busy-wait this long before each controller tick instead of sleeping (less
-        jitter, more CPU; default 0).
+        jitter, more CPU; default 0.3 ms).
+    scheduling : {"auto", "realtime", "normal"}
+        Node processes' CPU scheduling from the start of the loop (after the kernels
+        are loaded). ``realtime``: ``SCHED_FIFO`` at priority
+        :data:`REALTIME_PRIORITY` (Linux; needs root or ``CAP_SYS_NICE``), so other
+        work on the machine cannot hold a node off the CPU — refused with an error
+        where the OS does not allow it. ``auto`` (default): real-time where allowed
+        and ``spin_s`` is under half a period, else the normal scheduler. ``normal``:
+        leave it. What each node got is in its status
+        (``node_status[name]["scheduling"]``). Threads of the ``virtual``
+        interface keep the calling process's scheduling.
     nodes : {"both", "controller", "plant"}
         Which nodes this bench runs. ``both`` (default): controller and plant
         emulator. ``controller``: the controller alone, against a plant elsewhere on
@@ -114,6 +131,7 @@ class BenchConfig:
     safe_band_m: tuple[float, float] = (0.002, 0.0155)
     stop_commands_at_s: float | None = None
     spin_s: float = 3e-4
+    scheduling: str = "auto"
     nodes: str = "both"
     live: bool = False
     seed: int = 0
@@ -170,6 +188,13 @@ class BenchConfig:
         if self.stop_commands_at_s is not None:
             check_nonnegative("stop_commands_at_s", self.stop_commands_at_s, "s")
         check_nonnegative("spin_s", self.spin_s, "s")
+        if self.scheduling not in SCHEDULING:
+            raise ConfigurationError(f"scheduling must be one of {SCHEDULING}, got "
+                                     f"{self.scheduling!r}")
+        if self.spin_s >= 0.5 / r and self.scheduling == "realtime":
+            raise ParameterError(f"spin_s={self.spin_s} s must stay below half a controller "
+                                 f"period ({0.5 / r} s) with scheduling='realtime': a "
+                                 f"real-time node that spins that long would hold a core")
         for name in ("gap_noise_m", "velocity_noise_m_s", "current_noise_A", "current_lag_s"):
             check_nonnegative(name, getattr(self, name))
         if not isinstance(self.seed, int) or self.seed < 0:

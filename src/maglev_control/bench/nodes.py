@@ -16,6 +16,11 @@ Plant node
     magnet lands on its skids, status ``watchdog_landing``; once lifted, a gap
     outside ``safe_band_m`` does the same with ``safe_band_landing``.
 
+Scheduling
+    A node process takes ``BenchConfig.scheduling`` (``SCHED_FIFO`` where allowed)
+    once its kernels are loaded, just before it reports ready, so that other work on
+    the machine does not hold the loop off the CPU; what it got is in its status.
+
 Controller node
     Ticks at ``rate_Hz`` (phase ``controller_phase`` after the samples), drains
     the bus, runs the controller's compiled law (the offline code) on the newest
@@ -38,6 +43,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["ChunkLog", "read_log", "plant_node", "controller_node", "background_node",
+           "set_scheduling",
            "SAMPLE_COLUMNS", "TX_COLUMNS", "CMD_COLUMNS", "TICK_COLUMNS"]
 
 clock = time.perf_counter
@@ -159,12 +165,48 @@ class _NodeRun:
             return "supervisor_lost"
         return None
 
+    def wait_start(self, ctl: dict[str, Any]) -> float | None:
+        """Take the configured scheduling (node processes), then :func:`_wait_start`."""
+        if self.as_process:
+            spin_ok = self.cfg.spin_s < 0.5 * self.cfg.period_s
+            self.final["scheduling"] = set_scheduling(self.cfg.scheduling, spin_ok)
+        else:
+            self.final["scheduling"] = "normal (threads of the calling process)"
+        return _wait_start(ctl)
+
     def close(self) -> None:
         for lg in self.logs:
             lg.close()
         if self.bus is not None:
             self.bus.shutdown()
         _write_json(self.run_dir / f"{self.name}_status.json", self.final)
+
+
+def set_scheduling(mode: str, spin_ok: bool = True) -> str:
+    """Give the calling thread the CPU scheduling ``mode`` asks for (``BenchConfig.
+    scheduling``); return what it got, in words. ``spin_ok``: the node's busy-wait is
+    short enough for a real-time thread (``auto`` falls back to normal when not)."""
+    from ..errors import ConfigurationError
+    from .config import REALTIME_PRIORITY
+
+    if mode == "normal":
+        return "normal"
+    if mode == "auto" and not spin_ok:
+        return "normal (spin_s is half a controller period or more)"
+    if not hasattr(os, "sched_setscheduler"):
+        if mode == "realtime":
+            raise ConfigurationError("scheduling='realtime' needs SCHED_FIFO (Linux); this OS "
+                                     "has no os.sched_setscheduler: use 'auto' or 'normal'")
+        return "normal (no SCHED_FIFO on this OS)"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(REALTIME_PRIORITY))
+    except OSError as exc:
+        if mode == "realtime":
+            raise ConfigurationError(
+                f"scheduling='realtime': the OS refused SCHED_FIFO ({exc.strerror}); run as "
+                f"root or grant CAP_SYS_NICE, or use scheduling='auto' or 'normal'") from exc
+        return f"normal (SCHED_FIFO refused: {exc.strerror})"
+    return f"SCHED_FIFO {REALTIME_PRIORITY}"
 
 
 def _wait_start(ctl: dict[str, Any]) -> float | None:
@@ -236,7 +278,7 @@ def plant_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
         sample_time = np.full(n_samples, np.nan)
         unwrap_k, unwrap_tick = Unwrapper(256), Unwrapper(65536)
         lo, hi = cfg.safe_band_m
-        t0 = _wait_start(ctl)
+        t0 = node.wait_start(ctl)
         if t0 is None:
             final.update(status="interrupted", message="stopped before the start")
             return
@@ -399,7 +441,7 @@ def controller_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str
         unwrap = Unwrapper(256)
         x_init = plant.initial_state("skids")
         latest = (float(x_init[0]), float(x_init[1]), float(x_init[2]), -1, math.nan)
-        t0 = _wait_start(ctl)
+        t0 = node.wait_start(ctl)
         if t0 is None:
             final.update(status="interrupted")
             return
@@ -471,7 +513,7 @@ def controller_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str
                 skipped += n
                 j += n
         final.update(status=status, ticks=j, skipped=skipped, silent_from=(
-            cfg.stop_commands_at_s if silent else None))
+            cfg.stop_commands_at_s if silent else None), t_loop_end=clock() - t0)
     except SystemExit:
         final.update(status="terminated")
     except BaseException as exc:  # noqa: BLE001
@@ -496,7 +538,7 @@ def background_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str
         bus = node.bus = open_bus(link, (0x7FF,))  # receives nothing it cares about
         heap = [(m.phase_s, q) for q, m in enumerate(msgs)]
         heapq.heapify(heap)
-        t0 = _wait_start(ctl)
+        t0 = node.wait_start(ctl)
         if t0 is None:
             return
         sent = 0
@@ -517,5 +559,8 @@ def background_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str
                      frames_per_s=sent / max(cfg.duration_s, 1e-9))
     except SystemExit:
         final.update(status="terminated")
+    except BaseException as exc:  # noqa: BLE001
+        final.update(status="background_error", message=f"{type(exc).__name__}: {exc}")
+        raise
     finally:
         node.close()

@@ -13,7 +13,12 @@ are timestamped by the nodes themselves):
 * ``loop_latency``: sample instant -> the command computed from it acts on the
   coil (sensor-to-actuation; from the echoed counter, on the plant's clock);
 * missed deadlines: ticks whose command left after the next tick was due, plus
-  ticks skipped because the node fell a whole period behind.
+  ticks skipped because the node fell a whole period behind;
+* ``stalls``: each node loop's longest pause beyond its period (consecutive sensor
+  samples for the plant, tick starts for the controller) and how many exceeded
+  :data:`STALL_WARN_S`. A node held off the CPU shortly before a run failed is named
+  in :meth:`BenchResult.warnings` (and the summary): the plant emulator then
+  integrated that pause under a stale command, or the controller sent none.
 
 The trajectory (:class:`~maglev_control.result.SimulationResult`) is sampled at
 the sensor instants: true plant state, the command acting on the coil, what the
@@ -53,6 +58,24 @@ def _stats(x: np.ndarray) -> dict[str, float]:
     return {"n": int(x.size), "mean": float(x.mean()), "std": float(x.std()),
             "min": float(x.min()), "median": float(np.median(x)),
             "p99": float(np.percentile(x, 99)), "max": float(x.max())}
+
+
+#: a node loop that was off the CPU this long [s] is reported as a stall
+STALL_WARN_S = 0.01
+#: ... and tied to the end of a failed run when it began this long before it [s]
+STALL_WINDOW_S = 0.25
+
+
+def _stalls(times: np.ndarray, period_s: float) -> dict[str, Any]:
+    """The loop's longest pause beyond its period (from consecutive record times)."""
+    t = np.asarray(times, float)
+    t = t[np.isfinite(t)]
+    if t.size < 2:
+        return {"max_s": 0.0, "at_s": None, "n_over_warn": 0}
+    extra = np.diff(t) - period_s
+    k = int(np.argmax(extra))
+    return {"max_s": float(max(extra[k], 0.0)), "at_s": float(t[k]),
+            "n_over_warn": int(np.sum(extra > STALL_WARN_S))}
 
 
 @dataclass
@@ -102,6 +125,26 @@ class BenchResult:
             prev = ages[j]
         return ages, d
 
+    def warnings(self) -> list[str]:
+        """What may make this run's outcome the machine's, not the controller's: a node
+        held off the CPU (``timing["stalls"]``) shortly before a run ended early."""
+        out = []
+        r = self.run
+        if r.status in ("completed", "interrupted"):
+            return out
+        land = self.node_status.get("plant", {}).get("landing_started_s")
+        end = land if land is not None else r.t_end
+        for name, st in self.timing.get("stalls", {}).items():
+            at = st.get("at_s")
+            if at is not None and st["max_s"] >= STALL_WARN_S and \
+                    end - STALL_WINDOW_S <= at <= end:
+                out.append(f"the {name} node was held off the CPU for {st['max_s'] * 1e3:.0f} "
+                           f"ms from t = {at:.4g} s, {(end - at) * 1e3:.0f} ms before the run "
+                           f"{'began landing' if land is not None else 'ended'} "
+                           f"({r.status}): the outcome may be this machine's load, not the "
+                           f"controller's")
+        return out
+
     def summary(self) -> dict[str, Any]:
         t = self.timing
         return json_safe({
@@ -117,6 +160,7 @@ class BenchResult:
             "lost_sensor_frames": t.get("lost_sensor_frames"),
             "gap_final_mm": 1e3 * float(self.run.gap[-1]) if self.run.gap.size else None,
             "wall_s": self.wall_s, "node_status": self.node_status,
+            "warnings": self.warnings(),
         })
 
     def write(self, out_dir: str | Path, figures: bool = True) -> dict[str, str]:
@@ -249,6 +293,13 @@ def assemble(raw: str | Path, wall_s: float = 0.0, interrupted: bool = False,
     sp = np.diff(s["t_sample"]) if n > 1 else empty
     timing["sensor_period"] = _stats(sp)
     timing["samples_missed"] = plant_st.get("samples_missed", 0)
+    timing["stalls"] = {}
+    if n and cfg.nodes != "controller":
+        timing["stalls"]["plant"] = _stalls(s["t_sample"], cfg.sensor_period_s)
+    if tk:  # up to the loop's end: a pause the run ended in has no tick after it
+        t_end_loop = nstat.get("controller", {}).get("t_loop_end")
+        timing["stalls"]["controller"] = _stalls(
+            np.append(tk["t_start"], [] if t_end_loop is None else [t_end_loop]), T)
     # -- the trajectory ------------------------------------------------------------------
     from ..controllers import get_controller
 

@@ -184,7 +184,13 @@ def _status_text(raw: Path, name: str) -> str:
     return st.get("message") or st.get("status", "?")
 
 
+def _started(n) -> bool:
+    """A thread or process that was started (one that failed to start has no id)."""
+    return (getattr(n, "pid", None) if hasattr(n, "pid") else n.ident) is not None
+
+
 def _shutdown(nodes, processes: bool) -> None:
+    nodes = [(name, n) for name, n in nodes if _started(n)]  # a failed start joins nothing
     deadline = time.monotonic() + 5.0
     for _, n in nodes:
         n.join(max(0.0, deadline - time.monotonic()))

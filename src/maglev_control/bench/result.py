@@ -62,7 +62,7 @@ def _stats(x: np.ndarray) -> dict[str, float]:
 
 #: a node loop that was off the CPU this long [s] is reported as a stall
 STALL_WARN_S = 0.01
-#: ... and tied to the end of a failed run when it began this long before it [s]
+#: ... and tied to the end of a failed run when it overlaps this long before it [s]
 STALL_WINDOW_S = 0.25
 
 
@@ -137,7 +137,7 @@ class BenchResult:
         for name, st in self.timing.get("stalls", {}).items():
             at = st.get("at_s")
             if at is not None and st["max_s"] >= STALL_WARN_S and \
-                    end - STALL_WINDOW_S <= at <= end:
+                    end - STALL_WINDOW_S <= at + st["max_s"] and at <= end:  # overlaps
                 out.append(f"the {name} node was held off the CPU for {st['max_s'] * 1e3:.0f} "
                            f"ms from t = {at:.4g} s, {(end - at) * 1e3:.0f} ms before the run "
                            f"{'began landing' if land is not None else 'ended'} "

@@ -129,18 +129,20 @@ def _scheduling_in_a_child(mode, spin_ok=True):
             f"    got = set_scheduling({mode!r}, {spin_ok!r})\n"
             "except ConfigurationError as e:\n"
             "    got = 'refused: ' + str(e)\n"
-            "print(got + '|' + str(os.sched_getscheduler(0) == os.SCHED_FIFO))\n")
+            "fifo = hasattr(os, 'sched_getscheduler') and "
+            "os.sched_getscheduler(0) == os.SCHED_FIFO\n"
+            "print(got + '|' + str(fifo))\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip()
     got, fifo = out.rsplit("|", 1)
     return got, fifo == "True"
 
 
-@pytest.mark.skipif(not hasattr(os, "sched_setscheduler"), reason="Linux scheduling API")
 def test_node_scheduling_reports_what_the_os_gave():
     auto, fifo = _scheduling_in_a_child("auto")
-    assert (auto, fifo) == ("SCHED_FIFO 10", True) or (
-        auto.startswith("normal (SCHED_FIFO refused") and not fifo)
+    assert (auto, fifo) == ("SCHED_FIFO 10", True) or not fifo and (
+        auto.startswith("normal (SCHED_FIFO refused") if hasattr(os, "sched_setscheduler")
+        else auto == "normal (no SCHED_FIFO on this OS)")
     assert _scheduling_in_a_child("normal") == ("normal", False)
     assert _scheduling_in_a_child("auto", spin_ok=False) == (
         "normal (spin_s is half a controller period or more)", False)
@@ -247,9 +249,8 @@ def test_bench_across_processes_over_udp_multicast(tmp_path):
                  tmp_path, "completed", note_pids)
     _check_levitates(res, 2.0)
     assert len(pids) == 2 and len(set(pids) | {os.getpid()}) == 3  # really two processes
-    if hasattr(os, "sched_setscheduler"):  # each node took what the OS gives a new process
-        want = _scheduling_in_a_child("auto")[0]
-        assert [res.node_status[n]["scheduling"] for n in ("plant", "controller")] == [want] * 2
+    want = _scheduling_in_a_child("auto")[0]  # each node took what the OS gives a process
+    assert [res.node_status[n]["scheduling"] for n in ("plant", "controller")] == [want] * 2
     assert _no_children_left()
     for pid in pids:
         with pytest.raises(ProcessLookupError):

@@ -341,6 +341,28 @@ def test_a_node_held_off_the_cpu_shows_as_a_stall_and_is_named_when_the_run_fail
     assert _no_children_left()
 
 
+def test_the_watchdog_cuts_at_its_deadline_also_when_the_plant_loop_was_held_off(tmp_path):
+    """The controller goes silent at 0.6 s; the plant process is stopped from 0.61 s (the
+    last command is in by then) to 0.86 s, across the watchdog's deadline. The current
+    must be cut at the deadline, as a rig's own watchdog would, not when the loop gets
+    back 0.2 s later (until then the magnet would have flown under the held command)."""
+    cfg = BenchConfig(controller="pd", duration_s=2.0, interface="udp_multicast",
+                      stop_commands_at_s=0.6)
+    res = run_bench(cfg, tmp_path,
+                    _after_start=lambda nodes: _pause(nodes["plant"].pid, 0.61, 0.25))
+    assert res.run.status == "watchdog_landing", _why(res)
+    last = float(res.commands["t_rx"].max())  # when the plant had the last command
+    deadline = last + cfg.watchdog_s
+    st = res.timing["stalls"]["plant"]
+    assert st["at_s"] < deadline < st["at_s"] + st["max_s"], st  # the pause spans it
+    assert res.node_status["plant"]["landing_started_s"] == deadline
+    r = res.run
+    after = r.time > st["at_s"] + 1e-9  # the first samples after the pause
+    assert after.any() and np.all(r.command[after] == 0.0)
+    assert r.gap[-1] >= 0.0159 and r.gap.min() > 0.0  # landed, never near the rail
+    assert _no_children_left()
+
+
 def test_watchdog_and_safe_band_in_process(tmp_path):
     res = _bench(BenchConfig(controller="pd", duration_s=3.0, stop_commands_at_s=0.6),
                  tmp_path / "silent", "watchdog_landing")

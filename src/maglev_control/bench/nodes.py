@@ -12,9 +12,11 @@ Plant node
     each command frame when it arrives (zero-order hold), samples the gap sensor
     every sensor period (noise, DBC quantisation) and sends ``GapSensor`` —
     after an injected extra delay and the emulated arbitration delay when
-    configured. Watchdog: no command for ``watchdog_s`` -> zero current, the
+    configured. Watchdog: no command for ``watchdog_s`` -> zero current from that
+    deadline on (also when the loop itself was held off the CPU past it), the
     magnet lands on its skids, status ``watchdog_landing``; once lifted, a gap
-    outside ``safe_band_m`` does the same with ``safe_band_landing``.
+    outside ``safe_band_m`` (checked once per loop) does the same with
+    ``safe_band_landing``.
 
 Scheduling
     A node process takes ``BenchConfig.scheduling`` (``SCHED_FIFO`` where allowed)
@@ -305,6 +307,16 @@ def plant_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
             due = min(next_sample, pending[0][0] if pending else math.inf, cfg.duration_s)
             msg = bus.recv(timeout=max(0.0, due - now))
             now = clock() - t0
+            started = False
+            t_wd = last_cmd + cfg.watchdog_s
+            if armed and not landing and now > t_wd and (msg is None or
+                                                         msg.arbitration_id != COMMAND_ID):
+                # the watchdog keeps its own time (a rig's is in the chopper): no command
+                # came, so the current is cut at the deadline, also when this loop was
+                # held off the CPU past it
+                if em.advance_to(t_wd) == "completed":
+                    landing, t_land, started = "watchdog_landing", t_wd, True
+                    em.command_A = 0.0
             st = em.advance_to(now)
             if st != "completed":
                 status = st
@@ -321,17 +333,13 @@ def plant_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
                 cmds.add(now, tk, kk, cmd, lat)
             if not landing:
                 x = em.state[0]
-                if armed and now - last_cmd > cfg.watchdog_s:
-                    landing = "watchdog_landing"
-                elif band_armed and not lo <= x <= hi:
-                    landing = "safe_band_landing"
-                band_armed = band_armed or (em.lifted and lo <= x <= hi)
-                if landing:
+                if band_armed and not lo <= x <= hi:
+                    landing, t_land, started = "safe_band_landing", now, True
                     em.command_A = 0.0
-                    t_land = now
-                    if not em.lifted:  # still on the skids: nothing to land
-                        status = landing
-                        break
+                band_armed = band_armed or (em.lifted and lo <= x <= hi)
+            if started and not em.lifted:  # still on the skids: nothing to land
+                status = landing
+                break
             if landing and now - t_land > 2.0:  # should have reached the skids long ago
                 status = landing
                 break

@@ -333,6 +333,12 @@ def test_a_node_held_off_the_cpu_shows_as_a_stall_and_is_named_when_the_run_fail
     assert 0.02 < st["plant"]["max_s"] < 0.06 and 0.55 < st["plant"]["at_s"] < 0.7
     assert 0.12 < st["controller"]["max_s"] < 0.2 and 1.15 < st["controller"]["at_s"] < 1.3
     assert st["plant"]["n_over_warn"] >= 1 and st["controller"]["n_over_warn"] >= 1
+    # the commands that queued up while the plant was stopped act from their arrival (the
+    # kernel's receive stamps), a period apart, not from when the loop read them
+    t_rx = res.commands["t_rx"]
+    queued = t_rx[(t_rx > st["plant"]["at_s"]) & (t_rx < st["plant"]["at_s"] + st["plant"][
+        "max_s"])]
+    assert queued.size > 15 and 0.8e-3 < np.median(np.diff(queued)) < 1.2e-3, queued
     # only the controller's pause came shortly before the landing: it alone is named
     (w,) = res.warnings()
     assert w.startswith("the controller node was held off the CPU for 1")

@@ -9,7 +9,9 @@ so a node that is killed loses at most its last fraction of a second.
 
 Plant node
     Advances the :class:`~.emulator.PlantEmulator` to the wall clock, applies
-    each command frame when it arrives (zero-order hold), samples the gap sensor
+    each command frame from its arrival (the interface's receive stamp where it is
+    on the wall clock, else when the loop reads it; zero-order hold, at the next
+    step boundary), samples the gap sensor
     every sensor period (noise, DBC quantisation) and sends ``GapSensor`` —
     after an injected extra delay and the emulated arbitration delay when
     configured. Watchdog: no command for ``watchdog_s`` -> zero current from that
@@ -284,6 +286,10 @@ def plant_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
         if t0 is None:
             final.update(status="interrupted", message="stopped before the start")
             return
+        # receive stamps on the wall clock (udp_multicast: the kernel's; virtual: the
+        # sender's) -> this node's clock; other interfaces' stamps have bases of their own
+        stamp_offset = (time.time() - clock() + t0 if link["interface"] in _WALL_STAMPED
+                        else None)
         pending: list[tuple[float, int, bytes]] = []
         k = 0
         next_sample = 0.0
@@ -307,30 +313,36 @@ def plant_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
             due = min(next_sample, pending[0][0] if pending else math.inf, cfg.duration_s)
             msg = bus.recv(timeout=max(0.0, due - now))
             now = clock() - t0
+            is_cmd = msg is not None and msg.arbitration_id == COMMAND_ID
+            # a command acts from when it arrived: the interface's receive stamp where it
+            # has one on this clock (within the last step and now), else now. The emulator
+            # advances to that instant only, so commands queued while this loop was late
+            # act in their order and at their times, one per pass; with none left it
+            # catches up to the wall clock.
+            t_arr = _arrival(msg, stamp_offset, em.t, now) if is_cmd else now
             started = False
             t_wd = last_cmd + cfg.watchdog_s
-            if armed and not landing and now > t_wd and (msg is None or
-                                                         msg.arbitration_id != COMMAND_ID):
-                # the watchdog keeps its own time (a rig's is in the chopper): no command
-                # came, so the current is cut at the deadline, also when this loop was
+            if armed and not landing and t_arr > t_wd:
+                # the watchdog keeps its own time (a rig's is in the chopper): nothing came
+                # by the deadline, so the current is cut then, also when this loop was
                 # held off the CPU past it
                 if em.advance_to(t_wd) == "completed":
                     landing, t_land, started = "watchdog_landing", t_wd, True
                     em.command_A = 0.0
-            st = em.advance_to(now)
+            st = em.advance_to(t_arr)
             if st != "completed":
                 status = st
                 break
-            if msg is not None and msg.arbitration_id == COMMAND_ID and not landing:
+            if is_cmd and not landing:
                 cmd, ce, tick = codec.decode_command(msg.data)
                 kk = unwrap_k(ce) if ce >= 0 else -1
                 tk = unwrap_tick(tick)
-                lat = now - sample_time[kk] if 0 <= kk < n_samples else math.nan
+                lat = t_arr - sample_time[kk] if 0 <= kk < n_samples else math.nan
                 em.command_A = cmd
-                last_cmd = now
+                last_cmd = t_arr
                 armed = True
                 tick_eff, lat_eff = float(tk), lat
-                cmds.add(now, tk, kk, cmd, lat)
+                cmds.add(t_arr, tk, kk, cmd, lat)
             if not landing:
                 x = em.state[0]
                 if band_armed and not lo <= x <= hi:
@@ -343,7 +355,7 @@ def plant_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
             if landing and now - t_land > 2.0:  # should have reached the skids long ago
                 status = landing
                 break
-            if now >= next_sample:
+            if now >= next_sample and not is_cmd:  # sampled with the emulator at the wall clock
                 x, v, i = em.state
                 y = [x, v, i]
                 for c in range(3):
@@ -399,6 +411,21 @@ def plant_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
     finally:
         node.close()
         ctl["stop"].set()  # the run is over for everyone
+
+
+#: interfaces whose received messages carry a ``time.time()`` stamp of their arrival
+#: (udp_multicast: the kernel's SO_TIMESTAMPNS; virtual: the send, in-process;
+#: socketcan: the kernel's)
+_WALL_STAMPED = ("udp_multicast", "virtual", "socketcan")
+
+
+def _arrival(msg, stamp_offset: float | None, t_last: float, now: float) -> float:
+    """When ``msg`` arrived, on the node's clock (``now`` when its stamp is unknown),
+    kept within ``[t_last, now]``: the emulator cannot act before its last step."""
+    ts = getattr(msg, "timestamp", 0.0)
+    if stamp_offset is None or not ts:
+        return now
+    return min(max(ts - stamp_offset, t_last), now)
 
 
 def _put(ctl: dict[str, Any], item: tuple) -> None:

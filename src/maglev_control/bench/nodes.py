@@ -413,10 +413,10 @@ def plant_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
         ctl["stop"].set()  # the run is over for everyone
 
 
-#: interfaces whose received messages carry a ``time.time()`` stamp of their arrival
-#: (udp_multicast: the kernel's SO_TIMESTAMPNS; virtual: the send, in-process;
-#: socketcan: the kernel's)
-_WALL_STAMPED = ("udp_multicast", "virtual", "socketcan")
+#: interfaces whose received messages carry a ``time.time()`` stamp of their arrival,
+#: checked here (udp_multicast: the kernel's SO_TIMESTAMPNS; virtual: the send, in one
+#: process); hardware interfaces' stamps may have other bases: their loop reads count
+_WALL_STAMPED = ("udp_multicast", "virtual")
 
 
 def _arrival(msg, stamp_offset: float | None, t_last: float, now: float) -> float:

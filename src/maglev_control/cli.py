@@ -560,6 +560,8 @@ def _cmd_controllers(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .bench.config import SCHEDULING
+
     ap = argparse.ArgumentParser(
         prog="maglev",
         description="Model, simulate and compare levitation controllers for EMS maglev "
@@ -707,7 +709,7 @@ def build_parser() -> argparse.ArgumentParser:
     bn.add_argument("--watchdog", type=_time, default=0.05, help="command timeout (50ms)")
     bn.add_argument("--spin", type=_time, default=3e-4,
                     help="busy-wait before each tick (0.3ms; 0 sleeps: more jitter)")
-    bn.add_argument("--scheduling", default="auto", choices=["auto", "realtime", "normal"],
+    bn.add_argument("--scheduling", default="auto", choices=list(SCHEDULING),
                     help="node processes: SCHED_FIFO where allowed (auto, default), "
                          "required (realtime: root or CAP_SYS_NICE), or the normal scheduler")
     bn.add_argument("--seed", type=int, default=0)

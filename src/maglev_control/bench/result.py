@@ -17,8 +17,8 @@ are timestamped by the nodes themselves):
 * ``stalls``: each node loop's longest pause beyond its period (consecutive sensor
   samples for the plant, tick starts for the controller) and how many exceeded
   :data:`STALL_WARN_S`. A node held off the CPU shortly before a run failed is named
-  in :meth:`BenchResult.warnings` (and the summary): the plant emulator then
-  integrated that pause under a stale command, or the controller sent none.
+  in :meth:`BenchResult.warnings` (and the summary): a paused plant sent no samples
+  (the controller worked on a stale one), a paused controller sent no commands.
 
 The trajectory (:class:`~maglev_control.result.SimulationResult`) is sampled at
 the sensor instants: true plant state, the command acting on the coil, what the

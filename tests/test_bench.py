@@ -183,6 +183,11 @@ def _no_children_left():
     return not multiprocessing.active_children()
 
 
+def _signal(pid, sig):
+    with contextlib.suppress(ProcessLookupError):  # that run ended before
+        os.kill(pid, sig)
+
+
 def _why(res):
     """A failed run's message with what the bench measured of the machine."""
     return (f"{res.run.message}; warnings {res.warnings()}; stalls {res.timing.get('stalls')}; "
@@ -265,8 +270,7 @@ def test_watchdog_lands_the_magnet_when_the_controller_process_is_killed(tmp_pat
         def go():
             time.sleep(kill_at + 0.2)  # t0 is 0.2 s after the hook
             killed["t"] = time.perf_counter()
-            with contextlib.suppress(ProcessLookupError):  # that run ended before
-                os.kill(nodes["controller"].pid, signal.SIGKILL)
+            _signal(nodes["controller"].pid, signal.SIGKILL)
 
         threading.Thread(target=go, daemon=True).start()
 
@@ -304,11 +308,6 @@ def test_a_killed_plant_process_ends_the_run_and_nothing_survives(tmp_path):
     for pid in pids.values():
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)
-
-
-def _signal(pid, sig):
-    with contextlib.suppress(ProcessLookupError):  # that run ended before
-        os.kill(pid, sig)
 
 
 def _pause(pid, at_s, for_s):

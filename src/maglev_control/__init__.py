@@ -12,10 +12,7 @@ The public API, by module:
 * metrics — pure functions over results
 """
 
-from . import _cache
-
-_cache.configure()  # before any compiled module is imported
-
+from . import engine  # noqa: F401, I001 - first: points numba's cache before any compile
 from . import metrics  # noqa: E402
 from .controllers import (  # noqa: E402
     ConstantCurrent,
@@ -44,7 +41,7 @@ from .errors import (  # noqa: E402
     UnknownNameError,
 )
 from .plant import ElectromagnetParams, PlantModel, StateDelayTerm  # noqa: E402
-from .result import BatchResult, SimulationResult  # noqa: E402
+from .engine.result import BatchResult, SimulationResult  # noqa: E402
 from .sensors import SensorModel  # noqa: E402
 
 __version__ = "0.1.0"

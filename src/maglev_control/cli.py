@@ -15,8 +15,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from .engine.result import json_safe as _json_safe
 from .errors import MaglevError
-from .result import json_safe as _json_safe
 
 _TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "ns": 1e-9}
 _GAP_UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6}

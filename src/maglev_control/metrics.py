@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from .result import SimulationResult
+from .engine.result import SimulationResult
 
 __all__ = [
     "performance_metrics",

@@ -53,8 +53,8 @@ from typing import Literal
 
 import numpy as np
 
-from . import _layout as L
 from .disturbance import Disturbance
+from .engine import _layout as L
 from .errors import (
     ConfigurationError,
     ParameterError,
@@ -468,7 +468,7 @@ class PlantModel:
         ndarray, shape (3,)
             ``(dx/dt, dv/dt, di/dt)``.
         """
-        from ._physics import plant_rhs_py
+        from .engine._physics import plant_rhs_py
 
         p = self.pack()
         x = np.asarray(x, dtype=float)

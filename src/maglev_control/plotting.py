@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .result import SimulationResult
+    from .engine.result import SimulationResult
 
 __all__ = ["plot_result"]
 

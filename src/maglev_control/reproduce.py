@@ -25,9 +25,9 @@ import numpy as np
 
 from . import metrics, report
 from .engine import simulate_batch
+from .engine.result import SimulationResult
+from .engine.result import json_safe as _json_safe
 from .report import fmt_value
-from .result import SimulationResult
-from .result import json_safe as _json_safe
 from .scenario import Scenario, load_scenario
 
 __all__ = ["PAPER_TABLE2", "CONTROLLERS", "CASES", "reproduce", "verdict", "StudyResult"]

@@ -53,8 +53,8 @@ from typing import Any
 import numpy as np
 
 from . import metrics
+from .engine.result import json_safe
 from .errors import MaglevError
-from .result import json_safe
 
 __all__ = ["SweepError", "Sweep", "load_sweep", "run_sweep", "SweepStore", "summarize",
            "wilson_interval"]

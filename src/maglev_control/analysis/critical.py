@@ -19,9 +19,9 @@ import numpy as np
 from ..controllers import Controller
 from ..delay import ConstantDelay
 from ..engine import RunSpec, TimeGrid, simulate_batch
+from ..engine.result import SimulationResult
 from ..errors import ParameterError
 from ..plant import PlantModel
-from ..result import SimulationResult
 
 __all__ = ["Outcome", "CriticalDelay", "classify", "nonlinear_critical_delay"]
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..design import ArcDesign
-from ..result import SimulationResult
+from ..engine.result import SimulationResult
 
 __all__ = ["lyapunov_krasovskii"]
 

@@ -20,8 +20,8 @@ import math
 import numpy as np
 from numba import njit
 
-from .. import _layout as L
-from .._physics import rhs, skid_accel, stage_coeffs
+from ..engine import _layout as L
+from ..engine._physics import rhs, skid_accel, stage_coeffs
 from ..errors import ConfigurationError
 from ..plant import PlantModel
 

@@ -261,7 +261,7 @@ def arbitration_delays(cfg, n: int) -> np.ndarray:
 def plant_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
                ctl: dict[str, Any], as_process: bool) -> None:
     """The plant node (see module docs); writes ``plant_*`` logs and ``plant_status.json``."""
-    from .._rng import normal_py
+    from ..engine._rng import normal_py
     from .emulator import PlantEmulator
     from .link import COMMAND_ID, SENSOR_ID, Codec, Unwrapper, open_bus
 

@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from ..result import SimulationResult, json_safe
+from ..engine.result import SimulationResult, json_safe
 from .config import BenchConfig
 from .nodes import read_log
 

@@ -29,14 +29,14 @@ from typing import Any, Literal
 
 import numpy as np
 
+from ..controllers import Controller, get_controller
+from ..delay import DelayModel, as_delay_model
+from ..errors import ConfigurationError, ParameterError, check_nonnegative, check_positive
+from ..plant import PlantModel
+from ..sensors import SensorModel
 from . import _layout as L
 from ._rng import run_seeds
-from .controllers import Controller, get_controller
-from .delay import DelayModel, as_delay_model
-from .errors import ConfigurationError, ParameterError, check_nonnegative, check_positive
-from .plant import PlantModel
 from .result import BatchResult, SimulationResult
-from .sensors import SensorModel
 
 __all__ = ["TimeGrid", "RunSpec", "simulate", "simulate_batch"]
 

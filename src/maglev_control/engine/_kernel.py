@@ -37,10 +37,10 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from ..controllers._dispatch import controller_update
 from . import _layout as L
 from ._physics import a2_terms, hermite, is_time_varying, rhs, rk4, skid_accel, stage_coeffs
 from ._rng import normal
-from .controllers._dispatch import controller_update
 
 _OPTS = dict(cache=True, error_model="numpy", nogil=True)
 

@@ -1,14 +1,14 @@
 """Where numba keeps the compiled kernels, keyed by the package's source.
 
 numba's on-disk cache keys a function on its own source file: the engine kernel
-in ``_kernel.py`` inlines the controller laws of other modules, and a cached
+in ``engine/_kernel.py`` inlines the controller laws of other modules, and a cached
 kernel would keep an old law after that law's file changed (or after an upgrade).
 So the cache lives in a directory named after a hash of every source file of the
 package (and the numba version): any change anywhere compiles afresh, and
 unchanged sources load in well under a second.
 
 A user's ``NUMBA_CACHE_DIR`` is respected (then it is their job to clear it).
-Called once from the package ``__init__`` before any kernel module is imported.
+Called once from ``engine/__init__`` before any kernel module is imported.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ def source_hash() -> str:
     import numba
 
     h = hashlib.sha1(numba.__version__.encode())
-    root = Path(__file__).resolve().parent
+    root = Path(__file__).resolve().parent.parent  # the package, not engine/
     for f in sorted(root.rglob("*.py")):
         h.update(str(f.relative_to(root)).encode())
         h.update(f.read_bytes())

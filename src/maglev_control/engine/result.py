@@ -149,13 +149,13 @@ class SimulationResult:
 
         Returns the matplotlib figure; saves it to ``path`` when given.
         """
-        from .plotting import plot_result
+        from ..plotting import plot_result
 
         return plot_result(self, path=path, title=title)
 
     def summary(self, **metric_options: Any) -> dict[str, Any]:
         """Status and the basic step metrics (see :mod:`maglev_control.metrics`)."""
-        from .metrics import step_metrics
+        from ..metrics import step_metrics
 
         out = {"status": self.status, "message": self.message, "t_end_s": self.t_end}
         out.update(step_metrics(self, **metric_options))

@@ -12,10 +12,10 @@ import math
 
 import numpy as np
 
+from ..controllers.base import Controller, Measurement
 from . import _layout as L
 from ._physics import a2_terms, hermite, rhs, skid_accel, stage_coeffs
 from ._rng import normal_py
-from .controllers.base import Controller, Measurement
 
 _rhs = rhs.py_func
 _herm = hermite.py_func

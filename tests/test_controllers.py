@@ -11,7 +11,7 @@ from maglev_control import ParameterError, PlantModel, RiccatiError, StateDelayT
 from maglev_control.analysis import lyapunov_krasovskii
 from maglev_control.design import design_arc, reference_model_gains, solve_delay_riccati
 
-ALL = ["constant", "pd", "pid", "smc", "lqr", "arc", "arc-paper"]
+ALL = list(mc.controller_names())  # from the registry: a new built-in is tested here too
 
 
 def test_riccati_on_every_paper_a2():

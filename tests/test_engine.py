@@ -25,7 +25,7 @@ from maglev_control import (
     simulate,
     simulate_batch,
 )
-from maglev_control.controllers.base import current_from_force
+from maglev_control.controllers import current_from_force
 
 G = 9.81
 

@@ -550,10 +550,10 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def _cmd_controllers(args: argparse.Namespace) -> int:
-    from .controllers import _REGISTRY
+    from .controllers import controller_class, controller_names
 
-    for name in sorted(_REGISTRY):
-        cls = _REGISTRY[name]
+    for name in controller_names():
+        cls = controller_class(name)
         params = ", ".join(f"{k}={v}" for k, v in cls.params_spec.items()) or "-"
         print(f"{name:12s} {cls.description}\n{'':12s} parameters: {params}")
     return 0
@@ -561,6 +561,10 @@ def _cmd_controllers(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from .bench.config import SCHEDULING
+    from .controllers import controller_names
+
+    ctrl_help = (f"a registered controller ({', '.join(controller_names())}) or your own "
+                 f"as package.module:Class")
 
     ap = argparse.ArgumentParser(
         prog="maglev",
@@ -573,8 +577,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--scenario", default=None,
                    help="a scenario TOML file or the name of a shipped one (maglev scenarios)")
     s.add_argument("--controller", default="pd",
-                   help="registered controller: pd, pid, smc, lqr, arc, arc-paper, constant "
-                        "(default pd)")
+                   help=f"{ctrl_help} (default pd)")
     s.add_argument("--param", action="append", type=_param, metavar="NAME=VALUE",
                    help="controller parameter, repeatable (e.g. kp_N_per_m=9e4)")
     s.add_argument("--target-gap", type=_gap, default=None, help="target gap (default 8.5mm)")
@@ -656,7 +659,7 @@ def build_parser() -> argparse.ArgumentParser:
     mg = sub.add_parser("margin", help="delay margin: exact linear margin, crossing frequency, "
                                        "rightmost roots, stability chart, nonlinear critical "
                                        "delay")
-    mg.add_argument("--controller", default="arc")
+    mg.add_argument("--controller", default="arc", help=f"{ctrl_help} (default arc)")
     mg.add_argument("--param", action="append", type=_param, metavar="NAME=VALUE")
     mg.add_argument("--scenario", default=None, help="take the plant from a scenario")
     mg.add_argument("--rate", type=_freq, default=1e4, help="controller rate (10kHz)")
@@ -688,7 +691,7 @@ def build_parser() -> argparse.ArgumentParser:
                                       "a CAN interface (python-can)",
                         description="Run a controller in real time against the plant emulator "
                                     "over python-can; record timing; replay offline.")
-    bn.add_argument("--controller", default="pd")
+    bn.add_argument("--controller", default="pd", help=f"{ctrl_help} (default pd)")
     bn.add_argument("--param", action="append", type=_param, metavar="NAME=VALUE")
     bn.add_argument("--duration", type=_time, default=20.0, help="wall-clock seconds (20)")
     bn.add_argument("--rate", type=_freq, default=1000.0, help="controller rate (1kHz)")

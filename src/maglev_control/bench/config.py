@@ -28,7 +28,7 @@ class BenchConfig:
     Parameters
     ----------
     controller : str
-        Registered controller name.
+        Registered controller name, or ``"package.module:Class"``.
     controller_params : dict
         Its parameters.
     duration_s : float

@@ -446,7 +446,7 @@ def _send(bus, payload: bytes, can_id: int) -> None:
 def controller_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
                     ctl: dict[str, Any], as_process: bool) -> None:
     """The controller node (see module docs); writes ``controller_*`` logs."""
-    from ..controllers import Measurement, get_controller
+    from ..controllers import LawRunner, get_controller
     from .link import COMMAND_ID, SENSOR_ID, Codec, Unwrapper, open_bus
 
     node = _NodeRun("controller", cfg_dict, run_dir, as_process)
@@ -456,18 +456,10 @@ def controller_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str
         plant = cfg.plant_model()
         T = cfg.period_s
         state = ctrl.init(plant, T)
-        p2 = state.params.reshape(-1, 1).copy() if state.params.size else np.zeros((1, 1))
-        s2 = state.values.reshape(-1, 1).copy() if state.values.size else np.zeros((1, 1))
-        nsig = len(ctrl.signal_names)
-        sig2 = np.zeros((max(nsig, 1), 1))
-        yg, yv, yc = np.zeros(1), np.zeros(1), np.zeros(1)
-        ref = np.array([plant.params.target_gap_m])
-        out = np.zeros(1)
-        if ctrl.compiled:
-            law = ctrl.kernel
-            law(p2.copy(), s2.copy(), sig2.copy(), 0.0, yg, yv, yc, ref, out)  # compile/load
-        else:
-            law = None
+        ref = plant.params.target_gap_m
+        LawRunner(ctrl, state).step(0.0, ref, 0.0, 0.0, ref)  # compile/load the law now
+        law = LawRunner(ctrl, state)  # the offline law, on its own state
+        sig = law.signal_values
         codec = Codec()
         bus = node.bus = open_bus(link, (SENSOR_ID,))
         ticks = node.log("controller_ticks", TICK_COLUMNS + tuple(
@@ -522,20 +514,14 @@ def controller_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str
                 msg = bus.recv(timeout=0.0)
             t_start = clock() - t0
             g, v, c, kk, t_rx = latest
-            if law is not None:
-                yg[0], yv[0], yc[0] = g, v, c
-                law(p2, s2, sig2, t_sched, yg, yv, yc, ref, out)
-                cmd = float(out[0])
-            else:
-                cmd = float(ctrl._update_impl(p2[:, 0], s2[:, 0], t_sched,
-                                              Measurement(g, v, c), float(ref[0]), sig2[:, 0]))
+            cmd = law.step(t_sched, g, v, c, ref)
             if cfg.stop_commands_at_s is not None and t_start >= cfg.stop_commands_at_s:
                 silent = True
             t_sent = clock() - t0  # handed to the interface
             if not silent:
                 _send(bus, codec.encode_command(cmd, kk, j), COMMAND_ID)
             ticks.add(j, t_sched, t_start, t_sent if not silent else math.nan, kk, t_rx, g, v,
-                      c, cmd, *sig2[:nsig, 0])
+                      c, cmd, *sig)
             late_max = max(late_max, t_start - t_sched)
             if t_start >= next_live:
                 next_live = t_start + 0.25

@@ -1,4 +1,5 @@
-"""Small compiled helpers shared by the controller laws."""
+"""Small compiled helpers shared by the controller laws (Eq. 12 is
+:func:`maglev_control.engine._physics.force_to_current`)."""
 
 from __future__ import annotations
 
@@ -25,9 +26,3 @@ def switch_fn(kind, s, phi):
         z = s / phi
         return min(max(z, -1.0), 1.0)
     return math.tanh(s / phi)
-
-
-@njit(cache=True, inline="always")
-def force_to_current(force, gap, kf):
-    """Eq. 12 with the measured gap; no current for a negative demand or gap."""
-    return max(gap, 0.0) * math.sqrt(max(force, 0.0) / kf)

@@ -16,17 +16,18 @@ from numba import njit
 
 from ..errors import ParameterError, check_nonnegative, check_positive
 from ..plant import PlantModel
-from .base import Controller
+from ._base import Controller
+from ._registry import register_controller
 
 __all__ = ["LQRController", "lqr_gain"]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def lqr_kernel(p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd):
+def lqr_kernel(p, s, sig, t, y, ref, cmd):
     """Rows of p: K_e, K_v, K_int, i0, T. State row 0: integral of e."""
     for r in range(cmd.shape[0]):
-        e = y_gap[r] - ref[r]
-        di = -(p[0, r] * e + p[1, r] * y_vel[r] + p[2, r] * s[0, r])
+        e = y[0, r] - ref[r]
+        di = -(p[0, r] * e + p[1, r] * y[1, r] + p[2, r] * s[0, r])
         s[0, r] += p[4, r] * e
         sig[0, r] = di
         cmd[r] = p[3, r] + di
@@ -47,6 +48,7 @@ def lqr_gain(plant: PlantModel, q_gap: float, q_vel: float, q_int: float, r: flo
     return np.append(K, 0.0) if K.size == 2 else K
 
 
+@register_controller
 class LQRController(Controller):
     """LQR current law about the target gap.
 
@@ -64,7 +66,6 @@ class LQRController(Controller):
     n_state = 1
     params_spec = {"q_gap_per_m2": 1e6, "q_vel_per_m2_s2": 400.0, "q_int_per_m2_s2": 0.0,
                    "r_per_A2": 0.25}
-    kernel_id = 5
     kernel = staticmethod(lqr_kernel)
 
     def _validate(self, params):

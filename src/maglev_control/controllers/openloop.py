@@ -7,18 +7,20 @@ from numba import njit
 
 from ..errors import check_nonnegative
 from ..plant import PlantModel
-from .base import Controller
+from ._base import Controller
+from ._registry import register_controller
 
 __all__ = ["ConstantCurrent"]
 
 
 @njit(cache=True, inline="always")
-def constant_kernel(p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd):
+def constant_kernel(p, s, sig, t, y, ref, cmd):
     """Row 0 of p: the current [A]."""
     for r in range(cmd.shape[0]):
         cmd[r] = p[0, r]
 
 
+@register_controller
 class ConstantCurrent(Controller):
     """Commands a constant coil current.
 
@@ -37,7 +39,6 @@ class ConstantCurrent(Controller):
     name = "constant"
     description = "open loop: constant current command"
     params_spec = {"current_A": 0.0}
-    kernel_id = 0
     kernel = staticmethod(constant_kernel)
 
     def _validate(self, params):

@@ -13,27 +13,28 @@ Eq. 12), which the tests use as an analytic reference.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit
 
+from ..engine._physics import force_to_current
 from ..errors import check_nonnegative, check_positive
 from ..plant import PlantModel
-from .base import Controller, force_law_tf
+from ._base import Controller, force_law_tf
+from ._registry import register_controller
 
 __all__ = ["PDController"]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def pd_kernel(p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd):
+def pd_kernel(p, s, sig, t, y, ref, cmd):
     """Rows of p: kp [N/m], kd [N s/m], feed-forward [N], k_F [N m^2/A^2]."""
     for r in range(cmd.shape[0]):
-        force = p[2, r] + p[0, r] * (y_gap[r] - ref[r]) + p[1, r] * y_vel[r]
+        force = p[2, r] + p[0, r] * (y[0, r] - ref[r]) + p[1, r] * y[1, r]
         sig[0, r] = force
-        cmd[r] = max(y_gap[r], 0.0) * math.sqrt(max(force, 0.0) / p[3, r])
+        cmd[r] = force_to_current(force, y[0, r], p[3, r])
 
 
+@register_controller
 class PDController(Controller):
     """PD on the gap error plus gravity feed-forward, force -> current by Eq. 12.
 
@@ -62,7 +63,6 @@ class PDController(Controller):
     signal_names = ("force_cmd_N",)
     n_state = 0
     params_spec = {"kp_N_per_m": 9.0e4, "kd_N_s_per_m": 5.4e3, "feedforward": True}
-    kernel_id = 1
     kernel = staticmethod(pd_kernel)
 
     def _validate(self, params):

@@ -30,9 +30,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..engine._physics import force_to_current
 from ..errors import ParameterError, check_nonnegative, check_positive
 from ..plant import PlantModel
-from .base import Controller, force_law_tf
+from ._base import Controller, force_law_tf
+from ._registry import register_controller
 
 __all__ = ["PIDController", "PID_STRUCTURES"]
 
@@ -43,13 +45,13 @@ _NP = 12
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def pid_kernel(p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd):
+def pid_kernel(p, s, sig, t, y, ref, cmd):
     """State rows: 0 integral of e, 1 filtered derivative, 2 previous e, 3 started flag."""
     for r in range(cmd.shape[0]):
-        e = (y_gap[r] - ref[r]) / p[_L, r]
+        e = (y[0, r] - ref[r]) / p[_L, r]
         T = p[_T, r]
         if p[_DVEL, r] > 0.0:
-            d = p[_KD, r] * y_vel[r] / p[_L, r]
+            d = p[_KD, r] * y[1, r] / p[_L, r]
         else:
             e_prev = e if s[3, r] == 0.0 else s[2, r]
             tf = p[_TF, r]
@@ -62,7 +64,7 @@ def pid_kernel(p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd):
         out = p[_BIAS, r] + pt + it + d
         if p[_ISFORCE, r] > 0.0:
             force = out
-            icmd = max(y_gap[r], 0.0) * np.sqrt(max(force, 0.0) / p[_KF, r])
+            icmd = force_to_current(force, y[0, r], p[_KF, r])
             sat_lo = force <= 0.0
             sat_hi = icmd >= p[_IMAX, r]
         else:
@@ -81,6 +83,7 @@ def pid_kernel(p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd):
         cmd[r] = icmd
 
 
+@register_controller
 class PIDController(Controller):
     """PID on the gap error (see the module docs for the structures).
 
@@ -108,7 +111,6 @@ class PIDController(Controller):
     params_spec = {"kp": 1800.0, "ki": 150.0, "kd": 1150.0, "structure": "force-si",
                    "feedforward": True, "derivative": "filtered", "derivative_filter_s": 1e-3,
                    "anti_windup": True}
-    kernel_id = 3
     kernel = staticmethod(pid_kernel)
 
     def _validate(self, params):

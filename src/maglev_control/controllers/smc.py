@@ -22,10 +22,12 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..engine._physics import force_to_current
 from ..errors import ParameterError, check_nonnegative, check_positive
 from ..plant import PlantModel
-from ._common import SWITCH_CODES, force_to_current, switch_fn
-from .base import Controller, force_law_tf
+from ._base import Controller, force_law_tf
+from ._common import SWITCH_CODES, switch_fn
+from ._registry import register_controller
 
 __all__ = ["SMCController"]
 
@@ -34,11 +36,11 @@ _NP = 12
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def smc_kernel(p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd):
+def smc_kernel(p, s, sig, t, y, ref, cmd):
     """State row 0: integral of e (pid surface)."""
     for r in range(cmd.shape[0]):
-        e = (y_gap[r] - ref[r]) / p[_L, r]
-        ed = y_vel[r] / p[_L, r]
+        e = (y[0, r] - ref[r]) / p[_L, r]
+        ed = y[1, r] / p[_L, r]
         c1 = p[_C1, r]
         c2 = p[_C2, r]
         if p[_PIDSURF, r] > 0.0:
@@ -55,9 +57,10 @@ def smc_kernel(p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd):
         force = p[_M, r] * (p[_G, r] + (acc + reach) * p[_L, r])
         sig[0, r] = sv
         sig[1, r] = force
-        cmd[r] = force_to_current(force, y_gap[r], p[_KF, r])
+        cmd[r] = force_to_current(force, y[0, r], p[_KF, r])
 
 
+@register_controller
 class SMCController(Controller):
     """Sliding-mode control (see the module docs).
 
@@ -80,7 +83,6 @@ class SMCController(Controller):
     n_state = 1
     params_spec = {"c1": 20.0, "c2": 5.0, "k_smc": 15.0, "xi_smc": 20.0, "surface": "pd",
                    "switching": "sgn", "boundary_layer": 0.01, "units": "si"}
-    kernel_id = 4
     kernel = staticmethod(smc_kernel)
 
     def _validate(self, params):

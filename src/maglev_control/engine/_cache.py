@@ -36,11 +36,21 @@ def configure() -> str | None:
         return None
     import numba
 
-    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    path = base / "maglev-control" / f"numba-{source_hash()}"
+    name = f"numba-{source_hash()}"
     try:
+        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+        path = base / "maglev-control" / name
         path.mkdir(parents=True, exist_ok=True)
-    except OSError:  # read-only home: fall back to numba's default locations
-        return None
+        if not os.access(path, os.W_OK):
+            raise PermissionError(f"{path} is not writable")
+    except (OSError, RuntimeError) as exc:  # no writable home: a temporary directory
+        import tempfile
+        import warnings
+
+        path = Path(tempfile.gettempdir()) / f"maglev-control-{os.getuid()}" / name
+        path.mkdir(parents=True, exist_ok=True)
+        warnings.warn(f"the compiled-kernel cache cannot live under the home directory "
+                      f"({exc}); using {path} (set NUMBA_CACHE_DIR to choose the place)",
+                      stacklevel=2)
     numba.config.CACHE_DIR = str(path)
     return str(path)

@@ -37,12 +37,17 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ..controllers._dispatch import controller_update
 from . import _layout as L
 from ._physics import a2_terms, hermite, is_time_varying, rhs, rk4, skid_accel, stage_coeffs
 from ._rng import normal
 
 _OPTS = dict(cache=True, error_model="numpy", nogil=True)
+
+
+def controller_update(cid, p, s, sig, t, y, ref, cmd):  # pragma: no cover - replaced
+    """Placeholder: :func:`._dispatch.sealed_kernel` sets the generated dispatch before
+    the kernel's first compilation."""
+    raise RuntimeError("the compiled kernel is used through engine._dispatch.sealed_kernel()")
 
 _STAGE = 32  # records staged per block before they are copied out (see run_chunk)
 
@@ -556,7 +561,29 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
                     if q > 0.0:
                         y = math.floor(y / q + 0.5) * q
                     Y[c, r] = y
-        controller_update(cid, cpT, csT, sigT, tj, Y[0], Y[1], Y[2], ref, cmdv)
+        controller_update(cid, cpT, csT, sigT, tj, Y, ref, cmdv)
+        n_bad = 0
+        for r in range(R):
+            if not math.isfinite(cmdv[r]) and live[r] == 1.0:
+                n_bad += 1
+        if n_bad > 0:  # no law, or a law that returned NaN/inf: the run ends here
+            for r in range(R):
+                if math.isfinite(cmdv[r]) or live[r] == 0.0:
+                    continue
+                live[r] = 0.0
+                n_live -= 1
+                status[r] = L.ST_BAD_COMMAND
+                t_end[r] = tj
+                # recorded: the state, no command (0 A), no signals; never NaN
+                cmdv[r] = 0.0
+                for c in range(nsig):
+                    sigT[c, r] = 0.0
+                _flush_run(r, nfill, STG, stg_t, ridx, nsig, out_time, out_state, out_meas,
+                           out_cmd, out_age, out_sig)
+                _final_record(r, tj, x[r], v[r], cur[r], Y, cmdv, agev, sigT, nsig,
+                              ridx, out_time, out_state, out_meas, out_cmd, out_age, out_sig)
+            if n_live == 0:
+                break
         for r in range(R):
             cmdq[jq, r] = cmdv[r]
         jq += 1

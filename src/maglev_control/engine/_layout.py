@@ -45,5 +45,10 @@ ST_COMPLETED = 0
 ST_RAIL = 1
 ST_SKID = 2
 ST_DIVERGED = 3
+ST_BAD_COMMAND = 4  # the controller's command was not finite: reported as "diverged"
 
-STATUS_NAMES = ("completed", "rail_contact", "skid_contact", "diverged")
+STATUS_NAMES = ("completed", "rail_contact", "skid_contact", "diverged", "diverged")
+#: what ended a run, where the status name alone does not say it
+STATUS_REASONS = ("", "", "", "",
+                  "the controller's command was not a finite number (a compiled law missing "
+                  "from the dispatch, or a law that divided by zero)")

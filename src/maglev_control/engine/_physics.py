@@ -126,6 +126,14 @@ def a2_terms(p, xd, vd):
 
 
 @njit(**_JIT)
+def force_to_current(force, gap, kf):
+    """Eq. 12, the one implementation: the current [A] that makes the force ``force``
+    [N] at the gap ``gap`` [m], ``gap sqrt(F / k_F)``; no current for a negative demand
+    (an attracting magnet cannot push) or a non-positive gap."""
+    return max(gap, 0.0) * math.sqrt(max(force, 0.0) / kf)
+
+
+@njit(**_JIT)
 def hermite(y0, d0, y1, d1, h, th):
     """Cubic Hermite interpolant on [0, h] at fraction th in [0, 1]."""
     th2 = th * th

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from ..controllers.base import Controller, Measurement
+from ..controllers import Controller, ControllerState, LawRunner
 from . import _layout as L
 from ._physics import a2_terms, hermite, rhs, skid_accel, stage_coeffs
 from ._rng import normal_py
@@ -70,10 +70,9 @@ def run_reference(controller: Controller, model: int, grid, pk, out: dict, r: in
     n_ticks = grid.n_ticks
     seed = int(pk.seed)
     sens = pk.sens
-    cp = pk.cp
-    cs = pk.cs.copy()
     nsig = len(controller.signal_names)
-    law = controller.kernel.py_func if controller.compiled else None
+    law = LawRunner(controller, ControllerState(params=pk.cp, values=pk.cs,
+                                                period_s=grid.period_s), compiled=False)
 
     x, v, i = (float(c) for c in pk.x0)
     u = min(max(i, 0.0), p[L.IMAX])
@@ -90,9 +89,7 @@ def run_reference(controller: Controller, model: int, grid, pk, out: dict, r: in
     hist = _History(pk.x0, d0, dt)
     fsal = d0
     commands: list[float] = []
-    sig = np.zeros(max(nsig, 1))
-    cp2, cs2, sig2 = cp.reshape(-1, 1), cs.reshape(-1, 1), sig.reshape(-1, 1)
-    cmd1 = np.zeros(1)
+    sig = law.signal_values
     meas = [0.0, 0.0, 0.0]
     last_cmd = 0.0
     last_age = 0.0
@@ -129,12 +126,13 @@ def run_reference(controller: Controller, model: int, grid, pk, out: dict, r: in
             if sens[3 + c] > 0.0:
                 y[c] = math.floor(y[c] / sens[3 + c] + 0.5) * sens[3 + c]
         meas = y
-        if law is not None:
-            law(cp2, cs2, sig2, tj, np.array([y[0]]), np.array([y[1]]), np.array([y[2]]),
-                np.array([pk.ref]), cmd1)
-            cmd = float(cmd1[0])
-        else:
-            cmd = float(controller._update_impl(cp, cs, tj, Measurement(*y), pk.ref, sig))
+        cmd = law.step(tj, y[0], y[1], y[2], pk.ref)
+        if not math.isfinite(cmd):  # the kernel's rule: a non-finite command ends the run
+            last_cmd, last_age = 0.0, a  # recorded: no command, no signals; never NaN
+            sig[:] = 0.0
+            status, t_end, alive = L.ST_BAD_COMMAND, tj, False
+            record(tj, x, v, i)
+            break
         commands.append(cmd)
         last_cmd, last_age = cmd, a
         if j % grid.record_every == 0:

@@ -244,7 +244,9 @@ def _choose_engine(controller: Controller, engine: str) -> str:
         raise ParameterError(f"engine must be 'auto', 'compiled' or 'python', got {engine!r}")
     if engine == "compiled" and not controller.compiled:
         raise ConfigurationError(
-            f"controller {controller.name!r} has no compiled kernel; use engine='python'")
+            f"controller {controller.name!r} has no compiled kernel (it is written only in "
+            f"Python, as _update_impl); use engine='python', or give it a compiled law "
+            f"(see maglev_control.controllers._base)")
     if engine == "auto":
         return "compiled" if controller.compiled else "python"
     return engine
@@ -301,6 +303,7 @@ def _results(specs: Sequence[RunSpec], grid: TimeGrid, out: dict[str, np.ndarray
             delay=out["out_age"][r, :n],
             signals={k: out["out_sig"][r, :n, c] for c, k in enumerate(names)},
             status=L.STATUS_NAMES[int(out["status"][r])], t_end=float(out["t_end"][r]),
+            reason=L.STATUS_REASONS[int(out["status"][r])],
             reference=spec.target_gap_m, force_constant=spec.plant.params.force_constant,
             meta=_meta(spec, grid, engine)))
     return res
@@ -308,8 +311,9 @@ def _results(specs: Sequence[RunSpec], grid: TimeGrid, out: dict[str, np.ndarray
 
 def _run_compiled(specs: Sequence[RunSpec], grid: TimeGrid, packed: Sequence[_Packed],
                   progress: Callable[[int, int], None] | None, chunk: int) -> dict:
-    from ._kernel import run_chunk, run_parallel
+    from ._dispatch import sealed_kernel
 
+    run_chunk, run_parallel = sealed_kernel()
     R = len(specs)
     nsig = len(specs[0].controller.signal_names)
     out = _alloc(R, grid, nsig)

@@ -50,6 +50,9 @@ class SimulationResult:
     meta : dict
         Every setting that produced the run (controller, plant, delay, grid, seed,
         interpretations), JSON-serialisable.
+    reason : str
+        What ended the run where the status alone does not say it (e.g. a
+        ``diverged`` run whose controller returned a non-finite command); else "".
     """
 
     time: np.ndarray
@@ -65,11 +68,12 @@ class SimulationResult:
     reference: float
     force_constant: float
     meta: dict[str, Any] = field(default_factory=dict)
+    reason: str = ""
 
     @property
     def message(self) -> str:
         """Human-readable status."""
-        text = _STATUS_TEXT.get(self.status, self.status)
+        text = self.reason or _STATUS_TEXT.get(self.status, self.status)
         if self.status == "completed":
             lifted = bool(np.any(self.gap < self.gap[0])) or self.gap[0] < self.meta.get(
                 "skid_gap_m", math.inf)

@@ -2,18 +2,19 @@
 
 A controller is a sampled-data law run at the controller rate under zero-order
 hold. Its state is explicit: ``init`` returns a :class:`ControllerState` and
-``update(state, t, measurement, reference) -> (command, state)`` returns a new
-one, leaving the old untouched, so replays are deterministic and comparable.
+``update(state, t, measurement, reference) -> (command, state, signals)`` returns a
+new one, leaving the old untouched, so replays are deterministic and comparable.
 
 The command is always a **coil-current command** [A]; the plant clips it to
 ``[0, current_limit_A]`` (an attracting magnet cannot push) and its input model
 (ideal source, lagged current loop, or chopper and coil) turns it into a current.
 Force-based laws convert their force demand into a current with Eq. 12 using the
-*measured* gap (:func:`current_from_force`).
+*measured* gap (:func:`force_to_current`, the one implementation of Eq. 12).
 
-Writing a new controller
-------------------------
-Subclass :class:`Controller` and
+Writing a new controller (one file)
+-----------------------------------
+Subclass :class:`Controller`, decorate it with
+:func:`~maglev_control.controllers.register_controller`, and
 
 1. set ``name`` (the registry key), ``signal_names`` (the internals it exposes,
    recorded in the result) and ``n_state`` (length of its state vector);
@@ -23,32 +24,45 @@ Subclass :class:`Controller` and
 3. implement :meth:`_pack` (parameters -> float vector, may use the nominal plant
    and the controller period) and, if the state does not start at zero,
    :meth:`_init_values`;
-4. implement the law once, either as a numba ``njit`` function
-   ``kernel(p, s, sig, t, y_gap, y_vel, y_cur, ref, cmd)`` that loops over the runs
-   ``r`` of a chunk: ``p[k, r]`` parameters, ``s[k, r]`` state (updated in place),
-   ``sig[k, r]`` signals, ``y_*[r]`` measurements, ``ref[r]`` target gap, writing the
-   current command ``cmd[r]`` [A] (keep the loop free of data-dependent branches
-   where you can: it then vectorises); registered in
-   :mod:`maglev_control.controllers._dispatch` (built-ins: compiled engine), or
-   as the Python method :meth:`_update_impl` (user controllers: they run on the
-   plain-Python engine).
+4. write the law once, either
+
+   * as a numba ``njit`` function ``kernel(p, s, sig, t, y, ref, cmd)`` over *lanes*
+     ``l`` (one lane per run and levitation point): ``p[k, l]`` parameters, ``s[k, l]``
+     state (updated in place), ``sig[k, l]`` signals, ``y[c, l]`` the measurement
+     (rows :data:`Y_GAP` gap [m], :data:`Y_RATE` gap rate [m/s], :data:`Y_CURRENT`
+     coil current [A]), ``ref[l]`` target gap [m], writing the current command
+     ``cmd[l]`` [A]. Set ``kernel = staticmethod(my_law)``; the registry gives it a
+     kernel id and the engine's compiled dispatch, generated from the registry, calls
+     it (keep the loop free of data-dependent branches where you can: it then
+     vectorises). Mark it ``inline="always"``; it runs compiled and, through its
+     ``py_func``, on the plain-Python reference engine;
+   * or as the Python method :meth:`_update_impl` (runs on the plain-Python engine only).
+
+A compiled law must be registered before the first compiled run of a process (the
+engine then seals its dispatch); ``"package.module:Class"`` references and entry
+points (group ``maglev_control.controllers``) do that for you.
 
 The base class does the validation and bookkeeping; subclasses never copy state.
 """
 
 from __future__ import annotations
 
-import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 
+from ..engine._physics import force_to_current
 from ..errors import ParameterError, check_finite
 from ..plant import PlantModel
 
-__all__ = ["Controller", "ControllerState", "Measurement", "current_from_force", "force_law_tf"]
+__all__ = ["Controller", "ControllerState", "Measurement", "current_from_force", "force_law_tf",
+           "force_to_current", "Y_GAP", "Y_RATE", "Y_CURRENT", "N_MEASURED"]
+
+#: rows of the measurement matrix ``y`` a compiled law reads
+Y_GAP, Y_RATE, Y_CURRENT = 0, 1, 2
+N_MEASURED = 3
 
 
 @dataclass(frozen=True)
@@ -97,9 +111,10 @@ def current_from_force(force_N: float, gap_m: float, force_constant: float) -> f
     """Eq. 12: coil current [A] for a force demand [N] at a measured gap [m].
 
     A negative demand (which an attracting magnet cannot produce) gives zero
-    current; so does a non-positive measured gap.
+    current; so does a non-positive measured gap. The same function as the compiled
+    laws use (:func:`force_to_current`), run as Python.
     """
-    return max(gap_m, 0.0) * math.sqrt(max(force_N, 0.0) / force_constant)
+    return float(force_to_current.py_func(float(force_N), float(gap_m), float(force_constant)))
 
 
 class Controller(ABC):
@@ -110,9 +125,8 @@ class Controller(ABC):
     signal_names: ClassVar[tuple[str, ...]] = ()
     n_state: ClassVar[int] = 0
     params_spec: ClassVar[dict[str, Any]] = {}
-    #: index in the compiled dispatcher, or -1 for a Python-only controller
-    kernel_id: ClassVar[int] = -1
-    #: the compiled law (numba dispatcher) of a built-in, or None
+    #: the compiled law (a numba njit function, see the module docs), or None for a
+    #: controller written only in Python (:meth:`_update_impl`)
     kernel: ClassVar[Any] = None
 
     def __init__(self, **params: Any) -> None:
@@ -142,20 +156,25 @@ class Controller(ABC):
 
     def _update_impl(self, p: np.ndarray, s: np.ndarray, t: float, y: Measurement,
                      reference: float, sig: np.ndarray) -> float:
-        """The law; mutates ``s`` and ``sig`` in place, returns the current command [A]."""
-        if self.kernel is None:
-            raise TypeError(f"{type(self).__name__} must override _update_impl or set kernel")
-        out = np.zeros(1)
-        self.kernel(p.reshape(-1, 1), s.reshape(-1, 1), sig.reshape(-1, 1), t,
-                    np.array([y.gap_m]), np.array([y.velocity_m_s]), np.array([y.current_A]),
-                    np.array([reference]), out)
-        return float(out[0])
+        """The law of a Python-only controller; mutates ``s`` and ``sig`` in place and
+        returns the current command [A]. Not called for a controller with a ``kernel``."""
+        raise TypeError(f"{type(self).__name__} must set kernel or override _update_impl")
 
     # ---- public API ---------------------------------------------------------------
     @property
     def compiled(self) -> bool:
-        """True when the compiled engine can run this controller."""
-        return self.kernel_id >= 0 and self.kernel is not None
+        """True when the controller has a compiled law (it then runs on the compiled
+        engine; its kernel id comes from the registry)."""
+        return type(self).kernel is not None
+
+    @property
+    def kernel_id(self) -> int:
+        """Index of the law in the engine's generated dispatch (-1: Python only)."""
+        if type(self).kernel is None:
+            return -1
+        from ._registry import law_id
+
+        return law_id(type(self).kernel, who=f"controller {self.name!r}")
 
     def pack(self, plant: PlantModel, period_s: float) -> np.ndarray:
         """Packed parameter vector for ``plant`` at controller period ``period_s`` [s]."""
@@ -198,12 +217,13 @@ class Controller(ABC):
         signals : dict
             The controller's named internals at this tick.
         """
+        from ._runner import LawRunner
+
         y = measurement if isinstance(measurement, Measurement) else Measurement(*measurement)
-        s = state.values.copy()
-        sig = np.zeros(len(self.signal_names))
-        cmd = self._update_impl(state.params, s, float(t), y, float(reference), sig)
-        new = ControllerState(params=state.params, values=s, period_s=state.period_s)
-        return float(cmd), new, dict(zip(self.signal_names, sig.tolist(), strict=True))
+        run = LawRunner(self, state)
+        cmd = run.step(float(t), y.gap_m, y.velocity_m_s, y.current_A, float(reference))
+        new = ControllerState(params=state.params, values=run.values, period_s=state.period_s)
+        return cmd, new, run.signals()
 
     def linearise(self, plant: PlantModel, period_s: float = 1e-4
                   ) -> tuple[np.ndarray, np.ndarray, list[str]]:

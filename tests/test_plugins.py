@@ -1,0 +1,259 @@
+"""Controllers as one-file plugs: the registry, the generated dispatch, users' own laws.
+
+The user's controller below has its own compiled law. It is *not* registered when
+this file is imported (the suite's own process seals its compiled engine with the
+built-in laws at its first compiled run), so the tests that run it compiled do so in
+fresh processes, reaching it as ``test_plugins:UserPID`` the way a user would.
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import json
+import os
+import pkgutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+from numba import njit
+
+import maglev_control as mc
+from maglev_control import ConfigurationError, Controller, PDController, UnknownNameError
+from maglev_control.controllers import force_to_current, registered_classes
+
+TESTS = Path(__file__).resolve().parent
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def user_pid_law(p, s, sig, t, y, ref, cmd):
+    """PID on the force with feed-forward: rows kp, ki, kd, m g, k_F, T; state: integral."""
+    for lane in range(cmd.shape[0]):
+        e = y[0, lane] - ref[lane]
+        force = p[3, lane] + p[0, lane] * e + p[1, lane] * s[0, lane] + p[2, lane] * y[1, lane]
+        s[0, lane] += p[5, lane] * e
+        sig[0, lane] = force
+        cmd[lane] = force_to_current(force, y[0, lane], p[4, lane])
+
+
+class UserPID(Controller):
+    """A user's controller with its own compiled law (see the module docs)."""
+
+    name = "user-pid"
+    signal_names = ("force_cmd_N",)
+    n_state = 1
+    params_spec = {"kp_N_per_m": 9.0e4, "ki_N_per_m_s": 2.0e5, "kd_N_s_per_m": 5.4e3}
+    kernel = staticmethod(user_pid_law)
+
+    def _pack(self, plant, period_s):
+        ep = plant.params
+        return np.array([self.params["kp_N_per_m"], self.params["ki_N_per_m_s"],
+                         self.params["kd_N_s_per_m"], ep.weight_N, ep.force_constant, period_s])
+
+
+@njit(cache=True, inline="always")
+def late_law(p, s, sig, t, y, ref, cmd):
+    for lane in range(cmd.shape[0]):
+        cmd[lane] = 10.0
+
+
+class LateController(Controller):
+    name = "late"
+    kernel = staticmethod(late_law)
+
+    def _pack(self, plant, period_s):
+        return np.zeros(1)
+
+
+def _run(code: str, *extra_path: Path, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([*map(str, extra_path), str(TESTS),
+                                         env.get("PYTHONPATH", "")])
+    return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], env=env, cwd=cwd,
+                          capture_output=True, text=True, timeout=600)
+
+
+_USER_RUN = """
+    import json
+    import numpy as np
+    import maglev_control as mc
+    from maglev_control.engine import _kernel
+    kw = dict(duration_s=0.3, delay=1.5e-3, start="skids", record_every=3)
+    a = mc.simulate("test_plugins:UserPID", **kw)
+    b = mc.simulate("test_plugins:UserPID", engine="python", **kw)
+    rel = max(float(np.max(np.abs(getattr(a, k) - getattr(b, k))) / np.max(np.abs(getattr(b, k))))
+              for k in ("gap", "velocity", "current", "command"))
+    sig = float(np.max(np.abs(a.signals["force_cmd_N"] - b.signals["force_cmd_N"])))
+    st = _kernel.run_chunk.stats
+    print(json.dumps({"engine": [a.meta["engine"], b.meta["engine"]], "status": a.status,
+                      "rel": rel, "sig": sig, "gap_end": float(a.gap[-1]),
+                      "hits": sum(st.cache_hits.values()),
+                      "misses": sum(st.cache_misses.values()),
+                      "names": list(mc.controller_names())}))
+"""
+
+
+def test_a_users_compiled_law_runs_compiled_agrees_with_python_and_is_cached():
+    first = _run(_USER_RUN)
+    assert first.returncode == 0, first.stderr
+    second = _run(_USER_RUN)  # a fresh process with the same laws: the cached kernel loads
+    assert second.returncode == 0, second.stderr
+    for out in (first, second):
+        d = json.loads(out.stdout.strip().splitlines()[-1])
+        assert d["engine"] == ["compiled", "python"]
+        assert d["status"] == "completed" and abs(d["gap_end"] - 0.0085) < 1.5e-3  # it lifted
+        assert d["rel"] <= 1e-12 and d["sig"] <= 1e-12 * 2e3, d
+        assert "user-pid" in d["names"]
+    d2 = json.loads(second.stdout.strip().splitlines()[-1])
+    assert d2["hits"] >= 1 and d2["misses"] == 0, d2
+
+
+def test_the_cli_runs_a_users_controller_compiled(tmp_path):
+    out = tmp_path / "run"
+    r = _run(f"""
+        import sys
+        from maglev_control.cli import main
+        sys.exit(main(["simulate", "--controller", "test_plugins:UserPID", "--param",
+                       "kp_N_per_m=8e4", "--duration", "0.05", "--out", {str(out)!r}]))
+    """)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["settings"]["engine"] == "compiled"
+    assert summary["settings"]["controller"]["controller"] == "user-pid"
+    assert summary["settings"]["controller"]["params"]["kp_N_per_m"] == 8e4
+
+
+def test_an_installed_entry_point_registers_a_controller(tmp_path):
+    """A package that declares the entry point is listed and runs by its name."""
+    (tmp_path / "ep_plugin.py").write_text(textwrap.dedent("""
+        from test_plugins import UserPID
+
+        class EpPID(UserPID):
+            name = "ep-pid"
+    """))
+    info = tmp_path / "ep_plugin-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: ep-plugin\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(
+        f"[{mc.controllers.ENTRY_POINT_GROUP}]\nep-pid = ep_plugin:EpPID\n")
+    out = tmp_path / "run"
+    r = _run(f"""
+        import json, sys
+        from maglev_control.cli import main
+        main(["controllers"])
+        rc = main(["simulate", "--controller", "ep-pid", "--duration", "0.05",
+                   "--out", {str(out)!r}])
+        sys.exit(rc)
+    """, tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "ep-pid" in r.stdout
+    assert json.loads((out / "summary.json").read_text())["settings"]["engine"] == "compiled"
+
+
+def test_a_law_registered_after_the_kernel_is_sealed_is_refused():
+    mc.simulate("pd", duration_s=0.001)  # the first compiled run of a process seals it
+    with pytest.raises(ConfigurationError, match="sealed.*register the controller before"):
+        mc.register_controller(LateController)
+    with pytest.raises(ConfigurationError, match="start a new process"):
+        mc.simulate(LateController, duration_s=0.001)
+    assert "late" not in mc.controller_names()
+    # a law the kernel already has may still come under a new class and name
+    sub = type("PDAlias", (PDController,), {"name": "pd-alias-test"})
+    assert mc.simulate(sub, duration_s=0.01).meta["engine"] == "compiled"
+
+
+class OrphanPD(PDController):
+    """PD whose kernel id has no branch in the dispatch (the registry never does this)."""
+
+    name = "orphan-pd"
+
+    @property
+    def kernel_id(self) -> int:
+        return 10_000
+
+
+def test_a_missing_law_never_produces_a_trajectory():
+    r = mc.simulate(OrphanPD(), duration_s=0.2, engine="compiled")
+    assert r.status == "diverged" and r.t_end == 0.0
+    assert "not a finite number" in r.message and "missing" in r.message
+    assert r.time.size == 1  # the initial state only
+    for arr in (r.gap, r.velocity, r.current, r.command, *r.signals.values()):
+        assert np.all(np.isfinite(arr))
+
+
+class NaNAfter(Controller):
+    """Python-only: a constant current, then NaN (a law that divided by zero)."""
+
+    name = "nan-after"
+    params_spec = {"t_nan_s": 0.01}
+
+    def _pack(self, plant, period_s):
+        return np.array([self.params["t_nan_s"]])
+
+    def _update_impl(self, p, s, t, y, ref, sig):
+        return 5.0 if t < p[0] else float("nan")
+
+
+def test_a_non_finite_command_ends_the_run_diverged_on_both_engines():
+    r = mc.simulate(NaNAfter, duration_s=0.1)
+    assert r.meta["engine"] == "python"
+    assert r.status == "diverged" and r.t_end == pytest.approx(0.01)
+    assert np.all(np.isfinite(r.command)) and "not a finite number" in r.message
+
+
+def test_every_controller_module_registers_exactly_one_class():
+    pkg = mc.controllers
+    seen = []
+    for info in pkgutil.iter_modules(pkg.__path__):
+        mod = importlib.import_module(f"{pkg.__name__}.{info.name}")
+        mine = [c for c in registered_classes() if c.__module__ == mod.__name__]
+        if info.name.startswith("_"):
+            assert mine == [], (info.name, mine)  # infrastructure
+        else:
+            assert len(mine) == 1, (info.name, mine)
+            seen += mine
+    builtins = [c for c in registered_classes() if c.__module__.startswith(pkg.__name__)]
+    assert sorted(c.name for c in seen) == sorted(c.name for c in builtins)
+    # no class writes a kernel id by hand; the registry hands them out, one per law
+    for cls in builtins:
+        assert "kernel_id" not in vars(cls) and cls.kernel is not None
+    ids = {cls.kernel: cls().kernel_id for cls in builtins}
+    assert sorted(ids.values()) == list(range(len(ids)))
+
+
+def test_the_cli_and_the_registry_agree_on_the_controllers():
+    from maglev_control.cli import build_parser
+
+    sub = build_parser()._subparsers._group_actions[0].choices["simulate"]
+    help_text = sub.format_help().replace("\n", " ")
+    for name in mc.controller_names():
+        assert name in help_text, name
+    assert "package.module:Class" in help_text
+
+
+def test_references_to_controllers_are_checked():
+    with pytest.raises(UnknownNameError, match="cannot import module"):
+        mc.get_controller("no_such_module_xyz:Thing")
+    with pytest.raises(UnknownNameError, match="has no 'Nope'"):
+        mc.get_controller("test_plugins:Nope")
+    with pytest.raises(TypeError, match="Controller subclass"):
+        mc.get_controller("test_plugins:TESTS")
+    with pytest.raises(ConfigurationError, match="taken by"):
+        mc.register_controller(type("PD2", (PDController,), {"name": "pd"}))
+    # a reference reaches a class already here without a second registration
+    assert type(mc.get_controller(f"{PDController.__module__}:PDController")) is PDController
+
+
+def test_the_dispatch_is_generated_from_the_law_table():
+    from maglev_control.engine._dispatch import dispatch_source, laws_key
+
+    src = dispatch_source(3)
+    assert src.count("elif cid ==") == 2 and "law_2(p, s, sig, t, y, ref, cmd)" in src
+    assert "np.nan" in src
+    laws = mc.controllers._registry.laws()
+    assert laws_key(laws) != laws_key(laws + (user_pid_law,))
+    assert inspect.getsourcefile(user_pid_law.py_func) == __file__

@@ -271,8 +271,25 @@ def test_can_delay_model_in_the_closed_loop():
     np.testing.assert_array_equal(r1.delay, r2.delay)
     settled = r1.delay[20:]
     assert settled.min() >= 111 / 500_000  # at least one frame time
-    assert settled.max() <= dm.last_bound_s + 1e-3  # plus at most one sensor period of hold
-    assert dm.describe()["achieved_load"] == pytest.approx(0.6, abs=0.05)
+    bus = r1.meta["delay"]  # the statistics of this run's own bus draw
+    assert settled.max() <= bus["analytic_bound_s"] + 1e-3  # plus one sensor period of hold
+    assert bus["achieved_load"] == pytest.approx(0.6, abs=0.05)
+
+
+def test_runs_sharing_one_bus_model_each_record_their_own_bus():
+    """One CanBusDelay instance in a batch: every run's meta shows the load its own bus
+    draw reached (the model keeps nothing between draws)."""
+    dm = CanBusDelay(load=0.6, priority="lowest", jitter_fraction=0.2)
+    grid = mc.TimeGrid(duration_s=0.3)
+    specs = [mc.RunSpec(controller="pd", delay=dm, seed=s) for s in (1, 2)]
+    batch = mc.simulate_batch(specs, grid)
+    for spec, r in zip(specs, batch, strict=True):
+        alone = dm.draw(grid.tick_times(), np.random.default_rng([spec.seed, 1]))
+        assert r.meta["delay"]["achieved_load"] == alone.stats["achieved_load"]
+        np.testing.assert_array_equal(r.delay[:-1], alone.ages)  # (+ the final record)
+    loads = [r.meta["delay"]["achieved_load"] for r in batch]
+    assert loads[0] != loads[1]
+    assert "achieved_load" not in dm.describe()
 
 
 def test_trace_delay_from_csv(tmp_path):

@@ -88,11 +88,11 @@ _USER_RUN = """
     rel = max(float(np.max(np.abs(getattr(a, k) - getattr(b, k))) / np.max(np.abs(getattr(b, k))))
               for k in ("gap", "velocity", "current", "command"))
     sig = float(np.max(np.abs(a.signals["force_cmd_N"] - b.signals["force_cmd_N"])))
-    st = _kernel.run_chunk.stats
+    sts = [getattr(_kernel, name).stats for name in _kernel.SEALED]  # what Python calls
     print(json.dumps({"engine": [a.meta["engine"], b.meta["engine"]], "status": a.status,
                       "rel": rel, "sig": sig, "gap_end": float(a.gap[-1]),
-                      "hits": sum(st.cache_hits.values()),
-                      "misses": sum(st.cache_misses.values()),
+                      "hits": sum(sum(st.cache_hits.values()) for st in sts),
+                      "misses": sum(sum(st.cache_misses.values()) for st in sts),
                       "names": list(mc.controller_names())}))
 """
 

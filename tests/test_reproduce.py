@@ -128,9 +128,9 @@ def test_report_has_the_bench_section(study):
     for ctrl in ("pid", "arc"):
         assert (study.out / f"fig_bench_{ctrl}.png").stat().st_size > 0
         assert (study.out / "bench" / ctrl / "bench_trajectory.csv").exists()
-        run = study.bench["runs"][ctrl]
-        assert run["timing"]["loop_latency"]["n"] > 0
-        assert f"| {ctrl} | {run['summary']['status']}" in md
+        run = study.bench.runs[ctrl]
+        assert run.timing["loop_latency"]["n"] > 0
+        assert f"| {ctrl} | {run.summary['status']}" in md
     data = json.loads((study.out / "bench" / "bench_study.json").read_text())
     assert set(data["runs"]) == {"pid", "arc"} and data["settings"]["bus_load"] == 0.6
 
@@ -160,3 +160,26 @@ def test_reproduce_is_deterministic(study, tmp_path):
     a = study.runs[("case1", "smc")]
     b = again.runs[("case1", "smc")]
     np.testing.assert_array_equal(a.gap, b.gap)
+
+
+def test_study_results_are_typed_and_written_as_they_are(study):
+    """The study's parts are frozen dataclasses; the JSON files hold exactly their fields."""
+    import dataclasses
+
+    from maglev_control.reproduce import SweepPoint, Sweeps, Table2Row
+
+    sw = study.sweeps
+    assert isinstance(sw, Sweeps) and all(isinstance(r, Table2Row) for r in study.table)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        sw.duration_s = 1.0
+    for c, pts in sw.delay.items():
+        assert all(isinstance(p, SweepPoint) for p in pts)
+        assert [p.x for p in pts] == list(sw.delays_s)
+        assert sw.critical_delay_s[c] == next((p.x for p in pts if p.lost), None)
+    data = json.loads((study.out / "sweeps.json").read_text())
+    assert set(data) == {f.name for f in dataclasses.fields(Sweeps)}
+    assert data["delay"]["arc"][0]["x"] == sw.delay["arc"][0].x
+    rows = json.loads((study.out / "table2.json").read_text())["rows"]
+    from maglev_control.engine.result import json_safe
+
+    assert rows == [json_safe(r.as_dict()) for r in study.table]

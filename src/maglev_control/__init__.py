@@ -40,7 +40,7 @@ from .errors import (  # noqa: E402
     RiccatiError,
     UnknownNameError,
 )
-from .plant import ElectromagnetParams, PlantModel, StateDelayTerm  # noqa: E402
+from .plants import ElectromagnetParams, PlantModel, StateDelayTerm  # noqa: E402
 from .engine.result import BatchResult, SimulationResult  # noqa: E402
 from .sensors import SensorModel  # noqa: E402
 

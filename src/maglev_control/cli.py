@@ -77,6 +77,7 @@ def _cmd_canbus(args: argparse.Namespace) -> int:
     import numpy as np
 
     from .canbus import CanBus, background_messages, loop_messages, parse_bitrate, response_times
+    from .plotting import plot_can_delays
 
     rate = parse_bitrate(args.bitrate)
     loop = loop_messages(args.period, args.priority, command=args.command_frame,
@@ -93,20 +94,19 @@ def _cmd_canbus(args: argparse.Namespace) -> int:
     sensor = loop[0].name
     d = res.delays(sensor)
     log = res.logs[sensor]
-    ok = ~log.lost
-    dl = d[ok]
+    st = res.delay_statistics(sensor)
     bound = rt[sensor].R_s + res.hop_latency_s
     unsched = [r.name for r in rt.values() if not r.schedulable]
     print(f"achieved load: offered {res.offered_load:.4f}, carried {res.load:.4f} (target "
           f"{args.load:g}); frames sent {res.frames_sent}, "
           f"error frames {res.error_frames}; {res.frames_sent / max(res.wall_s, 1e-9):.0f} "
           f"frames per second of wall time ({res.wall_s:.2f} s)")
-    if dl.size:
-        print(f"{sensor} delay [ms]: mean {dl.mean() * 1e3:.4f}  p50 {np.median(dl) * 1e3:.4f}  "
-              f"p99 {np.percentile(dl, 99) * 1e3:.4f}  max {dl.max() * 1e3:.4f}")
+    if st["max"] is not None:
+        print(f"{sensor} delay [ms]: mean {st['mean'] * 1e3:.4f}  p50 {st['p50'] * 1e3:.4f}  "
+              f"p99 {st['p99'] * 1e3:.4f}  max {st['max'] * 1e3:.4f}")
     print(f"analytic worst case (Davis et al. 2007, incl. {res.hop_latency_s * 1e3:g} ms of "
           f"hops): {bound * 1e3:.4f} ms" + ("" if np.isfinite(bound) else " (unschedulable)"))
-    print(f"samples lost or overwritten: {int((~ok).sum())} of {ok.size}")
+    print(f"samples lost or overwritten: {st['lost']} of {st['samples']}")
     if unsched:
         print(f"unschedulable messages: {', '.join(unsched[:8])}"
               + (" ..." if len(unsched) > 8 else ""))
@@ -116,45 +116,17 @@ def _cmd_canbus(args: argparse.Namespace) -> int:
     np.savetxt(csv, np.column_stack([log.activation, d, log.lost.astype(int)]), delimiter=",",
                header="sample_time_s,delay_s,lost", comments="", fmt="%.9g")
     png = out / "delays.png"
-    _plot_delays(dl, bound, png, f"{sensor} over {rate // 1000} kbit/s, load {res.load:.2f}")
+    plot_can_delays(d[~log.lost], bound, png,
+                    f"{sensor} over {rate // 1000} kbit/s, load {res.load:.2f}")
     summary = {"bitrate": rate, "target_load": args.load, "offered_load": res.offered_load,
                "carried_load": res.load,
                "frames_sent": res.frames_sent, "error_frames": res.error_frames,
-               "delay_s": {"mean": float(dl.mean()) if dl.size else None,
-                           "p50": float(np.median(dl)) if dl.size else None,
-                           "p99": float(np.percentile(dl, 99)) if dl.size else None,
-                           "max": float(dl.max()) if dl.size else None},
-               "analytic_bound_s": bound, "samples": int(ok.size), "lost": int((~ok).sum()),
+               "delay_s": {k: st[k] for k in ("mean", "p50", "p99", "max")},
+               "analytic_bound_s": bound, "samples": st["samples"], "lost": st["lost"],
                "unschedulable": unsched, "wall_s": res.wall_s}
     (out / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2))
     print(f"wrote {csv}\n      {png}\n      {out / 'summary.json'}")
     return 0
-
-
-def _plot_delays(d, bound, path, title):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
-    if d.size:
-        a.hist(d * 1e3, bins=60, color="tab:blue")
-        x = np.sort(d) * 1e3
-        b.plot(x, np.arange(1, x.size + 1) / x.size, color="tab:blue")
-    for ax in (a, b):
-        if np.isfinite(bound):
-            ax.axvline(bound * 1e3, color="tab:red", ls="--", label="analytic bound")
-        ax.set_xlabel("delay [ms]")
-        ax.grid(True, alpha=0.3)
-    a.set_ylabel("samples")
-    b.set_ylabel("cumulative share")
-    b.legend(loc="lower right")
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def _simulate_scenario(args: argparse.Namespace) -> int:
@@ -162,9 +134,8 @@ def _simulate_scenario(args: argparse.Namespace) -> int:
     from .scenario import load_scenario
 
     sc = load_scenario(args.scenario)
-    ctrl = sc.controller(args.controller, **dict(args.param or [])) if args.controller_given \
-        else sc.controller()
-    grid = sc.grid(**({"duration_s": args.duration} if args.duration_given else {}))
+    ctrl = sc.controller(args.controller, **dict(args.param or []))
+    grid = sc.grid(**({"duration_s": args.duration} if args.duration is not None else {}))
     print(f"maglev: scenario {sc.name!r} ({sc.path}) with controller {ctrl.name!r}, "
           f"{grid.duration_s:g} s", file=sys.stderr)
     t0 = time.perf_counter()
@@ -196,14 +167,15 @@ def _write_run(res, args: argparse.Namespace, wall: float) -> int:
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from .controllers import get_controller
     from .engine import simulate
-    from .plant import PlantModel
+    from .plants import PlantModel
     from .sensors import SensorModel
 
     if args.scenario:
         return _simulate_scenario(args)
 
     plant = PlantModel(input=args.plant_input, current_limit_A=args.current_limit)
-    ctrl = get_controller(args.controller, **dict(args.param or []))
+    ctrl = get_controller(args.controller or "pd", **dict(args.param or []))
+    duration = 5.0 if args.duration is None else args.duration
     start: Any = args.start if args.initial_gap is None else args.initial_gap
     sensor = SensorModel(gap_noise_m=args.gap_noise, velocity_noise_m_s=args.velocity_noise,
                          current_noise_A=args.current_noise)
@@ -217,11 +189,12 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     else:
         delay = args.delay
         delay_text = f"{args.delay * 1e3:g} ms"
-    print(f"maglev: simulating {args.duration:g} s with controller {ctrl.name!r}, delay "
+    print(f"maglev: simulating {duration:g} s with controller {ctrl.name!r}, delay "
           f"{delay_text}, dt {args.dt:g} s, {args.rate:g} Hz "
-          f"(the first run in a fresh environment compiles the kernel, ~10 s)", file=sys.stderr)
+          f"(the first run in a fresh environment compiles the kernel, about a minute)",
+          file=sys.stderr)
     t0 = time.perf_counter()
-    res = simulate(ctrl, plant, duration_s=args.duration, dt_s=args.dt,
+    res = simulate(ctrl, plant, duration_s=duration, dt_s=args.dt,
                    controller_rate_Hz=args.rate, target_gap_m=args.target_gap, start=start,
                    delay=delay, actuation_delay_s=args.actuation_delay, sensor=sensor,
                    seed=args.seed, record_every=args.record_every, engine=args.engine)
@@ -231,7 +204,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def _cmd_plant(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from .plant import ElectromagnetParams
+    from .plants import ElectromagnetParams
 
     p = ElectromagnetParams()
     x0 = args.gap if args.gap is not None else p.target_gap_m
@@ -263,7 +236,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
 
     from .design import design_arc
     from .errors import RiccatiError
-    from .plant import StateDelayTerm
+    from .plants import StateDelayTerm
 
     if args.a2 is not None:
         a2 = np.diag(args.a2)
@@ -293,19 +266,11 @@ def _cmd_design(args: argparse.Namespace) -> int:
     print(f"  closed-loop poles of A1 - B K2: {_fmt(d.closed_loop_poles)} 1/s")
     if args.baselines:
         from .controllers import get_controller
-        from .plant import ElectromagnetParams
+        from .controllers.pid import structure_poles
 
-        ep = ElectromagnetParams()
-        a = 2 * ep.gravity_m_per_s2 / ep.target_gap_m
-        b = 2 * ep.gravity_m_per_s2 / ep.equilibrium_current()
-        m = ep.mass_kg
-        kp, ki, kd = 1800.0, 150.0, 1150.0
         print("PID kp = 1800, ki = 150, kd = 1150, linearised closed-loop poles [1/s]:")
-        for name, sc in (("force-si", 1.0), ("force-mm", 1e3)):
-            print(f"  {name:11s} {_fmt(np.roots([m, kd * sc, kp * sc, ki * sc]))}")
-        for name, sc in (("current-si", 1.0), ("current-mm", 1e3)):
-            poly = [1.0, b * kd * sc, b * kp * sc - a, b * ki * sc]
-            print(f"  {name:11s} {_fmt(np.roots(poly))}")
+        for name, poles in structure_poles(1800.0, 150.0, 1150.0).items():
+            print(f"  {name:11s} {_fmt(poles)}")
         print("SMC c1 = 20, c2 = 5: surface 'pd' decays at c1/c2 = 4 1/s; surface 'pid' roots "
               f"{_fmt(np.roots([1.0, 20.0, 5.0]))} 1/s")
         K = get_controller("lqr").gain()
@@ -328,6 +293,7 @@ def _cmd_margin(args: argparse.Namespace) -> int:
     import numpy as np
 
     from .analysis import (
+        compare_with_linear,
         delay_margin,
         loop_model,
         nonlinear_critical_delay,
@@ -335,7 +301,7 @@ def _cmd_margin(args: argparse.Namespace) -> int:
         stability_chart,
         state_delay_loop,
     )
-    from .plant import PlantModel
+    from .plants import PlantModel
     from .plotting import plot_roots, plot_stability_chart
 
     if args.scenario:
@@ -405,18 +371,7 @@ def _cmd_margin(args: argparse.Namespace) -> int:
                 else f"levitation lost ({at.status})")
         print(f"  nonlinear critical delay: {cd.tau_s * 1e3:.4f} ms (stable at "
               f"{cd.lower_s * 1e3:.4f} ms): {desc}")
-        ref = dm.tau_s - period / 2
-        ratio = cd.tau_s / ref
-        if abs(ratio - 1) <= 0.05:
-            why = "agrees with the linear margin (small oscillation, linear regime)"
-        elif cd.mode == "oscillating" and cd.frequency_Hz > 3 * dm.frequency_Hz:
-            why = ("a fast oscillation the linear model does not have: a switching term's "
-                   "limit cycle (left out of the linearisation)")
-        elif at.current_saturated or at.current_zero:
-            why = ("the current hits its limit or zero (F >= 0): saturation changes the loop "
-                   "before the linear margin")
-        else:
-            why = "nonlinearity of the force law at the oscillation's amplitude"
+        ratio, why = compare_with_linear(cd, dm.tau_s, dm.frequency_Hz, period)
         print(f"  nonlinear / linear (with T/2): {ratio:.3f} — {why}")
     for p in figs:
         print(f"wrote {p}")
@@ -425,7 +380,7 @@ def _cmd_margin(args: argparse.Namespace) -> int:
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from .plotting import plot_sweep_failures, plot_sweep_histograms
-    from .sweep import SweepStore, load_sweep, run_sweep, summarize
+    from .sweep import SweepStore, load_sweep, run_sweep, summarize, write_runs_csv
 
     sw = load_sweep(args.file)
     if args.runs is not None:
@@ -454,14 +409,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
                   f"max {st['max']:.4g}")
     (out / "summary.json").write_text(json.dumps(_json_safe(dict(s, wall_s=wall,
                                                                  sweep=sw.name)), indent=2))
-    with (out / "runs.csv").open("w") as fh:
-        pkeys = sorted({n for _, p, _ in rows for n in p})
-        mkeys = sorted({n for _, _, m in rows for n in m})
-        fh.write(",".join(["run"] + pkeys + mkeys) + "\n")
-        for k, p, m in rows:
-            fh.write(",".join([str(k)] + [json.dumps(p.get(n)).replace(",", ";")
-                                          for n in pkeys]
-                              + [str(m.get(n)) for n in mkeys]) + "\n")
+    write_runs_csv(rows, out / "runs.csv")
     plot_sweep_histograms(rows, out / "histograms.png", title=sw.name)
     plot_sweep_failures(rows, out / "failures.png", title=f"{sw.name}: failures")
     print(f"wrote {path}\n      {out / 'runs.csv'}\n      {out / 'summary.json'}\n      "
@@ -576,8 +524,8 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Simulate one closed-loop levitation run.")
     s.add_argument("--scenario", default=None,
                    help="a scenario TOML file or the name of a shipped one (maglev scenarios)")
-    s.add_argument("--controller", default="pd",
-                   help=f"{ctrl_help} (default pd)")
+    s.add_argument("--controller", default=None,
+                   help=f"{ctrl_help} (default pd, or the scenario's)")
     s.add_argument("--param", action="append", type=_param, metavar="NAME=VALUE",
                    help="controller parameter, repeatable (e.g. kp_N_per_m=9e4)")
     s.add_argument("--target-gap", type=_gap, default=None, help="target gap (default 8.5mm)")
@@ -593,7 +541,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--sensor-period", type=_time, default=1e-3,
                    help="with --delay can: gap-sensor frame period (default 1ms)")
     s.add_argument("--actuation-delay", type=_time, default=0.0, help="command delay")
-    s.add_argument("--duration", type=_time, default=5.0, help="simulated time (default 5 s)")
+    s.add_argument("--duration", type=_time, default=None,
+                   help="simulated time (default 5 s, or the scenario's)")
     s.add_argument("--dt", type=_time, default=1e-5, help="RK4 step (default 10us)")
     s.add_argument("--rate", type=_freq, default=1e4, help="controller rate (default 10kHz)")
     s.add_argument("--plant-input", default="current", choices=["current", "current_lag",
@@ -738,9 +687,6 @@ def main(argv: list[str] | None = None) -> int:
     ap = build_parser()
     argv = sys.argv[1:] if argv is None else list(argv)
     args = ap.parse_args(argv)
-    args.controller_given = any(a == "--controller" or a.startswith("--controller=")
-                                for a in argv)
-    args.duration_given = any(a == "--duration" or a.startswith("--duration=") for a in argv)
     if args.command == "sweep" and args.executor == "processes" and args.workers < 1:
         ap.error("--workers must be >= 1")
     if not getattr(args, "func", None):

@@ -22,14 +22,14 @@ from __future__ import annotations
 
 import warnings
 from abc import ABC, abstractmethod
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from .errors import ParameterError, check_nonnegative
 
-__all__ = ["DelayModel", "ConstantDelay", "UniformDelay", "TraceDelay", "ages_from_arrivals",
-           "as_delay_model"]
+__all__ = ["DelayModel", "DelayDraw", "ConstantDelay", "UniformDelay", "TraceDelay",
+           "ages_from_arrivals", "as_delay_model"]
 
 
 def ages_from_arrivals(sample_times: np.ndarray, delays: np.ndarray,
@@ -73,6 +73,14 @@ def ages_from_arrivals(sample_times: np.ndarray, delays: np.ndarray,
     return np.maximum(t - used, 0.0)
 
 
+class DelayDraw(NamedTuple):
+    """One draw of a delay model: the ages and what the draw measured on its way
+    (``{}`` for most models; a CAN bus reports its achieved and carried load)."""
+
+    ages: np.ndarray
+    stats: dict[str, Any]
+
+
 class DelayModel(ABC):
     """Base class: per-tick measurement ages (see module docs)."""
 
@@ -80,14 +88,22 @@ class DelayModel(ABC):
 
     def ages(self, tick_times: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Measurement age [s] at each controller tick, shape like ``tick_times``."""
+        return self.draw(tick_times, rng).ages
+
+    def draw(self, tick_times: np.ndarray, rng: np.random.Generator) -> DelayDraw:
+        """The ages at ``tick_times`` and the statistics of this draw (for a CAN bus the
+        load it reached). Nothing is kept on the model: runs that share one instance
+        each get their own draw and their own statistics."""
         t = np.asarray(tick_times, dtype=float)
-        a = np.asarray(self._ages_impl(t, rng), dtype=float)
+        out = self._ages_impl(t, rng)
+        out, stats = out if isinstance(out, tuple) else (out, {})
+        a = np.asarray(out, dtype=float)
         if a.shape != t.shape:
             raise ParameterError(f"{type(self).__name__} returned ages of shape {a.shape}, "
                                  f"expected {t.shape}")
         if not np.all(np.isfinite(a)) or np.any(a < 0.0):
             raise ParameterError(f"{type(self).__name__} returned ages outside [0, inf)")
-        return a
+        return DelayDraw(a, dict(stats))
 
     @property
     def constant_value(self) -> float | None:
@@ -95,8 +111,9 @@ class DelayModel(ABC):
         return None
 
     @abstractmethod
-    def _ages_impl(self, tick_times: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Ages at ``tick_times``."""
+    def _ages_impl(self, tick_times: np.ndarray, rng: np.random.Generator) \
+            -> np.ndarray | tuple[np.ndarray, dict[str, Any]]:
+        """Ages at ``tick_times``, or ``(ages, statistics of the draw)``."""
 
     @abstractmethod
     def describe(self) -> dict[str, Any]:

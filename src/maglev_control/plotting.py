@@ -31,23 +31,34 @@ def _save(fig, path: str | Path, dpi: int = 110) -> None:
 
 def plot_result(result: SimulationResult, path: str | Path | None = None,
                 title: str | None = None):
-    """Air gap (reference dashed), gap velocity and coil current, stacked."""
+    """Air gap (reference dashed), gap velocity and coil current, stacked; a run with
+    several levitation points draws one line per point (``p0``, ``p1``, ...)."""
     plt = _plt()
     fig, axes = plt.subplots(3, 1, figsize=(7.5, 7.5), sharex=True)
     t = result.time
-    ax = axes[0]
-    ax.plot(t, result.gap * 1e3, lw=1.2, label="air gap")
-    ax.axhline(result.reference * 1e3, ls="--", color="k", lw=1.0, label="reference")
-    ax.set_ylabel("air gap [mm]")
-    ax.legend(loc="best", fontsize=8)
-    axes[1].plot(t, result.velocity * 1e3, lw=1.0, color="tab:green")
+    P = result.n_points
+    for j in range(P):
+        r = result.point(j)
+        lab = "" if P == 1 else f" p{j}"
+        color = None if P > 1 else "tab:blue"
+        line, = axes[0].plot(t, r.gap * 1e3, lw=1.2, color=color, label=f"air gap{lab}")
+        axes[0].axhline(r.reference * 1e3, ls="--", lw=1.0,
+                        color="k" if P == 1 else line.get_color(),
+                        label="reference" if j == 0 else None)
+        axes[1].plot(t, r.velocity * 1e3, lw=1.0, color="tab:green" if P == 1 else
+                     line.get_color(), label=f"p{j}" if P > 1 else None)
+        axes[2].plot(t, r.current, lw=1.0, color="tab:red" if P == 1 else line.get_color(),
+                     label=f"p{j}" if P > 1 else None)
+    axes[0].set_ylabel("air gap [mm]")
+    axes[0].legend(loc="best", fontsize=8, ncol=1 if P == 1 else min(P + 1, 4))
     axes[1].set_ylabel("gap velocity [mm/s]")
-    axes[2].plot(t, result.current, lw=1.0, color="tab:red")
     axes[2].set_ylabel("coil current [A]")
     axes[2].set_xlabel("time [s]")
     for a in axes:
         a.grid(True, alpha=0.3)
-    ctrl = result.meta.get("controller", {}).get("controller", "")
+    ctrl = result.meta.get("controller", {})
+    ctrl = (ctrl[0] if isinstance(ctrl, list) and ctrl else ctrl)
+    ctrl = ctrl.get("controller", "") if isinstance(ctrl, dict) else ""
     head = title or f"{ctrl}: {result.message}"
     fig.suptitle(head, fontsize=10)
     fig.tight_layout()
@@ -83,10 +94,11 @@ def _curves(ax, data: dict, key: str, scale: float, xscale: float):
     import math
 
     for c, rows in data.items():
-        xs = [p["x"] * xscale for p in rows]
-        ys = [p[key] * scale if math.isfinite(p[key]) else float("nan") for p in rows]
+        xs = [p.x * xscale for p in rows]
+        ys = [getattr(p, key) * scale if math.isfinite(getattr(p, key)) else float("nan")
+              for p in rows]
         line, = ax.plot(xs, ys, marker="o", ms=3, label=c)
-        lost = [p["x"] * xscale for p in rows if p["lost"]]
+        lost = [p.x * xscale for p in rows if p.lost]
         if lost:
             ax.plot(lost, [0] * len(lost), "x", color=line.get_color(), ms=8)
 
@@ -109,25 +121,25 @@ def _plot_sweep(data: dict, path: str | Path, xlabel: str, xscale: float, title:
     _save(fig, path)
 
 
-def plot_sweep_load(sw: dict, path: str | Path):
+def plot_sweep_load(sw, path: str | Path):
     """Settling time and steady-state error against CAN bus load."""
-    _plot_sweep(sw["load"], path, "CAN bus load (500 kbit/s, sensor frame lowest priority)", 1.0,
+    _plot_sweep(sw.load, path, "CAN bus load (500 kbit/s, sensor frame lowest priority)", 1.0,
                 "Delay sweep over the CAN bus load (x at 0: levitation lost)")
 
 
-def plot_sweep_delay(sw: dict, path: str | Path):
+def plot_sweep_delay(sw, path: str | Path):
     """Settling time and steady-state error against a constant measurement delay."""
-    _plot_sweep(sw["delay"], path, "constant measurement delay [ms]", 1e3,
+    _plot_sweep(sw.delay, path, "constant measurement delay [ms]", 1e3,
                 "Constant-delay sweep until levitation is lost (x at 0: lost; a missing point: "
                 "not settled)", log_x=True)
 
 
-def plot_noise(sw: dict, path: str | Path):
+def plot_noise(sw, path: str | Path):
     """Chattering figure against gap-sensor noise."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.5, 4))
-    for c, rows in sw["noise"].items():
-        ax.plot([p["x"] * 1e6 for p in rows], [max(p["hf_rms_A"], 1e-9) for p in rows],
+    for c, rows in sw.noise.items():
+        ax.plot([p.x * 1e6 for p in rows], [max(p.hf_rms_A, 1e-9) for p in rows],
                 marker="o", ms=3, label=c)
     ax.axhline(0.05, ls="--", color="k", lw=0.8, label="chattering threshold")
     ax.set_yscale("log")
@@ -280,3 +292,30 @@ def plot_bench_timing(bench, path: str | Path):
                  fontsize=9)
     _save(fig, path)
     return Path(path)
+
+
+def plot_can_delays(delays_s, bound_s: float, path: str | Path, title: str = ""):
+    """Histogram and empirical distribution of a CAN frame's delays [s] that arrived,
+    with the analytic worst case (dashed) where it is finite."""
+    import numpy as np
+
+    plt = _plt()
+    d = np.asarray(delays_s, dtype=float)
+    d = d[np.isfinite(d)]
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
+    if d.size:
+        a.hist(d * 1e3, bins=60, color="tab:blue")
+        x = np.sort(d) * 1e3
+        b.plot(x, np.arange(1, x.size + 1) / x.size, color="tab:blue")
+    for ax in (a, b):
+        if np.isfinite(bound_s):
+            ax.axvline(bound_s * 1e3, color="tab:red", ls="--", label="analytic bound")
+        ax.set_xlabel("delay [ms]")
+        ax.grid(True, alpha=0.3)
+    a.set_ylabel("samples")
+    b.set_ylabel("cumulative share")
+    if np.isfinite(bound_s):
+        b.legend(loc="lower right")
+    fig.suptitle(title)
+    _save(fig, path)
+

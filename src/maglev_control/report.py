@@ -27,47 +27,47 @@ def fmt_value(x: Any, nd: int = 3, unit: str = "") -> str:
 _v = fmt_value
 
 
-def _case_rows(rows: list[dict], case: str) -> list[dict]:
-    return [r for r in rows if r["case"] == case]
+def _case_rows(rows: list, case: str) -> list:
+    return [r for r in rows if r.case == case]
 
 
-def table2_markdown(rows: list[dict]) -> str:
+def table2_markdown(rows: list) -> str:
     """Table 2, reproduced (ours | paper | verdict per cell), one table per case."""
     out = []
-    for case in dict.fromkeys(r["case"] for r in rows):
+    for case in dict.fromkeys(r.case for r in rows):
         rs = _case_rows(rows, case)
-        role = rs[0]["role"]
+        role = rs[0].role
         out.append(f"### {case}" + (" (documented variant, compared with the paper's Case 2)"
                                     if role == "variant" else ""))
         out.append("")
-        if "error_mm" in rs[0]:
+        if rs[0].is_case1:
             out.append("| controller | status | settling time: ours / paper | error: ours / paper "
                        "| overshoot: ours / paper | chattering: ours / paper | verdict |")
             out.append("|---|---|---|---|---|---|---|")
             for r in rs:
                 out.append(
-                    f"| {r['controller']} | {r['status']} | {_v(r['time_s'], 3, ' s')} / "
-                    f"{r['paper_time_s']} {_MARK[r['v_time']]} | {_v(r['error_mm'], 3, ' mm')} / "
-                    f"{r['paper_error_mm']} {_MARK[r['v_error']]} | "
-                    f"{_v(r['overshoot_percent'], 3, ' %')} / {r['paper_overshoot_percent']} "
-                    f"{_MARK[r['v_overshoot']]} | {_v(r['chattering'])} "
-                    f"({r['chattering_hf_rms_A']:.2g} A) / {r['paper_chattering']} "
-                    f"{_MARK[r['v_chattering']]} | **{r['verdict']}** |")
+                    f"| {r.controller} | {r.status} | {_v(r.time_s, 3, ' s')} / "
+                    f"{r.paper_time_s} {_MARK[r.v_time]} | {_v(r.error_mm, 3, ' mm')} / "
+                    f"{r.paper_error_mm} {_MARK[r.v_error]} | "
+                    f"{_v(r.overshoot_percent, 3, ' %')} / {r.paper_overshoot_percent} "
+                    f"{_MARK[r.v_overshoot]} | {_v(r.chattering)} "
+                    f"({r.chattering_hf_rms_A:.2g} A) / {r.paper_chattering} "
+                    f"{_MARK[r.v_chattering]} | **{r.verdict}** |")
         else:
             out.append("| controller | status | settling time: ours / paper | max error: ours / "
                        "paper | air-gap fluctuation: ours / paper | chattering: ours / paper "
                        "| verdict |")
             out.append("|---|---|---|---|---|---|---|")
             for r in rs:
-                status = r["status"] + (f" at {r['lost_at_s']:.3g} s" if r["lost_at_s"] else "")
+                status = r.status + (f" at {r.lost_at_s:.3g} s" if r.lost_at_s else "")
                 out.append(
-                    f"| {r['controller']} | {status} | {_v(r['time_s'], 3, ' s')} / "
-                    f"{r['paper_time_s']} {_MARK[r['v_time']]} | "
-                    f"{_v(r['max_error_mm'], 3, ' mm')} / {r['paper_max_error_mm']} "
-                    f"{_MARK[r['v_max_error']]} | {_v(r['fluctuation_percent'], 3, ' %')} / "
-                    f"{r['paper_fluctuation_percent']} {_MARK[r['v_fluctuation']]} | "
-                    f"{_v(r['chattering'])} ({r['chattering_hf_rms_A']:.2g} A) / "
-                    f"{r['paper_chattering']} {_MARK[r['v_chattering']]} | **{r['verdict']}** |")
+                    f"| {r.controller} | {status} | {_v(r.time_s, 3, ' s')} / "
+                    f"{r.paper_time_s} {_MARK[r.v_time]} | "
+                    f"{_v(r.max_error_mm, 3, ' mm')} / {r.paper_max_error_mm} "
+                    f"{_MARK[r.v_max_error]} | {_v(r.fluctuation_percent, 3, ' %')} / "
+                    f"{r.paper_fluctuation_percent} {_MARK[r.v_fluctuation]} | "
+                    f"{_v(r.chattering)} ({r.chattering_hf_rms_A:.2g} A) / "
+                    f"{r.paper_chattering} {_MARK[r.v_chattering]} | **{r.verdict}** |")
         out.append("")
     out.append("✔ reproduced (within 20 %, or the bound holds), ≈ partly (within 50 %, or "
                "within twice the bound), ✘ not reproduced, – not applicable. 'Proposed method' "
@@ -80,12 +80,12 @@ def summary_table(study) -> str:
     lines = [f"{'case':15s} {'controller':10s} {'status':13s} {'settling':>11s} "
              f"{'overshoot':>9s} {'error':>10s} {'chatter':>7s}  verdict"]
     for r in study.table:
-        err = r.get("error_mm", r.get("max_error_mm"))
-        ovs = study.metrics[(r["case"], r["controller"])]["overshoot_percent"]
-        lines.append(f"{r['case']:15s} {r['controller']:10s} {r['status']:13s} "
-                     f"{_v(r['time_s'], 3, ' s'):>11s} "
+        err = r.error_mm if r.is_case1 else r.max_error_mm
+        ovs = study.metrics[(r.case, r.controller)]["overshoot_percent"]
+        lines.append(f"{r.case:15s} {r.controller:10s} {r.status:13s} "
+                     f"{_v(r.time_s, 3, ' s'):>11s} "
                      f"{_v(ovs, 3):>8s}%"
-                     f" {_v(err, 3, ' mm'):>10s} {_v(r['chattering']):>7s}  {r['verdict']}")
+                     f" {_v(err, 3, ' mm'):>10s} {_v(r.chattering):>7s}  {r.verdict}")
     return "\n".join(lines)
 
 
@@ -93,30 +93,30 @@ def _claims(study) -> list[str]:
     """Sentences naming what did and did not reproduce, with the numbers."""
     out = []
     for r in study.table:
-        if r["role"] != "paper":
+        if r.role != "paper":
             continue
-        what = "reproduced" if r["verdict"] == "reproduced" else (
-            "partly reproduced" if r["verdict"] == "partly" else "NOT reproduced")
-        bits = [f"settling {_v(r['time_s'], 3, ' s')} vs {r['paper_time_s']}"]
-        if "error_mm" in r:
-            bits += [f"error {_v(r['error_mm'], 3, ' mm')} vs {r['paper_error_mm']}",
-                     f"overshoot {_v(r['overshoot_percent'], 3, ' %')} vs "
-                     f"{r['paper_overshoot_percent']}"]
+        what = "reproduced" if r.verdict == "reproduced" else (
+            "partly reproduced" if r.verdict == "partly" else "NOT reproduced")
+        bits = [f"settling {_v(r.time_s, 3, ' s')} vs {r.paper_time_s}"]
+        if r.is_case1:
+            bits += [f"error {_v(r.error_mm, 3, ' mm')} vs {r.paper_error_mm}",
+                     f"overshoot {_v(r.overshoot_percent, 3, ' %')} vs "
+                     f"{r.paper_overshoot_percent}"]
         else:
-            bits += [f"max error {_v(r['max_error_mm'], 3, ' mm')} vs {r['paper_max_error_mm']}",
-                     f"fluctuation {_v(r['fluctuation_percent'], 3, ' %')} vs "
-                     f"{r['paper_fluctuation_percent']}"]
-        bits.append(f"chattering {_v(r['chattering'])} vs {r['paper_chattering']}")
-        extra = f" (status {r['status']})" if r["status"] != "completed" else ""
-        out.append(f"{r['case']} / {r['controller']}: {what}{extra} — " + "; ".join(bits) + ".")
+            bits += [f"max error {_v(r.max_error_mm, 3, ' mm')} vs {r.paper_max_error_mm}",
+                     f"fluctuation {_v(r.fluctuation_percent, 3, ' %')} vs "
+                     f"{r.paper_fluctuation_percent}"]
+        bits.append(f"chattering {_v(r.chattering)} vs {r.paper_chattering}")
+        extra = f" (status {r.status})" if r.status != "completed" else ""
+        out.append(f"{r.case} / {r.controller}: {what}{extra} — " + "; ".join(bits) + ".")
     return out
 
 
-def _sweep_text(sw: dict) -> list[str]:
+def _sweep_text(sw) -> list[str]:
     out = []
-    for c, d in sw.get("critical_delay_s", {}).items():
-        rows = sw["delay"][c]
-        ok = [p["x"] for p in rows if not p["lost"]]
+    for c, d in (sw.critical_delay_s if sw is not None else {}).items():
+        rows = sw.delay[c]
+        ok = [p.x for p in rows if not p.lost]
         if d is None:
             out.append(f"{c}: kept levitation up to the largest constant delay tried "
                        f"({max(ok) * 1e3:g} ms).")
@@ -127,15 +127,15 @@ def _sweep_text(sw: dict) -> list[str]:
     return out
 
 
-def _bench_text(bench: dict | None) -> list[str]:
+def _bench_text(bench) -> list[str]:
     """The report's bench section: PID and ARC in real time, and their offline replay."""
     if not bench:
         return []
-    st = bench["settings"]
+    st = bench.settings
     md = ["## Bench: the hardware test, in software", "",
           f"Section 6 of the paper runs the controllers on a dSPACE rig with uncertain delay; "
           f"PID became unstable after about 14 s, the proposed controller held the gap. Here "
-          f"each controller ran for {bench['duration_s']:g} s of wall clock as a real-time node "
+          f"each controller ran for {bench.duration_s:g} s of wall clock as a real-time node "
           f"at {st['rate_Hz']:g} Hz against the plant emulator (chopper current loop, 1 ms), "
           f"over python-can's `{st['interface']}` bus with the DBC frames; the delay is the "
           f"real message path plus, on purpose (the paper gives no values: our choice), a "
@@ -145,8 +145,8 @@ def _bench_text(bench: dict | None) -> list[str]:
           "| controller | bench status | settling | ss error | loop latency median / p99 / max "
           "| tick jitter p99 | missed | offline replay: gap RMS diff (after 1 s) | max diff |",
           "|---|---|---|---|---|---|---|---|---|"]
-    for ctrl, row in bench["runs"].items():
-        s, c, m, t = row["summary"], row["compare"], row["metrics"], row["timing"]
+    for ctrl, row in bench.runs.items():
+        s, c, m, t = row.summary, row.compare, row.metrics, row.timing
         ll = t.get("loop_latency", {})
         md.append(
             f"| {ctrl} | {s['status']} ({s['t_end_s']:.2f} s) | "
@@ -159,10 +159,14 @@ def _bench_text(bench: dict | None) -> list[str]:
             f"{fmt_value(c.get('gap_rms_diff_um'), 3, ' um')} "
             f"({fmt_value(c.get('gap_rms_diff_after_settle_um'), 3, ' um')}) | "
             f"{fmt_value(c.get('gap_max_diff_pct_of_lift'), 2, ' % of lift')} |")
-    runs = bench["runs"]
-    pid_ok = runs.get("pid", {}).get("summary", {}).get("status") == "completed"
-    arc_ok = runs.get("arc", {}).get("summary", {}).get("status") == "completed"
-    pid_end = runs.get("pid", {}).get("summary", {}).get("t_end_s")
+    runs = bench.runs
+
+    def summ(ctrl):
+        return runs[ctrl].summary if ctrl in runs else {}
+
+    pid_ok = summ("pid").get("status") == "completed"
+    arc_ok = summ("arc").get("status") == "completed"
+    pid_end = summ("pid").get("t_end_s")
     claim = (f"**reproduced in kind**: PID lost the gap (at {pid_end:.2f} s here, the paper: "
              f"after about 14 s), ARC held it" if (not pid_ok and arc_ok) else
              "**not reproduced** on this bench: " + ("both held the gap" if pid_ok and arc_ok
@@ -173,7 +177,7 @@ def _bench_text(bench: dict | None) -> list[str]:
            "The replay keeps each tick's sensor-to-actuation latency and puts the ticks on the "
            "nominal grid; what remains of the difference is the tick-instant jitter.", ""]
     warn = [f"- {ctrl}: {w}" for ctrl, row in runs.items()
-            for w in row["summary"].get("warnings") or []]
+            for w in row.summary.get("warnings") or []]
     if warn:
         md += ["Node stalls the bench measured shortly before a run ended:", "", *warn, ""]
     return md
@@ -206,7 +210,7 @@ def write_report(study, scenarios: dict, interpretations: list) -> list[Path]:
     md += [f"| {a} | {b} | {c} |" for a, b, c in interpretations]
     sw = study.sweeps
     md += ["", "## Beyond the paper", "",
-           f"Delay sweeps on Case 1 ({sw.get('duration_s', 0):g} s runs): each controller's "
+           f"Delay sweeps on Case 1 ({sw.duration_s if sw else 0:g} s runs): each controller's "
            "settling time and steady-state error as the CAN bus load rises (from 0.25: the 1 ms "
            "gap-sensor frame alone loads the 500 kbit/s bus to 0.23), and as a constant "
            "measurement delay rises until levitation is lost. `arc-paper` is left out of the "

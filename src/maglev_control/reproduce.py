@@ -17,7 +17,7 @@ import math
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +30,8 @@ from .engine.result import json_safe as _json_safe
 from .report import fmt_value
 from .scenario import Scenario, load_scenario
 
-__all__ = ["PAPER_TABLE2", "CONTROLLERS", "CASES", "reproduce", "verdict", "StudyResult"]
+__all__ = ["PAPER_TABLE2", "CONTROLLERS", "CASES", "reproduce", "verdict", "StudyResult",
+           "Table2Row", "Sweeps", "SweepPoint", "NoisePoint", "BenchStudy", "BenchRun"]
 
 #: The paper's Table 2. Tuples are bounds ("<", x) / (">", x); "unstable" a failure.
 PAPER_TABLE2: dict[str, dict[str, dict[str, Any]]] = {
@@ -150,6 +151,111 @@ def _fmt_paper(v: Any, unit: str = "") -> str:
     return f"{v:g}{unit}"
 
 
+@dataclass(frozen=True)
+class Table2Row:
+    """One row of Table 2 reproduced: our figures, the paper's (as printed) and a verdict
+    per cell ("yes", "partly", "no", "n/a"). Case 1 rows fill the error and overshoot
+    cells, Case 2 rows the max-error and fluctuation cells; the others stay None."""
+
+    case: str
+    role: str  # "paper" (compared with the paper) or "variant" (a documented variant)
+    controller: str
+    paper_column: str
+    status: str
+    lost_at_s: float | None
+    time_s: float | None
+    paper_time_s: str
+    v_time: str
+    chattering: bool
+    chattering_hf_rms_A: float
+    paper_chattering: str
+    v_chattering: str
+    verdict: str
+    error_mm: float | None = None
+    paper_error_mm: str | None = None
+    v_error: str | None = None
+    overshoot_percent: float | None = None
+    paper_overshoot_percent: str | None = None
+    v_overshoot: str | None = None
+    max_error_mm: float | None = None
+    paper_max_error_mm: str | None = None
+    v_max_error: str | None = None
+    fluctuation_percent: float | None = None
+    paper_fluctuation_percent: str | None = None
+    v_fluctuation: str | None = None
+
+    @property
+    def is_case1(self) -> bool:
+        """True for a row with Case 1's cells (error, overshoot)."""
+        return self.v_error is not None
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class SweepPoint:
+    """One run of a delay sweep (bus load or constant delay ``x``)."""
+
+    x: float
+    status: str
+    lost: bool
+    settling_time_s: float
+    steady_state_error_m: float
+    mean_delay_s: float
+
+
+@dataclass(frozen=True)
+class NoisePoint:
+    """One run of the sensor-noise sweep (gap noise std ``x`` [m])."""
+
+    x: float
+    hf_rms_A: float
+    chattering: bool
+    status: str
+    tv_A_per_s: float
+
+
+@dataclass(frozen=True)
+class Sweeps:
+    """The study's sweeps beyond the paper, per controller."""
+
+    controllers: tuple[str, ...]
+    loads: tuple[float, ...]
+    delays_s: tuple[float, ...]
+    noise_m: tuple[float, ...]
+    duration_s: float
+    load: dict[str, tuple[SweepPoint, ...]]
+    delay: dict[str, tuple[SweepPoint, ...]]
+    noise: dict[str, tuple[NoisePoint, ...]]
+    #: the smallest constant delay at which levitation was lost (None: never)
+    critical_delay_s: dict[str, float | None]
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class BenchRun:
+    """One controller on the real-time bench: the bench summary, the comparison with its
+    offline replay, the metrics of the run and the nodes' timing."""
+
+    summary: dict[str, Any]
+    compare: dict[str, Any]
+    metrics: dict[str, Any]
+    timing: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class BenchStudy:
+    """The bench comparison of the report (:data:`BENCH_SETTINGS`)."""
+
+    settings: dict[str, Any]
+    duration_s: float
+    runs: dict[str, BenchRun]
+    figures: tuple[str, ...]
+
+
 @dataclass
 class StudyResult:
     """Everything :func:`reproduce` produced (also written to disk)."""
@@ -157,19 +263,19 @@ class StudyResult:
     out: Path
     runs: dict[tuple[str, str], SimulationResult] = field(default_factory=dict)
     metrics: dict[tuple[str, str], dict[str, Any]] = field(default_factory=dict)
-    table: list[dict[str, Any]] = field(default_factory=list)
-    sweeps: dict[str, Any] = field(default_factory=dict)
+    table: list[Table2Row] = field(default_factory=list)
+    sweeps: Sweeps | None = None
     files: list[Path] = field(default_factory=list)
     wall_s: float = 0.0
-    bench: dict[str, Any] = field(default_factory=dict)
+    bench: BenchStudy | None = None
 
 
-def _bench_study(out: Path, duration: float, say: Callable[[str], None]) -> dict[str, Any]:
+def _bench_study(out: Path, duration: float, say: Callable[[str], None]) -> BenchStudy:
     """PID and ARC on the real-time bench, each replayed offline."""
     from .bench import BenchConfig, compare_offline, replay_offline, run_bench
     from .plotting import plot_bench
 
-    rows: dict[str, Any] = {}
+    rows: dict[str, BenchRun] = {}
     figures: list[str] = []
     for ctrl in BENCH_CONTROLLERS:
         say(f"bench: {ctrl} for {duration:g} s in real time ({BENCH_SETTINGS['interface']}, "
@@ -183,19 +289,20 @@ def _bench_study(out: Path, duration: float, say: Callable[[str], None]) -> dict
                    title=f"bench, {ctrl}: {res.run.message}; offline replay dotted")
         figures.append(str(fig))
         m = metrics.performance_metrics(res.run)
-        rows[ctrl] = {"summary": res.summary(), "compare": cmp, "metrics": _json_safe(m),
-                      "timing": _json_safe(res.timing)}
+        rows[ctrl] = BenchRun(summary=res.summary(), compare=cmp, metrics=_json_safe(m),
+                              timing=_json_safe(res.timing))
         say(f"bench: {ctrl} {res.run.status} at {res.run.t_end:.2f} s; loop latency median "
             f"{res.timing['loop_latency'].get('median', math.nan) * 1e3:.2f} ms; offline "
             f"replay gap RMS diff {cmp['gap_rms_diff_um']:.3g} um")
     (out / "bench_study.json").write_text(json.dumps(_json_safe(
-        {"settings": BENCH_SETTINGS, "duration_s": duration, "runs": rows}), indent=1))
-    return {"settings": BENCH_SETTINGS, "duration_s": duration, "runs": rows,
-            "figures": figures}
+        {"settings": BENCH_SETTINGS, "duration_s": duration,
+         "runs": {k: asdict(v) for k, v in rows.items()}}), indent=1))
+    return BenchStudy(settings=dict(BENCH_SETTINGS), duration_s=duration, runs=rows,
+                      figures=tuple(figures))
 
 
 def _table_rows(case: str, paper_case: str, role: str, ctrl: str, col: str,
-                m: dict[str, Any]) -> dict[str, Any]:
+                m: dict[str, Any]) -> Table2Row:
     paper = PAPER_TABLE2[paper_case][col]
     lost = bool(m["levitation_lost"])
     row: dict[str, Any] = {"case": case, "role": role, "controller": ctrl, "paper_column": col,
@@ -238,7 +345,7 @@ def _table_rows(case: str, paper_case: str, role: str, ctrl: str, col: str,
         for k in [k for k in row if k.startswith("v_")]:
             row[k] = "no" if row[k] != "n/a" else "n/a"
         row["verdict"] = "not reproduced"
-    return row
+    return Table2Row(**row)
 
 
 def _progress(msg: str, quiet: bool) -> None:
@@ -315,7 +422,7 @@ def reproduce(out: str | Path = "out", *, quick: bool = False, quiet: bool = Fal
     if bench:
         study.bench = _bench_study(out / "bench", bench_duration_s or (2.0 if quick else 20.0),
                                    say)
-        study.files += [Path(p) for p in study.bench["figures"]]
+        study.files += [Path(p) for p in study.bench.figures]
     # ---- tables and report ----------------------------------------------------------
     study.files += _write_tables(study, out)
     study.wall_s = time.perf_counter() - t0
@@ -325,7 +432,7 @@ def reproduce(out: str | Path = "out", *, quick: bool = False, quiet: bool = Fal
     return study
 
 
-def _sweeps(sc: Scenario, quick: bool, say) -> dict[str, Any]:
+def _sweeps(sc: Scenario, quick: bool, say) -> Sweeps:
     from .canbus import CanBusDelay
     from .delay import ConstantDelay
     from .engine import RunSpec
@@ -339,9 +446,10 @@ def _sweeps(sc: Scenario, quick: bool, say) -> dict[str, Any]:
     delays = (0.0, 2e-3, 10e-3) if quick else (0.0, 0.5e-3, 1e-3, 2e-3, 3e-3, 5e-3, 7e-3,
                                                  10e-3, 15e-3, 20e-3, 30e-3, 50e-3)
     noises = (0.0, 20e-6) if quick else (0.0, 5e-6, 10e-6, 20e-6, 40e-6)
-    res: dict[str, Any] = {"controllers": ctrls, "loads": loads, "delays_s": delays,
-                           "noise_m": noises, "duration_s": dur, "load": {}, "delay": {},
-                           "noise": {}}
+    by_load: dict[str, tuple[SweepPoint, ...]] = {}
+    by_delay: dict[str, tuple[SweepPoint, ...]] = {}
+    by_noise: dict[str, tuple[NoisePoint, ...]] = {}
+    critical: dict[str, float | None] = {}
     x0 = sc.initial_state()
     for c in ctrls:
         rows = []
@@ -350,16 +458,16 @@ def _sweeps(sc: Scenario, quick: bool, say) -> dict[str, Any]:
                            delay=CanBusDelay(load=ld, traffic_seed=sc.seed), seed=sc.seed)
             r = simulate_batch([spec], grid)[0]
             rows.append(_sweep_point(r, ld))
-        res["load"][c] = rows
+        by_load[c] = tuple(rows)
         rows = []
         for d in delays:
             spec = RunSpec(controller=sc.controller(c), plant=sc.plant, initial_state=x0,
                            delay=ConstantDelay(d), seed=sc.seed)
             r = simulate_batch([spec], grid)[0]
             rows.append(_sweep_point(r, d))
-        res["delay"][c] = rows
-        first_loss = next((p["x"] for p in rows if p["lost"]), None)
-        res.setdefault("critical_delay_s", {})[c] = first_loss
+        by_delay[c] = tuple(rows)
+        first_loss = next((p.x for p in rows if p.lost), None)
+        critical[c] = first_loss
         lost_txt = "none tried" if first_loss is None else f"{first_loss * 1e3:g} ms"
         say(f"  {c:6s} bus load {loads[0]:g}..{loads[-1]:g} done; constant delay: levitation "
             f"lost first at {lost_txt}")
@@ -373,18 +481,19 @@ def _sweeps(sc: Scenario, quick: bool, say) -> dict[str, Any]:
                            seed=sc.seed)
             r = simulate_batch([spec], grid)[0]
             ch = metrics.chattering(r)
-            rows.append({"x": s, "hf_rms_A": ch["hf_rms_A"], "chattering": ch["chattering"],
-                         "status": r.status,
-                         "tv_A_per_s": ch["total_variation_A_per_s"]})
-        res["noise"][c] = rows
-    return res
+            rows.append(NoisePoint(x=s, hf_rms_A=ch["hf_rms_A"], chattering=ch["chattering"],
+                                   status=r.status, tv_A_per_s=ch["total_variation_A_per_s"]))
+        by_noise[c] = tuple(rows)
+    return Sweeps(controllers=tuple(ctrls), loads=tuple(loads), delays_s=tuple(delays),
+                  noise_m=tuple(noises), duration_s=dur, load=by_load, delay=by_delay,
+                  noise=by_noise, critical_delay_s=critical)
 
 
-def _sweep_point(r: SimulationResult, x: float) -> dict[str, Any]:
-    return {"x": x, "status": r.status, "lost": not r.ok,
-            "settling_time_s": metrics.settling_time(r),
-            "steady_state_error_m": metrics.steady_state_error(r),
-            "mean_delay_s": float(np.mean(r.delay))}
+def _sweep_point(r: SimulationResult, x: float) -> SweepPoint:
+    return SweepPoint(x=x, status=r.status, lost=not r.ok,
+                      settling_time_s=metrics.settling_time(r),
+                      steady_state_error_m=metrics.steady_state_error(r),
+                      mean_delay_s=float(np.mean(r.delay)))
 
 
 def _write_tables(study: StudyResult, out: Path) -> list[Path]:
@@ -394,14 +503,15 @@ def _write_tables(study: StudyResult, out: Path) -> list[Path]:
     md = out / "table2.md"
     md.write_text(table2_markdown(study.table))
     files.append(md)
-    cols = sorted({k for row in study.table for k in row})
+    rows = [row.as_dict() for row in study.table]
+    cols = sorted({k for row in rows for k in row})
     first = ["case", "role", "controller", "paper_column", "status", "verdict"]
     cols = first + [c for c in cols if c not in first]
     cp = out / "table2.csv"
     with cp.open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=cols)
         w.writeheader()
-        for row in study.table:
+        for row in rows:
             w.writerow({k: ("" if v is None else v) for k, v in row.items()})
     files.append(cp)
     jp = out / "table2.json"
@@ -409,13 +519,14 @@ def _write_tables(study: StudyResult, out: Path) -> list[Path]:
                                                           else vv for kk, vv in d.items()}
                                                        for k, d in v.items()}
                                                    for c, v in PAPER_TABLE2.items()},
-                                         "rows": study.table}), indent=2))
+                                         "rows": rows}), indent=2))
     files.append(jp)
     mp = out / "metrics.json"
     mp.write_text(json.dumps(_json_safe({f"{c}/{k}": m for (c, k), m in study.metrics.items()}),
                              indent=2))
     files.append(mp)
     sp = out / "sweeps.json"
-    sp.write_text(json.dumps(_json_safe(study.sweeps), indent=2))
+    sp.write_text(json.dumps(_json_safe(study.sweeps.as_dict() if study.sweeps else {}),
+                             indent=2))
     files.append(sp)
     return files

@@ -42,7 +42,7 @@ from .delay import ConstantDelay, DelayModel, TraceDelay, UniformDelay
 from .disturbance import Disturbance
 from .engine import RunSpec, TimeGrid
 from .errors import ConfigurationError, MaglevError, ParameterError
-from .plant import ElectromagnetParams, PlantModel, StateDelayTerm
+from .plants import ElectromagnetParams, PlantModel, StateDelayTerm
 from .sensors import SensorModel
 
 __all__ = ["Scenario", "ScenarioError", "load_scenario", "shipped_scenarios", "scenario_path"]
@@ -269,13 +269,14 @@ class Scenario:
         return SensorModel(**self.data.get("sensor", {}))
 
     def controller(self, name: str | None = None, **params: Any) -> Controller:
-        """The scenario's controller, or ``name`` with ``params`` instead."""
+        """The scenario's controller (``params`` override the file's), or ``name``
+        with ``params`` instead."""
         if name is not None:
             return get_controller(name, **params)
         c = self.data.get("controller", {})
         if "name" not in c:
             raise ScenarioError(f"{self.path}: no [controller] name given")
-        return get_controller(c["name"], **c.get("params", {}))
+        return get_controller(c["name"], **{**c.get("params", {}), **params})
 
     def run_spec(self, controller: Controller | None = None, seed: int | None = None) -> RunSpec:
         """The RunSpec of this scenario (controller from the file unless given)."""

@@ -57,7 +57,7 @@ from .engine.result import json_safe
 from .errors import MaglevError
 
 __all__ = ["SweepError", "Sweep", "load_sweep", "run_sweep", "SweepStore", "summarize",
-           "wilson_interval"]
+           "wilson_interval", "write_runs_csv"]
 
 _PARAMS = {"mass_offset_kg", "bus_load", "delay_s", "delay_min_s", "delay_max_s",
            "gap_noise_m", "velocity_noise_m_s", "current_noise_A", "a2"}
@@ -197,7 +197,7 @@ class Sweep:
         """RunSpec of run ``k``."""
         from .canbus import CanBusDelay
         from .delay import ConstantDelay, UniformDelay
-        from .plant import StateDelayTerm
+        from .plants import StateDelayTerm
 
         sc = base or self._base()
         p = self.draw(k)
@@ -460,3 +460,22 @@ def summarize(rows: list[tuple[int, dict, dict]]) -> dict[str, Any]:
                       if v.size else {"n": 0})
     return {"runs": n, "failures": fails, "failure_probability": fails / n if n else math.nan,
             "failure_ci95": [lo, hi], "metrics": stats}
+
+
+def write_runs_csv(rows: list[tuple[int, dict, dict]], path: str | Path) -> Path:
+    """One CSV row per run: its index, its drawn parameters (JSON values, so a list
+    stays one cell), its metrics; columns sorted by name, a header row."""
+    import csv
+    import json
+
+    path = Path(path)
+    pkeys = sorted({n for _, p, _ in rows for n in p})
+    mkeys = sorted({n for _, _, m in rows for n in m})
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["run", *pkeys, *mkeys])
+        for k, p, m in rows:
+            w.writerow([k, *(json.dumps(p.get(n)) for n in pkeys),
+                        *("" if m.get(n) is None else m.get(n) for n in mkeys)])
+    return path
+

@@ -1,7 +1,7 @@
 """Analysis of controllers and trajectories: Lyapunov-Krasovskii function, linear delay
 margins, the nonlinear critical delay."""
 
-from .critical import CriticalDelay, classify, nonlinear_critical_delay
+from .critical import CriticalDelay, classify, compare_with_linear, nonlinear_critical_delay
 from .linear import (
     DelayMargin,
     LoopModel,
@@ -16,4 +16,4 @@ from .lyapunov import lyapunov_krasovskii
 
 __all__ = ["lyapunov_krasovskii", "DelayMargin", "LoopModel", "delay_margin", "loop_model",
            "quasi_polynomial_root", "rightmost_roots", "stability_chart", "state_delay_loop",
-           "CriticalDelay", "classify", "nonlinear_critical_delay"]
+           "CriticalDelay", "classify", "compare_with_linear", "nonlinear_critical_delay"]

@@ -21,7 +21,7 @@ from ..delay import ConstantDelay
 from ..engine import RunSpec, TimeGrid, simulate_batch
 from ..engine.result import SimulationResult
 from ..errors import ParameterError
-from ..plant import PlantModel
+from ..plants import PlantModel
 
 __all__ = ["Outcome", "CriticalDelay", "classify", "nonlinear_critical_delay"]
 
@@ -143,3 +143,25 @@ def nonlinear_critical_delay(controller: Controller, plant: PlantModel | None = 
             lo = mid
     at = min((o for o in outcomes if o.unstable and o.delay_s == hi), key=lambda o: o.delay_s)
     return CriticalDelay(hi, lo, at.kind, at.amplitude_m, at.frequency_Hz, tuple(outcomes))
+
+
+def compare_with_linear(cd: CriticalDelay, linear_tau_s: float, linear_frequency_Hz: float,
+                        period_s: float) -> tuple[float, str]:
+    """The nonlinear critical delay against the exact linear margin less the sampled
+    controller's half period: ``(ratio, why)`` with the likely reason for a gap
+    (within 5 %: agreement; a much faster oscillation: a switching term's limit cycle;
+    current at its limit or zero: saturation; else the force law's nonlinearity)."""
+    ratio = cd.tau_s / (linear_tau_s - period_s / 2)
+    at = cd.at
+    if abs(ratio - 1) <= 0.05:
+        why = "agrees with the linear margin (small oscillation, linear regime)"
+    elif cd.mode == "oscillating" and cd.frequency_Hz > 3 * linear_frequency_Hz:
+        why = ("a fast oscillation the linear model does not have: a switching term's "
+               "limit cycle (left out of the linearisation)")
+    elif at.current_saturated or at.current_zero:
+        why = ("the current hits its limit or zero (F >= 0): saturation changes the loop "
+               "before the linear margin")
+    else:
+        why = "nonlinearity of the force law at the oscillation's amplitude"
+    return ratio, why
+

@@ -28,7 +28,7 @@ import numpy as np
 
 from ..controllers import Controller
 from ..errors import ParameterError
-from ..plant import PlantModel
+from ..plants import PlantModel
 
 __all__ = ["LoopModel", "DelayMargin", "loop_model", "state_delay_loop", "delay_margin",
            "rightmost_roots", "quasi_polynomial_root", "stability_chart"]

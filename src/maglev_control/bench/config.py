@@ -214,7 +214,7 @@ class BenchConfig:
         return self.interface != "virtual"
 
     def plant_model(self):
-        from ..plant import PlantModel
+        from ..plants import PlantModel
 
         return PlantModel(input=self.plant_input, current_lag_s=self.current_lag_s or 1e-3,
                           mass_offset_kg=self.mass_offset_kg)

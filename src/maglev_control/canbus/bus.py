@@ -36,7 +36,7 @@ import heapq
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -162,6 +162,20 @@ class BusResult:
     def delays(self, name: str) -> np.ndarray:
         """Per-instance delay of message ``name`` incl. both hops' latency [s], NaN = lost."""
         return self.logs[name].delay + self.hop_latency_s
+
+    def delay_statistics(self, name: str) -> dict[str, Any]:
+        """Message ``name``'s delays [s] of the instances that arrived (mean, p50, p99,
+        max; None when none did) and how many were lost or overwritten."""
+        d = self.delays(name)
+        ok = ~self.logs[name].lost
+        dl = d[ok]
+
+        def stat(f):
+            return float(f(dl)) if dl.size else None
+
+        return {"mean": stat(np.mean), "p50": stat(np.median),
+                "p99": stat(lambda a: np.percentile(a, 99)), "max": stat(np.max),
+                "samples": int(ok.size), "lost": int((~ok).sum())}
 
 
 class CanBus:

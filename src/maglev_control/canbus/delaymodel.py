@@ -8,7 +8,7 @@ import numpy as np
 
 from ..delay import DelayModel, ages_from_arrivals
 from ..errors import ParameterError, check_nonnegative
-from .bus import BusResult, CanBus
+from .bus import CanBus
 from .frames import BITRATES, parse_bitrate
 from .rta import response_times
 from .traffic import SENSOR_NAME, background_messages, loop_messages
@@ -24,7 +24,11 @@ class CanBusDelay(DelayModel):
     more than the whole bus) and sends the ``GapSensor`` frame of the shipped DBC;
     background traffic brings the bus to ``load``. The controller uses the newest
     received sample (:func:`~maglev_control.delay.ages_from_arrivals`); lost or
-    overwritten samples leave it with the previous one.
+    overwritten samples leave it with the previous one. Each draw
+    (:meth:`~maglev_control.delay.DelayModel.draw`) reports the load that bus run
+    reached, its carried load, the sensor frame's analytic worst case and the samples
+    lost; a run's result keeps them in ``meta["delay"]`` (the model itself keeps
+    nothing, so runs that share one instance each show their own bus).
 
     Parameters
     ----------
@@ -70,8 +74,6 @@ class CanBusDelay(DelayModel):
         self.bit_error_rate = float(bit_error_rate)
         self.jitter_fraction = check_nonnegative("jitter_fraction", jitter_fraction)
         self.traffic_seed = int(traffic_seed)
-        self.last_result: BusResult | None = None
-        self.last_bound_s: float | None = None
 
     def messages(self, period_s: float):
         """The loop's frames and the background set for a sensor period."""
@@ -86,18 +88,20 @@ class CanBusDelay(DelayModel):
         return CanBus(loop + bg, self.bitrate, bit_error_rate=self.bit_error_rate,
                       hop_latency_s=self.hop_latency_s, seed=seed)
 
-    def _ages_impl(self, tick_times: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    def _ages_impl(self, tick_times: np.ndarray,
+                   rng: np.random.Generator) -> tuple[np.ndarray, dict[str, Any]]:
         if tick_times.size < 2 and self.period_s is None:
             raise ParameterError("CanBusDelay needs at least two ticks or an explicit period_s")
         period = self.period_s or float(tick_times[1] - tick_times[0])
         bus = self.bus(period, int(rng.integers(0, 2**31 - 1)))
         res = bus.run(float(tick_times[-1]) + 2 * period)
         rt = response_times(bus.messages, bus.bitrate)[SENSOR_NAME]
-        self.last_result = res
-        self.last_bound_s = rt.R_s + 2 * self.hop_latency_s
         log = res.logs[SENSOR_NAME]
         delays = np.where(log.lost, np.nan, res.delays(SENSOR_NAME))
-        return ages_from_arrivals(log.activation, delays, tick_times)
+        stats = {"achieved_load": res.offered_load, "carried_load": res.load,
+                 "analytic_bound_s": rt.R_s + 2 * self.hop_latency_s,
+                 "sensor_samples": int(log.lost.size), "sensor_lost": int(log.lost.sum())}
+        return ages_from_arrivals(log.activation, delays, tick_times), stats
 
     def describe(self) -> dict[str, Any]:
         d = {"delay_model": self.name, "bitrate": self.bitrate, "target_load": self.load,
@@ -105,8 +109,4 @@ class CanBusDelay(DelayModel):
              "command_frame": self.command_frame, "buffer": self.buffer,
              "hop_latency_s": self.hop_latency_s, "bit_error_rate": self.bit_error_rate,
              "traffic_seed": self.traffic_seed}
-        if self.last_result is not None:
-            d["achieved_load"] = self.last_result.offered_load
-            d["carried_load"] = self.last_result.load
-            d["analytic_bound_s"] = self.last_bound_s
         return d

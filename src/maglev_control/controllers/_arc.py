@@ -41,9 +41,9 @@ import numpy as np
 from numba import njit
 
 from ..design import PAPER_K2, PAPER_K3, PAPER_SIGMA, PAPER_XI, ArcDesign, design_arc
-from ..engine._physics import force_to_current
 from ..errors import ParameterError, check_nonnegative, check_positive
-from ..plant import PlantModel
+from ..plants import PlantModel
+from ..plants._magnet import force_to_current
 from ._base import Controller
 from ._common import switch_fn
 

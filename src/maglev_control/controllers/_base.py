@@ -53,9 +53,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ..engine._physics import force_to_current
 from ..errors import ParameterError, check_finite
-from ..plant import PlantModel
+from ..plants import PlantModel
+from ..plants._magnet import force_to_current
 
 __all__ = ["Controller", "ControllerState", "Measurement", "current_from_force", "force_law_tf",
            "force_to_current", "Y_GAP", "Y_RATE", "Y_CURRENT", "N_MEASURED"]

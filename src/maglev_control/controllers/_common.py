@@ -1,5 +1,5 @@
 """Small compiled helpers shared by the controller laws (Eq. 12 is
-:func:`maglev_control.engine._physics.force_to_current`)."""
+:func:`maglev_control.plants._magnet.force_to_current`)."""
 
 from __future__ import annotations
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import ParameterError, check_nonnegative, check_positive
-from ..plant import PlantModel
+from ..plants import PlantModel
 from ._arc import COMMON_SPEC, ArcBase
 from ._base import force_law_tf
 from ._common import SWITCH_CODES

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..plant import PlantModel
+from ..plants import PlantModel
 from ._arc import COMMON_SPEC, ArcBase
 from ._common import SWITCH_CODES
 from ._registry import register_controller

@@ -15,7 +15,7 @@ import scipy.linalg as sla
 from numba import njit
 
 from ..errors import ParameterError, check_nonnegative, check_positive
-from ..plant import PlantModel
+from ..plants import PlantModel
 from ._base import Controller
 from ._registry import register_controller
 

@@ -6,7 +6,7 @@ import numpy as np
 from numba import njit
 
 from ..errors import check_nonnegative
-from ..plant import PlantModel
+from ..plants import PlantModel
 from ._base import Controller
 from ._registry import register_controller
 

@@ -16,9 +16,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..engine._physics import force_to_current
 from ..errors import check_nonnegative, check_positive
-from ..plant import PlantModel
+from ..plants import PlantModel
+from ..plants._magnet import force_to_current
 from ._base import Controller, force_law_tf
 from ._registry import register_controller
 

@@ -30,9 +30,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..engine._physics import force_to_current
 from ..errors import ParameterError, check_nonnegative, check_positive
-from ..plant import PlantModel
+from ..plants import PlantModel
+from ..plants._magnet import force_to_current
 from ._base import Controller, force_law_tf
 from ._registry import register_controller
 
@@ -165,3 +165,28 @@ class PIDController(Controller):
         p[_DVEL] = 1.0 if self.params["derivative"] == "velocity" else 0.0
         p[_AW] = 1.0 if self.params["anti_windup"] else 0.0
         return p
+
+
+def structure_poles(kp: float = 1800.0, ki: float = 150.0, kd: float = 1150.0,
+                    params=None) -> dict[str, np.ndarray]:
+    """Closed-loop poles [1/s] of each ``structure`` with these gains on the magnet
+    linearised at the target gap (ideal current source, no delay, no derivative
+    filter): the algebra behind the module's table.
+
+    The force structures close ``m e'' = -(kp e + ki int e + kd e')`` (gains scaled by
+    1000 with e in mm); the current structures ``e'' = a e - b (kp e + ki int e + kd e')``
+    with ``a = 2 g / x0`` and ``b = 2 g / i0`` (the force law's slopes per unit mass).
+    """
+    from ..plants import ElectromagnetParams
+
+    ep = ElectromagnetParams() if params is None else params
+    a = 2 * ep.gravity_m_per_s2 / ep.target_gap_m
+    b = 2 * ep.gravity_m_per_s2 / ep.equilibrium_current()
+    m = ep.mass_kg
+    out = {}
+    for name, sc in (("force-si", 1.0), ("force-mm", 1e3)):
+        out[name] = np.roots([m, kd * sc, kp * sc, ki * sc])
+    for name, sc in (("current-si", 1.0), ("current-mm", 1e3)):
+        out[name] = np.roots([1.0, b * kd * sc, b * kp * sc - a, b * ki * sc])
+    return out
+

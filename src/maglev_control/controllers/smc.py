@@ -22,9 +22,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..engine._physics import force_to_current
 from ..errors import ParameterError, check_nonnegative, check_positive
-from ..plant import PlantModel
+from ..plants import PlantModel
+from ..plants._magnet import force_to_current
 from ._base import Controller, force_law_tf
 from ._common import SWITCH_CODES, switch_fn
 from ._registry import register_controller

@@ -9,12 +9,22 @@ Which file does what:
 ``_kernel.py``     the compiled loop (numba): many runs in lockstep
 ``_reference.py``  an independent plain-Python implementation of the same loop
                    (the oracle of the tests; runs Python-only controllers)
+``_dispatch.py``   the compiled dispatch to every registered controller law and
+                   plant kernel, generated from the registries; seals the kernel
+``_rk4.py``        the integration scheme (RK4 on a lane's state tuple, written
+                   once for every plant plug), Hermite interpolation, event bisection
 ``result.py``      :class:`SimulationResult`, :class:`BatchResult`
-``_layout.py``     index layout of the packed vectors, status codes
-``_physics.py``    the single magnet's scalar physics
+``_layout.py``     status codes and the lane matrix's live row (the conventions every
+                   plant plug shares)
 ``_rng.py``        counter-based Gaussian noise (same bits compiled and in Python)
 ``_cache.py``      where numba keeps the compiled kernels (keyed by the sources)
 =================  =============================================================
+
+What a plug author touches: a controller is a class with a compiled law
+(:mod:`maglev_control.controllers._base`), a plant model a Python half and a
+:class:`~maglev_control.plants.PlantKernel` of hooks
+(:mod:`maglev_control.plants._base`); both are registered, and the engine's files
+above need no change for either.
 """
 
 from . import _cache

@@ -1,74 +1,127 @@
 """The compiled sampled-data simulation kernel (numba, nopython, cached).
 
-One function, :func:`run_chunk`, advances R runs in lockstep: they share the
-time grid (dt, controller period, actuation delay, duration) and the plant input
-model, and differ in everything else (plant parameters, initial state, target,
-controller parameters, delays, noise). :func:`run_parallel` splits a batch into
-chunks and runs them on all cores. A single simulation is a chunk of one.
+:func:`run_chunk` advances ``R`` runs in lockstep: they share the time grid (dt,
+controller period, actuation delay, duration), the plant model and the controller
+law, and differ in everything else (parameters, initial state, targets, gains,
+delays, noise). A run has ``P >= 1`` levitation points, each with its own
+controller instance, measurement delay and actuation: the controllers work on
+*lanes* ``l = p R + r``. :func:`run_parallel` splits a batch into chunks and runs
+them on all cores; a single simulation is a chunk of one.
 
-Per controller tick ``j`` (time ``t_j = j T``):
+One controller tick ``j`` (time ``t_j = j T``), in named phases:
 
-1. measurement: state at ``t_j - age_j`` from the history ring (exact at step
-   multiples, cubic Hermite in between), plus counter-based Gaussian noise and
-   quantisation;
-2. the controller law (compiled dispatch on ``cid``) -> current command, queued;
-3. ``T/dt`` RK4 steps; the command queued ``k_act`` steps earlier takes effect
-   when its time comes (zero-order hold, actuation delay).
+1. **measure** (:func:`_measure`): each point's measurement is the plant state at
+   ``t_j - age`` read from the history (exact at step nodes, cubic Hermite in
+   between), turned into gap, gap rate and current by the plant's ``outputs`` hook,
+   plus counter-based Gaussian noise and quantisation;
+2. **control** (:func:`_control`): the generated dispatch runs the controller law on
+   every lane; a non-finite command ends its run (``diverged``);
+3. **record** (:func:`_record`);
+4. **advance**: ``T/dt`` steps (:func:`_advance_step`), each: the command queued
+   ``k_act`` steps earlier takes effect when its time comes (zero-order hold,
+   actuation delay), time-varying coefficients, the delayed-state term, supports
+   released, history stores, the plant's RK4 step, and **events**
+   (:func:`_events`): a contact located inside the step ends its run; a non-finite
+   state restores the step start and ends it ``diverged``.
 
-History: for every step node ``n`` the ring stores the state just before any
-jump at that node (``xm``), just after (``xp``), and the right-hand sides with the
-old (``dm``) and new (``dp``) command, so interpolation on ``[t_n, t_n+1]`` uses
+The plant and the controller are reached only through the dispatch functions below
+(``plant_*``, ``controller_update``), which :mod:`._dispatch` generates from the
+registries and sets before the first compilation. The plant hooks' contract is in
+:mod:`maglev_control.plants._base`.
+
+History: for every step node ``n`` the ring stores the state just before any jump
+at that node (``XM``), just after (``XP``), and the right-hand sides with the old
+(``DM``) and new (``DP``) command, so interpolation on ``[t_n, t_n+1]`` uses
 ``xp[n], dp[n], xm[n+1], dm[n+1]`` and stays fourth order across command switches.
-The end-of-step right-hand side doubles as the next step's first stage (FSAL)
-when nothing switched. When the runs of a chunk share one row of ages and have no
-A2 term, only the nodes a measurement will read reach the ring (marked a few
-ticks ahead); every step works on a pair of nodes that stays in the L1 cache.
-
-Events end a run: the gap reaching the rail (``rail_contact``) or, once lifted,
-the skids (``skid_contact``), located inside the step by bisection on the Hermite
-interpolant; a non-finite state (``diverged``) restores the last finite one. The
-state never runs past a limit and no NaN reaches the outputs.
+The end-of-step right-hand side doubles as the next step's first stage (FSAL) when
+nothing switched. When the runs of a chunk share their ages and have no
+delayed-state term, only the nodes a measurement will read reach the ring (marked
+a few ticks ahead); every step works on a pair of nodes that stays in the L1 cache.
 """
 
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit, prange
 
-from . import _layout as L
-from ._physics import a2_terms, hermite, is_time_varying, rhs, rk4, skid_accel, stage_coeffs
+from . import _layout as EL
 from ._rng import normal
 
 _OPTS = dict(cache=True, error_model="numpy", nogil=True)
+_INL = dict(cache=True, error_model="numpy", inline="always")
+# The tick loop and its phases are compiled without numba's reference counting
+# (``_nrt=False``; numba's own string helpers use it): they take arrays, and with
+# reference counting every array argument cost two atomic operations per call that numba
+# could not prune across the phases' loops (measured: a phase taking a tuple of 8 arrays,
+# 91 ns per call with, 1.5 ns without). They allocate nothing, so they need none: the
+# arrays are made by run_chunk, which owns them (a compiled law must not allocate
+# either). The phases are functions of their own rather than inlined into one loop:
+# inlined (tried: inline="always" for measure, control and record) the kernel took
+# 88 instead of 81 s to compile cold and the batch step was no faster (within the
+# noise of this machine); a call costs about 1.5 ns.
+_PHASE = dict(cache=True, error_model="numpy", nogil=True, _nrt=False)
+
+_STAGE = 32  # records staged per block before they are copied out (see _record)
+
+#: The time grid and the chunk's dimensions (ints but ``dt``).
+Grid = namedtuple("Grid", ["n_ticks", "spt", "dt", "k_act", "rec_every", "ring", "n_points",
+                           "n_state", "n_srows", "n_q"])
+#: Per-run inputs, first axis the run: plant parameters ``pp (R, .)``, initial state
+#: ``x0 (R, N)``, per point ``(R, P, .)``: controller parameters ``cp`` and state ``cs``
+#: (written back at the end), targets ``ref (R, P)``, sensor settings ``sens (R, P, 6)``,
+#: noise streams ``seeds (R, P)``; ``ages (Ra, P, Ta)`` with ``Ra`` 1 (shared by the
+#: runs) or R and ``Ta`` 1 (constant) or the number of ticks; ``orow (P, K)`` the state
+#: rows each point's outputs read.
+Inputs = namedtuple("Inputs", ["pp", "x0", "cp", "cs", "ref", "ages", "sens", "seeds",
+                               "orow"])
+#: Outputs, filled in place: records ``time (R, n)``, ``state (R, n, N)``, per point
+#: ``meas (R, n, P, 3)``, ``cmd``, ``age (R, n, P)``, ``sig (R, n, P, nsig)``; per run
+#: ``status``, ``t_end``, ``n_valid`` (records written) and ``where`` (the point of the
+#: event that ended it, -1: none).
+Outputs = namedtuple("Outputs", ["time", "state", "meas", "cmd", "age", "sig", "status",
+                                 "t_end", "n_valid", "where"])
+# working arrays (made inside the kernel)
+_Plant = namedtuple("_Plant", ["S", "Q", "flag", "x0T", "XD", "xd"])
+_Ctl = namedtuple("_Ctl", ["cp", "cs", "sig", "Y", "cmd", "age", "ref", "queue"])
+_Hist = namedtuple("_Hist", ["H", "B", "jumped", "need"])
+_Rec = namedtuple("_Rec", ["stg", "stg_t", "ridx"])
+# the loop's counters, one int64 array the phases update in place (as values passed and
+# returned, numba compiled each phase twice: for a literal 0 and for int64)
+_FILL, _LIVE, _PINNED = 0, 1, 2  # records staged, runs going on, points resting
 
 
-def controller_update(cid, p, s, sig, t, y, ref, cmd):  # pragma: no cover - replaced
-    """Placeholder: :func:`._dispatch.sealed_kernel` sets the generated dispatch before
-    the kernel's first compilation."""
+# ---- the generated dispatch (set by engine._dispatch before the first compilation) ----
+def _unsealed(*args):  # pragma: no cover - replaced before any compilation
     raise RuntimeError("the compiled kernel is used through engine._dispatch.sealed_kernel()")
 
-_STAGE = 32  # records staged per block before they are copied out (see run_chunk)
 
-# history ring slots (second index of the ring array)
-_XM, _XP, _DM, _DP = 0, 3, 6, 9
+#: the kernel's functions that inline the generated dispatch (cached per registry tables)
+SEALED = ("run_chunk", "_run_ticks", "_measure", "_control", "_delayed_state", "_events",
+          "run_parallel", "plant_setup", "plant_command", "plant_advance")
+
+controller_update = plant_init = plant_commands = plant_coeffs = plant_sd_tau = \
+    plant_sd_input = plant_unpin = plant_first_stage = plant_first_stage_lanes = \
+    plant_step_one = plant_step_lanes = plant_flags = plant_resolve = plant_outputs = _unsealed
 
 
-@njit(cache=True, inline="always")
-def _weights(qf, M, dt, jumped):
+# ---- history --------------------------------------------------------------------------
+@njit(**_INL)
+def _weights(qf, M, dt, jumped, N):
     """Where step position ``qf`` lies in the ring, and its Hermite weights.
 
     Returns ``(kind, s0, s1, w00, w10, w01, w11, b0)``: kind 0 = before the start
     (initial state), 1 = exactly node ``s0``, 2 = inside ``[s0, s1]``; ``b0`` is where
-    the left node's after-jump values live (``_XP`` if something jumped there, else
-    they equal the before-jump ones at ``_XM`` and were not stored twice).
+    the left node's after-jump values live (``XP = N`` if something jumped there, else
+    they equal the before-jump ones at ``XM = 0`` and were not stored twice).
     """
     if qf <= 0.0:
-        return 0, 0, 0, 0.0, 0.0, 0.0, 0.0, _XM
+        return 0, 0, 0, 0.0, 0.0, 0.0, 0.0, 0
     nr = math.floor(qf + 0.5)
     if abs(qf - nr) <= 1e-7:
-        return 1, int(nr) % M, 0, 0.0, 0.0, 0.0, 0.0, _XM
+        return 1, int(nr) % M, 0, 0.0, 0.0, 0.0, 0.0, 0
     n = int(math.floor(qf))
     th = qf - n
     th2 = th * th
@@ -77,28 +130,29 @@ def _weights(qf, M, dt, jumped):
     s1 = s0 + 1
     if s1 == M:
         s1 = 0
-    # the same basis as physics.hermite, derivative weights scaled by the step
+    # the same basis as _rk4.hermite, derivative weights scaled by the step
     return (2, s0, s1, 2.0 * th3 - 3.0 * th2 + 1.0, (th3 - 2.0 * th2 + th) * dt,
-            -2.0 * th3 + 3.0 * th2, (th3 - th2) * dt, _XP if jumped[s0] else _XM)
+            -2.0 * th3 + 3.0 * th2, (th3 - th2) * dt, N if jumped[s0] else 0)
 
 
-@njit(cache=True, inline="always")
-def _interp(H, r, x0T, c, w):
-    """Component ``c`` of run ``r``'s state at the position described by ``w``."""
+@njit(**_INL)
+def _interp(H, r, x0T, c, w, D):
+    """Component ``c`` of run ``r``'s state at the position ``w`` (derivatives ``D`` rows
+    after the values)."""
     kind = w[0]
     if kind == 0:
         return x0T[c, r]
     if kind == 1:
-        return H[w[1], _XM + c, r]
+        return H[w[1], c, r]
     s0 = w[1]
     s1 = w[2]
     b0 = w[7]
-    return (w[3] * H[s0, b0 + c, r] + w[4] * H[s0, b0 + 6 + c, r] + w[5] * H[s1, _XM + c, r]
-            + w[6] * H[s1, _DM + c, r])
+    return (w[3] * H[s0, b0 + c, r] + w[4] * H[s0, b0 + D + c, r] + w[5] * H[s1, c, r]
+            + w[6] * H[s1, D + c, r])
 
 
-@njit(cache=True, inline="always")
-def _interp_lanes(H, x0T, c, w, out):
+@njit(**_INL)
+def _interp_lanes(H, x0T, c, w, D, out):
     """Component ``c`` of every run at one shared position ``w`` (vectorisable)."""
     kind = w[0]
     R = out.shape[0]
@@ -108,56 +162,61 @@ def _interp_lanes(H, x0T, c, w, out):
     elif kind == 1:
         s0 = w[1]
         for r in range(R):
-            out[r] = H[s0, _XM + c, r]
+            out[r] = H[s0, c, r]
     else:
         s0 = w[1]
         s1 = w[2]
         b0 = w[7]
         for r in range(R):
-            out[r] = (w[3] * H[s0, b0 + c, r] + w[4] * H[s0, b0 + 6 + c, r]
-                      + w[5] * H[s1, _XM + c, r] + w[6] * H[s1, _DM + c, r])
+            out[r] = (w[3] * H[s0, b0 + c, r] + w[4] * H[s0, b0 + D + c, r]
+                      + w[5] * H[s1, c, r] + w[6] * H[s1, D + c, r])
 
 
-@njit(cache=True, inline="always")
-def _delayed_xv(H, M, r, qf, x0T, dt, jumped):
-    w = _weights(qf, M, dt, jumped)
-    return _interp(H, r, x0T, 0, w), _interp(H, r, x0T, 1, w)
-
-
-@njit(cache=True, error_model="numpy", nogil=True)
-def _store(H, slot, base, S):
-    """History node ``slot``: the values (rows 0-2 of ``S``) at ``base``, the first
-    stage (rows 3-5) at ``base + 6``. Not inlined: inlined, its loop is not vectorised."""
+@njit(**_PHASE)
+def _store(H, slot, base, S, N):
+    """History node ``slot``: the values (rows ``0..N-1`` of ``S``) at ``base``, the first
+    stage (rows ``N..2N-1``) at ``base + 2N``. Not inlined: inlined, its loop is not
+    vectorised."""
     Hs = H[slot]
-    for q in range(3):
+    for q in range(N):
         src = S[q]
         dst = Hs[base + q]
-        dsrc = S[3 + q]
-        ddst = Hs[base + 6 + q]
+        dsrc = S[N + q]
+        ddst = Hs[base + 2 * N + q]
         for r in range(src.shape[0]):
             dst[r] = src[r]
             ddst[r] = dsrc[r]
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _copy_node(H, slot, B, ws, base, derivs):
+@njit(**_INL)
+def _store_node(H, slot, base, S, N, R):
+    if R == 1:  # scalar stores, inlined (nothing to vectorise for one run)
+        for q in range(N):
+            H[slot, base + q, 0] = S[q, 0]
+            H[slot, base + 2 * N + q, 0] = S[N + q, 0]
+    else:
+        _store(H, slot, base, S, N)
+
+
+@njit(**_INL)
+def _copy_node(H, slot, B, ws, base, derivs, N):
     """Copy history node ``ws`` of ``B`` (values at ``base``, and with ``derivs`` the
-    first stage at ``base + 6``) into node ``slot`` of ``H``. Inlined: it runs once per
+    first stage at ``base + 2N``) into node ``slot`` of ``H``. Inlined: it runs once per
     tick, and a call (reference counts of its arrays) cost a single run more."""
-    for q in range(3):
+    for q in range(N):
         src = B[ws, base + q]
         dst = H[slot, base + q]
         for r in range(src.shape[0]):
             dst[r] = src[r]
     if derivs:
-        for q in range(3):
-            src = B[ws, base + 6 + q]
-            dst = H[slot, base + 6 + q]
+        for q in range(N):
+            src = B[ws, base + 2 * N + q]
+            dst = H[slot, base + 2 * N + q]
             for r in range(src.shape[0]):
                 dst[r] = src[r]
 
 
-@njit(cache=True, inline="always")
+@njit(**_INL)
 def _mark(need, M, qf):
     """Mark the ring nodes that :func:`_weights` will read for step position ``qf``:
     1 = the values at the node, 2 = values and first stages, after-jump ones included."""
@@ -173,454 +232,376 @@ def _mark(need, M, qf):
     need[(n + 1) % M] = 2
 
 
-@njit(cache=True)
-def _cross(y0, d0, y1, d1, dt, level):
-    """Fraction of the step at which the Hermite interpolant crosses ``level``."""
-    lo, hi = 0.0, 1.0
-    f_lo = y0 - level
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        f_mid = hermite(y0, d0, y1, d1, dt, mid) - level
-        if (f_mid > 0.0) == (f_lo > 0.0):
-            lo, f_lo = mid, f_mid
-        else:
-            hi = mid
-    return hi
+@njit(**_INL)
+def _mark_tick(need, M, ages, ja, spt, inv_dt, P):
+    Ta = ages.shape[2]
+    for p in range(P):
+        _mark(need, M, ja * spt - ages[0, p, ja if Ta > 1 else 0] * inv_dt)
 
 
-# rows of the per-run "lane" matrix read by the vectorised step
-_U, _FREE, _LIVE, _GE1, _KM1, _GE2, _KM2, _XMIN, _INVT, _RES, _KC, _UMAX, _INVLC, \
-    _AXH, _AVH, _AX1, _AV1, _RAIL, _SKID, _GE0, _KM0, _AX0, _AV0, _LIFT = range(24)
-_NLANE = 24
+# ---- records ----------------------------------------------------------------------------
+@njit(**_INL)
+def _final_record(O, r, t, S, N, ctl, P, R, nsig, ridx):
+    """Record ``k = ridx[r]`` of run ``r`` at time ``t``: its state now and each point's
+    measurement, command, age and signals of this tick."""
+    k = ridx[r]
+    O.time[r, k] = t
+    for c in range(N):
+        O.state[r, k, c] = S[c, r]
+    for p in range(P):
+        lane = p * R + r
+        for c in range(3):
+            O.meas[r, k, p, c] = ctl.Y[c, lane]
+        O.cmd[r, k, p] = ctl.cmd[lane]
+        O.age[r, k, p] = ctl.age[lane]
+        for c in range(nsig):
+            O.sig[r, k, p, c] = ctl.sig[c, lane]
+    ridx[r] = k + 1
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _step(model, dt, r, x, v, cur, f1x, f1v, f1i, P):
-    """One RK4 step of run ``r``, in place.
-
-    ``f1*`` hold the first stage: the last step's end derivative (FSAL), or a
-    fresh one from :func:`_first_stage` after the command switched.
-    """
-    xn, vn, inn, e1x, e1v, e1i = rk4(
-        model, dt, P[_GE1, r], P[_KM1, r], P[_GE2, r], P[_KM2, r], P[_XMIN, r], P[_INVT, r],
-        P[_RES, r], P[_KC, r], P[_UMAX, r], P[_INVLC, r], x[r], v[r], cur[r],
-        f1x[r], f1v[r], f1i[r], P[_U, r], P[_AXH, r], P[_AVH, r], P[_AX1, r], P[_AV1, r],
-        P[_FREE, r], P[_LIVE, r])
-    x[r] = xn
-    v[r] = vn
-    cur[r] = inn
-    f1x[r] = e1x
-    f1v[r] = e1v
-    f1i[r] = e1i
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _first_stage(model, r, x, v, cur, f1x, f1v, f1i, P):
-    """Right-hand side of run ``r`` at the step start, into ``f1*``."""
-    f1x[r], f1v[r], f1i[r] = rhs(
-        model, P[_GE0, r], P[_KM0, r], P[_XMIN, r], P[_INVT, r], P[_RES, r], P[_KC, r],
-        P[_UMAX, r], P[_INVLC, r], x[r], v[r], cur[r], P[_U, r], P[_AX0, r], P[_AV0, r],
-        P[_FREE, r], P[_LIVE, r])
+@njit(**_INL)
+def _flush_run(O, r, nfill, rec, N, P, nsig):
+    """Copy run ``r``'s ``nfill`` staged records to its output rows (the last ones
+    counted in ``rec.ridx[r]``)."""
+    k0 = rec.ridx[r] - nfill
+    W = 5 + nsig
+    for b in range(nfill):
+        k = k0 + b
+        O.time[r, k] = rec.stg_t[b]
+        for c in range(N):
+            O.state[r, k, c] = rec.stg[b, c, r]
+        for p in range(P):
+            o = N + p * W
+            for c in range(3):
+                O.meas[r, k, p, c] = rec.stg[b, o + c, r]
+            O.cmd[r, k, p] = rec.stg[b, o + 3, r]
+            O.age[r, k, p] = rec.stg[b, o + 4, r]
+            for c in range(nsig):
+                O.sig[r, k, p, c] = rec.stg[b, o + 5 + c, r]
 
 
-@njit(cache=True, error_model="numpy", nogil=True)
-def _first_stage_lanes(model, S, P):
-    """:func:`_first_stage` for every run, once per controller tick (vectorised like
-    :func:`_lanes`; not specialised per model: it runs a tenth as often)."""
-    x = S[0]
-    v = S[1]
-    cur = S[2]
-    f1x = S[3]
-    f1v = S[4]
-    f1i = S[5]
-    for r in range(x.shape[0]):
-        _first_stage(model, r, x, v, cur, f1x, f1v, f1i, P)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _is_event(x, v, i, rail, skid, free, live):
-    """1 if a live run touched the rail, or the skids while free, or went non-finite
-    (``s <= 1e300`` is false for inf and NaN alike), else 0."""
-    bad = (x <= rail) | ((free > 0.0) & (x >= skid)) | \
-        (not (abs(x) + abs(v) + abs(i) <= 1e300))
-    return np.int64(bad & (live > 0.0))
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _lanes(model, plain, dt, S, P):
-    """One RK4 step of every run of a chunk, in place; returns how many live runs
-    touched the rail or the skids or went non-finite (their flags: :func:`_events`).
-
-    Also lowers each run's smallest gap (row 6 of ``S``: has it lifted off its skids?).
-    Free of branches and history stores, with every read-only input in one matrix
-    ``P`` (rows ``_U`` ..), so that LLVM vectorises it across runs: with many separate
-    arrays its run-time aliasing checks give up. Called through the wrappers below,
-    which make ``model`` and ``plain`` compile-time constants: ``plain`` (no A2 term,
-    constant stage coefficients) reads the stage coefficients once and no A2 rows.
-    """
-    x = S[0]
-    v = S[1]
-    cur = S[2]
-    f1x = S[3]
-    f1v = S[4]
-    f1i = S[5]
-    gmin = S[6]
-    n = 0
-    # _step's arithmetic (physics.rk4) on scalars: inlining _step itself, which indexes
-    # its arrays, kept LLVM from vectorising the loop (measured: 13 ns instead of 5 ns
-    # per step and run). The batch-equals-single-run tests check that both give the
-    # same bits.
-    for r in range(x.shape[0]):
-        fr = P[_FREE, r]
-        lv = P[_LIVE, r]
-        ge1 = P[_GE1, r]
-        km1 = P[_KM1, r]
-        if plain:  # no A2 term: adding -0.0 changes no bit, so the compiler drops it
-            ge2 = ge1
-            km2 = km1
-            axh = -0.0
-            avh = -0.0
-            ax1 = -0.0
-            av1 = -0.0
-        else:
-            ge2 = P[_GE2, r]
-            km2 = P[_KM2, r]
-            axh = P[_AXH, r]
-            avh = P[_AVH, r]
-            ax1 = P[_AX1, r]
-            av1 = P[_AV1, r]
-        xn, vn, inn, e1x, e1v, e1i = rk4(
-            model, dt, ge1, km1, ge2, km2, P[_XMIN, r], P[_INVT, r], P[_RES, r], P[_KC, r],
-            P[_UMAX, r], P[_INVLC, r], x[r], v[r], cur[r], f1x[r], f1v[r], f1i[r], P[_U, r],
-            axh, avh, ax1, av1, fr, lv)
-        x[r] = xn
-        v[r] = vn
-        f1x[r] = e1x
-        f1v[r] = e1v
-        if model != L.MODEL_CURRENT:  # (else i and its zero derivative stay as they are)
-            cur[r] = inn
-            f1i[r] = e1i
-        gmin[r] = min(gmin[r], xn)
-        n += _is_event(xn, vn, inn, P[_RAIL, r], P[_SKID, r], fr, lv)
-    return n
-
-
-# The plant input model and ``plain`` as compile-time constants: LLVM folds the model
-# branches of rhs away (measured: 7.0 -> 4.1 ns per step and run for the ideal current
-# source, 160 runs; with ``model`` a run-time value it computes the unused current
-# dynamics and loads their inputs).
-@njit(cache=True, error_model="numpy", nogil=True)
-def _lanes_current(dt, S, P):
-    return _lanes(L.MODEL_CURRENT, False, dt, S, P)
-
-
-@njit(cache=True, error_model="numpy", nogil=True)
-def _lanes_lag(dt, S, P):
-    return _lanes(L.MODEL_CURRENT_LAG, False, dt, S, P)
-
-
-@njit(cache=True, error_model="numpy", nogil=True)
-def _lanes_voltage(dt, S, P):
-    return _lanes(L.MODEL_VOLTAGE, False, dt, S, P)
-
-
-@njit(cache=True, error_model="numpy", nogil=True)
-def _lanes_current_plain(dt, S, P):
-    return _lanes(L.MODEL_CURRENT, True, dt, S, P)
-
-
-@njit(cache=True, error_model="numpy", nogil=True)
-def _lanes_lag_plain(dt, S, P):
-    return _lanes(L.MODEL_CURRENT_LAG, True, dt, S, P)
-
-
-@njit(cache=True, error_model="numpy", nogil=True)
-def _lanes_voltage_plain(dt, S, P):
-    return _lanes(L.MODEL_VOLTAGE, True, dt, S, P)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _lanes_any(model, plain, dt, S, P):
-    """Dispatch to the specialised step; returns the number of flagged runs."""
-    if plain:
-        if model == L.MODEL_CURRENT:
-            return _lanes_current_plain(dt, S, P)
-        if model == L.MODEL_CURRENT_LAG:
-            return _lanes_lag_plain(dt, S, P)
-        return _lanes_voltage_plain(dt, S, P)
-    if model == L.MODEL_CURRENT:
-        return _lanes_current(dt, S, P)
-    if model == L.MODEL_CURRENT_LAG:
-        return _lanes_lag(dt, S, P)
-    return _lanes_voltage(dt, S, P)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _event_flag(r, x, v, cur, P):
-    return _is_event(x[r], v[r], cur[r], P[_RAIL, r], P[_SKID, r], P[_FREE, r], P[_LIVE, r])
-
-
-@njit(cache=True, error_model="numpy", nogil=True)
-def _events(S, P, flag):
-    """Flag the live runs that touched the rail or the skids or went non-finite
-    (called when :func:`_lanes` counted some)."""
-    x = S[0]
-    v = S[1]
-    cur = S[2]
-    for r in range(x.shape[0]):
-        flag[r] = _event_flag(r, x, v, cur, P)
-
-
-@njit(**_OPTS)
-def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
-              pp, x0, ref, cid, cp, cs, ages, sens, seeds,
-              out_time, out_state, out_meas, out_cmd, out_age, out_sig,
-              status, t_end, n_valid):
-    """Simulate R runs in lockstep; see the module docstring. Outputs are filled in place."""
-    R = pp.shape[0]
-    nsig = out_sig.shape[2]
-    # the working pair of history nodes (step start and end; see "sparse" below)
-    B = np.zeros((2, 12, R))
-    QL = k_act // spt + 2
-    cmdq = np.zeros((QL, R))
-    # controller inputs and outputs, one row per quantity, contiguous across runs
-    cpT = np.ascontiguousarray(cp.T)
-    csT = np.ascontiguousarray(cs.T)
-    sigT = np.zeros((max(nsig, 1), R))
-    x0T = np.ascontiguousarray(x0.T)
-    Y = np.zeros((3, R))
-    cmdv = np.zeros(R)
-    agev = np.zeros(R)
-    any_noise = False
+@njit(**_PHASE)
+def _record(O, tj, S, N, ctl, P, R, nsig, rec, cnt, live):
+    """Record tick ``tj`` of every live run."""
+    if R == 1:  # one run: its rows are contiguous, written in place
+        if live[0] == 1.0:
+            _final_record(O, 0, tj, S, N, ctl, P, R, nsig, rec.ridx)
+        return
+    nfill = cnt[_FILL]
+    # staged across runs, copied out per run a block at a time: written directly, every
+    # record touches a page per run and output array (measured: recording every tick
+    # cost 55 ns per record and run at 160 runs)
+    W = 5 + nsig
+    rec.stg_t[nfill] = tj
+    stg = rec.stg[nfill]
+    for c in range(N):
+        for r in range(R):
+            stg[c, r] = S[c, r]
+    for p in range(P):
+        o = N + p * W
+        l0 = p * R
+        for c in range(3):
+            for r in range(R):
+                stg[o + c, r] = ctl.Y[c, l0 + r]
+        for r in range(R):
+            stg[o + 3, r] = ctl.cmd[l0 + r]
+            stg[o + 4, r] = ctl.age[l0 + r]
+        for c in range(nsig):
+            for r in range(R):
+                stg[o + 5 + c, r] = ctl.sig[c, l0 + r]
     for r in range(R):
-        for c in range(6):
-            if sens[r, c] > 0.0:
-                any_noise = True
-    # state and first stage of every run, rows of one matrix (see _lanes)
-    S = np.empty((7, R))
-    x = S[0]
-    v = S[1]
-    cur = S[2]
-    f1x = S[3]
-    f1v = S[4]
-    f1i = S[5]
-    flag = np.zeros(R, dtype=np.int64)
-    gmin = S[6]
-    ridx = np.zeros(R, dtype=np.int64)
-    # per-run inputs of the vectorised step, one matrix (see _lanes); named views
-    P = np.zeros((_NLANE, R))
-    u = P[_U]
-    free = P[_FREE]
-    live = P[_LIVE]
-    ge1 = P[_GE1]
-    km1 = P[_KM1]
-    ge2 = P[_GE2]
-    km2 = P[_KM2]
-    xmin = P[_XMIN]
-    inv_t = P[_INVT]
-    res = P[_RES]
-    kc = P[_KC]
-    umax = P[_UMAX]
-    inv_lc = P[_INVLC]
-    axh = P[_AXH]
-    avh = P[_AVH]
-    ax1 = P[_AX1]
-    av1 = P[_AV1]
-    rail = P[_RAIL]
-    skid = P[_SKID]
-    free[:] = 1.0
-    live[:] = 1.0
-    ge0 = P[_GE0]
-    km0 = P[_KM0]
-    imax = np.empty(R)
-    ax0 = P[_AX0]
-    av0 = P[_AV0]
+        if live[r] == 1.0:
+            rec.ridx[r] += 1
+    nfill += 1
+    if nfill == _STAGE:
+        for r in range(R):
+            if live[r] == 1.0:
+                _flush_run(O, r, nfill, rec, N, P, nsig)
+        nfill = 0
+    cnt[_FILL] = nfill
+
+
+@njit(**_INL)
+def _end_run(O, r, t, code, where, S, N, ctl, P, R, nsig, rec, nfill):
+    """Run ``r`` ends at ``t`` with status ``code``: its staged records and a final one."""
+    O.status[r] = code
+    O.t_end[r] = t
+    O.where[r] = where
+    _flush_run(O, r, nfill, rec, N, P, nsig)
+    _final_record(O, r, t, S, N, ctl, P, R, nsig, rec.ridx)
+
+
+# ---- the phases of a tick ---------------------------------------------------------------
+@njit(**_PHASE)
+def _measure(mid, j, n0, dt, inv_dt, I, pl, ctl, hist, M, N, P, R, any_noise):
+    """Phase 1: every lane's measurement (delayed state -> outputs, noise, quantisation)."""
+    ages = I.ages
     Ra = ages.shape[0]
-    Ta = ages.shape[1]
-    inv_dt = 1.0 / dt
-    h2 = 0.5 * dt
-    any_tv = False
-    any_a2 = False
-    n_pinned = 0
+    jt = j if ages.shape[2] > 1 else 0
+    orow = I.orow
+    K = orow.shape[1]
+    XD = pl.XD
+    H = hist.H
+    D = 2 * N
+    for p in range(P):
+        l0 = p * R
+        if Ra == 1:
+            age = ages[0, p, jt]
+            w = _weights(n0 - age * inv_dt, M, dt, hist.jumped, N)
+            for k in range(K):
+                c = orow[p, k]
+                _interp_lanes(H, pl.x0T, c, w, D, XD[c])
+            for r in range(R):
+                ctl.age[l0 + r] = age
+        else:
+            for r in range(R):
+                age = ages[r, p, jt]
+                ctl.age[l0 + r] = age
+                w = _weights(n0 - age * inv_dt, M, dt, hist.jumped, N)
+                for k in range(K):
+                    c = orow[p, k]
+                    XD[c, r] = _interp(H, r, pl.x0T, c, w, D)
+        plant_outputs(mid, p, XD, ctl.Y, l0, P)
+    if any_noise:
+        Y = ctl.Y
+        for p in range(P):
+            for r in range(R):
+                lane = p * R + r
+                for c in range(3):
+                    y = Y[c, lane]
+                    sd = I.sens[r, p, c]
+                    if sd > 0.0:
+                        y += sd * normal(I.seeds[r, p], np.uint64(j * 3 + c))
+                    q = I.sens[r, p, 3 + c]
+                    if q > 0.0:
+                        y = math.floor(y / q + 0.5) * q
+                    Y[c, lane] = y
 
+
+@njit(**_PHASE)
+def _control(cid, tj, ctl, O, pl, N, P, R, nsig, rec, cnt):
+    """Phase 2: the law on every lane. A run with a non-finite command (no law, or a
+    law that divided by zero) ends here, recorded with no command and no signals."""
+    controller_update(cid, ctl.cp, ctl.cs, ctl.sig, tj, ctl.Y, ctl.ref, ctl.cmd)
+    live = pl.Q[EL.Q_LIVE]
+    n_bad = 0
+    for lane in range(ctl.cmd.shape[0]):
+        if not math.isfinite(ctl.cmd[lane]):
+            n_bad += 1
+    if n_bad == 0:
+        return
     for r in range(R):
-        p = pp[r]
-        xmin[r] = p[L.XMIN]
-        inv_t[r] = 1.0 / p[L.TLAG]
-        res[r] = p[L.RES]
-        kc[r] = p[L.KC]
-        umax[r] = p[L.UMAX]
-        imax[r] = p[L.IMAX]
-        inv_lc[r] = 1.0 / p[L.LC]
-        rail[r] = p[L.RAIL]
-        skid[r] = p[L.SKID]
-        P[_LIFT, r] = p[L.LIFT]
-        gmin[r] = x0[r, 0]
-        if is_time_varying(p):
-            any_tv = True
-        if p[L.A2_TAU] > 0.0:
-            any_a2 = True
-        g, k = stage_coeffs(p, 0.0)
-        ge0[r] = g
-        ge1[r] = g
-        ge2[r] = g
-        km0[r] = k
-        km1[r] = k
-        km2[r] = k
-        x[r] = x0[r, 0]
-        v[r] = x0[r, 1]
-        cur[r] = x0[r, 2]
-        u[r] = min(max(x0[r, 2], 0.0), p[L.IMAX])
-        if x[r] >= skid[r] and v[r] == 0.0:
-            free[r] = 0.0
-            n_pinned += 1
-        a_x = 0.0
-        a_v = 0.0
-        if p[L.A2_TAU] > 0.0 and x[r] < p[L.LIFT]:
-            a_x, a_v = a2_terms(p, x[r], v[r])
-        d0, d1, d2 = rhs(model, g, k, xmin[r], inv_t[r], res[r], kc[r], umax[r], inv_lc[r],
-                         x[r], v[r], cur[r], u[r], a_x, a_v, free[r], 1.0)
-        B[0, _XM, r] = x[r]
-        B[0, _XM + 1, r] = v[r]
-        B[0, _XM + 2, r] = cur[r]
-        B[0, _DM, r] = d0
-        B[0, _DM + 1, r] = d1
-        B[0, _DM + 2, r] = d2
-        f1x[r] = d0
-        f1v[r] = d1
-        f1i[r] = d2
-        status[r] = L.ST_COMPLETED
-        t_end[r] = n_ticks * spt * dt
+        bad = False
+        for p in range(P):
+            if not math.isfinite(ctl.cmd[p * R + r]):
+                bad = True
+        if not bad or live[r] == 0.0:
+            continue
+        for p in range(P):
+            ctl.cmd[p * R + r] = 0.0
+            for c in range(nsig):
+                ctl.sig[c, p * R + r] = 0.0
+        live[r] = 0.0
+        cnt[_LIVE] -= 1
+        _end_run(O, r, tj, EL.ST_BAD_COMMAND, -1, pl.S, N, ctl, P, R, nsig, rec, cnt[_FILL])
 
-    plain = not any_tv and not any_a2
-    # History. Dense: every node goes into the ring H (the A2 term reads it in every
-    # stage; per-run ages read any node). Sparse (shared ages, no A2 term): only the
-    # nodes a measurement will read are copied into H, marked ``look`` ticks ahead;
-    # every step works on the pair B (step start for the event location, step end).
-    # Storing every node of a ring that outgrows the L1 cache cost about a fifth of
-    # the batch step (measured: 1.5 ns per step and run at 160 runs).
-    dense = Ra > 1 or any_a2
+
+@njit(**_PHASE)
+def _delayed_state(mid, n, inv_dt, dt, I, pl, hist, M, N, P):
+    """The delayed-state term's inputs at the step's three stage times, for every run
+    that has it now (read from the dense history)."""
+    S = pl.S
+    for r in range(S.shape[1]):
+        tau = plant_sd_tau(mid, I.pp, r, S, pl.Q, P)
+        if tau > 0.0:
+            qt = n - tau * inv_dt
+            for k in range(3):
+                w = _weights(qt + 0.5 * k, M, dt, hist.jumped, N)
+                for c in range(N):
+                    pl.xd[c] = _interp(hist.H, r, pl.x0T, c, w, 2 * N)
+                plant_sd_input(mid, I.pp, r, k, pl.xd, pl.Q, S, P)
+
+
+@njit(**_PHASE)
+def _events(mid, t, dt, Wk, ws, node_jump, O, pl, ctl, N, P, R, nsig, rec, cnt):
+    """Flagged runs after a step: a landing goes on; a contact (located by the plant)
+    or a non-finite state (the step start restored) ends the run (counters updated)."""
+    S = pl.S
+    Q = pl.Q
+    b0 = N if node_jump else 0
+    for r in range(R):
+        if pl.flag[r] == 0:
+            continue
+        finite = True
+        for c in range(N):
+            if not math.isfinite(S[c, r]):
+                finite = False
+        if finite:
+            code, te, where = plant_resolve(mid, r, t, dt, Wk, ws, b0, S, Q, P)
+            if code == 0:  # landed on its supports: it rests there again and goes on
+                cnt[_PINNED] += where
+                continue
+        else:
+            code = EL.ST_DIVERGED
+            te = t
+            where = -1
+            for c in range(N):
+                S[c, r] = Wk[ws, b0 + c, r]
+        Q[EL.Q_LIVE, r] = 0.0
+        cnt[_LIVE] -= 1
+        _end_run(O, r, te, code, where, S, N, ctl, P, R, nsig, rec, cnt[_FILL])
+
+
+# ---- set-up -----------------------------------------------------------------------------
+@njit(**_INL)
+def _controller_lanes(I, P, R, nsig, QL):
+    """Controller inputs and outputs with one column per lane ``p R + r``."""
+    L = P * R
+    NC = I.cp.shape[2]
+    NS = I.cs.shape[2]
+    cp = np.empty((NC, L))
+    cs = np.empty((NS, L))
+    ref = np.empty(L)
+    for p in range(P):
+        for r in range(R):
+            lane = p * R + r
+            for k in range(NC):
+                cp[k, lane] = I.cp[r, p, k]
+            for k in range(NS):
+                cs[k, lane] = I.cs[r, p, k]
+            ref[lane] = I.ref[r, p]
+    return _Ctl(cp, cs, np.zeros((max(nsig, 1), L)), np.zeros((3, L)), np.zeros(L),
+                np.zeros(L), ref, np.zeros((QL, L)))
+
+
+@njit(**_INL)
+def _history(ring, ages, S, N, R, P, dense, spt, n_ticks, inv_dt):
+    """The ring ``H``, the working pair ``B`` (step start and end; the ring itself when
+    dense), and with sparse storage the look-ahead in ticks and the ring size."""
     M = ring
     look = 0
     if not dense:
         max_steps = 0
-        for jt in range(Ta):
-            max_steps = max(max_steps, int(math.ceil(ages[0, jt] * inv_dt)))
+        Ta = ages.shape[2]
+        for p in range(P):
+            for jt in range(Ta):
+                max_steps = max(max_steps, int(math.ceil(ages[0, p, jt] * inv_dt)))
         look = (max_steps + 2) // spt + 2
         M = max(ring, look * spt + max_steps + 4)
-    H = np.zeros((M, 12, R))
+    B = np.zeros((2, 4 * N, R))
+    for q in range(N):
+        for r in range(R):
+            B[0, q, r] = S[q, r]
+            B[0, 2 * N + q, r] = S[N + q, r]
+    H = np.zeros((M, 4 * N, R))
     H[0] = B[0]
-    jumped = np.zeros(M, dtype=np.bool_)
-    need = np.zeros(M, dtype=np.uint8)
+    hist = _Hist(H, B, np.zeros(M, dtype=np.bool_), np.zeros(M, dtype=np.uint8))
     if not dense:
         for jt in range(min(look, n_ticks)):
-            _mark(need, M, jt * spt - ages[0, jt if Ta > 1 else 0] * inv_dt)
-    Wk = H if dense else B
+            _mark_tick(hist.need, M, ages, jt, spt, inv_dt, P)
+    return hist, M, look
+
+
+@njit(**_OPTS)
+def run_chunk(mid, cid, G, I, O):
+    """Simulate the chunk's runs in lockstep; see the module docstring. ``mid``: the plant
+    kernel's id, ``cid``: the law's. Outputs are filled in place."""
+    R = I.pp.shape[0]
+    P = G.n_points
+    N = G.n_state
+    n_ticks = G.n_ticks
+    spt = G.spt
+    dt = G.dt
+    inv_dt = 1.0 / dt
+    nsig = O.sig.shape[3]
+    # ---- set-up ---------------------------------------------------------------------
+    S = np.zeros((G.n_srows, R))
+    Q = np.zeros((G.n_q, R))
+    any_tv, any_sd, n_pinned = plant_init(mid, I.pp, I.x0, S, Q, P)
+    plain = not any_tv and not any_sd  # constant coefficients, no delayed-state term
+    pl = _Plant(S, Q, np.zeros(R, dtype=np.int64), np.ascontiguousarray(I.x0.T),
+                np.zeros((N, R)), np.zeros(N))
+    ctl = _controller_lanes(I, P, R, nsig, G.k_act // spt + 2)
+    any_noise = False
+    for r in range(R):
+        for p in range(P):
+            for c in range(6):
+                if I.sens[r, p, c] > 0.0:
+                    any_noise = True
+        O.status[r] = EL.ST_COMPLETED
+        O.t_end[r] = n_ticks * spt * dt
+        O.where[r] = -1
+    # History. Dense: every node goes into the ring H (the delayed-state term reads it in
+    # every stage; per-run ages read any node). Sparse (shared ages, no such term): only
+    # the nodes a measurement will read are copied into H, marked ``look`` ticks ahead;
+    # every step works on the pair B (step start for the event location, step end).
+    # Storing every node of a ring that outgrows the L1 cache cost about a fifth of the
+    # batch step (measured: 1.5 ns per step and run at 160 runs).
+    dense = I.ages.shape[0] > 1 or any_sd
+    hist, M, look = _history(G.ring, I.ages, S, N, R, P, dense, spt, n_ticks, inv_dt)
+    rec = _Rec(np.empty((_STAGE, N + P * (5 + nsig), R)), np.empty(_STAGE),
+               np.zeros(R, dtype=np.int64))
+    # the set-up's findings travel in an array: as arguments numba compiled the tick loop
+    # once more for each combination of literal and run-time values (four times, measured)
+    found = np.array([M, look, dense, plain, any_tv, any_sd, any_noise], dtype=np.int64)
+    cnt = np.zeros(3, dtype=np.int64)
+    cnt[_LIVE] = R
+    cnt[_PINNED] = n_pinned
+    _run_ticks(mid, cid, G, I, O, pl, ctl, hist, rec, found, cnt)
+
+
+@njit(**_PHASE)
+def _run_ticks(mid, cid, G, I, O, pl, ctl, hist, rec, found, cnt):
+    """The ticks of :func:`run_chunk` (see the module docstring), then the final records."""
+    M = found[0]
+    look = found[1]
+    dense = found[2] != 0
+    plain = found[3] != 0
+    any_tv = found[4] != 0
+    any_sd = found[5] != 0
+    any_noise = found[6] != 0
+
+    R = I.pp.shape[0]
+    P = G.n_points
+    N = G.n_state
+    n_ticks = G.n_ticks
+    spt = G.spt
+    dt = G.dt
+    inv_dt = 1.0 / dt
+    nsig = O.sig.shape[3]
+    S = pl.S
+    Q = pl.Q
+    live = Q[EL.Q_LIVE]
+    QL = ctl.queue.shape[0]
+    Wk = hist.H if dense else hist.B
     slot = 0
-    next_switch = k_act
+    next_switch = G.k_act
     jq = 0  # j % QL, kept as counters: integer division is slow in this loop
     jj = 0  # queue slot of the next command to take effect
     rec_count = 0
-    n_live = R
-    STG = np.empty((_STAGE, 8 + nsig, R))
-    stg_t = np.empty(_STAGE)
-    nfill = 0  # records staged in STG and not yet copied out
     for j in range(n_ticks):
         n0 = j * spt
         tj = n0 * dt
         record = rec_count == 0
         rec_count += 1
-        if rec_count == rec_every:
+        if rec_count == G.rec_every:
             rec_count = 0
         if look > 0 and j + look < n_ticks:
-            ja = j + look
-            _mark(need, M, ja * spt - ages[0, ja if Ta > 1 else 0] * inv_dt)
-        # ---- 1-2: measurement and control -------------------------------------
-        if Ra == 1:
-            age = ages[0, j if Ta > 1 else 0]
-            w = _weights(n0 - age * inv_dt, M, dt, jumped)
-            for c in range(3):
-                _interp_lanes(H, x0T, c, w, Y[c])
-            for r in range(R):
-                agev[r] = age
-        else:
-            for r in range(R):
-                age = ages[r, j if Ta > 1 else 0]
-                agev[r] = age
-                w = _weights(n0 - age * inv_dt, M, dt, jumped)
-                for c in range(3):
-                    Y[c, r] = _interp(H, r, x0T, c, w)
-        if any_noise:
-            for r in range(R):
-                for c in range(3):
-                    y = Y[c, r]
-                    sd = sens[r, c]
-                    if sd > 0.0:
-                        y += sd * normal(seeds[r], np.uint64(j * 3 + c))
-                    q = sens[r, 3 + c]
-                    if q > 0.0:
-                        y = math.floor(y / q + 0.5) * q
-                    Y[c, r] = y
-        controller_update(cid, cpT, csT, sigT, tj, Y, ref, cmdv)
-        n_bad = 0
-        for r in range(R):
-            if not math.isfinite(cmdv[r]) and live[r] == 1.0:
-                n_bad += 1
-        if n_bad > 0:  # no law, or a law that returned NaN/inf: the run ends here
-            for r in range(R):
-                if math.isfinite(cmdv[r]) or live[r] == 0.0:
-                    continue
-                live[r] = 0.0
-                n_live -= 1
-                status[r] = L.ST_BAD_COMMAND
-                t_end[r] = tj
-                # recorded: the state, no command (0 A), no signals; never NaN
-                cmdv[r] = 0.0
-                for c in range(nsig):
-                    sigT[c, r] = 0.0
-                _flush_run(r, nfill, STG, stg_t, ridx, nsig, out_time, out_state, out_meas,
-                           out_cmd, out_age, out_sig)
-                _final_record(r, tj, x[r], v[r], cur[r], Y, cmdv, agev, sigT, nsig,
-                              ridx, out_time, out_state, out_meas, out_cmd, out_age, out_sig)
-            if n_live == 0:
-                break
-        for r in range(R):
-            cmdq[jq, r] = cmdv[r]
+            _mark_tick(hist.need, M, I.ages, j + look, spt, inv_dt, P)
+        # ---- 1-3: measure, control, record ------------------------------------------------
+        _measure(mid, j, n0, dt, inv_dt, I, pl, ctl, hist, M, N, P, R, any_noise)
+        _control(cid, tj, ctl, O, pl, N, P, R, nsig, rec, cnt)
+        if cnt[_LIVE] == 0:
+            break
+        q = ctl.queue[jq]
+        for lane in range(q.shape[0]):
+            q[lane] = ctl.cmd[lane]
         jq += 1
         if jq == QL:
             jq = 0
-        if record and R == 1:  # one run: its rows are contiguous, written in place
-            if live[0] == 1.0:
-                _final_record(0, tj, x[0], v[0], cur[0], Y, cmdv, agev, sigT, nsig,
-                              ridx, out_time, out_state, out_meas, out_cmd, out_age, out_sig)
-        elif record:
-            # staged across runs, copied out per run a block at a time: written
-            # directly, every record touches a page per run and output array (measured:
-            # recording every tick cost 55 ns per record and run at 160 runs)
-            stg_t[nfill] = tj
-            for r in range(R):
-                STG[nfill, 0, r] = x[r]
-                STG[nfill, 1, r] = v[r]
-                STG[nfill, 2, r] = cur[r]
-                STG[nfill, 3, r] = Y[0, r]
-                STG[nfill, 4, r] = Y[1, r]
-                STG[nfill, 5, r] = Y[2, r]
-                STG[nfill, 6, r] = cmdv[r]
-                STG[nfill, 7, r] = agev[r]
-            for c in range(nsig):
-                for r in range(R):
-                    STG[nfill, 8 + c, r] = sigT[c, r]
-            for r in range(R):
-                if live[r] == 1.0:
-                    ridx[r] += 1
-            nfill += 1
-            if nfill == _STAGE:
-                for r in range(R):
-                    if live[r] == 1.0:
-                        _flush_run(r, nfill, STG, stg_t, ridx, nsig, out_time, out_state,
-                                   out_meas, out_cmd, out_age, out_sig)
-                nfill = 0
-        # ---- 3: integrate one controller period --------------------------------
+        if record:
+            _record(O, tj, S, N, ctl, P, R, nsig, rec, cnt, live)
+        # ---- 4: advance one controller period ------------------------------------------
         for k in range(spt):
             n = n0 + k
             t = n * dt
@@ -634,207 +615,130 @@ def run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
                 ws = n & 1
                 ws1 = 1 - ws
             switch = n == next_switch
-            if switch:
+            if switch:  # the command queued k_act steps ago takes effect
                 next_switch += spt
-                for r in range(R):
-                    uc = min(max(cmdq[jj, r], 0.0), imax[r])
-                    u[r] = uc
-                    if model == L.MODEL_CURRENT and live[r] == 1.0:
-                        cur[r] = uc
+                plant_commands(mid, ctl.queue[jj], S, Q, P)
                 jj += 1
                 if jj == QL:
                     jj = 0
             if any_tv:
-                for r in range(R):
-                    p = pp[r]
-                    if is_time_varying(p):
-                        ge0[r], km0[r] = stage_coeffs(p, t)
-                        ge1[r], km1[r] = stage_coeffs(p, t + h2)
-                        ge2[r], km2[r] = stage_coeffs(p, t + dt)
-            if any_a2:
-                for r in range(R):
-                    p = pp[r]
-                    tau = p[L.A2_TAU]
-                    if tau > 0.0 and gmin[r] < P[_LIFT, r]:  # on once lifted off the skids
-                        qt = n - tau * inv_dt
-                        xd, vd = _delayed_xv(H, M, r, qt, x0T, dt, jumped)
-                        ax0[r], av0[r] = a2_terms(p, xd, vd)
-                        xd, vd = _delayed_xv(H, M, r, qt + 0.5, x0T, dt, jumped)
-                        axh[r], avh[r] = a2_terms(p, xd, vd)
-                        xd, vd = _delayed_xv(H, M, r, qt + 1.0, x0T, dt, jumped)
-                        ax1[r], av1[r] = a2_terms(p, xd, vd)
+                plant_coeffs(mid, I.pp, t, dt, Q)
+            if any_sd:
+                _delayed_state(mid, n, inv_dt, dt, I, pl, hist, M, N, P)
             node_jump = switch
-            if n_pinned > 0:
-                for r in range(R):
-                    if free[r] == 0.0 and live[r] == 1.0 and \
-                            skid_accel(ge0[r], km0[r], xmin[r], x[r], cur[r]) < 0.0:
-                        free[r] = 1.0
-                        n_pinned -= 1
-                        node_jump = True
-                        if not switch:
-                            _first_stage(model, r, x, v, cur, f1x, f1v, f1i, P)
+            if cnt[_PINNED] > 0:  # resting points whose force now exceeds their weight lift
+                n_up = plant_unpin(mid, S, Q, P, pl.flag)
+                if n_up > 0:
+                    cnt[_PINNED] -= n_up
+                    node_jump = True
             if switch:
                 if R == 1:
-                    _first_stage(model, 0, x, v, cur, f1x, f1v, f1i, P)
+                    plant_first_stage(mid, S, Q, P, 0)
                 else:
-                    _first_stage_lanes(model, S, P)
-            # history stores live in their own copy loops: inside the step loop they
-            # would keep LLVM from vectorising it across runs (aliasing checks). The
-            # after-jump values are stored only where something jumped.
-            jumped[slot] = node_jump
+                    plant_first_stage_lanes(mid, S, Q, P)
+            # history stores live in their own copy loops: inside the step loop they would
+            # keep LLVM from vectorising it across runs (aliasing checks). The after-jump
+            # values are stored only where something jumped.
+            hist.jumped[slot] = node_jump
             if node_jump:
-                if R == 1:
-                    for q in range(3):
-                        Wk[ws, _XP + q, 0] = S[q, 0]
-                        Wk[ws, _DP + q, 0] = S[3 + q, 0]
-                else:
-                    _store(Wk, ws, _XP, S)
-            if not dense and need[slot] > 0:
-                if node_jump and need[slot] == 2:
-                    _copy_node(H, slot, B, ws, _XP, True)
-                need[slot] = 0
-            if R == 1:  # the same arithmetic, inlined: no call overhead for one run
-                _step(model, dt, 0, x, v, cur, f1x, f1v, f1i, P)
-                nflag = _event_flag(0, x, v, cur, P)
-                flag[0] = nflag
-                gmin[0] = min(gmin[0], x[0])
+                _store_node(Wk, ws, N, S, N, R)
+            if not dense and hist.need[slot] > 0:
+                if node_jump and hist.need[slot] == 2:
+                    _copy_node(hist.H, slot, hist.B, ws, N, True, N)
+                hist.need[slot] = 0
+            if R == 1:  # the plant's step inlined: no call per step for one run
+                nflag = plant_step_one(mid, plain, dt, S, Q, P)
+                pl.flag[0] = nflag
             else:
-                # two array arguments only: every array argument costs reference counting
-                # at the call, which dominates for chunks of a few dozen runs
-                nflag = _lanes_any(model, plain, dt, S, P)
+                nflag = plant_step_lanes(mid, plain, dt, S, Q, P)
                 if nflag > 0:
-                    _events(S, P, flag)
-            if R == 1:  # scalar stores, inlined (nothing to vectorise for one run)
-                for q in range(3):
-                    Wk[ws1, _XM + q, 0] = S[q, 0]
-                    Wk[ws1, _DM + q, 0] = S[3 + q, 0]
-            else:
-                _store(Wk, ws1, _XM, S)
+                    plant_flags(mid, S, Q, P, pl.flag)
             if nflag > 0:
-                for r in range(R):
-                    if flag[r] == 0:
-                        continue
-                    if x[r] >= skid[r] and gmin[r] >= P[_LIFT, r] and math.isfinite(v[r]) \
-                            and math.isfinite(cur[r]):
-                        # not lifted yet: an inelastic landing, it rests on the skids again
-                        x[r] = skid[r]
-                        v[r] = 0.0
-                        free[r] = 0.0
-                        n_pinned += 1
-                        _first_stage(model, r, x, v, cur, f1x, f1v, f1i, P)
-                        Wk[ws1, _XM, r] = x[r]
-                        Wk[ws1, _XM + 1, r] = 0.0
-                        Wk[ws1, _DM, r] = f1x[r]
-                        Wk[ws1, _DM + 1, r] = f1v[r]
-                        Wk[ws1, _DM + 2, r] = f1i[r]
-                        continue
-                    live[r] = 0.0
-                    n_live -= 1
-                    b0 = _XP if node_jump else _XM
-                    xr = Wk[ws, b0, r]
-                    vr = Wk[ws, b0 + 1, r]
-                    ir = Wk[ws, b0 + 2, r]
-                    xn = x[r]
-                    vn = v[r]
-                    inn = cur[r]
-                    finite = math.isfinite(xn) and math.isfinite(vn) and math.isfinite(inn)
-                    if not finite:
-                        status[r] = L.ST_DIVERGED
-                        t_end[r] = t
-                        x[r] = xr
-                        v[r] = vr
-                        cur[r] = ir
-                        _flush_run(r, nfill, STG, stg_t, ridx, nsig, out_time, out_state,
-                                   out_meas, out_cmd, out_age, out_sig)
-                        _final_record(r, t, xr, vr, ir, Y, cmdv, agev, sigT, nsig,
-                                      ridx, out_time, out_state, out_meas, out_cmd, out_age,
-                                      out_sig)
-                        continue
-                    if xn <= rail[r]:
-                        hit = L.ST_RAIL
-                        level = rail[r]
-                    else:
-                        hit = L.ST_SKID
-                        level = skid[r]
-                    th = _cross(xr, Wk[ws, b0 + 6, r], xn, f1x[r], dt, level)
-                    te = t + th * dt
-                    ve = hermite(vr, Wk[ws, b0 + 7, r], vn, f1v[r], dt, th)
-                    ie = hermite(ir, Wk[ws, b0 + 8, r], inn, f1i[r], dt, th)
-                    status[r] = hit
-                    t_end[r] = te
-                    x[r] = level
-                    v[r] = ve
-                    cur[r] = ie
-                    _flush_run(r, nfill, STG, stg_t, ridx, nsig, out_time, out_state,
-                               out_meas, out_cmd, out_age, out_sig)
-                    _final_record(r, te, level, ve, ie, Y, cmdv, agev, sigT, nsig,
-                                  ridx, out_time, out_state, out_meas, out_cmd, out_age, out_sig)
-            if not dense and need[slot1] > 0:
-                _copy_node(H, slot1, B, ws1, _XM, need[slot1] == 2)
+                _events(mid, t, dt, Wk, ws, node_jump, O, pl, ctl, N, P, R, nsig, rec, cnt)
+            _store_node(Wk, ws1, 0, S, N, R)
+            if not dense and hist.need[slot1] > 0:
+                _copy_node(hist.H, slot1, hist.B, ws1, 0, hist.need[slot1] == 2, N)
             slot = slot1
-        if n_live == 0:  # every run has ended: nothing left to integrate
+        if cnt[_LIVE] == 0:  # every run has ended: nothing left to integrate
             break
 
     tf = n_ticks * spt * dt
     for r in range(R):
         if live[r] == 1.0:
-            _flush_run(r, nfill, STG, stg_t, ridx, nsig, out_time, out_state, out_meas,
-                       out_cmd, out_age, out_sig)
-            _final_record(r, tf, x[r], v[r], cur[r], Y, cmdv, agev, sigT, nsig,
-                          ridx, out_time, out_state, out_meas, out_cmd, out_age, out_sig)
-        n_valid[r] = ridx[r]
-        for c in range(cs.shape[1]):
-            cs[r, c] = csT[c, r]
-
-
-@njit(cache=True, inline="always")
-def _flush_run(r, nfill, STG, stg_t, ridx, nsig, out_time, out_state, out_meas, out_cmd,
-               out_age, out_sig):
-    """Copy run ``r``'s ``nfill`` staged records to its output rows (the last ones
-    counted in ``ridx[r]``)."""
-    k0 = ridx[r] - nfill
-    for b in range(nfill):
-        k = k0 + b
-        out_time[r, k] = stg_t[b]
-        for c in range(3):
-            out_state[r, k, c] = STG[b, c, r]
-            out_meas[r, k, c] = STG[b, 3 + c, r]
-        out_cmd[r, k] = STG[b, 6, r]
-        out_age[r, k] = STG[b, 7, r]
-        for c in range(nsig):
-            out_sig[r, k, c] = STG[b, 8 + c, r]
-
-
-@njit(cache=True, inline="always")
-def _final_record(r, t, xr, vr, ir, Y, cmdv, agev, sigT, nsig,
-                  ridx, out_time, out_state, out_meas, out_cmd, out_age, out_sig):
-    k = ridx[r]
-    out_time[r, k] = t
-    out_state[r, k, 0] = xr
-    out_state[r, k, 1] = vr
-    out_state[r, k, 2] = ir
-    for c in range(3):
-        out_meas[r, k, c] = Y[c, r]
-    out_cmd[r, k] = cmdv[r]
-    out_age[r, k] = agev[r]
-    for c in range(nsig):
-        out_sig[r, k, c] = sigT[c, r]
-    ridx[r] = k + 1
+            _flush_run(O, r, cnt[_FILL], rec, N, P, nsig)
+            _final_record(O, r, tf, S, N, ctl, P, R, nsig, rec.ridx)
+        O.n_valid[r] = rec.ridx[r]
+        for p in range(P):
+            for c in range(I.cs.shape[2]):
+                I.cs[r, p, c] = ctl.cs[c, p * R + r]
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def run_parallel(model, n_ticks, spt, dt, k_act, rec_every, ring, bounds,
-                 pp, x0, ref, cid, cp, cs, ages, sens, seeds,
-                 out_time, out_state, out_meas, out_cmd, out_age, out_sig,
-                 status, t_end, n_valid):
+def run_parallel(mid, cid, G, I, O, bounds):
     """Run chunks ``bounds[c] .. bounds[c+1]`` of a batch in parallel."""
     n_chunks = bounds.shape[0] - 1
-    per_run_ages = ages.shape[0] > 1
+    per_run_ages = I.ages.shape[0] > 1
     for c in prange(n_chunks):
         a = bounds[c]
         b = bounds[c + 1]
-        ag = ages[a:b] if per_run_ages else ages
-        run_chunk(model, n_ticks, spt, dt, k_act, rec_every, ring,
-                  pp[a:b], x0[a:b], ref[a:b], cid, cp[a:b], cs[a:b], ag, sens[a:b], seeds[a:b],
-                  out_time[a:b], out_state[a:b], out_meas[a:b], out_cmd[a:b], out_age[a:b],
-                  out_sig[a:b], status[a:b], t_end[a:b], n_valid[a:b])
+        ag = I.ages[a:b] if per_run_ages else I.ages[0:1]
+        Ic = Inputs(I.pp[a:b], I.x0[a:b], I.cp[a:b], I.cs[a:b], I.ref[a:b], ag, I.sens[a:b],
+                    I.seeds[a:b], I.orow)
+        Oc = Outputs(O.time[a:b], O.state[a:b], O.meas[a:b], O.cmd[a:b], O.age[a:b],
+                     O.sig[a:b], O.status[a:b], O.t_end[a:b], O.n_valid[a:b], O.where[a:b])
+        run_chunk(mid, cid, G, Ic, Oc)
+
+
+# ---- the plant alone, advanced under a held command (the bench's emulator) --------------
+@njit(cache=True, error_model="numpy")
+def plant_setup(mid, pp, x0, S, Q, P):
+    """The plant's lanes for one run (the bench emulator); returns
+    ``(any_tv, any_sd, n_pinned)``."""
+    return plant_init(mid, pp, x0, S, Q, P)
+
+
+@njit(cache=True, error_model="numpy")
+def plant_command(mid, cmd, S, Q, P):
+    """A new command for every point takes effect from the next step (a jump: the first
+    stage afresh)."""
+    plant_commands(mid, cmd, S, Q, P)
+    plant_first_stage(mid, S, Q, P, 0)
+
+
+@njit(cache=True, error_model="numpy")
+def plant_advance(mid, pp, S, Q, P, W, t0, n, dt, any_tv, n_pinned, flag):
+    """``n`` steps of run 0 from ``t0`` under the held command: the kernel's advance
+    phase without the history (coefficients, supports released, the plant's step, its
+    events: landings, located contacts, non-finite states). Returns
+    ``(status, t, n_pinned)``; the state stops at the event."""
+    N = W.shape[1] // 4
+    plain = not any_tv
+    for k in range(n):
+        t = t0 + k * dt
+        if Q[EL.Q_LIVE, 0] != 1.0:
+            return EL.ST_COMPLETED, t, n_pinned
+        if any_tv:
+            plant_coeffs(mid, pp, t, dt, Q)
+        if n_pinned > 0:
+            n_pinned -= plant_unpin(mid, S, Q, P, flag)
+        for q in range(N):  # the step start, for the event location
+            W[0, q, 0] = S[q, 0]
+            W[0, 2 * N + q, 0] = S[N + q, 0]
+        nflag = plant_step_one(mid, plain, dt, S, Q, P)
+        if nflag > 0:
+            finite = True
+            for c in range(N):
+                if not math.isfinite(S[c, 0]):
+                    finite = False
+            if not finite:
+                for c in range(N):
+                    S[c, 0] = W[0, c, 0]
+                Q[EL.Q_LIVE, 0] = 0.0
+                return EL.ST_DIVERGED, t, n_pinned
+            code, te, where = plant_resolve(mid, 0, t, dt, W, 0, 0, S, Q, P)
+            if code == 0:
+                n_pinned += where
+                continue
+            Q[EL.Q_LIVE, 0] = 0.0
+            return code, te, n_pinned
+    return EL.ST_COMPLETED, t0 + n * dt, n_pinned

@@ -1,36 +1,41 @@
-"""Plain-Python reference implementation of the engine loop (one run).
+"""Plain-Python reference implementation of the engine loop (one run of the magnet plug).
 
 Written independently of the compiled kernel's data layout (a growing list of
-history nodes instead of a ring, one run instead of lockstep chunks) but with
-the same numerical method, so the tests can demand agreement to 1e-12. It also
-runs controllers that exist only in Python (a user's subclass).
+history nodes instead of a ring, one run instead of lockstep chunks, one list per
+magnet instead of lane matrices), with its own RK4 and its own contact and landing
+rules, but the same numerical method, so the tests can demand agreement to 1e-12. It
+runs the magnet plug (:class:`~maglev_control.plants.PlantModel`, any number of
+independent points), also with controllers that exist only in Python (a user's
+subclass). The magnet's formulas (right-hand side, coefficients, A2 term) are shared
+with the compiled plug through ``.py_func``; everything around them is this file's.
 """
 
 from __future__ import annotations
 
 import math
 
-import numpy as np
-
-from ..controllers import Controller, ControllerState, LawRunner
-from . import _layout as L
-from ._physics import a2_terms, hermite, rhs, skid_accel, stage_coeffs
+from ..controllers import ControllerState, LawRunner
+from ..errors import ConfigurationError
+from ..plants import PlantModel
+from ..plants import _magnet as M
+from . import _layout as EL
+from ._rk4 import hermite
 from ._rng import normal_py
 
-_rhs = rhs.py_func
+_rhs = M.rhs.py_func
 _herm = hermite.py_func
-_skid_accel = skid_accel.py_func
-_coeffs = stage_coeffs.py_func
-_a2 = a2_terms.py_func
+_skid_accel = M.skid_accel.py_func
+_coeffs = M.stage_coeffs.py_func
+_a2 = M.a2_terms.py_func
 
 
 class _History:
     """State history at step nodes: values before/after jumps and both derivatives."""
 
-    def __init__(self, x0: np.ndarray, d0: tuple[float, float, float], dt: float) -> None:
-        self.x0 = [float(v) for v in x0]
+    def __init__(self, x0: list[float], d0: list[float], dt: float) -> None:
+        self.x0 = list(x0)
         self.dt = dt
-        self.xm = [list(self.x0)]
+        self.xm = [list(x0)]
         self.dm = [list(d0)]
         self.xp: list[list[float]] = []
         self.dp: list[list[float]] = []
@@ -45,7 +50,7 @@ class _History:
         n = int(math.floor(pos))
         th = pos - n
         return [_herm(self.xp[n][c], self.dp[n][c], self.xm[n + 1][c], self.dm[n + 1][c],
-                      self.dt, th) for c in range(3)]
+                      self.dt, th) for c in range(len(self.x0))]
 
 
 def _cross(y0, d0, y1, d1, dt, level):
@@ -61,144 +66,180 @@ def _cross(y0, d0, y1, d1, dt, level):
     return hi
 
 
-def run_reference(controller: Controller, model: int, grid, pk, out: dict, r: int) -> None:
-    """Simulate one packed run; write into row ``r`` of the output arrays."""
+def run_reference(spec, grid, pk, out, r: int) -> None:
+    """Simulate one packed run of ``spec``; write into row ``r`` of the outputs."""
+    plant = spec.plant
+    if not isinstance(plant, PlantModel):
+        raise ConfigurationError(f"the plain-Python reference engine runs the magnet plug "
+                                 f"(PlantModel); {type(plant).__name__} has no reference: "
+                                 f"use engine='compiled'")
+    model = plant.model_code
     p = pk.pp
+    P = plant.n_points
     dt = grid.dt_s
     spt = grid.steps_per_tick
     k_act = grid.actuation_steps
     n_ticks = grid.n_ticks
-    seed = int(pk.seed)
-    sens = pk.sens
-    nsig = len(controller.signal_names)
-    law = LawRunner(controller, ControllerState(params=pk.cp, values=pk.cs,
-                                                period_s=grid.period_s), compiled=False)
+    seeds = [int(s) for s in pk.seeds]
+    laws = [LawRunner(spec.controllers[q], ControllerState(
+        params=pk.cp[q], values=pk.cs[q][:spec.controllers[q].n_state],
+        period_s=grid.period_s), compiled=False) for q in range(P)]
+    consts = (p[M.XMIN], 1.0 / p[M.TLAG], p[M.RES], p[M.KC], p[M.UMAX], 1.0 / p[M.LC])
+    ideal = model == M.MODEL_CURRENT
+    tau = float(p[M.A2_TAU])
 
-    x, v, i = (float(c) for c in pk.x0)
-    u = min(max(i, 0.0), p[L.IMAX])
-    free = 0.0 if (x >= p[L.SKID] and v == 0.0) else 1.0
-    gmin = x
-    tau = float(p[L.A2_TAU])
-    consts = (p[L.XMIN], 1.0 / p[L.TLAG], p[L.RES], p[L.KC], p[L.UMAX], 1.0 / p[L.LC])
+    # per magnet: state, held command, resting or free, smallest gap
+    X = [[float(pk.x0[3 * q + c]) for c in range(3)] for q in range(P)]
+    u = [min(max(X[q][2], 0.0), p[M.IMAX]) for q in range(P)]
+    free = [0.0 if (X[q][0] >= p[M.SKID] and X[q][1] == 0.0) else 1.0 for q in range(P)]
+    gmin = [X[q][0] for q in range(P)]
 
-    def f(ge_km, xs, vs, is_, a2):
-        return _rhs(model, ge_km[0], ge_km[1], *consts, xs, vs, is_, u, a2[0], a2[1], free, 1.0)
+    def f(q, ge_km, s, a2):
+        return list(_rhs(model, ge_km[0], ge_km[1], *consts, s[0], s[1], s[2], u[q], a2[0],
+                         a2[1], free[q], 1.0))
 
-    a2_init = _a2(p, x, v) if (tau > 0.0 and x < p[L.LIFT]) else (0.0, 0.0)
-    d0 = f(_coeffs(p, 0.0), x, v, i, a2_init)
-    hist = _History(pk.x0, d0, dt)
-    fsal = d0
-    commands: list[float] = []
-    sig = law.signal_values
-    meas = [0.0, 0.0, 0.0]
-    last_cmd = 0.0
-    last_age = 0.0
+    d0 = []
+    for q in range(P):
+        a2_init = _a2(p, X[q][0], X[q][1]) if (tau > 0.0 and X[q][0] < p[M.LIFT]) else (0.0, 0.0)
+        d0 += f(q, _coeffs(p, 0.0), X[q], a2_init)
+    hist = _History(sum(X, []), d0, dt)
+    fsal = [d0[3 * q:3 * q + 3] for q in range(P)]
+    commands: list[list[float]] = [[] for _ in range(P)]
+    meas = [[0.0, 0.0, 0.0] for _ in range(P)]
+    last_cmd = [0.0] * P
+    last_age = [0.0] * P
     k_rec = 0
-    status = L.ST_COMPLETED
+    status = EL.ST_COMPLETED
+    where = -1
     t_end = n_ticks * spt * dt
 
-    def record(t, xs, vs, is_):
+    def record(t, state):
         nonlocal k_rec
-        out["out_time"][r, k_rec] = t
-        out["out_state"][r, k_rec] = (xs, vs, is_)
-        out["out_meas"][r, k_rec] = meas
-        out["out_cmd"][r, k_rec] = last_cmd
-        out["out_age"][r, k_rec] = last_age
-        out["out_sig"][r, k_rec] = sig[:nsig]
+        out.time[r, k_rec] = t
+        out.state[r, k_rec] = state
+        for q in range(P):
+            out.meas[r, k_rec, q] = meas[q]
+            out.cmd[r, k_rec, q] = last_cmd[q]
+            out.age[r, k_rec, q] = last_age[q]
+            out.sig[r, k_rec, q] = laws[q].signal_values
         k_rec += 1
 
-    def a2_at(pos):
-        if tau <= 0.0 or gmin >= p[L.LIFT]:  # the A2 term acts once lifted off the skids
+    def a2_at(q, pos):
+        if tau <= 0.0 or gmin[q] >= p[M.LIFT]:  # the A2 term acts once lifted off the skids
             return 0.0, 0.0
         s = hist.at(pos)
-        return _a2(p, s[0], s[1])
+        return _a2(p, s[3 * q], s[3 * q + 1])
 
-    ages = pk.ages
     alive = True
     for j in range(n_ticks):
         n0 = j * spt
         tj = n0 * dt
-        a = float(ages[j] if ages.shape[0] > 1 else ages[0])
-        y = hist.at(n0 - a / dt)
-        for c in range(3):
-            if sens[c] > 0.0:
-                y[c] += sens[c] * normal_py(seed, j * 3 + c)
-            if sens[3 + c] > 0.0:
-                y[c] = math.floor(y[c] / sens[3 + c] + 0.5) * sens[3 + c]
-        meas = y
-        cmd = law.step(tj, y[0], y[1], y[2], pk.ref)
-        if not math.isfinite(cmd):  # the kernel's rule: a non-finite command ends the run
-            last_cmd, last_age = 0.0, a  # recorded: no command, no signals; never NaN
-            sig[:] = 0.0
-            status, t_end, alive = L.ST_BAD_COMMAND, tj, False
-            record(tj, x, v, i)
+        cmds = []
+        for q in range(P):
+            a = float(pk.ages[q, j] if pk.ages.shape[1] > 1 else pk.ages[q, 0])
+            y = hist.at(n0 - a / dt)[3 * q:3 * q + 3]
+            sens = pk.sens[q]
+            for c in range(3):
+                if sens[c] > 0.0:
+                    y[c] += sens[c] * normal_py(seeds[q], j * 3 + c)
+                if sens[3 + c] > 0.0:
+                    y[c] = math.floor(y[c] / sens[3 + c] + 0.5) * sens[3 + c]
+            meas[q] = y
+            last_age[q] = a
+            cmds.append(laws[q].step(tj, y[0], y[1], y[2], float(pk.ref[q])))
+        if not all(math.isfinite(c) for c in cmds):
+            # the kernel's rule: a non-finite command ends the run; recorded without
+            # commands and signals (never NaN)
+            for q in range(P):
+                last_cmd[q] = 0.0
+                laws[q].signal_values[:] = 0.0
+            status, t_end, alive = EL.ST_BAD_COMMAND, tj, False
+            record(tj, sum(X, []))
             break
-        commands.append(cmd)
-        last_cmd, last_age = cmd, a
+        for q in range(P):
+            commands[q].append(cmds[q])
+            last_cmd[q] = cmds[q]
         if j % grid.record_every == 0:
-            record(tj, x, v, i)
+            record(tj, sum(X, []))
         for k in range(spt):
             n = n0 + k
             t = n * dt
-            fresh = False
+            fresh = [False] * P
             if n >= k_act and (n - k_act) % spt == 0:
-                u = min(max(commands[(n - k_act) // spt], 0.0), p[L.IMAX])
-                if model == L.MODEL_CURRENT:
-                    i = u
-                fresh = True
+                for q in range(P):
+                    u[q] = min(max(commands[q][(n - k_act) // spt], 0.0), p[M.IMAX])
+                    if ideal:
+                        X[q][2] = u[q]
+                    fresh[q] = True
             c0, ch, c1 = _coeffs(p, t), _coeffs(p, t + 0.5 * dt), _coeffs(p, t + dt)
             pos = n - tau / dt
-            a0, ah, a1 = a2_at(pos), a2_at(pos + 0.5), a2_at(pos + 1.0)
-            if free == 0.0 and _skid_accel(c0[0], c0[1], p[L.XMIN], x, i) < 0.0:
-                free = 1.0
-                fresh = True
-            k1 = f(c0, x, v, i, a0) if fresh else fsal
-            hist.xp.append([x, v, i])
-            hist.dp.append(list(k1))
+            a0 = [a2_at(q, pos) for q in range(P)]
+            ah = [a2_at(q, pos + 0.5) for q in range(P)]
+            a1 = [a2_at(q, pos + 1.0) for q in range(P)]
+            for q in range(P):
+                if free[q] == 0.0 and _skid_accel(c0[0], c0[1], p[M.XMIN], X[q][0],
+                                                  X[q][2]) < 0.0:
+                    free[q] = 1.0
+                    fresh[q] = True
+            k1 = [f(q, c0, X[q], a0[q]) if fresh[q] else fsal[q] for q in range(P)]
+            hist.xp.append(sum(X, []))
+            hist.dp.append(sum(k1, []))
             h2 = 0.5 * dt
-            k2 = f(ch, x + h2 * k1[0], v + h2 * k1[1], i + h2 * k1[2], ah)
-            k3 = f(ch, x + h2 * k2[0], v + h2 * k2[1], i + h2 * k2[2], ah)
-            k4 = f(c1, x + dt * k3[0], v + dt * k3[1], i + dt * k3[2], a1)
             s6 = dt / 6.0
-            xn = x + s6 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
-            vn = v + s6 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
-            # the ideal current source has di/dt = 0: its current stays as it is
-            inn = i if model == L.MODEL_CURRENT else i + s6 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2]
-                                                               + k4[2])
-            if not (math.isfinite(xn) and math.isfinite(vn) and math.isfinite(inn)):
-                status, t_end, alive = L.ST_DIVERGED, t, False
-                record(t, x, v, i)
+            Xn, E1 = [], []
+            for q in range(P):
+                x, v, i = X[q]
+                k2 = f(q, ch, [x + h2 * k1[q][0], v + h2 * k1[q][1], i + h2 * k1[q][2]], ah[q])
+                k3 = f(q, ch, [x + h2 * k2[0], v + h2 * k2[1], i + h2 * k2[2]], ah[q])
+                k4 = f(q, c1, [x + dt * k3[0], v + dt * k3[1], i + dt * k3[2]], a1[q])
+                xn = x + s6 * (k1[q][0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
+                vn = v + s6 * (k1[q][1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
+                # the ideal current source has di/dt = 0: its current stays as it is
+                inn = i if ideal else i + s6 * (k1[q][2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
+                Xn.append([xn, vn, inn])
+            if not all(math.isfinite(c) for s in Xn for c in s):
+                status, t_end, alive = EL.ST_DIVERGED, t, False
+                record(t, sum(X, []))
                 break
-            e1 = f(c1, xn, vn, inn, a1)
-            gmin = min(gmin, xn)
-            if free == 1.0 and xn >= p[L.SKID] and gmin >= p[L.LIFT] and xn > p[L.RAIL]:
-                # not lifted yet: an inelastic landing, it rests on the skids again
-                x, v, i, free = p[L.SKID], 0.0, inn, 0.0
-                fsal = f(c1, x, v, i, a1)
-                hist.xm.append([x, v, i])
-                hist.dm.append(list(fsal))
-                continue
-            hit = -1
-            if xn <= p[L.RAIL]:
-                hit, level = L.ST_RAIL, p[L.RAIL]
-            elif free == 1.0 and xn >= p[L.SKID]:
-                hit, level = L.ST_SKID, p[L.SKID]
+            for q in range(P):
+                E1.append(f(q, c1, Xn[q], a1[q]))
+                gmin[q] = min(gmin[q], Xn[q][0])
+            best, hit, level, code = 2.0, -1, 0.0, EL.ST_COMPLETED
+            for q in range(P):
+                xn = Xn[q][0]
+                if free[q] == 1.0 and xn >= p[M.SKID] and gmin[q] >= p[M.LIFT] \
+                        and xn > p[M.RAIL]:
+                    # not lifted yet: an inelastic landing, it rests on the skids again
+                    Xn[q] = [p[M.SKID], 0.0, Xn[q][2]]
+                    free[q] = 0.0
+                    E1[q] = f(q, c1, Xn[q], a1[q])
+                    continue
+                if xn <= p[M.RAIL]:
+                    lv, c = p[M.RAIL], EL.ST_RAIL
+                elif free[q] == 1.0 and xn >= p[M.SKID]:
+                    lv, c = p[M.SKID], EL.ST_SKID
+                else:
+                    continue
+                fr = _cross(X[q][0], k1[q][0], xn, E1[q][0], dt, lv)
+                if fr < best:
+                    best, hit, level, code = fr, q, lv, c
             if hit >= 0:
-                fr = _cross(x, k1[0], xn, e1[0], dt, level)
-                te = t + fr * dt
-                ve = _herm(v, k1[1], vn, e1[1], dt, fr)
-                ie = _herm(i, k1[2], inn, e1[2], dt, fr)
-                status, t_end, alive = hit, te, False
-                record(te, level, ve, ie)
+                te = t + best * dt
+                state = [_herm(X[q][c], k1[q][c], Xn[q][c], E1[q][c], dt, best)
+                         for q in range(P) for c in range(3)]
+                state[3 * hit] = level
+                status, t_end, where, alive = code, te, hit, False
+                record(te, state)
                 break
-            x, v, i = xn, vn, inn
-            fsal = e1
-            hist.xm.append([x, v, i])
-            hist.dm.append(list(e1))
+            X = Xn
+            fsal = E1
+            hist.xm.append(sum(X, []))
+            hist.dm.append(sum(fsal, []))
         if not alive:
             break
     if alive:
-        record(n_ticks * spt * dt, x, v, i)
-    out["status"][r] = status
-    out["t_end"][r] = t_end
-    out["n_valid"][r] = k_rec
+        record(n_ticks * spt * dt, sum(X, []))
+    out.status[r] = status
+    out.t_end[r] = t_end
+    out.n_valid[r] = k_rec
+    out.where[r] = where

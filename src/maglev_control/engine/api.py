@@ -32,9 +32,10 @@ import numpy as np
 from ..controllers import Controller, get_controller
 from ..delay import DelayModel, as_delay_model
 from ..errors import ConfigurationError, ParameterError, check_nonnegative, check_positive
-from ..plant import PlantModel
+from ..plants import PlantModel, PlantPlug, plant_id
 from ..sensors import SensorModel
-from . import _layout as L
+from . import _layout as EL
+from ._kernel import Grid, Inputs, Outputs
 from ._rng import run_seeds
 from .result import BatchResult, SimulationResult
 
@@ -134,105 +135,176 @@ class TimeGrid:
                 "actuation_delay_s": self.actuation_delay_s, "record_every": self.record_every}
 
 
+def _per_point(value: Any, P: int, what: str) -> tuple:
+    """``value`` for every point: a sequence of P entries, or one entry repeated."""
+    if isinstance(value, (list, tuple)):
+        if len(value) != P:
+            raise ParameterError(f"{what}: {len(value)} entries given for {P} levitation "
+                                 f"point(s); give one, or one per point")
+        return tuple(value)
+    return (value,) * P
+
+
 @dataclass(frozen=True)
 class RunSpec:
     """Everything that defines one run besides the time grid.
 
+    A run has the plant's ``P`` levitation points (1 for the single magnet); the
+    per-point settings (controller, delay, sensor, target) take one value for every
+    point or a sequence of ``P``.
+
     Parameters
     ----------
-    controller : Controller
-    plant : PlantModel
-    initial_state : ndarray, shape (3,)
-        ``(gap_m, velocity_m_s, current_A)``.
-    target_gap_m : float
-    delay : DelayModel
-        Measurement-path delay.
-    sensor : SensorModel
+    controller : Controller, name, or sequence of P (one class)
+    plant : PlantModel or another plant plug (:mod:`maglev_control.plants`)
+    initial_state : ndarray
+        The plant's state vector, for the magnet ``(gap_m, velocity_m_s, current_A)``
+        (every point) or ``(3 P,)``; default: resting on the skids.
+    target_gap_m : float or sequence of P
+        Default: the plant's target gap.
+    delay : DelayModel, seconds, None, or sequence of P
+        Measurement-path delay of each point.
+    sensor : SensorModel or sequence of P
     seed : int
         Seeds the sensor noise and any random delay of this run.
     """
 
-    controller: Controller
-    plant: PlantModel = field(default_factory=PlantModel)
+    controller: Controller | Sequence[Controller]
+    plant: PlantPlug = field(default_factory=PlantModel)
     initial_state: np.ndarray | None = None
-    target_gap_m: float | None = None
-    delay: DelayModel | float | None = None
-    sensor: SensorModel = field(default_factory=SensorModel)
+    target_gap_m: float | Sequence[float] | None = None
+    delay: DelayModel | float | None | Sequence[Any] = None
+    sensor: SensorModel | Sequence[SensorModel] = field(default_factory=SensorModel)
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if not isinstance(self.controller, Controller):
-            object.__setattr__(self, "controller", get_controller(self.controller))
-        if not isinstance(self.plant, PlantModel):
-            raise ParameterError(f"plant must be a PlantModel, got {type(self.plant).__name__}")
+        if not isinstance(self.plant, PlantPlug):
+            raise ParameterError(f"plant must be a PlantModel or another plant plug, got "
+                                 f"{type(self.plant).__name__}")
+        P = self.plant.n_points
+        ctrls = tuple(c if isinstance(c, Controller) else get_controller(c)
+                      for c in _per_point(self.controller, P, "controller"))
+        if len({type(c) for c in ctrls}) > 1:
+            raise ConfigurationError("every point of a run needs the same controller class "
+                                     "(one compiled law); parameters may differ")
+        object.__setattr__(self, "controller", ctrls[0] if P == 1 and not isinstance(
+            self.controller, (list, tuple)) else ctrls)
+        object.__setattr__(self, "_controllers", ctrls)
         x0 = self.plant.initial_state("skids") if self.initial_state is None else self.initial_state
         object.__setattr__(self, "initial_state", self.plant.check_initial_state(x0))
-        tg = self.plant.params.target_gap_m if self.target_gap_m is None else self.target_gap_m
-        tg = check_positive("target_gap_m", tg, "m")
-        if not (self.plant.rail_gap_m < tg < self.plant.skid_gap_m):
-            raise ParameterError(f"target_gap_m must lie in ({self.plant.rail_gap_m}, "
-                                 f"{self.plant.skid_gap_m}) m, got {tg} m")
-        object.__setattr__(self, "target_gap_m", tg)
-        object.__setattr__(self, "delay", as_delay_model(self.delay))
-        if not isinstance(self.sensor, SensorModel):
-            raise ParameterError(f"sensor must be a SensorModel, got {type(self.sensor).__name__}")
-        if not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+        targets = []
+        for p, tg in enumerate(_per_point(self.target_gap_m, P, "target_gap_m")):
+            pp = self.plant.point_plant(p)
+            tg = pp.params.target_gap_m if tg is None else tg
+            tg = check_positive("target_gap_m", tg, "m")
+            if not (pp.rail_gap_m < tg < pp.skid_gap_m):
+                raise ParameterError(f"target_gap_m must lie in ({pp.rail_gap_m}, "
+                                     f"{pp.skid_gap_m}) m, got {tg} m")
+            targets.append(tg)
+        object.__setattr__(self, "_targets", tuple(targets))
+        if not isinstance(self.target_gap_m, (list, tuple)):
+            object.__setattr__(self, "target_gap_m", targets[0])
+        delays = tuple(as_delay_model(d) for d in _per_point(self.delay, P, "delay"))
+        object.__setattr__(self, "_delays", delays)
+        if not isinstance(self.delay, (list, tuple)):
+            object.__setattr__(self, "delay", delays[0])
+        sensors = _per_point(self.sensor, P, "sensor")
+        for sn in sensors:
+            if not isinstance(sn, SensorModel):
+                raise ParameterError(f"sensor must be a SensorModel, got {type(sn).__name__}")
+        object.__setattr__(self, "_sensors", sensors)
+        if not isinstance(self.seed, (int, np.integer)) or isinstance(self.seed, bool) \
+                or self.seed < 0:
             raise ParameterError(f"seed must be an integer >= 0, got {self.seed!r}")
+
+    @property
+    def n_points(self) -> int:
+        """Levitation points of the run."""
+        return self.plant.n_points
+
+    @property
+    def controllers(self) -> tuple[Controller, ...]:
+        """The controller of each point."""
+        return self._controllers  # type: ignore[attr-defined]
+
+    @property
+    def delays(self) -> tuple[DelayModel, ...]:
+        """The measurement delay of each point."""
+        return self._delays  # type: ignore[attr-defined]
+
+    @property
+    def sensors(self) -> tuple[SensorModel, ...]:
+        """The sensors of each point."""
+        return self._sensors  # type: ignore[attr-defined]
+
+    @property
+    def targets(self) -> tuple[float, ...]:
+        """The target gap of each point [m]."""
+        return self._targets  # type: ignore[attr-defined]
 
 
 @dataclass
 class _Packed:
-    """Arrays of one run, ready for a kernel."""
+    """Arrays of one run, ready for a kernel (P points)."""
 
-    pp: np.ndarray
-    x0: np.ndarray
-    ref: float
-    cp: np.ndarray
-    cs: np.ndarray
-    ages: np.ndarray
-    sens: np.ndarray
-    seed: np.uint64
+    pp: np.ndarray  # (NPP,)
+    x0: np.ndarray  # (N,)
+    ref: np.ndarray  # (P,)
+    cp: np.ndarray  # (P, NC)
+    cs: np.ndarray  # (P, NS)
+    ages: np.ndarray  # (P, Ta)
+    sens: np.ndarray  # (P, 6)
+    seeds: np.ndarray  # (P,) uint64
+    delay_stats: tuple[dict[str, Any], ...] = ()  # (P,) what each point's draw measured
 
 
 def _pack_run(spec: RunSpec, grid: TimeGrid) -> _Packed:
-    ctrl_state = spec.controller.init(spec.plant, grid.period_s)
-    rng = np.random.default_rng([spec.seed, 1])
-    const = spec.delay.constant_value
-    if const is not None:
-        ages = np.array([const])
-    else:
-        ages = spec.delay.ages(grid.tick_times(), rng)
-    tau = spec.plant.state_delay.tau_s if spec.plant.state_delay.is_active else 0.0
+    P = spec.n_points
+    cps, css, ages, stats = [], [], [], []
+    for p in range(P):
+        st = spec.controllers[p].init(spec.plant.point_plant(p), grid.period_s)
+        cps.append(st.params)
+        css.append(st.values.copy())
+        d = spec.delays[p]
+        rng = np.random.default_rng([spec.seed, 1] if p == 0 else [spec.seed, 1, p])
+        const = d.constant_value
+        drawn = d.draw(grid.tick_times(), rng) if const is None else None
+        ages.append(np.array([const]) if drawn is None else drawn.ages)
+        stats.append({} if drawn is None else drawn.stats)
+    tau = spec.plant.state_delay_s
     if tau and tau < grid.dt_s * (1 - 1e-9):
         raise ConfigurationError(
             f"state_delay.tau_s={tau:g} s must be at least one step dt_s={grid.dt_s:g} s (or 0)")
-    return _Packed(pp=spec.plant.pack(), x0=spec.initial_state.copy(), ref=spec.target_gap_m,
-                   cp=ctrl_state.params, cs=ctrl_state.values.copy(), ages=ages,
-                   sens=spec.sensor.pack(), seed=run_seeds(spec.seed, 1)[0])
+    width = max(a.shape[0] for a in ages)
+    return _Packed(pp=spec.plant.pack(), x0=spec.initial_state.copy(),
+                   ref=np.array(spec.targets, dtype=float), cp=np.stack(cps),
+                   cs=np.stack(css) if css[0].size else np.zeros((P, 1)),
+                   ages=np.stack([np.broadcast_to(a, (width,)) for a in ages]),
+                   sens=np.stack([sn.pack() for sn in spec.sensors]),
+                   seeds=run_seeds(spec.seed, P), delay_stats=tuple(stats))
 
 
-def _ring_size(packed: Sequence[_Packed], grid: TimeGrid) -> int:
+def _ring_size(packed: Sequence[_Packed], specs: Sequence[RunSpec], grid: TimeGrid) -> int:
     max_age = max(float(p.ages.max()) for p in packed)
-    max_tau = max(float(p.pp[L.A2_TAU]) for p in packed)
+    max_tau = max(s.plant.state_delay_s for s in specs)
     return int(math.ceil(max(max_age, max_tau) / grid.dt_s)) + 3
 
 
-def _meta(spec: RunSpec, grid: TimeGrid, engine: str) -> dict[str, Any]:
-    pl = spec.plant
+def _one_or_list(items: Sequence[Any]) -> Any:
+    return items[0] if len(items) == 1 else list(items)
+
+
+def _meta(spec: RunSpec, grid: TimeGrid, engine: str, packed: _Packed) -> dict[str, Any]:
+    delays = [{**d.describe(), **st} for d, st in zip(spec.delays, packed.delay_stats,
+                                                      strict=True)]
     return {
-        "controller": spec.controller.describe(),
-        "plant": {"input": pl.input, "mass_kg": pl.params.mass_kg,
-                  "mass_offset_kg": pl.mass_offset_kg, "current_limit_A": pl.current_limit_A,
-                  "rail_gap_m": pl.rail_gap_m,
-                  "inductance_model": "L(x) = mu0 N^2 A / (2 x), Eq. 6",
-                  "disturbance": vars(pl.disturbance).copy(),
-                  "state_delay": {"a2": pl.state_delay.a2, "tau_s": pl.state_delay.tau_s,
-                                  "form": pl.state_delay.form}},
-        "skid_gap_m": pl.skid_gap_m,
+        "controller": _one_or_list([c.describe() for c in spec.controllers]),
+        "plant": spec.plant.describe(),
+        "skid_gap_m": spec.plant.point_plant(0).skid_gap_m,
         "initial_state": spec.initial_state.tolist(),
-        "target_gap_m": spec.target_gap_m,
-        "delay": spec.delay.describe(),
-        "sensor": vars(spec.sensor).copy(),
+        "target_gap_m": _one_or_list(spec.targets),
+        "delay": _one_or_list(delays),
+        "sensor": _one_or_list([vars(sn).copy() for sn in spec.sensors]),
         "grid": grid.describe(),
         "seed": spec.seed,
         "engine": engine,
@@ -256,105 +328,124 @@ def _n_records(grid: TimeGrid) -> int:
     return (grid.n_ticks - 1) // grid.record_every + 2
 
 
-def _alloc(R: int, grid: TimeGrid, nsig: int) -> dict[str, np.ndarray]:
+def _alloc(R: int, grid: TimeGrid, nsig: int, N: int, P: int) -> Outputs:
     n = _n_records(grid)
-    return {
-        "out_time": np.zeros((R, n)), "out_state": np.zeros((R, n, 3)),
-        "out_meas": np.zeros((R, n, 3)), "out_cmd": np.zeros((R, n)),
-        "out_age": np.zeros((R, n)), "out_sig": np.zeros((R, n, nsig)),
-        "status": np.zeros(R, dtype=np.int64), "t_end": np.zeros(R),
-        "n_valid": np.zeros(R, dtype=np.int64),
-    }
+    return Outputs(time=np.zeros((R, n)), state=np.zeros((R, n, N)),
+                   meas=np.zeros((R, n, P, 3)), cmd=np.zeros((R, n, P)),
+                   age=np.zeros((R, n, P)), sig=np.zeros((R, n, P, nsig)),
+                   status=np.zeros(R, dtype=np.int64), t_end=np.zeros(R),
+                   n_valid=np.zeros(R, dtype=np.int64), where=np.zeros(R, dtype=np.int64))
 
 
-def _stack(packed: Sequence[_Packed]) -> dict[str, np.ndarray]:
+def _stack(packed: Sequence[_Packed], orow: np.ndarray) -> Inputs:
     ages_all = [p.ages for p in packed]
     first = ages_all[0]
     if all(a.shape == first.shape and np.array_equal(a, first) for a in ages_all[1:]):
         # one shared row: the kernel then stores only the history nodes it will read
-        ages = first.reshape(1, -1)
+        ages = first[np.newaxis]
     else:
-        width = max(a.shape[0] for a in ages_all)
-        ages = np.stack([np.broadcast_to(a, (width,)) for a in ages_all])
-    return {
-        "pp": np.ascontiguousarray(np.stack([p.pp for p in packed])),
-        "x0": np.stack([p.x0 for p in packed]),
-        "ref": np.array([p.ref for p in packed]),
-        "cp": np.stack([p.cp for p in packed]) if packed[0].cp.size else np.zeros((len(packed), 1)),
-        "cs": np.stack([p.cs for p in packed]) if packed[0].cs.size else np.zeros((len(packed), 1)),
-        "ages": np.ascontiguousarray(ages),
-        "sens": np.stack([p.sens for p in packed]),
-        "seeds": np.array([p.seed for p in packed], dtype=np.uint64),
-    }
+        width = max(a.shape[1] for a in ages_all)
+        ages = np.stack([np.broadcast_to(a, (a.shape[0], width)) for a in ages_all])
+    return Inputs(pp=np.ascontiguousarray(np.stack([p.pp for p in packed])),
+                  x0=np.ascontiguousarray(np.stack([p.x0 for p in packed])),
+                  cp=np.ascontiguousarray(np.stack([p.cp for p in packed])),
+                  cs=np.ascontiguousarray(np.stack([p.cs for p in packed])),
+                  ref=np.ascontiguousarray(np.stack([p.ref for p in packed])),
+                  ages=np.ascontiguousarray(ages, dtype=float),
+                  sens=np.ascontiguousarray(np.stack([p.sens for p in packed])),
+                  seeds=np.ascontiguousarray(np.stack([p.seeds for p in packed]),
+                                             dtype=np.uint64),
+                  orow=np.ascontiguousarray(orow, dtype=np.int64))
 
 
-def _results(specs: Sequence[RunSpec], grid: TimeGrid, out: dict[str, np.ndarray],
-             engine: str) -> list[SimulationResult]:
+def _squeeze(a: np.ndarray, P: int) -> np.ndarray:
+    return a[:, 0] if P == 1 else a
+
+
+def _results(specs: Sequence[RunSpec], grid: TimeGrid, out: Outputs, engine: str,
+             packed: Sequence[_Packed]) -> list[SimulationResult]:
     res = []
     for r, spec in enumerate(specs):
-        n = int(out["n_valid"][r])
-        st = out["out_state"][r, :n]
-        ms = out["out_meas"][r, :n]
-        names = spec.controller.signal_names
+        n = int(out.n_valid[r])
+        P = spec.n_points
+        states = out.state[r, :n]
+        outs = spec.plant.outputs_from_states(states)
+        ms = out.meas[r, :n]
+        names = spec.controllers[0].signal_names
+        code = int(out.status[r])
+        where = int(out.where[r])
         res.append(SimulationResult(
-            time=out["out_time"][r, :n], gap=st[:, 0], velocity=st[:, 1], current=st[:, 2],
-            command=out["out_cmd"][r, :n],
-            measured={"gap": ms[:, 0], "velocity": ms[:, 1], "current": ms[:, 2]},
-            delay=out["out_age"][r, :n],
-            signals={k: out["out_sig"][r, :n, c] for c, k in enumerate(names)},
-            status=L.STATUS_NAMES[int(out["status"][r])], t_end=float(out["t_end"][r]),
-            reason=L.STATUS_REASONS[int(out["status"][r])],
-            reference=spec.target_gap_m, force_constant=spec.plant.params.force_constant,
-            meta=_meta(spec, grid, engine)))
+            time=out.time[r, :n], gap=_squeeze(outs["gap"], P),
+            velocity=_squeeze(outs["velocity"], P), current=_squeeze(outs["current"], P),
+            command=_squeeze(out.cmd[r, :n], P),
+            measured={k: _squeeze(ms[:, :, c], P)
+                      for c, k in enumerate(("gap", "velocity", "current"))},
+            delay=_squeeze(out.age[r, :n], P),
+            signals={k: _squeeze(out.sig[r, :n, :, c], P) for c, k in enumerate(names)},
+            status=EL.STATUS_NAMES[code], t_end=float(out.t_end[r]),
+            reference=spec.targets[0] if P == 1 else np.array(spec.targets),
+            force_constant=spec.plant.point_plant(0).params.force_constant,
+            meta=_meta(spec, grid, engine, packed[r]), reason=EL.STATUS_REASONS[code],
+            states=states, state_names=spec.plant.state_names,
+            event_point=where if where >= 0 else None))
     return res
 
 
+def _grid(specs: Sequence[RunSpec], grid: TimeGrid, packed: Sequence[_Packed]) -> Grid:
+    plant = specs[0].plant
+    return Grid(n_ticks=int(grid.n_ticks), spt=int(grid.steps_per_tick), dt=float(grid.dt_s),
+                k_act=int(grid.actuation_steps), rec_every=int(grid.record_every),
+                ring=int(_ring_size(packed, specs, grid)), n_points=int(plant.n_points),
+                n_state=int(plant.n_state), n_srows=int(plant.n_srows), n_q=int(plant.n_q))
+
+
 def _run_compiled(specs: Sequence[RunSpec], grid: TimeGrid, packed: Sequence[_Packed],
-                  progress: Callable[[int, int], None] | None, chunk: int) -> dict:
+                  progress: Callable[[int, int], None] | None, chunk: int) -> Outputs:
     from ._dispatch import sealed_kernel
 
-    run_chunk, run_parallel = sealed_kernel()
+    kern = sealed_kernel()
     R = len(specs)
-    nsig = len(specs[0].controller.signal_names)
-    out = _alloc(R, grid, nsig)
-    arr = _stack(packed)
-    model = specs[0].plant.model_code
-    cid = specs[0].controller.kernel_id
-    common = (model, grid.n_ticks, grid.steps_per_tick, grid.dt_s, grid.actuation_steps,
-              grid.record_every, _ring_size(packed, grid))
-    per_run_ages = arr["ages"].shape[0] > 1
+    first = specs[0]
+    nsig = len(first.controllers[0].signal_names)
+    out = _alloc(R, grid, nsig, first.plant.n_state, first.n_points)
+    I = _stack(packed, first.plant.output_rows())
+    G = _grid(specs, grid, packed)
+    mid = plant_id(first.plant.kernel)
+    cid = first.controllers[0].kernel_id
     if R == 1:
-        run_chunk(*common, arr["pp"], arr["x0"], arr["ref"], cid, arr["cp"], arr["cs"],
-                  arr["ages"], arr["sens"], arr["seeds"], *out.values())
+        # through run_parallel, one chunk: the kernel is then compiled once for single
+        # runs and batches alike (called directly it has other array layouts: a second
+        # compilation of every phase); the parallel region costs microseconds
+        kern.run_parallel(mid, cid, G, I, out, np.array([0, 1], dtype=np.int64))
         return out
+    per_run_ages = I.ages.shape[0] > 1
     # blocks of chunks so that long batches can report progress
     block = max(chunk * (os.cpu_count() or 1) * 2, chunk)
-    done = 0
     for a in range(0, R, block):
         b = min(R, a + block)
         bounds = np.arange(0, b - a + chunk, chunk, dtype=np.int64)
         bounds[-1] = b - a
         bounds = np.unique(bounds)
-        sl = slice(a, b)
-        blk = {k: v[sl] for k, v in out.items()}
-        run_parallel(*common, bounds, arr["pp"][sl], arr["x0"][sl], arr["ref"][sl], cid,
-                     arr["cp"][sl], arr["cs"][sl], arr["ages"][sl] if per_run_ages else arr["ages"],
-                     arr["sens"][sl], arr["seeds"][sl], *blk.values())
-        done = b
+        Ib = I._replace(**{k: getattr(I, k)[a:b] for k in I._fields
+                           if k not in ("orow", "ages")},
+                        ages=I.ages[a:b] if per_run_ages else I.ages)
+        Ob = Outputs(*(v[a:b] for v in out))
+        kern.run_parallel(mid, cid, G, Ib, Ob, bounds)
         if progress is not None:
-            progress(done, R)
+            progress(b, R)
     return out
 
 
 def _run_python(specs: Sequence[RunSpec], grid: TimeGrid, packed: Sequence[_Packed],
-                progress: Callable[[int, int], None] | None) -> dict:
+                progress: Callable[[int, int], None] | None) -> Outputs:
     from ._reference import run_reference
 
     R = len(specs)
-    nsig = len(specs[0].controller.signal_names)
-    out = _alloc(R, grid, nsig)
+    first = specs[0]
+    out = _alloc(R, grid, len(first.controllers[0].signal_names), first.plant.n_state,
+                 first.n_points)
     for r, (spec, pk) in enumerate(zip(specs, packed, strict=True)):
-        run_reference(spec.controller, spec.plant.model_code, grid, pk, out, r)
+        run_reference(spec, grid, pk, out, r)
         if progress is not None:
             progress(r + 1, R)
     return out
@@ -405,15 +496,22 @@ def simulate_batch(
     for k, s in enumerate(specs):
         if not isinstance(s, RunSpec):
             raise ParameterError(f"specs[{k}] must be a RunSpec, got {type(s).__name__}")
-        if type(s.controller) is not type(first.controller):
+        c0, ck = first.controllers[0], s.controllers[0]
+        if type(ck) is not type(c0):
             raise ConfigurationError(
-                f"specs[{k}] uses controller {s.controller.name!r} but specs[0] uses "
-                f"{first.controller.name!r}; run one batch per controller")
-        if s.plant.input != first.plant.input:
+                f"specs[{k}] uses controller {ck.name!r} but specs[0] uses "
+                f"{c0.name!r}; run one batch per controller")
+        if s.plant.kernel is not first.plant.kernel or s.plant.batch_key != \
+                first.plant.batch_key:
             raise ConfigurationError(
-                f"specs[{k}] uses plant input {s.plant.input!r} but specs[0] uses "
-                f"{first.plant.input!r}; run one batch per input model")
-    eng = _choose_engine(first.controller, engine)
+                f"specs[{k}] uses plant {s.plant.batch_key!r} but specs[0] uses "
+                f"{first.plant.batch_key!r}; run one batch per plant model and input model")
+        if (s.plant.n_points, s.plant.n_state) != (first.plant.n_points, first.plant.n_state):
+            raise ConfigurationError(
+                f"specs[{k}] has {s.plant.n_points} point(s) and {s.plant.n_state} states, "
+                f"specs[0] {first.plant.n_points} and {first.plant.n_state}; one batch per "
+                f"plant layout")
+    eng = _choose_engine(first.controllers[0], engine)
     cb = _progress_printer() if progress is True else (progress or None)
     t0 = _time.perf_counter()
     packed = [_pack_run(s, grid) for s in specs]
@@ -424,7 +522,7 @@ def simulate_batch(
             warnings.warn("the plain-Python engine is about 100x slower than the compiled one; "
                           "give the controller a kernel to use engine='compiled'", stacklevel=2)
         out = _run_python(specs, grid, packed, cb)
-    res = _results(specs, grid, out, eng)
+    res = _results(specs, grid, out, eng, packed)
     return BatchResult(runs=res, wall_time_s=_time.perf_counter() - t0)
 
 

@@ -24,13 +24,18 @@ _STATUS_TEXT = {
 class SimulationResult:
     """One simulated run, sampled at controller ticks (plus the final instant).
 
+    A run of a plant with several levitation points has one column per point in
+    every per-point array (shape ``(n, P)``); with one point they are 1-D.
+    :meth:`point` gives one point's view, to which every metric applies.
+
     Attributes
     ----------
     time : ndarray
         Record times [s]; the last entry is the end of the run (the event time
         when the run ended early).
     gap, velocity, current : ndarray
-        Plant state [m], [m/s], [A] at those times (just before the tick's command).
+        Gap, gap velocity, coil current [m], [m/s], [A] of each point at those times
+        (just before the tick's command), from the plant's states.
     command : ndarray
         Current command issued at the tick [A].
     measured : dict of ndarray
@@ -43,8 +48,8 @@ class SimulationResult:
         ``completed``, ``rail_contact``, ``skid_contact`` or ``diverged``.
     t_end : float
         When the run ended [s].
-    reference : float
-        Target gap [m].
+    reference : float or ndarray
+        Target gap [m] (one per point).
     force_constant : float
         ``k_F`` of the plant [N m^2/A^2] (to compute the force).
     meta : dict
@@ -53,6 +58,12 @@ class SimulationResult:
     reason : str
         What ended the run where the status alone does not say it (e.g. a
         ``diverged`` run whose controller returned a non-finite command); else "".
+    states : ndarray or None
+        The plant's own state vector at the record times, ``(n, N)``.
+    state_names : tuple of str
+        Names (with units) of the states' columns.
+    event_point : int or None
+        The point whose contact ended the run.
     """
 
     time: np.ndarray
@@ -69,17 +80,48 @@ class SimulationResult:
     force_constant: float
     meta: dict[str, Any] = field(default_factory=dict)
     reason: str = ""
+    states: np.ndarray | None = None
+    state_names: tuple[str, ...] = ()
+    event_point: int | None = None
+
+    @property
+    def n_points(self) -> int:
+        """Levitation points of the run."""
+        return 1 if np.ndim(self.gap) == 1 else int(np.shape(self.gap)[1])
+
+    def point(self, j: int) -> SimulationResult:
+        """Point ``j``'s view as a one-point result (the metrics apply to it)."""
+        P = self.n_points
+        if not 0 <= j < P:
+            raise IndexError(f"point {j} of a run with {P} point(s)")
+        if P == 1:
+            return self
+
+        def col(a):
+            return np.asarray(a)[:, j]
+
+        return SimulationResult(
+            time=self.time, gap=col(self.gap), velocity=col(self.velocity),
+            current=col(self.current), command=col(self.command),
+            measured={k: col(v) for k, v in self.measured.items()}, delay=col(self.delay),
+            signals={k: col(v) for k, v in self.signals.items()}, status=self.status,
+            t_end=self.t_end, reference=float(np.asarray(self.reference)[j]),
+            force_constant=self.force_constant, meta=dict(self.meta, point=j),
+            reason=self.reason, event_point=self.event_point)
 
     @property
     def message(self) -> str:
         """Human-readable status."""
         text = self.reason or _STATUS_TEXT.get(self.status, self.status)
+        g = np.asarray(self.gap)
         if self.status == "completed":
-            lifted = bool(np.any(self.gap < self.gap[0])) or self.gap[0] < self.meta.get(
-                "skid_gap_m", math.inf)
+            lifted = bool(np.any(g < g[0])) or bool(np.any(g[0] < self.meta.get(
+                "skid_gap_m", math.inf)))
             extra = "" if lifted else " (the magnet never lifted off its skids)"
             return f"{text} at t = {self.t_end:.6g} s{extra}"
-        return f"{text} at t = {self.t_end:.6g} s"
+        where = f" (point {self.event_point})" if self.event_point is not None and \
+            g.ndim == 2 else ""
+        return f"{text}{where} at t = {self.t_end:.6g} s"
 
     @property
     def ok(self) -> bool:
@@ -97,7 +139,15 @@ class SimulationResult:
         return self.gap - self.reference
 
     def columns(self) -> dict[str, np.ndarray]:
-        """All time series as named columns (SI units in the names)."""
+        """All time series as named columns (SI units in the names); with several
+        points, per-point columns ``gap_m[0]``, ``gap_m[1]``, ..."""
+        if self.n_points > 1:
+            cols: dict[str, np.ndarray] = {"time_s": self.time}
+            for j in range(self.n_points):
+                for k, v in self.point(j).columns().items():
+                    if k != "time_s":
+                        cols[f"{k}[{j}]"] = v
+            return cols
         cols = {
             "time_s": self.time,
             "gap_m": self.gap,
@@ -120,7 +170,16 @@ class SimulationResult:
             import pandas as pd
         except ImportError as exc:  # pragma: no cover - depends on the environment
             raise ImportError("to_pandas needs pandas: pip install 'maglev-control[data]'") from exc
-        df = pd.DataFrame(self.columns())
+        if self.n_points > 1:  # tidy: one row per record and point
+            parts = []
+            for j in range(self.n_points):
+                d = pd.DataFrame(self.point(j).columns())
+                d.insert(1, "point", j)
+                parts.append(d)
+            df = pd.concat(parts, ignore_index=True).sort_values(
+                ["time_s", "point"], kind="stable", ignore_index=True)
+        else:
+            df = pd.DataFrame(self.columns())
         df.attrs["status"] = self.status
         df.attrs["t_end"] = self.t_end
         return df
@@ -162,6 +221,10 @@ class SimulationResult:
         from ..metrics import step_metrics
 
         out = {"status": self.status, "message": self.message, "t_end_s": self.t_end}
+        if self.n_points > 1:
+            out["points"] = [step_metrics(self.point(j), **metric_options)
+                             for j in range(self.n_points)]
+            return out
         out.update(step_metrics(self, **metric_options))
         return out
 

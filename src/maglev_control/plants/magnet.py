@@ -53,15 +53,16 @@ from typing import Literal
 
 import numpy as np
 
-from .disturbance import Disturbance
-from .engine import _layout as L
-from .errors import (
+from ..disturbance import Disturbance
+from ..errors import (
     ConfigurationError,
     ParameterError,
     check_finite,
     check_nonnegative,
     check_positive,
 )
+from . import _magnet as M
+from ._base import PlantKernel, PlantPlug
 
 __all__ = [
     "ElectromagnetParams",
@@ -70,9 +71,9 @@ __all__ = [
     "PLANT_INPUTS",
 ]
 
-PLANT_INPUTS = ("current", "current_lag", "voltage")
-_MODEL_CODE = {"current": L.MODEL_CURRENT, "current_lag": L.MODEL_CURRENT_LAG,
-               "voltage": L.MODEL_VOLTAGE}
+PLANT_INPUTS = tuple(M.VARIANTS)
+#: most levitation points of one run of independent magnets
+MAX_POINTS = 64
 
 #: Gap floor used inside the force law and coil equation to keep them finite in the
 #: last micrometres before rail contact (contact itself is declared at rail_gap_m).
@@ -172,7 +173,8 @@ class ElectromagnetParams:
 
     def current_for_force(self, force_N: float, gap_m: float) -> float:
         """Eq. 12: the current that produces ``force_N`` (>= 0) at ``gap_m`` [A]."""
-        return gap_m * math.sqrt(max(force_N, 0.0) / self.force_constant)
+        return float(M.force_to_current.py_func(float(force_N), float(gap_m),
+                                                self.force_constant))
 
     def linearise(
         self, gap_m: float | None = None, input: Literal["current", "voltage"] = "current"
@@ -269,7 +271,7 @@ class StateDelayTerm:
 
 
 @dataclass(frozen=True)
-class PlantModel:
+class PlantModel(PlantPlug):
     """A complete plant: magnet parameters, input model, limits and uncertainties.
 
     Parameters
@@ -304,6 +306,11 @@ class PlantModel:
         External force and mass step.
     state_delay : StateDelayTerm
         The optional ``A2 X(t - tau)`` term of Eq. 17.
+    points : int
+        Levitation points of a run, 1 (default) to 64: that many independent copies of
+        the magnet, each with its own controller, measurement delay, actuation and
+        initial state (a test plant of the multi-point machinery: two points equal two
+        single runs bit for bit). States ``(x, v, i)`` of point ``p`` at ``3p .. 3p+2``.
     """
 
     params: ElectromagnetParams = field(default_factory=ElectromagnetParams)
@@ -318,6 +325,7 @@ class PlantModel:
     mass_offset_kg: float = 0.0
     disturbance: Disturbance = field(default_factory=Disturbance)
     state_delay: StateDelayTerm = field(default_factory=StateDelayTerm)
+    points: int = 1
 
     def __post_init__(self) -> None:
         if not isinstance(self.params, ElectromagnetParams):
@@ -336,6 +344,10 @@ class PlantModel:
         check_positive("PlantModel.skid_gap_m", self.skid_gap_m, "m")
         check_nonnegative("PlantModel.liftoff_margin_m", self.liftoff_margin_m, "m")
         check_finite("PlantModel.mass_offset_kg", self.mass_offset_kg)
+        if not isinstance(self.points, (int, np.integer)) or isinstance(self.points, bool) \
+                or not 1 <= self.points <= MAX_POINTS:
+            raise ParameterError(f"PlantModel.points must be an integer in [1, {MAX_POINTS}], "
+                                 f"got {self.points!r}")
         if self.skid_gap_m <= self.rail_gap_m:
             raise ConfigurationError(
                 f"skid_gap_m ({self.skid_gap_m} m) must exceed rail_gap_m ({self.rail_gap_m} m)"
@@ -369,8 +381,67 @@ class PlantModel:
 
     @property
     def model_code(self) -> int:
-        """Integer code of the input model used by the compiled kernel."""
-        return _MODEL_CODE[self.input]
+        """The input model's variant constant in the compiled plug (:mod:`._magnet`)."""
+        return M.VARIANTS[self.input]
+
+    # ---- the plug (see plants._base) ---------------------------------------------------
+    @property
+    def kernel(self) -> PlantKernel:
+        """The compiled half (one for every input model: the model is in :meth:`pack`)."""
+        from . import MAGNET_KERNEL
+
+        return MAGNET_KERNEL
+
+    @property
+    def batch_key(self) -> str:
+        """The runs of a batch share the input model (the kernel reads it once)."""
+        return f"magnet, input {self.input!r}"
+
+    @property
+    def n_points(self) -> int:
+        return int(self.points)
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        base = ("gap_m", "velocity_m_s", "current_A")
+        if self.points == 1:
+            return base
+        return tuple(f"{n}[{p}]" for p in range(self.points) for n in base)
+
+    @property
+    def n_srows(self) -> int:
+        return M.n_srows(self.points)
+
+    @property
+    def n_q(self) -> int:
+        return M.n_q(self.points)
+
+    def output_rows(self) -> np.ndarray:
+        """Point ``p`` reads its own magnet's rows ``3p .. 3p+2``."""
+        return np.arange(3 * self.points, dtype=np.int64).reshape(self.points, 3)
+
+    def point_plant(self, p: int) -> PlantModel:
+        """The single magnet a controller of point ``p`` is designed against."""
+        if not 0 <= p < self.points:
+            raise ParameterError(f"point must lie in [0, {self.points - 1}], got {p}")
+        return self if self.points == 1 else replace(self, points=1)
+
+    def outputs_from_states(self, states: np.ndarray) -> dict[str, np.ndarray]:
+        s = np.asarray(states)
+        return {"gap": s[:, 0::3], "velocity": s[:, 1::3], "current": s[:, 2::3]}
+
+    @property
+    def state_delay_s(self) -> float:
+        return self.state_delay.tau_s if self.state_delay.is_active else 0.0
+
+    def describe(self) -> dict:
+        return {"input": self.input, "points": self.points, "mass_kg": self.params.mass_kg,
+                "mass_offset_kg": self.mass_offset_kg, "current_limit_A": self.current_limit_A,
+                "rail_gap_m": self.rail_gap_m,
+                "inductance_model": "L(x) = mu0 N^2 A / (2 x), Eq. 6",
+                "disturbance": vars(self.disturbance).copy(),
+                "state_delay": {"a2": self.state_delay.a2, "tau_s": self.state_delay.tau_s,
+                                "form": self.state_delay.form}}
 
     def initial_state(
         self, start: Literal["skids", "target", "paper-literal"] | float = "skids",
@@ -381,6 +452,7 @@ class PlantModel:
         ``"skids"`` (default) rests the magnet on its skids (the reading of the paper's
         ``X0 = [0.0016, 0]`` as 16 mm); ``"target"`` starts at the target gap;
         ``"paper-literal"`` starts at 1.6 mm exactly as printed; a float is a gap in m.
+        With several points every magnet starts so (shape ``(3 P,)``).
         """
         if isinstance(start, str):
             gaps = {"skids": self.skid_gap_m, "target": self.params.target_gap_m,
@@ -392,64 +464,73 @@ class PlantModel:
             x0 = gaps[start]
         else:
             x0 = check_finite("start gap", start)
-        return np.array([x0, check_finite("velocity_m_s", velocity_m_s),
-                         check_nonnegative("current_A", current_A, "A")])
+        one = np.array([x0, check_finite("velocity_m_s", velocity_m_s),
+                        check_nonnegative("current_A", current_A, "A")])
+        return np.tile(one, self.points)
 
     def check_initial_state(self, x0: np.ndarray) -> np.ndarray:
-        """Validate an initial state ``(x, v, i)`` against the gap limits."""
+        """Validate an initial state ``(x, v, i)`` (every point) or ``(3 P,)`` against
+        the gap limits; returns shape ``(3 P,)``."""
         x0 = np.asarray(x0, dtype=float)
-        if x0.shape != (3,):
-            raise ParameterError(f"initial state must be (gap_m, velocity_m_s, current_A), "
-                                 f"shape (3,), got shape {x0.shape}")
+        P = self.points
+        if x0.shape == (3,) and P > 1:
+            x0 = np.tile(x0, P)
+        if x0.shape != (3 * P,):
+            want = "(gap_m, velocity_m_s, current_A)" + (f" per point, (3,) or ({3 * P},)"
+                                                         if P > 1 else ", shape (3,)")
+            raise ParameterError(f"initial state must be {want}, got shape {x0.shape}")
         if not np.all(np.isfinite(x0)):
             raise ParameterError(f"initial state must be finite, got {x0.tolist()}")
-        if not (self.rail_gap_m < x0[0] <= self.skid_gap_m):
-            raise ParameterError(
-                f"initial gap must lie in ({self.rail_gap_m}, {self.skid_gap_m}] m, got {x0[0]} m"
-            )
-        if x0[0] == self.skid_gap_m and x0[1] > 0.0:
-            raise ParameterError(
-                f"on the skids the initial velocity cannot be positive (downwards), got {x0[1]} m/s"
-            )
-        if x0[2] < 0.0:
-            raise ParameterError(f"initial current must be >= 0 A, got {x0[2]} A")
+        for p in range(P):
+            g, v, i = x0[3 * p: 3 * p + 3]
+            at = f" of point {p}" if P > 1 else ""
+            if not (self.rail_gap_m < g <= self.skid_gap_m):
+                raise ParameterError(f"initial gap{at} must lie in ({self.rail_gap_m}, "
+                                     f"{self.skid_gap_m}] m, got {g} m")
+            if g == self.skid_gap_m and v > 0.0:
+                raise ParameterError(f"on the skids the initial velocity{at} cannot be "
+                                     f"positive (downwards), got {v} m/s")
+            if i < 0.0:
+                raise ParameterError(f"initial current{at} must be >= 0 A, got {i} A")
         return x0
 
     def pack(self) -> np.ndarray:
-        """The parameter vector read by the compiled kernel (layout in ``_layout``)."""
-        p = np.zeros(L.N_PLANT)
+        """The parameter vector read by the compiled kernel (layout in ``_magnet``)."""
+        p = np.zeros(M.N_PLANT)
         ep, d, sd = self.params, self.disturbance, self.state_delay
-        p[L.KF] = ep.force_constant
-        p[L.M_ACT] = self.actual_mass_kg
-        p[L.G] = ep.gravity_m_per_s2
-        p[L.RES] = ep.coil_resistance_ohm
-        p[L.LC] = ep.inductance_constant
-        p[L.TLAG] = self.current_lag_s
-        p[L.KC] = self.chopper_gain_V_per_A
-        p[L.UMAX] = self.voltage_limit_V
-        p[L.IMAX] = self.current_limit_A
-        p[L.RAIL] = self.rail_gap_m
-        p[L.SKID] = self.skid_gap_m
-        p[L.D_AMP] = d.amplitude_N
-        p[L.D_DECAY] = d.decay_per_s
-        p[L.D_OMEGA] = d.angular_frequency_rad_s
-        p[L.D_PHASE] = d.phase_rad
-        p[L.D_STEP] = d.step_force_N
-        p[L.D_STEP_T] = d.step_time_s
-        p[L.M_STEP] = d.mass_step_kg
-        p[L.M_STEP_T] = d.mass_step_time_s
+        p[M.KF] = ep.force_constant
+        p[M.M_ACT] = self.actual_mass_kg
+        p[M.G] = ep.gravity_m_per_s2
+        p[M.RES] = ep.coil_resistance_ohm
+        p[M.LC] = ep.inductance_constant
+        p[M.TLAG] = self.current_lag_s
+        p[M.KC] = self.chopper_gain_V_per_A
+        p[M.UMAX] = self.voltage_limit_V
+        p[M.IMAX] = self.current_limit_A
+        p[M.RAIL] = self.rail_gap_m
+        p[M.SKID] = self.skid_gap_m
+        p[M.D_AMP] = d.amplitude_N
+        p[M.D_DECAY] = d.decay_per_s
+        p[M.D_OMEGA] = d.angular_frequency_rad_s
+        p[M.D_PHASE] = d.phase_rad
+        p[M.D_STEP] = d.step_force_N
+        p[M.D_STEP_T] = d.step_time_s
+        p[M.M_STEP] = d.mass_step_kg
+        p[M.M_STEP_T] = d.mass_step_time_s
         a2 = sd.a2
-        p[L.A2_11], p[L.A2_12], p[L.A2_21], p[L.A2_22] = a2[0][0], a2[0][1], a2[1][0], a2[1][1]
-        p[L.A2_TAU] = sd.tau_s if sd.is_active else 0.0
-        p[L.A2_FORM] = 0.0 if sd.form == "deviation" else 1.0
-        p[L.A2_XREF] = ep.target_gap_m
-        p[L.XMIN] = FORCE_GAP_FLOOR_M
-        p[L.LIFT] = self.skid_gap_m - self.liftoff_margin_m
+        p[M.A2_11], p[M.A2_12], p[M.A2_21], p[M.A2_22] = a2[0][0], a2[0][1], a2[1][0], a2[1][1]
+        p[M.A2_TAU] = sd.tau_s if sd.is_active else 0.0
+        p[M.A2_FORM] = 0.0 if sd.form == "deviation" else 1.0
+        p[M.A2_XREF] = ep.target_gap_m
+        p[M.XMIN] = FORCE_GAP_FLOOR_M
+        p[M.LIFT] = self.skid_gap_m - self.liftoff_margin_m
+        p[M.MODEL] = self.model_code
         return p
 
     def rhs(self, t: float, x: np.ndarray, u: float,
             delayed: np.ndarray | None = None) -> np.ndarray:
-        """Plant right-hand side ``f(t, x, u, p)`` [SI], free of the skid constraint.
+        """Plant right-hand side ``f(t, x, u, p)`` [SI] of one magnet, free of the skid
+        constraint.
 
         Parameters
         ----------
@@ -468,12 +549,13 @@ class PlantModel:
         ndarray, shape (3,)
             ``(dx/dt, dv/dt, di/dt)``.
         """
-        from .engine._physics import plant_rhs_py
-
         p = self.pack()
         x = np.asarray(x, dtype=float)
         ucl = min(max(float(u), 0.0), self.current_limit_A)
-        i = ucl if self.model_code == L.MODEL_CURRENT else x[2]
-        dx_del = x[:2] if delayed is None else np.asarray(delayed, dtype=float)
-        return np.array(plant_rhs_py(self.model_code, p, t, x[0], x[1], i, ucl,
-                                     dx_del[0], dx_del[1], 0.0))
+        i = ucl if self.model_code == M.MODEL_CURRENT else x[2]
+        xd = x[:2] if delayed is None else np.asarray(delayed, dtype=float)
+        ge, km = M.stage_coeffs.py_func(p, t)
+        a2x, a2v = M.a2_terms.py_func(p, xd[0], xd[1]) if p[M.A2_TAU] > 0.0 else (0.0, 0.0)
+        return np.array(M.rhs.py_func(self.model_code, ge, km, p[M.XMIN], 1.0 / p[M.TLAG],
+                                      p[M.RES], p[M.KC], p[M.UMAX], 1.0 / p[M.LC], x[0], x[1],
+                                      i, ucl, a2x, a2v, 1.0, 1.0))

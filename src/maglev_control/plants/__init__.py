@@ -1,0 +1,31 @@
+"""Plant models: the plugs the engine integrates.
+
+Each plant model is a plug (the contract: :mod:`._base`): a Python half (a frozen
+dataclass that validates, packs, and names its states and levitation points) and a
+compiled half (a :class:`PlantKernel` of numba hooks, registered here). The single
+electromagnet of the paper (:class:`PlantModel`, :mod:`.magnet`, compiled in
+:mod:`._magnet`) has three input models: the ideal current source, the
+first-order current loop and the coil behind a chopper: one plug, one kernel.
+"""
+
+from __future__ import annotations
+
+from . import _magnet as M
+from ._base import HOOKS, PlantKernel, PlantPlug
+from ._registry import plant_id, plant_kernels, register_plant_kernel
+
+# the magnet: one kernel for its three input models (the model is in its parameters)
+MAGNET_KERNEL = register_plant_kernel(PlantKernel("magnet", 0,
+                                                  *(getattr(M, hook) for hook in HOOKS)))
+
+from .magnet import (  # noqa: E402 - the Python half reads MAGNET_KERNELS
+    FORCE_GAP_FLOOR_M,
+    PLANT_INPUTS,
+    ElectromagnetParams,
+    PlantModel,
+    StateDelayTerm,
+)
+
+__all__ = ["PlantKernel", "PlantPlug", "HOOKS", "register_plant_kernel", "plant_id",
+           "plant_kernels", "MAGNET_KERNEL", "ElectromagnetParams", "PlantModel",
+           "StateDelayTerm", "PLANT_INPUTS", "FORCE_GAP_FLOOR_M"]

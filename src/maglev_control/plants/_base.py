@@ -1,0 +1,171 @@
+"""The plant-model plug: what a plant gives the engine.
+
+A plant model is two halves, usually two files:
+
+* its **compiled half**, a :class:`PlantKernel`: numba functions over the *lanes* of
+  a chunk (one column per run) that the engine's generated dispatch calls in each
+  phase of a tick. The integration scheme is the engine's (one RK4 for every plug,
+  ``engine._rk4.rk4_for``): the plug writes its right-hand side as
+  ``rhs(c, x) -> dx`` on a lane's state tuple and its step over the lanes with it.
+* its **Python half**, a :class:`PlantPlug`: a frozen dataclass of parameters (units
+  in the names) that validates them, packs them into the float vector its kernel
+  reads, and knows its state vector (names, units), its levitation points, their
+  measured outputs and the nominal single magnet each point's controller is designed
+  for.
+
+The lanes (see the magnet, :mod:`._magnet`, for a worked layout)::
+
+    S (n_srows, R)  rows 0..N-1 the state X, rows N..2N-1 its first stage (the
+                    right-hand side at the step start: FSAL), then the plug's own rows
+    Q (n_q, R)      row 0 (engine._layout.Q_LIVE): 1 while the run goes on, 0 once it
+                    ended (the right-hand side must then freeze the state); the rest
+                    is the plug's: coefficients, limits, held commands, mode flags
+
+The hooks (every one takes the plug's ``variant`` constant first; ``P`` is the number
+of levitation points; a lane of the controllers is ``l = p R + r``):
+
+==================  ===================================================================
+``init``            ``(pp, x0, S, Q, P) -> (any_tv, any_sd, n_pinned)``: fill the lanes;
+                    some run has time-varying coefficients / a delayed-state term; how
+                    many points rest on supports (released by ``unpin``)
+``commands``        ``(cmd, S, Q, P)``: new commands take effect (clip, hold)
+``coeffs``          ``(pp, t, dt, Q)``: time-varying coefficients of the step from ``t``
+``sd_tau``          ``(pp, r, S, Q, P) -> tau``: run ``r``'s delayed-state term now
+                    (0: none); the engine then reads the state at ``t_k - tau`` from
+                    its history for the three stage times ``k``
+``sd_input``        ``(pp, r, k, xd, Q, S, P)``: stage ``k``'s delayed-state input
+``unpin``           ``(S, Q, P, flag) -> n``: release resting points before a step
+                    (each with its first stage afresh; their runs flagged)
+``first_stage``     ``(S, Q, P, r)``; ``first_stage_lanes (S, Q, P)``: the first stage
+                    afresh after a jump (one run; every run)
+``step_one``        ``(plain, dt, S, Q, P) -> n``: one step of run 0, inlined;
+``step_lanes``      the same for every run: a specialised, vectorised function; both
+                    return how many points flagged an event (``plain``: no
+                    time-varying coefficients, no delayed-state term)
+``flags``           ``(S, Q, P, flag)``: which runs flagged
+``resolve``         ``(r, t, dt, W, ws, b0, S, Q, P) -> (code, t_event, n)``: a
+                    flagged, finite run: 0 to go on (``n`` points landed on supports),
+                    or a contact status with the point ``n`` and the located time;
+                    ``W[ws]`` holds the step start (values from row ``b0``, first
+                    stage ``2N`` rows further) for the Hermite interpolant. A
+                    non-finite state is the engine's: it restores the step start
+                    and ends the run ``diverged``
+``outputs``         ``(j, XD, Y, l0, P)``: point ``j``'s measured gap, gap rate and
+                    current from the interpolated states ``XD`` (only the rows
+                    :meth:`PlantPlug.output_rows` names are filled) into lanes
+                    ``l0 ..`` of ``Y``
+==================  ===================================================================
+
+Register the kernel with :func:`maglev_control.plants.register_plant_kernel` before
+the first compiled run (the engine seals its dispatch then, as for controllers).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections import namedtuple
+from typing import Any
+
+import numpy as np
+
+__all__ = ["PlantKernel", "PlantPlug", "HOOKS"]
+
+#: hook name -> its arguments after ``variant`` (the generated dispatch's signatures),
+#: and whether it returns a value
+HOOKS: dict[str, tuple[str, bool]] = {
+    "init": ("pp, x0, S, Q, P", True),
+    "commands": ("cmd, S, Q, P", False),
+    "coeffs": ("pp, t, dt, Q", False),
+    "sd_tau": ("pp, r, S, Q, P", True),
+    "sd_input": ("pp, r, k, xd, Q, S, P", False),
+    "unpin": ("S, Q, P, flag", True),
+    "first_stage": ("S, Q, P, r", False),
+    "first_stage_lanes": ("S, Q, P", False),
+    "step_one": ("plain, dt, S, Q, P", True),
+    "step_lanes": ("plain, dt, S, Q, P", True),
+    "flags": ("S, Q, P, flag", False),
+    "resolve": ("r, t, dt, W, ws, b0, S, Q, P", True),
+    "outputs": ("j, XD, Y, l0, P", False),
+}
+
+#: A plant model's compiled half: its name, its variant constant and one numba
+#: function per hook (``inline="always"``: the dispatch inlines them into the kernel).
+PlantKernel = namedtuple("PlantKernel", ["name", "variant", *HOOKS])
+
+
+class PlantPlug(ABC):
+    """The Python half of a plant model (see the module docs).
+
+    Subclasses are frozen dataclasses; the engine reads only what is declared here.
+    """
+
+    @property
+    @abstractmethod
+    def kernel(self) -> PlantKernel:
+        """The compiled half (registered)."""
+
+    @property
+    @abstractmethod
+    def n_points(self) -> int:
+        """Levitation points P (>= 1), each with its own controller, delay, actuation."""
+
+    @property
+    @abstractmethod
+    def state_names(self) -> tuple[str, ...]:
+        """Names of the state vector's entries (units in the names)."""
+
+    @property
+    def n_state(self) -> int:
+        """Length N of the state vector."""
+        return len(self.state_names)
+
+    @property
+    @abstractmethod
+    def n_srows(self) -> int:
+        """Rows of the lane state S (at least 2N)."""
+
+    @property
+    @abstractmethod
+    def n_q(self) -> int:
+        """Rows of the lane matrix Q."""
+
+    @abstractmethod
+    def pack(self) -> np.ndarray:
+        """The float parameter vector the kernel reads."""
+
+    @abstractmethod
+    def output_rows(self) -> np.ndarray:
+        """``(P, K)`` integers: the state rows point ``p``'s measured outputs read."""
+
+    @abstractmethod
+    def initial_state(self, start: Any = ...) -> np.ndarray:
+        """A state vector ``(N,)`` for a named start."""
+
+    @abstractmethod
+    def check_initial_state(self, x0: np.ndarray) -> np.ndarray:
+        """A validated state vector ``(N,)``."""
+
+    @abstractmethod
+    def point_plant(self, p: int) -> Any:
+        """The single-magnet model a controller of point ``p`` is designed against
+        (a :class:`~maglev_control.plants.PlantModel` with one point)."""
+
+    @abstractmethod
+    def outputs_from_states(self, states: np.ndarray) -> dict[str, np.ndarray]:
+        """``gap``, ``velocity``, ``current``, each ``(n, P)``, from recorded states
+        ``(n, N)``."""
+
+    @property
+    def batch_key(self) -> Any:
+        """What the runs of one batch must share besides the kernel (default: nothing
+        more); a chunk's kernel may read it from the first run alone."""
+        return self.kernel.name
+
+    @property
+    def state_delay_s(self) -> float:
+        """The longest delay of a delayed-state term (sizes the history); 0: none."""
+        return 0.0
+
+    def describe(self) -> dict[str, Any]:
+        """Settings for result metadata."""
+        return {"plant": type(self).__name__}

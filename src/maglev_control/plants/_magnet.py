@@ -1,0 +1,718 @@
+"""The single magnet's compiled plug: its physics and the engine's hooks.
+
+One levitation point is one magnet with state ``(x, v, i)`` (gap [m], gap velocity
+[m/s], coil current [A]); a run of ``P`` points holds ``P`` independent copies (a test
+plant of the multi-point machinery: each point has its own controller, delay and
+actuation). The three input models (ideal current source, first-order current loop,
+coil + chopper, ``VARIANTS``) are one plug, told apart by the
+``variant`` constant the generated dispatch passes to every hook.
+
+The right-hand side is split for speed: the time-dependent part (disturbance
+force, mass step) enters through two stage coefficients,
+
+* ``ge = g + f_d(t) / m(t)``  [m/s^2], and
+* ``km = k_F / m(t)``         [m^3/(A^2 s^2)],
+
+computed once per step for every run (:func:`coeffs`), so that :func:`rhs` needs one
+division and no transcendental function and the step vectorises across runs.
+
+Lanes. The engine keeps a chunk's plant in two matrices with one column per run:
+``S`` (state ``x, v, i`` of point ``p`` in rows ``3p .. 3p+2``, their first stage in
+rows ``N + 3p ..``, ``N = 3P``, and the smallest gap so far of point ``p`` in row
+``2N + p``) and ``Q`` (row 0: the run is live; rows 1-16: coefficients and limits
+shared by its points; then :data:`QP` rows per point). Every function here is
+``njit``; the plain-Python reference engine calls :func:`rhs` and the small helpers
+through ``.py_func``, so both evaluate the same formulas.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ..engine import _layout as EL
+from ..engine._rk4 import cross, hermite, rk4_for
+
+# ---- the packed parameter vector of one run (PlantModel.pack) -----------------------
+KF = 0  # force constant mu0*A*N^2/4                [N m^2 / A^2]
+M_ACT = 1  # actual levitated mass m + dm            [kg]
+G = 2  # gravitational acceleration                   [m/s^2]
+RES = 3  # coil resistance                            [ohm]
+LC = 4  # inductance constant mu0*N^2*A/2, L(x)=LC/x  [H m]
+TLAG = 5  # current-loop time constant (lag model)    [s]
+KC = 6  # chopper current-loop gain (voltage model)   [V/A]
+UMAX = 7  # chopper voltage limit                     [V]
+IMAX = 8  # coil current limit                        [A]
+RAIL = 9  # gap at which the magnet touches the rail  [m]
+SKID = 10  # gap at which it rests on its skids       [m]
+D_AMP = 11  # disturbance: amplitude of A e^{-a t} sin(w t + phi)   [N]
+D_DECAY = 12  # disturbance decay rate a              [1/s]
+D_OMEGA = 13  # disturbance angular frequency w       [rad/s]
+D_PHASE = 14  # disturbance phase phi                 [rad]
+D_STEP = 15  # step force                             [N]
+D_STEP_T = 16  # time of the step force               [s]
+M_STEP = 17  # mass step (passengers boarding)        [kg]
+M_STEP_T = 18  # time of the mass step                [s]
+A2_11 = 19  # delayed-state matrix A2 of Eq. 17       [1/s]
+A2_12 = 20
+A2_21 = 21
+A2_22 = 22
+A2_TAU = 23  # its delay tau (0: term off)            [s]
+A2_FORM = 24  # 0: A2 (X(t-tau) - X_d), 1: A2 X(t-tau) literally
+A2_XREF = 25  # target gap used by the deviation form [m]
+XMIN = 26  # floor of the gap inside the force law   [m]
+LIFT = 27  # gap below which the magnet counts as lifted off its skids [m]
+MODEL = 28  # the input model (MODEL_*)
+N_PLANT = 29
+
+# ---- the input models (the plug's variants) ------------------------------------------
+MODEL_CURRENT = 0  # ideal current source: i follows the command at once (Eq. 11)
+MODEL_CURRENT_LAG = 1  # first-order current loop di/dt = (i_cmd - i)/T
+MODEL_VOLTAGE = 2  # coil dynamics Eq. 8/10 behind a chopper with a P current loop
+VARIANTS = {"current": MODEL_CURRENT, "current_lag": MODEL_CURRENT_LAG,
+            "voltage": MODEL_VOLTAGE}
+
+# ---- lane matrix Q ------------------------------------------------------------------
+Q_LIVE = EL.Q_LIVE  # 1 while the run goes on (the engine's convention: row 0)
+Q_GE0, Q_KM0, Q_GE1, Q_KM1, Q_GE2, Q_KM2 = 1, 2, 3, 4, 5, 6  # at t, t + dt/2, t + dt
+Q_XMIN, Q_INVT, Q_RES, Q_KC, Q_UMAX, Q_INVLC = 7, 8, 9, 10, 11, 12
+Q_RAIL, Q_SKID, Q_LIFT, Q_IMAX, Q_MODEL = 13, 14, 15, 16, 17
+Q_SHARED = 18
+# per point p, at Q_SHARED + QP p: the held command, resting (0) or free (1), and the
+# A2 term's rows at the step's three stage times
+QP_U, QP_FREE, QP_AX0, QP_AV0, QP_AXH, QP_AVH, QP_AX1, QP_AV1 = range(8)
+QP = 8
+
+_JIT = dict(cache=True, error_model="numpy", inline="always")
+_OPTS = dict(cache=True, error_model="numpy", nogil=True, _nrt=False)  # nothing allocates
+
+
+def n_q(points: int) -> int:
+    """Rows of the lane matrix Q for ``points`` magnets."""
+    return Q_SHARED + QP * points
+
+
+def n_srows(points: int) -> int:
+    """Rows of the lane state S: states, first stages, smallest gaps."""
+    return 7 * points
+
+
+# ---- scalar physics (also the reference engine's, through .py_func) -----------------
+@njit(**_JIT)
+def disturbance_force(p, t):
+    """External force f_d(t) [N] (positive opens the gap)."""
+    f = 0.0
+    if p[D_AMP] != 0.0:
+        f = p[D_AMP] * math.exp(-p[D_DECAY] * t) * math.sin(p[D_OMEGA] * t + p[D_PHASE])
+    if p[D_STEP] != 0.0 and t >= p[D_STEP_T]:
+        f += p[D_STEP]
+    return f
+
+
+@njit(**_JIT)
+def stage_coeffs(p, t):
+    """``(ge, km)`` at time t: ``g + f_d(t)/m(t)`` and ``k_F/m(t)``."""
+    m = p[M_ACT]
+    if p[M_STEP] != 0.0 and t >= p[M_STEP_T]:
+        m += p[M_STEP]
+    return p[G] + disturbance_force(p, t) / m, p[KF] / m
+
+
+@njit(**_JIT)
+def is_time_varying(p):
+    """True when f_d or the mass change with time (stage coefficients not constant)."""
+    return p[D_AMP] != 0.0 or p[D_STEP] != 0.0 or p[M_STEP] != 0.0
+
+
+@njit(**_JIT)
+def rhs(model, ge, km, xmin, inv_t, res, kc, umax, inv_lc,
+        x, v, i, icmd, a2x, a2v, free, live):
+    """Right-hand side ``(dx/dt, dv/dt, di/dt)`` of one magnet.
+
+    ``icmd`` is the clipped current command [A]; ``a2x, a2v`` the rows of
+    ``A2 (X(t - tau) - X_d)`` (0 when off); ``free`` is 0 while the magnet rests on
+    its skids, else 1; ``live`` is 0 once a run has ended (freezes the state).
+    """
+    xf = max(x, xmin)
+    ix = 1.0 / xf
+    r = i * ix
+    # free and live are 0 or 1, so grouping them changes no bit; as one factor the
+    # compiler computes it once for all four stages of a step
+    fl = free * live
+    dx = (v + a2x) * fl
+    dv = (ge - km * r * r + a2v) * fl
+    if model == MODEL_CURRENT:
+        di = 0.0
+    elif model == MODEL_CURRENT_LAG:
+        di = (icmd - i) * inv_t * live
+    else:
+        u = res * icmd + kc * (icmd - i)
+        u = min(max(u, -umax), umax)
+        di = (xf * inv_lc * (u - res * i) + v * free * r) * live
+        if i <= 0.0:
+            di = max(di, 0.0)
+    return dx, dv, di
+
+
+@njit(**_JIT)
+def _rhs_lane(c, s):
+    """:func:`rhs` in the engine's ``rhs(c, x)`` form (see ``engine._rk4``). ``c[0]`` is the
+    input model as a float: in one tuple of floats with the rest, so that the step
+    vectorises (an int in the tuple kept it from vectorising: 15 instead of 2.4 ns per
+    step and run), and a constant where the step is specialised per model."""
+    return rhs(int(c[0]), c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], s[0], s[1], s[2],
+               c[9], c[10], c[11], c[12], c[13])
+
+
+@njit(**_JIT)
+def _rhs_held(c, s):
+    """:func:`rhs` of the ideal current source on ``(x, v)`` alone, the current held at
+    ``c[14]`` (its derivative is zero)."""
+    d = rhs(MODEL_CURRENT, c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], s[0], s[1], c[14],
+            c[9], c[10], c[11], c[12], c[13])
+    return d[0], d[1]
+
+
+_rk4 = rk4_for(3, _rhs_lane)  # the engine's RK4 on one magnet's (x, v, i)
+# ... and with the current held (the ideal source): no stage arithmetic on a constant
+# (i + h k with k = 0 cannot be folded away; measured: it cost about 0.3 ns of the
+# 5 ns batch step per run, 160 runs)
+_rk4_held = rk4_for(2, _rhs_held)
+
+
+@njit(**_JIT)
+def skid_accel(ge, km, xmin, x, i):
+    """Acceleration the magnet would have at rest on its skids (> 0: pressed down)."""
+    r = i / max(x, xmin)
+    return ge - km * r * r
+
+
+@njit(**_JIT)
+def a2_terms(p, xd, vd):
+    """Rows of ``A2 (X(t - tau) - X_d)`` (deviation form) or ``A2 X(t - tau)`` (absolute)."""
+    ex = xd - p[A2_XREF] * (1.0 - p[A2_FORM])
+    return p[A2_11] * ex + p[A2_12] * vd, p[A2_21] * ex + p[A2_22] * vd
+
+
+@njit(**_JIT)
+def force_to_current(force, gap, kf):
+    """Eq. 12, the one implementation: the current [A] that makes the force ``force``
+    [N] at the gap ``gap`` [m], ``gap sqrt(F / k_F)``; no current for a negative demand
+    (an attracting magnet cannot push) or a non-positive gap."""
+    return max(gap, 0.0) * math.sqrt(max(force, 0.0) / kf)
+
+
+@njit(**_JIT)
+def _is_event(x, v, i, rail, skid, free, live):
+    """1 if a live magnet touched the rail, or the skids while free, or went non-finite
+    (``s <= 1e300`` is false for inf and NaN alike), else 0."""
+    bad = (x <= rail) | ((free > 0.0) & (x >= skid)) | \
+        (not (abs(x) + abs(v) + abs(i) <= 1e300))
+    return np.int64(bad & (live > 0.0))
+
+
+# ---- the stage inputs of one magnet (the "c" tuples of engine._rk4) ------------------
+@njit(**_JIT)
+def _c(model, Q, r, b, ge, km, ax, av, fr, lv):
+    return (float(model), ge, km, Q[Q_XMIN, r], Q[Q_INVT, r], Q[Q_RES, r], Q[Q_KC, r],
+            Q[Q_UMAX, r], Q[Q_INVLC, r], Q[b + QP_U, r], ax, av, fr, lv)
+
+
+@njit(**_JIT)
+def _first_point(model, S, Q, P, r, p, end):
+    """Right-hand side of magnet ``p`` of run ``r`` into its first-stage rows: at the
+    step start (``end`` False) or, after a landing, at the step's end."""
+    N = 3 * P
+    b = Q_SHARED + QP * p
+    k = 4 if end else 0  # GE2/KM2 and AX1/AV1 rows, or GE0/KM0 and AX0/AV0
+    c = _c(model, Q, r, b, Q[Q_GE0 + k, r], Q[Q_KM0 + k, r], Q[b + QP_AX0 + k, r],
+           Q[b + QP_AV0 + k, r], Q[b + QP_FREE, r], Q[Q_LIVE, r])
+    d = _rhs_lane(c, (S[3 * p, r], S[3 * p + 1, r], S[3 * p + 2, r]))
+    S[N + 3 * p, r] = d[0]
+    S[N + 3 * p + 1, r] = d[1]
+    S[N + 3 * p + 2, r] = d[2]
+
+
+@njit(**_JIT)
+def _first(model, S, Q, P, r):
+    """First stage (right-hand side at the step start) of every point of run ``r``."""
+    for p in range(P):
+        _first_point(model, S, Q, P, r, p, False)
+
+
+@njit(**_JIT)
+def _point_rk4(model, plain, dt, ge1, km1, ge2, km2, xmin, invt, res, kc, umax, invlc, u, axh,
+               avh, ax1, av1, fr, lv, x, k1):
+    """One RK4 step of one magnet on scalars: ``(x_new, rhs_at_x_new)``. ``plain``: no A2
+    term and constant coefficients (adding -0.0 changes no bit, so LLVM drops it where
+    ``plain`` is a constant). Selects, not branches: one RK4 in the compiled code (each
+    copy cost about a second of compile time)."""
+    m = float(model)
+    ge2 = ge1 if plain else ge2
+    km2 = km1 if plain else km2
+    axh = -0.0 if plain else axh
+    avh = -0.0 if plain else avh
+    ax1 = -0.0 if plain else ax1
+    av1 = -0.0 if plain else av1
+    if model == MODEL_CURRENT:  # the current stays as it is; every stage sees it exactly
+        i = x[2]
+        xn, e = _rk4_held(
+            dt, (m, ge1, km1, xmin, invt, res, kc, umax, invlc, u, axh, avh, fr, lv, i),
+            (m, ge2, km2, xmin, invt, res, kc, umax, invlc, u, ax1, av1, fr, lv, i),
+            (x[0], x[1]), (k1[0], k1[1]))
+        return (xn[0], xn[1], i), (e[0], e[1], 0.0)
+    return _rk4(dt, (m, ge1, km1, xmin, invt, res, kc, umax, invlc, u, axh, avh, fr, lv),
+                (m, ge2, km2, xmin, invt, res, kc, umax, invlc, u, ax1, av1, fr, lv), x, k1)
+
+
+@njit(**_JIT)
+def _step_point(model, plain, dt, S, Q, P, r, p):
+    """One RK4 step of magnet ``p`` of run ``r`` in place; returns 1 if it flagged an
+    event (also lowers its smallest gap). The scalar form (one run)."""
+    N = 3 * P
+    b = Q_SHARED + QP * p
+    x0 = 3 * p
+    fr = Q[b + QP_FREE, r]
+    lv = Q[Q_LIVE, r]
+    xn, e = _point_rk4(model, plain, dt, Q[Q_GE1, r], Q[Q_KM1, r], Q[Q_GE2, r], Q[Q_KM2, r],
+                       Q[Q_XMIN, r], Q[Q_INVT, r], Q[Q_RES, r], Q[Q_KC, r], Q[Q_UMAX, r],
+                       Q[Q_INVLC, r], Q[b + QP_U, r], Q[b + QP_AXH, r], Q[b + QP_AVH, r],
+                       Q[b + QP_AX1, r], Q[b + QP_AV1, r], fr, lv,
+                       (S[x0, r], S[x0 + 1, r], S[x0 + 2, r]),
+                       (S[N + x0, r], S[N + x0 + 1, r], S[N + x0 + 2, r]))
+    S[x0, r] = xn[0]
+    S[x0 + 1, r] = xn[1]
+    S[N + x0, r] = e[0]
+    S[N + x0 + 1, r] = e[1]
+    if model != MODEL_CURRENT:  # (else i and its zero derivative stay as they are)
+        S[x0 + 2, r] = xn[2]
+        S[N + x0 + 2, r] = e[2]
+    g = 2 * N + p
+    S[g, r] = min(S[g, r], xn[0])
+    return _is_event(xn[0], xn[1], xn[2], Q[Q_RAIL, r], Q[Q_SKID, r], fr, lv)
+
+
+@njit(**_JIT)
+def _step_run(model, plain, dt, S, Q, P, r):
+    """One RK4 step of every magnet of run ``r``; returns how many flagged."""
+    n = 0
+    for p in range(P):
+        n += _step_point(model, plain, dt, S, Q, P, r, p)
+    return n
+
+
+@njit(**_JIT)
+def _lanes(model, plain, dt, S, Q, P):
+    """:func:`_step_point` for every run of a chunk: free of history stores and branches
+    on data, so that LLVM vectorises it across runs. Its loop body reads and writes the
+    lane rows itself through views and calls only functions of scalars: an inlined
+    function that takes the arrays brings reference counting into the loop and kept it
+    from vectorising (measured: 15 instead of 2.4 ns per step and run). Called through
+    the wrappers below, which make ``model`` and ``plain`` compile-time constants: LLVM
+    then folds the model branches of :func:`rhs` away (measured: 7.0 -> 4.1 ns per step
+    and run for the ideal current source, 160 runs; with ``model`` a run-time value it
+    computes the unused current dynamics)."""
+    n = 0
+    N = 3 * P
+    ge1 = Q[Q_GE1]
+    km1 = Q[Q_KM1]
+    ge2 = Q[Q_GE2]
+    km2 = Q[Q_KM2]
+    xmin = Q[Q_XMIN]
+    invt = Q[Q_INVT]
+    res = Q[Q_RES]
+    kc = Q[Q_KC]
+    umax = Q[Q_UMAX]
+    invlc = Q[Q_INVLC]
+    rail = Q[Q_RAIL]
+    skid = Q[Q_SKID]
+    live = Q[Q_LIVE]
+    for p in range(P):  # runs innermost: the loop LLVM vectorises
+        b = Q_SHARED + QP * p
+        u = Q[b + QP_U]
+        free = Q[b + QP_FREE]
+        axh = Q[b + QP_AXH]
+        avh = Q[b + QP_AVH]
+        ax1 = Q[b + QP_AX1]
+        av1 = Q[b + QP_AV1]
+        x = S[3 * p]
+        v = S[3 * p + 1]
+        cur = S[3 * p + 2]
+        fx = S[N + 3 * p]
+        fv = S[N + 3 * p + 1]
+        fi = S[N + 3 * p + 2]
+        gmin = S[2 * N + p]
+        for r in range(x.shape[0]):
+            fr = free[r]
+            lv = live[r]
+            if plain:  # (a constant here) read no rows it does not need: 4.0 -> 3.6 ns
+                xn, e = _point_rk4(model, True, dt, ge1[r], km1[r], 0.0, 0.0, xmin[r],
+                                   invt[r], res[r], kc[r], umax[r], invlc[r], u[r], 0.0, 0.0,
+                                   0.0, 0.0, fr, lv, (x[r], v[r], cur[r]),
+                                   (fx[r], fv[r], fi[r]))
+            else:
+                xn, e = _point_rk4(model, False, dt, ge1[r], km1[r], ge2[r], km2[r], xmin[r],
+                                   invt[r], res[r], kc[r], umax[r], invlc[r], u[r], axh[r],
+                                   avh[r], ax1[r], av1[r], fr, lv, (x[r], v[r], cur[r]),
+                                   (fx[r], fv[r], fi[r]))
+            x[r] = xn[0]
+            v[r] = xn[1]
+            fx[r] = e[0]
+            fv[r] = e[1]
+            if model != MODEL_CURRENT:  # (else i and its zero derivative stay as they are)
+                cur[r] = xn[2]
+                fi[r] = e[2]
+            gmin[r] = min(gmin[r], xn[0])
+            n += _is_event(xn[0], xn[1], xn[2], rail[r], skid[r], fr, lv)
+    return n
+
+
+@njit(**_OPTS)
+def _lanes_current(dt, S, Q, P):
+    return _lanes(MODEL_CURRENT, False, dt, S, Q, P)
+
+
+@njit(**_OPTS)
+def _lanes_lag(dt, S, Q, P):
+    return _lanes(MODEL_CURRENT_LAG, False, dt, S, Q, P)
+
+
+@njit(**_OPTS)
+def _lanes_voltage(dt, S, Q, P):
+    return _lanes(MODEL_VOLTAGE, False, dt, S, Q, P)
+
+
+@njit(**_OPTS)
+def _lanes_current_plain(dt, S, Q, P):
+    return _lanes(MODEL_CURRENT, True, dt, S, Q, P)
+
+
+@njit(**_OPTS)
+def _lanes_lag_plain(dt, S, Q, P):
+    return _lanes(MODEL_CURRENT_LAG, True, dt, S, Q, P)
+
+
+@njit(**_OPTS)
+def _lanes_voltage_plain(dt, S, Q, P):
+    return _lanes(MODEL_VOLTAGE, True, dt, S, Q, P)
+
+
+@njit(**_JIT)
+def _first_rows(model, S, Q, P):
+    """The first stage of every magnet of every run, runs innermost over row views
+    (vectorised like :func:`_lanes`)."""
+    N = 3 * P
+    ge = Q[Q_GE0]
+    km = Q[Q_KM0]
+    xmin = Q[Q_XMIN]
+    invt = Q[Q_INVT]
+    res = Q[Q_RES]
+    kc = Q[Q_KC]
+    umax = Q[Q_UMAX]
+    invlc = Q[Q_INVLC]
+    live = Q[Q_LIVE]
+    m = float(model)
+    for p in range(P):
+        b = Q_SHARED + QP * p
+        u = Q[b + QP_U]
+        free = Q[b + QP_FREE]
+        ax = Q[b + QP_AX0]
+        av = Q[b + QP_AV0]
+        x = S[3 * p]
+        v = S[3 * p + 1]
+        cur = S[3 * p + 2]
+        fx = S[N + 3 * p]
+        fv = S[N + 3 * p + 1]
+        fi = S[N + 3 * p + 2]
+        for r in range(x.shape[0]):
+            d = _rhs_lane((m, ge[r], km[r], xmin[r], invt[r], res[r], kc[r], umax[r],
+                           invlc[r], u[r], ax[r], av[r], free[r], live[r]),
+                          (x[r], v[r], cur[r]))
+            fx[r] = d[0]
+            fv[r] = d[1]
+            fi[r] = d[2]
+
+
+@njit(**_OPTS)
+def _first_lanes(model, S, Q, P):
+    """First stage of every run (once per controller tick, at the command switch), with
+    the model a compile-time constant in each branch: written as a loop over runs with
+    the points inside and a run-time model, it ran scalar (measured, PD at 10 kHz,
+    160 runs: the whole batch step went from about 7.0 to 6.5 ns per step and run)."""
+    if model == MODEL_CURRENT:
+        _first_rows(MODEL_CURRENT, S, Q, P)
+    elif model == MODEL_CURRENT_LAG:
+        _first_rows(MODEL_CURRENT_LAG, S, Q, P)
+    else:
+        _first_rows(MODEL_VOLTAGE, S, Q, P)
+
+
+# ---- the engine's hooks (see plants._base for the contract) ---------------------------
+# One kernel for the three input models: the model is data (Q_MODEL, the same for every
+# run of a chunk), read once per hook; the vectorised step is specialised per model
+# (step_lanes). Three kernels, one per model, tripled what the generated dispatch
+# inlines into the engine's kernel and its compile time with it.
+@njit(**_JIT)
+def _model(Q):
+    return int(Q[Q_MODEL, 0])
+
+
+
+@njit(**_JIT)
+def init(v, pp, x0, S, Q, P):
+    """Fill the lanes of every run from its parameters and initial state; returns
+    ``(any_tv, any_sd, n_pinned)``: some run's coefficients vary in time, some run has
+    the A2 term, how many magnets rest on their skids."""
+    R = pp.shape[0]
+    N = 3 * P
+    any_tv = False
+    any_sd = False
+    n_pinned = 0
+    for r in range(R):
+        p = pp[r]
+        Q[Q_LIVE, r] = 1.0
+        Q[Q_XMIN, r] = p[XMIN]
+        Q[Q_INVT, r] = 1.0 / p[TLAG]
+        Q[Q_RES, r] = p[RES]
+        Q[Q_KC, r] = p[KC]
+        Q[Q_UMAX, r] = p[UMAX]
+        Q[Q_INVLC, r] = 1.0 / p[LC]
+        Q[Q_RAIL, r] = p[RAIL]
+        Q[Q_SKID, r] = p[SKID]
+        Q[Q_LIFT, r] = p[LIFT]
+        Q[Q_IMAX, r] = p[IMAX]
+        Q[Q_MODEL, r] = p[MODEL]
+        if is_time_varying(p):
+            any_tv = True
+        if p[A2_TAU] > 0.0:
+            any_sd = True
+        g, k = stage_coeffs(p, 0.0)
+        Q[Q_GE0, r] = g
+        Q[Q_GE1, r] = g
+        Q[Q_GE2, r] = g
+        Q[Q_KM0, r] = k
+        Q[Q_KM1, r] = k
+        Q[Q_KM2, r] = k
+        for q in range(P):
+            b = Q_SHARED + QP * q
+            x = x0[r, 3 * q]
+            vel = x0[r, 3 * q + 1]
+            i = x0[r, 3 * q + 2]
+            S[3 * q, r] = x
+            S[3 * q + 1, r] = vel
+            S[3 * q + 2, r] = i
+            S[2 * N + q, r] = x
+            Q[b + QP_U, r] = min(max(i, 0.0), p[IMAX])
+            fr = 1.0
+            if x >= p[SKID] and vel == 0.0:
+                fr = 0.0
+                n_pinned += 1
+            Q[b + QP_FREE, r] = fr
+            a_x = 0.0
+            a_v = 0.0
+            if p[A2_TAU] > 0.0 and x < p[LIFT]:
+                a_x, a_v = a2_terms(p, x, vel)
+            d = rhs(int(p[MODEL]), g, k, p[XMIN], 1.0 / p[TLAG], p[RES], p[KC], p[UMAX],
+                    1.0 / p[LC],
+                    x, vel, i, Q[b + QP_U, r], a_x, a_v, fr, 1.0)
+            S[N + 3 * q, r] = d[0]
+            S[N + 3 * q + 1, r] = d[1]
+            S[N + 3 * q + 2, r] = d[2]
+    return any_tv, any_sd, n_pinned
+
+
+@njit(**_JIT)
+def commands(v, cmd, S, Q, P):
+    """A new command takes effect: clip to ``[0, current_limit]``; the ideal current
+    source's current jumps to it. ``cmd`` has one entry per lane ``p R + r``."""
+    R = S.shape[1]
+    ideal = _model(Q) == MODEL_CURRENT
+    imax = Q[Q_IMAX]
+    live = Q[Q_LIVE]
+    for p in range(P):  # over row views, runs innermost: vectorised
+        u = Q[Q_SHARED + QP * p + QP_U]
+        cur = S[3 * p + 2]
+        for r in range(R):
+            u[r] = min(max(cmd[p * R + r], 0.0), imax[r])
+        if ideal:
+            for r in range(R):
+                cur[r] = u[r] if live[r] == 1.0 else cur[r]
+
+
+@njit(**_JIT)
+def coeffs(v, pp, t, dt, Q):
+    """Stage coefficients at ``t``, ``t + dt/2``, ``t + dt`` of the runs whose force or
+    mass change with time."""
+    h2 = 0.5 * dt
+    for r in range(Q.shape[1]):
+        p = pp[r]
+        if is_time_varying(p):
+            Q[Q_GE0, r], Q[Q_KM0, r] = stage_coeffs(p, t)
+            Q[Q_GE1, r], Q[Q_KM1, r] = stage_coeffs(p, t + h2)
+            Q[Q_GE2, r], Q[Q_KM2, r] = stage_coeffs(p, t + dt)
+
+
+@njit(**_JIT)
+def sd_tau(v, pp, r, S, Q, P):
+    """The delay of run ``r``'s delayed-state term now (0: off): on once a magnet has
+    lifted off its skids."""
+    tau = pp[r, A2_TAU]
+    if tau <= 0.0:
+        return 0.0
+    N = 3 * P
+    for p in range(P):
+        if S[2 * N + p, r] < Q[Q_LIFT, r]:
+            return tau
+    return 0.0
+
+
+@njit(**_JIT)
+def sd_input(v, pp, r, k, xd, Q, S, P):
+    """Stage ``k`` (0: t, 1: t + dt/2, 2: t + dt) of the A2 term of run ``r`` from its
+    state ``xd`` at ``t_k - tau``; a magnet still on its skids gets none."""
+    N = 3 * P
+    for p in range(P):
+        if S[2 * N + p, r] < Q[Q_LIFT, r]:
+            ax, av = a2_terms(pp[r], xd[3 * p], xd[3 * p + 1])
+            b = Q_SHARED + QP * p + QP_AX0 + 2 * k
+            Q[b, r] = ax
+            Q[b + 1, r] = av
+
+
+@njit(**_JIT)
+def unpin(v, S, Q, P, flag):
+    """Free the resting magnets whose force now exceeds their weight (before a step),
+    each with its first stage afresh; flags their runs and returns how many lifted off."""
+    n = 0
+    model = _model(Q)
+    for r in range(S.shape[1]):
+        flag[r] = 0
+        if Q[Q_LIVE, r] != 1.0:
+            continue
+        for p in range(P):
+            b = Q_SHARED + QP * p
+            if Q[b + QP_FREE, r] == 0.0 and skid_accel(
+                    Q[Q_GE0, r], Q[Q_KM0, r], Q[Q_XMIN, r], S[3 * p, r], S[3 * p + 2, r]) < 0.0:
+                Q[b + QP_FREE, r] = 1.0
+                _first_point(model, S, Q, P, r, p, False)
+                flag[r] = 1
+                n += 1
+    return n
+
+
+@njit(**_JIT)
+def first_stage(v, S, Q, P, r):
+    """The first stage of run ``r`` afresh (after something in it jumped)."""
+    _first(_model(Q), S, Q, P, r)
+
+
+@njit(**_JIT)
+def first_stage_lanes(v, S, Q, P):
+    """The first stage of every run afresh (a command switch)."""
+    _first_lanes(_model(Q), S, Q, P)
+
+
+@njit(**_JIT)
+def step_one(v, plain, dt, S, Q, P):
+    """One RK4 step of run 0 (a single-run chunk: inlined, no call per step)."""
+    return _step_run(_model(Q), plain, dt, S, Q, P, 0)
+
+
+@njit(**_JIT)
+def step_lanes(v, plain, dt, S, Q, P):
+    """One RK4 step of every run of the chunk (the specialised, vectorised step);
+    returns how many magnets flagged an event."""
+    model = _model(Q)
+    if plain:
+        if model == MODEL_CURRENT:
+            return _lanes_current_plain(dt, S, Q, P)
+        if model == MODEL_CURRENT_LAG:
+            return _lanes_lag_plain(dt, S, Q, P)
+        return _lanes_voltage_plain(dt, S, Q, P)
+    if model == MODEL_CURRENT:
+        return _lanes_current(dt, S, Q, P)
+    if model == MODEL_CURRENT_LAG:
+        return _lanes_lag(dt, S, Q, P)
+    return _lanes_voltage(dt, S, Q, P)
+
+
+@njit(**_JIT)
+def flags(v, S, Q, P, flag):
+    """Flag the live runs with a magnet on the rail, or on the skids while free, or a
+    non-finite state (called when the step counted some)."""
+    for r in range(S.shape[1]):
+        f = 0
+        for p in range(P):
+            f += _is_event(S[3 * p, r], S[3 * p + 1, r], S[3 * p + 2, r], Q[Q_RAIL, r],
+                           Q[Q_SKID, r], Q[Q_SHARED + QP * p + QP_FREE, r], Q[Q_LIVE, r])
+        flag[r] = f
+
+
+@njit(**_JIT)
+def resolve(v, r, t, dt, W, ws, b0, S, Q, P):
+    """What a flagged (finite) run ``r`` does after the step from ``t``.
+
+    A magnet that touches its skids before it ever lifted lands inelastically: it
+    rests there again and the run goes on. A magnet that touches the rail, or its skids
+    once lifted, ends the run: the crossing is located inside the step by bisection on
+    the Hermite interpolant (``W[ws]`` holds the step start: values from row ``b0``,
+    derivatives ``2N`` rows further) and every magnet's state is put at that instant,
+    the touching one exactly at its limit. Returns ``(code, t_event, n)``: code 0 (go
+    on; ``n`` magnets landed) or the contact status with the touching magnet ``n``.
+    """
+    N = 3 * P
+    rail = Q[Q_RAIL, r]
+    skid = Q[Q_SKID, r]
+    lift = Q[Q_LIFT, r]
+    landed = 0
+    best = 2.0
+    hit = -1
+    code = 0
+    level = 0.0
+    for p in range(P):
+        b = Q_SHARED + QP * p
+        x = S[3 * p, r]
+        fr = Q[b + QP_FREE, r]
+        if fr > 0.0 and x >= skid and S[2 * N + p, r] >= lift:
+            # not lifted yet: an inelastic landing, it rests on the skids again
+            S[3 * p, r] = skid
+            S[3 * p + 1, r] = 0.0
+            Q[b + QP_FREE, r] = 0.0
+            _first_point(_model(Q), S, Q, P, r, p, True)
+            landed += 1
+            continue
+        if x <= rail:
+            lv = rail
+            c = EL.ST_RAIL
+        elif fr > 0.0 and x >= skid:
+            lv = skid
+            c = EL.ST_SKID
+        else:
+            continue
+        th = cross(W[ws, b0 + 3 * p, r], W[ws, b0 + 2 * N + 3 * p, r], x, S[N + 3 * p, r], dt,
+                   lv)
+        if th < best:
+            best = th
+            hit = p
+            code = c
+            level = lv
+    if hit < 0:
+        return 0, t, landed
+    for p in range(P):  # every magnet at the located instant
+        for c in range(3):
+            S[3 * p + c, r] = hermite(W[ws, b0 + 3 * p + c, r], W[ws, b0 + 2 * N + 3 * p + c, r],
+                                      S[3 * p + c, r], S[N + 3 * p + c, r], dt, best)
+    S[3 * hit, r] = level
+    return code, t + best * dt, hit
+
+
+@njit(**_JIT)
+def outputs(v, j, XD, Y, l0, P):
+    """Measured gap, gap rate and current of point ``j`` from the (delayed) states
+    ``XD`` of every run, into lanes ``l0 ..`` of ``Y``."""
+    for r in range(XD.shape[1]):
+        Y[0, l0 + r] = XD[3 * j, r]
+        Y[1, l0 + r] = XD[3 * j + 1, r]
+        Y[2, l0 + r] = XD[3 * j + 2, r]

@@ -312,7 +312,18 @@ def plant_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
                 break
             due = min(next_sample, pending[0][0] if pending else math.inf, cfg.duration_s)
             msg = bus.recv(timeout=max(0.0, due - now))
-            now = clock() - t0
+            if msg is None:
+                # nothing came within the timeout. If this loop is held off the CPU right
+                # here, commands queue up meanwhile: the clock is read first and the queue
+                # looked at once more, so that a command that waits is applied before the
+                # emulator advances to the wall clock (else every queued command's stamp
+                # would be clamped to the resume instant and all act at once)
+                now = clock() - t0
+                msg = bus.recv(timeout=0.0)
+                if msg is not None:
+                    now = clock() - t0
+            else:
+                now = clock() - t0
             is_cmd = msg is not None and msg.arbitration_id == COMMAND_ID
             # a command acts from when it arrived: the interface's receive stamp where it
             # has one on this clock (within the last step and now), else now. The emulator

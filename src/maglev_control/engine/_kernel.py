@@ -61,7 +61,9 @@ _INL = dict(cache=True, error_model="numpy", inline="always")
 # either). The phases are functions of their own rather than inlined into one loop:
 # inlined (tried: inline="always" for measure, control and record) the kernel took
 # 88 instead of 81 s to compile cold and the batch step was no faster (within the
-# noise of this machine); a call costs about 1.5 ns.
+# noise of this machine). A call's cost grows with its array arguments (numba passes
+# each array's fields): negligible per run of a chunk, but recording a single run
+# through ``_record`` cost 50 ns a tick, so that path is inlined.
 _PHASE = dict(cache=True, error_model="numpy", nogil=True, _nrt=False)
 
 _STAGE = 32  # records staged per block before they are copied out (see _record)
@@ -282,11 +284,8 @@ def _flush_run(O, r, nfill, rec, N, P, nsig):
 
 @njit(**_PHASE)
 def _record(O, tj, S, N, ctl, P, R, nsig, rec, cnt, live):
-    """Record tick ``tj`` of every live run."""
-    if R == 1:  # one run: its rows are contiguous, written in place
-        if live[0] == 1.0:
-            _final_record(O, 0, tj, S, N, ctl, P, R, nsig, rec.ridx)
-        return
+    """Record tick ``tj`` of every live run of a chunk of several (one run records in
+    place, see ``_run_ticks``)."""
     nfill = cnt[_FILL]
     # staged across runs, copied out per run a block at a time: written directly, every
     # record touches a page per run and output array (measured: recording every tick
@@ -600,7 +599,12 @@ def _run_ticks(mid, cid, G, I, O, pl, ctl, hist, rec, found, cnt):
         if jq == QL:
             jq = 0
         if record:
-            _record(O, tj, S, N, ctl, P, R, nsig, rec, cnt, live)
+            if R == 1:  # one run: its rows are contiguous, written in place (inlined: as a
+                # call with its two dozen array arguments it cost a single run 50 ns a record)
+                if live[0] == 1.0:
+                    _final_record(O, 0, tj, S, N, ctl, P, R, nsig, rec.ridx)
+            else:
+                _record(O, tj, S, N, ctl, P, R, nsig, rec, cnt, live)
         # ---- 4: advance one controller period ------------------------------------------
         for k in range(spt):
             n = n0 + k

@@ -23,8 +23,10 @@ Which file does what:
 What a plug author touches: a controller is a class with a compiled law
 (:mod:`maglev_control.controllers._base`), a plant model a Python half and a
 :class:`~maglev_control.plants.PlantKernel` of hooks
-(:mod:`maglev_control.plants._base`); both are registered, and the engine's files
-above need no change for either.
+(:mod:`maglev_control.plants._base`); both are registered, and the compiled engine
+needs no change for either. Three parts still know only the magnet: the plain-Python
+reference (``engine="python"``, hence Python-only controllers), the bench emulator and
+the status codes of ``_layout.py`` (a new kind of event is a new code there).
 """
 
 from . import _cache

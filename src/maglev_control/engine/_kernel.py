@@ -17,10 +17,11 @@ One controller tick ``j`` (time ``t_j = j T``), in named phases:
 2. **control** (:func:`_control`): the generated dispatch runs the controller law on
    every lane; a non-finite command ends its run (``diverged``);
 3. **record** (:func:`_record`);
-4. **advance**: ``T/dt`` steps (:func:`_advance_step`), each: the command queued
-   ``k_act`` steps earlier takes effect when its time comes (zero-order hold,
-   actuation delay), time-varying coefficients, the delayed-state term, supports
-   released, history stores, the plant's RK4 step, and **events**
+4. **advance**: ``T/dt`` steps (the inner loop of :func:`_run_ticks`), each: the
+   command queued ``k_act`` steps earlier takes effect when its time comes (zero-order
+   hold, actuation delay) with the plant's first stage afresh, time-varying
+   coefficients, the delayed-state term (:func:`_delayed_state`), supports released,
+   history stores, the plant's RK4 step, and **events**
    (:func:`_events`): a contact located inside the step ends its run; a non-finite
    state restores the step start and ends it ``diverged``.
 
@@ -30,9 +31,10 @@ registries and sets before the first compilation. The plant hooks' contract is i
 :mod:`maglev_control.plants._base`.
 
 History: for every step node ``n`` the ring stores the state just before any jump
-at that node (``XM``), just after (``XP``), and the right-hand sides with the old
-(``DM``) and new (``DP``) command, so interpolation on ``[t_n, t_n+1]`` uses
-``xp[n], dp[n], xm[n+1], dm[n+1]`` and stays fourth order across command switches.
+at that node (rows ``0..N-1``), just after it (rows ``N..2N-1``, stored only where
+something jumped), and the right-hand sides with the old and the new command (rows
+``2N..``), so interpolation on ``[t_n, t_n+1]`` uses node ``n``'s after-jump values
+and node ``n+1``'s before-jump ones and stays fourth order across command switches.
 The end-of-step right-hand side doubles as the next step's first stage (FSAL) when
 nothing switched. When the runs of a chunk share their ages and have no
 delayed-state term, only the nodes a measurement will read reach the ring (marked
@@ -53,7 +55,7 @@ from ._rng import normal
 _OPTS = dict(cache=True, error_model="numpy", nogil=True)
 _INL = dict(cache=True, error_model="numpy", inline="always")
 # The tick loop and its phases are compiled without numba's reference counting
-# (``_nrt=False``; numba's own string helpers use it): they take arrays, and with
+# (``_nrt=False``, a flag numba's own string helpers are compiled with): they take arrays, and with
 # reference counting every array argument cost two atomic operations per call that numba
 # could not prune across the phases' loops (measured: a phase taking a tuple of 8 arrays,
 # 91 ns per call with, 1.5 ns without). They allocate nothing, so they need none: the

@@ -18,7 +18,7 @@ from ._registry import plant_id, plant_kernels, register_plant_kernel
 MAGNET_KERNEL = register_plant_kernel(PlantKernel("magnet", 0,
                                                   *(getattr(M, hook) for hook in HOOKS)))
 
-from .magnet import (  # noqa: E402 - the Python half reads MAGNET_KERNELS
+from .magnet import (  # noqa: E402 - the Python half reads MAGNET_KERNEL
     FORCE_GAP_FLOOR_M,
     PLANT_INPUTS,
     ElectromagnetParams,

@@ -35,10 +35,10 @@ of levitation points; a lane of the controllers is ``l = p R + r``):
                     its history for the three stage times ``k``
 ``sd_input``        ``(pp, r, k, xd, Q, S, P)``: stage ``k``'s delayed-state input
 ``unpin``           ``(S, Q, P, flag) -> n``: release resting points before a step
-                    (each with its first stage afresh; their runs flagged)
+                    (each with its first stage afresh)
 ``first_stage``     ``(S, Q, P, r)``; ``first_stage_lanes (S, Q, P)``: the first stage
                     afresh after a jump (one run; every run)
-``step_one``        ``(plain, dt, S, Q, P) -> n``: one step of run 0, inlined;
+``step_one``        ``(plain, dt, S, Q, P) -> n``: one step of run 0, inlined
 ``step_lanes``      the same for every run: a specialised, vectorised function; both
                     return how many points flagged an event (``plain``: no
                     time-varying coefficients, no delayed-state term)
@@ -56,8 +56,22 @@ of levitation points; a lane of the controllers is ``l = p R + r``):
                     ``l0 ..`` of ``Y``
 ==================  ===================================================================
 
+Shapes (``R`` runs in the chunk, ``L = P R`` lanes): ``pp (R, len(pack()))``,
+``x0 (R, N)``, ``cmd (L,)``, ``Y (3, L)``, ``XD (N, R)``, ``flag`` int64 ``(R,)``,
+``W (slots, 4N, R)`` with ``b0`` 0 or ``N`` (after a jump). Every plug's hook sits in
+one generated ``if``/``elif`` chain per hook, so return types must be the magnet's:
+``init -> (bool, bool, int)``, ``resolve -> (int, float, int)``, ``sd_tau -> float``,
+``unpin``/``step_*`` ``-> int``. The engine's history keeps rows ``0..2N-1`` of ``S``;
+after a non-finite step it restores rows ``0..N-1`` only (the plug's own rows are its
+business). ``init``, ``unpin`` and a landing in ``resolve`` refresh the first stage
+themselves; after ``commands`` the engine does (``first_stage*``). A point reports
+three measured channels (gap, gap rate, current: the sensor model's noise and
+quantisation apply to these).
+
 Register the kernel with :func:`maglev_control.plants.register_plant_kernel` before
-the first compiled run (the engine seals its dispatch then, as for controllers).
+the first compiled run (the engine seals its dispatch then, as for controllers); the
+plug's ``kernel`` property must return that same registered object (ids are looked up
+by identity).
 """
 
 from __future__ import annotations
@@ -96,7 +110,11 @@ PlantKernel = namedtuple("PlantKernel", ["name", "variant", *HOOKS])
 class PlantPlug(ABC):
     """The Python half of a plant model (see the module docs).
 
-    Subclasses are frozen dataclasses; the engine reads only what is declared here.
+    Subclasses are frozen dataclasses. Besides what is declared here the engine reads
+    one thing more: :meth:`point_plant` returns a one-point
+    :class:`~maglev_control.plants.PlantModel` (controllers design against it; the
+    engine checks targets against its rail and skid gaps and records its force
+    constant).
     """
 
     @property

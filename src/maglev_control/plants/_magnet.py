@@ -4,8 +4,9 @@ One levitation point is one magnet with state ``(x, v, i)`` (gap [m], gap veloci
 [m/s], coil current [A]); a run of ``P`` points holds ``P`` independent copies (a test
 plant of the multi-point machinery: each point has its own controller, delay and
 actuation). The three input models (ideal current source, first-order current loop,
-coil + chopper, ``VARIANTS``) are one plug, told apart by the
-``variant`` constant the generated dispatch passes to every hook.
+coil + chopper, ``VARIANTS``) are one plug: the model is data (row ``Q_MODEL``, the
+same for every run of a chunk), read once per hook; the vectorised step is specialised
+per model at compile time (:func:`step_lanes`).
 
 The right-hand side is split for speed: the time-dependent part (disturbance
 force, mass step) enters through two stage coefficients,
@@ -13,13 +14,15 @@ force, mass step) enters through two stage coefficients,
 * ``ge = g + f_d(t) / m(t)``  [m/s^2], and
 * ``km = k_F / m(t)``         [m^3/(A^2 s^2)],
 
-computed once per step for every run (:func:`coeffs`), so that :func:`rhs` needs one
+computed per step for the runs whose force or mass vary in time (:func:`coeffs`;
+constant otherwise), so that :func:`rhs` needs one
 division and no transcendental function and the step vectorises across runs.
 
 Lanes. The engine keeps a chunk's plant in two matrices with one column per run:
 ``S`` (state ``x, v, i`` of point ``p`` in rows ``3p .. 3p+2``, their first stage in
 rows ``N + 3p ..``, ``N = 3P``, and the smallest gap so far of point ``p`` in row
-``2N + p``) and ``Q`` (row 0: the run is live; rows 1-16: coefficients and limits
+``2N + p``) and ``Q`` (row 0: the run is live; rows 1-17: coefficients, limits and the
+model
 shared by its points; then :data:`QP` rows per point). Every function here is
 ``njit``; the plain-Python reference engine calls :func:`rhs` and the small helpers
 through ``.py_func``, so both evaluate the same formulas.

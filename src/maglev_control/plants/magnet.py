@@ -381,7 +381,8 @@ class PlantModel(PlantPlug):
 
     @property
     def model_code(self) -> int:
-        """The input model's variant constant in the compiled plug (:mod:`._magnet`)."""
+        """The input model's code in the compiled plug (:data:`._magnet.VARIANTS`; packed
+        into its parameters, see :meth:`pack`)."""
         return M.VARIANTS[self.input]
 
     # ---- the plug (see plants._base) ---------------------------------------------------

@@ -125,6 +125,11 @@ def test_bad_plant_settings():
         PlantModel().check_initial_state([float("nan"), 0.0, 0.0])
     with pytest.raises(ParameterError, match="initial gap"):
         PlantModel().check_initial_state([0.02, 0.0, 0.0])
+    with pytest.raises(ParameterError, match=r"initial current must lie in \[0, 30.0\] A"):
+        PlantModel().check_initial_state([0.0085, 0.0, 31.0])  # above current_limit_A
+    with pytest.raises(ParameterError, match="initial current of point 1"):
+        PlantModel(points=2, current_limit_A=20.0).check_initial_state(
+            [0.0085, 0.0, 10.0, 0.0085, 0.0, 25.0])
     with pytest.raises(ParameterError, match="2x2"):
         StateDelayTerm(a2=((1.0, 2.0, 3.0), (0.0, 0.0, 0.0)))
     with pytest.raises(ParameterError, match="decay_per_s"):

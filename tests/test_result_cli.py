@@ -84,3 +84,13 @@ def test_cli_sweep(tmp_path, capsys):
     assert main(["sweep", str(f), "--out", str(out)]) == 2  # exists without --resume
     assert "--resume" in capsys.readouterr().err
     assert main(["sweep", str(f), "--out", str(out), "--resume"]) == 0
+
+
+def test_cli_sweep_refuses_a_run_count_out_of_range(tmp_path, capsys):
+    f = tmp_path / "s.toml"
+    f.write_text('name = "cli"\nscenario = "case1"\ncontroller = "pd"\nruns = 4\n'
+                 'duration_s = 0.2\n')
+    for n in ("0", "-5"):
+        assert main(["sweep", str(f), "--out", str(tmp_path / "o"), "--runs", n]) == 2
+        assert f"--runs must be an integer in [1, 10000000], got {n}" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()  # refused before anything was written

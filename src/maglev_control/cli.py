@@ -380,12 +380,14 @@ def _cmd_margin(args: argparse.Namespace) -> int:
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from .plotting import plot_sweep_failures, plot_sweep_histograms
-    from .sweep import SweepStore, load_sweep, run_sweep, summarize, write_runs_csv
+    from .sweep import SweepError, SweepStore, load_sweep, run_sweep, summarize, write_runs_csv
 
     sw = load_sweep(args.file)
     if args.runs is not None:
         from dataclasses import replace
 
+        if not 1 <= args.runs <= 10_000_000:
+            raise SweepError(f"--runs must be an integer in [1, 10000000], got {args.runs}")
         sw = replace(sw, runs=args.runs)
     out = Path(args.out)
     print(f"maglev sweep: {sw.name!r}, {sw.runs} runs of {sw.scenario} "

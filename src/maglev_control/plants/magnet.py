@@ -491,8 +491,9 @@ class PlantModel(PlantPlug):
             if g == self.skid_gap_m and v > 0.0:
                 raise ParameterError(f"on the skids the initial velocity{at} cannot be "
                                      f"positive (downwards), got {v} m/s")
-            if i < 0.0:
-                raise ParameterError(f"initial current{at} must be >= 0 A, got {i} A")
+            if not 0.0 <= i <= self.current_limit_A:
+                raise ParameterError(f"initial current{at} must lie in [0, "
+                                     f"{self.current_limit_A}] A (current_limit_A), got {i} A")
         return x0
 
     def pack(self) -> np.ndarray:

@@ -141,3 +141,37 @@ def test_state_delay_term_closed_form_and_paper_case():
     assert abs(s.real) < 1e-7 and s.imag == pytest.approx(dmb.omega_rad_s, rel=1e-8)
     with pytest.raises(ParameterError, match="static law"):
         state_delay_loop(mc.get_controller("pid"), A2=np.eye(2))
+
+
+def test_a_limit_cycle_after_a_larger_transient_is_unstable():
+    """PD with 35.4 N/mm, 8.12 N s/mm (issue 18): at 20.5 ms the loop grows into a
+    3 mm limit cycle with the current hitting 0 A; its amplitude shrinks a little from
+    one window to the next, but it is far larger than the 0.1 mm start: unstable. The
+    critical delay then brackets the sampled linear margin, and the bracket is sound."""
+    from maglev_control.analysis import classify
+    from maglev_control.analysis.critical import _run
+
+    c = mc.get_controller("pd", kp_N_per_m=35400, kd_N_s_per_m=8120)
+    dm = delay_margin(loop_model(c))
+    assert dm.tau_s == pytest.approx(19.512e-3, abs=1e-5)
+    plant = PlantModel()
+    r = _run(c, plant, 20.5e-3, 1e-4, 3.0, dict(record_every=10))
+    o = classify(r, current_limit_A=plant.current_limit_A)
+    assert r.ok and o.kind == "oscillating" and o.amplitude_m > 1e-3 and o.current_zero
+    cd = nonlinear_critical_delay(c, tau_hi_s=1.2 * dm.tau_s)
+    assert cd.monotone, cd.violations
+    assert cd.mode == "oscillating"
+    assert abs(cd.tau_s - (dm.tau_s - 0.5e-4)) <= 0.01 * dm.tau_s
+
+
+def test_the_margin_comparison_says_what_the_linear_model_leaves_out():
+    from maglev_control.analysis import compare_with_linear
+    from maglev_control.analysis.critical import CriticalDelay, Outcome
+
+    o = Outcome(10e-3, "oscillating", "completed", 1e-5, 5.0, False, False)
+    cd = CriticalDelay(10e-3, 9.9e-3, "oscillating", 1e-5, 5.0, (o,))
+    notes = loop_model(mc.get_controller("arc")).notes
+    _, why = compare_with_linear(cd, 10.05e-3, 5.0, 1e-4, tuple(notes))
+    assert why.startswith("agrees") and "not like for like" in why and "eta_hat" in why
+    _, plain = compare_with_linear(cd, 10.05e-3, 5.0, 1e-4)
+    assert "not like for like" not in plain

@@ -371,7 +371,12 @@ def _cmd_margin(args: argparse.Namespace) -> int:
                 else f"levitation lost ({at.status})")
         print(f"  nonlinear critical delay: {cd.tau_s * 1e3:.4f} ms (stable at "
               f"{cd.lower_s * 1e3:.4f} ms): {desc}")
-        ratio, why = compare_with_linear(cd, dm.tau_s, dm.frequency_Hz, period)
+        ratio, why = compare_with_linear(cd, dm.tau_s, dm.frequency_Hz, period,
+                                         tuple(loop.notes))
+        if not cd.monotone:
+            print("  warning: stability was not monotone in the delay: tested "
+                  + ", ".join(f"{v * 1e3:.4f}" for v in cd.violations)
+                  + " ms contradict the bracket")
         print(f"  nonlinear / linear (with T/2): {ratio:.3f} — {why}")
     for p in figs:
         print(f"wrote {p}")

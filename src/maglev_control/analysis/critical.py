@@ -1,10 +1,14 @@
 """The nonlinear critical delay: bisection on a constant delay with the full simulation.
 
-A run is *unstable* when levitation is lost (rail or skid contact) or a sustained
-oscillation appears: over the last ``window_s`` of the run the error's amplitude
-(half its peak-to-peak) is at least ``sustain_ratio`` (0.9) of its amplitude in the
-window before, and above ``min_amplitude_m`` (1 um). The critical delay is the
-smallest unstable delay, bracketed to ``tol_s``. Runs start off the target by
+A run is *unstable* when levitation is lost (rail or skid contact) or an oscillation
+is sustained: over the last ``window_s`` of the run the error's amplitude (half its
+peak-to-peak) is above ``min_amplitude_m`` (1 um) and either at least
+``sustain_ratio`` (0.9) of its amplitude in the window before, or larger than the
+run's initial offset from the target (a stable loop ends closer to the target than it
+started; a limit cycle that follows a larger growth transient may shrink from one
+window to the next and still be millimetres wide). The critical delay is the smallest
+unstable delay, bracketed to ``tol_s``; the bracketing assumes stability is monotone in
+the delay, and the result lists the tested delays that contradict it. Runs start off the target by
 ``start_offset_m`` (default 0.1 mm, a small-amplitude start, so the result can be
 compared with the linear margin), at rest, with the equilibrium current.
 """
@@ -55,6 +59,18 @@ class CriticalDelay:
     outcomes: tuple[Outcome, ...] = field(default=())
 
     @property
+    def violations(self) -> tuple[float, ...]:
+        """Tested delays that contradict a monotone answer: unstable below
+        ``lower_s`` or stable at or above ``tau_s`` (empty when the bracket is sound)."""
+        return tuple(sorted(o.delay_s for o in self.outcomes
+                            if (o.unstable and o.delay_s <= self.lower_s)
+                            or (not o.unstable and o.delay_s >= self.tau_s)))
+
+    @property
+    def monotone(self) -> bool:
+        return not self.violations
+
+    @property
     def at(self) -> Outcome:
         return min((o for o in self.outcomes if o.unstable), key=lambda o: o.delay_s)
 
@@ -77,7 +93,8 @@ def classify(result: SimulationResult, *, window_s: float = 1.0,
                              f"{window_s:g} s")
     amp_last = 0.5 * float(np.ptp(e[last]))
     amp_prev = 0.5 * float(np.ptp(e[prev]))
-    sustained = amp_last > min_amplitude_m and amp_last >= sustain_ratio * amp_prev
+    sustained = amp_last > min_amplitude_m and (amp_last >= sustain_ratio * amp_prev
+                                                or amp_last > abs(float(e[0])))
     freq = math.nan
     if sustained:
         sel = t >= t[-1] - 2 * window_s
@@ -146,11 +163,14 @@ def nonlinear_critical_delay(controller: Controller, plant: PlantModel | None = 
 
 
 def compare_with_linear(cd: CriticalDelay, linear_tau_s: float, linear_frequency_Hz: float,
-                        period_s: float) -> tuple[float, str]:
+                        period_s: float, linear_notes: tuple[str, ...] = ()
+                        ) -> tuple[float, str]:
     """The nonlinear critical delay against the exact linear margin less the sampled
     controller's half period: ``(ratio, why)`` with the likely reason for a gap
     (within 5 %: agreement; a much faster oscillation: a switching term's limit cycle;
-    current at its limit or zero: saturation; else the force law's nonlinearity)."""
+    current at its limit or zero: saturation; else the force law's nonlinearity).
+    ``linear_notes``: what the linear model froze or left out (its ``LoopModel.notes``);
+    the simulation has it, so the comparison says so."""
     ratio = cd.tau_s / (linear_tau_s - period_s / 2)
     at = cd.at
     if abs(ratio - 1) <= 0.05:
@@ -163,5 +183,8 @@ def compare_with_linear(cd: CriticalDelay, linear_tau_s: float, linear_frequency
                "before the linear margin")
     else:
         why = "nonlinearity of the force law at the oscillation's amplitude"
+    if linear_notes:
+        why += ("; not like for like: the simulation includes what the linear model "
+                f"freezes or leaves out ({'; '.join(linear_notes)})")
     return ratio, why
 

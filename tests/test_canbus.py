@@ -165,6 +165,24 @@ def test_achieved_load_within_two_percent(load):
     assert res.load >= res.offered_load - lost_bits - 0.02
 
 
+@pytest.mark.parametrize("rate, period", [(125_000, 4e-3), (500_000, 1e-3)])
+def test_the_offered_load_stays_within_two_percent_and_below_one_near_saturation(rate,
+                                                                                 period):
+    """Planned with the loop frames' own payloads (the DBC sensor frame stuffs more than
+    random bytes), targets up to 0.999 stay below a saturated bus (issue 18: 0.999 gave
+    an offered 1.0026, 0.99 at 125 kbit/s 1.0041)."""
+    from maglev_control.canbus import message_frame_bits
+
+    loop = loop_messages(period, "lowest")
+    assert message_frame_bits(loop[0]) > message_frame_bits(
+        Message("random", loop[0].can_id, 8, period_s=period))  # the reason
+    for load in (0.95, 0.99, 0.999):
+        bg = background_messages(rate, load, reserved=loop, seed=0)
+        res = CanBus(loop + bg, rate, seed=1).run(2.0)
+        assert abs(res.offered_load - load) <= 0.02 * load
+        assert res.offered_load < 1.0, (load, res.offered_load)
+
+
 def test_response_times_hand_example():
     rate = 500_000
     hi = Message("hi", 1, 8, period_s=10e-3)

@@ -18,11 +18,11 @@ from .frames import (
     worst_case_bits,
 )
 from .rta import ResponseTime, response_times
-from .traffic import background_messages, load_dbc, loop_messages
+from .traffic import background_messages, load_dbc, loop_messages, message_frame_bits
 
 __all__ = [
     "BusResult", "CanBus", "Message", "MessageLog", "CanBusDelay", "BITRATES", "crc15",
     "fd_frame_time", "parse_bitrate", "stuffed_body_bits", "stuffed_frame_bits",
     "unstuffed_bits", "worst_case_bits", "ResponseTime", "response_times",
-    "background_messages", "load_dbc", "loop_messages",
+    "background_messages", "load_dbc", "loop_messages", "message_frame_bits",
 ]

@@ -25,7 +25,7 @@ from .bus import Message
 from .frames import stuffed_body_bits
 
 __all__ = ["load_dbc", "loop_messages", "background_messages", "expected_frame_bits",
-           "DEFAULT_PERIODS_S", "SENSOR_NAME", "COMMAND_NAME"]
+           "message_frame_bits", "DEFAULT_PERIODS_S", "SENSOR_NAME", "COMMAND_NAME"]
 
 SENSOR_NAME = "GapSensor"
 COMMAND_NAME = "CurrentCommand"
@@ -52,6 +52,21 @@ def expected_frame_bits(can_id: int, n_bytes: int, samples: int = 64, seed: int 
     tot = 0
     for _ in range(samples):
         tot += stuffed_body_bits(can_id, rng.integers(0, 256, n_bytes, dtype=np.uint8)) + 13
+    return tot / samples
+
+
+def message_frame_bits(m: Message, samples: int = 256, seed: int = 0) -> float:
+    """Mean stuffed length (SOF..IFS) of message ``m``'s frames: from its own payloads
+    (instances ``0 .. samples-1``) where it has a payload function, else
+    :func:`expected_frame_bits` (uniformly random payloads). The loop's DBC frames
+    stuff about two bits more than random bytes would: planned with random payloads,
+    the background overshot every target by about 0.004 (0.999 gave an offered 1.003)."""
+    if m.payload is None:
+        return expected_frame_bits(m.can_id, m.n_bytes, seed=seed)
+    rng = np.random.default_rng([seed, m.can_id, 7])
+    tot = 0
+    for k in range(samples):
+        tot += stuffed_body_bits(m.can_id, bytes(m.payload(k, rng)), m.extended) + 13
     return tot / samples
 
 
@@ -122,8 +137,7 @@ def background_messages(bitrate: int, target_load: float, *, reserved: list[Mess
     if not 0.0 <= target_load < 1.0:
         raise ParameterError(f"target bus load must lie in [0, 1), got {target_load} "
                              f"(a bus cannot carry more than its bit rate)")
-    used = sum(expected_frame_bits(m.can_id, m.n_bytes) / bitrate / m.period_s
-               for m in reserved)
+    used = sum(message_frame_bits(m) / bitrate / m.period_s for m in reserved)
     if used > target_load + 1e-12:
         periods = sorted({m.period_s for m in reserved})
         raise ConfigurationError(

@@ -289,6 +289,11 @@ def test_watchdog_lands_the_magnet_when_the_controller_process_is_killed(tmp_pat
     assert res.ticks["tick"].size > 0.6 * kill_at * 1000
     assert res.node_status["controller"]["exit_code"] == -signal.SIGKILL
     assert _no_children_left()
+    # lost frames are counted only where both logs reach (the killed node's last log
+    # chunk is gone): never negative, and loopback UDP loses next to nothing (was -8 to
+    # -192 command and 98-280 sensor frames, issue 18)
+    assert 0 <= res.timing["lost_command_frames"] <= 5
+    assert 0 <= res.timing["lost_sensor_frames"] <= 5
 
 
 def test_a_killed_plant_process_ends_the_run_and_nothing_survives(tmp_path):

@@ -273,12 +273,22 @@ def assemble(raw: str | Path, wall_s: float = 0.0, interrupted: bool = False,
         extra = np.full(st.size, np.nan)
         extra[s["k"].astype(int)] = s["extra_delay"]
         timing["transport_latency"] = _stats(lat - extra[k[ok]])
-        sent_k = tx["k"].astype(int) if tx else np.zeros(0, int)
+        # lost: sent before the controller's last logged receipt and never received (a
+        # frame sent later cannot be judged: a killed node's last log chunk is gone), plus
+        # the samples the bus model dropped (never sent at all)
         got = np.zeros(st.size, bool)
         got[k[ok]] = True
-        timing["lost_sensor_frames"] = int(np.sum(~got[sent_k[sent_k < st.size]]))
+        t_last = float(np.max(rx["t_rx"])) if rx["t_rx"].size else -math.inf
+        judged = np.zeros(0, int)
+        if tx:
+            sent_k = tx["k"].astype(int)
+            judged = sent_k[(sent_k < st.size) & (tx["t_tx"] <= t_last)]
+        dropped = int(np.sum(np.isnan(s["extra_delay"]))) if "extra_delay" in s else 0
+        timing["lost_sensor_frames"] = int(np.sum(~got[judged])) + dropped
+        timing["sensor_frames_dropped_by_bus_model"] = dropped
     else:
-        timing.update(sensor_latency={"n": 0}, transport_latency={"n": 0}, lost_sensor_frames=0)
+        timing.update(sensor_latency={"n": 0}, transport_latency={"n": 0}, lost_sensor_frames=0,
+                      sensor_frames_dropped_by_bus_model=0)
     timing["loop_latency"] = _stats(cm["latency"]) if cm else {"n": 0}
     if cm and tk:
         t_sent = np.full(int(tk["tick"].max()) + 1 if tk["tick"].size else 1, np.nan)
@@ -286,7 +296,11 @@ def assemble(raw: str | Path, wall_s: float = 0.0, interrupted: bool = False,
         ct = cm["tick"].astype(int)
         ok = ct < t_sent.size
         timing["actuation_latency"] = _stats(cm["t_rx"][ok] - t_sent[ct[ok]])
-        timing["lost_command_frames"] = int(np.sum(np.isfinite(t_sent))) - int(np.unique(ct).size)
+        # lost: sent (in the controller's log) before the plant's last logged command and
+        # never received; both logs may end early (a killed node), so count only there
+        t_last = float(np.max(cm["t_rx"])) if cm["t_rx"].size else -math.inf
+        sent = np.isfinite(tk["t_sent"]) & (tk["t_sent"] <= t_last)
+        timing["lost_command_frames"] = int(np.sum(~np.isin(tk["tick"][sent].astype(int), ct)))
     else:
         timing["actuation_latency"] = {"n": 0}
         timing["lost_command_frames"] = 0

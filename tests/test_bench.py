@@ -445,3 +445,24 @@ def test_controller_alone_against_a_separate_plant_rig(tmp_path):
         replay_offline(res)
     with pytest.raises(ConfigurationError, match="port"):
         BenchConfig(interface="udp_multicast", nodes="controller")
+
+
+def test_a_run_is_assembled_from_its_nodes_logs_after_the_supervisor_died(tmp_path, capsys):
+    """The supervisor writes the results after the nodes stop; killed, it leaves only the
+    nodes' logs in raw/. ``maglev bench --assemble DIR`` builds the same result from them."""
+    from maglev_control.cli import main
+
+    out = tmp_path / "run"
+    res = run_bench(BenchConfig(controller="pd", duration_s=1.0), out)
+    before = json.loads(Path(res.files["summary_json"]).read_text())
+    for f in res.files.values():  # what a dead supervisor never wrote
+        Path(f).unlink()
+    rc = main(["bench", "--assemble", str(out), "--no-replay"])
+    assert rc == (0 if res.run.status == "completed" else 1)
+    after = json.loads((out / "bench_summary.json").read_text())
+    for k in ("status", "t_end_s", "controller", "interface"):
+        assert after[k] == before[k], k
+    assert (out / "bench_trajectory.csv").stat().st_size > 0
+    assert "assembled" in capsys.readouterr().err
+    assert main(["bench", "--assemble", str(tmp_path / "nothing")]) == 2
+    assert "holds no bench run" in capsys.readouterr().err

@@ -429,11 +429,21 @@ def _num(v: float | None) -> str:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    import json
+    from .bench import BenchConfig, assemble, run_bench
+    from .errors import ConfigurationError
 
-    from .bench import BenchConfig, compare_offline, replay_offline, run_bench
-    from .plotting import plot_bench
-
+    if args.assemble is not None:  # a run whose supervisor died: its nodes' logs
+        out = Path(args.assemble)
+        raw = out / "raw"
+        if not (raw / "config.json").is_file():
+            raise ConfigurationError(f"{out} holds no bench run to assemble (no "
+                                     f"{raw / 'config.json'})")
+        res = assemble(raw)
+        res.write(out)
+        args.out = str(out)
+        print(f"maglev bench: assembled the run in {raw}/ from what its nodes wrote",
+              file=sys.stderr)
+        return _bench_report(res, res.config, args)
     lo, hi = args.extra_delay
     cfg = BenchConfig(
         controller=args.controller, controller_params=dict(args.param or []),
@@ -455,6 +465,15 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         print(f"maglev bench: interrupted; the data recorded so far is in {args.out}/",
               file=sys.stderr)
         return 130
+    return _bench_report(res, cfg, args)
+
+
+def _bench_report(res, cfg, args: argparse.Namespace) -> int:
+    import json
+
+    from .bench import compare_offline, replay_offline
+    from .plotting import plot_bench
+
     t = res.timing
 
     def ms(d, k):
@@ -679,6 +698,9 @@ def build_parser() -> argparse.ArgumentParser:
     bn.add_argument("--quiet", action="store_true", help="no live status line")
     bn.add_argument("--no-replay", action="store_true", help="skip the offline replay")
     bn.add_argument("--out", default="out/bench")
+    bn.add_argument("--assemble", metavar="DIR", default=None,
+                    help="build the result of a run in DIR from its nodes' logs (DIR/raw), "
+                         "e.g. after the supervisor was killed; runs nothing")
     bn.set_defaults(func=_cmd_bench)
 
     sc = sub.add_parser("scenarios", help="list the shipped scenarios")

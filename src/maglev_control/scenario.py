@@ -29,7 +29,6 @@ draw is recorded in :attr:`Scenario.a2_draw` and in every result's metadata.
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -37,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from ._toml import read_toml
 from .controllers import Controller, get_controller
 from .delay import ConstantDelay, DelayModel, TraceDelay, UniformDelay
 from .disturbance import Disturbance
@@ -298,14 +298,12 @@ def load_scenario(path: str | Path) -> Scenario:
     p = Path(path)
     if not p.exists() and not p.suffix:
         p = scenario_path(str(path))
+    data = read_toml(p, ScenarioError, "scenario",
+                     f"; shipped: {', '.join(shipped_scenarios())}")
     try:
-        data = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise ScenarioError(f"scenario file {str(path)!r} not found; shipped: "
-                            f"{', '.join(shipped_scenarios())}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
-    return Scenario.from_dict(data, str(p))
+        return Scenario.from_dict(data, str(p))
+    except RecursionError:
+        raise ScenarioError(f"{p}: nested too deeply") from None
 
 
 def shipped_scenarios() -> list[str]:

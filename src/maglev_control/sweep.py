@@ -32,20 +32,28 @@ simulated with seed ``seed + k``: its numbers depend on nothing but the file and
 ``k``, so every executor (in-process batches, local processes, a Dask cluster)
 gives identical results, and an interrupted sweep resumes exactly. Results go to
 an SQLite store keyed by run index, one transaction per finished block; a resumed
-sweep computes only the missing runs and refuses a store made by another file.
+sweep computes only the missing runs and refuses a store made by another sweep (the
+store's digest covers the sweep file, the resolved base scenario and the package
+version), a damaged or empty store (saying what can still be read), and a store another
+sweep process holds (a lock file beside it).
+
+Every value is validated when the file loads: numbers are finite numbers (not
+booleans) within the scenario schema's ranges, and every distribution's whole range
+(a normal's mean +- 6 std, within its min and max) must lie inside the range of its
+parameter, and the run must build at both ends of it, before any run starts.
 """
 
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import math
 import os
 import sqlite3
 import sys
 import time
-import tomllib
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -53,6 +61,7 @@ from typing import Any
 import numpy as np
 
 from . import metrics
+from ._toml import read_toml
 from .engine.result import json_safe
 from .errors import MaglevError
 
@@ -73,6 +82,50 @@ _METRIC_KEYS = ("status", "settling_time_s", "overshoot_percent", "steady_state_
 
 class SweepError(MaglevError, ValueError):
     """A sweep file or store is malformed: the message names the file and the key."""
+
+
+#: the scenario schema's ranges of the physical parameters a sweep draws
+_RANGES = {"mass_offset_kg": (-1e4, 1e4), "bus_load": (0.0, 0.999), "delay_s": (0.0, 1.0),
+           "delay_min_s": (0.0, 1.0), "delay_max_s": (0.0, 1.0), "gap_noise_m": (0.0, 0.01),
+           "velocity_noise_m_s": (0.0, 10.0), "current_noise_A": (0.0, 100.0)}
+#: controller parameters have no schema range: finite and at most this in magnitude (the
+#: controller's own validation then decides)
+_CONTROLLER_BOUND = 1e12
+#: a normal draw's support for the range check: mean +- this many std (within min, max)
+_NORMAL_SIGMAS = 6.0
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _number(path: str, key: str, v: Any, lo: float, hi: float, *, integer: bool = False,
+            lo_open: bool = False) -> Any:
+    """``v`` if it is a finite number (an integer with ``integer``) in [lo, hi] (lo
+    excluded with ``lo_open``), else a SweepError naming the key and the range."""
+    kind = "an integer" if integer else "a number"
+    if not (isinstance(v, int) if integer else _is_number(v)) or isinstance(v, bool):
+        raise SweepError(f"{path}: '{key}' must be {kind}, got {type(v).__name__} {v!r}")
+    left = "(" if lo_open else "["
+    if not (math.isfinite(v) and (lo < v if lo_open else lo <= v) and v <= hi):
+        raise SweepError(f"{path}: '{key}' = {v!r} is out of range {left}{lo:g}, {hi:g}]")
+    return v
+
+
+def _support(spec: dict[str, Any]) -> tuple[float, float] | None:
+    """Smallest and largest value a distribution draws (normal: within 6 std), or None
+    for a non-numeric choice or constant."""
+    d = spec["dist"]
+    if d in ("uniform", "loguniform"):
+        return float(spec["low"]), float(spec["high"])
+    if d == "normal":
+        m, sd = float(spec["mean"]), float(spec["std"])
+        return (max(spec.get("min", -math.inf), m - _NORMAL_SIGMAS * sd),
+                min(spec.get("max", math.inf), m + _NORMAL_SIGMAS * sd))
+    vals = spec["values"] if d == "choice" else [spec["value"]] if d == "constant" else []
+    if vals and all(_is_number(v) for v in vals):
+        return float(min(vals)), float(max(vals))
+    return None
 
 
 @dataclass(frozen=True)
@@ -99,12 +152,22 @@ class Sweep:
         for k in ("name", "scenario", "runs"):
             if k not in data:
                 raise SweepError(f"{path}: missing required key '{k}'")
+        for k in ("name", "scenario"):
+            if not isinstance(data[k], str) or not data[k].strip():
+                raise SweepError(f"{path}: '{k}' must be a non-empty string, got {data[k]!r}")
+        for k in ("controller", "description"):
+            if k in data and not isinstance(data[k], str):
+                raise SweepError(f"{path}: '{k}' must be a string, got {data[k]!r}")
         runs = data["runs"]
         if not isinstance(runs, int) or isinstance(runs, bool) or not 1 <= runs <= 10_000_000:
             raise SweepError(f"{path}: 'runs' must be an integer in [1, 10000000], got {runs!r}")
-        seed = data.get("seed", 0)
-        if not isinstance(seed, int) or seed < 0:
-            raise SweepError(f"{path}: 'seed' must be an integer >= 0, got {seed!r}")
+        seed = _number(path, "seed", data.get("seed", 0), 0, 2**63 - 1, integer=True)
+        if "duration_s" in data:  # the scenario schema's range
+            _number(path, "duration_s", data["duration_s"], 1e-4, 3600.0)
+        if "record_every" in data:
+            _number(path, "record_every", data["record_every"], 1, 10**6, integer=True)
+        if "failure_sse_m" in data:  # a steady-state error above it fails a run
+            _number(path, "failure_sse_m", data["failure_sse_m"], 0.0, 0.1, lo_open=True)
         params = data.get("params", {})
         if not isinstance(params, dict):
             raise SweepError(f"{path}: 'params' must be a table")
@@ -116,7 +179,7 @@ class Sweep:
             if not isinstance(spec, dict) or "dist" not in spec:
                 raise SweepError(f"{path}: '{where}' must be a table with a 'dist' key")
             dist = spec["dist"]
-            if dist not in _DISTS:
+            if not isinstance(dist, str) or dist not in _DISTS:
                 raise SweepError(f"{path}: '{where}.dist' must be one of {sorted(_DISTS)}, "
                                  f"got {dist!r}")
             extra = set(spec) - {"dist"} - _DISTS[dist]
@@ -128,6 +191,25 @@ class Sweep:
             missing = need - set(spec)
             if missing:
                 raise SweepError(f"{path}: '{where}' ({dist}) needs {sorted(missing)}")
+            physical = name in _RANGES
+            for key in sorted(set(spec) - {"dist", "values", "value"}):
+                _number(path, f"{where}.{key}", spec[key], -math.inf, math.inf)
+            if dist == "choice":
+                vals = spec["values"]
+                if not isinstance(vals, list) or not vals:
+                    raise SweepError(f"{path}: '{where}.values' must be a non-empty list")
+                for v in vals:  # numbers, or for a controller option strings/booleans
+                    if physical or _is_number(v):
+                        _number(path, f"{where}.values", v, -math.inf, math.inf)
+                    elif not isinstance(v, (str, bool)):
+                        raise SweepError(f"{path}: '{where}.values' holds {v!r}")
+            if dist == "constant":
+                v = spec["value"]
+                if physical or _is_number(v):
+                    _number(path, f"{where}.value", v, -math.inf, math.inf)
+                elif not isinstance(v, (str, bool)):
+                    raise SweepError(f"{path}: '{where}.value' must be a number, a string or "
+                                     f"true/false, got {v!r}")
             if dist in ("uniform", "loguniform") and not spec["low"] <= spec["high"]:
                 raise SweepError(f"{path}: '{where}': low ({spec['low']}) must be <= high "
                                  f"({spec['high']})")
@@ -138,22 +220,47 @@ class Sweep:
             if (dist == "paper") != (name == "a2"):
                 raise SweepError(f"{path}: '{where}': dist 'paper' is for 'a2' only, and 'a2' "
                                  f"takes only dist 'paper'")
+            sup = _support(spec)
+            if sup is not None:  # every value the distribution can draw, before any run
+                lo, hi = _RANGES.get(name, (-_CONTROLLER_BOUND, _CONTROLLER_BOUND))
+                if not (lo <= sup[0] and sup[1] <= hi):
+                    how = (f" (a normal is checked at mean +- {_NORMAL_SIGMAS:g} std: give "
+                           f"min and max)" if dist == "normal" else "")
+                    raise SweepError(f"{path}: '{where}' draws values in [{sup[0]:g}, "
+                                     f"{sup[1]:g}], outside the allowed [{lo:g}, {hi:g}]{how}")
         if ("delay_min_s" in params) != ("delay_max_s" in params):
             raise SweepError(f"{path}: give both params.delay_min_s and params.delay_max_s")
         exclusive = [p for p in ("bus_load", "delay_s", "delay_min_s") if p in params]
         if len(exclusive) > 1:
             raise SweepError(f"{path}: {exclusive} each set the delay model: choose one")
-        digest = hashlib.sha1(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()
+        try:
+            base = load_scenario(str(data["scenario"]))
+        except (MaglevError, ValueError) as exc:
+            raise SweepError(f"{path}: scenario: {exc}") from exc
+        # the store's key: the sweep file, the resolved base scenario and the package
+        # version (a scenario edited between a run and --resume would mix two models)
+        digest = hashlib.sha1(json.dumps(
+            {"sweep": data, "scenario": base.data, "version": _version()}, sort_keys=True,
+            default=str).encode()).hexdigest()
         sw = cls(name=str(data["name"]), scenario=str(data["scenario"]),
                  controller=data.get("controller"), runs=runs, seed=seed, params=params,
                  duration_s=data.get("duration_s"), failure_sse_m=data.get("failure_sse_m"),
                  record_every=data.get("record_every"), path=path, digest=digest)
-        try:  # the base scenario and one draw must build
-            sw.build(0)
-        except SweepError:
-            raise
-        except (MaglevError, ValueError, TypeError) as exc:
-            raise SweepError(f"{path}: {exc}") from exc
+        # the base scenario, one draw and every parameter at the ends of its range must
+        # build (a mass offset that makes the mass negative, a gain the law refuses)
+        p0 = sw.draw(0)
+        trials = [("run 0", p0)]
+        for name, spec in params.items():
+            sup = _support(spec)
+            if sup is not None:
+                trials += [(f"params.{name} = {v:g}", {**p0, name: v}) for v in sup]
+        for what, p in trials:
+            try:
+                sw.build_from(p, base)
+            except SweepError:
+                raise
+            except (MaglevError, ValueError, TypeError) as exc:
+                raise SweepError(f"{path}: with {what}: {exc}") from exc
         return sw
 
     # ---- one run ------------------------------------------------------------------------
@@ -195,12 +302,15 @@ class Sweep:
 
     def build(self, k: int, base=None):
         """RunSpec of run ``k``."""
+        return self.build_from(self.draw(k), base, seed=self.seed + int(k))
+
+    def build_from(self, p: dict[str, Any], base=None, seed: int | None = None):
+        """RunSpec with the drawn parameters ``p``."""
         from .canbus import CanBusDelay
         from .delay import ConstantDelay, UniformDelay
         from .plants import StateDelayTerm
 
         sc = base or self._base()
-        p = self.draw(k)
         plant = sc.plant
         if "mass_offset_kg" in p:
             plant = replace(plant, mass_offset_kg=p["mass_offset_kg"])
@@ -245,18 +355,32 @@ class Sweep:
 
         tg = sc.data.get("target", {}).get("gap_m")
         return RunSpec(controller=ctrl, plant=plant, initial_state=sc.initial_state(),
-                       target_gap_m=tg, delay=delay, sensor=sensor, seed=self.seed + int(k))
+                       target_gap_m=tg, delay=delay, sensor=sensor,
+                       seed=self.seed if seed is None else seed)
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("maglev-control")
+    except PackageNotFoundError:  # pragma: no cover - a source tree without metadata
+        return "unknown"
+
+
+def load_scenario(name: str):
+    from .scenario import load_scenario as load
+
+    return load(name)
 
 
 def load_sweep(path: str | Path) -> Sweep:
     p = Path(path)
+    data = read_toml(p, SweepError, "sweep")
     try:
-        data = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise SweepError(f"sweep file {str(path)!r} not found") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"{p}: not valid TOML: {exc}") from None
-    return Sweep.from_dict(data, str(p))
+        return Sweep.from_dict(data, str(p))
+    except RecursionError:
+        raise SweepError(f"{p}: nested too deeply") from None
 
 
 # ---- executing blocks ---------------------------------------------------------------------
@@ -294,7 +418,48 @@ class SweepStore:
         if exists and not resume:
             raise SweepError(f"{self.path} exists: use --resume to continue it, or another "
                              f"output directory")
-        self.db = sqlite3.connect(self.path)
+        if exists and self.path.stat().st_size == 0:
+            raise SweepError(f"{self.path} is empty (0 bytes): no results to resume; move it "
+                             f"away (or delete it) to start the sweep afresh")
+        self._lock = None
+        try:
+            self.db = sqlite3.connect(self.path)
+            self._take_lock()
+            self._open(sweep)
+        except sqlite3.DatabaseError as exc:
+            self.close()
+            raise SweepError(self._corrupt(exc)) from None
+
+    def _take_lock(self) -> None:
+        """One process per store: a second ``--resume`` on the same output would compute
+        the same blocks again."""
+        import fcntl
+
+        self._lock = open(self.path.with_name(self.path.name + ".lock"), "w")  # noqa: SIM115
+        try:
+            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self._lock.close()
+            self._lock = None
+            self.db.close()
+            raise SweepError(f"{self.path} is in use by another sweep process; wait for it "
+                             f"to end (or stop it) and resume then") from None
+
+    def _corrupt(self, exc: Exception) -> str:
+        """What is wrong with an unreadable store and what of it can be read."""
+        readable = None
+        try:
+            db = sqlite3.connect(f"file:{self.path}?mode=ro", uri=True)
+            readable = db.execute("SELECT COUNT(*) FROM runs").fetchone()[0]
+            db.close()
+        except sqlite3.DatabaseError:
+            pass
+        what = (f"{readable} run rows can still be read (e.g. `sqlite3 {self.path.name} "
+                f".recover`)" if readable else "no rows can be read from it")
+        return (f"{self.path} is not a readable sweep store ({exc}); {what}. Move it away "
+                f"to start afresh")
+
+    def _open(self, sweep: Sweep) -> None:
         self.db.execute("CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT)")
         self.db.execute("CREATE TABLE IF NOT EXISTS runs (idx INTEGER PRIMARY KEY, "
                         "params TEXT NOT NULL, metrics TEXT NOT NULL)")
@@ -304,11 +469,15 @@ class SweepStore:
             self.db.execute("INSERT INTO meta VALUES ('sweep', ?)", (sweep.name,))
             self.db.commit()
         elif row[0] != sweep.digest:
-            raise SweepError(f"{self.path} holds results of another sweep file (digest "
+            raise SweepError(f"{self.path} holds results of another sweep (the sweep file, its "
+                             f"base scenario or the package version differ: digest "
                              f"{row[0][:8]} != {sweep.digest[:8]}): refusing to mix them")
 
     def done(self) -> set[int]:
-        return {r[0] for r in self.db.execute("SELECT idx FROM runs")}
+        try:
+            return {r[0] for r in self.db.execute("SELECT idx FROM runs")}
+        except sqlite3.DatabaseError as exc:
+            raise SweepError(self._corrupt(exc)) from None
 
     def write(self, rows: Iterable[tuple[int, dict, dict]]) -> None:
         with self.db:
@@ -321,10 +490,15 @@ class SweepStore:
 
     def close(self) -> None:
         self.db.close()
+        if self._lock is not None:
+            self._lock.close()
+            self._lock = None
 
 
-def _blocks(todo: list[int], size: int) -> list[list[int]]:
-    return [todo[i:i + size] for i in range(0, len(todo), size)]
+def _blocks(todo: Iterable[int], size: int) -> Iterator[list[int]]:
+    it = iter(todo)
+    while block := list(itertools.islice(it, size)):
+        yield block
 
 
 def run_sweep(sweep: Sweep, out: str | Path, *, resume: bool = False,
@@ -352,11 +526,13 @@ def run_sweep(sweep: Sweep, out: str | Path, *, resume: bool = False,
     out.mkdir(parents=True, exist_ok=True)
     store = SweepStore(out / "results.sqlite", sweep, resume)
     try:
-        todo = sorted(set(range(sweep.runs)) - store.done())
-        total, done0 = sweep.runs, sweep.runs - len(todo)
-        blocks = _blocks(todo, block_size)
+        stored = store.done()  # planned lazily: 10 million runs' indices took 1.2 GB
+        total, done0 = sweep.runs, len(stored)
+        blocks = _blocks((k for k in range(sweep.runs) if k not in stored), block_size)
         if stop_after_blocks is not None:
-            blocks = blocks[:stop_after_blocks]
+            blocks = itertools.islice(blocks, stop_after_blocks)
+        if executor != "inprocess":  # submitted at once to a pool or a cluster
+            blocks = list(blocks)
         cb = _printer() if progress is True else (progress or None)
         done = done0
         if cb and done0:

@@ -1,0 +1,236 @@
+"""Sweep and scenario files under bad input, the store under faults (issue 18 §2).
+
+Every malformed file ends in the loader's own error naming the file and the key —
+never a raw TypeError, OverflowError, IsADirectoryError, RecursionError or
+UnicodeDecodeError; every value a sweep can draw is checked against the scenario
+schema's ranges before any run; the store refuses what it cannot trust.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from maglev_control.scenario import Scenario, ScenarioError, load_scenario
+from maglev_control.sweep import Sweep, SweepError, SweepStore, load_sweep, run_sweep
+
+BASE = {"name": "t", "scenario": "case1", "controller": "pd", "runs": 4, "duration_s": 0.05,
+        "params": {"delay_s": {"dist": "uniform", "low": 0.0, "high": 0.002}}}
+
+
+def _with(**over):
+    d = json.loads(json.dumps(BASE))
+    for k, v in over.items():
+        if v is None:
+            d.pop(k, None)
+        else:
+            d[k] = v
+    return d
+
+
+@pytest.mark.parametrize("data, match", [
+    (_with(params={"delay_s": {"dist": {"a": 1}}}), "dist' must be one of"),
+    (_with(params={"delay_s": {"dist": "uniform", "low": "0", "high": 1e-3}}),
+     "must be a number"),
+    (_with(params={"delay_s": {"dist": "uniform", "low": -math.inf, "high": 1e-3}}),
+     "out of range"),
+    (_with(params={"delay_s": {"dist": "uniform", "low": 0.0, "high": math.inf}}),
+     "out of range"),
+    (_with(params={"delay_s": {"dist": "uniform", "low": 0.0, "high": 1e300}}),
+     "outside the allowed"),
+    (_with(scenario=""), "non-empty string"),
+    (_with(failure_sse_m=math.nan), "failure_sse_m"),
+    (_with(failure_sse_m=-1e-3), "failure_sse_m"),
+    (_with(failure_sse_m=0.0), "failure_sse_m"),
+    (_with(failure_sse_m="12"), "failure_sse_m' must be a number"),
+    (_with(seed=True), "'seed' must be an integer"),
+    (_with(duration_s=True), "'duration_s' must be a number"),
+    (_with(record_every=True), "'record_every' must be an integer"),
+    (_with(duration_s=1e300), "'duration_s' = 1e\\+300 is out of range"),
+    (_with(duration_s=0.0), "out of range"),
+    (_with(params={"gap_noise_m": {"dist": "normal", "mean": 1e300, "std": 1.0}}), "allowed"),
+    (_with(params={"mass_offset_kg": {"dist": "uniform", "low": 0.0, "high": 1e300}}), "allowed"),
+    (_with(params={"mass_offset_kg": {"dist": "constant", "value": -500.0}}), "mass"),
+    (_with(params={"controller.kp_N_per_m": {"dist": "constant", "value": 1e300}}), "allowed"),
+    (_with(params={"gap_noise_m": {"dist": "normal", "mean": 1e-5, "std": 2e-3, "min": 0.0}}),
+     "give min and max"),
+])
+def test_what_the_fuzzing_pass_found_is_refused_with_the_key(data, match):
+    with pytest.raises(SweepError, match=match):
+        Sweep.from_dict(data, "f.toml")
+
+
+def test_the_shipped_example_and_a_bounded_normal_still_load():
+    ok = _with(params={"gap_noise_m": {"dist": "normal", "mean": 1e-5, "std": 5e-6,
+                                       "min": 0.0}})
+    assert Sweep.from_dict(ok).params["gap_noise_m"]["dist"] == "normal"
+    root = Path(__file__).resolve().parent.parent
+    assert load_sweep(root / "examples" / "sweep_arc.toml").runs == 200
+
+
+def test_files_that_cannot_be_read_as_toml_name_the_file(tmp_path):
+    for loader, err in ((load_sweep, SweepError), (load_scenario, ScenarioError)):
+        with pytest.raises(err, match="is a directory"):
+            loader(tmp_path)
+        bad = tmp_path / "latin1.toml"
+        bad.write_bytes('name = "caf\xe9"\n'.encode("latin-1"))
+        with pytest.raises(err, match="not UTF-8"):
+            loader(bad)
+        deep = tmp_path / "deep.toml"
+        deep.write_text("x = " + "[" * 5000 + "]" * 5000 + "\n")
+        with pytest.raises(err, match="nested too deeply|not valid TOML"):
+            loader(deep)
+    bom = tmp_path / "bom.toml"  # a byte-order mark is accepted
+    bom.write_bytes(b"\xef\xbb\xbf" + b'name = "t"\nscenario = "case1"\ncontroller = "pd"\n'
+                    b'runs = 2\n')
+    assert load_sweep(bom).runs == 2
+
+
+_values = st.one_of(st.none(), st.booleans(), st.integers(-10**20, 10**20),
+                    st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=5),
+                    st.lists(st.integers(-5, 5), max_size=3),
+                    st.dictionaries(st.sampled_from(["dist", "low", "a"]), st.integers(),
+                                    max_size=2))
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(key=st.sampled_from(["name", "scenario", "controller", "runs", "seed", "duration_s",
+                            "failure_sse_m", "record_every", "params", "description",
+                            "p.dist", "p.low", "p.high", "p.mean", "p.std", "p.values",
+                            "p.value"]),
+       value=_values)
+def test_any_mutated_sweep_file_loads_or_raises_a_sweep_error(key, value):
+    d = _with()
+    if key.startswith("p."):
+        d["params"] = {"delay_s": {"dist": "uniform", "low": 0.0, "high": 0.002,
+                                   key[2:]: value}}
+    else:
+        d[key] = value
+    try:
+        Sweep.from_dict(d, "f.toml")
+    except SweepError:
+        pass
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(section=st.sampled_from(["plant", "initial", "delay", "sensor", "simulation",
+                                "controller", "target", "disturbance"]),
+       key=st.sampled_from(["gap_m", "mass_offset_kg", "model", "delay_s", "duration_s",
+                            "name", "params", "gap_noise_m", "record_every", "kind"]),
+       value=_values)
+def test_any_mutated_scenario_loads_or_raises_a_scenario_error(section, key, value):
+    d = json.loads(json.dumps(load_scenario("case1").data))
+    d.setdefault(section, {})
+    if isinstance(d[section], dict):
+        d[section][key] = value
+    try:
+        Scenario.from_dict(d, "s.toml")
+    except ScenarioError:
+        pass
+
+
+@settings(max_examples=60, deadline=None)
+@given(raw=st.binary(max_size=200))
+def test_any_bytes_as_a_sweep_file_load_or_raise_a_sweep_error(raw, tmp_path_factory):
+    f = tmp_path_factory.mktemp("fz") / "s.toml"
+    f.write_bytes(raw)
+    try:
+        load_sweep(f)
+    except SweepError:
+        pass
+
+
+# ---- the store ----------------------------------------------------------------------
+
+
+def test_a_damaged_or_empty_store_is_refused_with_what_is_wrong(tmp_path):
+    sw = Sweep.from_dict(_with())
+    empty = tmp_path / "empty.sqlite"
+    empty.write_bytes(b"")
+    with pytest.raises(SweepError, match="is empty"):
+        SweepStore(empty, sw, resume=True)
+    junk = tmp_path / "junk.sqlite"
+    junk.write_bytes(b"not a database at all" * 100)
+    with pytest.raises(SweepError, match="not a readable sweep store"):
+        SweepStore(junk, sw, resume=True)
+    good = run_sweep(sw, tmp_path / "ok", progress=False)
+    data = good.read_bytes()
+    cut = tmp_path / "cut" / "results.sqlite"
+    cut.parent.mkdir()
+    cut.write_bytes(data[:len(data) // 2])  # a truncated copy
+    with pytest.raises(SweepError, match="sweep store|rows"):
+        s = SweepStore(cut, sw, resume=True)
+        s.done()
+
+
+def test_one_process_per_store(tmp_path):
+    sw = Sweep.from_dict(_with())
+    first = SweepStore(tmp_path / "r.sqlite", sw, resume=False)
+    with pytest.raises(SweepError, match="in use by another sweep process"):
+        SweepStore(tmp_path / "r.sqlite", sw, resume=True)
+    first.close()
+    SweepStore(tmp_path / "r.sqlite", sw, resume=True).close()  # free again
+
+
+def test_a_resume_refuses_an_edited_base_scenario(tmp_path):
+    sc = tmp_path / "mine.toml"
+    text = Path(load_scenario("case1").path).read_text()
+    sc.write_text(text)
+    sw = Sweep.from_dict(_with(scenario=str(sc)))
+    run_sweep(sw, tmp_path / "o", progress=False, stop_after_blocks=1, block_size=2)
+    sc.write_text(text.replace("seed = ", "seed = 1", 1) if "seed = " in text else
+                  text + "\n# edited\n[target]\ngap_m = 0.009\n")
+    sw2 = Sweep.from_dict(_with(scenario=str(sc)))
+    with pytest.raises(SweepError, match="base scenario"):
+        run_sweep(sw2, tmp_path / "o", resume=True, progress=False)
+
+
+def test_a_killed_sweep_resumes_to_the_same_results(tmp_path):
+    """SIGKILL a sweep process once a block is stored; ``resume`` completes it, and every
+    stored value equals an uninterrupted run's."""
+    f = tmp_path / "s.toml"
+    f.write_text('name = "k"\nscenario = "case1"\ncontroller = "pd"\nruns = 12\n'
+                 'duration_s = 0.05\n[params.delay_s]\ndist = "uniform"\nlow = 0.0\n'
+                 'high = 0.002\n')
+    out = tmp_path / "killed"
+    code = ("import sys, time; from maglev_control.sweep import load_sweep, run_sweep\n"
+            "import maglev_control.sweep as S\n"
+            "orig = S.SweepStore.write\n"
+            "def slow(self, rows):\n    orig(self, rows); time.sleep(0.5)\n"
+            "S.SweepStore.write = slow\n"
+            f"run_sweep(load_sweep({str(f)!r}), {str(out)!r}, block_size=2, progress=False)\n")
+    proc = subprocess.Popen([sys.executable, "-c", code])
+    store = out / "results.sqlite"
+    deadline = time.monotonic() + 120
+    n = 0
+    while time.monotonic() < deadline and proc.poll() is None:
+        if store.exists():
+            try:
+                with sqlite3.connect(f"file:{store}?mode=ro", uri=True) as db:
+                    n = db.execute("SELECT COUNT(*) FROM runs").fetchone()[0]
+            except sqlite3.DatabaseError:
+                n = 0
+            if n >= 2:
+                break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert 2 <= n < 12, n  # killed part-way
+    sw = load_sweep(f)
+    run_sweep(sw, out, resume=True, progress=False)
+    ref = run_sweep(sw, tmp_path / "whole", progress=False)
+    rows = {}
+    for path in (store, ref):
+        with sqlite3.connect(path) as db:
+            rows[path] = db.execute("SELECT idx, params, metrics FROM runs ORDER BY idx").fetchall()
+    assert len(rows[store]) == 12 and rows[store] == rows[ref]

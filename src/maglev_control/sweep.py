@@ -429,6 +429,10 @@ class SweepStore:
         except sqlite3.DatabaseError as exc:
             self.close()
             raise SweepError(self._corrupt(exc)) from None
+        except SweepError:  # refused (another sweep's store, or in use): let go of it
+            if self._lock is not None:
+                self.close()
+            raise
 
     def _take_lock(self) -> None:
         """One process per store: a second ``--resume`` on the same output would compute

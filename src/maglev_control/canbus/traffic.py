@@ -63,10 +63,17 @@ def message_frame_bits(m: Message, samples: int = 256, seed: int = 0) -> float:
     the background overshot every target by about 0.004 (0.999 gave an offered 1.003)."""
     if m.payload is None:
         return expected_frame_bits(m.can_id, m.n_bytes, seed=seed)
-    rng = np.random.default_rng([seed, m.can_id, 7])
+    return _payload_frame_bits(m.payload, m.can_id, m.extended, samples, seed)
+
+
+@lru_cache(maxsize=64)
+def _payload_frame_bits(payload, can_id: int, extended: bool, samples: int,
+                        seed: int) -> float:
+    # cached: a CAN delay model plans its bus once per run (DBC encoding: 13 ms a time)
+    rng = np.random.default_rng([seed, can_id, 7])
     tot = 0
     for k in range(samples):
-        tot += stuffed_body_bits(m.can_id, bytes(m.payload(k, rng)), m.extended) + 13
+        tot += stuffed_body_bits(can_id, bytes(payload(k, rng)), extended) + 13
     return tot / samples
 
 

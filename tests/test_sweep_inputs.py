@@ -70,6 +70,14 @@ def test_what_the_fuzzing_pass_found_is_refused_with_the_key(data, match):
         Sweep.from_dict(data, "f.toml")
 
 
+def test_an_unknown_controller_in_a_scenario_is_the_files_fault():
+    """Found by the fuzzing below: ``[controller] name = ""`` raised UnknownNameError."""
+    d = json.loads(json.dumps(load_scenario("case1").data))
+    d["controller"] = {"name": ""}
+    with pytest.raises(ScenarioError, match="s.toml: unknown controller ''"):
+        Scenario.from_dict(d, "s.toml")
+
+
 def test_the_shipped_example_and_a_bounded_normal_still_load():
     ok = _with(params={"gap_noise_m": {"dist": "normal", "mean": 1e-5, "std": 5e-6,
                                        "min": 0.0}})
@@ -103,7 +111,10 @@ _values = st.one_of(st.none(), st.booleans(), st.integers(-10**20, 10**20),
                                     max_size=2))
 
 
-@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# derandomized: the same examples every run (a fuzz test must not be flaky; widen the
+# search by raising max_examples locally)
+@settings(max_examples=120, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.too_slow])
 @given(key=st.sampled_from(["name", "scenario", "controller", "runs", "seed", "duration_s",
                             "failure_sse_m", "record_every", "params", "description",
                             "p.dist", "p.low", "p.high", "p.mean", "p.std", "p.values",
@@ -122,7 +133,8 @@ def test_any_mutated_sweep_file_loads_or_raises_a_sweep_error(key, value):
         pass
 
 
-@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=80, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.too_slow])
 @given(section=st.sampled_from(["plant", "initial", "delay", "sensor", "simulation",
                                 "controller", "target", "disturbance"]),
        key=st.sampled_from(["gap_m", "mass_offset_kg", "model", "delay_s", "duration_s",
@@ -139,7 +151,7 @@ def test_any_mutated_scenario_loads_or_raises_a_scenario_error(section, key, val
         pass
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, derandomize=True, database=None)
 @given(raw=st.binary(max_size=200))
 def test_any_bytes_as_a_sweep_file_load_or_raise_a_sweep_error(raw, tmp_path_factory):
     f = tmp_path_factory.mktemp("fz") / "s.toml"

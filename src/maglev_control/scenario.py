@@ -41,7 +41,7 @@ from .controllers import Controller, get_controller
 from .delay import ConstantDelay, DelayModel, TraceDelay, UniformDelay
 from .disturbance import Disturbance
 from .engine import RunSpec, TimeGrid
-from .errors import ConfigurationError, MaglevError, ParameterError
+from .errors import MaglevError
 from .plants import ElectromagnetParams, PlantModel, StateDelayTerm
 from .sensors import SensorModel
 
@@ -179,8 +179,11 @@ class Scenario:
                 sc.controller()
         except ScenarioError:
             raise
-        except (ParameterError, ConfigurationError, ValueError, TypeError) as exc:
-            raise ScenarioError(f"{path}: {exc}") from exc
+        except (MaglevError, ValueError, TypeError, KeyError) as exc:
+            # e.g. an unknown controller name (UnknownNameError is a KeyError): the file's
+            # fault, reported as such
+            msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+            raise ScenarioError(f"{path}: {msg}") from exc
         return sc
 
     # ---- builders ------------------------------------------------------------------

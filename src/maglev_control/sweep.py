@@ -64,6 +64,7 @@ from . import metrics
 from ._toml import read_toml
 from .engine.result import json_safe
 from .errors import MaglevError
+from .scenario import _SCHEMA, load_scenario
 
 __all__ = ["SweepError", "Sweep", "load_sweep", "run_sweep", "SweepStore", "summarize",
            "wilson_interval", "write_runs_csv"]
@@ -84,10 +85,14 @@ class SweepError(MaglevError, ValueError):
     """A sweep file or store is malformed: the message names the file and the key."""
 
 
-#: the scenario schema's ranges of the physical parameters a sweep draws
-_RANGES = {"mass_offset_kg": (-1e4, 1e4), "bus_load": (0.0, 0.999), "delay_s": (0.0, 1.0),
-           "delay_min_s": (0.0, 1.0), "delay_max_s": (0.0, 1.0), "gap_noise_m": (0.0, 0.01),
-           "velocity_noise_m_s": (0.0, 10.0), "current_noise_A": (0.0, 100.0)}
+#: where each physical parameter a sweep draws stands in the scenario schema: its range
+#: is the schema's (one table of ranges for both file kinds)
+_SCHEMA_KEYS = {"mass_offset_kg": ("plant", "mass_offset_kg"), "bus_load": ("delay", "load"),
+                "delay_s": ("delay", "delay_s"), "delay_min_s": ("delay", "min_s"),
+                "delay_max_s": ("delay", "max_s"), "gap_noise_m": ("sensor", "gap_noise_m"),
+                "velocity_noise_m_s": ("sensor", "velocity_noise_m_s"),
+                "current_noise_A": ("sensor", "current_noise_A")}
+_RANGES = {name: _SCHEMA[a][b][1] for name, (a, b) in _SCHEMA_KEYS.items()}
 #: controller parameters have no schema range: finite and at most this in magnitude (the
 #: controller's own validation then decides)
 _CONTROLLER_BOUND = 1e12
@@ -162,10 +167,12 @@ class Sweep:
         if not isinstance(runs, int) or isinstance(runs, bool) or not 1 <= runs <= 10_000_000:
             raise SweepError(f"{path}: 'runs' must be an integer in [1, 10000000], got {runs!r}")
         seed = _number(path, "seed", data.get("seed", 0), 0, 2**63 - 1, integer=True)
-        if "duration_s" in data:  # the scenario schema's range
-            _number(path, "duration_s", data["duration_s"], 1e-4, 3600.0)
+        sim = _SCHEMA["simulation"]  # the scenario schema's ranges
+        if "duration_s" in data:
+            _number(path, "duration_s", data["duration_s"], *sim["duration_s"][1])
         if "record_every" in data:
-            _number(path, "record_every", data["record_every"], 1, 10**6, integer=True)
+            _number(path, "record_every", data["record_every"], *sim["record_every"][1],
+                    integer=True)
         if "failure_sse_m" in data:  # a steady-state error above it fails a run
             _number(path, "failure_sse_m", data["failure_sse_m"], 0.0, 0.1, lo_open=True)
         params = data.get("params", {})
@@ -288,8 +295,6 @@ class Sweep:
         return out
 
     def _base(self):
-        from .scenario import load_scenario
-
         return load_scenario(self.scenario)
 
     def grid(self):
@@ -366,12 +371,6 @@ def _version() -> str:
         return version("maglev-control")
     except PackageNotFoundError:  # pragma: no cover - a source tree without metadata
         return "unknown"
-
-
-def load_scenario(name: str):
-    from .scenario import load_scenario as load
-
-    return load(name)
 
 
 def load_sweep(path: str | Path) -> Sweep:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -30,6 +31,7 @@ from maglev_control.controllers import current_from_force
 G = 9.81
 
 
+@pytest.mark.filterwarnings("ignore::maglev_control.NumericsWarning")  # coarse on purpose
 def test_rk4_is_fourth_order_on_a_smooth_open_loop_case():
     """Lagged current loop, constant command above i0: smooth, no events."""
     plant = PlantModel(input="current_lag", current_lag_s=1e-3)
@@ -307,3 +309,93 @@ def test_shared_constant_delay_chunks_equal_the_reference(delay):
         assert rr.status == rb.status and rr.t_end == pytest.approx(rb.t_end, rel=1e-12)
         np.testing.assert_allclose(rb.gap, rr.gap, rtol=1e-12, atol=0)
         np.testing.assert_allclose(rb.measured["gap"], rr.measured["gap"], rtol=1e-12, atol=0)
+
+
+# ---- the contact step and the chopper (issue 18 section 1) ------------------------------
+def _falling_pd(plant, dt, **kw):
+    """PD at 30 ms delay: unstable, it lifts and slams onto the rail within 0.06 s."""
+    return simulate("pd", plant, delay=30e-3, duration_s=0.5, dt_s=dt, controller_rate_Hz=1e4,
+                    **kw)
+
+
+def test_the_state_at_a_rail_contact_does_not_depend_on_dt_and_conserves_energy():
+    """Before the contact step was integrated again finely the impact speed was -24 /
+    -19 / -652 m/s at dt 10 / 50 / 100 us (the last RK4 stages deep inside the 1/x^2
+    force). Energy check over the last controller period (current held, no
+    disturbance): 1/2 v^2 - g x + km i^2 U(x) is constant, with U = 1/x above the force
+    law's floor x_min and its linear continuation below it."""
+    plant = PlantModel()
+    km = plant.params.force_constant / plant.params.mass_kg
+    xmin = float(plant.pack()[26])  # the floor of the gap inside the force law
+    speeds = []
+    for dt in (1e-5, 5e-5, 1e-4):
+        r = _falling_pd(plant, dt)
+        assert r.status == "rail_contact" and r.gap[-1] == 0.0
+        speeds.append(r.velocity[-1])
+        i = r.current[-1]  # held over the last period (the ideal source)
+        x0, v0 = r.gap[-2], r.velocity[-2]
+        assert r.t_end - r.time[-2] < 1e-4
+        v_energy = -math.sqrt(v0**2 - 2 * G * x0 + 2 * km * i**2 * (2 / xmin - 1 / x0))
+        assert r.velocity[-1] == pytest.approx(v_energy, rel=1e-4)
+    assert -30.0 < speeds[0] < -20.0
+    np.testing.assert_allclose(speeds, speeds[0], rtol=1e-4)
+
+
+def test_the_voltage_model_keeps_its_current_in_range_and_its_contact_physical_at_coarse_dt():
+    """Before: +6e7 m/s and 4e7 A in the last record at dt 100 us, currents below 0
+    mid-run. The chopper cannot reverse the current (the zero crossing is located and
+    the current held at 0); the contact step is integrated again finely."""
+    plant = PlantModel(input="voltage")
+    ends = []
+    for dt in (1e-5, 1e-4):
+        with warnings.catch_warnings(record=True) as w:
+            warnings.simplefilter("always")
+            r = _falling_pd(plant, dt)
+        assert [x.category for x in w] == ([mc.NumericsWarning] if dt > 5.2e-5 else [])
+        assert w == [] or w[0].filename == __file__  # pointed at the caller's line
+        assert r.status == "rail_contact"
+        assert np.all(r.current >= 0.0) and np.all(r.current <= plant.current_limit_A)
+        ends.append((r.t_end, r.velocity[-1], r.current[-1]))
+    assert abs(ends[0][0] - ends[1][0]) < 2e-6
+    assert ends[0][1] == pytest.approx(ends[1][1], rel=1e-3)
+    assert abs(ends[0][1]) < 5.0
+
+
+def test_the_chopper_clip_is_located_inside_the_step_so_rk4_keeps_its_order():
+    """A 12 mm start makes the chopper's drive saturate and leave its clip mid-step.
+    Without the split the current's error shrank 1.5x per halving of dt (4.1e-7, 2.6e-7
+    A at 20, 10 us; order below 1); with it 16x (order 4)."""
+    plant = PlantModel(input="voltage")
+    x0 = (0.012, 0.0, plant.params.equilibrium_current(0.012))
+    kw = dict(delay=1e-3, duration_s=0.3, controller_rate_Hz=1e4, initial_state=x0)
+    ref = simulate("pd", plant, dt_s=1.25e-6, **kw).current
+    errs = [np.abs(simulate("pd", plant, dt_s=dt, **kw).current - ref).max()
+            for dt in (2e-5, 1e-5)]
+    assert errs[0] / errs[1] > 10.0, errs
+
+
+def test_voltage_and_reference_engines_agree_through_splits_floors_and_contact():
+    plant = PlantModel(input="voltage")
+    kw = dict(delay=30e-3, duration_s=0.06, dt_s=5e-5, controller_rate_Hz=1e4)
+    a = simulate("pd", plant, engine="compiled", **kw)
+    b = simulate("pd", plant, engine="python", **kw)
+    assert a.status == b.status == "rail_contact"
+    assert a.t_end == pytest.approx(b.t_end, rel=1e-12)
+    for name in ("gap", "velocity", "current"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert np.max(np.abs(x - y)) <= 1e-12 * np.max(np.abs(y)), name
+
+
+def test_a_step_too_coarse_for_the_coil_is_warned_once_per_batch():
+    plant = PlantModel(input="voltage")
+    tau = plant.electrical_time_constant_s()
+    assert tau == pytest.approx(plant.params.inductance_constant
+                                / (0.016 * (plant.params.coil_resistance_ohm + 170.0)))
+    with pytest.warns(mc.NumericsWarning, match=r"dt_s = 0.0001 s is coarse.*'voltage'") as w:
+        simulate_batch([RunSpec(controller=mc.get_controller("pd"), plant=plant)] * 3,
+                       TimeGrid(duration_s=0.01, dt_s=1e-4))
+    assert len([x for x in w if issubclass(x.category, mc.NumericsWarning)]) == 1
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", mc.NumericsWarning)
+        simulate("pd", plant, duration_s=0.01)  # dt 10 us: fine
+        simulate("pd", duration_s=0.01, dt_s=1e-4)  # the ideal source has no coil

@@ -36,6 +36,7 @@ from .engine import RunSpec, TimeGrid, simulate, simulate_batch  # noqa: E402
 from .errors import (  # noqa: E402
     ConfigurationError,
     MaglevError,
+    NumericsWarning,
     ParameterError,
     RiccatiError,
     UnknownNameError,
@@ -68,6 +69,7 @@ __all__ = [
     "simulate_batch",
     "ConfigurationError",
     "MaglevError",
+    "NumericsWarning",
     "ParameterError",
     "RiccatiError",
     "UnknownNameError",

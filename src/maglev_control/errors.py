@@ -35,6 +35,10 @@ class RiccatiError(MaglevError, ArithmeticError):
     """The delay-Riccati equation (paper Eq. 21) has no stabilising solution."""
 
 
+class NumericsWarning(UserWarning):
+    """Settings that run, but give inaccurate numbers (a step too coarse for the plant)."""
+
+
 def check_finite(name: str, value: Any) -> float:
     """Return ``value`` as float, raising :class:`ParameterError` if not finite."""
     try:

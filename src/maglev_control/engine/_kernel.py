@@ -658,7 +658,7 @@ def _run_ticks(mid, cid, G, I, O, pl, ctl, hist, rec, found, cnt):
             else:
                 nflag = plant_step_lanes(mid, plain, dt, S, Q, P)
                 if nflag > 0:
-                    plant_flags(mid, S, Q, P, pl.flag)
+                    plant_flags(mid, dt, Wk, ws, N if node_jump else 0, S, Q, P, pl.flag)
             if nflag > 0:
                 _events(mid, t, dt, Wk, ws, node_jump, O, pl, ctl, N, P, R, nsig, rec, cnt)
             _store_node(Wk, ws1, 0, S, N, R)

@@ -27,6 +27,8 @@ _herm = hermite.py_func
 _skid_accel = M.skid_accel.py_func
 _coeffs = M.stage_coeffs.py_func
 _a2 = M.a2_terms.py_func
+_lag = M.lagrange3.py_func
+_region = M.clip_region.py_func
 
 
 class _History:
@@ -53,17 +55,111 @@ class _History:
                       self.dt, th) for c in range(len(self.x0))]
 
 
-def _cross(y0, d0, y1, d1, dt, level):
-    lo, hi = 0.0, 1.0
-    f_lo = y0 - level
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        f_mid = _herm(y0, d0, y1, d1, dt, mid) - level
-        if (f_mid > 0.0) == (f_lo > 0.0):
-            lo, f_lo = mid, f_mid
-        else:
-            hi = mid
-    return hi
+def _fine_contact(f_sub, level: float, down: bool, ci: int = 0):
+    """The reference's own fine integration of a contact step (the compiled plug's rule,
+    written again): ``f_sub(s0, h, x, k) -> (x_new, k_new)`` is one RK4 step of ``h``
+    from the step fraction ``s0``. Substeps 1, 2, 4 .. until two agree; the crossing
+    bisected inside the substep that makes it; ``ci``: the state component that crosses
+    ``level``. Returns ``(found, fraction, state, m)``."""
+    def hit(x):
+        return x[ci] <= level if down else x[ci] >= level
+
+    def locate(m):
+        x, k = f_sub.start()
+        h = 1.0 / m
+        for j in range(m):
+            s0 = j * h
+            xn, kn = f_sub(s0, h, x, k)
+            if hit(xn):
+                lo, hi = 0.0, 1.0
+                for _ in range(60):
+                    mid = 0.5 * (lo + hi)
+                    if hit(f_sub(s0, mid * h, x, k)[0]):
+                        hi = mid
+                    else:
+                        lo = mid
+                return True, s0 + hi * h, f_sub(s0, hi * h, x, k)[0]
+            x, k = xn, kn
+        return False, 1.0, x
+
+    def close(a, b):
+        return abs(a - b) <= M.CONTACT_TOL_REL * max(abs(a), abs(b)) + 1e-12
+
+    m = 1
+    ok, th, xe = locate(m)
+    while m < M.CONTACT_MAX_SUB:
+        m *= 2
+        ok2, th2, xe2 = locate(m)
+        # a crossing in the first substep at both m: the same single step, proves nothing
+        same = (ok2 == ok and th2 * m >= 1.0 and abs(th2 - th) <= M.CONTACT_TOL_TIME
+                and close(xe[1], xe2[1]) and close(xe[2], xe2[2]))
+        ok, th, xe = ok2, th2, xe2
+        if same:
+            break
+    return ok, th, xe, m
+
+
+def _advance(f_sub, m: int, th: float) -> list[float]:
+    """State at the fraction ``th`` of the step in substeps of ``1/m``."""
+    x, k = f_sub.start()
+    h = 1.0 / m
+    j = 0
+    while (j + 1) * h <= th:
+        x, k = f_sub(j * h, h, x, k)
+        j += 1
+    if th - j * h > 0.0:
+        x, k = f_sub(j * h, th - j * h, x, k)
+    return x
+
+
+def _clip(i, icmd, p) -> int:
+    return _region(i, icmd, p[M.RES], p[M.KC], p[M.UMAX])
+
+
+def _split(sub, level: float, down: bool, floor: bool) -> list[float]:
+    """The step split where the current crosses ``level``: the end state."""
+    ok, th, xe, _m = _fine_contact(sub, level, down, ci=2)
+    if ok and th < 1.0:
+        xz = [xe[0], xe[1], level if floor else xe[2]]
+        cz, az = sub.inputs(th)
+        xe, _k = sub(th, 1.0 - th, xz, sub.f(sub.q, cz, xz, az))
+    return [xe[0], xe[1], max(xe[2], 0.0)]
+
+
+class _SubStep:
+    """RK4 steps of part of one step of one magnet, its stage inputs interpolated by the
+    quadratic through their values at the step's fractions 0, 1/2 and 1."""
+
+    def __init__(self, f, q, x0, k0, c0, ch, c1, a0, ah, a1, dt, ideal):
+        self.f, self.q, self.x0, self.k0 = f, q, x0, k0
+        self.c, self.a, self.dt, self.ideal = (c0, ch, c1), (a0, ah, a1), dt, ideal
+
+    def start(self):
+        return list(self.x0), list(self.k0)
+
+    def inputs(self, s):
+        c0, ch, c1 = self.c
+        a0, ah, a1 = self.a
+        return ((_lag(c0[0], ch[0], c1[0], s), _lag(c0[1], ch[1], c1[1], s)),
+                (_lag(a0[0], ah[0], a1[0], s), _lag(a0[1], ah[1], a1[1], s)))
+
+    def __call__(self, s0, h, x, k1):
+        f, q = self.f, self.q
+        cm, am = self.inputs(s0 + 0.5 * h)
+        ce, ae = self.inputs(s0 + h)
+        d = h * self.dt
+        h2 = 0.5 * d
+        k2 = f(q, cm, [x[c] + h2 * k1[c] for c in range(3)], am)
+        k3 = f(q, cm, [x[c] + h2 * k2[c] for c in range(3)], am)
+        k4 = f(q, ce, [x[c] + d * k3[c] for c in range(3)], ae)
+        s6 = d / 6.0
+        xn = [x[c] + s6 * (k1[c] + 2.0 * k2[c] + 2.0 * k3[c] + k4[c]) for c in range(3)]
+        if self.ideal:
+            xn[2] = x[2]
+        kn = f(q, ce, xn, ae)
+        if self.ideal:
+            kn[2] = 0.0
+        return xn, kn
 
 
 def run_reference(spec, grid, pk, out, r: int) -> None:
@@ -205,6 +301,7 @@ def run_reference(spec, grid, pk, out, r: int) -> None:
                 E1.append(f(q, c1, Xn[q], a1[q]))
                 gmin[q] = min(gmin[q], Xn[q][0])
             best, hit, level, code = 2.0, -1, 0.0, EL.ST_COMPLETED
+            landed, subs, m_hit, x_hit = set(), {}, 1, None
             for q in range(P):
                 xn = Xn[q][0]
                 if free[q] == 1.0 and xn >= p[M.SKID] and gmin[q] >= p[M.LIFT] \
@@ -213,20 +310,60 @@ def run_reference(spec, grid, pk, out, r: int) -> None:
                     Xn[q] = [p[M.SKID], 0.0, Xn[q][2]]
                     free[q] = 0.0
                     E1[q] = f(q, c1, Xn[q], a1[q])
+                    landed.add(q)
                     continue
-                if xn <= p[M.RAIL]:
+                if xn <= p[M.RAIL] or -Xn[q][1] * dt > M.NEAR_RAIL * (xn - p[M.RAIL]):
+                    # on the rail, or closing on it faster than a step resolves
                     lv, c = p[M.RAIL], EL.ST_RAIL
                 elif free[q] == 1.0 and xn >= p[M.SKID]:
                     lv, c = p[M.SKID], EL.ST_SKID
                 else:
                     continue
-                fr = _cross(X[q][0], k1[q][0], xn, E1[q][0], dt, lv)
+                sub = _SubStep(f, q, X[q], k1[q], c0, ch, c1, a0[q], ah[q], a1[q], dt, ideal)
+                subs[q] = sub
+                ok, fr, xe, m = _fine_contact(sub, lv, c == EL.ST_RAIL)
+                if not ok:  # the coarse step overshot: the fine end state; the run goes on
+                    Xn[q] = list(xe)
+                    E1[q] = f(q, c1, Xn[q], a1[q])
+                    if ideal:
+                        E1[q][2] = 0.0
+                    continue
                 if fr < best:
-                    best, hit, level, code = fr, q, lv, c
+                    best, hit, level, code, m_hit, x_hit = fr, q, lv, c, m, xe
+            if hit < 0 and model == M.MODEL_VOLTAGE:
+                for q in range(P):
+                    if q in landed:
+                        continue
+                    sub = _SubStep(f, q, X[q], k1[q], c0, ch, c1, a0[q], ah[q], a1[q], dt, ideal)
+                    if Xn[q][2] < 0.0:
+                        # the chopper cannot reverse the current: split at its zero, the
+                        # rest of the step from exactly 0
+                        Xn[q] = _split(sub, 0.0, True, True)
+                    else:
+                        z0 = _clip(X[q][2], u[q], p)
+                        z1 = _clip(Xn[q][2], u[q], p)
+                        if z0 == z1 or p[M.KC] <= 0.0:
+                            continue
+                        # the chopper's drive entered or left its clip |u| = u_max: split
+                        # where the current crosses that level (u falls as i rises)
+                        up = z1 > z0
+                        plus = (z0 == 0) if up else (z0 == 1)
+                        lvl = (p[M.RES] * u[q] + p[M.KC] * u[q]
+                               - (p[M.UMAX] if plus else -p[M.UMAX])) / p[M.KC]
+                        Xn[q] = _split(sub, lvl, not up, False)
+                    E1[q] = f(q, c1, Xn[q], a1[q])
             if hit >= 0:
                 te = t + best * dt
-                state = [_herm(X[q][c], k1[q][c], Xn[q][c], E1[q][c], dt, best)
-                         for q in range(P) for c in range(3)]
+                state = []
+                for q in range(P):
+                    if q in landed:
+                        state += Xn[q]
+                    elif q == hit:
+                        state += list(x_hit)
+                    else:
+                        sub = subs.get(q) or _SubStep(f, q, X[q], k1[q], c0, ch, c1, a0[q],
+                                                      ah[q], a1[q], dt, ideal)
+                        state += _advance(sub, m_hit, best)
                 state[3 * hit] = level
                 status, t_end, where, alive = code, te, hit, False
                 record(te, state)

@@ -31,7 +31,13 @@ import numpy as np
 
 from ..controllers import Controller, get_controller
 from ..delay import DelayModel, as_delay_model
-from ..errors import ConfigurationError, ParameterError, check_nonnegative, check_positive
+from ..errors import (
+    ConfigurationError,
+    NumericsWarning,
+    ParameterError,
+    check_nonnegative,
+    check_positive,
+)
 from ..plants import PlantModel, PlantPlug, plant_id
 from ..sensors import SensorModel
 from . import _layout as EL
@@ -451,6 +457,18 @@ def _run_python(specs: Sequence[RunSpec], grid: TimeGrid, packed: Sequence[_Pack
     return out
 
 
+def _caller_level() -> int:
+    """The ``stacklevel`` that points a warning at the first frame outside this package
+    (the user's call, through ``simulate`` or a study)."""
+    import sys
+
+    pkg = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    f, level = sys._getframe(1), 1
+    while f is not None and os.path.abspath(f.f_code.co_filename).startswith(pkg):
+        f, level = f.f_back, level + 1
+    return level
+
+
 def simulate_batch(
     specs: Sequence[RunSpec], grid: TimeGrid | None = None, *, engine: EngineName = "auto",
     progress: bool | Callable[[int, int], None] = False, chunk: int | str = "auto",
@@ -511,6 +529,12 @@ def simulate_batch(
                 f"specs[{k}] has {s.plant.n_points} point(s) and {s.plant.n_state} states, "
                 f"specs[0] {first.plant.n_points} and {first.plant.n_state}; one batch per "
                 f"plant layout")
+    said: set[str] = set()
+    for s in specs:
+        for w in s.plant.step_warnings(grid.dt_s):
+            if w not in said:
+                said.add(w)
+                warnings.warn(w, NumericsWarning, stacklevel=_caller_level())
     eng = _choose_engine(first.controllers[0], engine)
     cb = _progress_printer() if progress is True else (progress or None)
     t0 = _time.perf_counter()

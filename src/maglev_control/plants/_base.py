@@ -42,7 +42,8 @@ of levitation points; a lane of the controllers is ``l = p R + r``):
 ``step_lanes``      the same for every run: a specialised, vectorised function; both
                     return how many points flagged an event (``plain``: no
                     time-varying coefficients, no delayed-state term)
-``flags``           ``(S, Q, P, flag)``: which runs flagged
+``flags``           ``(dt, W, ws, b0, S, Q, P, flag)``: which runs flagged (``W[ws]``
+                    the step start, as for ``resolve``)
 ``resolve``         ``(r, t, dt, W, ws, b0, S, Q, P) -> (code, t_event, n)``: a
                     flagged, finite run: 0 to go on (``n`` points landed on supports),
                     or a contact status with the point ``n`` and the located time;
@@ -97,7 +98,7 @@ HOOKS: dict[str, tuple[str, bool]] = {
     "first_stage_lanes": ("S, Q, P", False),
     "step_one": ("plain, dt, S, Q, P", True),
     "step_lanes": ("plain, dt, S, Q, P", True),
-    "flags": ("S, Q, P, flag", False),
+    "flags": ("dt, W, ws, b0, S, Q, P, flag", False),
     "resolve": ("r, t, dt, W, ws, b0, S, Q, P", True),
     "outputs": ("j, XD, Y, l0, P", False),
 }
@@ -183,6 +184,11 @@ class PlantPlug(ABC):
     def state_delay_s(self) -> float:
         """The longest delay of a delayed-state term (sizes the history); 0: none."""
         return 0.0
+
+    def step_warnings(self, dt_s: float) -> list[str]:
+        """Reasons the engine's step ``dt_s`` is too coarse for this plant (warned once
+        per batch; default none)."""
+        return []
 
     def describe(self) -> dict[str, Any]:
         """Settings for result metadata."""

@@ -36,7 +36,7 @@ import numpy as np
 from numba import njit
 
 from ..engine import _layout as EL
-from ..engine._rk4 import cross, hermite, rk4_for
+from ..engine._rk4 import rk4_for
 
 # ---- the packed parameter vector of one run (PlantModel.pack) -----------------------
 KF = 0  # force constant mu0*A*N^2/4                [N m^2 / A^2]
@@ -208,11 +208,26 @@ def force_to_current(force, gap, kf):
 
 
 @njit(**_JIT)
-def _is_event(x, v, i, rail, skid, free, live):
+def clip_region(i, icmd, res, kc, umax):
+    """Where the chopper's drive ``u = R i_cmd + k_C (i_cmd - i)`` of :func:`rhs` is at
+    current ``i``: 0 clipped at ``+u_max``, 1 inside, 2 clipped at ``-u_max`` (a step
+    that changes it crosses a kink of the right-hand side: :func:`resolve` splits it
+    there)."""
+    u = res * icmd + kc * (icmd - i)
+    return 0 if u > umax else (2 if u < -umax else 1)
+
+
+@njit(**_JIT)
+def _is_event(x, v, i, rail, skid, free, live, coil, dt):
     """1 if a live magnet touched the rail, or the skids while free, or went non-finite
-    (``s <= 1e300`` is false for inf and NaN alike), else 0."""
+    (``s <= 1e300`` is false for inf and NaN alike), or (``coil``: the voltage model) its
+    current fell below zero (the callers add a change of the chopper's clip), or it
+    closes on the rail so fast that a step covers more than :data:`NEAR_RAIL` of what is
+    left of its gap (where the 1/x^2 force outruns the step: :func:`resolve` integrates
+    such a step again finely), else 0."""
     bad = (x <= rail) | ((free > 0.0) & (x >= skid)) | \
-        (not (abs(x) + abs(v) + abs(i) <= 1e300))
+        (not (abs(x) + abs(v) + abs(i) <= 1e300)) | (coil & (i < 0.0)) | \
+        (-v * dt > NEAR_RAIL * (x - rail))
     return np.int64(bad & (live > 0.0))
 
 
@@ -279,6 +294,7 @@ def _step_point(model, plain, dt, S, Q, P, r, p):
     x0 = 3 * p
     fr = Q[b + QP_FREE, r]
     lv = Q[Q_LIVE, r]
+    i0 = S[x0 + 2, r]
     xn, e = _point_rk4(model, plain, dt, Q[Q_GE1, r], Q[Q_KM1, r], Q[Q_GE2, r], Q[Q_KM2, r],
                        Q[Q_XMIN, r], Q[Q_INVT, r], Q[Q_RES, r], Q[Q_KC, r], Q[Q_UMAX, r],
                        Q[Q_INVLC, r], Q[b + QP_U, r], Q[b + QP_AXH, r], Q[b + QP_AVH, r],
@@ -294,7 +310,14 @@ def _step_point(model, plain, dt, S, Q, P, r, p):
         S[N + x0 + 2, r] = e[2]
     g = 2 * N + p
     S[g, r] = min(S[g, r], xn[0])
-    return _is_event(xn[0], xn[1], xn[2], Q[Q_RAIL, r], Q[Q_SKID, r], fr, lv)
+    ev = _is_event(xn[0], xn[1], xn[2], Q[Q_RAIL, r], Q[Q_SKID, r], fr, lv,
+                   model == MODEL_VOLTAGE, dt)
+    if model == MODEL_VOLTAGE:
+        u = Q[b + QP_U, r]
+        ev |= np.int64((clip_region(i0, u, Q[Q_RES, r], Q[Q_KC, r], Q[Q_UMAX, r])
+                        != clip_region(xn[2], u, Q[Q_RES, r], Q[Q_KC, r], Q[Q_UMAX, r]))
+                       & (lv > 0.0))
+    return ev
 
 
 @njit(**_JIT)
@@ -364,11 +387,16 @@ def _lanes(model, plain, dt, S, Q, P):
             v[r] = xn[1]
             fx[r] = e[0]
             fv[r] = e[1]
+            if model == MODEL_VOLTAGE:  # a change of the chopper's clip inside the step
+                n += np.int64((clip_region(cur[r], u[r], res[r], kc[r], umax[r])
+                               != clip_region(xn[2], u[r], res[r], kc[r], umax[r]))
+                              & (lv > 0.0))
             if model != MODEL_CURRENT:  # (else i and its zero derivative stay as they are)
                 cur[r] = xn[2]
                 fi[r] = e[2]
             gmin[r] = min(gmin[r], xn[0])
-            n += _is_event(xn[0], xn[1], xn[2], rail[r], skid[r], fr, lv)
+            n += _is_event(xn[0], xn[1], xn[2], rail[r], skid[r], fr, lv, model == MODEL_VOLTAGE,
+                           dt)
     return n
 
 
@@ -642,15 +670,197 @@ def step_lanes(v, plain, dt, S, Q, P):
 
 
 @njit(**_JIT)
-def flags(v, S, Q, P, flag):
+def flags(v, dt, W, ws, b0, S, Q, P, flag):
     """Flag the live runs with a magnet on the rail, or on the skids while free, or a
     non-finite state (called when the step counted some)."""
+    coil = _model(Q) == MODEL_VOLTAGE
     for r in range(S.shape[1]):
         f = 0
         for p in range(P):
             f += _is_event(S[3 * p, r], S[3 * p + 1, r], S[3 * p + 2, r], Q[Q_RAIL, r],
-                           Q[Q_SKID, r], Q[Q_SHARED + QP * p + QP_FREE, r], Q[Q_LIVE, r])
+                           Q[Q_SKID, r], Q[Q_SHARED + QP * p + QP_FREE, r], Q[Q_LIVE, r],
+                           coil, dt)
+            if coil:
+                b = Q_SHARED + QP * p
+                f += int((clip_region(W[ws, b0 + 3 * p + 2, r], Q[b + QP_U, r], Q[Q_RES, r],
+                                      Q[Q_KC, r], Q[Q_UMAX, r])
+                          != clip_region(S[3 * p + 2, r], Q[b + QP_U, r], Q[Q_RES, r], Q[Q_KC, r],
+                                         Q[Q_UMAX, r])) & (Q[Q_LIVE, r] > 0.0))
         flag[r] = f
+
+
+# ---- a contact inside a step, integrated again finely ---------------------------------
+# The step that crosses the rail or the skids went past them: its last stages saw the
+# 1/x^2 force far inside the limit (floored at XMIN), so neither its end state nor an
+# interpolant through it says how the magnet arrived (measured before this was done, the
+# ideal current source, PD at 30 ms delay: impact speed -24 / -19 / -652 m/s at dt 10 /
+# 50 / 250 us; the voltage model +6e7 m/s and 4e7 A at 250 us). The step is integrated
+# again from its start with m = 1, 2, 4 .. CONTACT_MAX_SUB substeps (the stage
+# coefficients and A2 inputs, known at the step's fractions 0, 1/2 and 1, interpolated by
+# the quadratic through them; exact where they are constant) until the located time and
+# the state there agree between m and 2m; the crossing is bisected inside the substep
+# that makes it.
+CONTACT_MAX_SUB = 4096
+NEAR_RAIL = 0.1  # a step closing more than this share of the gap left is integrated again
+CONTACT_TOL_TIME = 1e-9  # of the step
+CONTACT_TOL_REL = 1e-6  # of the velocity and current at contact
+
+
+@njit(**_JIT)
+def lagrange3(y0, yh, y1, s):
+    """The quadratic through a step's stage values at fractions 0, 1/2 and 1, at fraction
+    ``s`` (a constant stays bit for bit itself)."""
+    if y0 == yh and yh == y1:
+        return y0
+    return 2.0 * (s - 0.5) * (s - 1.0) * y0 - 4.0 * s * (s - 1.0) * yh \
+        + 2.0 * s * (s - 0.5) * y1
+
+
+@njit(cache=True, error_model="numpy")
+def _sub_step(model, Q, r, p, dt, s0, h, x, k1):
+    """One RK4 step of ``h`` (a fraction of the step ``dt``) of magnet ``p`` of run ``r``
+    from the fraction ``s0``, state ``x`` with first stage ``k1``; ``(x_new, rhs there)``."""
+    b = Q_SHARED + QP * p
+    sh = s0 + 0.5 * h
+    s1 = s0 + h
+    ge1 = lagrange3(Q[Q_GE0, r], Q[Q_GE1, r], Q[Q_GE2, r], sh)
+    km1 = lagrange3(Q[Q_KM0, r], Q[Q_KM1, r], Q[Q_KM2, r], sh)
+    ge2 = lagrange3(Q[Q_GE0, r], Q[Q_GE1, r], Q[Q_GE2, r], s1)
+    km2 = lagrange3(Q[Q_KM0, r], Q[Q_KM1, r], Q[Q_KM2, r], s1)
+    axh = lagrange3(Q[b + QP_AX0, r], Q[b + QP_AXH, r], Q[b + QP_AX1, r], sh)
+    avh = lagrange3(Q[b + QP_AV0, r], Q[b + QP_AVH, r], Q[b + QP_AV1, r], sh)
+    ax1 = lagrange3(Q[b + QP_AX0, r], Q[b + QP_AXH, r], Q[b + QP_AX1, r], s1)
+    av1 = lagrange3(Q[b + QP_AV0, r], Q[b + QP_AVH, r], Q[b + QP_AV1, r], s1)
+    return _point_rk4(model, False, h * dt, ge1, km1, ge2, km2, Q[Q_XMIN, r], Q[Q_INVT, r],
+                      Q[Q_RES, r], Q[Q_KC, r], Q[Q_UMAX, r], Q[Q_INVLC, r], Q[b + QP_U, r],
+                      axh, avh, ax1, av1, Q[b + QP_FREE, r], Q[Q_LIVE, r], x, k1)
+
+
+@njit(cache=True, error_model="numpy")
+def _start(W, ws, b0, N, p, r):
+    x = (W[ws, b0 + 3 * p, r], W[ws, b0 + 3 * p + 1, r], W[ws, b0 + 3 * p + 2, r])
+    k = (W[ws, b0 + 2 * N + 3 * p, r], W[ws, b0 + 2 * N + 3 * p + 1, r],
+         W[ws, b0 + 2 * N + 3 * p + 2, r])
+    return x, k
+
+
+@njit(cache=True, error_model="numpy")
+def _locate_fine(model, W, ws, b0, Q, P, r, p, m, ci, level, down, dt):
+    """Magnet ``p`` integrated over the step in ``m`` substeps: ``(found, fraction, state)``
+    at the first crossing of ``level`` by its state component ``ci`` (``down``: falling
+    to it), or ``(False, 1, end state)``."""
+    x, k = _start(W, ws, b0, 3 * P, p, r)
+    h = 1.0 / m
+    for j in range(m):
+        s0 = j * h
+        xn, kn = _sub_step(model, Q, r, p, dt, s0, h, x, k)
+        if (xn[ci] <= level) if down else (xn[ci] >= level):
+            lo, hi = 0.0, 1.0
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                xm, _k = _sub_step(model, Q, r, p, dt, s0, mid * h, x, k)
+                if (xm[ci] <= level) if down else (xm[ci] >= level):
+                    hi = mid
+                else:
+                    lo = mid
+            xe, _k = _sub_step(model, Q, r, p, dt, s0, hi * h, x, k)
+            return True, s0 + hi * h, xe
+        x, k = xn, kn
+    return False, 1.0, x
+
+
+@njit(cache=True, error_model="numpy")
+def _advance_fine(model, W, ws, b0, Q, P, r, p, m, th, dt):
+    """Magnet ``p``'s state at the fraction ``th`` of the step, in substeps of ``1/m``."""
+    x, k = _start(W, ws, b0, 3 * P, p, r)
+    h = 1.0 / m
+    j = 0
+    while (j + 1) * h <= th:
+        x, k = _sub_step(model, Q, r, p, dt, j * h, h, x, k)
+        j += 1
+    rest = th - j * h
+    if rest > 0.0:
+        x, k = _sub_step(model, Q, r, p, dt, j * h, rest, x, k)
+    return x
+
+
+@njit(cache=True, error_model="numpy")
+def _close(a, b):
+    return abs(a - b) <= CONTACT_TOL_REL * max(abs(a), abs(b)) + 1e-12
+
+
+@njit(cache=True, error_model="numpy")
+def contact_fine(model, W, ws, b0, Q, P, r, p, ci, level, down, dt):
+    """``(found, fraction, state, m)``: the crossing of ``level`` by state component
+    ``ci`` of magnet ``p`` inside the step, with the substeps doubled until two agree
+    (see ``CONTACT_MAX_SUB``)."""
+    m = 1
+    ok, th, xe = _locate_fine(model, W, ws, b0, Q, P, r, p, m, ci, level, down, dt)
+    while m < CONTACT_MAX_SUB:
+        m *= 2
+        ok2, th2, xe2 = _locate_fine(model, W, ws, b0, Q, P, r, p, m, ci, level, down, dt)
+        # (a crossing inside the first substep at both m is the same single RK4 step of
+        # the same size both times: agreement there proves nothing)
+        same = ok2 == ok and th2 * m >= 1.0 and abs(th2 - th) <= CONTACT_TOL_TIME \
+            and _close(xe[1], xe2[1]) and _close(xe[2], xe2[2])
+        ok, th, xe = ok2, th2, xe2
+        if same:
+            break
+    return ok, th, xe, m
+
+
+@njit(cache=True, error_model="numpy")
+def _split(model, W, ws, b0, S, Q, P, r, p, dt, level, down, floor):
+    """Magnet ``p``'s step split where its current crosses ``level`` (``down``: falling
+    to it): the crossing located as a contact is (fine substeps), the rest of the step
+    one RK4 step from there (``floor``: with the current put exactly at ``level``); the
+    end state and its first stage replace the step's."""
+    ok, th, xe, m = contact_fine(model, W, ws, b0, Q, P, r, p, 2, level, down, dt)
+    if ok and th < 1.0:
+        b = Q_SHARED + QP * p
+        x = (xe[0], xe[1], level if floor else xe[2])
+        c = _c(model, Q, r, b, lagrange3(Q[Q_GE0, r], Q[Q_GE1, r], Q[Q_GE2, r], th),
+               lagrange3(Q[Q_KM0, r], Q[Q_KM1, r], Q[Q_KM2, r], th),
+               lagrange3(Q[b + QP_AX0, r], Q[b + QP_AXH, r], Q[b + QP_AX1, r], th),
+               lagrange3(Q[b + QP_AV0, r], Q[b + QP_AVH, r], Q[b + QP_AV1, r], th),
+               Q[b + QP_FREE, r], Q[Q_LIVE, r])
+        xe, _k = _sub_step(model, Q, r, p, dt, th, 1.0 - th, x, _rhs_lane(c, x))
+    S[3 * p, r] = xe[0]
+    S[3 * p + 1, r] = xe[1]
+    S[3 * p + 2, r] = max(xe[2], 0.0)
+    _first_point(model, S, Q, P, r, p, True)
+
+
+@njit(cache=True, error_model="numpy")
+def _current_floor(model, W, ws, b0, S, Q, P, r, p, dt):
+    """The coil current of magnet ``p`` fell below zero in this step (the voltage model):
+    the chopper cannot reverse it. Split at the zero crossing; from there the current
+    starts exactly at 0, where the right-hand side holds it while the drive pulls it
+    down."""
+    _split(model, W, ws, b0, S, Q, P, r, p, dt, 0.0, True, True)
+
+
+@njit(cache=True, error_model="numpy")
+def _clip_split(model, W, ws, b0, S, Q, P, r, p, dt):
+    """The chopper's drive of magnet ``p`` entered or left its clip ``|u| = u_max`` in
+    this step, a kink of the right-hand side across which RK4 falls to low order
+    (measured before this split: errors shrinking 2-4x, not 16x, per halving of dt).
+    Split at the first crossing of the current through the clip's level (the drive
+    ``u`` falls as the current rises)."""
+    b = Q_SHARED + QP * p
+    u = Q[b + QP_U, r]
+    res = Q[Q_RES, r]
+    kc = Q[Q_KC, r]
+    umax = Q[Q_UMAX, r]
+    i0 = W[ws, b0 + 3 * p + 2, r]
+    z0 = clip_region(i0, u, res, kc, umax)
+    z1 = clip_region(S[3 * p + 2, r], u, res, kc, umax)
+    if z0 == z1 or kc <= 0.0:
+        return
+    up = z1 > z0  # the current rose through the level
+    plus = (z0 == 0) if up else (z0 == 1)  # the first level crossed: u = +u_max (or -u_max)
+    lvl = (res * u + kc * u - (umax if plus else -umax)) / kc
+    _split(model, W, ws, b0, S, Q, P, r, p, dt, lvl, not up, False)
 
 
 @njit(**_JIT)
@@ -659,13 +869,16 @@ def resolve(v, r, t, dt, W, ws, b0, S, Q, P):
 
     A magnet that touches its skids before it ever lifted lands inelastically: it
     rests there again and the run goes on. A magnet that touches the rail, or its skids
-    once lifted, ends the run: the crossing is located inside the step by bisection on
-    the Hermite interpolant (``W[ws]`` holds the step start: values from row ``b0``,
-    derivatives ``2N`` rows further) and every magnet's state is put at that instant,
-    the touching one exactly at its limit. Returns ``(code, t_event, n)``: code 0 (go
-    on; ``n`` magnets landed) or the contact status with the touching magnet ``n``.
+    once lifted, ends the run: the step is integrated again finely from its start
+    (``W[ws]``: values from row ``b0``, first stage ``2N`` rows further; see
+    :func:`contact_fine`) and every magnet's state is put at the first located contact,
+    the touching one exactly at its limit. Where the fine integration finds no contact
+    in this step (the coarse step overshot), the magnet takes the fine state at the
+    step's end and the run goes on. Returns ``(code, t_event, n)``: code 0 (go on; ``n``
+    magnets landed) or the contact status with the touching magnet ``n``.
     """
     N = 3 * P
+    model = _model(Q)
     rail = Q[Q_RAIL, r]
     skid = Q[Q_SKID, r]
     lift = Q[Q_LIFT, r]
@@ -674,6 +887,9 @@ def resolve(v, r, t, dt, W, ws, b0, S, Q, P):
     hit = -1
     code = 0
     level = 0.0
+    m_hit = 1
+    x_hit = (0.0, 0.0, 0.0)
+    mask = np.int64(0)  # points that landed in this step (P <= 64)
     for p in range(P):
         b = Q_SHARED + QP * p
         x = S[3 * p, r]
@@ -683,10 +899,11 @@ def resolve(v, r, t, dt, W, ws, b0, S, Q, P):
             S[3 * p, r] = skid
             S[3 * p + 1, r] = 0.0
             Q[b + QP_FREE, r] = 0.0
-            _first_point(_model(Q), S, Q, P, r, p, True)
+            _first_point(model, S, Q, P, r, p, True)
             landed += 1
+            mask |= np.int64(1) << np.int64(p)
             continue
-        if x <= rail:
+        if x <= rail or -S[3 * p + 1, r] * dt > NEAR_RAIL * (x - rail):
             lv = rail
             c = EL.ST_RAIL
         elif fr > 0.0 and x >= skid:
@@ -694,19 +911,36 @@ def resolve(v, r, t, dt, W, ws, b0, S, Q, P):
             c = EL.ST_SKID
         else:
             continue
-        th = cross(W[ws, b0 + 3 * p, r], W[ws, b0 + 2 * N + 3 * p, r], x, S[N + 3 * p, r], dt,
-                   lv)
+        ok, th, xe, m = contact_fine(model, W, ws, b0, Q, P, r, p, 0, lv, c == EL.ST_RAIL, dt)
+        if not ok:  # the coarse step overshot: the fine end state, and the run goes on
+            S[3 * p, r] = xe[0]
+            S[3 * p + 1, r] = xe[1]
+            S[3 * p + 2, r] = xe[2]
+            _first_point(model, S, Q, P, r, p, True)
+            continue
         if th < best:
             best = th
             hit = p
             code = c
             level = lv
+            m_hit = m
+            x_hit = xe
     if hit < 0:
+        if model == MODEL_VOLTAGE:
+            for p in range(P):
+                if (mask >> np.int64(p)) & np.int64(1):
+                    continue
+                if S[3 * p + 2, r] < 0.0:
+                    _current_floor(model, W, ws, b0, S, Q, P, r, p, dt)
+                else:
+                    _clip_split(model, W, ws, b0, S, Q, P, r, p, dt)
         return 0, t, landed
-    for p in range(P):  # every magnet at the located instant
+    for p in range(P):  # every magnet at the located instant (a landed one where it landed)
+        if (mask >> np.int64(p)) & np.int64(1):
+            continue
+        xe = x_hit if p == hit else _advance_fine(model, W, ws, b0, Q, P, r, p, m_hit, best, dt)
         for c in range(3):
-            S[3 * p + c, r] = hermite(W[ws, b0 + 3 * p + c, r], W[ws, b0 + 2 * N + 3 * p + c, r],
-                                      S[3 * p + c, r], S[N + 3 * p + c, r], dt, best)
+            S[3 * p + c, r] = xe[c]
     S[3 * hit, r] = level
     return code, t + best * dt, hit
 

@@ -431,6 +431,33 @@ class PlantModel(PlantPlug):
         s = np.asarray(states)
         return {"gap": s[:, 0::3], "velocity": s[:, 1::3], "current": s[:, 2::3]}
 
+    def electrical_time_constant_s(self) -> float | None:
+        """The input model's fastest electrical time constant [s]: ``L(δ)/(R + K_c)`` at
+        the skid gap (the largest gap, smallest inductance) for ``"voltage"``, ``T`` for
+        ``"current_lag"``; None for the ideal current source."""
+        if self.input == "voltage":
+            ep = self.params
+            return ep.inductance_constant / (self.skid_gap_m * (ep.coil_resistance_ohm
+                                                               + self.chopper_gain_V_per_A))
+        if self.input == "current_lag":
+            return self.current_lag_s
+        return None
+
+    def step_warnings(self, dt_s: float) -> list[str]:
+        """Why ``dt_s`` is too coarse for this plant (empty when it is not): RK4 wants
+        ``dt <= tau/10`` for the electrical time constant ``tau`` (it stays stable to
+        about 2.8 tau, but the current loop's transients and the chopper's clip are not
+        resolved; measured on the voltage model, PD, 30 ms delay, before the contact
+        step was integrated finely: negative currents and 1e7 A records at 250 us)."""
+        tau = self.electrical_time_constant_s()
+        if tau is None or dt_s <= tau / 10.0:
+            return []
+        what = ("L/(R + K_c) at the skid gap" if self.input == "voltage"
+                else "current_lag_s")
+        return [f"dt_s = {dt_s:g} s is coarse for the {self.input!r} input model: its "
+                f"electrical time constant ({what}) is {tau:.3g} s; use dt_s <= "
+                f"{tau / 10.0:.2g} s (tau/10) for an accurate current"]
+
     @property
     def state_delay_s(self) -> float:
         return self.state_delay.tau_s if self.state_delay.is_active else 0.0

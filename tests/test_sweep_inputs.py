@@ -246,3 +246,79 @@ def test_a_killed_sweep_resumes_to_the_same_results(tmp_path):
         with sqlite3.connect(path) as db:
             rows[path] = db.execute("SELECT idx, params, metrics FROM runs ORDER BY idx").fetchall()
     assert len(rows[store]) == 12 and rows[store] == rows[ref]
+
+
+# ---- the summary in streaming form (a 10-million-run store never sits in memory) ----------
+def _synthetic_rows(n, seed=5):
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    for k in range(n):
+        failed = bool(rng.random() < 0.1)
+        m = {"failed": failed, "settling_time_s": None if failed else float(rng.gamma(3.0)),
+             "overshoot_percent": float(rng.normal(5, 2)),
+             "steady_state_error_m": math.inf if k % 97 == 0 else float(rng.random() * 1e-4),
+             "peak_current_A": float(rng.integers(10, 20)),  # ties: percentiles on equal values
+             "chattering_hf_rms_A": None}
+        yield k, {"delay_s": float(rng.random())}, m
+
+
+def test_the_streamed_summary_equals_numpy_on_the_same_rows():
+    import numpy as np
+
+    from maglev_control.sweep import SUMMARY_METRICS, summarize
+
+    rows = list(_synthetic_rows(3001))
+    s = summarize(iter(rows))
+    assert s["runs"] == 3001 and s["failures"] == sum(m["failed"] for _, _, m in rows)
+    for key in SUMMARY_METRICS:
+        v = np.array([m[key] for _, _, m in rows if m[key] is not None], float)
+        v = v[np.isfinite(v)]
+        st = s["metrics"][key]
+        if not v.size:
+            assert st == {"n": 0}
+            continue
+        assert st["n"] == v.size
+        for name, want in (("mean", v.mean()), ("std", v.std()), ("min", v.min()),
+                           ("max", v.max()), ("p05", np.percentile(v, 5)),
+                           ("p50", np.median(v)), ("p95", np.percentile(v, 95))):
+            assert st[name] == pytest.approx(want, rel=1e-12, abs=1e-300), (key, name)
+
+
+def test_the_summary_reads_rows_once_without_holding_them():
+    import tracemalloc
+
+    from maglev_control.sweep import summarize
+
+    tracemalloc.start()
+    s = summarize(_synthetic_rows(150_000))
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert s["runs"] == 150_000
+    # the rows as a list of dicts alone take about 150 MB; the summary's buffers ~10 MB
+    assert peak < 40e6, peak
+
+
+def test_a_store_streams_its_rows_in_order(tmp_path):
+    from maglev_control.sweep import write_runs_csv
+
+    sw = Sweep.from_dict(_with(runs=50))
+    store = SweepStore(tmp_path / "s.sqlite", sw, resume=False)
+    rows = list(_synthetic_rows(50))
+    store.write(rows[::-1])
+    it = store.iter_rows(batch=7)
+    assert next(it)[0] == 0  # a generator: nothing is read before it is asked for
+    assert [k for k, _, _ in store.iter_rows(batch=7)] == list(range(50))
+    assert store.count() == 50
+    path = write_runs_csv(store.iter_rows, tmp_path / "runs.csv")  # read twice
+    lines = path.read_text().splitlines()
+    assert len(lines) == 51 and lines[0].startswith("run,delay_s,")
+    store.close()
+
+
+def test_a_long_sweep_states_its_estimate_after_the_first_block():
+    from maglev_control.sweep import _first_estimate
+
+    line = _first_estimate(1000, 2.0, 9_999_000)  # 500 runs/s
+    assert "about 5.6 h" in line and "--resume" in line
+    assert "--resume" not in _first_estimate(1000, 2.0, 5_000)  # 10 s: no advice

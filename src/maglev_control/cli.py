@@ -403,22 +403,26 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
                      workers=args.workers, scheduler=args.scheduler,
                      block_size=args.block_size)
     wall = time.perf_counter() - t0
-    store = SweepStore(path, sw, resume=True)
-    rows = store.rows()
-    store.close()
-    s = summarize(rows)
-    lo, hi = s["failure_ci95"]
-    print(f"runs: {s['runs']}; failures: {s['failures']} -> probability "
-          f"{s['failure_probability']:.4f} (95 % CI {lo:.4f} .. {hi:.4f}); {wall:.1f} s")
-    for k, st in s["metrics"].items():
-        if st.get("n"):
-            print(f"  {k:22s} mean {st['mean']:.4g}  p50 {st['p50']:.4g}  p95 {st['p95']:.4g}  "
-                  f"max {st['max']:.4g}")
-    (out / "summary.json").write_text(json.dumps(_json_safe(dict(s, wall_s=wall,
-                                                                 sweep=sw.name)), indent=2))
-    write_runs_csv(rows, out / "runs.csv")
-    plot_sweep_histograms(rows, out / "histograms.png", title=sw.name)
-    plot_sweep_failures(rows, out / "failures.png", title=f"{sw.name}: failures")
+    store = SweepStore(path, sw, resume=True)  # read in streaming form from here on
+    try:
+        s = summarize(store.iter_rows())
+        lo, hi = s["failure_ci95"]
+        print(f"runs: {s['runs']}; failures: {s['failures']} -> probability "
+              f"{s['failure_probability']:.4f} (95 % CI {lo:.4f} .. {hi:.4f}); {wall:.1f} s")
+        for k, st in s["metrics"].items():
+            if st.get("n"):
+                print(f"  {k:22s} mean {st['mean']:.4g}  p50 {st['p50']:.4g}  "
+                      f"p95 {st['p95']:.4g}  max {st['max']:.4g}")
+        (out / "summary.json").write_text(json.dumps(_json_safe(dict(s, wall_s=wall,
+                                                                     sweep=sw.name)), indent=2))
+        write_runs_csv(store.iter_rows, out / "runs.csv")
+        ranges = {k: (st["min"], st["max"]) for k, st in s["metrics"].items() if st.get("n")}
+        plot_sweep_histograms(store.iter_rows(), out / "histograms.png", title=sw.name,
+                              ranges=ranges)
+        plot_sweep_failures(store.iter_rows(), out / "failures.png",
+                            title=f"{sw.name}: failures", total=s["runs"])
+    finally:
+        store.close()
     print(f"wrote {path}\n      {out / 'runs.csv'}\n      {out / 'summary.json'}\n      "
           f"{out / 'histograms.png'}\n      {out / 'failures.png'}")
     return 0

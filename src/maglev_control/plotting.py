@@ -182,8 +182,10 @@ def plot_stability_chart(gains, taus, chart, path: str | Path, title: str = ""):
     _save(fig, path)
 
 
-def plot_sweep_histograms(rows, path: str | Path, title: str = ""):
-    """Histograms of a Monte Carlo sweep's metrics (completed runs)."""
+def plot_sweep_histograms(rows, path: str | Path, title: str = "", ranges=None):
+    """Histograms of a Monte Carlo sweep's metrics (completed runs). ``rows`` is read
+    once; with ``ranges`` (metric -> (min, max), e.g. from the sweep's summary) the
+    counts are accumulated as the rows stream past, so no metric is held in memory."""
     import numpy as np
 
     plt = _plt()
@@ -191,28 +193,67 @@ def plot_sweep_histograms(rows, path: str | Path, title: str = ""):
             ("steady_state_error_m", "steady-state error [mm]", 1e3),
             ("peak_current_A", "peak current [A]", 1.0),
             ("overshoot_percent", "overshoot [%]", 1.0)]
+    bins = 30
+    edges = {}
+    for k, _, sc in keys:
+        lo, hi = (ranges or {}).get(k, (None, None))
+        if lo is not None:
+            edges[k] = np.linspace(lo * sc, hi * sc if hi > lo else lo * sc + 1e-12, bins + 1)
+    counts = {k: np.zeros(bins) for k in edges}
+    held: dict[str, list[float]] = {k: [] for k, _, _ in keys if k not in edges}
+    buf: dict[str, list[float]] = {k: [] for k in edges}
+
+    def flush(k):
+        counts[k] += np.histogram(np.asarray(buf[k]), edges[k])[0]
+        buf[k].clear()
+
+    for _, _, m in rows:
+        for k, _, sc in keys:
+            x = m.get(k)
+            if x is None or not np.isfinite(x):
+                continue
+            (buf if k in edges else held)[k].append(x * sc)
+            if k in edges and len(buf[k]) >= 65536:
+                flush(k)
     fig, axes = plt.subplots(2, 2, figsize=(9, 6))
-    for ax, (k, lab, sc) in zip(axes.ravel(), keys, strict=True):
-        v = np.array([m[k] for _, _, m in rows if m.get(k) is not None], float) * sc
-        v = v[np.isfinite(v)]
-        if v.size:
-            ax.hist(v, bins=30, color="tab:blue")
+    for ax, (k, lab, _) in zip(axes.ravel(), keys, strict=True):
+        if k in edges:
+            flush(k)
+            if counts[k].sum():
+                ax.stairs(counts[k], edges[k], fill=True, color="tab:blue")
+        elif held[k]:
+            ax.hist(np.asarray(held[k]), bins=bins, color="tab:blue")
         ax.set_xlabel(lab)
         ax.grid(True, alpha=0.3)
     fig.suptitle(title, fontsize=10)
     _save(fig, path)
 
 
-def plot_sweep_failures(rows, path: str | Path, title: str = ""):
-    """Each drawn parameter against the run index, failures marked."""
+#: the most runs a failure plot marks (a larger sweep shows every n-th run, and its
+#: failures up to this many)
+FAILURE_PLOT_MAX = 20000
+
+
+def plot_sweep_failures(rows, path: str | Path, title: str = "", total: int | None = None):
+    """Each drawn parameter against the run index, failures marked. ``rows`` is read
+    once; with ``total`` runs above :data:`FAILURE_PLOT_MAX` every n-th run is drawn
+    (and failures up to that many), and the title says so."""
     plt = _plt()
-    names = sorted({n for _, p, _ in rows for n, v in p.items()
+    stride = 1 if not total or total <= FAILURE_PLOT_MAX else -(-total // FAILURE_PLOT_MAX)
+    ok_pts: list[tuple[int, dict]] = []
+    bad_pts: list[tuple[int, dict]] = []
+    for i, (k, p, m) in enumerate(rows):
+        if m["failed"] and len(bad_pts) < FAILURE_PLOT_MAX:
+            bad_pts.append((k, p))
+        elif not m["failed"] and i % stride == 0:
+            ok_pts.append((k, p))
+    names = sorted({n for _, p in ok_pts + bad_pts for n, v in p.items()
                     if isinstance(v, (int, float)) and not isinstance(v, bool)})
     n = max(len(names), 1)
     fig, axes = plt.subplots(1, n, figsize=(4 * n, 3.6), squeeze=False)
     for ax, name in zip(axes[0], names, strict=False):
-        ok = [(k, p[name]) for k, p, m in rows if not m["failed"]]
-        bad = [(k, p[name]) for k, p, m in rows if m["failed"]]
+        ok = [(k, p[name]) for k, p in ok_pts if name in p]
+        bad = [(k, p[name]) for k, p in bad_pts if name in p]
         if ok:
             ax.plot(*zip(*ok, strict=True), ".", ms=3, color="tab:green", label="ok")
         if bad:
@@ -220,8 +261,10 @@ def plot_sweep_failures(rows, path: str | Path, title: str = ""):
         ax.set_xlabel("run")
         ax.set_ylabel(name)
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7)
-    fig.suptitle(title, fontsize=10)
+        if ok or bad:
+            ax.legend(fontsize=7)
+    note = f" (every {stride}th run of {total} shown)" if stride > 1 else ""
+    fig.suptitle(title + note, fontsize=10)
     _save(fig, path)
 
 

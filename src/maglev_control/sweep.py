@@ -488,8 +488,19 @@ class SweepStore:
                                 [(k, json.dumps(p), json.dumps(m)) for k, p, m in rows])
 
     def rows(self) -> list[tuple[int, dict, dict]]:
-        return [(k, json.loads(p), json.loads(m)) for k, p, m in
-                self.db.execute("SELECT idx, params, metrics FROM runs ORDER BY idx")]
+        """Every stored row in memory (small sweeps; see :meth:`iter_rows`)."""
+        return list(self.iter_rows())
+
+    def iter_rows(self, batch: int = 4096) -> Iterator[tuple[int, dict, dict]]:
+        """The stored rows in run order, read ``batch`` at a time (a 10-million-run
+        store never sits in memory at once)."""
+        cur = self.db.execute("SELECT idx, params, metrics FROM runs ORDER BY idx")
+        while chunk := cur.fetchmany(batch):
+            for k, p, m in chunk:
+                yield k, json.loads(p), json.loads(m)
+
+    def count(self) -> int:
+        return int(self.db.execute("SELECT COUNT(*) FROM runs").fetchone()[0])
 
     def close(self) -> None:
         self.db.close()
@@ -538,10 +549,17 @@ def run_sweep(sweep: Sweep, out: str | Path, *, resume: bool = False,
             blocks = list(blocks)
         cb = _printer() if progress is True else (progress or None)
         done = done0
+        if progress is True:
+            sys.stderr.write(f"  {total - done0} of {total} runs to do ({done0} stored), in "
+                             f"blocks of {block_size}\n")
         if cb and done0:
             cb(done0, total)
+        t_first = time.perf_counter()
         for rows in _execute(sweep, blocks, executor, workers, scheduler):
             store.write(rows)
+            if progress is True and done == done0 and total - done0 > len(rows):
+                sys.stderr.write(_first_estimate(len(rows), time.perf_counter() - t_first,
+                                                 total - done0 - len(rows)))
             done += len(rows)
             if cb:
                 cb(done, total)
@@ -589,6 +607,26 @@ def _execute(sweep: Sweep, blocks, executor: str, workers: int, scheduler):
                          f"{executor!r}")
 
 
+def _duration(sec: float) -> str:
+    if sec < 120:
+        return f"{sec:.0f} s"
+    if sec < 7200:
+        return f"{sec / 60:.0f} min"
+    if sec < 172800:
+        return f"{sec / 3600:.1f} h"
+    return f"{sec / 86400:.1f} days"
+
+
+def _first_estimate(n: int, wall: float, left: int) -> str:
+    """The estimate stated once, after the first block: what the rest will take."""
+    eta = left / n * wall if n else math.inf
+    line = (f"  first block: {n} runs in {wall:.1f} s; the remaining {left} runs take about "
+            f"{_duration(eta)}")
+    if eta > 600:
+        line += " (Ctrl-C stops it; --resume continues from the stored blocks)"
+    return line + "\n"
+
+
 def _printer():
     t0 = time.perf_counter()
     first = [None]
@@ -623,33 +661,81 @@ def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float
     return max(0.0, c - h), min(1.0, c + h)
 
 
-def summarize(rows: list[tuple[int, dict, dict]]) -> dict[str, Any]:
-    """Failure probability with its 95 % interval, and statistics of each metric."""
-    n = len(rows)
-    fails = sum(1 for _, _, m in rows if m["failed"])
+SUMMARY_METRICS = ("settling_time_s", "overshoot_percent", "steady_state_error_m",
+                   "peak_current_A", "chattering_hf_rms_A")
+
+
+def summarize(rows: Iterable[tuple[int, dict, dict]]) -> dict[str, Any]:
+    """Failure probability with its 95 % interval, and statistics of each metric (n,
+    mean, std, min, p05, p50, p95, max; percentiles as numpy's linear rule).
+
+    Streaming: the rows are read once and their finite metric values go to a private
+    on-disk SQLite table, where the order statistics are read off an index, so memory
+    does not grow with the number of runs (a store's :meth:`SweepStore.iter_rows`).
+    """
+    db = sqlite3.connect("")  # a temporary database on disk, deleted on close
+    try:
+        db.execute("CREATE TABLE v (metric INTEGER, x REAL)")
+        n = fails = 0
+        buf: list[tuple[int, float]] = []
+        for _, _, m in rows:
+            n += 1
+            fails += bool(m["failed"])
+            for j, key in enumerate(SUMMARY_METRICS):
+                x = m.get(key)
+                if x is not None and _is_number(x) and math.isfinite(x):
+                    buf.append((j, float(x)))
+            if len(buf) >= 65536:
+                db.executemany("INSERT INTO v VALUES (?, ?)", buf)
+                buf.clear()
+        db.executemany("INSERT INTO v VALUES (?, ?)", buf)
+        db.execute("CREATE INDEX vi ON v (metric, x)")
+        stats = {key: _metric_stats(db, j) for j, key in enumerate(SUMMARY_METRICS)}
+    finally:
+        db.close()
     lo, hi = wilson_interval(fails, n)
-    stats = {}
-    for key in ("settling_time_s", "overshoot_percent", "steady_state_error_m",
-                "peak_current_A", "chattering_hf_rms_A"):
-        v = np.array([m[key] for _, _, m in rows if m.get(key) is not None], dtype=float)
-        v = v[np.isfinite(v)]
-        stats[key] = ({"n": int(v.size), "mean": float(v.mean()), "std": float(v.std()),
-                       "p05": float(np.percentile(v, 5)), "p50": float(np.median(v)),
-                       "p95": float(np.percentile(v, 95)), "max": float(v.max())}
-                      if v.size else {"n": 0})
     return {"runs": n, "failures": fails, "failure_probability": fails / n if n else math.nan,
             "failure_ci95": [lo, hi], "metrics": stats}
 
 
-def write_runs_csv(rows: list[tuple[int, dict, dict]], path: str | Path) -> Path:
+def _metric_stats(db: sqlite3.Connection, j: int) -> dict[str, Any]:
+    cnt, mean, vmin, vmax = db.execute(
+        "SELECT COUNT(*), AVG(x), MIN(x), MAX(x) FROM v WHERE metric = ?", (j,)).fetchone()
+    if not cnt:
+        return {"n": 0}
+    var = db.execute("SELECT AVG((x - ?) * (x - ?)) FROM v WHERE metric = ?",
+                     (mean, mean, j)).fetchone()[0]
+
+    def pct(q: float) -> float:
+        h = (cnt - 1) * q
+        k = math.floor(h)
+        two = [r[0] for r in db.execute("SELECT x FROM v WHERE metric = ? ORDER BY x "
+                                        "LIMIT 2 OFFSET ?", (j, k))]
+        return two[0] if len(two) == 1 else two[0] + (h - k) * (two[1] - two[0])
+
+    return {"n": int(cnt), "mean": float(mean), "std": math.sqrt(max(var, 0.0)),
+            "min": float(vmin), "p05": pct(0.05), "p50": pct(0.5), "p95": pct(0.95),
+            "max": float(vmax)}
+
+
+def write_runs_csv(rows: Iterable[tuple[int, dict, dict]] | Callable[[], Iterable],
+                   path: str | Path) -> Path:
     """One CSV row per run: its index, its drawn parameters (JSON values, so a list
-    stays one cell), its metrics; columns sorted by name, a header row."""
+    stays one cell), its metrics; columns sorted by name, a header row. ``rows`` may be
+    a function returning a fresh iterator (a store's ``iter_rows``): it is read twice,
+    for the columns and for the rows, and never held in memory."""
     import csv
     import json
 
     path = Path(path)
-    pkeys = sorted({n for _, p, _ in rows for n in p})
-    mkeys = sorted({n for _, _, m in rows for n in m})
+    again = rows if callable(rows) else (lambda: rows)
+    pk: set[str] = set()
+    mk: set[str] = set()
+    for _, p, m in again():
+        pk.update(p)
+        mk.update(m)
+    pkeys, mkeys = sorted(pk), sorted(mk)
+    rows = again()
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["run", *pkeys, *mkeys])

@@ -351,6 +351,29 @@ def test_a_node_held_off_the_cpu_shows_as_a_stall_and_is_named_when_the_run_fail
     assert _no_children_left()
 
 
+@pytest.mark.parametrize("phase", ["top", "empty_recv", "rechecked", "sampled"])
+def test_commands_queued_while_the_plant_loop_is_held_act_at_their_own_times(
+        tmp_path, monkeypatch, phase):
+    """Where a stop lands in the plant loop, chosen (the loop holds itself there for
+    40 ms; a SIGSTOP lands anywhere): at the top of a pass, after a receive that timed
+    out, after the second look at the queue, between taking a sample and sending it.
+    In every case the commands that queued meanwhile act at their receive stamps, a
+    controller period apart and in order, not all at the resume instant (before the
+    fix in b7a8706, a stop after an empty receive made all of them act at once)."""
+    monkeypatch.setenv("MAGLEV_BENCH_HOLD", f"{phase}@0.6+0.04")
+    res = run_bench(BenchConfig(controller="pd", duration_s=1.2, interface="udp_multicast"),
+                    tmp_path)
+    assert res.run.status == "completed", _why(res)
+    st = res.timing["stalls"]["plant"]
+    assert st["max_s"] >= 0.035 and 0.55 < st["at_s"] < 0.7, st  # the node's own record
+    t_rx = res.commands["t_rx"]
+    queued = t_rx[(t_rx > st["at_s"]) & (t_rx < st["at_s"] + st["max_s"])]
+    assert queued.size > 20, queued
+    gaps = np.diff(queued)
+    assert np.all(gaps > 0.0) and 0.8e-3 < np.median(gaps) < 1.2e-3, gaps
+    assert _no_children_left()
+
+
 def test_the_watchdog_cuts_at_its_deadline_also_when_the_plant_loop_was_held_off(tmp_path):
     """The controller goes silent at 0.6 s; the plant process is stopped from 0.61 s (the
     last command is in by then) to 0.86 s, across the watchdog's deadline. The current

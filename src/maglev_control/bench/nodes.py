@@ -302,8 +302,11 @@ def plant_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
         missed = 0
         status = "completed"
         next_live = 0.0
+        hold = _Hold.from_env()
         while True:
             now = clock() - t0
+            if hold:
+                hold("top", now)
             why = node.stop_reason(ctl, "interrupted")
             if why:
                 status = why
@@ -318,10 +321,14 @@ def plant_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
                 # looked at once more, so that a command that waits is applied before the
                 # emulator advances to the wall clock (else every queued command's stamp
                 # would be clamped to the resume instant and all act at once)
+                if hold:
+                    hold("empty_recv", now)
                 now = clock() - t0
                 msg = bus.recv(timeout=0.0)
                 if msg is not None:
                     now = clock() - t0
+                elif hold:
+                    hold("rechecked", now)
             else:
                 now = clock() - t0
             is_cmd = msg is not None and msg.arbitration_id == COMMAND_ID
@@ -389,6 +396,8 @@ def plant_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
                 if now >= next_live:
                     next_live = now + 0.25
                     _put(ctl, ("plant", now, x, i, em.command_A))
+                if hold:
+                    hold("sampled", now)
             while pending and pending[0][0] <= now:
                 _, kk, payload = heapq.heappop(pending)
                 _send(bus, payload, SENSOR_ID)
@@ -422,6 +431,43 @@ def plant_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
     finally:
         node.close()
         ctl["stop"].set()  # the run is over for everyone
+
+
+class _Hold:
+    """Fault injection for the tests: the plant loop holds itself off the CPU for
+    ``for_s`` at the first pass that reaches loop point ``phase`` at or after ``at_s``
+    (``MAGLEV_BENCH_HOLD=phase@at_s+for_s``; phases ``top``, ``empty_recv``,
+    ``rechecked``, ``sampled``: where a SIGSTOP may land), so that where the stop lands is
+    chosen, not left to a signal's timing."""
+
+    PHASES = ("top", "empty_recv", "rechecked", "sampled")
+
+    def __init__(self, phase: str, at_s: float, for_s: float) -> None:
+        if phase not in self.PHASES:
+            raise ValueError(f"MAGLEV_BENCH_HOLD phase must be one of {self.PHASES}, got "
+                             f"{phase!r}")
+        self.phase, self.at_s, self.for_s, self.done = phase, at_s, for_s, False
+
+    @classmethod
+    def from_env(cls) -> _Hold | None:
+        spec = os.environ.get("MAGLEV_BENCH_HOLD")
+        if not spec:
+            return None
+        try:
+            phase, rest = spec.split("@")
+            at, dur = rest.split("+")
+            return cls(phase, float(at), float(dur))
+        except ValueError as exc:
+            raise ValueError(f"MAGLEV_BENCH_HOLD must read phase@at_s+for_s, got {spec!r}: "
+                             f"{exc}") from None
+
+    def __bool__(self) -> bool:
+        return not self.done
+
+    def __call__(self, phase: str, now: float) -> None:
+        if phase == self.phase and now >= self.at_s and not self.done:
+            self.done = True
+            time.sleep(self.for_s)
 
 
 #: interfaces whose received messages carry a ``time.time()`` stamp of their arrival,

@@ -4,7 +4,8 @@
 temporary git worktree and times, alternately in fresh processes of this
 interpreter (so neither side owns a warmer machine), the two figures of
 ``bench_engine.py``: the 5 s single run (PD at 10 kHz, dt 10 us, 1 ms delay, from the
-skids) and the 1000-run batch (kp varied, record every 10th tick). Prints each
+skids; ``--input`` picks the plant's input model) and the 1000-run batch (kp varied,
+record every 10th tick). Prints each
 round and the medians with the ratio new / base. The machines here are shared and
 noisy: compare the ratio, not the absolute figures across sessions.
 """
@@ -26,15 +27,16 @@ _CHILD = r"""
 import json, statistics, sys, time
 import maglev_control as mc
 from maglev_control import RunSpec, TimeGrid, simulate, simulate_batch
+plant = mc.PlantModel(input="__INPUT__")
 kw = dict(duration_s=5.0, dt_s=1e-5, controller_rate_Hz=1e4, delay=1e-3)
-simulate("pd", **kw)  # load the cached kernel (or compile it)
+simulate("pd", plant, **kw)  # load the cached kernel (or compile it)
 ts = []
 for _ in range(__REPS__):
-    t0 = time.perf_counter(); simulate("pd", **kw); ts.append(time.perf_counter() - t0)
+    t0 = time.perf_counter(); simulate("pd", plant, **kw); ts.append(time.perf_counter() - t0)
 grid = TimeGrid(duration_s=5.0, dt_s=1e-5, controller_rate_Hz=1e4, record_every=10)
 n = __NBATCH__
 specs = [RunSpec(controller=mc.get_controller("pd", kp_N_per_m=9e4 * (0.8 + 0.4 * k / n)),
-                 delay=1e-3) for k in range(n)]
+                 plant=plant, delay=1e-3) for k in range(n)]
 simulate_batch(specs[:32], grid)
 tb = []
 for _ in range(__BREPS__):
@@ -44,10 +46,10 @@ print(json.dumps({"file": mc.__file__, "single": statistics.median(ts),
 """
 
 
-def _measure(src: Path, reps: int, nbatch: int, breps: int) -> dict:
+def _measure(src: Path, reps: int, nbatch: int, breps: int, inp: str = "current") -> dict:
     env = dict(os.environ, PYTHONPATH=str(src))
     code = (_CHILD.replace("__REPS__", str(reps)).replace("__NBATCH__", str(nbatch))
-            .replace("__BREPS__", str(breps)))
+            .replace("__BREPS__", str(breps)).replace("__INPUT__", inp))
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                          check=True).stdout
     d = json.loads(out.strip().splitlines()[-1])
@@ -59,31 +61,41 @@ def _measure(src: Path, reps: int, nbatch: int, breps: int) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--base", required=True, help="git ref of the base engine (e.g. HEAD~3)")
+    ap.add_argument("--new", default=None,
+                    help="git ref of the new engine (default: this working tree)")
     ap.add_argument("--rounds", type=int, default=5, help="alternating rounds (default 5)")
     ap.add_argument("--reps", type=int, default=7, help="single runs per round (median)")
     ap.add_argument("--batch", type=int, default=1000, help="runs in the batch (1000)")
     ap.add_argument("--batch-reps", type=int, default=3, help="batches per round (median)")
+    ap.add_argument("--input", default="current", choices=("current", "current_lag", "voltage"),
+                    help="the plant's input model (default current)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="maglev-ab-") as tmp:
         wt = Path(tmp) / "base"
         subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(wt),
                         args.base], check=True, capture_output=True)
+        wn = Path(tmp) / "new"
+        if args.new:  # a commit, so that editing this tree meanwhile changes nothing
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(wn),
+                            args.new], check=True, capture_output=True)
         try:
-            sides = {"base": wt / "src", "new": ROOT / "src"}
+            sides = {"base": wt / "src", "new": (wn if args.new else ROOT) / "src"}
             for side, src in sides.items():  # compile both kernels before timing
-                _measure(src, 1, 32, 1)
+                _measure(src, 1, 32, 1, args.input)
                 print(f"{side}: {src} ready", file=sys.stderr)
             res: dict[str, list[dict]] = {"base": [], "new": []}
             for k in range(args.rounds):
                 order = ("base", "new") if k % 2 == 0 else ("new", "base")
                 for side in order:
-                    d = _measure(sides[side], args.reps, args.batch, args.batch_reps)
+                    d = _measure(sides[side], args.reps, args.batch, args.batch_reps,
+                                 args.input)
                     res[side].append(d)
                     print(f"round {k + 1} {side:4s}: single {d['single'] * 1e3:6.1f} ms   "
                           f"batch of {args.batch} {d['batch']:6.3f} s")
         finally:
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(wt)],
-                           check=False, capture_output=True)
+            for w in (wt, wn):
+                subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force",
+                                str(w)], check=False, capture_output=True)
     for key, unit, scale in (("single", "ms", 1e3), ("batch", "s", 1.0)):
         b = statistics.median(d[key] for d in res["base"])
         n = statistics.median(d[key] for d in res["new"])

@@ -29,6 +29,7 @@ _coeffs = M.stage_coeffs.py_func
 _a2 = M.a2_terms.py_func
 _lag = M.lagrange3.py_func
 _region = M.clip_region.py_func
+_on_rail = M.on_rail.py_func
 
 
 class _History:
@@ -312,7 +313,7 @@ def run_reference(spec, grid, pk, out, r: int) -> None:
                     E1[q] = f(q, c1, Xn[q], a1[q])
                     landed.add(q)
                     continue
-                if xn <= p[M.RAIL] or -Xn[q][1] * dt > M.NEAR_RAIL * (xn - p[M.RAIL]):
+                if _on_rail(xn, Xn[q][1], p[M.RAIL], dt):
                     # on the rail, or closing on it faster than a step resolves
                     lv, c = p[M.RAIL], EL.ST_RAIL
                 elif free[q] == 1.0 and xn >= p[M.SKID]:

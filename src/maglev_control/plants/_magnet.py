@@ -218,6 +218,15 @@ def clip_region(i, icmd, res, kc, umax):
 
 
 @njit(**_JIT)
+def on_rail(x, v, rail, dt):
+    """On the rail, or closing on it so fast that a step covers more than
+    :data:`NEAR_RAIL` of the gap left: ``x + min(v, 0) dt / NEAR_RAIL <= rail`` (one
+    multiply-add and a compare in the vectorised step: written as two tests it cost
+    about 10 % of the batch step)."""
+    return x + min(v, 0.0) * (dt * (1.0 / NEAR_RAIL)) <= rail
+
+
+@njit(**_JIT)
 def _is_event(x, v, i, rail, skid, free, live, coil, dt):
     """1 if a live magnet touched the rail, or the skids while free, or went non-finite
     (``s <= 1e300`` is false for inf and NaN alike), or (``coil``: the voltage model) its
@@ -225,9 +234,8 @@ def _is_event(x, v, i, rail, skid, free, live, coil, dt):
     closes on the rail so fast that a step covers more than :data:`NEAR_RAIL` of what is
     left of its gap (where the 1/x^2 force outruns the step: :func:`resolve` integrates
     such a step again finely), else 0."""
-    bad = (x <= rail) | ((free > 0.0) & (x >= skid)) | \
-        (not (abs(x) + abs(v) + abs(i) <= 1e300)) | (coil & (i < 0.0)) | \
-        (-v * dt > NEAR_RAIL * (x - rail))
+    bad = on_rail(x, v, rail, dt) | ((free > 0.0) & (x >= skid)) | \
+        (not (abs(x) + abs(v) + abs(i) <= 1e300)) | (coil & (i < 0.0))
     return np.int64(bad & (live > 0.0))
 
 
@@ -903,7 +911,7 @@ def resolve(v, r, t, dt, W, ws, b0, S, Q, P):
             landed += 1
             mask |= np.int64(1) << np.int64(p)
             continue
-        if x <= rail or -S[3 * p + 1, r] * dt > NEAR_RAIL * (x - rail):
+        if on_rail(x, S[3 * p + 1, r], rail, dt):
             lv = rail
             c = EL.ST_RAIL
         elif fr > 0.0 and x >= skid:

@@ -325,3 +325,106 @@ def test_trace_delay_from_csv(tmp_path):
         bad = tmp_path / "bad.csv"
         bad.write_text("latency\n0.001\n")
         TraceDelay(bad)
+
+
+# ---- the compiled bus: the reference's frame timings, frame by frame (issue 14) ----------
+def _assert_same_bus(a, b):
+    assert a.logs.keys() == b.logs.keys()
+    for name in a.logs:
+        la, lb = a.logs[name], b.logs[name]
+        for f in ("activation", "release", "start", "reception", "lost", "retransmissions"):
+            np.testing.assert_array_equal(getattr(la, f), getattr(lb, f), err_msg=f"{name}.{f}")
+    assert (a.busy_s, a.offered_s, a.frames_sent, a.error_frames) == \
+        (b.busy_s, b.offered_s, b.frames_sent, b.error_frames)
+
+
+@settings(max_examples=25, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(load=st.floats(0.5, 0.95), jitter=st.sampled_from([0.0, 0.05, 0.3]),
+       drift=st.sampled_from([0.0, 40.0, -25.0]), ber=st.sampled_from([0.0, 1e-4]),
+       buffer=st.sampled_from(["overwrite", "fifo"]), command=st.booleans(),
+       priority=st.sampled_from(["lowest", "highest"]), seed=st.integers(0, 2**31 - 2),
+       extra=st.lists(st.tuples(st.integers(0x100, 0x1FFFFFFF), st.integers(0, 8),
+                                st.sampled_from(["periodic", "sporadic"]),
+                                st.sampled_from(["fifo", "overwrite"]), st.integers(1, 3),
+                                st.booleans()), max_size=3, unique_by=lambda t: t[0]))
+def test_the_compiled_bus_gives_the_reference_frame_timings_frame_by_frame(
+        load, jitter, drift, ber, buffer, command, priority, seed, extra):
+    """Every instance's activation, release, start, reception, loss and retransmissions,
+    and the bus totals, equal bit for bit: the loop's DBC frames, background traffic with
+    jitter and drift, sporadic and extended-id messages, short FIFOs that drop, mailboxes
+    that overwrite, bit errors with retransmission, a bus near saturation."""
+    loop = loop_messages(1e-3, priority, command=command, buffer=buffer)
+    bg = background_messages(500_000, min(load, 0.9), reserved=loop, seed=seed % 97,
+                             jitter_fraction=jitter)
+    bg = [Message(m.name, m.can_id, m.n_bytes, m.period_s, m.phase_s, m.jitter_s, drift,
+                  m.kind) for m in bg]
+    used = {m.can_id for m in loop + bg}
+    for j, (cid, n, kind, buf, ql, ext) in enumerate(extra):
+        cid = cid if ext else cid & 0x7FF
+        if cid in used:
+            continue
+        used.add(cid)
+        bg.append(Message(f"x{j}", cid, n, period_s=2e-3, phase_s=1e-4 * j, kind=kind,
+                          buffer=buf, queue_length=ql, extended=ext, jitter_s=2e-4))
+    bus = CanBus(loop + bg, "500k", bit_error_rate=ber, hop_latency_s=2e-5, seed=seed)
+    assert bus.compiled_payloads() is not None
+    _assert_same_bus(bus.run(0.25, engine="compiled"), bus.run(0.25, engine="python"))
+
+
+def test_the_compiled_frame_length_and_dbc_encoding_equal_the_reference():
+    from numba import njit
+
+    from maglev_control.canbus import _compiled as C
+    from maglev_control.canbus.frames import _stuffed_body_bits_jit
+    from maglev_control.canbus.traffic import _command_payload, _sensor_payload
+
+    rng = np.random.default_rng(3)
+    for _ in range(3000):
+        ext = bool(rng.integers(0, 2))
+        cid = int(rng.integers(0, 1 << (29 if ext else 11)))
+        n = int(rng.integers(0, 9))
+        data = rng.integers(0, 256, 8, dtype=np.uint8)
+        if rng.random() < 0.3:  # long runs of equal bits: the stuffing's hard case
+            data[:] = rng.choice([0, 255])
+        word = np.uint64(int.from_bytes(data.tobytes(), "little"))
+        assert C.body_bits(cid, ext, word, n) == _stuffed_body_bits_jit(cid, ext, data[:n])
+
+    @njit
+    def encode(kind, num, rng):
+        return C.payload_word(kind, 8, num, rng)
+
+    for kind, ref in ((C.PAY_SENSOR, _sensor_payload), (C.PAY_COMMAND, _command_payload)):
+        a, b = np.random.default_rng(11), np.random.default_rng(11)
+        for num in range(0, 140_000, 97):  # counters and ticks wrap
+            got = int(encode(kind, num, a)).to_bytes(8, "little")
+            assert got == ref(num, b), (kind, num)
+    # round half to even, as Python's round
+    for x in (0.5, 1.5, 2.5, -0.5, -1.5, 8500.5, 8499.5, 2.4999999999, -2.5000001, 1e6 + 0.5):
+        assert C._round_even.py_func(x) == round(x), x
+
+
+def test_the_bus_engine_choice_is_checked():
+    msgs = [Message("a", 1, 8, payload=lambda k, rng: bytes(8)), Message("b", 2, 8)]
+    bus = CanBus(msgs, "500k")
+    assert bus.compiled_payloads() is None
+    with pytest.raises(ConfigurationError, match=r"engine='python'"):
+        bus.run(0.01, engine="compiled")
+    with pytest.raises(ParameterError, match="engine must be"):
+        bus.run(0.01, engine="fast")
+    assert bus.run(0.01).frames_sent == bus.run(0.01, engine="python").frames_sent  # auto
+
+
+def test_the_compiled_bus_reports_when_its_room_ran_out_and_the_bus_runs_again():
+    from maglev_control.canbus._compiled import run_bus
+
+    msgs = [Message("s", 5, 8, period_s=1e-4, kind="sporadic", jitter_s=1e-3),
+            Message("p", 9, 2, period_s=1e-3)]
+    bus = CanBus(msgs, "1M", seed=4)
+    a = np.array
+    args = (a([5, 9]), a([False, False]), a([8, 2]), a([1e-4, 1e-3]), a([0.0, 0.0]),
+            a([1e-3, 0.0]), a([0.0, 0.0]), a([True, False]), a([False, False]), a([16, 16]),
+            a([0, 0]), 1e6, 0.0, 0.05)
+    for rows, pend in ((10, 64), (4096, 3)):  # too few rows; too few pending events
+        assert run_bus(*args, np.random.default_rng(0), rows, pend)[1][2] == -1
+    _assert_same_bus(bus.run(0.05, engine="compiled"), bus.run(0.05, engine="python"))

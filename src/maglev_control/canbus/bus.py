@@ -33,6 +33,7 @@ Model:
 from __future__ import annotations
 
 import heapq
+import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -223,11 +224,86 @@ class CanBus:
         """Sum of worst-case frame time over period (an upper bound of the load)."""
         return sum(m.worst_case_time(self.bitrate) / m.period_s for m in self.messages)
 
-    def run(self, duration_s: float) -> BusResult:
-        """Simulate ``duration_s`` of traffic."""
+    def compiled_payloads(self) -> list[int] | None:
+        """Each message's payload kind for the compiled bus, or None when some message
+        has a payload function it does not know (then only the reference runs it)."""
+        from . import _compiled as C
+        from .traffic import _command_payload, _sensor_payload
+
+        known = {None: C.PAY_RANDOM, _sensor_payload: C.PAY_SENSOR,
+                 _command_payload: C.PAY_COMMAND}
+        kinds = [known.get(m.payload, -1) for m in self.messages]
+        return None if -1 in kinds else kinds
+
+    def run(self, duration_s: float,
+            engine: Literal["auto", "compiled", "python"] = "auto") -> BusResult:
+        """Simulate ``duration_s`` of traffic.
+
+        ``engine``: ``"compiled"`` (numba, :mod:`._compiled`: the same frame timings,
+        frame by frame, some 50x faster), ``"python"`` (this class's reference loop) or
+        ``"auto"`` (default: compiled unless a message has a payload function other than
+        random bytes or the loop's DBC frames)."""
+        duration_s = check_positive("duration_s", duration_s, "s")
+        if engine not in ("auto", "compiled", "python"):
+            raise ParameterError(f"engine must be 'auto', 'compiled' or 'python', got "
+                                 f"{engine!r}")
+        if engine != "python":
+            kinds = self.compiled_payloads()
+            if kinds is not None:
+                return self._run_compiled(duration_s, kinds)
+            if engine == "compiled":
+                odd = [m.name for m in self.messages if m.payload is not None]
+                raise ConfigurationError(
+                    f"the compiled bus knows random payloads and the loop's DBC frames; "
+                    f"messages {odd} have other payload functions: use engine='python'")
+        return self._run_python(duration_s)
+
+    def _run_compiled(self, duration_s: float, kinds: list[int]) -> BusResult:
         import time as _time
 
-        duration_s = check_positive("duration_s", duration_s, "s")
+        from ._compiled import run_bus
+
+        t_wall = _time.perf_counter()
+        msgs = self.messages
+        arr = np.array
+        # rows: every activation (periodic: exact up to drift; sporadic: mean + 8 sd);
+        # pending events: an activation and the releases still in their jitter per message
+        rows = 16
+        for m in msgs:
+            lam = duration_s / m.period_s
+            rows += int(lam * (1.0 + abs(m.drift_ppm) * 1e-6)) + 2 if m.kind == "periodic" \
+                else int(lam + 8.0 * math.sqrt(lam)) + 16
+        pend = 8 + sum(2 + int(math.ceil(m.jitter_s / m.period_s)) for m in msgs)
+        arrays = (arr([m.can_id for m in msgs], np.int64), arr([m.extended for m in msgs]),
+                  arr([m.n_bytes for m in msgs], np.int64),
+                  arr([m.period_s for m in msgs], float), arr([m.phase_s for m in msgs], float),
+                  arr([m.jitter_s for m in msgs], float), arr([m.drift_ppm for m in msgs], float),
+                  arr([m.kind == "sporadic" for m in msgs]),
+                  arr([m.buffer == "overwrite" for m in msgs]),
+                  arr([m.queue_length for m in msgs], np.int64), arr(kinds, np.int64))
+        while True:
+            (msg, num, act, rel, start, recv, lost, retx), (busy, offered, sent, errors) = \
+                run_bus(*arrays, float(self.bitrate), self.bit_error_rate, duration_s,
+                        np.random.default_rng([self.seed, 7]), rows, pend)
+            if sent >= 0:
+                break
+            rows, pend = 2 * rows, 2 * pend  # (sporadic bursts) run again with more room
+        logs = {}
+        order = np.argsort(msg, kind="stable")
+        bounds = np.searchsorted(msg[order], np.arange(len(msgs) + 1))
+        for k, m in enumerate(msgs):
+            ix = order[bounds[k]:bounds[k + 1]]
+            logs[m.name] = MessageLog(activation=act[ix], release=rel[ix], start=start[ix],
+                                      reception=recv[ix], lost=lost[ix] | np.isnan(recv[ix]),
+                                      retransmissions=retx[ix])
+        return BusResult(bitrate=self.bitrate, duration_s=duration_s, busy_s=busy,
+                         frames_sent=int(sent), error_frames=int(errors), logs=logs,
+                         hop_latency_s=2.0 * self.hop_latency_s,
+                         wall_s=_time.perf_counter() - t_wall, offered_s=offered)
+
+    def _run_python(self, duration_s: float) -> BusResult:
+        import time as _time
+
         t_wall = _time.perf_counter()
         rng = np.random.default_rng([self.seed, 7])
         bit_t = 1.0 / self.bitrate

@@ -137,6 +137,11 @@ def _case_params():
             state_delay=StateDelayTerm.paper_draw(3, tau_s=2.05e-3),
             disturbance=Disturbance(amplitude_N=50, decay_per_s=0.5, angular_frequency_rad_s=8,
                                     mass_step_kg=20, mass_step_time_s=0.06))),
+        # tau a whole number of steps (nodes read directly) and between steps (interpolated)
+        "a2-on-grid": dict(plant=PlantModel(state_delay=StateDelayTerm.paper_draw(
+            1, tau_s=1e-3))),
+        "a2-off-grid": dict(plant=PlantModel(state_delay=StateDelayTerm.paper_draw(
+            1, tau_s=1.0337e-3))),
         "actuation": dict(delay=1.23e-3, actuation_delay_s=3e-4),
         "rail": dict(start="target", controller_params={"kp_N_per_m": 9e4,
                                                           "feedforward": True}),

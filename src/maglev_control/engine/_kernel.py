@@ -408,19 +408,46 @@ def _control(cid, tj, ctl, O, pl, N, P, R, nsig, rec, cnt):
 
 
 @njit(**_PHASE)
-def _delayed_state(mid, n, inv_dt, dt, I, pl, hist, M, N, P):
+def _delayed_state(mid, n, inv_dt, dt, pp, S, Q, xd, x0T, H, jumped, M, N, P):
     """The delayed-state term's inputs at the step's three stage times, for every run
-    that has it now (read from the dense history)."""
-    S = pl.S
+    that has it now (read from the dense history). Called every step, so it takes the
+    seven arrays it reads, not the tuples that hold them (a call passes every field of
+    every array: measured, PD with A2 at 1 ms, the tuples cost about 20 ns a step)."""
+    D = 2 * N
+    h8 = 0.125 * dt
     for r in range(S.shape[1]):
-        tau = plant_sd_tau(mid, I.pp, r, S, pl.Q, P)
+        tau = plant_sd_tau(mid, pp, r, S, Q, P)
         if tau > 0.0:
-            qt = n - tau * inv_dt
-            for k in range(3):
-                w = _weights(qt + 0.5 * k, M, dt, hist.jumped, N)
+            steps = tau * inv_dt
+            d = math.floor(steps + 0.5)
+            if abs(steps - d) <= 1e-7 and n - d >= 1:
+                # a whole number of steps (the usual case: tau = 1 ms at dt = 10 us): the
+                # stage times t and t + dt fall on nodes n - d and n - d + 1, and t + dt/2
+                # on their midpoint, whose Hermite weights are fixed (1/2, dt/8, 1/2,
+                # -dt/8: the general ones at theta = 1/2, bit for bit). Measured, PD with
+                # A2 at 1 ms: the general path's weights cost about 12 ns a step
+                s0 = int(n - d) % M
+                s1 = s0 + 1
+                if s1 == M:
+                    s1 = 0
+                b0 = N if jumped[s0] else 0
                 for c in range(N):
-                    pl.xd[c] = _interp(hist.H, r, pl.x0T, c, w, 2 * N)
-                plant_sd_input(mid, I.pp, r, k, pl.xd, pl.Q, S, P)
+                    xd[c] = H[s0, c, r]
+                plant_sd_input(mid, pp, r, 0, xd, Q, S, P)
+                for c in range(N):
+                    xd[c] = (0.5 * H[s0, b0 + c, r] + h8 * H[s0, b0 + D + c, r]
+                                + 0.5 * H[s1, c, r] + (-h8) * H[s1, D + c, r])
+                plant_sd_input(mid, pp, r, 1, xd, Q, S, P)
+                for c in range(N):
+                    xd[c] = H[s1, c, r]
+                plant_sd_input(mid, pp, r, 2, xd, Q, S, P)
+                continue
+            qt = n - steps
+            for k in range(3):
+                w = _weights(qt + 0.5 * k, M, dt, jumped, N)
+                for c in range(N):
+                    xd[c] = _interp(H, r, x0T, c, w, D)
+                plant_sd_input(mid, pp, r, k, xd, Q, S, P)
 
 
 @njit(**_PHASE)
@@ -630,7 +657,8 @@ def _run_ticks(mid, cid, G, I, O, pl, ctl, hist, rec, found, cnt):
             if any_tv:
                 plant_coeffs(mid, I.pp, t, dt, Q)
             if any_sd:
-                _delayed_state(mid, n, inv_dt, dt, I, pl, hist, M, N, P)
+                _delayed_state(mid, n, inv_dt, dt, I.pp, S, Q, pl.xd, pl.x0T, hist.H, hist.jumped,
+                               M, N, P)
             node_jump = switch
             if cnt[_PINNED] > 0:  # resting points whose force now exceeds their weight lift
                 n_up = plant_unpin(mid, S, Q, P, pl.flag)

@@ -19,8 +19,10 @@ let their argument names clash with the caller's; not inlined they cost 3.5x), a
 inlined by numba: the magnet's step lost its vectorisation, 15 instead of 2.4 ns).
 
 Also here: the cubic Hermite interpolant of the history (values and derivatives at
-step nodes: fourth order, also across command switches) and the bisection that
-locates an event inside a step on it.
+step nodes: fourth order, also across command switches). An event inside a step is not
+located on it: the interpolant through a step that went past the rail carries the
+1/x^2 force's garbage; the plug integrates that step again finely (the magnet's
+``contact_fine``).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from functools import cache
 
 from numba import njit
 
-__all__ = ["rk4_for", "hermite", "cross"]
+__all__ = ["rk4_for", "hermite"]
 
 _TEMPLATE = """
 def rk4_{n}(dt, ch, c1, x, k1):
@@ -79,19 +81,3 @@ def hermite(y0, d0, y1, d1, h, th):
     h01 = -2.0 * th3 + 3.0 * th2
     h11 = th3 - th2
     return h00 * y0 + h10 * h * d0 + h01 * y1 + h11 * h * d1
-
-
-@njit(cache=True, error_model="numpy")
-def cross(y0, d0, y1, d1, dt, level):
-    """Fraction of the step at which the Hermite interpolant crosses ``level`` (60
-    bisections: to the last bit of the fraction)."""
-    lo, hi = 0.0, 1.0
-    f_lo = y0 - level
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        f_mid = hermite(y0, d0, y1, d1, dt, mid) - level
-        if (f_mid > 0.0) == (f_lo > 0.0):
-            lo, f_lo = mid, f_mid
-        else:
-            hi = mid
-    return hi

@@ -48,9 +48,12 @@ of levitation points; a lane of the controllers is ``l = p R + r``):
                     flagged, finite run: 0 to go on (``n`` points landed on supports),
                     or a contact status with the point ``n`` and the located time;
                     ``W[ws]`` holds the step start (values from row ``b0``, first
-                    stage ``2N`` rows further) for the Hermite interpolant. A
-                    non-finite state is the engine's: it restores the step start
-                    and ends the run ``diverged``
+                    stage ``2N`` rows further), from which the plug integrates the
+                    step again to locate a contact (the magnet: finely, see its
+                    ``contact_fine``); it may also replace the step's end state and
+                    its first stage and go on (a split at a kink). A non-finite
+                    state is the engine's: it restores the step start and ends the
+                    run ``diverged``
 ``outputs``         ``(j, XD, Y, l0, P)``: point ``j``'s measured gap, gap rate and
                     current from the interpolated states ``XD`` (only the rows
                     :meth:`PlantPlug.output_rows` names are filled) into lanes

@@ -882,8 +882,11 @@ def resolve(v, r, t, dt, W, ws, b0, S, Q, P):
     :func:`contact_fine`) and every magnet's state is put at the first located contact,
     the touching one exactly at its limit. Where the fine integration finds no contact
     in this step (the coarse step overshot), the magnet takes the fine state at the
-    step's end and the run goes on. Returns ``(code, t_event, n)``: code 0 (go on; ``n``
-    magnets landed) or the contact status with the touching magnet ``n``.
+    step's end and the run goes on. Without a contact, the voltage model's magnets whose
+    current fell below zero or whose chopper drive entered or left its clip have their
+    step split there (:func:`_current_floor`, :func:`_clip_split`). Returns ``(code,
+    t_event, n)``: code 0 (go on; ``n`` magnets landed) or the contact status with the
+    touching magnet ``n``.
     """
     N = 3 * P
     model = _model(Q)

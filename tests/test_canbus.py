@@ -310,6 +310,26 @@ def test_runs_sharing_one_bus_model_each_record_their_own_bus():
     assert "achieved_load" not in dm.describe()
 
 
+def test_a_batch_draws_its_buses_in_threads_and_equals_its_runs_alone():
+    """The batch path draws CAN delays in parallel threads (the compiled bus lets go of
+    the GIL); every run's ages and bus statistics equal its own draw, in any order."""
+    from maglev_control.engine import api
+
+    grid = mc.TimeGrid(duration_s=0.2)
+    specs = [mc.RunSpec(controller="pd", delay=CanBusDelay(load=L, jitter_fraction=0.1),
+                        seed=s) for s, L in ((3, 0.4), (4, 0.8), (5, 0.6), (6, 0.4))]
+    threaded = api._pack_all(specs, grid)
+    serial = [api._pack_run(s, grid) for s in specs]
+    for a, b in zip(threaded, serial, strict=True):
+        np.testing.assert_array_equal(a.ages, b.ages)
+        assert a.delay_stats == b.delay_stats
+    batch = mc.simulate_batch(specs, grid)
+    for spec, r in zip(specs, batch, strict=True):
+        alone = mc.simulate_batch([spec], grid)[0]
+        np.testing.assert_array_equal(r.gap, alone.gap)
+        assert r.meta["delay"] == alone.meta["delay"]
+
+
 def test_trace_delay_from_csv(tmp_path):
     f = tmp_path / "trace.csv"
     f.write_text("delay_s\n0.0012\n0.0008\nnan\n0.0010\n")

@@ -342,7 +342,10 @@ class Sweep:
             if isinstance(delay, CanBusDelay):
                 delay = CanBusDelay(load=p["bus_load"], bitrate=delay.bitrate,
                                     priority=delay.priority, period_s=delay.period_s,
-                                    buffer=delay.buffer, hop_latency_s=delay.hop_latency_s,
+                                    command_frame=delay.command_frame, buffer=delay.buffer,
+                                    hop_latency_s=delay.hop_latency_s,
+                                    bit_error_rate=delay.bit_error_rate,
+                                    jitter_fraction=delay.jitter_fraction,
                                     traffic_seed=delay.traffic_seed)
             else:
                 delay = CanBusDelay(load=p["bus_load"], traffic_seed=sc.seed)

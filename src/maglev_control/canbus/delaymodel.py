@@ -27,8 +27,9 @@ class CanBusDelay(DelayModel):
     overwritten samples leave it with the previous one. Each draw
     (:meth:`~maglev_control.delay.DelayModel.draw`) reports the load that bus run
     reached, its carried load, the sensor frame's analytic worst case and the samples
-    lost; a run's result keeps them in ``meta["delay"]`` (the model itself keeps
-    nothing, so runs that share one instance each show their own bus).
+    lost; a run's result keeps them in ``meta["delay"]`` (the model keeps nothing of a
+    run — only the planned frame set — so runs that share one instance each show their
+    own bus).
 
     Parameters
     ----------
@@ -75,13 +76,33 @@ class CanBusDelay(DelayModel):
         self.jitter_fraction = check_nonnegative("jitter_fraction", jitter_fraction)
         self.traffic_seed = int(traffic_seed)
 
+    #: its draws run the compiled bus, which lets go of the GIL: a batch draws its runs'
+    #: buses in parallel threads (``simulate_batch``)
+    draws_in_threads = True
+
     def messages(self, period_s: float):
-        """The loop's frames and the background set for a sensor period."""
-        loop = loop_messages(period_s, self.priority, command=self.command_frame,
-                             buffer=self.buffer)
-        bg = background_messages(self.bitrate, self.load, reserved=loop,
-                                 jitter_fraction=self.jitter_fraction, seed=self.traffic_seed)
-        return loop, bg
+        """The loop's frames and the background set for a sensor period (planned once
+        per setting and kept: every run's bus has the same frame set, and its own seed)."""
+        key = (float(period_s), self.bitrate, self.load, str(self.priority),
+               self.command_frame, self.buffer, self.jitter_fraction, self.traffic_seed)
+        cache = self.__dict__.setdefault("_planned", {})
+        if key not in cache:
+            loop = loop_messages(period_s, self.priority, command=self.command_frame,
+                                 buffer=self.buffer)
+            bg = background_messages(self.bitrate, self.load, reserved=loop,
+                                     jitter_fraction=self.jitter_fraction,
+                                     seed=self.traffic_seed)
+            cache[key] = (loop, bg)
+        loop, bg = cache[key]
+        return list(loop), list(bg)
+
+    def _bound(self, bus: CanBus) -> float:
+        """The sensor frame's analytic worst-case response time (kept per frame set)."""
+        key = tuple(bus.messages)
+        cache = self.__dict__.setdefault("_bounds", {})
+        if key not in cache:
+            cache[key] = response_times(bus.messages, bus.bitrate)[SENSOR_NAME].R_s
+        return cache[key]
 
     def bus(self, period_s: float, seed: int) -> CanBus:
         loop, bg = self.messages(period_s)
@@ -95,11 +116,10 @@ class CanBusDelay(DelayModel):
         period = self.period_s or float(tick_times[1] - tick_times[0])
         bus = self.bus(period, int(rng.integers(0, 2**31 - 1)))
         res = bus.run(float(tick_times[-1]) + 2 * period)
-        rt = response_times(bus.messages, bus.bitrate)[SENSOR_NAME]
         log = res.logs[SENSOR_NAME]
         delays = np.where(log.lost, np.nan, res.delays(SENSOR_NAME))
         stats = {"achieved_load": res.offered_load, "carried_load": res.load,
-                 "analytic_bound_s": rt.R_s + 2 * self.hop_latency_s,
+                 "analytic_bound_s": self._bound(bus) + 2 * self.hop_latency_s,
                  "sensor_samples": int(log.lost.size), "sensor_lost": int(log.lost.sum())}
         return ages_from_arrivals(log.activation, delays, tick_times), stats
 

@@ -46,8 +46,11 @@ def load_dbc():
     return cantools.database.load_string(text, database_format="dbc")
 
 
+@lru_cache(maxsize=4096)
 def expected_frame_bits(can_id: int, n_bytes: int, samples: int = 64, seed: int = 0) -> float:
-    """Mean stuffed length (SOF..IFS) of frames with uniformly random payloads."""
+    """Mean stuffed length (SOF..IFS) of frames with uniformly random payloads (cached:
+    planning a background set asks for it once per message, 8.5 ms of a 17 ms CAN delay
+    draw before it was)."""
     rng = np.random.default_rng([seed, can_id])
     tot = 0
     for _ in range(samples):

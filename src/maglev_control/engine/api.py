@@ -290,6 +290,22 @@ def _pack_run(spec: RunSpec, grid: TimeGrid) -> _Packed:
                    seeds=run_seeds(spec.seed, P), delay_stats=tuple(stats))
 
 
+def _pack_all(specs: Sequence[RunSpec], grid: TimeGrid) -> list[_Packed]:
+    """Every run's inputs; runs whose delay draws let go of the GIL (a CAN bus, drawn
+    compiled) are drawn in parallel threads, one per engine thread (each run's draw has
+    its own generator, so the result does not depend on the order)."""
+    threaded = len(specs) > 1 and any(getattr(d, "draws_in_threads", False)
+                                      for s in specs for d in s.delays)
+    if not threaded:
+        return [_pack_run(s, grid) for s in specs]
+    from concurrent.futures import ThreadPoolExecutor
+
+    import numba
+
+    with ThreadPoolExecutor(max(1, numba.get_num_threads())) as pool:
+        return list(pool.map(lambda s: _pack_run(s, grid), specs))
+
+
 def _ring_size(packed: Sequence[_Packed], specs: Sequence[RunSpec], grid: TimeGrid) -> int:
     max_age = max(float(p.ages.max()) for p in packed)
     max_tau = max(s.plant.state_delay_s for s in specs)
@@ -538,7 +554,7 @@ def simulate_batch(
     eng = _choose_engine(first.controllers[0], engine)
     cb = _progress_printer() if progress is True else (progress or None)
     t0 = _time.perf_counter()
-    packed = [_pack_run(s, grid) for s in specs]
+    packed = _pack_all(specs, grid)
     if eng == "compiled":
         out = _run_compiled(specs, grid, packed, cb, int(chunk))
     else:

@@ -451,20 +451,17 @@ def _sweeps(sc: Scenario, quick: bool, say) -> Sweeps:
     by_noise: dict[str, tuple[NoisePoint, ...]] = {}
     critical: dict[str, float | None] = {}
     x0 = sc.initial_state()
+    # one batch per controller (its bus loads and constant delays together): a batch's
+    # run equals the run alone, and the batch keeps both cores busy
     for c in ctrls:
-        rows = []
-        for ld in loads:
-            spec = RunSpec(controller=sc.controller(c), plant=sc.plant, initial_state=x0,
-                           delay=CanBusDelay(load=ld, traffic_seed=sc.seed), seed=sc.seed)
-            r = simulate_batch([spec], grid)[0]
-            rows.append(_sweep_point(r, ld))
-        by_load[c] = tuple(rows)
-        rows = []
-        for d in delays:
-            spec = RunSpec(controller=sc.controller(c), plant=sc.plant, initial_state=x0,
-                           delay=ConstantDelay(d), seed=sc.seed)
-            r = simulate_batch([spec], grid)[0]
-            rows.append(_sweep_point(r, d))
+        specs = [RunSpec(controller=sc.controller(c), plant=sc.plant, initial_state=x0,
+                         delay=CanBusDelay(load=ld, traffic_seed=sc.seed), seed=sc.seed)
+                 for ld in loads]
+        specs += [RunSpec(controller=sc.controller(c), plant=sc.plant, initial_state=x0,
+                          delay=ConstantDelay(d), seed=sc.seed) for d in delays]
+        runs = list(simulate_batch(specs, grid))
+        by_load[c] = tuple(_sweep_point(r, ld) for r, ld in zip(runs, loads, strict=False))
+        rows = [_sweep_point(r, d) for r, d in zip(runs[len(loads):], delays, strict=True)]
         by_delay[c] = tuple(rows)
         first_loss = next((p.x for p in rows if p.lost), None)
         critical[c] = first_loss
@@ -474,12 +471,11 @@ def _sweeps(sc: Scenario, quick: bool, say) -> Sweeps:
     for c in ("pid", "smc", "arc", "smc-sat") if not quick else ("smc", "arc"):
         rows = []
         name, params = (("smc", {"switching": "sat"}) if c == "smc-sat" else (c, {}))
-        for s in noises:
-            sensor = SensorModel(gap_noise_m=s, velocity_noise_m_s=200.0 * s)
-            spec = RunSpec(controller=sc.controller(name, **params), plant=sc.plant,
-                           initial_state=x0, delay=sc.delay_model(), sensor=sensor,
-                           seed=sc.seed)
-            r = simulate_batch([spec], grid)[0]
+        specs = [RunSpec(controller=sc.controller(name, **params), plant=sc.plant,
+                         initial_state=x0, delay=sc.delay_model(),
+                         sensor=SensorModel(gap_noise_m=s, velocity_noise_m_s=200.0 * s),
+                         seed=sc.seed) for s in noises]
+        for s, r in zip(noises, simulate_batch(specs, grid), strict=True):
             ch = metrics.chattering(r)
             rows.append(NoisePoint(x=s, hf_rms_A=ch["hf_rms_A"], chattering=ch["chattering"],
                                    status=r.status, tv_A_per_s=ch["total_variation_A_per_s"]))

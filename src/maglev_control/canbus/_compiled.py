@@ -68,11 +68,32 @@ def _feed(st, value, width, crc_on):
     return crc, rv, rl, stuffed
 
 
+def _tables():
+    """CRC-15 of a byte fed MSB first into a zero register, and the stuff counter's step
+    over a byte from each state (last bit, run length 0..5): ``(stuffed << 8) | (value <<
+    4) | length`` after the byte. Built with :func:`_feed` itself, bit by bit."""
+    crc = np.zeros(256, np.int64)
+    stuff = np.zeros((2, 6, 256), np.int64)
+    for v in range(256):
+        crc[v] = _feed.py_func((0, -1, 0, 0), v, 8, True)[0]
+        for rv in range(2):
+            for rl in range(6):
+                _c, nv, nl, ns = _feed.py_func((0, rv if rl else -1, rl, 0), v, 8, False)
+                stuff[rv, rl, v] = (ns << 8) | (nv << 4) | nl
+    return crc, stuff
+
+
+_CRC_T, _STUFF_T = _tables()
+
+
 @njit(**_J)
 def body_bits(can_id, extended, word, n):
     """Stuffed SOF..CRC bits of a data frame whose ``n`` data bytes are ``word``'s bytes
-    0 .. n-1 (byte 0 first on the bus); equals ``frames._stuffed_body_bits_jit``. Scalars
-    only: an array argument brought reference counting into the bus loop."""
+    0 .. n-1 (byte 0 first on the bus); equals ``frames._stuffed_body_bits_jit``. The
+    header and the CRC sequence go bit by bit, the data bytes through two tables (CRC and
+    stuff counter: bit by bit over the data the frame length cost about 480 ns, most of
+    the bus's time). Scalars only: an array argument brought reference counting into the
+    bus loop."""
     st = (0, -1, 0, 0)
     st = _feed(st, 0, 1, True)  # SOF
     if extended:
@@ -86,10 +107,16 @@ def body_bits(can_id, extended, word, n):
     st = _feed(st, 0, 3, True)  # RTR, (r1,) r0 / RTR, IDE, r0
     st = _feed(st, n, 4, True)  # DLC
     nbits += 3 + 4
+    crc, rv, rl, stuffed = st
     for b in range(n):
-        st = _feed(st, (word >> np.uint64(8 * b)) & np.uint64(0xFF), 8, True)
+        v = np.int64((word >> np.uint64(8 * b)) & np.uint64(0xFF))
+        crc = ((crc << 8) & 0x7FFF) ^ _CRC_T[((crc >> 7) ^ v) & 0xFF]
+        e = _STUFF_T[max(rv, 0), rl, v]
+        stuffed += e >> 8
+        rv = (e >> 4) & 0xF
+        rl = e & 0xF
     nbits += 8 * n
-    st = _feed(st, st[0], 15, False)  # the CRC sequence itself
+    st = _feed((crc, rv, rl, stuffed), crc, 15, False)  # the CRC sequence itself
     return nbits + 15 + st[3]
 
 

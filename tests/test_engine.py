@@ -404,3 +404,28 @@ def test_a_step_too_coarse_for_the_coil_is_warned_once_per_batch():
         warnings.simplefilter("error", mc.NumericsWarning)
         simulate("pd", plant, duration_s=0.01)  # dt 10 us: fine
         simulate("pd", duration_s=0.01, dt_s=1e-4)  # the ideal source has no coil
+
+
+def test_a_batch_with_the_delayed_state_term_equals_its_runs_alone():
+    """Runs that share a whole-step tau take the term's lanes path together; a batch with
+    an off-grid tau or a run without the term takes the run-by-run path. Either way each
+    run equals itself alone bit for bit, and the reference to 1e-12."""
+    grid = TimeGrid(duration_s=0.15)
+
+    def spec(k, tau):
+        sd = StateDelayTerm() if tau is None else StateDelayTerm.paper_draw(k, tau_s=tau)
+        return RunSpec(controller=mc.get_controller("pd", kp_N_per_m=8e4 + 1e4 * k),
+                       plant=PlantModel(state_delay=sd), delay=1e-3, seed=k)
+
+    same = [spec(k, 1e-3) for k in range(4)]
+    mixed = [spec(0, 1e-3), spec(1, 1.0337e-3), spec(2, None), spec(3, 2e-3)]
+    for specs in (same, mixed):
+        batch = simulate_batch(specs, grid)
+        for s, r in zip(specs, batch, strict=True):
+            alone = simulate_batch([s], grid)[0]
+            for name in ("gap", "velocity", "current"):
+                np.testing.assert_array_equal(getattr(r, name), getattr(alone, name))
+    ref = simulate_batch(same[1:2], grid, engine="python")[0]
+    np.testing.assert_allclose(simulate_batch(same, grid)[1].gap, ref.gap, rtol=1e-12, atol=0)
+    assert not np.array_equal(simulate_batch(mixed[2:3], grid)[0].gap,
+                              simulate_batch([spec(2, 1e-3)], grid)[0].gap)  # the term acts

@@ -88,7 +88,7 @@ Inputs = namedtuple("Inputs", ["pp", "x0", "cp", "cs", "ref", "ages", "sens", "s
 Outputs = namedtuple("Outputs", ["time", "state", "meas", "cmd", "age", "sig", "status",
                                  "t_end", "n_valid", "where"])
 # working arrays (made inside the kernel)
-_Plant = namedtuple("_Plant", ["S", "Q", "flag", "x0T", "XD", "xd"])
+_Plant = namedtuple("_Plant", ["S", "Q", "flag", "x0T", "XD", "xd", "XA"])
 _Ctl = namedtuple("_Ctl", ["cp", "cs", "sig", "Y", "cmd", "age", "ref", "queue"])
 _Hist = namedtuple("_Hist", ["H", "B", "jumped", "need"])
 _Rec = namedtuple("_Rec", ["stg", "stg_t", "ridx"])
@@ -107,7 +107,7 @@ SEALED = ("run_chunk", "_run_ticks", "_measure", "_control", "_delayed_state", "
           "run_parallel", "plant_setup", "plant_command", "plant_advance")
 
 controller_update = plant_init = plant_commands = plant_coeffs = plant_sd_tau = \
-    plant_sd_input = plant_unpin = plant_first_stage = plant_first_stage_lanes = \
+    plant_sd_input = plant_sd_lanes = plant_unpin = plant_first_stage = plant_first_stage_lanes = \
     plant_step_one = plant_step_lanes = plant_flags = plant_resolve = plant_outputs = _unsealed
 
 
@@ -408,14 +408,61 @@ def _control(cid, tj, ctl, O, pl, N, P, R, nsig, rec, cnt):
 
 
 @njit(**_PHASE)
-def _delayed_state(mid, n, inv_dt, dt, pp, S, Q, xd, x0T, H, jumped, M, N, P):
+def _delayed_state(mid, n, inv_dt, dt, pp, S, Q, xd, XA, x0T, H, jumped, M, N, P):
     """The delayed-state term's inputs at the step's three stage times, for every run
     that has it now (read from the dense history). Called every step, so it takes the
-    seven arrays it reads, not the tuples that hold them (a call passes every field of
-    every array: measured, PD with A2 at 1 ms, the tuples cost about 20 ns a step)."""
+    arrays it reads, not the tuples that hold them (a call passes every field of every
+    array: measured, PD with A2 at 1 ms, the tuples cost about 20 ns a step)."""
     D = 2 * N
     h8 = 0.125 * dt
-    for r in range(S.shape[1]):
+    R = S.shape[1]
+    # the usual case: every run whose term is on now has the same delay, a whole number
+    # of steps. Then the delayed states of all runs are row copies (vectorised) and the
+    # plug's lanes hook takes them at once (measured, a batch of 256 PD runs with A2 at
+    # 1 ms: the run-by-run path below cost 11 ms of a run's 14.6)
+    d_all = -1.0
+    mixed = False
+    for r in range(R):
+        tau = plant_sd_tau(mid, pp, r, S, Q, P)
+        if tau > 0.0:
+            steps = tau * inv_dt
+            d = math.floor(steps + 0.5)
+            if abs(steps - d) > 1e-7 or (d_all >= 0.0 and d != d_all):
+                mixed = True
+                break
+            d_all = d
+    if not mixed:
+        if d_all < 0.0:
+            return  # no run has the term on yet
+        if n - d_all >= 1:
+            s0 = int(n - d_all) % M
+            s1 = s0 + 1
+            if s1 == M:
+                s1 = 0
+            b0 = N if jumped[s0] else 0
+            for c in range(N):
+                src = H[s0, c]
+                dst = XA[c]
+                for r in range(R):
+                    dst[r] = src[r]
+            plant_sd_lanes(mid, pp, 0, XA, Q, S, P)
+            for c in range(N):
+                y0 = H[s0, b0 + c]
+                d0 = H[s0, b0 + D + c]
+                y1 = H[s1, c]
+                d1 = H[s1, D + c]
+                dst = XA[c]
+                for r in range(R):  # as the run-by-run midpoint below, term for term
+                    dst[r] = 0.5 * y0[r] + h8 * d0[r] + 0.5 * y1[r] + (-h8) * d1[r]
+            plant_sd_lanes(mid, pp, 1, XA, Q, S, P)
+            for c in range(N):
+                src = H[s1, c]
+                dst = XA[c]
+                for r in range(R):
+                    dst[r] = src[r]
+            plant_sd_lanes(mid, pp, 2, XA, Q, S, P)
+            return
+    for r in range(R):
         tau = plant_sd_tau(mid, pp, r, S, Q, P)
         if tau > 0.0:
             steps = tau * inv_dt
@@ -548,7 +595,7 @@ def run_chunk(mid, cid, G, I, O):
     any_tv, any_sd, n_pinned = plant_init(mid, I.pp, I.x0, S, Q, P)
     plain = not any_tv and not any_sd  # constant coefficients, no delayed-state term
     pl = _Plant(S, Q, np.zeros(R, dtype=np.int64), np.ascontiguousarray(I.x0.T),
-                np.zeros((N, R)), np.zeros(N))
+                np.zeros((N, R)), np.zeros(N), np.zeros((N, R)))
     ctl = _controller_lanes(I, P, R, nsig, G.k_act // spt + 2)
     any_noise = False
     for r in range(R):
@@ -657,8 +704,8 @@ def _run_ticks(mid, cid, G, I, O, pl, ctl, hist, rec, found, cnt):
             if any_tv:
                 plant_coeffs(mid, I.pp, t, dt, Q)
             if any_sd:
-                _delayed_state(mid, n, inv_dt, dt, I.pp, S, Q, pl.xd, pl.x0T, hist.H, hist.jumped,
-                               M, N, P)
+                _delayed_state(mid, n, inv_dt, dt, I.pp, S, Q, pl.xd, pl.XA, pl.x0T, hist.H,
+                               hist.jumped, M, N, P)
             node_jump = switch
             if cnt[_PINNED] > 0:  # resting points whose force now exceeds their weight lift
                 n_up = plant_unpin(mid, S, Q, P, pl.flag)

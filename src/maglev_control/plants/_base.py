@@ -34,6 +34,11 @@ of levitation points; a lane of the controllers is ``l = p R + r``):
                     (0: none); the engine then reads the state at ``t_k - tau`` from
                     its history for the three stage times ``k``
 ``sd_input``        ``(pp, r, k, xd, Q, S, P)``: stage ``k``'s delayed-state input
+``sd_lanes``        ``(pp, k, XD, Q, S, P)``: the same for every run at once from
+                    ``XD (N, R)`` (the engine calls it when every run whose term is
+                    on has the same delay, a whole number of steps); it must give
+                    what ``sd_input`` gives where ``sd_tau`` is on, and leave the
+                    other runs as they are
 ``unpin``           ``(S, Q, P, flag) -> n``: release resting points before a step
                     (each with its first stage afresh)
 ``first_stage``     ``(S, Q, P, r)``; ``first_stage_lanes (S, Q, P)``: the first stage
@@ -96,6 +101,7 @@ HOOKS: dict[str, tuple[str, bool]] = {
     "coeffs": ("pp, t, dt, Q", False),
     "sd_tau": ("pp, r, S, Q, P", True),
     "sd_input": ("pp, r, k, xd, Q, S, P", False),
+    "sd_lanes": ("pp, k, XD, Q, S, P", False),
     "unpin": ("S, Q, P, flag", True),
     "first_stage": ("S, Q, P, r", False),
     "first_stage_lanes": ("S, Q, P", False),

@@ -621,6 +621,25 @@ def sd_input(v, pp, r, k, xd, Q, S, P):
 
 
 @njit(**_JIT)
+def sd_lanes(v, pp, k, XD, Q, S, P):
+    """:func:`sd_input` for every run at once (stage ``k`` from the delayed states
+    ``XD (N, R)``): a magnet gets the term once it lifted, in a run whose term is on."""
+    N = 3 * P
+    R = S.shape[1]
+    lift = Q[Q_LIFT]
+    for p in range(P):
+        b = Q_SHARED + QP * p + QP_AX0 + 2 * k
+        gmin = S[2 * N + p]
+        xd = XD[3 * p]
+        vd = XD[3 * p + 1]
+        ax = Q[b]
+        av = Q[b + 1]
+        for r in range(R):
+            if gmin[r] < lift[r] and pp[r, A2_TAU] > 0.0:
+                ax[r], av[r] = a2_terms(pp[r], xd[r], vd[r])
+
+
+@njit(**_JIT)
 def unpin(v, S, Q, P, flag):
     """Free the resting magnets whose force now exceeds their weight (before a step),
     each with its first stage afresh; flags their runs and returns how many lifted off."""

@@ -429,8 +429,15 @@ def test_ctrl_c_stops_the_bench_and_keeps_the_data(tmp_path):
     summary = json.loads((tmp_path / "bench_summary.json").read_text())
     assert summary["status"] == "interrupted"
     data = np.genfromtxt(tmp_path / "bench_trajectory.csv", delimiter=",", names=True)
-    assert data.size > 300 and math.isfinite(float(data["gap_m"][-1]))
-    assert data["time_s"][-1] < 5.0
+    # what the run itself says it did (how far it got before the interrupt depends on how
+    # long this machine took to start the nodes: a fresh-clone run once had 0.25 s, where
+    # a fixed "more than 300 samples" failed), and the saved trajectory holds all of it
+    t_end, rate = summary["t_end_s"], summary["rate_Hz"]
+    missed = summary["node_status"]["plant"].get("samples_missed") or 0
+    assert 0.0 < t_end < 5.0  # it ran, and the interrupt stopped it long before its 10 s
+    assert data["time_s"][-1] == pytest.approx(t_end, abs=2.0 / rate)  # kept to the stop
+    assert data.size >= 0.9 * t_end * rate - missed  # every sample the plant took
+    assert math.isfinite(float(data["gap_m"][-1]))
 
 
 def test_controller_alone_against_a_separate_plant_rig(tmp_path):

@@ -94,3 +94,29 @@ def test_cli_sweep_refuses_a_run_count_out_of_range(tmp_path, capsys):
         assert main(["sweep", str(f), "--out", str(tmp_path / "o"), "--runs", n]) == 2
         assert f"--runs must be an integer in [1, 10000000], got {n}" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()  # refused before anything was written
+
+
+def test_cli_first_hour_rough_edges(tmp_path, capsys):
+    """issue 17: --version; a bare '--delay 1' (1 s) refused with the unit to write; a
+    negative value after a flag explained; CAN options without --delay can refused."""
+    import maglev_control as mc
+
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0 and f"maglev-control {mc.__version__}" in capsys.readouterr().out
+    for argv, says in ((["simulate", "--delay", "1"], "write the unit: 1ms or 1s"),
+                       (["simulate", "--delay", "-1ms"], "written --delay=-1ms"),
+                       (["simulate", "--delay=-1ms"], "cannot be negative")):
+        with pytest.raises(SystemExit) as e:
+            main(argv)
+        assert e.value.code == 2
+        assert says in capsys.readouterr().err, argv
+    assert main(["simulate", "--bus-load", "0.6", "--priority", "highest", "--duration",
+                 "0.01", "--out", str(tmp_path / "a")]) == 2
+    assert "--bus-load, --priority only apply with --delay can" in capsys.readouterr().err
+    assert not (tmp_path / "a").exists()
+    # a small bare number is seconds, as before; a unit is always fine
+    assert main(["simulate", "--delay", "0.001", "--duration", "0.01", "--out",
+                 str(tmp_path / "b")]) == 0
+    assert main(["simulate", "--delay", "can", "--bus-load", "0.5", "--duration", "0.01",
+                 "--out", str(tmp_path / "c")]) == 0

@@ -68,9 +68,19 @@ def _param(text: str) -> tuple[str, Any]:
 
 
 def _delay_arg(text: str):
+    """``can``, or a measurement delay: with a unit (``1ms``, ``250us``), or a bare number
+    of seconds no larger than 0.1 (a bare ``1`` meant 1 s: the run hit the rail and exited
+    0, where the user surely meant 1 ms)."""
     if text.strip().lower() == "can":
         return "can"
-    return _time(text)
+    v = _time(text)
+    if re.fullmatch(r"\s*[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?\s*", text) and v > 0.1:
+        raise argparse.ArgumentTypeError(
+            f"a bare {text.strip()!r} is read as {v:g} s, far beyond a levitation loop's "
+            f"delay; write the unit: {text.strip()}ms or {text.strip()}s")
+    if v < 0.0:
+        raise argparse.ArgumentTypeError(f"a delay cannot be negative, got {text!r}")
+    return v
 
 
 def _cmd_canbus(args: argparse.Namespace) -> int:
@@ -179,6 +189,17 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     start: Any = args.start if args.initial_gap is None else args.initial_gap
     sensor = SensorModel(gap_noise_m=args.gap_noise, velocity_noise_m_s=args.velocity_noise,
                          current_noise_A=args.current_noise)
+    from .errors import ConfigurationError
+
+    can_opts = {"--bus-load": ("bus_load", 0.6), "--bitrate": ("bitrate", "500k"),
+                "--priority": ("priority", "lowest"), "--sensor-period": ("sensor_period", 1e-3)}
+    given = [flag for flag, (name, _) in can_opts.items() if getattr(args, name) is not None]
+    if args.delay != "can" and given:
+        raise ConfigurationError(f"{', '.join(given)} only apply with --delay can (the CAN-bus "
+                                 f"delay model); this run has a constant delay")
+    for name, default in can_opts.values():
+        if getattr(args, name) is None:
+            setattr(args, name, default)
     if args.delay == "can":
         from .canbus import CanBusDelay
 
@@ -548,6 +569,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="maglev",
         description="Model, simulate and compare levitation controllers for EMS maglev "
                     "vehicles under time delay and disturbances.")
+    from . import __version__
+
+    ap.add_argument("--version", action="version", version=f"maglev-control {__version__}")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
 
     s = sub.add_parser("simulate", help="simulate one closed-loop run; write CSV, PNG, JSON",
@@ -564,11 +588,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "paper's literal 1.6 mm")
     s.add_argument("--initial-gap", type=_gap, default=None, help="explicit initial gap")
     s.add_argument("--delay", type=_delay_arg, default=0.0,
-                   help="constant measurement delay (1ms), or 'can' for the CAN-bus model")
-    s.add_argument("--bus-load", type=float, default=0.6, help="with --delay can (default 0.6)")
-    s.add_argument("--bitrate", default="500k", help="with --delay can (default 500k)")
-    s.add_argument("--priority", default="lowest", help="with --delay can: lowest or highest")
-    s.add_argument("--sensor-period", type=_time, default=1e-3,
+                   help="constant measurement delay with its unit, e.g. 1ms (default 0), or "
+                        "'can' for the CAN-bus model")
+    s.add_argument("--bus-load", type=float, default=None, help="with --delay can (default 0.6)")
+    s.add_argument("--bitrate", default=None, help="with --delay can (default 500k)")
+    s.add_argument("--priority", default=None, help="with --delay can: lowest (default) or "
+                                                     "highest")
+    s.add_argument("--sensor-period", type=_time, default=None,
                    help="with --delay can: gap-sensor frame period (default 1ms)")
     s.add_argument("--actuation-delay", type=_time, default=0.0, help="command delay")
     s.add_argument("--duration", type=_time, default=None,
@@ -719,6 +745,12 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``maglev`` console script."""
     ap = build_parser()
     argv = sys.argv[1:] if argv is None else list(argv)
+    for flag, value in zip(argv, argv[1:], strict=False):
+        # argparse reads "--delay -1ms" as two options and says only "expected one argument"
+        if flag.startswith("--") and "=" not in flag and re.match(r"-\.?\d", value) and \
+                not re.fullmatch(r"-(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?", value):
+            ap.error(f"{flag} {value}: a value that starts with '-' must be written "
+                     f"{flag}={value}")
     args = ap.parse_args(argv)
     if args.command == "sweep" and args.executor == "processes" and args.workers < 1:
         ap.error("--workers must be >= 1")

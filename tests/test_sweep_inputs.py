@@ -322,3 +322,15 @@ def test_a_long_sweep_states_its_estimate_after_the_first_block():
     line = _first_estimate(1000, 2.0, 9_999_000)  # 500 runs/s
     assert "about 5.6 h" in line and "--resume" in line
     assert "--resume" not in _first_estimate(1000, 2.0, 5_000)  # 10 s: no advice
+
+
+def test_the_streamed_histograms_draw_a_metric_every_run_shares(tmp_path):
+    from maglev_control.plotting import plot_sweep_histograms
+
+    rows = [(k, {}, {"failed": False, "settling_time_s": 1e6, "overshoot_percent": 0.0,
+                     "steady_state_error_m": 1e-5 * k, "peak_current_A": 12.0})
+            for k in range(5)]
+    plot_sweep_histograms(iter(rows), tmp_path / "h.png", ranges={
+        "settling_time_s": (1e6, 1e6), "overshoot_percent": (0.0, 0.0),
+        "steady_state_error_m": (0.0, 4e-5), "peak_current_A": (12.0, 12.0)})
+    assert (tmp_path / "h.png").stat().st_size > 1000

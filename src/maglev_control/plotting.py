@@ -198,7 +198,11 @@ def plot_sweep_histograms(rows, path: str | Path, title: str = "", ranges=None):
     for k, _, sc in keys:
         lo, hi = (ranges or {}).get(k, (None, None))
         if lo is not None:
-            edges[k] = np.linspace(lo * sc, hi * sc if hi > lo else lo * sc + 1e-12, bins + 1)
+            a, b = lo * sc, hi * sc
+            if not b > a:  # every run the same value: a narrow bin around it
+                w = max(abs(a) * 1e-6, 1e-12)
+                a, b = a - w, a + w
+            edges[k] = np.linspace(a, b, bins + 1)
     counts = {k: np.zeros(bins) for k in edges}
     held: dict[str, list[float]] = {k: [] for k, _, _ in keys if k not in edges}
     buf: dict[str, list[float]] = {k: [] for k in edges}

@@ -407,6 +407,14 @@ def _control(cid, tj, ctl, O, pl, N, P, R, nsig, rec, cnt):
         _end_run(O, r, tj, EL.ST_BAD_COMMAND, -1, pl.S, N, ctl, P, R, nsig, rec, cnt[_FILL])
 
 
+@njit(**_INL)
+def _midpoint(y0, d0, y1, d1, h8):
+    """The Hermite interpolant at the middle of a step (``h8 = dt/8``): the general
+    weights at theta = 1/2 (1/2, dt/8, 1/2, -dt/8), bit for bit. One function for the
+    batch and the run-by-run paths, so that both give the same bits."""
+    return 0.5 * y0 + h8 * d0 + 0.5 * y1 + (-h8) * d1
+
+
 @njit(**_PHASE)
 def _delayed_state(mid, n, inv_dt, dt, pp, S, Q, xd, XA, x0T, H, jumped, M, N, P):
     """The delayed-state term's inputs at the step's three stage times, for every run
@@ -452,8 +460,8 @@ def _delayed_state(mid, n, inv_dt, dt, pp, S, Q, xd, XA, x0T, H, jumped, M, N, P
                 y1 = H[s1, c]
                 d1 = H[s1, D + c]
                 dst = XA[c]
-                for r in range(R):  # as the run-by-run midpoint below, term for term
-                    dst[r] = 0.5 * y0[r] + h8 * d0[r] + 0.5 * y1[r] + (-h8) * d1[r]
+                for r in range(R):
+                    dst[r] = _midpoint(y0[r], d0[r], y1[r], d1[r], h8)
             plant_sd_lanes(mid, pp, 1, XA, Q, S, P)
             for c in range(N):
                 src = H[s1, c]
@@ -482,8 +490,8 @@ def _delayed_state(mid, n, inv_dt, dt, pp, S, Q, xd, XA, x0T, H, jumped, M, N, P
                     xd[c] = H[s0, c, r]
                 plant_sd_input(mid, pp, r, 0, xd, Q, S, P)
                 for c in range(N):
-                    xd[c] = (0.5 * H[s0, b0 + c, r] + h8 * H[s0, b0 + D + c, r]
-                                + 0.5 * H[s1, c, r] + (-h8) * H[s1, D + c, r])
+                    xd[c] = _midpoint(H[s0, b0 + c, r], H[s0, b0 + D + c, r], H[s1, c, r],
+                                      H[s1, D + c, r], h8)
                 plant_sd_input(mid, pp, r, 1, xd, Q, S, P)
                 for c in range(N):
                     xd[c] = H[s1, c, r]

@@ -244,15 +244,21 @@ def test_bench_over_the_virtual_bus_levitates_and_replays(tmp_path):
     assert summary["status"] == "completed" and summary["timing"]["loop_latency"]["n"] > 0
 
 
-def test_bench_across_processes_over_udp_multicast(tmp_path):
+def test_bench_across_processes_over_udp_multicast(tmp_path, capsys):
     pids = []
 
     def note_pids(nodes):
         pids[:] = [n.pid for n in nodes.values()]
 
-    res = _bench(BenchConfig(controller="pd", duration_s=2.0, interface="udp_multicast"),
-                 tmp_path, "completed", note_pids)
+    res = _bench(BenchConfig(controller="pd", duration_s=2.0, interface="udp_multicast",
+                             live=True), tmp_path, "completed", note_pids)
     _check_levitates(res, 2.0)
+    # the live line crossed the processes through the shared board: the plant's gap and
+    # the controller's tick count, as the nodes posted them
+    line = capsys.readouterr().err.split("\r")[-1]
+    gap_mm = float(line.split("gap=")[1].split("mm")[0])
+    assert abs(gap_mm - 8.5) < 0.3, line
+    assert int(line.split("ticks=")[1].split()[0]) > 500, line
     assert len(pids) == 2 and len(set(pids) | {os.getpid()}) == 3  # really two processes
     want = _scheduling_in_a_child("auto")[0]  # each node took what the OS gives a process
     assert [res.node_status[n]["scheduling"] for n in ("plant", "controller")] == [want] * 2
@@ -313,6 +319,70 @@ def test_a_killed_plant_process_ends_the_run_and_nothing_survives(tmp_path):
     for pid in pids.values():
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)
+
+
+def _spin_on_the_control_block(ctl, started):
+    started.set()
+    k = 0.0
+    while True:  # as a node's loop: poll the flags, post live values
+        ctl["stop"].is_set()
+        ctl["go"].is_set()
+        k += 1.0
+        ctl["live"].post("controller", (k, k, k, k))
+
+
+def test_a_node_killed_at_any_instant_leaves_the_control_block_usable():
+    """CI hung 90 minutes: the controller, SIGKILLed inside ``multiprocessing.Event.
+    is_set()``, left the event's semaphore held, and the supervisor's ``stop.set()``
+    waited for ever (a spinning process killed after 10 ms left an Event locked in 20 of
+    40 tries here). The control block holds no lock: after each of 30 kills at random
+    instants the supervisor's side sets, reads and waits within its timeouts."""
+    from maglev_control.bench.control import Flag, control_block
+
+    ctx = multiprocessing.get_context("fork")  # the block does not depend on the start
+    rng = np.random.default_rng(7)            # method; fork makes 30 children cheap
+    for _ in range(30):
+        ctl = control_block(True, ctx)
+        started = Flag(ctx)
+        p = ctx.Process(target=_spin_on_the_control_block, args=(ctl, started), daemon=True)
+        p.start()
+        assert started.wait(10.0)
+        time.sleep(rng.uniform(0.001, 0.02))
+        os.kill(p.pid, signal.SIGKILL)
+        p.join(5.0)
+        done = threading.Event()
+
+        def supervisor_side(ctl=ctl, done=done):
+            ctl["stop"].set()
+            assert ctl["stop"].wait(0.5) and not ctl["go"].wait(0.01)
+            ctl["t0"].value = 1.5
+            ctl["live"].read()
+            done.set()
+
+        t = threading.Thread(target=supervisor_side, daemon=True)
+        t.start()
+        t.join(5.0)
+        assert done.is_set(), "the supervisor's side blocked on what the killed node held"
+        assert ctl["t0"].value == 1.5
+
+
+def test_live_board_skips_a_slot_caught_mid_write_and_reads_each_post_once():
+    from maglev_control.bench.control import LiveBoard
+
+    b = LiveBoard(("plant", "controller"))
+    assert b.read() == []
+    b.post("plant", (0.5, 0.0085, 18.2, 18.0))
+    b.post("nobody", (1.0, 2.0, 3.0, 4.0))  # not a slot: ignored
+    assert b.read() == [("plant", 0.5, 0.0085, 18.2, 18.0)]
+    assert b.read() == []  # nothing new
+    b._data[0] += 1.0  # the plant is half-way through its next post
+    b._data[1] = 0.75
+    assert b.read() == []  # a torn line is not shown
+    b._data[2], b._data[3], b._data[4] = 0.0086, 18.3, 18.1
+    b._data[0] += 1.0
+    b.post("controller", (0.75, 750.0, 0.0, 2e-5))
+    assert b.read() == [("plant", 0.75, 0.0086, 18.3, 18.1),
+                        ("controller", 0.75, 750.0, 0.0, 2e-5)]
 
 
 def _pause(pid, at_s, for_s):

@@ -486,12 +486,10 @@ def _arrival(msg, stamp_offset: float | None, t_last: float, now: float) -> floa
 
 
 def _put(ctl: dict[str, Any], item: tuple) -> None:
-    q = ctl.get("status_q")
-    if q is not None:
-        try:
-            q.put_nowait(item)
-        except Exception:  # noqa: BLE001 - a full status queue only loses a live line
-            pass
+    """Post the node's live values (``(name, v0, ...)``) for the supervisor's live line."""
+    board = ctl.get("live")
+    if board is not None:
+        board.post(item[0], item[1:])
 
 
 def _send(bus, payload: bytes, can_id: int) -> None:

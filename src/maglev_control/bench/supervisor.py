@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import gc
 import json
-import queue
 import sys
 import threading
 import time
@@ -23,6 +22,7 @@ from typing import Any
 
 from ..errors import ConfigurationError, MaglevError
 from .config import BenchConfig
+from .control import Flag, control_block
 from .link import resolve_channel
 from .nodes import background_node, controller_node, plant_node
 
@@ -33,11 +33,6 @@ _READY_TIMEOUT_S = 120.0  # first start compiles the kernels (cold cache: about 
 
 class BenchError(MaglevError, RuntimeError):
     """A bench node failed to start or crashed."""
-
-
-class _Value:
-    def __init__(self) -> None:
-        self.value = 0.0
 
 
 def _live_printer(cfg: BenchConfig, stream) -> Any:
@@ -94,18 +89,16 @@ def run_bench(cfg: BenchConfig, out_dir: str | Path, *, live: bool | None = None
         import multiprocessing as mp
 
         ctx = mp.get_context("spawn")
-        ctl = {"ready": None, "go": ctx.Event(), "stop": ctx.Event(), "t0": ctx.Value("d", 0.0),
-               "status_q": ctx.Queue(maxsize=256)}
         make = ctx.Process
     else:
-        ctl = {"ready": None, "go": threading.Event(), "stop": threading.Event(),
-               "t0": _Value(), "status_q": queue.Queue(maxsize=256)}
+        ctx = None
         make = threading.Thread
+    ctl = control_block(cfg.cross_process, ctx)  # lock-free: a killed node holds nothing
     nodes = []
     readies = []
     for name, fn in targets:
         node_ctl = dict(ctl)
-        node_ctl["ready"] = ctx.Event() if cfg.cross_process else threading.Event()
+        node_ctl["ready"] = Flag(ctx)
         node_ctl["own_process"] = cfg.cross_process
         readies.append(node_ctl["ready"])
         kw = {"target": fn, "args": (cfg_dict, link, str(raw), node_ctl, cfg.cross_process),
@@ -141,10 +134,11 @@ def run_bench(cfg: BenchConfig, out_dir: str | Path, *, live: bool | None = None
         main = nodes[0][1]  # the plant ends the run (the controller when it runs alone)
         limit = time.monotonic() + cfg.duration_s + 30.0
         while main.is_alive():
-            try:
-                feed(ctl["status_q"].get(timeout=0.1))
-            except queue.Empty:
-                pass
+            # not main.join(0.1): a Ctrl-C inside Thread.join marks a running thread
+            # stopped on Python 3.11 (bpo-45274's fix releases the live thread's lock)
+            time.sleep(0.05)
+            for item in ctl["live"].read():
+                feed(item)
             for name, n in nodes[1:]:
                 if name not in deaths and not n.is_alive():
                     deaths[name] = getattr(n, "exitcode", None)
@@ -161,9 +155,6 @@ def run_bench(cfg: BenchConfig, out_dir: str | Path, *, live: bool | None = None
             gc.enable()
         if stream is not None:
             stream.write("\n")
-        if cfg.cross_process:
-            ctl["status_q"].cancel_join_thread()
-            ctl["status_q"].close()
     for name, n in nodes:
         code = getattr(n, "exitcode", None)
         if name not in deaths and code not in (None, 0):

@@ -54,6 +54,17 @@ def _freq(text: str) -> float:
     return parse_quantity(text, _FREQ_UNITS, "hz")
 
 
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0.0):
+        raise argparse.ArgumentTypeError(f"must be > 0 and finite (allowed range (0, inf)), "
+                                         f"got {text!r}")
+    return v
+
+
 def _param(text: str) -> tuple[str, Any]:
     if "=" not in text:
         raise argparse.ArgumentTypeError(f"controller parameter must be NAME=VALUE, got {text!r}")
@@ -539,6 +550,113 @@ def _bench_report(res, cfg, args: argparse.Namespace) -> int:
     return 0 if res.run.status == "completed" else 1
 
 
+def _cmd_guideway(args: argparse.Namespace) -> int:
+    import json
+
+    import numpy as np
+
+    from .guideway import LI2015_TWO_POINT, TwoPointGirder, static_deflection_exact
+    from .guideway.study import critical_gain, delay_margins, dominant, stability_map
+    from .plotting import plot_guideway_eigenvalues, plot_guideway_map, plot_guideway_margins
+
+    base = LI2015_TWO_POINT.with_(n_modes=args.modes, velocity=args.velocity,
+                                  **({"f1_Hz": args.f1} if args.f1 is not None else {}))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    what = {"eig", "margin", "map"} if args.action == "all" else {args.action}
+    m0 = TwoPointGirder(base)
+    g, u = base.girder, base.unit
+    eq = m0.equilibrium()
+    exact = static_deflection_exact(g.span_m, g.bending_stiffness_Nm2, eq.load_N,
+                                    u.positions_m, u.positions_m)
+    report: dict = {"case": m0.describe(), "interpretation": {
+        "delay": "the same delay on every point's measurement (gap and the velocity k_d "
+                 "multiplies); the chopper's current loop acts on the undelayed current",
+        "velocity_feedback": args.velocity, "rigid": "the girder states removed (w = 0)"}}
+    report["equilibrium"] = {"load_N": eq.load_N.tolist(), "current_A": eq.current_A.tolist(),
+                             "deflection_mm": (eq.deflection_m * 1e3).tolist(),
+                             "deflection_exact_mm": (exact * 1e3).tolist(),
+                             "truncation_um": ((eq.deflection_m - exact) * 1e6).tolist()}
+    print(f"maglev guideway: two-point unit on a {g.span_m:g} m girder, f1 = "
+          f"{g.frequencies_Hz[0]:.4g} Hz, {g.n_modes} mode(s), k_d on the "
+          f"{args.velocity} velocity")
+    print(f"  source: {base.source}")
+    print(f"  equilibrium: {eq.load_N[0]:.4f} N and {eq.current_A[0]:.5f} A per point; "
+          f"girder {eq.deflection_m[0] * 1e3:.6f} mm under each magnet "
+          f"(exact beam {exact[0] * 1e3:.6f} mm: {g.n_modes} mode(s) cost "
+          f"{(eq.deflection_m[0] - exact[0]) * 1e6:+.3f} um)")
+    figs = []
+    if "eig" in what:
+        eigs, rows = {}, []
+        for kI in args.k_I:
+            m = TwoPointGirder(base.with_(k_I_V_A=kI))
+            ev = {"rigid": m.rigid().eigenvalues(), "flexible": m.eigenvalues()}
+            eigs[kI] = ev
+            dr, df = dominant(m.rigid()), dominant(m)
+            rows.append({"k_I_V_A": kI, "rigid": [[z.real, z.imag] for z in ev["rigid"]],
+                         "flexible": [[z.real, z.imag] for z in ev["flexible"]],
+                         "rigid_dominant": [dr.alpha_1_s, dr.frequency_Hz, dr.kind],
+                         "flexible_dominant": [df.alpha_1_s, df.frequency_Hz, df.kind]})
+            print(f"  k_I = {kI:g} V/A: rigid {dr.alpha_1_s:+.8f} 1/s at "
+                  f"{dr.frequency_Hz:.4f} Hz ({dr.kind}); flexible {df.alpha_1_s:+.8f} 1/s "
+                  f"at {df.frequency_Hz:.4f} Hz ({df.kind})")
+            for name in ("rigid", "flexible"):
+                txt = ", ".join(f"{z.real:.4f}{z.imag:+.4f}j" for z in ev[name]
+                                if z.imag >= 0)
+                print(f"    {name:8s} eigenvalues [1/s, rad/s]: {txt}")
+        report["eigenvalues"] = rows
+        kc = critical_gain(base)
+        report["critical_k_I_V_A"] = kc
+        print(f"  critical k_I on this girder: {kc:.4f} V/A (self-excited below)")
+        p = out / "eigenvalues.png"
+        plot_guideway_eigenvalues(eigs, p)
+        figs.append(p)
+    if "margin" in what:
+        pairs = delay_margins(base, args.margin_k_I)
+        rows = []
+        for pr in pairs:
+            rows.append({"k_I_V_A": pr.k_I_V_A, "rigid_ms": pr.rigid.tau_s * 1e3,
+                         "rigid_Hz": pr.rigid.frequency_Hz,
+                         "flexible_ms": pr.flexible.tau_s * 1e3,
+                         "flexible_Hz": pr.flexible.frequency_Hz,
+                         "flexible_stable_without_delay": pr.flexible.stable_without_delay})
+            fl = (f"{pr.flexible.tau_s * 1e3:.4f} ms at {pr.flexible.frequency_Hz:.3f} Hz"
+                  if pr.flexible.stable_without_delay else "0 (unstable without delay)")
+            print(f"  exact delay margin at k_I = {pr.k_I_V_A:g} V/A: rigid "
+                  f"{pr.rigid.tau_s * 1e3:.4f} ms at {pr.rigid.frequency_Hz:.3f} Hz; "
+                  f"flexible {fl}")
+        report["delay_margins"] = rows
+        with open(out / "delay_margins.csv", "w") as f:
+            f.write("k_I_V_A,rigid_ms,rigid_Hz,flexible_ms,flexible_Hz\n")
+            for r in rows:
+                f.write(f"{r['k_I_V_A']},{r['rigid_ms']},{r['rigid_Hz']},{r['flexible_ms']},"
+                        f"{r['flexible_Hz']}\n")
+        grid = np.linspace(40.0, 200.0, 33)
+        curve = delay_margins(base, grid)
+        p = out / "delay_margins.png"
+        plot_guideway_margins(grid, [c.rigid.tau_s for c in curve],
+                              [c.flexible.tau_s for c in curve], p)
+        figs.append(p)
+    if "map" in what:
+        f1s = np.linspace(3.0, 15.0, 13)
+        crit = [critical_gain(base.with_(f1_Hz=float(f))) for f in f1s]
+        report["critical_k_I_vs_f1"] = {"f1_Hz": f1s.tolist(), "k_I_V_A": crit}
+        print("  critical k_I over the girder's first frequency: " + ", ".join(
+            f"{f:g} Hz: {k:.2f}" for f, k in zip(f1s, crit, strict=True)) + " V/A")
+        smap = stability_map(base, np.linspace(20.0, 200.0, 61), np.linspace(3.0, 15.0, 49))
+        with open(out / "critical_k_I_vs_f1.csv", "w") as f:
+            f.write("f1_Hz,critical_k_I_V_A\n")
+            for a, b in zip(f1s, crit, strict=True):
+                f.write(f"{a},{b}\n")
+        p = out / "stability_map.png"
+        plot_guideway_map(smap, (f1s, crit), p)
+        figs.append(p)
+    (out / "guideway.json").write_text(json.dumps(report, indent=1, default=float))
+    for p in [*figs, out / "guideway.json"]:
+        print(f"wrote {p}")
+    return 0
+
+
 def _cmd_scenarios(args: argparse.Namespace) -> int:
     from .scenario import load_scenario, scenario_path, shipped_scenarios
 
@@ -732,6 +850,24 @@ def build_parser() -> argparse.ArgumentParser:
                     help="build the result of a run in DIR from its nodes' logs (DIR/raw), "
                          "e.g. after the supervisor was killed; runs nothing")
     bn.set_defaults(func=_cmd_bench)
+
+    gw = sub.add_parser("guideway", help="two-point unit on a flexible girder: eigenvalues "
+                        "rigid vs flexible, exact delay margins, stability map over k_I x f1")
+    gw.add_argument("action", nargs="?", default="all", choices=["all", "eig", "margin", "map"])
+    gw.add_argument("--k-I", dest="k_I", type=_positive_float, nargs="+", default=[65.0, 80.0],
+                    metavar="V_PER_A", help="current-loop gains for the eigenvalues "
+                    "(default 65 80)")
+    gw.add_argument("--margin-k-I", dest="margin_k_I", type=_positive_float, nargs="+",
+                    default=[70.0, 80.0, 100.0, 120.0], metavar="V_PER_A",
+                    help="gains for the delay-margin table (default 70 80 100 120)")
+    gw.add_argument("--f1", type=_freq, default=None, metavar="HZ",
+                    help="girder first frequency (EI adjusted; default the published 5.589)")
+    gw.add_argument("--modes", type=int, default=2, help="girder modes kept (default 2)")
+    gw.add_argument("--velocity", choices=["magnet", "gap"], default="magnet",
+                    help="the rate k_d multiplies: the magnet's absolute velocity (default, "
+                    "Li et al. 2015) or the gap rate")
+    gw.add_argument("--out", default="out/guideway", help="output folder")
+    gw.set_defaults(func=_cmd_guideway)
 
     sc = sub.add_parser("scenarios", help="list the shipped scenarios")
     sc.set_defaults(func=_cmd_scenarios)

@@ -366,3 +366,66 @@ def plot_can_delays(delays_s, bound_s: float, path: str | Path, title: str = "")
     fig.suptitle(title)
     _save(fig, path)
 
+
+
+def plot_guideway_eigenvalues(results: dict, path: str | Path, title: str = ""):
+    """Eigenvalues of the two-point unit, rigid (hollow) and flexible (filled), one colour
+    per current-loop gain: ``results`` maps ``k_I`` to ``{"rigid": ev, "flexible": ev}``."""
+    import numpy as np
+
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    for n, (kI, ev) in enumerate(sorted(results.items())):
+        col = f"C{n}"
+        r, f = np.asarray(ev["rigid"]), np.asarray(ev["flexible"])
+        ax.plot(r.real, r.imag / (2 * np.pi), "o", mfc="none", color=col, ms=6,
+                label=f"k_I = {kI:g} V/A, rigid")
+        ax.plot(f.real, f.imag / (2 * np.pi), ".", color=col, ms=8,
+                label=f"k_I = {kI:g} V/A, flexible")
+    ax.axvline(0.0, color="k", lw=0.8)
+    ax.set_xlim(-40, 5)
+    ax.set_ylim(0, 60)
+    ax.set_xlabel("growth rate Re(s) [1/s]")
+    ax.set_ylabel("frequency Im(s)/2pi [Hz]")
+    ax.legend(fontsize=7, loc="upper left")
+    ax.set_title(title or "eigenvalues: rigid guideway vs girder", fontsize=10)
+    _save(fig, path)
+
+
+def plot_guideway_margins(kI, rigid_s, flexible_s, path: str | Path, title: str = ""):
+    """Exact delay margin over the current-loop gain: what a rigid rig promises and what
+    the girder leaves (0 where the loop is unstable without delay)."""
+    import numpy as np
+
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    ax.plot(kI, np.asarray(rigid_s) * 1e3, "-", label="rigid guideway (test rig)")
+    ax.plot(kI, np.asarray(flexible_s) * 1e3, "-", label="flexible girder")
+    ax.set_xlabel("current-loop gain k_I [V/A]")
+    ax.set_ylabel("delay margin [ms]")
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title or "delay margin: rigid vs flexible", fontsize=10)
+    _save(fig, path)
+
+
+def plot_guideway_map(smap: dict, critical, path: str | Path, title: str = ""):
+    """Dominant growth rate over ``k_I`` × girder first frequency, with the stability
+    boundary and the critical gain at each frequency."""
+    import numpy as np
+
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    a = smap["alpha_1_s"]
+    lim = np.nanmax(np.abs(a))
+    m = ax.pcolormesh(smap["f1_Hz"], smap["k_I_V_A"], a, cmap="RdBu_r", vmin=-lim, vmax=lim,
+                      shading="auto")
+    ax.contour(smap["f1_Hz"], smap["k_I_V_A"], a, levels=[0.0], colors="k", linewidths=1.2)
+    ax.plot(critical[0], critical[1], "k.", ms=4, label="critical k_I (growth rate 0)")
+    fig.colorbar(m, ax=ax, label="dominant growth rate [1/s] (red: unstable)")
+    ax.set_xlabel("girder first frequency f1 [Hz]")
+    ax.set_ylabel("current-loop gain k_I [V/A]")
+    ax.legend(fontsize=8, loc="upper right")
+    ax.set_title(title or "stability over k_I and girder frequency", fontsize=10)
+    _save(fig, path)

@@ -1,7 +1,14 @@
 """Analysis of controllers and trajectories: Lyapunov-Krasovskii function, linear delay
-margins, the nonlinear critical delay."""
+margins (scalar loops and state-space delay systems), the nonlinear critical delay."""
 
 from .critical import CriticalDelay, classify, compare_with_linear, nonlinear_critical_delay
+from .delay_ss import (
+    Crossing,
+    StateDelayMargin,
+    delay_margin_ss,
+    rightmost_roots_ss,
+    spectral_abscissa,
+)
 from .linear import (
     DelayMargin,
     LoopModel,
@@ -16,4 +23,6 @@ from .lyapunov import lyapunov_krasovskii
 
 __all__ = ["lyapunov_krasovskii", "DelayMargin", "LoopModel", "delay_margin", "loop_model",
            "quasi_polynomial_root", "rightmost_roots", "stability_chart", "state_delay_loop",
-           "CriticalDelay", "classify", "compare_with_linear", "nonlinear_critical_delay"]
+           "CriticalDelay", "classify", "compare_with_linear", "nonlinear_critical_delay",
+           "Crossing", "StateDelayMargin", "delay_margin_ss", "rightmost_roots_ss",
+           "spectral_abscissa"]

@@ -1,0 +1,30 @@
+"""Vehicle–guideway interaction under time delay (issue 13): levitation units on
+flexible girders.
+
+This first part is the two-point levitation unit on a modal girder with the
+current-loop controller of Li et al. (2015): its loaded equilibrium, linearisation,
+the rigid-guideway comparison, the girder's energy audit and the exact delay margins
+of the multi-point loop (:func:`delay_margins`, over the generic state-space method
+of :mod:`maglev_control.analysis.delay_ss`). ``maglev guideway`` prints and draws them.
+
+Not yet here (issue 13's later parts): the compiled engine plug (nonlinear runs in
+the engine, delays from the delay models, moving vehicles over several spans), track
+irregularity, ride comfort, the V1 and V3 vehicles.
+"""
+
+from .model import EnergyFlow, Equilibrium, TwoPointGirder, static_deflection_exact
+from .params import LI2015_TWO_POINT, CurrentLoopPD, Girder, GuidewayCase, TwoPointUnit
+from .study import (
+    Dominant,
+    MarginPair,
+    critical_gain,
+    delay_margins,
+    dominant,
+    rigid_and_flexible,
+    stability_map,
+)
+
+__all__ = ["LI2015_TWO_POINT", "CurrentLoopPD", "Girder", "GuidewayCase", "TwoPointUnit",
+           "EnergyFlow", "Equilibrium", "TwoPointGirder", "static_deflection_exact",
+           "Dominant", "MarginPair", "critical_gain", "delay_margins", "dominant",
+           "rigid_and_flexible", "stability_map"]

@@ -1,0 +1,265 @@
+"""The two-point levitation unit on a flexible girder: equations, loaded equilibrium,
+linearisation, the delayed-measurement split and the energy audit.
+
+State (down-positive increments about the **loaded** static equilibrium; currents
+absolute)::
+
+    x = [z1, z2, zc, v1, v2, vc, q1 .. qJ, p1 .. pJ, i1, i2]
+
+``z_j`` magnet displacements, ``zc`` the common mass, ``v`` their velocities, ``q_n`` the
+girder's modal increments (``Q_n = Q_n* + q_n``), ``p_n = dq_n/dt``, ``i_j`` the coil
+currents. With ``w_j = sum_n phi_n(x_j) q_n`` the girder under point j::
+
+    delta_j  = delta_0 + z_j - w_j                      (the gap)
+    dF_j     = C_e i_j^2 / delta_j^2 - F_j*
+    m_j dv_j = -dF_j - k_j (z_j - zc) - c_j (v_j - vc)
+    M dvc    = sum_j k_j (z_j - zc) + c_j (v_j - vc)
+    dp_n     = -2 zeta w_n p_n - w_n^2 q_n + (1 / M_n) sum_j phi_n(x_j) (dF_j + P_j)
+    di_j     = (k_I / L_e(delta_j)) (i_ref_j - i_j) + (i_j / delta_j)(v_j - dw_j)
+    i_ref_j  = i_0j + k_p (delta_j - delta_0) + k_d v_j       (v_j: see CurrentLoopPD)
+
+``P_j`` is an external force on the girder at point j (down-positive). Zero
+increments with ``i = i_0`` are an exact fixed point: the girder's static deflection
+``Q_n* = sum_j phi_n(x_j) F_j* / (M_n w_n^2)`` is in the reference, not in the state.
+
+The **rigid guideway** is the same unit with the girder states removed (``w = 0``):
+:meth:`TwoPointGirder.rigid`.
+
+**Delay.** With the same delay ``tau`` on every point's measurement, ``i_ref`` reads
+the state at ``t - tau``; the linearisation splits into ``A0`` (everything else: the
+mechanics, the girder, the current loop's own ``-k_I/L_0 i`` and the back-EMF) and
+``A1`` (the ``i_ref`` feedback, ``(k_I / L_0)(k_p d(delta) + k_d dv)``), so that
+``x' = A0 x + A1 x(t - tau)``: :meth:`TwoPointGirder.delay_split`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ParameterError
+from .params import LI2015_TWO_POINT, GuidewayCase
+
+__all__ = ["TwoPointGirder", "Equilibrium", "EnergyFlow", "static_deflection_exact"]
+
+
+@dataclass(frozen=True)
+class Equilibrium:
+    """The loaded static equilibrium: per point the load ``F_j*`` [N], the current
+    ``i_0j`` [A] and the girder's deflection under it [m] (from the kept modes), and
+    the modal coordinates ``Q_n*`` [m]."""
+
+    load_N: np.ndarray
+    current_A: np.ndarray
+    deflection_m: np.ndarray
+    modal_m: np.ndarray
+
+
+@dataclass(frozen=True)
+class EnergyFlow:
+    """The girder's energy balance at given states (arrays over the states):
+    ``dE_b/dt = input_W + external_W - damping_W`` with ``input_W = sum_j dF_j dw_j``
+    (the electromagnetic power into the girder), ``external_W = sum_j P_j dw_j`` and
+    ``damping_W = sum_n 2 zeta w_n M_n p_n^2``; ``girder_J`` is ``E_b``."""
+
+    girder_J: np.ndarray
+    input_W: np.ndarray
+    external_W: np.ndarray
+    damping_W: np.ndarray
+
+    @property
+    def rate_W(self) -> np.ndarray:
+        return self.input_W + self.external_W - self.damping_W
+
+
+def static_deflection_exact(span_m: float, EI_Nm2: float, loads_N, at_m, x_m) -> np.ndarray:
+    """The exact (all modes) static deflection of a simply supported beam under point
+    loads ``loads_N`` at ``at_m``, evaluated at ``x_m`` (the closed form of the
+    elastic line, superposed)."""
+    L = float(span_m)
+    x = np.atleast_1d(np.asarray(x_m, float))
+    out = np.zeros_like(x)
+    for P, a in zip(np.atleast_1d(loads_N), np.atleast_1d(at_m), strict=True):
+        b = L - a
+        left = x <= a
+        out += np.where(left, P * b * x * (L * L - b * b - x * x),
+                        P * a * (L - x) * (L * L - a * a - (L - x) ** 2)) / (6.0 * EI_Nm2 * L)
+    return out
+
+
+class TwoPointGirder:
+    """The two-point unit of a :class:`~.params.GuidewayCase` on its girder
+    (``flexible=True``) or on a rigid guideway (``flexible=False``: the girder states
+    are not in the state vector)."""
+
+    def __init__(self, case: GuidewayCase = LI2015_TWO_POINT, *, flexible: bool = True):
+        if not isinstance(case, GuidewayCase):
+            raise ParameterError(f"case must be a GuidewayCase, got {type(case).__name__}")
+        self.case = case
+        self.flexible = bool(flexible)
+        u, g = case.unit, case.girder
+        self._J = g.n_modes
+        self._phi = g.shapes(u.positions_m)  # (2, J)
+        self._w = g.omegas
+        self._Mn = g.modal_mass_kg
+        self._Ce = u.force_coefficient
+        self._Fs = u.static_loads_N
+        self._i0 = u.equilibrium_currents_A
+        self._m = np.asarray(u.magnet_masses_kg, float)
+        self._k = np.asarray(u.link_stiffness_N_m, float)
+        self._c = np.asarray(u.link_damping_Ns_m, float)
+
+    # ---- layout ---------------------------------------------------------------------
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        J = self._J
+        girder = (tuple(f"q{n}_m" for n in range(1, J + 1))
+                  + tuple(f"p{n}_m_s" for n in range(1, J + 1))) if self.flexible else ()
+        return ("z1_m", "z2_m", "zc_m", "v1_m_s", "v2_m_s", "vc_m_s", *girder, "i1_A", "i2_A")
+
+    @property
+    def n_state(self) -> int:
+        return len(self.state_names)
+
+    def rigid(self) -> TwoPointGirder:
+        return TwoPointGirder(self.case, flexible=False)
+
+    @property
+    def point_shapes(self) -> np.ndarray:
+        """``phi_n(x_j)``, shape ``(2, n_modes)``."""
+        return self._phi.copy()
+
+    def force_increments(self, x) -> np.ndarray:
+        """``dF_j = C_e i_j^2 / delta_j^2 - F_j*`` [N] at state ``x``."""
+        z, _, _, _, _, _, i, w, _ = self._parts(np.asarray(x))
+        delta = self.case.unit.nominal_gap_m + z - w
+        return self._Ce * i * i / (delta * delta) - self._Fs
+
+    def equilibrium(self) -> Equilibrium:
+        Q = self._phi.T @ self._Fs / (self._Mn * self._w ** 2)
+        return Equilibrium(load_N=self._Fs.copy(), current_A=self._i0.copy(),
+                           deflection_m=self._phi @ Q, modal_m=Q)
+
+    def equilibrium_state(self) -> np.ndarray:
+        x = np.zeros(self.n_state)
+        x[-2:] = self._i0
+        return x
+
+    def _parts(self, x):
+        J = self._J if self.flexible else 0
+        z, zc, v, vc = x[0:2], x[2], x[3:5], x[5]
+        q, p = x[6:6 + J], x[6 + J:6 + 2 * J]
+        i = x[6 + 2 * J:8 + 2 * J]
+        if self.flexible:
+            w, wd = self._phi @ q, self._phi @ p
+        else:
+            w = wd = np.zeros(2)
+        return z, zc, v, vc, q, p, i, w, wd
+
+    # ---- dynamics -------------------------------------------------------------------
+    def rhs(self, x, forces_N=(0.0, 0.0), measured=None) -> np.ndarray:
+        """``dx/dt`` at state ``x`` with external girder forces ``forces_N`` (``P_j``);
+        the controller reads ``measured`` (default ``x``; the state ``tau`` ago for a
+        delayed measurement). Complex states pass through (complex-step derivatives)."""
+        x = np.asarray(x)
+        if x.shape != (self.n_state,):
+            raise ParameterError(f"state must have shape ({self.n_state},), got {x.shape}")
+        ctl, u = self.case.controller, self.case.unit
+        z, zc, v, vc, q, p, i, w, wd = self._parts(x)
+        delta = u.nominal_gap_m + z - w
+        dF = self._Ce * i * i / (delta * delta) - self._Fs
+        link = self._k * (z - zc) + self._c * (v - vc)
+        dv = (-dF - link) / self._m
+        dvc = link.sum() / u.common_mass_kg
+        xm = x if measured is None else np.asarray(measured)
+        zm, _, vm, _, _, pm, _, wm, wdm = self._parts(xm)
+        rate = vm if ctl.velocity == "magnet" else vm - wdm
+        i_ref = self._i0 + ctl.k_p_A_m * (zm - wm) + ctl.k_d_As_m * rate
+        L_e = 2.0 * self._Ce / delta
+        di = ctl.k_I_V_A / L_e * (i_ref - i) + i / delta * (v - wd)
+        out = [v, [vc], dv, [dvc]]
+        if self.flexible:
+            P = np.asarray(forces_N, float)
+            out += [p, self.case.girder.modal_acceleration(q, p, self._phi.T @ (dF + P))]
+        out.append(di)
+        return np.concatenate([np.asarray(o).ravel() for o in out])
+
+    def jacobian(self, x=None, *, method: str = "complex-step") -> np.ndarray:
+        """``d rhs / dx`` at ``x`` (default the equilibrium): ``"complex-step"`` (exact to
+        rounding) or ``"central"`` finite differences (the check)."""
+        x0 = self.equilibrium_state() if x is None else np.asarray(x, float)
+        n = self.n_state
+        A = np.zeros((n, n))
+        if method == "complex-step":
+            h = 1e-30
+            for a in range(n):
+                e = x0.astype(complex)
+                e[a] += 1j * h
+                A[:, a] = self.rhs(e).imag / h
+        elif method == "central":
+            scale = np.where(np.arange(n) >= n - 2, 1e-4, 1e-8)
+            for a in range(n):
+                e = np.zeros(n)
+                e[a] = scale[a]
+                A[:, a] = (self.rhs(x0 + e) - self.rhs(x0 - e)) / (2.0 * scale[a])
+        else:
+            raise ParameterError(f"method = {method!r} must be 'complex-step' or 'central'")
+        return A
+
+    def delay_split(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(A0, A1)`` of ``x' = A0 x + A1 x(t - tau)``: the linearisation at the
+        equilibrium with the controller's measurement delayed (module docs)."""
+        x0 = self.equilibrium_state()
+        n = self.n_state
+        A1 = np.zeros((n, n))
+        h = 1e-30
+        for a in range(n):
+            e = x0.astype(complex)
+            e[a] += 1j * h
+            # only i_ref reads `measured`: its derivative is the delayed part
+            A1[:, a] = self.rhs(x0.astype(complex), measured=e).imag / h
+        return self.jacobian() - A1, A1
+
+    def eigenvalues(self) -> np.ndarray:
+        """Eigenvalues of the linearisation without delay, rightmost first."""
+        ev = np.linalg.eigvals(self.jacobian())
+        return ev[np.lexsort((-np.abs(ev.imag), -ev.real))]
+
+    # ---- energy ---------------------------------------------------------------------
+    def energy_flow(self, states, forces_N=(0.0, 0.0), *, linear: bool = False) -> EnergyFlow:
+        """The girder's energy audit (:class:`EnergyFlow`) at ``states`` ``(n, N)`` or
+        ``(N,)``. ``linear``: the force increments from the linearisation
+        (``2 F*/i0 di - 2 F*/delta_0 d(delta)``), for eigenmodes."""
+        if not self.flexible:
+            raise ParameterError("the energy audit is the girder's: use the flexible model")
+        X = np.atleast_2d(np.asarray(states))
+        g, u = self.case.girder, self.case.unit
+        J = self._J
+        q, p = X[:, 6:6 + J], X[:, 6 + J:6 + 2 * J]
+        z, i = X[:, 0:2], X[:, 6 + 2 * J:8 + 2 * J]
+        w = q @ self._phi.T
+        wd = p @ self._phi.T
+        delta = u.nominal_gap_m + z - w
+        if linear:
+            dF = 2.0 * self._Fs / self._i0 * (i - self._i0) - 2.0 * self._Fs / u.nominal_gap_m \
+                * (delta - u.nominal_gap_m)
+        else:
+            dF = self._Ce * i * i / (delta * delta) - self._Fs
+        P = np.broadcast_to(np.asarray(forces_N, float), dF.shape)
+        Mn, om = self._Mn, self._w
+        return EnergyFlow(girder_J=0.5 * Mn * np.sum(p * p + om ** 2 * q * q, axis=1),
+                          input_W=np.sum(dF * wd, axis=1),
+                          external_W=np.sum(P * wd, axis=1),
+                          damping_W=np.sum(2.0 * g.damping_ratio * om * Mn * p * p, axis=1))
+
+    def describe(self) -> dict:
+        eq = self.equilibrium()
+        c = self.case
+        return {"model": "two-point unit on a girder" if self.flexible else
+                "two-point unit on a rigid guideway",
+                "k_I_V_A": c.controller.k_I_V_A, "k_p_A_m": c.controller.k_p_A_m,
+                "k_d_As_m": c.controller.k_d_As_m, "velocity": c.controller.velocity,
+                "girder_f1_Hz": float(c.girder.frequencies_Hz[0]), "n_modes": self._J,
+                "equilibrium_current_A": eq.current_A.tolist(), "source": c.source,
+                "delta0_m": c.unit.nominal_gap_m, "span_m": c.girder.span_m}

@@ -1,0 +1,103 @@
+"""Studies of the two-point unit: rigid against flexible, the critical current-loop
+gain, stability maps and the delay margins a rigid rig promises and a girder leaves.
+
+Every function takes a :class:`~.params.GuidewayCase` and returns plain data (the CLI
+writes it; :mod:`maglev_control.plotting` draws it).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import brentq
+
+from ..analysis.delay_ss import StateDelayMargin, delay_margin_ss
+from ..errors import ParameterError
+from .model import TwoPointGirder
+from .params import LI2015_TWO_POINT, GuidewayCase
+
+__all__ = ["Dominant", "dominant", "rigid_and_flexible", "critical_gain", "stability_map",
+           "delay_margins", "MarginPair"]
+
+
+@dataclass(frozen=True)
+class Dominant:
+    """The rightmost eigenvalue: growth rate ``alpha_1_s`` [1/s] (> 0: unstable) and
+    frequency ``frequency_Hz`` (0: a real root, a divergent loss)."""
+
+    alpha_1_s: float
+    frequency_Hz: float
+
+    @property
+    def stable(self) -> bool:
+        return self.alpha_1_s < 0.0
+
+    @property
+    def kind(self) -> str:
+        if self.stable:
+            return "stable"
+        return "oscillatory (Hopf)" if self.frequency_Hz > 0.0 else "divergent"
+
+
+def dominant(model: TwoPointGirder) -> Dominant:
+    ev = model.eigenvalues()[0]
+    return Dominant(float(ev.real), float(abs(ev.imag) / (2.0 * np.pi)))
+
+
+def rigid_and_flexible(case: GuidewayCase = LI2015_TWO_POINT) -> dict[str, Dominant]:
+    """The dominant eigenvalue on a rigid guideway and on the case's girder."""
+    flex = TwoPointGirder(case)
+    return {"rigid": dominant(flex.rigid()), "flexible": dominant(flex)}
+
+
+def critical_gain(case: GuidewayCase = LI2015_TWO_POINT, *, lo: float = 20.0,
+                  hi: float = 400.0, flexible: bool = True) -> float:
+    """The current-loop gain ``k_I`` [V/A] at which the dominant growth rate crosses 0
+    between ``lo`` and ``hi`` (unstable below, stable above on the §2 girder); NaN when
+    the sign does not change there."""
+    if not 0.0 < lo < hi:
+        raise ParameterError(f"need 0 < lo < hi, got lo = {lo!r}, hi = {hi!r}")
+
+    def alpha(kI: float) -> float:
+        return dominant(TwoPointGirder(case.with_(k_I_V_A=kI), flexible=flexible)).alpha_1_s
+
+    a, b = alpha(lo), alpha(hi)
+    if np.sign(a) == np.sign(b):
+        return float("nan")
+    return float(brentq(alpha, lo, hi, xtol=1e-9))
+
+
+def stability_map(case: GuidewayCase, k_I_V_A, f1_Hz) -> dict[str, np.ndarray]:
+    """Dominant growth rate and frequency over ``k_I`` (rows) × girder first frequency
+    ``f1`` (columns, EI adjusted, span and mass kept)."""
+    kI = np.asarray(k_I_V_A, float)
+    f1 = np.asarray(f1_Hz, float)
+    alpha = np.empty((kI.size, f1.size))
+    freq = np.empty_like(alpha)
+    for b, f in enumerate(f1):
+        base = case.with_(f1_Hz=float(f))
+        for a, k in enumerate(kI):
+            d = dominant(TwoPointGirder(base.with_(k_I_V_A=float(k))))
+            alpha[a, b], freq[a, b] = d.alpha_1_s, d.frequency_Hz
+    return {"k_I_V_A": kI, "f1_Hz": f1, "alpha_1_s": alpha, "frequency_Hz": freq}
+
+
+@dataclass(frozen=True)
+class MarginPair:
+    """The exact delay margin (same delay on every point's measurement) at one gain,
+    on a rigid guideway and on the girder."""
+
+    k_I_V_A: float
+    rigid: StateDelayMargin
+    flexible: StateDelayMargin
+
+
+def delay_margins(case: GuidewayCase, k_I_V_A) -> list[MarginPair]:
+    """:class:`MarginPair` for each gain."""
+    out = []
+    for k in np.atleast_1d(np.asarray(k_I_V_A, float)):
+        m = TwoPointGirder(case.with_(k_I_V_A=float(k)))
+        out.append(MarginPair(float(k), delay_margin_ss(*m.rigid().delay_split()),
+                              delay_margin_ss(*m.delay_split())))
+    return out

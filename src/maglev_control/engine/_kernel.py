@@ -362,7 +362,7 @@ def _measure(mid, j, n0, dt, inv_dt, I, pl, ctl, hist, M, N, P, R, any_noise):
                 for k in range(K):
                     c = orow[p, k]
                     XD[c, r] = _interp(H, r, pl.x0T, c, w, D)
-        plant_outputs(mid, p, XD, ctl.Y, l0, P)
+        plant_outputs(mid, p, XD, pl.Q, ctl.Y, l0, P)
     if any_noise:
         Y = ctl.Y
         for p in range(P):

@@ -165,7 +165,8 @@ class RunSpec:
     plant : PlantModel or another plant plug (:mod:`maglev_control.plants`)
     initial_state : ndarray
         The plant's state vector, for the magnet ``(gap_m, velocity_m_s, current_A)``
-        (every point) or ``(3 P,)``; default: resting on the skids.
+        (every point) or ``(3 P,)``; default: the plant's ``default_start`` (the
+        magnet: resting on the skids).
     target_gap_m : float or sequence of P
         Default: the plant's target gap.
     delay : DelayModel, seconds, None, or sequence of P
@@ -196,7 +197,8 @@ class RunSpec:
         object.__setattr__(self, "controller", ctrls[0] if P == 1 and not isinstance(
             self.controller, (list, tuple)) else ctrls)
         object.__setattr__(self, "_controllers", ctrls)
-        x0 = self.plant.initial_state("skids") if self.initial_state is None else self.initial_state
+        x0 = (self.plant.initial_state(self.plant.default_start) if self.initial_state is None
+              else self.initial_state)
         object.__setattr__(self, "initial_state", self.plant.check_initial_state(x0))
         targets = []
         for p, tg in enumerate(_per_point(self.target_gap_m, P, "target_gap_m")):

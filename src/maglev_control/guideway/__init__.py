@@ -7,13 +7,16 @@ the rigid-guideway comparison, the girder's energy audit and the exact delay mar
 of the multi-point loop (:func:`delay_margins`, over the generic state-space method
 of :mod:`maglev_control.analysis.delay_ss`). ``maglev guideway`` prints and draws them.
 
-Not yet here (issue 13's later parts): the compiled engine plug (nonlinear runs in
-the engine, delays from the delay models, moving vehicles over several spans), track
+Nonlinear runs go through the compiled engine: :class:`TwoPointGirderPlant` is the
+unit as a plant plug (a controller and any delay model per point, batches).
+
+Not yet here (issue 13's later parts): moving vehicles over several spans, track
 irregularity, ride comfort, the V1 and V3 vehicles.
 """
 
 from .model import EnergyFlow, Equilibrium, TwoPointGirder, static_deflection_exact
 from .params import LI2015_TWO_POINT, CurrentLoopPD, Girder, GuidewayCase, TwoPointUnit
+from .plug import TwoPointGirderPlant, current_pd_for
 from .study import (
     Dominant,
     MarginPair,
@@ -27,4 +30,4 @@ from .study import (
 __all__ = ["LI2015_TWO_POINT", "CurrentLoopPD", "Girder", "GuidewayCase", "TwoPointUnit",
            "EnergyFlow", "Equilibrium", "TwoPointGirder", "static_deflection_exact",
            "Dominant", "MarginPair", "critical_gain", "delay_margins", "dominant",
-           "rigid_and_flexible", "stability_map"]
+           "rigid_and_flexible", "stability_map", "TwoPointGirderPlant", "current_pd_for"]

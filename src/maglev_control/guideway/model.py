@@ -158,10 +158,12 @@ class TwoPointGirder:
         return z, zc, v, vc, q, p, i, w, wd
 
     # ---- dynamics -------------------------------------------------------------------
-    def rhs(self, x, forces_N=(0.0, 0.0), measured=None) -> np.ndarray:
+    def rhs(self, x, forces_N=(0.0, 0.0), measured=None, i_ref=None) -> np.ndarray:
         """``dx/dt`` at state ``x`` with external girder forces ``forces_N`` (``P_j``);
         the controller reads ``measured`` (default ``x``; the state ``tau`` ago for a
-        delayed measurement). Complex states pass through (complex-step derivatives)."""
+        delayed measurement), or the current commands are given as ``i_ref`` (a sampled
+        controller's held commands). Complex states pass through (complex-step
+        derivatives)."""
         x = np.asarray(x)
         if x.shape != (self.n_state,):
             raise ParameterError(f"state must have shape ({self.n_state},), got {x.shape}")
@@ -172,10 +174,13 @@ class TwoPointGirder:
         link = self._k * (z - zc) + self._c * (v - vc)
         dv = (-dF - link) / self._m
         dvc = link.sum() / u.common_mass_kg
-        xm = x if measured is None else np.asarray(measured)
-        zm, _, vm, _, _, pm, _, wm, wdm = self._parts(xm)
-        rate = vm if ctl.velocity == "magnet" else vm - wdm
-        i_ref = self._i0 + ctl.k_p_A_m * (zm - wm) + ctl.k_d_As_m * rate
+        if i_ref is None:
+            xm = x if measured is None else np.asarray(measured)
+            zm, _, vm, _, _, pm, _, wm, wdm = self._parts(xm)
+            rate = vm if ctl.velocity == "magnet" else vm - wdm
+            i_ref = self._i0 + ctl.k_p_A_m * (zm - wm) + ctl.k_d_As_m * rate
+        else:
+            i_ref = np.asarray(i_ref)
         L_e = 2.0 * self._Ce / delta
         di = ctl.k_I_V_A / L_e * (i_ref - i) + i / delta * (v - wd)
         out = [v, [vc], dv, [dvc]]

@@ -5,11 +5,14 @@ dataclass that validates, packs, and names its states and levitation points) and
 compiled half (a :class:`PlantKernel` of numba hooks, registered here). The single
 electromagnet of the paper (:class:`PlantModel`, :mod:`.magnet`, compiled in
 :mod:`._magnet`) has three input models: the ideal current source, the
-first-order current loop and the coil behind a chopper: one plug, one kernel.
+first-order current loop and the coil behind a chopper: one plug, one kernel. The
+two-point levitation unit on a modal girder is compiled in :mod:`._girder` (its Python
+half is :class:`maglev_control.guideway.TwoPointGirderPlant`).
 """
 
 from __future__ import annotations
 
+from . import _girder as G
 from . import _magnet as M
 from ._base import HOOKS, PlantKernel, PlantPlug
 from ._registry import plant_id, plant_kernels, register_plant_kernel
@@ -17,6 +20,10 @@ from ._registry import plant_id, plant_kernels, register_plant_kernel
 # the magnet: one kernel for its three input models (the model is in its parameters)
 MAGNET_KERNEL = register_plant_kernel(PlantKernel("magnet", 0,
                                                   *(getattr(M, hook) for hook in HOOKS)))
+# the two-point levitation unit on a modal girder (its Python half:
+# maglev_control.guideway.TwoPointGirderPlant)
+GIRDER_KERNEL = register_plant_kernel(PlantKernel("girder-two-point", 0,
+                                                  *(getattr(G, hook) for hook in HOOKS)))
 
 from .magnet import (  # noqa: E402 - the Python half reads MAGNET_KERNEL
     FORCE_GAP_FLOOR_M,
@@ -27,5 +34,5 @@ from .magnet import (  # noqa: E402 - the Python half reads MAGNET_KERNEL
 )
 
 __all__ = ["PlantKernel", "PlantPlug", "HOOKS", "register_plant_kernel", "plant_id",
-           "plant_kernels", "MAGNET_KERNEL", "ElectromagnetParams", "PlantModel",
+           "plant_kernels", "MAGNET_KERNEL", "GIRDER_KERNEL", "ElectromagnetParams", "PlantModel",
            "StateDelayTerm", "PLANT_INPUTS", "FORCE_GAP_FLOOR_M"]

@@ -59,10 +59,10 @@ of levitation points; a lane of the controllers is ``l = p R + r``):
                     its first stage and go on (a split at a kink). A non-finite
                     state is the engine's: it restores the step start and ends the
                     run ``diverged``
-``outputs``         ``(j, XD, Y, l0, P)``: point ``j``'s measured gap, gap rate and
+``outputs``         ``(j, XD, Q, Y, l0, P)``: point ``j``'s measured gap, gap rate and
                     current from the interpolated states ``XD`` (only the rows
-                    :meth:`PlantPlug.output_rows` names are filled) into lanes
-                    ``l0 ..`` of ``Y``
+                    :meth:`PlantPlug.output_rows` names are filled; ``Q`` for the
+                    plug's coefficients, e.g. mode shapes) into lanes ``l0 ..`` of ``Y``
 ==================  ===================================================================
 
 Shapes (``R`` runs in the chunk, ``L = P R`` lanes): ``pp (R, len(pack()))``,
@@ -109,7 +109,7 @@ HOOKS: dict[str, tuple[str, bool]] = {
     "step_lanes": ("plain, dt, S, Q, P", True),
     "flags": ("dt, W, ws, b0, S, Q, P, flag", False),
     "resolve": ("r, t, dt, W, ws, b0, S, Q, P", True),
-    "outputs": ("j, XD, Y, l0, P", False),
+    "outputs": ("j, XD, Q, Y, l0, P", False),
 }
 
 #: A plant model's compiled half: its name, its variant constant and one numba
@@ -188,6 +188,11 @@ class PlantPlug(ABC):
         """What the runs of one batch must share besides the kernel (default: nothing
         more); a chunk's kernel may read it from the first run alone."""
         return self.kernel.name
+
+    @property
+    def default_start(self) -> str:
+        """The named start :meth:`initial_state` gives a run that names none."""
+        return "skids"
 
     @property
     def state_delay_s(self) -> float:

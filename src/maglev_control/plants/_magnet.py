@@ -976,7 +976,7 @@ def resolve(v, r, t, dt, W, ws, b0, S, Q, P):
 
 
 @njit(**_JIT)
-def outputs(v, j, XD, Y, l0, P):
+def outputs(v, j, XD, Q, Y, l0, P):
     """Measured gap, gap rate and current of point ``j`` from the (delayed) states
     ``XD`` of every run, into lanes ``l0 ..`` of ``Y``."""
     for r in range(XD.shape[1]):

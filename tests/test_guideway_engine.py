@@ -1,0 +1,192 @@
+"""The two-point unit on a girder in the compiled engine (TwoPointGirderPlant): against
+its numpy model, the linear analysis and RK4's order."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from maglev_control import ConfigurationError, ParameterError
+from maglev_control.analysis import rightmost_roots_ss
+from maglev_control.engine.api import RunSpec, TimeGrid, simulate_batch
+from maglev_control.guideway import (
+    LI2015_TWO_POINT,
+    TwoPointGirder,
+    TwoPointGirderPlant,
+    current_pd_for,
+    delay_margins,
+)
+
+CASE = LI2015_TWO_POINT
+
+
+def _run(plant, x0=None, duration=0.1, dt=1e-5, rate=1e5, delay=None, controller=None):
+    spec = RunSpec(controller=controller or current_pd_for(plant.case), plant=plant,
+                   initial_state=x0, delay=delay)
+    return simulate_batch([spec], TimeGrid(duration_s=duration, dt_s=dt,
+                                           controller_rate_Hz=rate))[0]
+
+
+def _dominant_start(plant, scale=1e-6):
+    """The equilibrium plus a small push along the dominant eigenvector (flexible)."""
+    m = plant.model()
+    ev, V = np.linalg.eig(m.jacobian())
+    k = np.argmax(ev.real)
+    return plant.initial_state() + scale * np.real(V[:, k]) / np.max(np.abs(V[:6, k]))
+
+
+def _envelope(t, y, after):
+    """Growth rate and frequency from the peaks of ``y`` after ``after`` seconds."""
+    late = t > after
+    pk = np.nonzero((y[1:-1] > y[:-2]) & (y[1:-1] > y[2:]) & late[1:-1])[0] + 1
+    return np.polyfit(t[pk], np.log(y[pk]), 1)[0], 1.0 / np.mean(np.diff(t[pk]))
+
+
+def _numpy_loop(plant, x0, duration, dt, every):
+    """The sampled-data loop on the numpy model: classic RK4, the current-pd law every
+    ``every`` steps from the state at the tick, held in between (ZOH)."""
+    m = plant.model()
+    c = CASE.controller
+    i0 = plant.initial_state()[-2:]
+    J = CASE.girder.n_modes
+    phi = CASE.girder.shapes(CASE.unit.positions_m)
+    x = x0.copy()
+    out = [x.copy()]
+    for n in range(int(round(duration / dt))):
+        if n % every == 0:
+            gap = CASE.unit.nominal_gap_m + x[0:2] - phi @ x[6:6 + J]
+            u = i0 + c.k_p_A_m * (gap - CASE.unit.nominal_gap_m) + c.k_d_As_m * x[3:5]
+        k1 = m.rhs(x, i_ref=u)
+        k2 = m.rhs(x + 0.5 * dt * k1, i_ref=u)
+        k3 = m.rhs(x + 0.5 * dt * k2, i_ref=u)
+        k4 = m.rhs(x + dt * k3, i_ref=u)
+        x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        if (n + 1) % every == 0:
+            out.append(x.copy())
+    return np.array(out)
+
+
+def test_the_loaded_equilibrium_is_an_exact_fixed_point_of_the_engine():
+    for flexible in (True, False):
+        plant = TwoPointGirderPlant(CASE, flexible=flexible)
+        r = _run(plant, duration=0.05)
+        assert r.status == "completed"
+        assert np.array_equal(r.states, np.broadcast_to(plant.initial_state(), r.states.shape))
+        assert np.all(r.gap == CASE.unit.nominal_gap_m)
+
+
+def test_engine_against_the_numpy_model_in_the_sampled_loop():
+    """The compiled plug and the numpy model (the same equations written twice), both
+    with classic RK4 at dt = 20 us and the current law at 10 kHz under ZOH, agree to
+    rounding over 0.1 s from a push on one magnet."""
+    plant = TwoPointGirderPlant(CASE)
+    x0 = plant.initial_state()
+    x0[0] += 2e-4  # 0.2 mm on the rear magnet
+    x0[7] -= 1e-4  # and the second mode
+    r = _run(plant, x0, duration=0.1, dt=2e-5, rate=1e4)
+    ref = _numpy_loop(plant, x0, 0.1, 2e-5, 5)
+    assert r.states.shape == ref.shape
+    scale = np.max(np.abs(ref - plant.initial_state()), axis=0) + 1e-30
+    err = np.max(np.abs(r.states - ref), axis=0) / scale
+    assert np.max(err) < 1e-12, err  # measured: 1.5e-15
+    # the recorded gaps are the plant's gaps of those states
+    assert np.allclose(r.gap, plant.gaps(ref), rtol=0, atol=1e-15)
+
+
+def test_rk4_is_fourth_order_on_the_unit():
+    plant = TwoPointGirderPlant(CASE)
+    x0 = plant.initial_state()
+    x0[0] += 3e-4
+    ends = {dt: _run(plant, x0, duration=0.02, dt=dt, rate=1e4).states[-1]
+            for dt in (5e-5, 2.5e-5, 1.25e-5, 3.125e-6)}
+    best = ends[3.125e-6]
+    e = [np.max(np.abs(ends[dt] - best)[:6]) for dt in (5e-5, 2.5e-5, 1.25e-5)]
+    assert 12.0 < e[0] / e[1] < 20.0 and 12.0 < e[1] / e[2] < 20.0, e
+
+
+def test_self_excitation_in_the_engine_matches_the_delay_systems_root():
+    """At k_I = 65 V/A the nonlinear unit in the engine grows at the rate and frequency
+    of the linear loop's rightmost root: the sampled controller (100 kHz, every step)
+    holds each command one period, read as a delay of half a period (within 5 %, 1 %)."""
+    plant = TwoPointGirderPlant(CASE)
+    r = _run(plant, _dominant_start(plant), duration=8.0, dt=1e-5, rate=1e5)
+    assert r.status == "completed"
+    growth, freq = _envelope(r.time, r.states[:, 6], after=1.0)
+    A0, A1 = plant.model().delay_split()
+    root = rightmost_roots_ss(A0, A1, 0.5e-5, k=1)[0]
+    assert growth == pytest.approx(root.real, rel=0.05)
+    assert freq == pytest.approx(abs(root.imag) / (2 * np.pi), rel=0.01)
+    # and on a rigid guideway the same start decays
+    rigid = TwoPointGirderPlant(CASE, flexible=False)
+    rr = _run(rigid, rigid.initial_state() + np.r_[1e-5, np.zeros(rigid.n_state - 1)],
+              duration=1.0)
+    assert np.max(np.abs(rr.gap[-1000:] - 0.01)) < 1e-3 * 1e-5
+
+
+def test_the_exact_delay_margin_holds_in_the_nonlinear_engine():
+    """k_I = 80 V/A on the girder: margin 0.645 ms. With a constant measurement delay
+    of 0.8 of it the engine's run decays, with 1.2 of it grows, at the rates of the
+    delay system's rightmost roots (within 10 %)."""
+    case = CASE.with_(k_I_V_A=80.0)
+    plant = TwoPointGirderPlant(case)
+    tau_m = delay_margins(case, [80.0])[0].flexible.tau_s
+    assert tau_m == pytest.approx(0.6453e-3, rel=1e-3)
+    A0, A1 = plant.model().delay_split()
+    for f in (0.8, 1.2):
+        tau = f * tau_m
+        r = _run(plant, _dominant_start(plant), duration=6.0, delay=tau)
+        growth, _ = _envelope(r.time, r.states[:, 6], after=1.5)
+        root = rightmost_roots_ss(A0, A1, tau + 0.5e-5, k=1)[0]
+        assert np.sign(growth) == np.sign(f - 1.0)
+        assert growth == pytest.approx(root.real, rel=0.1)
+
+
+def test_a_run_that_reaches_the_rail_ends_there_at_a_located_time():
+    """A constant 60 A pulls both magnets up to the rail: the run ends rail_contact with
+    the touching gap at 0, at a time that does not depend on the step (located on
+    the step's cubic interpolant)."""
+    import maglev_control as mc
+
+    plant = TwoPointGirderPlant(CASE)
+    ends = []
+    for dt in (2e-5, 1e-5, 5e-6):
+        r = _run(plant, duration=0.2, dt=dt, rate=1e4,
+                 controller=mc.get_controller("constant", current_A=60.0))
+        assert r.status == "rail_contact"
+        assert abs(np.min(r.gap[-1])) < 1e-17  # the touching gap at 0 (to rounding)
+        ends.append(r.t_end)
+    # measured: 3.2e-8 s at 20 us and 3.7e-12 s at 10 us from the 5 us time (of 17.6 ms)
+    assert abs(ends[0] - ends[2]) < 1e-7 and abs(ends[1] - ends[2]) < 1e-10, ends
+
+
+def test_batch_runs_equal_the_same_runs_alone():
+    plant = TwoPointGirderPlant(CASE)
+    specs = []
+    for k in range(3):
+        x0 = plant.initial_state()
+        x0[k] += 1e-4
+        specs.append(RunSpec(controller=current_pd_for(CASE), plant=plant, initial_state=x0,
+                             delay=1e-4 * k))
+    grid = TimeGrid(duration_s=0.05, dt_s=1e-5, controller_rate_Hz=1e4)
+    batch = simulate_batch(specs, grid)
+    for k, s in enumerate(specs):
+        alone = simulate_batch([s], grid)[0]
+        assert np.array_equal(batch[k].states, alone.states)
+
+
+def test_plug_input_errors():
+    plant = TwoPointGirderPlant(CASE)
+    with pytest.raises(ConfigurationError, match="equilibrium"):
+        plant.initial_state("skids")
+    with pytest.raises(ParameterError, match="shape"):
+        RunSpec(controller=current_pd_for(CASE), plant=plant, initial_state=np.zeros(3))
+    x = plant.initial_state()
+    x[0] = 0.02
+    with pytest.raises(ParameterError, match="initial gaps"):
+        plant.check_initial_state(x)
+    with pytest.raises(ParameterError, match="below the equilibrium currents"):
+        TwoPointGirderPlant(CASE, current_limit_A=10.0)
+    with pytest.raises(ParameterError, match="must exceed the nominal gap"):
+        TwoPointGirderPlant(CASE, skid_gap_m=0.005)
+    # the numpy model and the plug report the same state names
+    assert plant.state_names == TwoPointGirder(CASE).state_names

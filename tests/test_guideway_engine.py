@@ -32,7 +32,9 @@ def _dominant_start(plant, scale=1e-6):
     m = plant.model()
     ev, V = np.linalg.eig(m.jacobian())
     k = np.argmax(ev.real)
-    return plant.initial_state() + scale * np.real(V[:, k]) / np.max(np.abs(V[:6, k]))
+    x = plant.initial_state()
+    x[: m.n_state] += scale * np.real(V[:, k]) / np.max(np.abs(V[:6, k]))
+    return plant.check_initial_state(x)  # the gap rows follow from the geometry
 
 
 def _envelope(t, y, after):
@@ -47,7 +49,7 @@ def _numpy_loop(plant, x0, duration, dt, every):
     ``every`` steps from the state at the tick, held in between (ZOH)."""
     m = plant.model()
     c = CASE.controller
-    i0 = plant.initial_state()[-2:]
+    i0 = plant.initial_state()[6 + 2 * CASE.girder.n_modes:8 + 2 * CASE.girder.n_modes]
     J = CASE.girder.n_modes
     phi = CASE.girder.shapes(CASE.unit.positions_m)
     x = x0.copy()
@@ -84,13 +86,17 @@ def test_engine_against_the_numpy_model_in_the_sampled_loop():
     x0[0] += 2e-4  # 0.2 mm on the rear magnet
     x0[7] -= 1e-4  # and the second mode
     r = _run(plant, x0, duration=0.1, dt=2e-5, rate=1e4)
-    ref = _numpy_loop(plant, x0, 0.1, 2e-5, 5)
-    assert r.states.shape == ref.shape
-    scale = np.max(np.abs(ref - plant.initial_state()), axis=0) + 1e-30
-    err = np.max(np.abs(r.states - ref), axis=0) / scale
+    n = plant.model().n_state
+    ref = _numpy_loop(plant, x0[:n], 0.1, 2e-5, 5)
+    assert r.states[:, :n].shape == ref.shape
+    scale = np.max(np.abs(ref - plant.initial_state()[:n]), axis=0) + 1e-30
+    err = np.max(np.abs(r.states[:, :n] - ref), axis=0) / scale
     assert np.max(err) < 1e-12, err  # measured: 1.5e-15
-    # the recorded gaps are the plant's gaps of those states
-    assert np.allclose(r.gap, plant.gaps(ref), rtol=0, atol=1e-15)
+    # the plug's integrated gaps are the geometric ones of those states (a linear
+    # invariant of RK4 for a unit at rest: to rounding)
+    phi = CASE.girder.shapes(CASE.unit.positions_m)
+    geo = CASE.unit.nominal_gap_m + ref[:, 0:2] - ref[:, 6:8] @ phi.T
+    assert np.max(np.abs(r.gap - geo)) < 1e-16
 
 
 def test_rk4_is_fourth_order_on_the_unit():
@@ -188,5 +194,120 @@ def test_plug_input_errors():
         TwoPointGirderPlant(CASE, current_limit_A=10.0)
     with pytest.raises(ParameterError, match="must exceed the nominal gap"):
         TwoPointGirderPlant(CASE, skid_gap_m=0.005)
-    # the numpy model and the plug report the same state names
-    assert plant.state_names == TwoPointGirder(CASE).state_names
+    # the plug's state is the numpy model's and the two gaps
+    assert plant.state_names == (*TwoPointGirder(CASE).state_names, "gap1_m", "gap2_m")
+    with pytest.raises(ParameterError, match="loaded"):
+        TwoPointGirderPlant(CASE, speed_m_s=10.0, girder_reference="loaded")
+    with pytest.raises(ParameterError, match="velocity='gap'"):
+        TwoPointGirderPlant(CASE.with_(velocity="gap"), speed_m_s=10.0)
+    with pytest.raises(ParameterError, match="spans"):
+        TwoPointGirderPlant(CASE, spans=0)
+    with pytest.raises(ParameterError, match="speed_m_s"):
+        TwoPointGirderPlant(CASE, speed_m_s=-1.0)
+
+
+def test_body_acceleration_from_the_dynamics_against_the_recorded_velocity():
+    """The car-body share's acceleration from the link forces equals the derivative of
+    its recorded velocity (central differences of a 100 kHz record, to O(dt^2))."""
+    plant = TwoPointGirderPlant(CASE)
+    x0 = plant.initial_state()
+    x0[0] += 2e-4
+    r = _run(plant, x0, duration=0.05, dt=1e-5, rate=1e5)
+    a = plant.model().body_acceleration(r.states)
+    vc = r.states[:, 5]
+    fd = (vc[2:] - vc[:-2]) / (2e-5)
+    assert np.max(np.abs(a[1:-1] - fd)) < 1e-4 * np.max(np.abs(a))
+
+
+def test_cli_guideway_run_writes_the_run_and_the_report(tmp_path, capsys):
+    from maglev_control.cli import main
+
+    assert main(["guideway", "run", "--duration", "3", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "Girder: completed" in out and "Rigid guideway: completed" in out
+    import json
+
+    rep = json.loads((tmp_path / "guideway.json").read_text())
+    run = rep["run"]
+    # self-excited on the girder: the fitted growth is the linear root's (3 s: within 10 %)
+    assert run["growth_1_s"] == pytest.approx(run["linear_root"][0], rel=0.1)
+    assert run["mean_input_W"] > run["mean_damping_W"]
+    html = (tmp_path / "report.html").read_text()
+    assert "Stable on the rig, unstable on the girder" in html
+    assert html.count("data:image/png;base64,") == 2  # run.png and energy.png embedded
+    cols = np.loadtxt(tmp_path / "run.csv", delimiter=",", skiprows=1)
+    assert cols.shape[1] == 7 and cols[-1, 0] == pytest.approx(3.0)
+
+
+# ---- moving over spans ------------------------------------------------------------------
+
+
+def _fryba(t, n, F, V, g):
+    """Modal coordinate n of a simply supported span under a constant force F entering
+    at t = 0 with speed V (damped, zero initial state): the closed form of
+    q'' + 2 zeta w q' + w^2 q = (2 F / (mu L)) sin(n pi V t / L)."""
+    w = g.omegas[n - 1]
+    z = g.damping_ratio
+    Om = n * np.pi * V / g.span_m
+    f0 = 2 * F / (g.mass_per_length_kg_m * g.span_m)
+    M = np.array([[w * w - Om * Om, -2 * z * w * Om], [2 * z * w * Om, w * w - Om * Om]])
+    A, B = np.linalg.solve(M, [f0, 0.0])
+    wd = w * np.sqrt(1 - z * z)
+    C = -B
+    D = (z * w * C - A * Om) / wd
+    return A * np.sin(Om * t) + B * np.cos(Om * t) + np.exp(-z * w * t) * (
+        C * np.cos(wd * t) + D * np.sin(wd * t))
+
+
+def test_a_constant_force_crossing_a_span_is_frybas_closed_form():
+    """The girder alone (magnets' force off) under a constant 20 kN force entering the
+    span at 50 m/s: both modal coordinates follow the closed-form modal solution while
+    the force is on the span (error < 1 %; measured 1e-9 of the peak)."""
+    F, V = 2.0e4, 50.0
+    sep = CASE.unit.positions_m[1] - CASE.unit.positions_m[0]
+    plant = TwoPointGirderPlant(CASE, speed_m_s=V, start_m=sep, girder_alone_forces_N=(F, 0.0))
+    T = CASE.girder.span_m / V
+    r = _run(plant, duration=round(T, 4), dt=1e-5, rate=1e4)
+    assert r.status == "completed"
+    t = r.time
+    for n in (1, 2):
+        want = _fryba(t, n, F, V, CASE.girder)
+        err = np.max(np.abs(r.states[:, 5 + n] - want)) / np.max(np.abs(want))
+        assert err < 1e-6, (n, err)
+    # the dynamic deflection's peak exceeds the static one of a force at mid-span
+    mid = r.states[:, 6] - r.states[:, 7] * 0  # mode 2 is zero at mid-span
+    static = F * CASE.girder.span_m ** 3 / (48 * CASE.girder.bending_stiffness_Nm2)
+    assert 1.0 < np.max(mid) / static < 1.4
+
+
+def test_a_moving_unit_over_spans_keeps_its_gap_state_equal_to_the_geometry():
+    """The unit at 100 m/s over three spans on a rough track (the low spectrum): it
+    levitates throughout, and its integrated gaps equal delta0 + z - w(x(t)) - r(x(t))
+    from the recorded states, the mode shapes at the points' positions and the
+    profile, to the integration's accuracy."""
+    from maglev_control.guideway.irregularity import synthesize
+
+    prof = synthesize(2 * np.pi / 60.0, 2 * np.pi / 2.0, 0.02, level="low", scale=0.5, seed=3)
+    V = 100.0
+    plant = TwoPointGirderPlant(CASE.with_(k_I_V_A=100.0), speed_m_s=V, spans=3,
+                                profile=prof, max_duration_s=1.0)
+    r = _run(plant, duration=0.8, dt=1e-5, rate=1e4)
+    assert r.status == "completed"
+    g = CASE.girder
+    J, K = g.n_modes, 3
+    pos = plant.start_positions_m()[None, :] + V * r.time[:, None]
+    want = np.empty_like(r.gap)
+    for j in (0, 1):
+        k = np.floor(pos[:, j] / g.span_m).astype(int)
+        on = (k >= 0) & (k < K) & (pos[:, j] > 0)
+        w = np.zeros(r.time.size)
+        for n in range(1, J + 1):
+            ph = np.sin(n * np.pi * (pos[:, j] - k * g.span_m) / g.span_m)
+            col = 6 + np.clip(k, 0, K - 1) * J + (n - 1)
+            w += np.where(on, ph * r.states[np.arange(r.time.size), col], 0.0)
+        want[:, j] = CASE.unit.nominal_gap_m + r.states[:, j] - w - prof.at(pos[:, j])
+    assert np.max(np.abs(r.gap - want)) < 1e-8
+    assert np.all(np.abs(r.gap - 0.01) < 8e-3)  # the gap follows the rough track
+    # each span was loaded in turn: its first mode moved while the unit was on it
+    for k in range(K):
+        assert np.max(np.abs(r.states[:, 6 + k * J])) > 1e-4

@@ -563,7 +563,7 @@ def _cmd_guideway(args: argparse.Namespace) -> int:
                                   **({"f1_Hz": args.f1} if args.f1 is not None else {}))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    what = {"eig", "margin", "map"} if args.action == "all" else {args.action}
+    what = {"eig", "margin", "map", "run"} if args.action == "all" else {args.action}
     m0 = TwoPointGirder(base)
     g, u = base.girder, base.unit
     eq = m0.equilibrium()
@@ -651,10 +651,92 @@ def _cmd_guideway(args: argparse.Namespace) -> int:
         p = out / "stability_map.png"
         plot_guideway_map(smap, (f1s, crit), p)
         figs.append(p)
+    if "run" in what:
+        figs += _guideway_run(args, base, report, out)
     (out / "guideway.json").write_text(json.dumps(report, indent=1, default=float))
-    for p in [*figs, out / "guideway.json"]:
+    from .report import write_guideway_report
+
+    written = write_guideway_report(out, report, figs)
+    for p in [*figs, out / "guideway.json", *written]:
         print(f"wrote {p}")
     return 0
+
+
+def _guideway_run(args: argparse.Namespace, base, report: dict, out: Path) -> list[Path]:
+    """``maglev guideway run``: the unit in the compiled engine on the girder and on a
+    rigid guideway, from a push on the rear magnet."""
+    import numpy as np
+
+    from .analysis import rightmost_roots_ss
+    from .engine.api import RunSpec, TimeGrid, simulate_batch
+    from .guideway import TwoPointGirderPlant, current_pd_for
+    from .guideway.comfort import fra_1994, sperling_wz, weighted_rms
+    from .guideway.study import envelope_fit
+    from .plotting import plot_guideway_energy, plot_guideway_run
+
+    kI = args.k_I[0]
+    case = base.with_(k_I_V_A=kI)
+    grid = TimeGrid(duration_s=args.duration, dt_s=1e-5, controller_rate_Hz=args.rate)
+    specs = []
+    for flexible in (True, False):
+        plant = TwoPointGirderPlant(case, flexible=flexible)
+        x0 = plant.initial_state()
+        x0[0] += args.push
+        specs.append(RunSpec(controller=current_pd_for(case), plant=plant, initial_state=x0,
+                             delay=args.delay))
+    print(f"  run: k_I = {kI:g} V/A, {args.duration:g} s at dt 10 us, control at "
+          f"{args.rate:g} Hz, measurement delay {args.delay * 1e3:g} ms, rear magnet pushed "
+          f"{args.push * 1e6:g} um (compiled engine, both guideways)")
+    flex, rigid = simulate_batch(specs, grid)
+    plant = specs[0].plant
+    model = plant.model()
+    J = case.girder.n_modes
+    mid = np.sin(np.arange(1, J + 1) * np.pi / 2)
+    st = flex.states
+    midspan = st[:, 6:6 + J] @ mid
+    growth, freq = envelope_fit(flex.time, st[:, 6], after_s=min(1.0, 0.2 * flex.t_end))
+    A0, A1 = model.delay_split()
+    root = rightmost_roots_ss(A0, A1, args.delay + 0.5 / args.rate, k=1)[0]
+    flow = model.energy_flow(st)
+    half = flex.time > 0.5 * flex.t_end
+    a_up = -model.body_acceleration(st)
+    comfort = {"sperling_wz": sperling_wz(flex.time, a_up),
+               "iso2631_aw_m_s2": weighted_rms(flex.time, a_up)}
+    fra = fra_1994(a_up)
+    text = (f"Girder: {flex.status} at t = {flex.t_end:.3g} s; envelope growth {growth:+.4f} "
+            f"1/s at {freq:.4f} Hz against the linear loop's rightmost root "
+            f"{root.real:+.4f} 1/s at {abs(root.imag) / (2 * np.pi):.4f} Hz (delay + half a "
+            f"control period). Rigid guideway: {rigid.status}, gap within "
+            f"{np.max(np.abs(rigid.gap[-100:] - 0.01)) * 1e6:.3g} um of 10 mm at the end. "
+            f"Energy audit over the second half: input {np.mean(flow.input_W[half]):.4g} W "
+            f"against girder damping {np.mean(flow.damping_W[half]):.4g} W. Car body: "
+            f"Sperling Wz {comfort['sperling_wz']:.3f}, ISO 2631 a_w "
+            f"{comfort['iso2631_aw_m_s2']:.4g} m/s^2, FRA 1994 "
+            f"{'held' if fra.holds else 'NOT held'} (peaks +{fra.peak_up_g:.3g} g / "
+            f"-{fra.peak_down_g:.3g} g).")
+    print("  " + text)
+    report["run"] = {"k_I_V_A": kI, "status": flex.status, "t_end_s": flex.t_end,
+                     "growth_1_s": growth, "frequency_Hz": freq,
+                     "linear_root": [root.real, root.imag], "rigid_status": rigid.status,
+                     "mean_input_W": float(np.mean(flow.input_W[half])),
+                     "mean_damping_W": float(np.mean(flow.damping_W[half])),
+                     **comfort, "fra_1994": {"peak_up_g": fra.peak_up_g,
+                                             "peak_down_g": fra.peak_down_g,
+                                             "holds": fra.holds},
+                     "text": text}
+    step = max(1, flex.time.size // 20000)
+    cols = np.column_stack([flex.time, flex.gap, midspan, flex.current, -a_up])[::step]
+    np.savetxt(out / "run.csv", cols, delimiter=",", header="time_s,gap1_m,gap2_m,"
+               "midspan_m,current1_A,current2_A,body_acc_down_m_s2", comments="")
+    p1, p2 = out / "run.png", out / "energy.png"
+    n = min(rigid.time.size, flex.time.size)
+    plot_guideway_run(flex.time[:n:step], flex.gap[:n:step], midspan[:n:step],
+                      flex.current[:n:step], p1, rigid_gaps=rigid.gap[:n:step],
+                      title=f"k_I = {kI:g} V/A, delay {args.delay * 1e3:g} ms")
+    plot_guideway_energy(flex.time[::step], type(flow)(*(a[::step] for a in (
+        flow.girder_J, flow.input_W, flow.external_W, flow.damping_W))), p2)
+    print(f"wrote {out / 'run.csv'}")
+    return [p1, p2]
 
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
@@ -853,7 +935,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     gw = sub.add_parser("guideway", help="two-point unit on a flexible girder: eigenvalues "
                         "rigid vs flexible, exact delay margins, stability map over k_I x f1")
-    gw.add_argument("action", nargs="?", default="all", choices=["all", "eig", "margin", "map"])
+    gw.add_argument("action", nargs="?", default="all",
+                    choices=["all", "eig", "margin", "map", "run"])
     gw.add_argument("--k-I", dest="k_I", type=_positive_float, nargs="+", default=[65.0, 80.0],
                     metavar="V_PER_A", help="current-loop gains for the eigenvalues "
                     "(default 65 80)")
@@ -866,6 +949,13 @@ def build_parser() -> argparse.ArgumentParser:
     gw.add_argument("--velocity", choices=["magnet", "gap"], default="magnet",
                     help="the rate k_d multiplies: the magnet's absolute velocity (default, "
                     "Li et al. 2015) or the gap rate")
+    gw.add_argument("--duration", type=_time, default=10.0,
+                    help="run: simulated time (10 s)")
+    gw.add_argument("--delay", type=_time, default=0.0,
+                    help="run: measurement delay of both points (0)")
+    gw.add_argument("--push", type=_gap, default=1e-5,
+                    help="run: initial displacement of the rear magnet (10um)")
+    gw.add_argument("--rate", type=_freq, default=1e4, help="run: controller rate (10kHz)")
     gw.add_argument("--out", default="out/guideway", help="output folder")
     gw.set_defaults(func=_cmd_guideway)
 

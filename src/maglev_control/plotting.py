@@ -429,3 +429,47 @@ def plot_guideway_map(smap: dict, critical, path: str | Path, title: str = ""):
     ax.legend(fontsize=8, loc="upper right")
     ax.set_title(title or "stability over k_I and girder frequency", fontsize=10)
     _save(fig, path)
+
+
+def plot_guideway_run(t, gaps, midspan, currents, path: str | Path, rigid_gaps=None,
+                      title: str = ""):
+    """Gaps of both points (and on a rigid guideway, dashed), the girder's mid-span
+    deflection increment and the coil currents over time."""
+    import numpy as np
+
+    plt = _plt()
+    fig, ax = plt.subplots(3, 1, figsize=(7.5, 7.2), sharex=True)
+    for j in range(gaps.shape[1]):
+        ax[0].plot(t, (np.asarray(gaps)[:, j] - 0.01) * 1e3, lw=0.8,
+                   label=f"point {j + 1}, girder")
+    if rigid_gaps is not None:
+        ax[0].plot(t, (np.asarray(rigid_gaps)[:, 0] - 0.01) * 1e3, "k--", lw=0.8,
+                   label="point 1, rigid guideway")
+    ax[0].set_ylabel("gap - 10 mm [mm]")
+    ax[0].legend(fontsize=7, loc="upper left")
+    ax[1].plot(t, np.asarray(midspan) * 1e3, lw=0.8, color="C2")
+    ax[1].set_ylabel("girder mid-span [mm]\n(increment, down +)")
+    for j in range(currents.shape[1]):
+        ax[2].plot(t, np.asarray(currents)[:, j], lw=0.8)
+    ax[2].set_ylabel("current [A]")
+    ax[2].set_xlabel("time [s]")
+    ax[0].set_title(title, fontsize=10)
+    _save(fig, path)
+
+
+def plot_guideway_energy(t, flow, path: str | Path, title: str = ""):
+    """The girder's energy audit over time: electromagnetic input power against the
+    girder's damping, and the girder's energy."""
+    import numpy as np
+
+    plt = _plt()
+    fig, ax = plt.subplots(2, 1, figsize=(7.5, 5.6), sharex=True)
+    ax[0].plot(t, flow.input_W, lw=0.6, label="electromagnetic input power sum dF_j dw_j")
+    ax[0].plot(t, -flow.damping_W, lw=0.6, label="girder damping (negative)")
+    ax[0].set_ylabel("power [W]")
+    ax[0].legend(fontsize=7, loc="upper left")
+    ax[1].semilogy(t, np.maximum(flow.girder_J, 1e-30), lw=0.8, color="C3")
+    ax[1].set_ylabel("girder energy [J]")
+    ax[1].set_xlabel("time [s]")
+    ax[0].set_title(title or "energy flow into the girder", fontsize=10)
+    _save(fig, path)

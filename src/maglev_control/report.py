@@ -239,7 +239,7 @@ def _inline(text: str) -> str:
     return t
 
 
-def _html(md: str, figs: list[Path]) -> str:
+def _html(md: str, figs: list[Path], title: str = "reproduction") -> str:
     """A minimal Markdown-to-HTML for our own report, figures embedded as base64."""
     data = {p.name: base64.b64encode(p.read_bytes()).decode() for p in figs}
     body, table, in_list = [], [], False
@@ -284,5 +284,60 @@ def _html(md: str, figs: list[Path]) -> str:
            "td,th{border:1px solid #bbb;padding:3px 6px}th{background:#eee}"
            "img{max-width:100%}figure{margin:1em 0}code{background:#f4f4f4}")
     return ("<!DOCTYPE html><html><head><meta charset='utf-8'><title>maglev-control "
-            f"reproduction</title><style>{css}</style></head><body>" + "\n".join(body)
+            f"{html.escape(title)}</title><style>{css}</style></head><body>" + "\n".join(body)
             + "</body></html>")
+
+
+def write_guideway_report(out: Path, rep: dict, figs: list[Path]) -> list[Path]:
+    """``report.md`` and the self-contained ``report.html`` of ``maglev guideway``: stable
+    on the rig, unstable on the girder."""
+    c, eq = rep["case"], rep["equilibrium"]
+    md = ["# Stable on the rig, unstable on the girder", "",
+          f"The two-point levitation unit on a {c['span_m']:g} m simply supported girder "
+          f"(first mode {c['girder_f1_Hz']:.4g} Hz, {c['n_modes']} mode(s)), each magnet "
+          f"under the current law i_ref = i0 + k_p (delta - delta0) + k_d v (k_p = "
+          f"{c['k_p_A_m']:g} A/m, k_d = {c['k_d_As_m']:g} A s/m on the {c['velocity']} "
+          "velocity) with the chopper as a proportional current loop of gain k_I. "
+          f"Source of the numbers: {c['source']}.", "",
+          f"Loaded equilibrium: {eq['load_N'][0]:.4f} N and {eq['current_A'][0]:.5f} A per "
+          f"point; the girder deflects {eq['deflection_mm'][0]:.6f} mm under each magnet "
+          f"({c['n_modes']} modes; the exact beam: {eq['deflection_exact_mm'][0]:.6f} mm, "
+          f"truncation {eq['truncation_um'][0]:+.3f} um).", "",
+          "Interpretations: " + "; ".join(f"{k}: {v}" for k, v in rep["interpretation"].items())
+          + ".", ""]
+    if "eigenvalues" in rep:
+        md += ["## Rigid guideway against the girder (linear, no delay)", "",
+               "| k_I [V/A] | rigid growth [1/s] | rigid freq [Hz] | girder growth [1/s] | "
+               "girder freq [Hz] | girder |", "|---|---|---|---|---|---|"]
+        for r in rep["eigenvalues"]:
+            a, b = r["rigid_dominant"], r["flexible_dominant"]
+            md.append(f"| {r['k_I_V_A']:g} | {a[0]:+.6f} | {a[1]:.4f} | {b[0]:+.6f} | "
+                      f"{b[1]:.4f} | {b[2]} |")
+        md += ["", f"Critical current-loop gain on this girder: "
+               f"{rep['critical_k_I_V_A']:.4f} V/A (self-excited below it).", ""]
+    if "delay_margins" in rep:
+        md += ["## The delay margin a rigid rig promises, and what the girder leaves", "",
+               "Exact (no Pade), the same delay on both points' measurements.", "",
+               "| k_I [V/A] | rigid [ms] | at [Hz] | girder [ms] | at [Hz] | left |",
+               "|---|---|---|---|---|---|"]
+        for r in rep["delay_margins"]:
+            left = r["flexible_ms"] / r["rigid_ms"] if r["rigid_ms"] > 0 else 0.0
+            md.append(f"| {r['k_I_V_A']:g} | {r['rigid_ms']:.4f} | {r['rigid_Hz']:.3f} | "
+                      f"{r['flexible_ms']:.4f} | {r['flexible_Hz']:.3f} | {100 * left:.0f} % |")
+        md.append("")
+    if "critical_k_I_vs_f1" in rep:
+        d = rep["critical_k_I_vs_f1"]
+        md += ["## Critical k_I over the girder's first frequency", "",
+               ", ".join(f"{f:g} Hz: {k:.2f} V/A" for f, k in zip(d["f1_Hz"], d["k_I_V_A"],
+                                                                   strict=True)), ""]
+    if "run" in rep:
+        r = rep["run"]
+        md += ["## A nonlinear run in the compiled engine", "", r["text"], ""]
+    md += ["## Figures", ""]
+    for p in figs:
+        md += [f"![{p.stem}]({p.name})", ""]
+    mdp = out / "report.md"
+    mdp.write_text("\n".join(md))
+    hp = out / "report.html"
+    hp.write_text(_html("\n".join(md), figs, title="guideway study"))
+    return [mdp, hp]

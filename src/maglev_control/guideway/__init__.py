@@ -23,11 +23,12 @@ from .study import (
     critical_gain,
     delay_margins,
     dominant,
+    envelope_fit,
     rigid_and_flexible,
     stability_map,
 )
 
 __all__ = ["LI2015_TWO_POINT", "CurrentLoopPD", "Girder", "GuidewayCase", "TwoPointUnit",
            "EnergyFlow", "Equilibrium", "TwoPointGirder", "static_deflection_exact",
-           "Dominant", "MarginPair", "critical_gain", "delay_margins", "dominant",
+           "Dominant", "MarginPair", "critical_gain", "delay_margins", "dominant", "envelope_fit",
            "rigid_and_flexible", "stability_map", "TwoPointGirderPlant", "current_pd_for"]

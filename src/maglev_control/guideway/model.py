@@ -231,6 +231,13 @@ class TwoPointGirder:
         ev = np.linalg.eigvals(self.jacobian())
         return ev[np.lexsort((-np.abs(ev.imag), -ev.real))]
 
+    def body_acceleration(self, states) -> np.ndarray:
+        """The common mass's (car body share's) acceleration [m/s^2, down-positive] at
+        states ``(n, N)``, from the dynamics (the link forces), not by differencing."""
+        X = np.atleast_2d(np.asarray(states))
+        link = (self._k * (X[:, 0:2] - X[:, 2:3]) + self._c * (X[:, 3:5] - X[:, 5:6]))
+        return link.sum(axis=1) / self.case.unit.common_mass_kg
+
     # ---- energy ---------------------------------------------------------------------
     def energy_flow(self, states, forces_N=(0.0, 0.0), *, linear: bool = False) -> EnergyFlow:
         """The girder's energy audit (:class:`EnergyFlow`) at ``states`` ``(n, N)`` or

@@ -10,6 +10,7 @@ compiled half is :mod:`maglev_control.plants._girder`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -29,7 +30,8 @@ GAP_FLOOR_M = 1e-5
 
 @dataclass(frozen=True)
 class TwoPointGirderPlant(PlantPlug):
-    """The two-point unit of ``case`` on its girder (``flexible``) or a rigid guideway.
+    """The two-point unit of ``case`` on its girder (``flexible``) or a rigid guideway,
+    at rest or moving over several spans, with or without track irregularity.
 
     Parameters
     ----------
@@ -37,28 +39,96 @@ class TwoPointGirderPlant(PlantPlug):
         Unit, girder and current-loop gain ``k_I`` (``case.controller.k_I_V_A``: the
         chopper is the plant's) and which rate the plant reports on each point's second
         measured channel (``case.controller.velocity``: the magnet's absolute velocity,
-        ``"magnet"``, or the gap rate, ``"gap"``).
+        ``"magnet"``, or the gap rate, ``"gap"``, for a unit at rest on one span).
     flexible : bool
-        False: the rigid guideway (the girder's modes are kept in the state but frozen
-        at zero, so rigid and flexible runs share a layout).
+        False: a rigid guideway (the girder's modes are in the state but nothing
+        reaches them, so rigid and flexible runs share a layout).
+    speed_m_s : float
+        The unit's speed (0: at rest at ``case.unit.positions_m`` on the first span).
+    spans : int
+        Independent simply supported spans of ``case.girder`` end to end (1 .. 16); a
+        point moves onto the next span at the end of one, and off the last onto rigid
+        ground.
+    start_m : float or None
+        Moving: the front point's position at t = 0 (default: 1 m before the first span,
+        the unit on rigid ground, the girder at rest and unloaded).
+    profile : irregularity.Profile or None
+        The track profile both points ride on (the rear one the same profile, later).
+    girder_reference : "loaded" or "unloaded" or None
+        Girder coordinates as increments about the loaded static equilibrium (a unit at
+        rest: zero increments are an exact fixed point), or absolute (unloaded girder at
+        zero). Default: "loaded" at rest, "unloaded" when moving (only that is valid).
+    girder_alone_forces_N : (float, float) or None
+        The girder alone (magnets' force off) under constant forces at the two points,
+        down-positive: Fryba's moving force. The magnets' states then play no part.
     current_limit_A : float
         Commands are clipped to ``[0, current_limit_A]`` (100 A, as in the source's
         code).
     skid_gap_m : float
         A gap reaching it ends the run ``skid_contact`` (20 mm: two nominal gaps; not
         from the literature). The rail is at gap 0.
+    profile_step_m : float
+        Spacing of the profile's table in the kernel (cubic Hermite between values and
+        slopes: 5 cm keeps it within 1e-6 of the sum of cosines for wavelengths above
+        1.7 m).
+    max_duration_s : float
+        The profile's table covers the path of a run this long (60 s); past it the
+        profile holds its last value.
     """
 
     case: GuidewayCase = field(default_factory=lambda: LI2015_TWO_POINT)
     flexible: bool = True
+    speed_m_s: float = 0.0
+    spans: int = 1
+    start_m: float | None = None
+    profile: Any = None
+    girder_reference: str | None = None
+    girder_alone_forces_N: tuple[float, float] | None = None
     current_limit_A: float = 100.0
     skid_gap_m: float = 0.020
+    profile_step_m: float = 0.05
+    max_duration_s: float = 60.0
 
     def __post_init__(self) -> None:
+        from .irregularity import Profile
+
         if not isinstance(self.case, GuidewayCase):
             raise ParameterError(f"case must be a GuidewayCase, got {type(self.case).__name__}")
         check_positive("current_limit_A", self.current_limit_A, "A")
         check_positive("skid_gap_m", self.skid_gap_m, "m")
+        check_positive("profile_step_m", self.profile_step_m, "m")
+        check_positive("max_duration_s", self.max_duration_s, "s")
+        if not (math.isfinite(self.speed_m_s) and 0.0 <= self.speed_m_s <= 200.0):
+            raise ParameterError(f"speed_m_s = {self.speed_m_s!r} must lie in [0, 200] m/s")
+        if (not isinstance(self.spans, (int, np.integer)) or isinstance(self.spans, bool)
+                or not 1 <= self.spans <= 16):
+            raise ParameterError(f"spans = {self.spans!r} must be an integer in [1, 16]")
+        if self.profile is not None and not isinstance(self.profile, Profile):
+            raise ParameterError(f"profile must be an irregularity.Profile, got "
+                                 f"{type(self.profile).__name__}")
+        ref = self.girder_reference
+        if ref is None:
+            object.__setattr__(self, "girder_reference",
+                               "loaded" if self.speed_m_s == 0.0 else "unloaded")
+        elif ref not in ("loaded", "unloaded"):
+            raise ParameterError(f"girder_reference = {ref!r} must be 'loaded' or 'unloaded'")
+        if self.girder_reference == "loaded" and (self.speed_m_s != 0.0 or self.spans != 1):
+            raise ParameterError("girder_reference='loaded' (increments about the loaded "
+                                 "equilibrium) needs a unit at rest on one span; a moving "
+                                 "unit or several spans use 'unloaded'")
+        moving = self.speed_m_s != 0.0 or self.profile is not None or self.spans != 1
+        if self.case.controller.velocity == "gap" and moving:
+            raise ParameterError("velocity='gap' (the gap rate on the second channel) is "
+                                 "available for a unit at rest on one span without a "
+                                 "profile; use velocity='magnet'")
+        if self.girder_alone_forces_N is not None:
+            f = tuple(float(x) for x in self.girder_alone_forces_N)
+            if len(f) != 2 or not all(math.isfinite(x) for x in f):
+                raise ParameterError(f"girder_alone_forces_N = {self.girder_alone_forces_N!r} "
+                                     f"must be two finite forces [N]")
+            object.__setattr__(self, "girder_alone_forces_N", f)
+        if self.start_m is not None and not math.isfinite(self.start_m):
+            raise ParameterError(f"start_m = {self.start_m!r} must be finite")
         if not self.skid_gap_m > self.case.unit.nominal_gap_m:
             raise ParameterError(f"skid_gap_m = {self.skid_gap_m!r} must exceed the nominal gap "
                                  f"{self.case.unit.nominal_gap_m!r} m")
@@ -84,18 +154,43 @@ class TwoPointGirderPlant(PlantPlug):
     def _i0(self) -> np.ndarray:
         return np.array([self.point_plant(p).params.equilibrium_current() for p in (0, 1)])
 
+    # ---- geometry -------------------------------------------------------------------
+    @property
+    def modes(self) -> int:
+        return self.case.girder.n_modes
+
+    @property
+    def moving(self) -> bool:
+        return self.speed_m_s != 0.0
+
+    def start_positions_m(self) -> np.ndarray:
+        """The two points' positions along the line at t = 0 [m]."""
+        x1, x2 = self.case.unit.positions_m
+        if not self.moving and self.start_m is None:
+            return np.array([x1, x2])
+        front = -1.0 if self.start_m is None else float(self.start_m)
+        return np.array([front - (x2 - x1), front])
+
+    def _profile_table(self, duration_s: float):
+        """Values and slopes of the profile on the path the points cover."""
+        x = self.start_positions_m()
+        lo = x.min() - 1.0
+        hi = x.max() + self.speed_m_s * duration_s + 1.0
+        n = int(math.ceil((hi - lo) / self.profile_step_m)) + 1
+        if n > 2_000_000:
+            raise ParameterError(f"the profile table would hold {n} points: raise "
+                                 f"profile_step_m or shorten max_duration_s")
+        xs = lo + self.profile_step_m * np.arange(n)
+        return lo, self.profile.at(xs), self.profile.slope(xs)
+
     # ---- the plug -------------------------------------------------------------------
     @property
     def kernel(self) -> PlantKernel:
         return GIRDER_KERNEL
 
     @property
-    def modes(self) -> int:
-        return self.case.girder.n_modes
-
-    @property
     def batch_key(self) -> str:
-        return f"girder-two-point, {self.modes} mode(s)"
+        return f"girder-two-point, {self.modes} mode(s), {self.spans} span(s)"
 
     @property
     def n_points(self) -> int:
@@ -103,11 +198,19 @@ class TwoPointGirderPlant(PlantPlug):
 
     @property
     def state_names(self) -> tuple[str, ...]:
-        return TwoPointGirder(self.case).state_names
+        J, K = self.modes, self.spans
+        if K == 1:
+            qs = tuple(f"q{n}_m" for n in range(1, J + 1))
+            ps = tuple(f"p{n}_m_s" for n in range(1, J + 1))
+        else:
+            qs = tuple(f"q{n}[{k}]_m" for k in range(K) for n in range(1, J + 1))
+            ps = tuple(f"p{n}[{k}]_m_s" for k in range(K) for n in range(1, J + 1))
+        return ("z1_m", "z2_m", "zc_m", "v1_m_s", "v2_m_s", "vc_m_s", *qs, *ps, "i1_A",
+                "i2_A", "gap1_m", "gap2_m")
 
     @property
     def n_srows(self) -> int:
-        return G.n_srows(self.modes)
+        return G.n_srows(self.modes, self.spans)
 
     @property
     def n_q(self) -> int:
@@ -123,7 +226,7 @@ class TwoPointGirderPlant(PlantPlug):
         i0 = self._i0()
         ce = self.point_plant(0).params.force_constant
         d0 = u.nominal_gap_m
-        p = np.zeros(G.n_params(J))
+        p = np.zeros(G.head_len(J))
         p[G.CE], p[G.D0], p[G.KI] = ce, d0, c.k_I_V_A
         p[G.M1], p[G.M2] = u.magnet_masses_kg
         p[G.MC] = u.common_mass_kg
@@ -132,75 +235,122 @@ class TwoPointGirderPlant(PlantPlug):
         # the static loads as the kernel's force law gives them at (i0, delta0): zero
         # increments are then an exact fixed point
         p[G.F1], p[G.F2] = (ce * i * i / (d0 * d0) for i in i0)
-        p[G.ZETA], p[G.MN], p[G.NJ] = g.damping_ratio, g.modal_mass_kg, J
+        p[G.ZETA], p[G.MN], p[G.NJ], p[G.NK] = g.damping_ratio, g.modal_mass_kg, J, self.spans
         p[G.IMAX], p[G.SKID] = self.current_limit_A, self.skid_gap_m
         p[G.VEL] = G.VEL_MAGNET if c.velocity == "magnet" else G.VEL_GAP
         p[G.XMIN] = GAP_FLOOR_M
-        phi = g.shapes(u.positions_m)  # (2, J)
-        om = g.omegas
-        for n in range(J):
-            b = G.MODE0 + G.MODE_W * n
-            p[b] = om[n]
-            # the rigid guideway: the modes exist but no force reaches them
-            p[b + 1], p[b + 2] = (phi[0, n], phi[1, n]) if self.flexible else (0.0, 0.0)
-        return p
+        p[G.SPAN], p[G.SPEED] = g.span_m, self.speed_m_s
+        p[G.X10], p[G.X20] = self.start_positions_m()
+        p[G.LOADREF] = 1.0 if self.girder_reference == "loaded" else 0.0
+        alone = self.girder_alone_forces_N
+        p[G.MAG] = 0.0 if alone is not None else 1.0
+        p[G.P1], p[G.P2] = alone if alone is not None else (0.0, 0.0)
+        p[G.FLEX] = 1.0 if self.flexible else 0.0
+        p[G.HEAD0:G.HEAD0 + J] = g.omegas
+        p[G.IM1], p[G.IM2] = (1.0 / m for m in u.magnet_masses_kg)
+        p[G.IMC], p[G.IMN] = 1.0 / u.common_mass_kg, 1.0 / g.modal_mass_kg
+        p[G.KI2CE] = c.k_I_V_A / (2.0 * ce)
+        if self.profile is None:
+            return p
+        x0, r, dr = self._profile_table(self.max_duration_s)
+        p[G.IRR_N], p[G.IRR_X0], p[G.IRR_H] = r.size, x0, self.profile_step_m
+        return np.concatenate([p, r, dr])
 
     def output_rows(self) -> np.ndarray:
-        J = self.modes
-        girder = list(range(6, 6 + 2 * J))
-        return np.array([[j, 3 + j, 6 + 2 * J + j, *girder] for j in (0, 1)], dtype=np.int64)
+        J, K = self.modes, self.spans
+        KJ = K * J
+        girder = list(range(6, 6 + 2 * KJ))
+        return np.array([[8 + 2 * KJ + j, 3 + j, 6 + 2 * KJ + j, *girder] for j in (0, 1)],
+                        dtype=np.int64)
+
+    def _rows(self):
+        KJ = self.spans * self.modes
+        return slice(6, 6 + KJ), slice(6 + KJ, 6 + 2 * KJ), slice(6 + 2 * KJ, 8 + 2 * KJ), \
+            slice(8 + 2 * KJ, 10 + 2 * KJ)
 
     def initial_state(self, start: Any = "equilibrium") -> np.ndarray:
-        """``"equilibrium"`` (or ``"target"``): zero increments at the equilibrium
-        currents. Resting on the skids and the lift-off are not modelled for this unit."""
-        if start in ("equilibrium", "target"):
-            x = np.zeros(8 + 2 * self.modes)
-            x[-2:] = self._i0()
-            return x
-        raise ConfigurationError(f"start {start!r}: the two-point unit starts at its loaded "
-                                 f"equilibrium ('equilibrium'); pass initial_state= for any "
-                                 f"other state (resting on skids is not modelled)")
+        """``"equilibrium"`` (or ``"target"``): the unit at its equilibrium currents with
+        zero increments — at rest, about the loaded equilibrium (or, with the unloaded
+        reference, the girder statically deflected and the magnets following it);
+        moving, on rigid ground before the first span with the girder at rest. The gaps
+        follow from the geometry. Resting on the skids is not modelled for this unit."""
+        if start not in ("equilibrium", "target"):
+            raise ConfigurationError(f"start {start!r}: the two-point unit starts at its "
+                                     f"equilibrium ('equilibrium'); pass initial_state= for any "
+                                     f"other state (resting on skids is not modelled)")
+        x = np.zeros(G.n_state(self.modes, self.spans))
+        qs, _, cur, _ = self._rows()
+        x[cur] = self._i0()
+        if self.girder_reference == "unloaded" and not self.moving and self.flexible \
+                and self.girder_alone_forces_N is None:
+            eq = TwoPointGirder(self.case).equilibrium()
+            x[qs.start:qs.start + self.modes] = eq.modal_m
+            x[0:2] = eq.deflection_m
+            x[2] = eq.deflection_m.mean()
+        return self._with_gaps(x)
+
+    def _with_gaps(self, x: np.ndarray) -> np.ndarray:
+        """``x`` with its gap rows set from the geometry at t = 0."""
+        x = x.copy()
+        qs, _, _, gaps = self._rows()
+        J = self.modes
+        pos = self.start_positions_m()
+        L = self.case.girder.span_m
+        w = np.zeros(2)
+        if self.flexible:
+            for j in (0, 1):
+                k = int(math.floor(pos[j] / L))
+                if 0 <= k < self.spans and pos[j] > 0.0:
+                    w[j] = self.case.girder.shapes([pos[j] - k * L])[0] @ x[qs][k * J:(k + 1) * J]
+        r = self.profile.at(pos) if self.profile is not None else np.zeros(2)
+        x[gaps] = self.case.unit.nominal_gap_m + x[0:2] - w - r
+        return x
 
     def check_initial_state(self, x0: np.ndarray) -> np.ndarray:
+        """A validated start: the gap rows are derived (set from the displacements, the
+        girder and the profile at t = 0); currents >= 0, gaps within (0, skid)."""
         x = np.asarray(x0, float)
-        N = 8 + 2 * self.modes
+        N = G.n_state(self.modes, self.spans)
         if x.shape != (N,):
             raise ParameterError(f"initial_state must have shape ({N},) "
                                  f"({', '.join(self.state_names)}), got {x.shape}")
         if not np.all(np.isfinite(x)):
             raise ParameterError("initial_state must be finite")
-        if np.any(x[-2:] < 0.0):
-            raise ParameterError(f"initial currents must be >= 0 A, got {x[-2:].tolist()}")
-        gaps = self.gaps(x[None, :])[0]
-        if not np.all((gaps > 0.0) & (gaps < self.skid_gap_m)):
-            raise ParameterError(f"initial gaps {gaps.tolist()} m must lie in (0, "
+        _, _, cur, gaps = self._rows()
+        if np.any(x[cur] < 0.0):
+            raise ParameterError(f"initial currents must be >= 0 A, got {x[cur].tolist()}")
+        x = self._with_gaps(x)
+        if not np.all((x[gaps] > 0.0) & (x[gaps] < self.skid_gap_m)):
+            raise ParameterError(f"initial gaps {x[gaps].tolist()} m must lie in (0, "
                                  f"{self.skid_gap_m}) m")
-        return x.copy()
-
-    def _shapes(self) -> np.ndarray:
-        u, g = self.case.unit, self.case.girder
-        return g.shapes(u.positions_m) if self.flexible else np.zeros((2, self.modes))
+        return x
 
     def gaps(self, states: np.ndarray) -> np.ndarray:
-        """The two gaps ``(n, 2)`` [m] from states ``(n, N)``."""
-        s = np.asarray(states)
-        J = self.modes
-        return self.case.unit.nominal_gap_m + s[:, 0:2] - s[:, 6:6 + J] @ self._shapes().T
+        """The two gaps ``(n, 2)`` [m] of recorded states ``(n, N)``."""
+        return np.asarray(states)[:, self._rows()[3]]
 
     def outputs_from_states(self, states: np.ndarray) -> dict[str, np.ndarray]:
-        """``gap`` and ``velocity`` (the gap rate) and ``current`` per point."""
+        """``gap`` (the gap states), ``velocity`` (the magnets' velocities relative to the
+        girder under them, at rest on one span; else the magnets' own) and ``current``."""
         s = np.asarray(states)
-        J = self.modes
-        rate = s[:, 3:5] - s[:, 6 + J:6 + 2 * J] @ self._shapes().T
-        return {"gap": self.gaps(s), "velocity": rate, "current": s[:, 6 + 2 * J:8 + 2 * J]}
+        qs, ps, cur, gaps = self._rows()
+        rate = s[:, 3:5].copy()
+        if self.spans == 1 and not self.moving and self.flexible:
+            phi = self.case.girder.shapes(self.start_positions_m())
+            rate -= s[:, ps] @ phi.T
+        return {"gap": s[:, gaps], "velocity": rate, "current": s[:, cur]}
 
     def model(self) -> TwoPointGirder:
-        """The numpy model of the same unit (the reference; rigid when not flexible)."""
+        """The numpy model of the same unit at rest on one span (the reference; rigid
+        when not flexible)."""
         return TwoPointGirder(self.case, flexible=self.flexible)
 
     def describe(self) -> dict[str, Any]:
         d = self.model().describe()
-        d.update(plant=type(self).__name__, flexible=self.flexible,
+        d.update(plant=type(self).__name__, flexible=self.flexible, speed_m_s=self.speed_m_s,
+                 spans=self.spans, girder_reference=self.girder_reference,
+                 profile=None if self.profile is None else self.profile.description,
+                 girder_alone_forces_N=self.girder_alone_forces_N,
                  current_limit_A=self.current_limit_A, skid_gap_m=self.skid_gap_m)
         return d
 

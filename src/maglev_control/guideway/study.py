@@ -17,8 +17,8 @@ from ..errors import ParameterError
 from .model import TwoPointGirder
 from .params import LI2015_TWO_POINT, GuidewayCase
 
-__all__ = ["Dominant", "dominant", "rigid_and_flexible", "critical_gain", "stability_map",
-           "delay_margins", "MarginPair"]
+__all__ = ["Dominant", "dominant", "envelope_fit", "rigid_and_flexible", "critical_gain",
+           "stability_map", "delay_margins", "MarginPair"]
 
 
 @dataclass(frozen=True)
@@ -101,3 +101,17 @@ def delay_margins(case: GuidewayCase, k_I_V_A) -> list[MarginPair]:
         out.append(MarginPair(float(k), delay_margin_ss(*m.rigid().delay_split()),
                               delay_margin_ss(*m.delay_split())))
     return out
+
+
+def envelope_fit(t, y, *, after_s: float = 0.0) -> tuple[float, float]:
+    """Growth rate [1/s] and frequency [Hz] of an oscillation from its peaks after
+    ``after_s``: a straight line through log(peak) against time, the mean peak spacing.
+    NaN when fewer than three positive peaks are there."""
+    t = np.asarray(t, float)
+    y = np.asarray(y, float)
+    late = t[1:-1] > after_s
+    pk = np.nonzero((y[1:-1] > y[:-2]) & (y[1:-1] >= y[2:]) & late & (y[1:-1] > 0))[0] + 1
+    if pk.size < 3:
+        return float("nan"), float("nan")
+    return (float(np.polyfit(t[pk], np.log(y[pk]), 1)[0]),
+            float(1.0 / np.mean(np.diff(t[pk]))))

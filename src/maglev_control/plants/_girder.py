@@ -1,197 +1,392 @@
-"""The two-point unit on a girder as a compiled plant plug of the one engine (its Python
+"""The two-point unit on girders as a compiled plant plug of the one engine (its Python
 half: :class:`maglev_control.guideway.TwoPointGirderPlant`).
 
 The equations are :mod:`maglev_control.guideway.model`'s (that numpy model is this
-plug's reference): state
-``x = [z1, z2, zc, v1, v2, vc, q1..qJ, p1..pJ, i1, i2]`` (``N = 8 + 2J``), two
-levitation points, each with its own controller whose current command ``i_ref`` drives
-the chopper's proportional current loop ``di/dt = (k_I / L_e)(i_ref - i) + (i/delta)
-d(delta)/dt``. A point whose gap reaches the rail (0) or its skids ends the run.
+plug's reference for a unit at rest on one span), extended to a unit moving at speed
+``V`` over ``K`` independent simply supported spans with a vertical track profile
+``r(x)``. State (``N = 10 + 2 K J``)::
+
+    [z1, z2, zc, v1, v2, vc, q (K J: span-major), p (K J), i1, i2, delta1, delta2]
+
+Point ``j`` at ``x_j(t) = x_j0 + V t`` on span ``k = floor(x_j / L)`` (none when off the
+``K`` spans: rigid ground) sees the girder ``w_j = sum_n phi_n q_kn`` and the profile
+``r_j``; its gap obeys ``d(delta_j)/dt = v_j - dw_j/dt - V r'(x_j)`` with
+``dw_j/dt = sum_n phi_n p_kn + V sum_n phi_n' q_kn``: the gaps are states, integrated
+with the rest, so a delayed measurement reads the gap as it was (``delta_j = delta_0 +
+z_j - w_j - r_j`` holds to the integration's accuracy; exactly, to rounding, at rest,
+where it is a linear invariant of RK4). The mode shapes, their slopes and the profile
+at the step's three stage times are coefficients (:func:`coeffs`), the profile a table
+of values and slopes interpolated by cubic Hermite.
+
+The girder's load from point ``j`` is ``MAG (dF_j + (1 - LOADREF) F_j*) + P_j``:
+``LOADREF = 1`` — girder coordinates are increments about the loaded equilibrium (a
+unit at rest: zero increments are an exact fixed point); ``0`` — absolute (unloaded
+girder at zero: a moving unit). ``MAG = 0`` takes the magnets' force off the girder
+and the magnets (the girder alone under the constant forces ``P_j``: Fryba's moving
+force).
 
 Lanes (one column per run)::
 
     S rows 0..N-1 the state, N..2N-1 its first stage (FSAL), 2N..3N-1 a stage's state,
            3N.. 4N.. 5N.. the stages k2, k3, k4
-    Q row 0 live, rows 1..NPP the packed parameters (pack), then the two held commands
+    Q row 0 live, rows 1..HEAD the packed head, then per coefficient block (the step's
+           three stage times; a sub-step's three) and point j the span index,
+           phi_1..J, phi'_1..J, r, r', x, then the two commands
 
-Any number of modes ``J`` runs through one compiled step (loops over the rows; the
-mode count is data).
+Any number of modes and spans runs through one compiled step (loops over the rows).
 """
 
 from __future__ import annotations
+
+import math
 
 from numba import njit
 
 from ..engine import _layout as EL
 
-# ---- the packed parameter vector (TwoPointGirderPlant.pack) --------------------------
-CE, D0, KI, M1, M2, MC, K1, K2, C1, C2, F1, F2, ZETA, MN, NJ, IMAX, SKID, VEL, XMIN = range(19)
-MODE0 = 19  # then per mode n: omega_n, phi_n(x1), phi_n(x2)
-MODE_W = 3
+# ---- the packed parameter head (TwoPointGirderPlant.pack); then omega_n, n = 1..J,
+# then the profile table: r at x0 + k h (IRR_N values), then r' there (IRR_N values)
+(CE, D0, KI, M1, M2, MC, K1, K2, C1, C2, F1, F2, ZETA, MN, NJ, IMAX, SKID, VEL, XMIN, NK,
+ SPAN, SPEED, X10, X20, LOADREF, MAG, P1, P2, IRR_N, IRR_X0, IRR_H, FLEX,
+ IM1, IM2, IMC, IMN, KI2CE) = range(37)  # the last five: reciprocals, k_I / (2 C_e)
+HEAD0 = 37
 VEL_MAGNET, VEL_GAP = 0.0, 1.0
 
 _JIT = dict(cache=True, error_model="numpy", inline="always")
+# the large internals are compiled once and called, not inlined into every hook of every
+# kernel phase: inlined, the right-hand side's copies made the engine's cold compile
+# 6.5 instead of about 2 minutes
+_CALL = dict(cache=True, error_model="numpy", _nrt=False)  # no refcounting per call
 
 
 @njit(**_JIT)
-def n_params(J):
-    """Length of the packed parameter vector for ``J`` modes."""
-    return MODE0 + MODE_W * J
+def head_len(J):
+    """Length of the packed head (before the profile table) for ``J`` modes."""
+    return HEAD0 + J
 
 
-def n_state(J: int) -> int:
-    return 8 + 2 * J
+@njit(**_JIT)
+def stage_width(J):
+    """Rows of one point's coefficients: span, phi_1..J, phi'_1..J, r, r', x."""
+    return 4 + 2 * J
+
+
+N_BLOCKS = 6  # coefficient blocks: the step's three stage times, a sub-step's three
+
+
+def n_state(J: int, K: int) -> int:
+    return 10 + 2 * K * J
 
 
 def n_q(J: int) -> int:
-    return 1 + n_params(J) + 2
+    return 1 + head_len(J) + 2 * N_BLOCKS * stage_width(J) + 2
 
 
-def n_srows(J: int) -> int:
-    return 6 * n_state(J)
-
-
-@njit(**_JIT)
-def _J(Q, r):
-    return int(Q[1 + NJ, r])
+def n_srows(J: int, K: int) -> int:
+    return 6 * n_state(J, K)
 
 
 @njit(**_JIT)
-def _rhs(Q, S, r, src, dst):
-    """``dx/dt`` of run ``r`` from the state in rows ``src ..`` into rows ``dst ..``
-    (the held commands are Q's last two rows)."""
-    J = _J(Q, r)
-    N = 8 + 2 * J
+def _dims(Q, r):
+    J = int(Q[1 + NJ, r])
+    K = int(Q[1 + NK, r])
+    return J, K, 10 + 2 * K * J
+
+
+@njit(**_JIT)
+def _stage_row(J, s, j):
+    """First Q row of stage ``s``'s coefficients of point ``j``."""
+    return 1 + head_len(J) + (2 * s + j) * stage_width(J)
+
+
+@njit(**_JIT)
+def _u_row(J):
+    return 1 + head_len(J) + 2 * N_BLOCKS * stage_width(J)
+
+
+@njit(**_JIT)
+def _point(Q, S, r, src, dst, c, J, KJ, V, load, vj):
+    """Point coupling (inlined twice): the girder under the point gets ``load`` [N / M_n]
+    on the span of coefficient rows ``c``; returns the point's gap rate."""
+    k = int(Q[c, r])
+    wd = 0.0
+    if k >= 0:
+        q0 = src + 6 + k * J
+        p0 = src + 6 + KJ + k * J
+        d0 = dst + 6 + KJ + k * J
+        for n in range(J):
+            ph = Q[c + 1 + n, r]
+            wd += ph * S[p0 + n, r] + V * Q[c + 1 + J + n, r] * S[q0 + n, r]
+            S[d0 + n, r] += ph * load
+    return vj - wd - V * Q[c + 2 + 2 * J, r]
+
+
+@njit(**_CALL)
+def _rhs(Q, S, r, src, dst, s):
+    """``dx/dt`` of run ``r`` from the state in rows ``src ..`` into rows ``dst ..``, with
+    coefficient block ``s`` (0: t, 1: t + dt/2, 2: t + dt; 3-5: a sub-step's)."""
     b = 1
+    J = int(Q[b + NJ, r])
+    KJ = int(Q[b + NK, r]) * J
     ce = Q[b + CE, r]
+    V = Q[b + SPEED, r]
+    mag = Q[b + MAG, r]
+    xmin = Q[b + XMIN, r]
+    i1 = S[src + 6 + 2 * KJ, r]
+    i2 = S[src + 7 + 2 * KJ, r]
+    d1 = max(S[src + 8 + 2 * KJ, r], xmin)
+    d2 = max(S[src + 9 + 2 * KJ, r], xmin)
+    r1 = 1.0 / d1
+    r2 = 1.0 / d2
+    dF1 = mag * (ce * (i1 * r1) * (i1 * r1) - Q[b + F1, r])
+    dF2 = mag * (ce * (i2 * r2) * (i2 * r2) - Q[b + F2, r])
     z1 = S[src, r]
     z2 = S[src + 1, r]
     zc = S[src + 2, r]
     v1 = S[src + 3, r]
     v2 = S[src + 4, r]
     vc = S[src + 5, r]
-    i1 = S[src + 6 + 2 * J, r]
-    i2 = S[src + 7 + 2 * J, r]
-    w1 = 0.0
-    w2 = 0.0
-    wd1 = 0.0
-    wd2 = 0.0
-    for n in range(J):
-        m = b + MODE0 + MODE_W * n
-        q = S[src + 6 + n, r]
-        p = S[src + 6 + J + n, r]
-        w1 += Q[m + 1, r] * q
-        w2 += Q[m + 2, r] * q
-        wd1 += Q[m + 1, r] * p
-        wd2 += Q[m + 2, r] * p
-    xmin = Q[b + XMIN, r]
-    d1 = max(Q[b + D0, r] + z1 - w1, xmin)
-    d2 = max(Q[b + D0, r] + z2 - w2, xmin)
-    dF1 = ce * i1 * i1 / (d1 * d1) - Q[b + F1, r]
-    dF2 = ce * i2 * i2 / (d2 * d2) - Q[b + F2, r]
     l1 = Q[b + K1, r] * (z1 - zc) + Q[b + C1, r] * (v1 - vc)
     l2 = Q[b + K2, r] * (z2 - zc) + Q[b + C2, r] * (v2 - vc)
     S[dst, r] = v1
     S[dst + 1, r] = v2
     S[dst + 2, r] = vc
-    S[dst + 3, r] = (-dF1 - l1) / Q[b + M1, r]
-    S[dst + 4, r] = (-dF2 - l2) / Q[b + M2, r]
-    S[dst + 5, r] = (l1 + l2) / Q[b + MC, r]
-    zeta = Q[b + ZETA, r]
-    mn = Q[b + MN, r]
+    S[dst + 3, r] = (-dF1 - l1) * Q[b + IM1, r]
+    S[dst + 4, r] = (-dF2 - l2) * Q[b + IM2, r]
+    S[dst + 5, r] = (l1 + l2) * Q[b + IMC, r]
+    z2w = 2.0 * Q[b + ZETA, r]
     for n in range(J):
-        m = b + MODE0 + MODE_W * n
-        om = Q[m, r]
-        q = S[src + 6 + n, r]
-        p = S[src + 6 + J + n, r]
-        S[dst + 6 + n, r] = p
-        S[dst + 6 + J + n, r] = (-2.0 * zeta * om * p - om * om * q
-                                 + (Q[m + 1, r] * dF1 + Q[m + 2, r] * dF2) / mn)
-    ki = Q[b + KI, r]
-    u = 1 + n_params(J)
-    S[dst + 6 + 2 * J, r] = ki / (2.0 * ce / d1) * (Q[u, r] - i1) + i1 / d1 * (v1 - wd1)
-    S[dst + 7 + 2 * J, r] = ki / (2.0 * ce / d2) * (Q[u + 1, r] - i2) + i2 / d2 * (v2 - wd2)
-    return N
+        om = Q[b + HEAD0 + n, r]
+        cp = z2w * om
+        om2 = om * om
+        for m in range(n, KJ, J):
+            p = S[src + 6 + KJ + m, r]
+            S[dst + 6 + m, r] = p
+            S[dst + 6 + KJ + m, r] = -cp * p - om2 * S[src + 6 + m, r]
+    unl = (1.0 - Q[b + LOADREF, r]) * mag
+    imn = Q[b + IMN, r]
+    c1 = _stage_row(J, s, 0)
+    c2 = c1 + stage_width(J)
+    rate1 = _point(Q, S, r, src, dst, c1, J, KJ, V,
+                   (dF1 + unl * Q[b + F1, r] + Q[b + P1, r]) * imn, v1)
+    rate2 = _point(Q, S, r, src, dst, c2, J, KJ, V,
+                   (dF2 + unl * Q[b + F2, r] + Q[b + P2, r]) * imn, v2)
+    kc = Q[b + KI2CE, r]  # k_I / (2 C_e): k_I / L_e = kc delta
+    u = _u_row(J)
+    S[dst + 6 + 2 * KJ, r] = kc * d1 * (Q[u, r] - i1) + i1 * r1 * rate1
+    S[dst + 7 + 2 * KJ, r] = kc * d2 * (Q[u + 1, r] - i2) + i2 * r2 * rate2
+    S[dst + 8 + 2 * KJ, r] = rate1
+    S[dst + 9 + 2 * KJ, r] = rate2
+    return 10 + 2 * KJ
 
 
-@njit(**_JIT)
-def _gaps(Q, S, r, row0, J):
-    """The two gaps from the state at rows ``row0 ..`` of S."""
-    b = 1
-    w1 = 0.0
-    w2 = 0.0
-    for n in range(J):
-        m = b + MODE0 + MODE_W * n
-        q = S[row0 + 6 + n, r]
-        w1 += Q[m + 1, r] * q
-        w2 += Q[m + 2, r] * q
-    return Q[b + D0, r] + S[row0, r] - w1, Q[b + D0, r] + S[row0 + 1, r] - w2
-
-
-@njit(**_JIT)
+@njit(**_CALL)
 def _events(Q, S, r):
     """How many points of run ``r`` are on the rail, on their skids, or not finite."""
-    J = _J(Q, r)
-    g1, g2 = _gaps(Q, S, r, 0, J)
+    J, K, N = _dims(Q, r)
     sk = Q[1 + SKID, r]
     n = 0
-    for g in (g1, g2):
+    for j in range(2):
+        g = S[8 + 2 * K * J + j, r]
         if not (0.0 < g < sk):  # NaN counts
             n += 1
     return n
 
 
-@njit(**_JIT)
-def _step_run(dt, S, Q, r):
-    """One classic RK4 step of run ``r`` (its first stage is in rows N..2N-1); the first
-    stage of the new state afterwards. Returns the points that flagged an event."""
-    if Q[EL.Q_LIVE, r] != 1.0:
-        return 0
-    J = _J(Q, r)
-    N = 8 + 2 * J
-    h2 = 0.5 * dt
+@njit(**_CALL)
+def _rk4(Q, S, r, N, h, b0, b1, b2, fresh):
+    """One classic RK4 step of ``h`` of run ``r`` with coefficient blocks ``b0`` (start),
+    ``b1`` (midpoint), ``b2`` (end); ``fresh``: compute the first stage (else rows
+    N..2N-1 hold it)."""
+    if fresh:
+        _rhs(Q, S, r, 0, N, b0)
+    h2 = 0.5 * h
     for a in range(N):
         S[2 * N + a, r] = S[a, r] + h2 * S[N + a, r]
-    _rhs(Q, S, r, 2 * N, 3 * N)
+    _rhs(Q, S, r, 2 * N, 3 * N, b1)
     for a in range(N):
         S[2 * N + a, r] = S[a, r] + h2 * S[3 * N + a, r]
-    _rhs(Q, S, r, 2 * N, 4 * N)
+    _rhs(Q, S, r, 2 * N, 4 * N, b1)
     for a in range(N):
-        S[2 * N + a, r] = S[a, r] + dt * S[4 * N + a, r]
-    _rhs(Q, S, r, 2 * N, 5 * N)
-    h6 = dt / 6.0
+        S[2 * N + a, r] = S[a, r] + h * S[4 * N + a, r]
+    _rhs(Q, S, r, 2 * N, 5 * N, b2)
+    h6 = h / 6.0
     for a in range(N):
         S[a, r] = S[a, r] + h6 * (S[N + a, r] + 2.0 * S[3 * N + a, r] + 2.0 * S[4 * N + a, r]
                                   + S[5 * N + a, r])
-    _rhs(Q, S, r, 0, N)
+
+
+@njit(**_CALL)
+def _crossing(Q, r, J, j):
+    """The step fraction at which point ``j`` crosses a span end in this step (a
+    support: the gap rate has a kink there), or 2.0 when it does not."""
+    c0 = _stage_row(J, 0, j)
+    c2 = _stage_row(J, 2, j)
+    if Q[c0, r] == Q[c2, r]:
+        return 2.0
+    x0 = Q[c0 + 3 + 2 * J, r]
+    x2 = Q[c2 + 3 + 2 * J, r]
+    L = Q[1 + SPAN, r]
+    xb = math.floor(x2 / L) * L  # the support passed (V > 0)
+    if x2 == x0:
+        return 2.0
+    return min(max((xb - x0) / (x2 - x0), 0.0), 1.0)
+
+
+@njit(**_CALL)
+def _sub_block(Q, r, J, blk, s, smid):
+    """Fill coefficient block ``blk`` at step fraction ``s`` for a sub-step whose
+    midpoint is ``smid`` (the span each point is on inside the sub-step): the mode
+    shapes from the position, the profile by the quadratic through the step's three
+    stage values."""
+    L = Q[1 + SPAN, r]
+    K = int(Q[1 + NK, r])
+    flex = Q[1 + FLEX, r] == 1.0
+    for j in range(2):
+        c0 = _stage_row(J, 0, j)
+        c1 = _stage_row(J, 1, j)
+        c2 = _stage_row(J, 2, j)
+        c = _stage_row(J, blk, j)
+        x0 = Q[c0 + 3 + 2 * J, r]
+        x2 = Q[c2 + 3 + 2 * J, r]
+        x = x0 + s * (x2 - x0)
+        xm = x0 + smid * (x2 - x0)
+        k = int(math.floor(xm / L))
+        on = flex and 0 <= k < K and xm > 0.0
+        Q[c, r] = float(k) if on else -1.0
+        xi = x - k * L
+        for n in range(J):
+            a = (n + 1) * math.pi / L
+            Q[c + 1 + n, r] = math.sin(a * xi) if on else 0.0
+            Q[c + 1 + J + n, r] = a * math.cos(a * xi) if on else 0.0
+        # Lagrange through s = 0, 1/2, 1
+        l0 = 2.0 * (s - 0.5) * (s - 1.0)
+        l1 = -4.0 * s * (s - 1.0)
+        l2 = 2.0 * s * (s - 0.5)
+        for e in (1 + 2 * J, 2 + 2 * J):
+            Q[c + e, r] = l0 * Q[c0 + e, r] + l1 * Q[c1 + e, r] + l2 * Q[c2 + e, r]
+        Q[c + 3 + 2 * J, r] = x
+
+
+@njit(**_CALL)
+def _step_run(dt, S, Q, r):
+    """One classic RK4 step of run ``r`` (its first stage is in rows N..2N-1); the first
+    stage of the new state afterwards. A step in which a point passes a span's support
+    (where the gap rate has a kink: the girder's slope changes) is split there into
+    RK4 sub-steps, so the joint costs no order. Returns the points that flagged an
+    event."""
+    if Q[EL.Q_LIVE, r] != 1.0:
+        return 0
+    J, K, N = _dims(Q, r)
+    s1 = 2.0
+    s2 = 2.0
+    if Q[1 + SPEED, r] != 0.0:
+        s1 = _crossing(Q, r, J, 0)
+        s2 = _crossing(Q, r, J, 1)
+        if s2 < s1:
+            s1, s2 = s2, s1
+    if s1 > 1.0:
+        _rk4(Q, S, r, N, dt, 0, 1, 2, False)
+    else:
+        a = 0.0
+        for b in (s1, s2, 1.0):
+            if b > 1.0 or b <= a:
+                continue
+            m = 0.5 * (a + b)
+            _sub_block(Q, r, J, 3, a, m)
+            _sub_block(Q, r, J, 4, m, m)
+            _sub_block(Q, r, J, 5, b, m)
+            _rk4(Q, S, r, N, (b - a) * dt, 3, 4, 5, True)
+            a = b
+    _rhs(Q, S, r, 0, N, 2)
     return _events(Q, S, r)
+
+
+@njit(**_CALL)
+def _profile(pp, r, x):
+    """The track profile and its slope at ``x`` (cubic Hermite on the table)."""
+    n = int(pp[r, IRR_N])
+    if n < 2:
+        return 0.0, 0.0
+    J = int(pp[r, NJ])
+    t0 = head_len(J)
+    h = pp[r, IRR_H]
+    uu = (x - pp[r, IRR_X0]) / h
+    i = min(max(int(math.floor(uu)), 0), n - 2)
+    s = min(max(uu - i, 0.0), 1.0)
+    y0 = pp[r, t0 + i]
+    y1 = pp[r, t0 + i + 1]
+    m0 = pp[r, t0 + n + i] * h
+    m1 = pp[r, t0 + n + i + 1] * h
+    s2 = s * s
+    s3 = s2 * s
+    val = ((2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * m0 + (-2 * s3 + 3 * s2) * y1
+           + (s3 - s2) * m1)
+    der = ((6 * s2 - 6 * s) * y0 + (3 * s2 - 4 * s + 1) * m0 + (-6 * s2 + 6 * s) * y1
+           + (3 * s2 - 2 * s) * m1) / h
+    return val, der
+
+
+@njit(**_CALL)
+def _set_stage(pp, r, Q, s, t):
+    """Stage ``s``'s coefficients of run ``r`` at time ``t``: each point's span, mode
+    shapes and slopes there, the profile and its slope."""
+    J = int(pp[r, NJ])
+    K = int(pp[r, NK])
+    L = pp[r, SPAN]
+    V = pp[r, SPEED]
+    for j in range(2):
+        c = _stage_row(J, s, j)
+        x = (pp[r, X10] if j == 0 else pp[r, X20]) + V * t
+        k = int(math.floor(x / L))
+        on = pp[r, FLEX] == 1.0 and 0 <= k < K and x > 0.0
+        Q[c, r] = float(k) if on else -1.0
+        xi = x - k * L
+        for n in range(J):
+            a = (n + 1) * math.pi / L
+            Q[c + 1 + n, r] = math.sin(a * xi) if on else 0.0
+            Q[c + 1 + J + n, r] = a * math.cos(a * xi) if on else 0.0
+        val, der = _profile(pp, r, x)
+        Q[c + 1 + 2 * J, r] = val
+        Q[c + 2 + 2 * J, r] = der
+        Q[c + 3 + 2 * J, r] = x
+
+
+@njit(**_JIT)
+def _moving(pp, r):
+    return pp[r, SPEED] != 0.0 or pp[r, IRR_N] > 0.0
 
 
 # ---- the hooks (plants._base.HOOKS) ---------------------------------------------------
 @njit(**_JIT)
 def init(v, pp, x0, S, Q, P):
     R = pp.shape[0]
+    any_tv = False
     for r in range(R):
         Q[EL.Q_LIVE, r] = 1.0
-        npp = pp.shape[1]
-        for k in range(npp):
-            Q[1 + k, r] = pp[r, k]
         J = int(pp[r, NJ])
-        N = 8 + 2 * J
-        u = 1 + n_params(J)
+        K = int(pp[r, NK])
+        for k in range(head_len(J)):
+            Q[1 + k, r] = pp[r, k]
+        for s in range(3):
+            _set_stage(pp, r, Q, s, 0.0)
+        if _moving(pp, r):
+            any_tv = True
+        N = 10 + 2 * K * J
+        u = _u_row(J)
         for a in range(N):
             S[a, r] = x0[r, a]
-        Q[u, r] = min(max(x0[r, 6 + 2 * J], 0.0), pp[r, IMAX])  # held: the initial currents
-        Q[u + 1, r] = min(max(x0[r, 7 + 2 * J], 0.0), pp[r, IMAX])
-        _rhs(Q, S, r, 0, N)
-    return False, False, 0
+        Q[u, r] = min(max(x0[r, 6 + 2 * K * J], 0.0), pp[r, IMAX])  # held: the start currents
+        Q[u + 1, r] = min(max(x0[r, 7 + 2 * K * J], 0.0), pp[r, IMAX])
+        _rhs(Q, S, r, 0, N, 0)
+    return any_tv, False, 0
 
 
 @njit(**_JIT)
 def commands(v, cmd, S, Q, P):
     R = S.shape[1]
     for r in range(R):
-        u = 1 + n_params(_J(Q, r))
+        u = _u_row(int(Q[1 + NJ, r]))
         imax = Q[1 + IMAX, r]
         Q[u, r] = min(max(cmd[r], 0.0), imax)
         Q[u + 1, r] = min(max(cmd[R + r], 0.0), imax)
@@ -199,7 +394,11 @@ def commands(v, cmd, S, Q, P):
 
 @njit(**_JIT)
 def coeffs(v, pp, t, dt, Q):
-    pass
+    for r in range(Q.shape[1]):
+        if _moving(pp, r):
+            _set_stage(pp, r, Q, 0, t)
+            _set_stage(pp, r, Q, 1, t + 0.5 * dt)
+            _set_stage(pp, r, Q, 2, t + dt)
 
 
 @njit(**_JIT)
@@ -226,13 +425,13 @@ def unpin(v, S, Q, P, flag):
 
 @njit(**_JIT)
 def first_stage(v, S, Q, P, r):
-    _rhs(Q, S, r, 0, 8 + 2 * _J(Q, r))
+    _rhs(Q, S, r, 0, _dims(Q, r)[2], 0)
 
 
 @njit(**_JIT)
 def first_stage_lanes(v, S, Q, P):
     for r in range(S.shape[1]):
-        _rhs(Q, S, r, 0, 8 + 2 * _J(Q, r))
+        _rhs(Q, S, r, 0, _dims(Q, r)[2], 0)
 
 
 @njit(**_JIT)
@@ -265,33 +464,20 @@ def _hermite(y0, d0, y1, d1, s, dt):
 
 
 @njit(**_JIT)
-def _gap_at(W, ws, b0, S, Q, r, j, s, dt, N, J):
-    """Point ``j``'s gap at fraction ``s`` of the step, from the cubic Hermite
-    interpolant of the state (start: ``W[ws]``; end: ``S``)."""
-    b = 1
-    z = _hermite(W[ws, b0 + j, r], W[ws, b0 + 2 * N + j, r], S[j, r], S[N + j, r], s, dt)
-    w = 0.0
-    for n in range(J):
-        a = 6 + n
-        q = _hermite(W[ws, b0 + a, r], W[ws, b0 + 2 * N + a, r], S[a, r], S[N + a, r], s, dt)
-        w += Q[b + MODE0 + MODE_W * n + 1 + j, r] * q
-    return Q[b + D0, r] + z - w
-
-
-@njit(**_JIT)
 def resolve(v, r, t, dt, W, ws, b0, S, Q, P):
     """A point left ``(0, skid)`` in the step from ``t``: the crossing is located on the
-    cubic Hermite interpolant of the step (third order in ``dt``; bisection to 1e-12 of
-    the step), every state is put there and the touching gap exactly at its limit."""
-    J = _J(Q, r)
-    N = 8 + 2 * J
+    cubic Hermite interpolant of its gap over the step (third order in ``dt``; bisection
+    to 2e-13 of the step), every state is put there and the touching gap at its limit."""
+    N = _dims(Q, r)[2]
+    g0 = N - 2
     sk = Q[1 + SKID, r]
     best = 2.0
     hit = -1
     code = 0
     level = 0.0
     for j in range(2):
-        g_end = _gaps(Q, S, r, 0, J)[j]
+        a = g0 + j
+        g_end = S[a, r]
         if g_end <= 0.0:
             lv = 0.0
             c = EL.ST_RAIL
@@ -300,12 +486,15 @@ def resolve(v, r, t, dt, W, ws, b0, S, Q, P):
             c = EL.ST_SKID
         else:
             continue
+        y0 = W[ws, b0 + a, r]
+        m0 = W[ws, b0 + 2 * N + a, r]
+        m1 = S[N + a, r]
+        sgn = 1.0 if y0 > lv else -1.0
         lo = 0.0
         hi = 1.0
-        sgn = 1.0 if _gap_at(W, ws, b0, S, Q, r, j, 0.0, dt, N, J) > lv else -1.0
         for _ in range(42):
             mid = 0.5 * (lo + hi)
-            if sgn * (_gap_at(W, ws, b0, S, Q, r, j, mid, dt, N, J) - lv) > 0.0:
+            if sgn * (_hermite(y0, m0, g_end, m1, mid, dt) - lv) > 0.0:
                 lo = mid
             else:
                 hi = mid
@@ -319,28 +508,24 @@ def resolve(v, r, t, dt, W, ws, b0, S, Q, P):
     for a in range(N):
         S[a, r] = _hermite(W[ws, b0 + a, r], W[ws, b0 + 2 * N + a, r], S[a, r], S[N + a, r],
                            best, dt)
-    w = 0.0
-    for n in range(J):
-        w += Q[1 + MODE0 + MODE_W * n + 1 + hit, r] * S[6 + n, r]
-    S[hit, r] = level - Q[1 + D0, r] + w  # the touching gap exactly at its limit
+    S[g0 + hit, r] = level
     return code, t + best * dt, hit
 
 
 @njit(**_JIT)
 def outputs(v, j, XD, Q, Y, l0, P):
-    """Point ``j``'s measured gap, rate (the magnet's velocity or the gap rate, as the
-    plant's ``velocity`` says) and current from the states ``XD``."""
+    """Point ``j``'s measured gap (its state), rate (the magnet's velocity, or the gap
+    rate: a unit at rest on one span, which the Python half enforces) and current."""
     for r in range(XD.shape[1]):
-        J = _J(Q, r)
-        w = 0.0
-        wd = 0.0
-        for n in range(J):
-            ph = Q[1 + MODE0 + MODE_W * n + 1 + j, r]
-            w += ph * XD[6 + n, r]
-            wd += ph * XD[6 + J + n, r]
-        Y[0, l0 + r] = Q[1 + D0, r] + XD[j, r] - w
+        J, K, N = _dims(Q, r)
+        KJ = K * J
+        Y[0, l0 + r] = XD[8 + 2 * KJ + j, r]
         rate = XD[3 + j, r]
         if Q[1 + VEL, r] == VEL_GAP:
-            rate -= wd
+            c = _stage_row(J, 0, j)
+            k = int(Q[c, r])
+            if k >= 0:
+                for n in range(J):
+                    rate -= Q[c + 1 + n, r] * XD[6 + KJ + k * J + n, r]
         Y[1, l0 + r] = rate
-        Y[2, l0 + r] = XD[6 + 2 * J + j, r]
+        Y[2, l0 + r] = XD[6 + 2 * KJ + j, r]

@@ -275,7 +275,7 @@ def test_a_constant_force_crossing_a_span_is_frybas_closed_form():
         err = np.max(np.abs(r.states[:, 5 + n] - want)) / np.max(np.abs(want))
         assert err < 1e-6, (n, err)
     # the dynamic deflection's peak exceeds the static one of a force at mid-span
-    mid = r.states[:, 6] - r.states[:, 7] * 0  # mode 2 is zero at mid-span
+    mid = r.states[:, 6]  # mode 2 is zero at mid-span
     static = F * CASE.girder.span_m ** 3 / (48 * CASE.girder.bending_stiffness_Nm2)
     assert 1.0 < np.max(mid) / static < 1.4
 
@@ -305,9 +305,73 @@ def test_a_moving_unit_over_spans_keeps_its_gap_state_equal_to_the_geometry():
             ph = np.sin(n * np.pi * (pos[:, j] - k * g.span_m) / g.span_m)
             col = 6 + np.clip(k, 0, K - 1) * J + (n - 1)
             w += np.where(on, ph * r.states[np.arange(r.time.size), col], 0.0)
-        want[:, j] = CASE.unit.nominal_gap_m + r.states[:, j] - w - prof.at(pos[:, j])
+        want[:, j] = CASE.unit.nominal_gap_m + r.states[:, j] - w - plant.track(pos[:, j])[0]
     assert np.max(np.abs(r.gap - want)) < 1e-8
     assert np.all(np.abs(r.gap - 0.01) < 8e-3)  # the gap follows the rough track
-    # each span was loaded in turn: its first mode moved while the unit was on it
+    # the track fades in over the first 10 m from the front point's start, then is the
+    # profile itself
+    x = np.linspace(-20.0, 60.0, 801)
+    tr, dtr = plant.track(x)
+    x_front = plant.start_positions_m()[1]
+    assert np.all(tr[x <= x_front] == 0.0)
+    assert np.array_equal(tr[x >= x_front + 10.0], prof.at(x[x >= x_front + 10.0]))
+    h = 1e-5
+    fd = (plant.track(x + h)[0] - plant.track(x - h)[0]) / (2 * h)
+    assert np.max(np.abs(dtr - fd)) < 1e-5 * np.max(np.abs(dtr))
+    assert r.gap[0].tolist() == [0.01, 0.01]  # starts at its equilibrium on a smooth track
+    # each span was loaded in turn: deflected downwards (+) under the unit
     for k in range(K):
-        assert np.max(np.abs(r.states[:, 6 + k * J])) > 1e-4
+        on = (pos[:, 0] > k * g.span_m) & (pos[:, 1] < (k + 1) * g.span_m)
+        assert np.mean(r.states[on, 6 + k * J]) > 1e-3
+
+
+def test_cli_guideway_fryba_and_ride(tmp_path, capsys):
+    """The dynamic amplification under a moving force from the engine equals the closed
+    form (1 %); a ride over a rough span reports comfort for both guideways."""
+    import json
+
+    from maglev_control.cli import main
+
+    assert main(["guideway", "fryba", "--out", str(tmp_path)]) == 0
+    rep = json.loads((tmp_path / "guideway.json").read_text())["fryba"]
+    assert np.allclose(rep["daf_engine"], rep["daf_closed_form"], rtol=1e-2)
+    assert max(rep["daf_engine"]) > 1.05  # amplification grows with speed here
+    assert main(["guideway", "ride", "--spans", "1", "--speed", "80", "--out",
+                 str(tmp_path)]) == 0
+    ride = json.loads((tmp_path / "guideway.json").read_text())["ride"]
+    for name in ("girder", "rigid"):
+        assert ride[name]["status"] == "completed"
+        assert ride[name]["sperling_wz"] > 0.0 and ride[name]["iso2631_aw_m_s2"] > 0.0
+    assert (tmp_path / "ride.png").stat().st_size > 10_000
+    assert "## Ride at 80 m/s over 1 span(s)" in (tmp_path / "report.md").read_text()
+
+
+def test_a_slow_crossing_deflects_the_girder_as_the_static_load_does():
+    """At 2 m/s (alpha = 0.007) the unit, levitating, deflects the girder under each
+    magnet as its static weight does (5.048 mm with two modes) when it passes the
+    published positions: the moving load's sign and size, with the magnets on."""
+    case = CASE.with_(k_I_V_A=100.0)
+    V = 2.0
+    x1, x2 = case.unit.positions_m
+    plant = TwoPointGirderPlant(case, speed_m_s=V)  # from 1 m before the span
+    T = (x2 + 1.0) / V  # the front point reaches x2 (the rear x1) at T
+    r = _run(plant, duration=T, dt=2e-5, rate=5e3)
+    assert r.status == "completed"
+    phi = case.girder.shapes([x1, x2])
+    w = r.states[-1, 6:8] @ phi.T
+    static = TwoPointGirder(case).equilibrium().deflection_m
+    assert w == pytest.approx(static, rel=0.02)
+
+
+def test_rk4_keeps_its_order_across_span_joints():
+    """A run whose points pass two supports: splitting the step there keeps the end
+    state's error falling ~16x per halving of dt (before the split, the gap's error
+    at a joint only halved: first order)."""
+    V = 60.0
+    plant = TwoPointGirderPlant(CASE.with_(k_I_V_A=100.0), speed_m_s=V, spans=2,
+                                start_m=23.0)
+    ends = {dt: _run(plant, duration=0.2, dt=dt, rate=2.5e3).states[-1]
+            for dt in (2e-4, 1e-4, 5e-5, 1.25e-5)}
+    best = ends[1.25e-5]
+    e = [np.max(np.abs(ends[dt] - best)[0:6]) for dt in (2e-4, 1e-4, 5e-5)]  # measured 16.3
+    assert 10.0 < e[0] / e[1] < 22.0 and 10.0 < e[1] / e[2] < 22.0, e

@@ -53,8 +53,7 @@ def test_a_realised_profile_has_the_spectrums_power_in_every_octave():
     while lo * 2 <= d * 1280:
         band = (w >= lo - d / 2) & (w < 2 * lo - d / 2)
         want = german_band_power(lo, 2 * lo, "low")
-        assert np.sum(pw[band]) == pytest.approx(want, rel=0.05)
-        assert np.sum(pw[band]) == pytest.approx(want, rel=1e-9)
+        assert np.sum(pw[band]) == pytest.approx(want, rel=1e-9)  # the issue asks 5 %
         lo *= 2
     assert np.sqrt(np.mean(prof.at(x) ** 2)) == pytest.approx(prof.rms_m, rel=1e-10)
 

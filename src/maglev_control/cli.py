@@ -555,6 +555,7 @@ def _cmd_guideway(args: argparse.Namespace) -> int:
 
     import numpy as np
 
+    from .errors import ConfigurationError
     from .guideway import LI2015_TWO_POINT, TwoPointGirder, static_deflection_exact
     from .guideway.study import critical_gain, delay_margins, dominant, stability_map
     from .plotting import plot_guideway_eigenvalues, plot_guideway_map, plot_guideway_margins
@@ -563,7 +564,14 @@ def _cmd_guideway(args: argparse.Namespace) -> int:
                                   **({"f1_Hz": args.f1} if args.f1 is not None else {}))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    what = {"eig", "margin", "map", "run"} if args.action == "all" else {args.action}
+    what = ({"eig", "margin", "map", "run", "ride", "fryba"} if args.action == "all"
+            else {args.action})
+    if args.velocity == "gap" and what & {"ride", "fryba"}:
+        if args.action != "all":
+            raise ConfigurationError(f"guideway {args.action}: a moving unit reads the "
+                                     f"magnet's velocity; --velocity gap is for a unit at rest")
+        what -= {"ride", "fryba"}
+        print("  note: --velocity gap: ride and fryba (moving units) left out", file=sys.stderr)
     m0 = TwoPointGirder(base)
     g, u = base.girder, base.unit
     eq = m0.equilibrium()
@@ -653,6 +661,10 @@ def _cmd_guideway(args: argparse.Namespace) -> int:
         figs.append(p)
     if "run" in what:
         figs += _guideway_run(args, base, report, out)
+    if "ride" in what:
+        figs += _guideway_ride(args, base, report, out)
+    if "fryba" in what:
+        figs += _guideway_fryba(base, report, out)
     (out / "guideway.json").write_text(json.dumps(report, indent=1, default=float))
     from .report import write_guideway_report
 
@@ -738,6 +750,123 @@ def _guideway_run(args: argparse.Namespace, base, report: dict, out: Path) -> li
     print(f"wrote {out / 'run.csv'}")
     return [p1, p2]
 
+
+def _guideway_ride(args: argparse.Namespace, base, report: dict, out: Path) -> list[Path]:
+    """``maglev guideway ride``: the unit crossing spans at speed on a rough track, on
+    the girder and on a rigid guideway; the car body's ride comfort."""
+    import numpy as np
+
+    from .engine.api import RunSpec, TimeGrid, simulate_batch
+    from .guideway import TwoPointGirderPlant, current_pd_for
+    from .guideway.comfort import fra_1994, sperling_wz, weighted_rms
+    from .guideway.irregularity import synthesize
+    from .plotting import plot_guideway_ride
+
+    case = base.with_(k_I_V_A=args.ride_k_I)
+    V, K = args.speed, args.spans
+    L = case.girder.span_m
+    sep = case.unit.positions_m[1] - case.unit.positions_m[0]
+    duration = round((K * L + sep + 2.0) / V, 3)
+    # wavelengths 1-80 m (the German spectrum's band of interest), components on 0.01 rad/m
+    prof = synthesize(2 * np.pi / 80.0, 2 * np.pi / 1.0, 0.01, level=args.level,
+                      scale=args.scale, seed=args.seed)
+    grid = TimeGrid(duration_s=duration, dt_s=1e-5, controller_rate_Hz=args.rate)
+    specs = [RunSpec(controller=current_pd_for(case), plant=TwoPointGirderPlant(
+        case, flexible=f, speed_m_s=V, spans=K, profile=prof, max_duration_s=duration + 0.1),
+        delay=args.delay) for f in (True, False)]
+    print(f"  ride: k_I = {args.ride_k_I:g} V/A at {V:g} m/s over {K} span(s) of {L:g} m, "
+          f"{args.level} track x{args.scale:g} (seed {args.seed}), delay "
+          f"{args.delay * 1e3:g} ms: {duration:g} s")
+    flex, rigid = simulate_batch(specs, grid)
+    model = specs[0].plant.model()
+    rows = {}
+    accs = {}
+    for name, r in (("girder", flex), ("rigid", rigid)):
+        a_up = -model.body_acceleration(r.states)
+        accs[name] = a_up
+        fra = fra_1994(a_up)
+        rows[name] = {"status": r.status, "sperling_wz": sperling_wz(r.time, a_up),
+                      "iso2631_aw_m_s2": weighted_rms(r.time, a_up),
+                      "fra_peak_up_g": fra.peak_up_g, "fra_peak_down_g": fra.peak_down_g,
+                      "fra_holds": fra.holds,
+                      "gap_range_mm": [float(np.min(r.gap) * 1e3), float(np.max(r.gap) * 1e3)]}
+        print(f"    {name:6s}: {r.status}; Sperling Wz {rows[name]['sperling_wz']:.3f}, ISO "
+              f"2631 a_w {rows[name]['iso2631_aw_m_s2']:.4g} m/s^2, FRA 1994 "
+              f"{'held' if fra.holds else 'NOT held'} (+{fra.peak_up_g:.3g} g / "
+              f"-{fra.peak_down_g:.3g} g); gaps {rows[name]['gap_range_mm'][0]:.3f}.."
+              f"{rows[name]['gap_range_mm'][1]:.3f} mm")
+    report["ride"] = {"k_I_V_A": args.ride_k_I, "speed_m_s": V, "spans": K,
+                      "profile": prof.description, "delay_s": args.delay, **rows}
+    p = out / "ride.png"
+    plot_guideway_ride(flex.time, accs, flex.gap, rigid.gap, p,
+                       title=f"{V:g} m/s, {args.level} track, k_I = {args.ride_k_I:g} V/A")
+    return [p]
+
+
+def _guideway_fryba(base, report: dict, out: Path) -> list[Path]:
+    """``maglev guideway fryba``: the girder alone under a constant force crossing the
+    span (the magnets' force off): the dynamic amplification of mid-span deflection over
+    the speed parameter alpha = V / (2 f1 L), engine against the closed-form modal
+    solution."""
+    import numpy as np
+
+    from .engine.api import RunSpec, TimeGrid, simulate_batch
+    from .guideway import TwoPointGirderPlant, current_pd_for
+    from .plotting import plot_guideway_fryba
+
+    g, u = base.girder, base.unit
+    F = float(u.static_loads_N[0])
+    f1, L = float(g.frequencies_Hz[0]), g.span_m
+    alphas = np.array([0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5])
+    speeds = alphas * 2 * f1 * L
+    sep = u.positions_m[1] - u.positions_m[0]
+    T = L / speeds.min()
+    specs = [RunSpec(controller=current_pd_for(base), plant=TwoPointGirderPlant(
+        base, speed_m_s=float(v), start_m=sep, girder_alone_forces_N=(F, 0.0)))
+        for v in speeds]
+    res = simulate_batch(specs, TimeGrid(duration_s=round(T, 4), dt_s=1e-5,
+                                         controller_rate_Hz=1e4))
+    static = F * L ** 3 / (48 * g.bending_stiffness_Nm2)
+    mid = np.sin(np.arange(1, g.n_modes + 1) * np.pi / 2)
+    daf = []
+    for v, r in zip(speeds, res, strict=True):
+        on = r.time <= L / v
+        daf.append(float(np.max(r.states[on, 6:6 + g.n_modes] @ mid) / static))
+    # the closed form, densely, with the same modes
+    a_line = np.linspace(0.02, 0.55, 107)
+    line = [_fryba_daf(a, F, g, static) for a in a_line]
+    report["fryba"] = {"force_N": F, "alpha": alphas.tolist(), "speed_m_s": speeds.tolist(),
+                       "daf_engine": daf,
+                       "daf_closed_form": [_fryba_daf(a, F, g, static) for a in alphas]}
+    print("  Fryba (girder alone, a constant force crossing at alpha = V/(2 f1 L)): dynamic "
+          "amplification " + ", ".join(f"{a:g}: {d:.4f}" for a, d in zip(alphas, daf,
+                                                                         strict=True)))
+    p = out / "fryba_daf.png"
+    plot_guideway_fryba(alphas, daf, a_line, line, p)
+    return [p]
+
+
+def _fryba_daf(alpha: float, F: float, g, static: float) -> float:
+    """Peak mid-span deflection over static, while the force is on the span, from the
+    closed-form damped modal solution (the modes kept)."""
+    import numpy as np
+
+    f1, L = g.frequencies_Hz[0], g.span_m
+    V = alpha * 2 * f1 * L
+    t = np.linspace(0.0, L / V, 4001)
+    w = np.zeros_like(t)
+    for n in range(1, g.n_modes + 1):
+        om, z = g.omegas[n - 1], g.damping_ratio
+        Om = n * np.pi * V / L
+        f0 = 2 * F / (g.mass_per_length_kg_m * L)
+        A, B = np.linalg.solve([[om * om - Om * Om, -2 * z * om * Om],
+                                [2 * z * om * Om, om * om - Om * Om]], [f0, 0.0])
+        wd = om * np.sqrt(1 - z * z)
+        D = (-z * om * B - A * Om) / wd
+        q = A * np.sin(Om * t) + B * np.cos(Om * t) + np.exp(-z * om * t) * (
+            -B * np.cos(wd * t) + D * np.sin(wd * t))
+        w += np.sin(n * np.pi / 2) * q
+    return float(np.max(w) / static)
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
     from .scenario import load_scenario, scenario_path, shipped_scenarios
@@ -936,7 +1065,7 @@ def build_parser() -> argparse.ArgumentParser:
     gw = sub.add_parser("guideway", help="two-point unit on a flexible girder: eigenvalues "
                         "rigid vs flexible, exact delay margins, stability map over k_I x f1")
     gw.add_argument("action", nargs="?", default="all",
-                    choices=["all", "eig", "margin", "map", "run"])
+                    choices=["all", "eig", "margin", "map", "run", "ride", "fryba"])
     gw.add_argument("--k-I", dest="k_I", type=_positive_float, nargs="+", default=[65.0, 80.0],
                     metavar="V_PER_A", help="current-loop gains for the eigenvalues "
                     "(default 65 80)")
@@ -956,6 +1085,16 @@ def build_parser() -> argparse.ArgumentParser:
     gw.add_argument("--push", type=_gap, default=1e-5,
                     help="run: initial displacement of the rear magnet (10um)")
     gw.add_argument("--rate", type=_freq, default=1e4, help="run: controller rate (10kHz)")
+    gw.add_argument("--speed", type=_positive_float, default=100.0, metavar="M_PER_S",
+                    help="ride: speed (100 m/s)")
+    gw.add_argument("--spans", type=int, default=3, help="ride: spans crossed (3)")
+    gw.add_argument("--level", choices=["low", "high"], default="low",
+                    help="ride: German spectrum class (low interference)")
+    gw.add_argument("--scale", type=_positive_float, default=1.0,
+                    help="ride: profile amplitude scale (1)")
+    gw.add_argument("--seed", type=int, default=0, help="ride: profile seed (0)")
+    gw.add_argument("--ride-k-I", dest="ride_k_I", type=_positive_float, default=100.0,
+                    metavar="V_PER_A", help="ride: current-loop gain (100 V/A)")
     gw.add_argument("--out", default="out/guideway", help="output folder")
     gw.set_defaults(func=_cmd_guideway)
 

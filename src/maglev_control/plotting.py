@@ -473,3 +473,41 @@ def plot_guideway_energy(t, flow, path: str | Path, title: str = ""):
     ax[1].set_xlabel("time [s]")
     ax[0].set_title(title or "energy flow into the girder", fontsize=10)
     _save(fig, path)
+
+
+def plot_guideway_ride(t, accs: dict, gaps_girder, gaps_rigid, path: str | Path,
+                       title: str = ""):
+    """Car-body acceleration (up +) on the girder and on a rigid guideway, and the
+    front point's gap on both."""
+    import numpy as np
+
+    plt = _plt()
+    fig, ax = plt.subplots(2, 1, figsize=(7.5, 5.6), sharex=True)
+    for name, a in accs.items():
+        ax[0].plot(t, a, lw=0.6, label=name)
+    ax[0].axhline(0.30 * 9.80665, color="r", ls=":", lw=0.8, label="FRA 1994 +0.30 g / -0.20 g")
+    ax[0].axhline(-0.20 * 9.80665, color="r", ls=":", lw=0.8)
+    ax[0].set_ylabel("car body acceleration\n[m/s^2, up +]")
+    ax[0].legend(fontsize=7, loc="upper right")
+    ax[1].plot(t, np.asarray(gaps_girder)[:, 1] * 1e3, lw=0.6, label="front gap, girder")
+    ax[1].plot(t, np.asarray(gaps_rigid)[:, 1] * 1e3, lw=0.6, label="front gap, rigid")
+    ax[1].set_ylabel("gap [mm]")
+    ax[1].set_xlabel("time [s]")
+    ax[1].legend(fontsize=7, loc="upper right")
+    ax[0].set_title(title, fontsize=10)
+    _save(fig, path)
+
+
+def plot_guideway_fryba(alphas, daf, a_line, line, path: str | Path):
+    """Dynamic amplification of mid-span deflection under a constant moving force over
+    the speed parameter alpha: engine runs against the closed form."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    ax.plot(a_line, line, "-", label="closed-form modal solution (Fryba)")
+    ax.plot(alphas, daf, "o", mfc="none", label="compiled engine (girder alone)")
+    ax.set_xlabel("speed parameter alpha = V / (2 f1 L)")
+    ax.set_ylabel("dynamic amplification")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("a constant force crossing the span", fontsize=10)
+    _save(fig, path)

@@ -292,7 +292,14 @@ def write_guideway_report(out: Path, rep: dict, figs: list[Path]) -> list[Path]:
     """``report.md`` and the self-contained ``report.html`` of ``maglev guideway``: stable
     on the rig, unstable on the girder."""
     c, eq = rep["case"], rep["equilibrium"]
-    md = ["# Stable on the rig, unstable on the girder", "",
+    rows = rep.get("eigenvalues", [])
+    flips = [r["k_I_V_A"] for r in rows
+             if r["rigid_dominant"][0] < 0.0 < r["flexible_dominant"][0]]
+    run = rep.get("run")
+    run_flips = bool(run and run["growth_1_s"] > 0.0 and run["rigid_status"] == "completed")
+    heading = ("Stable on the rig, unstable on the girder" if flips or run_flips else
+               "Rigid guideway against the girder")
+    md = [f"# {heading}", "",
           f"The two-point levitation unit on a {c['span_m']:g} m simply supported girder "
           f"(first mode {c['girder_f1_Hz']:.4g} Hz, {c['n_modes']} mode(s)), each magnet "
           f"under the current law i_ref = i0 + k_p (delta - delta0) + k_d v (k_p = "
@@ -313,6 +320,9 @@ def write_guideway_report(out: Path, rep: dict, figs: list[Path]) -> list[Path]:
             a, b = r["rigid_dominant"], r["flexible_dominant"]
             md.append(f"| {r['k_I_V_A']:g} | {a[0]:+.6f} | {a[1]:.4f} | {b[0]:+.6f} | "
                       f"{b[1]:.4f} | {b[2]} |")
+        if flips:
+            md += ["", "Stable on a rigid guideway and self-excited on the girder at k_I = "
+                   + ", ".join(f"{k:g}" for k in flips) + " V/A."]
         md += ["", f"Critical current-loop gain on this girder: "
                f"{rep['critical_k_I_V_A']:.4f} V/A (self-excited below it).", ""]
     if "delay_margins" in rep:
@@ -333,6 +343,27 @@ def write_guideway_report(out: Path, rep: dict, figs: list[Path]) -> list[Path]:
     if "run" in rep:
         r = rep["run"]
         md += ["## A nonlinear run in the compiled engine", "", r["text"], ""]
+    if "ride" in rep:
+        r = rep["ride"]
+        md += [f"## Ride at {r['speed_m_s']:g} m/s over {r['spans']} span(s)", "",
+               f"k_I = {r['k_I_V_A']:g} V/A, measurement delay {r['delay_s'] * 1e3:g} ms; "
+               f"track: {r['profile']}.", "",
+               "| guideway | status | Sperling Wz | ISO 2631 a_w [m/s^2] | FRA 1994 | "
+               "gaps [mm] |", "|---|---|---|---|---|---|"]
+        for name in ("girder", "rigid"):
+            x = r[name]
+            md.append(f"| {name} | {x['status']} | {x['sperling_wz']:.3f} | "
+                      f"{x['iso2631_aw_m_s2']:.4g} | {'held' if x['fra_holds'] else 'not held'} "
+                      f"(+{x['fra_peak_up_g']:.3g} g / -{x['fra_peak_down_g']:.3g} g) | "
+                      f"{x['gap_range_mm'][0]:.3f}..{x['gap_range_mm'][1]:.3f} |")
+        md.append("")
+    if "fryba" in rep:
+        r = rep["fryba"]
+        md += ["## The girder alone under a moving force (Fryba)", "",
+               "| alpha | engine | closed form |", "|---|---|---|"]
+        md += [f"| {a:g} | {d:.5f} | {c:.5f} |" for a, d, c in zip(
+            r["alpha"], r["daf_engine"], r["daf_closed_form"], strict=True)]
+        md.append("")
     md += ["## Figures", ""]
     for p in figs:
         md += [f"![{p.stem}]({p.name})", ""]

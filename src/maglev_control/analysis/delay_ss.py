@@ -16,7 +16,10 @@ of ``A1``'s rank — the loop's return ratio), and the crossing's delays are
 ``tau = ((-arg z) mod 2 pi) / w + 2 pi k / w``. The grid ends where no crossing can
 be: ``|z| > 1`` for every eigenvalue once ``w > ||A0|| + ||A1||`` (then
 ``sigma_min(j w I - A0) > ||A1||``). The delay margin of a loop stable without delay
-is the smallest crossing delay.
+is the smallest crossing delay. Limits: two crossings in opposite directions inside
+one grid cell (about 0.1 % apart in frequency at the default grid) cancel and are
+missed; an undamped mode the delayed feedback cannot reach makes ``A0 + A1`` not
+Hurwitz, and the margin is then reported as 0.
 
 **Independent check** (:func:`spectral_abscissa`). The rightmost roots at a given
 delay from a Chebyshev collocation of the delay system's infinitesimal generator
@@ -110,6 +113,8 @@ def delay_margin_ss(A0, A1, *, n_grid: int = 20000, w_min: float = 1e-3) -> Stat
     A0, A1 = _check_pair(A0, A1)
     if n_grid < 100:
         raise ParameterError(f"n_grid = {n_grid} is too coarse; use 100 or more")
+    if not (np.isfinite(w_min) and w_min > 0.0):
+        raise ParameterError(f"w_min = {w_min!r} must be > 0 rad/s")
     stable0 = bool(np.max(np.linalg.eigvals(A0 + A1).real) < 0.0)
     U, V = _factor(A1)
     crossings: list[Crossing] = []
@@ -123,7 +128,7 @@ def delay_margin_ss(A0, A1, *, n_grid: int = 20000, w_min: float = 1e-3) -> Stat
                 w = brentq(lambda w, c=col: _log_mu(A0, U, V, w)[0, c], ws[i], ws[i + 1],
                            xtol=1e-13 * ws[i], rtol=1e-14)
                 mu = _mu(A0, U, V, np.array([w]))[0]
-                m = mu[np.argmin(np.abs(np.log(np.abs(mu))))]
+                m = mu[np.argsort(np.abs(mu), kind="stable")[col]]  # the refined column
                 tau = float(np.mod(np.angle(m), 2.0 * np.pi) / w)  # z = 1/mu = e^{-jw tau}
                 crossings.append(Crossing(tau, float(w / (2.0 * np.pi))))
     crossings.sort(key=lambda c: c.tau_s)

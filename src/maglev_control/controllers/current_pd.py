@@ -20,7 +20,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ..errors import check_finite, check_nonnegative
+from ..errors import check_finite
 from ..plants import PlantModel
 from ._base import Controller
 from ._registry import register_controller
@@ -44,7 +44,8 @@ class CurrentPD(Controller):
     k_p_A_per_m : float
         Gap gain [A/m], finite (default 5500: Li et al. 2015).
     k_d_A_s_per_m : float
-        Velocity gain [A s/m], >= 0 (default 50).
+        Velocity gain [A s/m], finite (default 50; positive damps with the plant's
+        down-positive rate).
 
     Examples
     --------
@@ -60,8 +61,8 @@ class CurrentPD(Controller):
 
     def _validate(self, params):
         return {"k_p_A_per_m": check_finite("current-pd.k_p_A_per_m", params["k_p_A_per_m"]),
-                "k_d_A_s_per_m": check_nonnegative("current-pd.k_d_A_s_per_m",
-                                                   params["k_d_A_s_per_m"], "A s/m")}
+                "k_d_A_s_per_m": check_finite("current-pd.k_d_A_s_per_m",
+                                              params["k_d_A_s_per_m"])}
 
     def _pack(self, plant: PlantModel, period_s: float) -> np.ndarray:
         ep = plant.params

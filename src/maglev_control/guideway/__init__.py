@@ -8,10 +8,12 @@ of the multi-point loop (:func:`delay_margins`, over the generic state-space met
 of :mod:`maglev_control.analysis.delay_ss`). ``maglev guideway`` prints and draws them.
 
 Nonlinear runs go through the compiled engine: :class:`TwoPointGirderPlant` is the
-unit as a plant plug (a controller and any delay model per point, batches).
+unit as a plant plug (a controller and any delay model per point, batches), at rest or
+moving over several spans on a track profile (:mod:`.irregularity`); :mod:`.comfort`
+rates the ride.
 
-Not yet here (issue 13's later parts): moving vehicles over several spans, track
-irregularity, ride comfort, the V1 and V3 vehicles.
+Not yet here (issue 13's later parts): the one-magnet (V1) and four-point bogie (V3)
+vehicles, the observer-based industrial law, scenario files for guideway runs.
 """
 
 from .model import EnergyFlow, Equilibrium, TwoPointGirder, static_deflection_exact

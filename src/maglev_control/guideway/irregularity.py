@@ -139,7 +139,8 @@ def for_speed(speed_m_s: float, duration_s: float, band_Hz=(1.0, 80.0), **kw) ->
     For 20 s at 500 km/h, 1-80 Hz, ``scale=0.62`` of the low spectrum: 1.73286 mm r.m.s.
     with ``amplitudes="point"`` (a public implementation's figure, reproduced), and
     1.71205 mm with the default ``"bin-integral"`` — the spectrum's own integral over
-    the band; the 1.2 % is the point rule's overweight of the 1/Omega^2 low end."""
+    the band (the last component stands for its bin, so the band ends at 80.05 Hz); the
+    1.2 % is the point rule's overweight of the 1/Omega^2 low end."""
     check_positive("speed_m_s", speed_m_s, "m/s")
     check_positive("duration_s", duration_s, "s")
     f_lo, f_hi = band_Hz

@@ -72,8 +72,13 @@ class TwoPointGirderPlant(PlantPlug):
         slopes: 5 cm keeps it within 1e-6 of the sum of cosines for wavelengths above
         1.7 m).
     max_duration_s : float
-        The profile's table covers the path of a run this long (60 s); past it the
-        profile holds its last value.
+        The profile's table covers the path of a run this long (60 s); past its end the
+        track is level at the table's last value.
+    profile_taper_m : float
+        The profile fades in over this distance from where the front point starts (a
+        raised-cosine ramp, 10 m; level before it), so that a run starts at its
+        equilibrium on a smooth track instead of with a step of the profile's value
+        there (0: no taper).
     """
 
     case: GuidewayCase = field(default_factory=lambda: LI2015_TWO_POINT)
@@ -88,6 +93,7 @@ class TwoPointGirderPlant(PlantPlug):
     skid_gap_m: float = 0.020
     profile_step_m: float = 0.05
     max_duration_s: float = 60.0
+    profile_taper_m: float = 10.0
 
     def __post_init__(self) -> None:
         from .irregularity import Profile
@@ -98,6 +104,8 @@ class TwoPointGirderPlant(PlantPlug):
         check_positive("skid_gap_m", self.skid_gap_m, "m")
         check_positive("profile_step_m", self.profile_step_m, "m")
         check_positive("max_duration_s", self.max_duration_s, "s")
+        if not (math.isfinite(self.profile_taper_m) and self.profile_taper_m >= 0.0):
+            raise ParameterError(f"profile_taper_m = {self.profile_taper_m!r} must be >= 0 m")
         if not (math.isfinite(self.speed_m_s) and 0.0 <= self.speed_m_s <= 200.0):
             raise ParameterError(f"speed_m_s = {self.speed_m_s!r} must lie in [0, 200] m/s")
         if (not isinstance(self.spans, (int, np.integer)) or isinstance(self.spans, bool)
@@ -108,8 +116,8 @@ class TwoPointGirderPlant(PlantPlug):
                                  f"{type(self.profile).__name__}")
         ref = self.girder_reference
         if ref is None:
-            object.__setattr__(self, "girder_reference",
-                               "loaded" if self.speed_m_s == 0.0 else "unloaded")
+            object.__setattr__(self, "girder_reference", "loaded" if (
+                self.speed_m_s == 0.0 and self.spans == 1) else "unloaded")
         elif ref not in ("loaded", "unloaded"):
             raise ParameterError(f"girder_reference = {ref!r} must be 'loaded' or 'unloaded'")
         if self.girder_reference == "loaded" and (self.speed_m_s != 0.0 or self.spans != 1):
@@ -129,6 +137,9 @@ class TwoPointGirderPlant(PlantPlug):
             object.__setattr__(self, "girder_alone_forces_N", f)
         if self.start_m is not None and not math.isfinite(self.start_m):
             raise ParameterError(f"start_m = {self.start_m!r} must be finite")
+        if self.start_m is not None and self.speed_m_s == 0.0:
+            raise ParameterError("start_m is for a moving unit; a unit at rest stands at "
+                                 "case.unit.positions_m on the first span")
         if not self.skid_gap_m > self.case.unit.nominal_gap_m:
             raise ParameterError(f"skid_gap_m = {self.skid_gap_m!r} must exceed the nominal gap "
                                  f"{self.case.unit.nominal_gap_m!r} m")
@@ -171,17 +182,37 @@ class TwoPointGirderPlant(PlantPlug):
         front = -1.0 if self.start_m is None else float(self.start_m)
         return np.array([front - (x2 - x1), front])
 
-    def _profile_table(self, duration_s: float):
-        """Values and slopes of the profile on the path the points cover."""
+    def _table_span(self) -> tuple[float, int]:
+        """Start and length of the profile's table on the path the points cover."""
         x = self.start_positions_m()
         lo = x.min() - 1.0
-        hi = x.max() + self.speed_m_s * duration_s + 1.0
-        n = int(math.ceil((hi - lo) / self.profile_step_m)) + 1
+        hi = x.max() + self.speed_m_s * self.max_duration_s + 1.0
+        return lo, int(math.ceil((hi - lo) / self.profile_step_m)) + 1
+
+    def _profile_table(self, duration_s: float):
+        """Values and slopes of the profile on the path the points cover."""
+        lo, n = self._table_span()
         if n > 2_000_000:
             raise ParameterError(f"the profile table would hold {n} points: raise "
                                  f"profile_step_m or shorten max_duration_s")
         xs = lo + self.profile_step_m * np.arange(n)
-        return lo, self.profile.at(xs), self.profile.slope(xs)
+        r, dr = self.track(xs)
+        return lo, r, dr
+
+    def track(self, x_m) -> tuple[np.ndarray, np.ndarray]:
+        """The profile the points ride on and its slope at ``x_m`` (the tapered
+        ``profile``; zeros without one)."""
+        x = np.asarray(x_m, float)
+        if self.profile is None:
+            return np.zeros(x.shape), np.zeros(x.shape)
+        r, dr = self.profile.at(x), self.profile.slope(x)
+        T = self.profile_taper_m
+        if T == 0.0:
+            return r, dr
+        u = np.clip((x - self.start_positions_m()[1]) / T, 0.0, 1.0)
+        w = 0.5 - 0.5 * np.cos(np.pi * u)
+        dw = np.where((u > 0.0) & (u < 1.0), 0.5 * np.pi / T * np.sin(np.pi * u), 0.0)
+        return r * w, dr * w + r * dw
 
     # ---- the plug -------------------------------------------------------------------
     @property
@@ -190,7 +221,24 @@ class TwoPointGirderPlant(PlantPlug):
 
     @property
     def batch_key(self) -> str:
-        return f"girder-two-point, {self.modes} mode(s), {self.spans} span(s)"
+        """Runs of one batch share the layout and the packed length (the profile's table
+        grows with speed and run length)."""
+        table = 0 if self.profile is None else 2 * self._table_span()[1]
+        return (f"girder-two-point, {self.modes} mode(s), {self.spans} span(s), "
+                f"profile table {table}")
+
+    def step_warnings(self, dt_s: float) -> list[str]:
+        """RK4 needs ``omega_max dt`` well below 1 for the kept modes (and the mechanics),
+        and a step may pass at most one support per point."""
+        out = []
+        om = float(self.case.girder.omegas[-1])
+        if om * dt_s > 0.3:
+            out.append(f"dt = {dt_s:g} s is coarse for the girder's highest kept mode "
+                       f"({om / (2 * math.pi):.4g} Hz): omega dt = {om * dt_s:.3g} > 0.3")
+        if self.speed_m_s * dt_s > 0.25 * self.case.girder.span_m:
+            out.append(f"a step covers {self.speed_m_s * dt_s:g} m of a "
+                       f"{self.case.girder.span_m:g} m span: reduce dt")
+        return out
 
     @property
     def n_points(self) -> int:
@@ -283,10 +331,14 @@ class TwoPointGirderPlant(PlantPlug):
         x[cur] = self._i0()
         if self.girder_reference == "unloaded" and not self.moving and self.flexible \
                 and self.girder_alone_forces_N is None:
+            # the girder statically deflected, the magnets following it; the common mass
+            # where the links balance (an equilibrium for a symmetric placement, where the
+            # two deflections are equal)
             eq = TwoPointGirder(self.case).equilibrium()
             x[qs.start:qs.start + self.modes] = eq.modal_m
             x[0:2] = eq.deflection_m
-            x[2] = eq.deflection_m.mean()
+            k = np.asarray(self.case.unit.link_stiffness_N_m, float)
+            x[2] = float(k @ eq.deflection_m / k.sum())
         return self._with_gaps(x)
 
     def _with_gaps(self, x: np.ndarray) -> np.ndarray:
@@ -302,8 +354,7 @@ class TwoPointGirderPlant(PlantPlug):
                 k = int(math.floor(pos[j] / L))
                 if 0 <= k < self.spans and pos[j] > 0.0:
                     w[j] = self.case.girder.shapes([pos[j] - k * L])[0] @ x[qs][k * J:(k + 1) * J]
-        r = self.profile.at(pos) if self.profile is not None else np.zeros(2)
-        x[gaps] = self.case.unit.nominal_gap_m + x[0:2] - w - r
+        x[gaps] = self.case.unit.nominal_gap_m + x[0:2] - w - self.track(pos)[0]
         return x
 
     def check_initial_state(self, x0: np.ndarray) -> np.ndarray:
@@ -330,12 +381,13 @@ class TwoPointGirderPlant(PlantPlug):
         return np.asarray(states)[:, self._rows()[3]]
 
     def outputs_from_states(self, states: np.ndarray) -> dict[str, np.ndarray]:
-        """``gap`` (the gap states), ``velocity`` (the magnets' velocities relative to the
-        girder under them, at rest on one span; else the magnets' own) and ``current``."""
+        """``gap`` (the gap states), ``velocity`` (the rate the controllers read: the
+        magnets' own velocities, or with ``velocity="gap"`` their velocities relative to
+        the girder under them) and ``current``."""
         s = np.asarray(states)
         qs, ps, cur, gaps = self._rows()
         rate = s[:, 3:5].copy()
-        if self.spans == 1 and not self.moving and self.flexible:
+        if self.case.controller.velocity == "gap" and self.flexible:  # at rest, one span
             phi = self.case.girder.shapes(self.start_positions_m())
             rate -= s[:, ps] @ phi.T
         return {"gap": s[:, gaps], "velocity": rate, "current": s[:, cur]}

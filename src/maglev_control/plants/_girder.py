@@ -186,6 +186,11 @@ def _events(Q, S, r):
     J, K, N = _dims(Q, r)
     sk = Q[1 + SKID, r]
     n = 0
+    if Q[1 + MAG, r] == 0.0:  # the girder alone: the magnets' gaps play no part
+        for a in range(N):
+            if not math.isfinite(S[a, r]):
+                return 1
+        return 0
     for j in range(2):
         g = S[8 + 2 * K * J + j, r]
         if not (0.0 < g < sk):  # NaN counts
@@ -312,8 +317,12 @@ def _profile(pp, r, x):
     t0 = head_len(J)
     h = pp[r, IRR_H]
     uu = (x - pp[r, IRR_X0]) / h
-    i = min(max(int(math.floor(uu)), 0), n - 2)
-    s = min(max(uu - i, 0.0), 1.0)
+    if uu < 0.0:  # before the table: its first value, level
+        return pp[r, t0], 0.0
+    if uu > n - 1:  # past it: its last value, level
+        return pp[r, t0 + n - 1], 0.0
+    i = min(int(math.floor(uu)), n - 2)
+    s = uu - i
     y0 = pp[r, t0 + i]
     y1 = pp[r, t0 + i + 1]
     m0 = pp[r, t0 + n + i] * h

@@ -15,6 +15,7 @@ from maglev_control.guideway import (
     TwoPointGirderPlant,
     current_pd_for,
     delay_margins,
+    envelope_fit,
 )
 
 CASE = LI2015_TWO_POINT
@@ -35,13 +36,6 @@ def _dominant_start(plant, scale=1e-6):
     x = plant.initial_state()
     x[: m.n_state] += scale * np.real(V[:, k]) / np.max(np.abs(V[:6, k]))
     return plant.check_initial_state(x)  # the gap rows follow from the geometry
-
-
-def _envelope(t, y, after):
-    """Growth rate and frequency from the peaks of ``y`` after ``after`` seconds."""
-    late = t > after
-    pk = np.nonzero((y[1:-1] > y[:-2]) & (y[1:-1] > y[2:]) & late[1:-1])[0] + 1
-    return np.polyfit(t[pk], np.log(y[pk]), 1)[0], 1.0 / np.mean(np.diff(t[pk]))
 
 
 def _numpy_loop(plant, x0, duration, dt, every):
@@ -117,7 +111,7 @@ def test_self_excitation_in_the_engine_matches_the_delay_systems_root():
     plant = TwoPointGirderPlant(CASE)
     r = _run(plant, _dominant_start(plant), duration=8.0, dt=1e-5, rate=1e5)
     assert r.status == "completed"
-    growth, freq = _envelope(r.time, r.states[:, 6], after=1.0)
+    growth, freq = envelope_fit(r.time, r.states[:, 6], after_s=1.0)
     A0, A1 = plant.model().delay_split()
     root = rightmost_roots_ss(A0, A1, 0.5e-5, k=1)[0]
     assert growth == pytest.approx(root.real, rel=0.05)
@@ -141,7 +135,7 @@ def test_the_exact_delay_margin_holds_in_the_nonlinear_engine():
     for f in (0.8, 1.2):
         tau = f * tau_m
         r = _run(plant, _dominant_start(plant), duration=6.0, delay=tau)
-        growth, _ = _envelope(r.time, r.states[:, 6], after=1.5)
+        growth, _ = envelope_fit(r.time, r.states[:, 6], after_s=1.5)
         root = rightmost_roots_ss(A0, A1, tau + 0.5e-5, k=1)[0]
         assert np.sign(growth) == np.sign(f - 1.0)
         assert growth == pytest.approx(root.real, rel=0.1)

@@ -812,6 +812,7 @@ def _guideway_fryba(base, report: dict, out: Path) -> list[Path]:
 
     from .engine.api import RunSpec, TimeGrid, simulate_batch
     from .guideway import TwoPointGirderPlant, current_pd_for
+    from .guideway.study import moving_force_amplification
     from .plotting import plot_guideway_fryba
 
     g, u = base.girder, base.unit
@@ -834,10 +835,11 @@ def _guideway_fryba(base, report: dict, out: Path) -> list[Path]:
         daf.append(float(np.max(r.states[on, 6:6 + g.n_modes] @ mid) / static))
     # the closed form, densely, with the same modes
     a_line = np.linspace(0.02, 0.55, 107)
-    line = [_fryba_daf(a, F, g, static) for a in a_line]
+    line = [moving_force_amplification(g, F, a) for a in a_line]
     report["fryba"] = {"force_N": F, "alpha": alphas.tolist(), "speed_m_s": speeds.tolist(),
                        "daf_engine": daf,
-                       "daf_closed_form": [_fryba_daf(a, F, g, static) for a in alphas]}
+                       "daf_closed_form": [moving_force_amplification(g, F, a)
+                                           for a in alphas]}
     print("  Fryba (girder alone, a constant force crossing at alpha = V/(2 f1 L)): dynamic "
           "amplification " + ", ".join(f"{a:g}: {d:.4f}" for a, d in zip(alphas, daf,
                                                                          strict=True)))
@@ -845,28 +847,6 @@ def _guideway_fryba(base, report: dict, out: Path) -> list[Path]:
     plot_guideway_fryba(alphas, daf, a_line, line, p)
     return [p]
 
-
-def _fryba_daf(alpha: float, F: float, g, static: float) -> float:
-    """Peak mid-span deflection over static, while the force is on the span, from the
-    closed-form damped modal solution (the modes kept)."""
-    import numpy as np
-
-    f1, L = g.frequencies_Hz[0], g.span_m
-    V = alpha * 2 * f1 * L
-    t = np.linspace(0.0, L / V, 4001)
-    w = np.zeros_like(t)
-    for n in range(1, g.n_modes + 1):
-        om, z = g.omegas[n - 1], g.damping_ratio
-        Om = n * np.pi * V / L
-        f0 = 2 * F / (g.mass_per_length_kg_m * L)
-        A, B = np.linalg.solve([[om * om - Om * Om, -2 * z * om * Om],
-                                [2 * z * om * Om, om * om - Om * Om]], [f0, 0.0])
-        wd = om * np.sqrt(1 - z * z)
-        D = (-z * om * B - A * Om) / wd
-        q = A * np.sin(Om * t) + B * np.cos(Om * t) + np.exp(-z * om * t) * (
-            -B * np.cos(wd * t) + D * np.sin(wd * t))
-        w += np.sin(n * np.pi / 2) * q
-    return float(np.max(w) / static)
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
     from .scenario import load_scenario, scenario_path, shipped_scenarios

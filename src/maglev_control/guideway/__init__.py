@@ -26,11 +26,13 @@ from .study import (
     delay_margins,
     dominant,
     envelope_fit,
+    moving_force_amplification,
     rigid_and_flexible,
     stability_map,
 )
 
 __all__ = ["LI2015_TWO_POINT", "CurrentLoopPD", "Girder", "GuidewayCase", "TwoPointUnit",
            "EnergyFlow", "Equilibrium", "TwoPointGirder", "static_deflection_exact",
-           "Dominant", "MarginPair", "critical_gain", "delay_margins", "dominant", "envelope_fit",
-           "rigid_and_flexible", "stability_map", "TwoPointGirderPlant", "current_pd_for"]
+           "Dominant", "MarginPair", "critical_gain", "delay_margins", "dominant",
+           "envelope_fit", "moving_force_amplification", "rigid_and_flexible",
+           "stability_map", "TwoPointGirderPlant", "current_pd_for"]

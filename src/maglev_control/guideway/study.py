@@ -17,8 +17,8 @@ from ..errors import ParameterError
 from .model import TwoPointGirder
 from .params import LI2015_TWO_POINT, GuidewayCase
 
-__all__ = ["Dominant", "dominant", "envelope_fit", "rigid_and_flexible", "critical_gain",
-           "stability_map", "delay_margins", "MarginPair"]
+__all__ = ["Dominant", "dominant", "envelope_fit", "moving_force_amplification",
+           "rigid_and_flexible", "critical_gain", "stability_map", "delay_margins", "MarginPair"]
 
 
 @dataclass(frozen=True)
@@ -115,3 +115,26 @@ def envelope_fit(t, y, *, after_s: float = 0.0) -> tuple[float, float]:
         return float("nan"), float("nan")
     return (float(np.polyfit(t[pk], np.log(y[pk]), 1)[0]),
             float(1.0 / np.mean(np.diff(t[pk]))))
+
+
+def moving_force_amplification(girder, force_N: float, alpha: float) -> float:
+    """Fryba's moving force: the peak mid-span deflection over the static one
+    (``F L^3 / (48 EI)``) while a constant force crosses the span at
+    ``V = alpha 2 f1 L``, from the closed-form damped modal solution of the kept modes
+    (zero initial state)."""
+    L = girder.span_m
+    V = alpha * 2.0 * girder.frequencies_Hz[0] * L
+    t = np.linspace(0.0, L / V, 4001)
+    w = np.zeros_like(t)
+    for n in range(1, girder.n_modes + 1):
+        om, z = girder.omegas[n - 1], girder.damping_ratio
+        Om = n * np.pi * V / L
+        f0 = 2.0 * force_N / (girder.mass_per_length_kg_m * L)
+        A, B = np.linalg.solve([[om * om - Om * Om, -2 * z * om * Om],
+                                [2 * z * om * Om, om * om - Om * Om]], [f0, 0.0])
+        wd = om * np.sqrt(1 - z * z)
+        D = (-z * om * B - A * Om) / wd
+        q = A * np.sin(Om * t) + B * np.cos(Om * t) + np.exp(-z * om * t) * (
+            -B * np.cos(wd * t) + D * np.sin(wd * t))
+        w += np.sin(n * np.pi / 2) * q
+    return float(np.max(w) / (force_N * L ** 3 / (48.0 * girder.bending_stiffness_Nm2)))

@@ -238,6 +238,21 @@ def _crossing(Q, r, J, j):
     return min(max((xb - x0) / (x2 - x0), 0.0), 1.0)
 
 
+@njit(**_JIT)
+def _span_shapes(Q, r, c, J, K, L, on_girder, x, x_span):
+    """Write a point's span index (from its position ``x_span``; -1 off the spans or on
+    a rigid guideway), its mode shapes and their slopes at ``x`` into coefficient rows
+    ``c ..``."""
+    k = int(math.floor(x_span / L))
+    on = on_girder and 0 <= k < K and x_span > 0.0
+    Q[c, r] = float(k) if on else -1.0
+    xi = x - k * L
+    for n in range(J):
+        a = (n + 1) * math.pi / L
+        Q[c + 1 + n, r] = math.sin(a * xi) if on else 0.0
+        Q[c + 1 + J + n, r] = a * math.cos(a * xi) if on else 0.0
+
+
 @njit(**_CALL)
 def _sub_block(Q, r, J, blk, s, smid):
     """Fill coefficient block ``blk`` at step fraction ``s`` for a sub-step whose
@@ -255,15 +270,7 @@ def _sub_block(Q, r, J, blk, s, smid):
         x0 = Q[c0 + 3 + 2 * J, r]
         x2 = Q[c2 + 3 + 2 * J, r]
         x = x0 + s * (x2 - x0)
-        xm = x0 + smid * (x2 - x0)
-        k = int(math.floor(xm / L))
-        on = flex and 0 <= k < K and xm > 0.0
-        Q[c, r] = float(k) if on else -1.0
-        xi = x - k * L
-        for n in range(J):
-            a = (n + 1) * math.pi / L
-            Q[c + 1 + n, r] = math.sin(a * xi) if on else 0.0
-            Q[c + 1 + J + n, r] = a * math.cos(a * xi) if on else 0.0
+        _span_shapes(Q, r, c, J, K, L, flex, x, x0 + smid * (x2 - x0))
         # Lagrange through s = 0, 1/2, 1
         l0 = 2.0 * (s - 0.5) * (s - 1.0)
         l1 = -4.0 * s * (s - 1.0)
@@ -347,14 +354,7 @@ def _set_stage(pp, r, Q, s, t):
     for j in range(2):
         c = _stage_row(J, s, j)
         x = (pp[r, X10] if j == 0 else pp[r, X20]) + V * t
-        k = int(math.floor(x / L))
-        on = pp[r, FLEX] == 1.0 and 0 <= k < K and x > 0.0
-        Q[c, r] = float(k) if on else -1.0
-        xi = x - k * L
-        for n in range(J):
-            a = (n + 1) * math.pi / L
-            Q[c + 1 + n, r] = math.sin(a * xi) if on else 0.0
-            Q[c + 1 + J + n, r] = a * math.cos(a * xi) if on else 0.0
+        _span_shapes(Q, r, c, J, K, L, pp[r, FLEX] == 1.0, x, x)
         val, der = _profile(pp, r, x)
         Q[c + 1 + 2 * J, r] = val
         Q[c + 2 + 2 * J, r] = der
@@ -403,9 +403,16 @@ def commands(v, cmd, S, Q, P):
 
 @njit(**_JIT)
 def coeffs(v, pp, t, dt, Q):
+    """The step's stage coefficients of the moving runs: its start is the last step's
+    end (block 2, also what that step's closing first stage used), so it is copied;
+    the midpoint and the end are computed."""
     for r in range(Q.shape[1]):
         if _moving(pp, r):
-            _set_stage(pp, r, Q, 0, t)
+            J = int(pp[r, NJ])
+            c0 = _stage_row(J, 0, 0)
+            c2 = _stage_row(J, 2, 0)
+            for a in range(2 * stage_width(J)):  # both points' rows
+                Q[c0 + a, r] = Q[c2 + a, r]
             _set_stage(pp, r, Q, 1, t + 0.5 * dt)
             _set_stage(pp, r, Q, 2, t + dt)
 

@@ -19,7 +19,7 @@ import numpy as np
 
 import maglev_control as mc
 from maglev_control.engine.api import RunSpec, TimeGrid, simulate_batch
-from maglev_control.guideway import LI2015_TWO_POINT, TwoPointGirderPlant, current_pd_for
+from maglev_control.guideway import LI2015_TWO_POINT, GirderPlant, current_pd_for
 
 
 def _median(fn, repeat):
@@ -39,7 +39,7 @@ def main() -> None:
     a = ap.parse_args()
     grid = TimeGrid(duration_s=a.duration, dt_s=1e-5, controller_rate_Hz=1e4)
     case = LI2015_TWO_POINT.with_(k_I_V_A=80.0)
-    plant = TwoPointGirderPlant(case)
+    plant = GirderPlant(case)
     x0 = plant.initial_state()
     x0[0] += 1e-4
     gw = RunSpec(controller=current_pd_for(case), plant=plant, initial_state=x0, delay=2e-4)

@@ -1,5 +1,6 @@
-"""The two-point unit on a flexible girder (issue 13): closed forms, independent
-computations, the published rigid/flexible eigenvalues, exact delay margins."""
+"""Vehicles on a flexible girder (issue 13): closed forms, independent computations,
+the published rigid/flexible eigenvalues of the two-point unit, the other vehicle levels
+(V1 one magnet, V3 four-point bogie), exact delay margins."""
 
 from __future__ import annotations
 
@@ -19,10 +20,14 @@ from maglev_control.analysis import (
     spectral_abscissa,
 )
 from maglev_control.guideway import (
+    FOUR_POINT_BOGIE,
     LI2015_TWO_POINT,
+    SEED_ONE_POINT,
+    FourPointBogie,
     Girder,
+    GirderModel,
     GuidewayCase,
-    TwoPointGirder,
+    SingleMagnetCarrier,
     TwoPointUnit,
     static_deflection_exact,
 )
@@ -35,7 +40,7 @@ CASE = LI2015_TWO_POINT
 
 
 def test_loaded_equilibrium_of_the_published_set():
-    m = TwoPointGirder(CASE)
+    m = GirderModel(CASE)
     eq = m.equilibrium()
     # F* = (m_j + M/2) g; i0 = delta0 sqrt(F*/C_e), C_e = mu0 N^2 A / 4
     assert eq.load_N == pytest.approx([16517.5875] * 2, abs=1e-9)
@@ -56,10 +61,10 @@ def test_exact_static_beam_against_the_modal_series():
                                     u.positions_m)
     assert exact * 1e3 == pytest.approx([5.074203] * 2, abs=5e-7)
     # the modal series converges to the closed form (odd modes only, ~1/n^4)
-    many = TwoPointGirder(CASE.with_(n_modes=31)).equilibrium().deflection_m
+    many = GirderModel(CASE.with_(n_modes=31)).equilibrium().deflection_m
     assert many == pytest.approx(exact, rel=3e-6)  # measured -2.4e-6 at 31 modes
     # truncation to two modes costs 25.914 um under each magnet
-    two = TwoPointGirder(CASE).equilibrium().deflection_m
+    two = GirderModel(CASE).equilibrium().deflection_m
     assert (two - exact) * 1e6 == pytest.approx([-25.914] * 2, abs=1e-3)
     # a single central load: the textbook P L^3 / (48 EI)
     mid = static_deflection_exact(24.0, 1.68e9, [1e4], [12.0], [12.0])
@@ -78,7 +83,7 @@ def test_one_mode_free_decay_is_the_analytic_damped_oscillation():
     q = 1e-3 * np.exp(-z * w * t) * (np.cos(wd * t) + z * w / wd * np.sin(wd * t))
     assert np.max(np.abs(sol.y[0] - q)) < 1e-11
     # and the model's girder rows are that equation plus the magnets' force increments
-    m = TwoPointGirder(CASE)
+    m = GirderModel(CASE)
     rng = np.random.default_rng(5)
     x = m.equilibrium_state() + rng.normal(0, 1e-4, m.n_state)
     J = g.n_modes
@@ -92,7 +97,7 @@ def test_one_mode_free_decay_is_the_analytic_damped_oscillation():
 
 
 def test_complex_step_jacobian_against_finite_differences_and_the_closed_form():
-    m = TwoPointGirder(CASE)
+    m = GirderModel(CASE)
     A = m.jacobian()
     B = m.jacobian(method="central")
     assert np.max(np.abs(A - B)) < 1e-7 * np.max(np.abs(A))
@@ -116,6 +121,83 @@ def test_complex_step_jacobian_against_finite_differences_and_the_closed_form():
     assert np.array_equal(A0 + A1, A)
     assert np.linalg.matrix_rank(A1) == 2
     assert np.count_nonzero(A1[:-2]) == 0
+
+
+def test_vehicle_levels_statics_balance_forces_and_moments():
+    """Each level's magnet loads come from its own static balance (all magnets at the
+    nominal gap): V1 carries magnet and body; V3's loads balance the total weight and
+    its moment about the frame's centre, also for an asymmetric point layout (where
+    they are unequal), and the zero increments are exact fixed points."""
+    u1 = SingleMagnetCarrier()
+    assert u1.static_loads_N == pytest.approx([(20.0 + 80.0) * 9.81], rel=1e-15)
+    assert u1.equilibrium_currents_A[0] == pytest.approx(mc.ElectromagnetParams()
+                                                         .equilibrium_current(), rel=1e-12)
+    for offsets in ((-1.875, -0.625, 0.625, 1.875), (-2.0, -0.5, 0.7, 1.9)):
+        u = FourPointBogie(point_offsets_m=offsets, secondary_offset_m=1.1)
+        F = u.static_loads_N
+        W = (4 * u.magnet_mass_kg + u.frame_mass_kg + u.body_mass_kg) * u.gravity_m_s2
+        assert F.sum() == pytest.approx(W, rel=1e-13)
+        # the magnets' own weights act at the points, frame and body at the centre
+        assert float(F @ np.array(offsets)) == pytest.approx(
+            u.magnet_mass_kg * u.gravity_m_s2 * sum(offsets), abs=1e-9 * W)
+    assert np.ptp(F) > 10.0  # the asymmetric layout loads the points unequally
+    for case in (SEED_ONE_POINT, FOUR_POINT_BOGIE):
+        m = GirderModel(case)
+        assert np.all(m.rhs(m.equilibrium_state()) == 0.0)
+        assert np.all(m.rigid().rhs(m.rigid().equilibrium_state()) == 0.0)
+        assert m.n_state == 2 * m.n_dof + 2 * case.girder.n_modes + m.n_points
+        # the modal equilibrium is the girder's static response to the loads
+        eq = m.equilibrium()
+        exact = static_deflection_exact(case.girder.span_m, case.girder.bending_stiffness_Nm2,
+                                        eq.load_N, case.unit.positions_m,
+                                        case.unit.positions_m)
+        assert eq.deflection_m == pytest.approx(exact, rel=0.02)
+
+
+def test_vehicle_levels_jacobians_against_differences_and_closed_forms():
+    """V1 and V3: the complex-step Jacobian against central differences, and its
+    mechanical entries against the assembled suspension (V1 by hand: magnet, body)."""
+    for case in (SEED_ONE_POINT, FOUR_POINT_BOGIE):
+        m = GirderModel(case)
+        A, Ac = m.jacobian(), m.jacobian(method="central")
+        assert np.max(np.abs(A - Ac)) < 1e-5 * np.max(np.abs(A))
+    u = SEED_ONE_POINT.unit
+    A = GirderModel(SEED_ONE_POINT).rigid().jacobian()
+    F, d0 = u.static_loads_N[0], u.nominal_gap_m
+    ks, cs = u.suspension_stiffness_N_m, u.suspension_damping_Ns_m
+    z1, zb, v1, vb = 0, 1, 2, 3
+    assert A[v1, z1] == pytest.approx((2 * F / d0 - ks) / u.magnet_mass_kg, rel=1e-13)
+    assert A[v1, zb] == pytest.approx(ks / u.magnet_mass_kg, rel=1e-13)
+    assert A[vb, z1] == pytest.approx(ks / u.body_mass_kg, rel=1e-13)
+    assert A[vb, vb] == pytest.approx(-cs / u.body_mass_kg, rel=1e-13)
+    # V3: a heave of the whole carrier stretches no link; the frame's pitch moment
+    # of a frame heave is sum_j k a_j (zero for the symmetric layout)
+    b = FOUR_POINT_BOGIE.unit
+    mech = b.mechanics()
+    heave = np.ones(mech.n_dof)
+    heave[[5, 7]] = 0.0
+    assert np.max(np.abs(mech.K @ heave)) < 1e-6
+    u3 = FourPointBogie(point_offsets_m=(-2.0, -0.5, 0.7, 1.9))
+    K3 = u3.mechanics().K
+    assert K3[5, 4] == pytest.approx(u3.primary_stiffness_N_m * sum(u3.point_offsets_m))
+
+
+def test_vehicle_levels_rigid_and_flexible():
+    """V1 on its demonstration girder: the girder's mode is the least damped (flexible
+    only) and the loop stays stable; V3 on the section-2 girder at k_I = 65 V/A: stable
+    on both, the girder's modes in the spectrum. Each rigid spectrum is a subset of
+    the flexible model's with the girder decoupled (mass per length x 1e6)."""
+    for case in (SEED_ONE_POINT, FOUR_POINT_BOGIE):
+        flex = GirderModel(case).eigenvalues()
+        rigid = GirderModel(case).rigid().eigenvalues()
+        assert np.max(flex.real) < 0.0 and np.max(rigid.real) < 0.0
+        heavy = case.with_(mass_per_length_kg_m=case.girder.mass_per_length_kg_m * 1e6)
+        far = GirderModel(heavy).eigenvalues()
+        for ev in rigid:
+            assert np.min(np.abs(far - ev)) < 1e-3 * max(abs(ev), 1.0)
+    f = GirderModel(SEED_ONE_POINT).eigenvalues()[0]
+    assert abs(f.imag) / (2 * np.pi) == pytest.approx(12.0, rel=0.15)
+    assert GirderModel(SEED_ONE_POINT).rigid().eigenvalues()[0].real < f.real  # -4.66 vs -2.62
 
 
 def test_stable_on_the_rig_self_excited_on_the_girder():
@@ -147,7 +229,7 @@ def test_nonlinear_growth_matches_the_eigenvalue():
     """The nonlinear equations from a small start near the eigenvector: the envelope's
     growth rate within 5 % and the frequency within 1 % of the dominant eigenvalue
     (an independent integrator, scipy's DOP853, on the model's own right-hand side)."""
-    m = TwoPointGirder(CASE)
+    m = GirderModel(CASE)
     ev, V = np.linalg.eig(m.jacobian())
     k = np.argmax(ev.real)
     lam = ev[k]
@@ -170,7 +252,7 @@ def test_energy_audit_balances_and_its_sign_is_the_eigenvalues():
     dE_b/dt e^{-2 alpha t} is 2 alpha times the mean of E_b e^{-2 alpha t}: input
     power exceeds damping exactly when the mode grows."""
     for kI in (65.0, 80.0):
-        m = TwoPointGirder(CASE.with_(k_I_V_A=kI))
+        m = GirderModel(CASE.with_(k_I_V_A=kI))
         # exact balance at random states, with external forces
         rng = np.random.default_rng(11)
         x = m.equilibrium_state() + rng.normal(0, 1e-4, m.n_state)
@@ -224,7 +306,7 @@ def test_multi_point_margins_against_the_spectral_method():
     pairs = delay_margins(CASE, [65.0, 80.0])
     assert not pairs[0].flexible.stable_without_delay and pairs[0].flexible.tau_s == 0.0
     for pr in pairs:
-        m = TwoPointGirder(CASE.with_(k_I_V_A=pr.k_I_V_A))
+        m = GirderModel(CASE.with_(k_I_V_A=pr.k_I_V_A))
         models = [(m.rigid(), pr.rigid)]
         if pr.flexible.stable_without_delay:
             models.append((m, pr.flexible))
@@ -240,7 +322,7 @@ def test_multi_point_margins_against_the_spectral_method():
 
 
 def test_spectral_roots_converge_in_the_number_of_nodes():
-    m = TwoPointGirder(CASE.with_(k_I_V_A=80.0))
+    m = GirderModel(CASE.with_(k_I_V_A=80.0))
     A0, A1 = m.delay_split()
     a, b = (r[r.imag > 0][0] for r in (rightmost_roots_ss(A0, A1, 5e-4, n_nodes=n, k=2)
                                        for n in (30, 60)))
@@ -264,7 +346,7 @@ def test_bad_parameters_are_refused_with_the_allowed_range():
     with pytest.raises(ParameterError, match="velocity"):
         CASE.with_(velocity="sideways")
     with pytest.raises(ParameterError, match="shape"):
-        TwoPointGirder(CASE).rhs(np.zeros(3))
+        GirderModel(CASE).rhs(np.zeros(3))
     with pytest.raises(ParameterError, match="square"):
         delay_margin_ss(np.eye(2), np.eye(3))
     assert Girder.with_first_frequency(8.0).frequencies_Hz[0] == pytest.approx(8.0, rel=1e-14)

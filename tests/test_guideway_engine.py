@@ -1,4 +1,4 @@
-"""The two-point unit on a girder in the compiled engine (TwoPointGirderPlant): against
+"""The two-point unit on a girder in the compiled engine (GirderPlant): against
 its numpy model, the linear analysis and RK4's order."""
 
 from __future__ import annotations
@@ -10,9 +10,10 @@ from maglev_control import ConfigurationError, ParameterError
 from maglev_control.analysis import rightmost_roots_ss
 from maglev_control.engine.api import RunSpec, TimeGrid, simulate_batch
 from maglev_control.guideway import (
+    CASES,
     LI2015_TWO_POINT,
-    TwoPointGirder,
-    TwoPointGirderPlant,
+    GirderModel,
+    GirderPlant,
     current_pd_for,
     delay_margins,
     envelope_fit,
@@ -42,16 +43,17 @@ def _numpy_loop(plant, x0, duration, dt, every):
     """The sampled-data loop on the numpy model: classic RK4, the current-pd law every
     ``every`` steps from the state at the tick, held in between (ZOH)."""
     m = plant.model()
-    c = CASE.controller
-    i0 = plant.initial_state()[6 + 2 * CASE.girder.n_modes:8 + 2 * CASE.girder.n_modes]
-    J = CASE.girder.n_modes
-    phi = CASE.girder.shapes(CASE.unit.positions_m)
+    case = plant.case
+    c = case.controller
+    D, P, J = m.n_dof, m.n_points, case.girder.n_modes
+    i0 = m.equilibrium_state()[-P:]
+    phi = case.girder.shapes(case.unit.positions_m)
     x = x0.copy()
     out = [x.copy()]
     for n in range(int(round(duration / dt))):
         if n % every == 0:
-            gap = CASE.unit.nominal_gap_m + x[0:2] - phi @ x[6:6 + J]
-            u = i0 + c.k_p_A_m * (gap - CASE.unit.nominal_gap_m) + c.k_d_As_m * x[3:5]
+            gap = case.unit.nominal_gap_m + x[0:P] - phi @ x[2 * D:2 * D + J]
+            u = i0 + c.k_p_A_m * (gap - case.unit.nominal_gap_m) + c.k_d_As_m * x[D:D + P]
         k1 = m.rhs(x, i_ref=u)
         k2 = m.rhs(x + 0.5 * dt * k1, i_ref=u)
         k3 = m.rhs(x + 0.5 * dt * k2, i_ref=u)
@@ -64,37 +66,45 @@ def _numpy_loop(plant, x0, duration, dt, every):
 
 def test_the_loaded_equilibrium_is_an_exact_fixed_point_of_the_engine():
     for flexible in (True, False):
-        plant = TwoPointGirderPlant(CASE, flexible=flexible)
+        plant = GirderPlant(CASE, flexible=flexible)
         r = _run(plant, duration=0.05)
         assert r.status == "completed"
         assert np.array_equal(r.states, np.broadcast_to(plant.initial_state(), r.states.shape))
         assert np.all(r.gap == CASE.unit.nominal_gap_m)
 
 
-def test_engine_against_the_numpy_model_in_the_sampled_loop():
+@pytest.mark.parametrize("name", ["li2015-two-point", "seed-one-point", "four-point-bogie"])
+def test_engine_against_the_numpy_model_in_the_sampled_loop(name):
     """The compiled plug and the numpy model (the same equations written twice), both
     with classic RK4 at dt = 20 us and the current law at 10 kHz under ZOH, agree to
-    rounding over 0.1 s from a push on one magnet."""
-    plant = TwoPointGirderPlant(CASE)
+    rounding over 0.1 s from a push on one magnet and the second mode — for each vehicle
+    level (V2 the two-point unit, V1 one magnet under a body, V3 the four-point bogie)."""
+    case = CASES[name]
+    plant = GirderPlant(case)
+    m = plant.model()
+    D, P, J = m.n_dof, m.n_points, case.girder.n_modes
     x0 = plant.initial_state()
     x0[0] += 2e-4  # 0.2 mm on the rear magnet
-    x0[7] -= 1e-4  # and the second mode
+    x0[2 * D + 1] -= 1e-4  # and the second mode
+    x0 = plant.check_initial_state(x0)
     r = _run(plant, x0, duration=0.1, dt=2e-5, rate=1e4)
-    n = plant.model().n_state
+    n = m.n_state
     ref = _numpy_loop(plant, x0[:n], 0.1, 2e-5, 5)
     assert r.states[:, :n].shape == ref.shape
     scale = np.max(np.abs(ref - plant.initial_state()[:n]), axis=0) + 1e-30
     err = np.max(np.abs(r.states[:, :n] - ref), axis=0) / scale
-    assert np.max(err) < 1e-12, err  # measured: 1.5e-15
+    assert np.max(err) < 1e-12, err  # measured: 1.5e-15 (V2)
     # the plug's integrated gaps are the geometric ones of those states (a linear
-    # invariant of RK4 for a unit at rest: to rounding)
-    phi = CASE.girder.shapes(CASE.unit.positions_m)
-    geo = CASE.unit.nominal_gap_m + ref[:, 0:2] - ref[:, 6:8] @ phi.T
-    assert np.max(np.abs(r.gap - geo)) < 1e-16
+    # invariant of RK4 for a vehicle at rest: to rounding)
+    phi = case.girder.shapes(case.unit.positions_m)
+    geo = case.unit.nominal_gap_m + ref[:, 0:P] - ref[:, 2 * D:2 * D + J] @ phi.T
+    gap = np.asarray(r.gap).reshape(len(r.time), -1)
+    assert gap.shape[1] == P and r.n_points == P
+    assert np.max(np.abs(gap - geo)) < 1e-16
 
 
 def test_rk4_is_fourth_order_on_the_unit():
-    plant = TwoPointGirderPlant(CASE)
+    plant = GirderPlant(CASE)
     x0 = plant.initial_state()
     x0[0] += 3e-4
     ends = {dt: _run(plant, x0, duration=0.02, dt=dt, rate=1e4).states[-1]
@@ -108,7 +118,7 @@ def test_self_excitation_in_the_engine_matches_the_delay_systems_root():
     """At k_I = 65 V/A the nonlinear unit in the engine grows at the rate and frequency
     of the linear loop's rightmost root: the sampled controller (100 kHz, every step)
     holds each command one period, read as a delay of half a period (within 5 %, 1 %)."""
-    plant = TwoPointGirderPlant(CASE)
+    plant = GirderPlant(CASE)
     r = _run(plant, _dominant_start(plant), duration=8.0, dt=1e-5, rate=1e5)
     assert r.status == "completed"
     growth, freq = envelope_fit(r.time, r.states[:, 6], after_s=1.0)
@@ -117,7 +127,7 @@ def test_self_excitation_in_the_engine_matches_the_delay_systems_root():
     assert growth == pytest.approx(root.real, rel=0.05)
     assert freq == pytest.approx(abs(root.imag) / (2 * np.pi), rel=0.01)
     # and on a rigid guideway the same start decays
-    rigid = TwoPointGirderPlant(CASE, flexible=False)
+    rigid = GirderPlant(CASE, flexible=False)
     rr = _run(rigid, rigid.initial_state() + np.r_[1e-5, np.zeros(rigid.n_state - 1)],
               duration=1.0)
     assert np.max(np.abs(rr.gap[-1000:] - 0.01)) < 1e-3 * 1e-5
@@ -128,7 +138,7 @@ def test_the_exact_delay_margin_holds_in_the_nonlinear_engine():
     of 0.8 of it the engine's run decays, with 1.2 of it grows, at the rates of the
     delay system's rightmost roots (within 10 %)."""
     case = CASE.with_(k_I_V_A=80.0)
-    plant = TwoPointGirderPlant(case)
+    plant = GirderPlant(case)
     tau_m = delay_margins(case, [80.0])[0].flexible.tau_s
     assert tau_m == pytest.approx(0.6453e-3, rel=1e-3)
     A0, A1 = plant.model().delay_split()
@@ -147,7 +157,7 @@ def test_a_run_that_reaches_the_rail_ends_there_at_a_located_time():
     the step's cubic interpolant)."""
     import maglev_control as mc
 
-    plant = TwoPointGirderPlant(CASE)
+    plant = GirderPlant(CASE)
     ends = []
     for dt in (2e-5, 1e-5, 5e-6):
         r = _run(plant, duration=0.2, dt=dt, rate=1e4,
@@ -160,7 +170,7 @@ def test_a_run_that_reaches_the_rail_ends_there_at_a_located_time():
 
 
 def test_batch_runs_equal_the_same_runs_alone():
-    plant = TwoPointGirderPlant(CASE)
+    plant = GirderPlant(CASE)
     specs = []
     for k in range(3):
         x0 = plant.initial_state()
@@ -175,7 +185,7 @@ def test_batch_runs_equal_the_same_runs_alone():
 
 
 def test_plug_input_errors():
-    plant = TwoPointGirderPlant(CASE)
+    plant = GirderPlant(CASE)
     with pytest.raises(ConfigurationError, match="equilibrium"):
         plant.initial_state("skids")
     with pytest.raises(ParameterError, match="shape"):
@@ -185,25 +195,25 @@ def test_plug_input_errors():
     with pytest.raises(ParameterError, match="initial gaps"):
         plant.check_initial_state(x)
     with pytest.raises(ParameterError, match="below the equilibrium currents"):
-        TwoPointGirderPlant(CASE, current_limit_A=10.0)
+        GirderPlant(CASE, current_limit_A=10.0)
     with pytest.raises(ParameterError, match="must exceed the nominal gap"):
-        TwoPointGirderPlant(CASE, skid_gap_m=0.005)
+        GirderPlant(CASE, skid_gap_m=0.005)
     # the plug's state is the numpy model's and the two gaps
-    assert plant.state_names == (*TwoPointGirder(CASE).state_names, "gap1_m", "gap2_m")
+    assert plant.state_names == (*GirderModel(CASE).state_names, "gap1_m", "gap2_m")
     with pytest.raises(ParameterError, match="loaded"):
-        TwoPointGirderPlant(CASE, speed_m_s=10.0, girder_reference="loaded")
+        GirderPlant(CASE, speed_m_s=10.0, girder_reference="loaded")
     with pytest.raises(ParameterError, match="velocity='gap'"):
-        TwoPointGirderPlant(CASE.with_(velocity="gap"), speed_m_s=10.0)
+        GirderPlant(CASE.with_(velocity="gap"), speed_m_s=10.0)
     with pytest.raises(ParameterError, match="spans"):
-        TwoPointGirderPlant(CASE, spans=0)
+        GirderPlant(CASE, spans=0)
     with pytest.raises(ParameterError, match="speed_m_s"):
-        TwoPointGirderPlant(CASE, speed_m_s=-1.0)
+        GirderPlant(CASE, speed_m_s=-1.0)
 
 
 def test_body_acceleration_from_the_dynamics_against_the_recorded_velocity():
     """The car-body share's acceleration from the link forces equals the derivative of
     its recorded velocity (central differences of a 100 kHz record, to O(dt^2))."""
-    plant = TwoPointGirderPlant(CASE)
+    plant = GirderPlant(CASE)
     x0 = plant.initial_state()
     x0[0] += 2e-4
     r = _run(plant, x0, duration=0.05, dt=1e-5, rate=1e5)
@@ -259,7 +269,7 @@ def test_a_constant_force_crossing_a_span_is_frybas_closed_form():
     the force is on the span (error < 1 %; measured 1e-9 of the peak)."""
     F, V = 2.0e4, 50.0
     sep = CASE.unit.positions_m[1] - CASE.unit.positions_m[0]
-    plant = TwoPointGirderPlant(CASE, speed_m_s=V, start_m=sep, girder_alone_forces_N=(F, 0.0))
+    plant = GirderPlant(CASE, speed_m_s=V, start_m=sep, girder_alone_forces_N=(F, 0.0))
     T = CASE.girder.span_m / V
     r = _run(plant, duration=round(T, 4), dt=1e-5, rate=1e4)
     assert r.status == "completed"
@@ -283,7 +293,7 @@ def test_a_moving_unit_over_spans_keeps_its_gap_state_equal_to_the_geometry():
 
     prof = synthesize(2 * np.pi / 60.0, 2 * np.pi / 2.0, 0.02, level="low", scale=0.5, seed=3)
     V = 100.0
-    plant = TwoPointGirderPlant(CASE.with_(k_I_V_A=100.0), speed_m_s=V, spans=3,
+    plant = GirderPlant(CASE.with_(k_I_V_A=100.0), speed_m_s=V, spans=3,
                                 profile=prof, max_duration_s=1.0)
     r = _run(plant, duration=0.8, dt=1e-5, rate=1e4)
     assert r.status == "completed"
@@ -347,13 +357,13 @@ def test_a_slow_crossing_deflects_the_girder_as_the_static_load_does():
     case = CASE.with_(k_I_V_A=100.0)
     V = 2.0
     x1, x2 = case.unit.positions_m
-    plant = TwoPointGirderPlant(case, speed_m_s=V)  # from 1 m before the span
+    plant = GirderPlant(case, speed_m_s=V)  # from 1 m before the span
     T = (x2 + 1.0) / V  # the front point reaches x2 (the rear x1) at T
     r = _run(plant, duration=T, dt=2e-5, rate=5e3)
     assert r.status == "completed"
     phi = case.girder.shapes([x1, x2])
     w = r.states[-1, 6:8] @ phi.T
-    static = TwoPointGirder(case).equilibrium().deflection_m
+    static = GirderModel(case).equilibrium().deflection_m
     assert w == pytest.approx(static, rel=0.02)
 
 
@@ -362,7 +372,7 @@ def test_rk4_keeps_its_order_across_span_joints():
     state's error falling ~16x per halving of dt (before the split, the gap's error
     at a joint only halved: first order)."""
     V = 60.0
-    plant = TwoPointGirderPlant(CASE.with_(k_I_V_A=100.0), speed_m_s=V, spans=2,
+    plant = GirderPlant(CASE.with_(k_I_V_A=100.0), speed_m_s=V, spans=2,
                                 start_m=23.0)
     ends = {dt: _run(plant, duration=0.2, dt=dt, rate=2.5e3).states[-1]
             for dt in (2e-4, 1e-4, 5e-5, 1.25e-5)}

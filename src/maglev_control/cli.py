@@ -556,7 +556,7 @@ def _cmd_guideway(args: argparse.Namespace) -> int:
     import numpy as np
 
     from .errors import ConfigurationError
-    from .guideway import LI2015_TWO_POINT, TwoPointGirder, static_deflection_exact
+    from .guideway import LI2015_TWO_POINT, GirderModel, static_deflection_exact
     from .guideway.study import critical_gain, delay_margins, dominant, stability_map
     from .plotting import plot_guideway_eigenvalues, plot_guideway_map, plot_guideway_margins
 
@@ -572,7 +572,7 @@ def _cmd_guideway(args: argparse.Namespace) -> int:
                                      f"magnet's velocity; --velocity gap is for a unit at rest")
         what -= {"ride", "fryba"}
         print("  note: --velocity gap: ride and fryba (moving units) left out", file=sys.stderr)
-    m0 = TwoPointGirder(base)
+    m0 = GirderModel(base)
     g, u = base.girder, base.unit
     eq = m0.equilibrium()
     exact = static_deflection_exact(g.span_m, g.bending_stiffness_Nm2, eq.load_N,
@@ -597,7 +597,7 @@ def _cmd_guideway(args: argparse.Namespace) -> int:
     if "eig" in what:
         eigs, rows = {}, []
         for kI in args.k_I:
-            m = TwoPointGirder(base.with_(k_I_V_A=kI))
+            m = GirderModel(base.with_(k_I_V_A=kI))
             ev = {"rigid": m.rigid().eigenvalues(), "flexible": m.eigenvalues()}
             eigs[kI] = ev
             dr, df = dominant(m.rigid()), dominant(m)
@@ -681,7 +681,7 @@ def _guideway_run(args: argparse.Namespace, base, report: dict, out: Path) -> li
 
     from .analysis import rightmost_roots_ss
     from .engine.api import RunSpec, TimeGrid, simulate_batch
-    from .guideway import TwoPointGirderPlant, current_pd_for
+    from .guideway import GirderPlant, current_pd_for
     from .guideway.comfort import fra_1994, sperling_wz, weighted_rms
     from .guideway.study import envelope_fit
     from .plotting import plot_guideway_energy, plot_guideway_run
@@ -691,7 +691,7 @@ def _guideway_run(args: argparse.Namespace, base, report: dict, out: Path) -> li
     grid = TimeGrid(duration_s=args.duration, dt_s=1e-5, controller_rate_Hz=args.rate)
     specs = []
     for flexible in (True, False):
-        plant = TwoPointGirderPlant(case, flexible=flexible)
+        plant = GirderPlant(case, flexible=flexible)
         x0 = plant.initial_state()
         x0[0] += args.push
         specs.append(RunSpec(controller=current_pd_for(case), plant=plant, initial_state=x0,
@@ -757,7 +757,7 @@ def _guideway_ride(args: argparse.Namespace, base, report: dict, out: Path) -> l
     import numpy as np
 
     from .engine.api import RunSpec, TimeGrid, simulate_batch
-    from .guideway import TwoPointGirderPlant, current_pd_for
+    from .guideway import GirderPlant, current_pd_for
     from .guideway.comfort import fra_1994, sperling_wz, weighted_rms
     from .guideway.irregularity import synthesize
     from .plotting import plot_guideway_ride
@@ -771,7 +771,7 @@ def _guideway_ride(args: argparse.Namespace, base, report: dict, out: Path) -> l
     prof = synthesize(2 * np.pi / 80.0, 2 * np.pi / 1.0, 0.01, level=args.level,
                       scale=args.scale, seed=args.seed)
     grid = TimeGrid(duration_s=duration, dt_s=1e-5, controller_rate_Hz=args.rate)
-    specs = [RunSpec(controller=current_pd_for(case), plant=TwoPointGirderPlant(
+    specs = [RunSpec(controller=current_pd_for(case), plant=GirderPlant(
         case, flexible=f, speed_m_s=V, spans=K, profile=prof, max_duration_s=duration + 0.1),
         delay=args.delay) for f in (True, False)]
     print(f"  ride: k_I = {args.ride_k_I:g} V/A at {V:g} m/s over {K} span(s) of {L:g} m, "
@@ -811,7 +811,7 @@ def _guideway_fryba(base, report: dict, out: Path) -> list[Path]:
     import numpy as np
 
     from .engine.api import RunSpec, TimeGrid, simulate_batch
-    from .guideway import TwoPointGirderPlant, current_pd_for
+    from .guideway import GirderPlant, current_pd_for
     from .guideway.study import moving_force_amplification
     from .plotting import plot_guideway_fryba
 
@@ -822,7 +822,7 @@ def _guideway_fryba(base, report: dict, out: Path) -> list[Path]:
     speeds = alphas * 2 * f1 * L
     sep = u.positions_m[1] - u.positions_m[0]
     T = L / speeds.min()
-    specs = [RunSpec(controller=current_pd_for(base), plant=TwoPointGirderPlant(
+    specs = [RunSpec(controller=current_pd_for(base), plant=GirderPlant(
         base, speed_m_s=float(v), start_m=sep, girder_alone_forces_N=(F, 0.0)))
         for v in speeds]
     res = simulate_batch(specs, TimeGrid(duration_s=round(T, 4), dt_s=1e-5,

@@ -1,24 +1,39 @@
 """Vehicle–guideway interaction under time delay (issue 13): levitation units on
 flexible girders.
 
-This first part is the two-point levitation unit on a modal girder with the
-current-loop controller of Li et al. (2015): its loaded equilibrium, linearisation,
+Three vehicle levels on a modal girder (:mod:`.params`): V1 one magnet under a car-body
+share (:class:`SingleMagnetCarrier`), V2 the two-point levitation unit
+(:class:`TwoPointUnit`, with the current-loop controller of Li et al. 2015 as the
+published set) and V3 a four-point bogie (:class:`FourPointBogie`); their loaded
+equilibrium, linearisation,
 the rigid-guideway comparison, the girder's energy audit and the exact delay margins
 of the multi-point loop (:func:`delay_margins`, over the generic state-space method
 of :mod:`maglev_control.analysis.delay_ss`). ``maglev guideway`` prints and draws them.
 
-Nonlinear runs go through the compiled engine: :class:`TwoPointGirderPlant` is the
-unit as a plant plug (a controller and any delay model per point, batches), at rest or
+Nonlinear runs go through the compiled engine: :class:`GirderPlant` is the
+vehicle as a plant plug (a controller and any delay model per point, batches), at rest or
 moving over several spans on a track profile (:mod:`.irregularity`); :mod:`.comfort`
 rates the ride.
 
-Not yet here (issue 13's later parts): the one-magnet (V1) and four-point bogie (V3)
-vehicles, the observer-based industrial law, scenario files for guideway runs.
+Not yet here (issue 13's later parts): the observer-based industrial law, scenario
+files for guideway runs.
 """
 
-from .model import EnergyFlow, Equilibrium, TwoPointGirder, static_deflection_exact
-from .params import LI2015_TWO_POINT, CurrentLoopPD, Girder, GuidewayCase, TwoPointUnit
-from .plug import TwoPointGirderPlant, current_pd_for
+from .model import EnergyFlow, Equilibrium, GirderModel, static_deflection_exact
+from .params import (
+    CASES,
+    FOUR_POINT_BOGIE,
+    LI2015_TWO_POINT,
+    SEED_ONE_POINT,
+    CurrentLoopPD,
+    FourPointBogie,
+    Girder,
+    GuidewayCase,
+    Mechanics,
+    SingleMagnetCarrier,
+    TwoPointUnit,
+)
+from .plug import GirderPlant, current_pd_for
 from .study import (
     Dominant,
     MarginPair,
@@ -31,8 +46,10 @@ from .study import (
     stability_map,
 )
 
-__all__ = ["LI2015_TWO_POINT", "CurrentLoopPD", "Girder", "GuidewayCase", "TwoPointUnit",
-           "EnergyFlow", "Equilibrium", "TwoPointGirder", "static_deflection_exact",
+__all__ = ["CASES", "FOUR_POINT_BOGIE", "LI2015_TWO_POINT", "SEED_ONE_POINT", "CurrentLoopPD",
+           "FourPointBogie", "Girder", "GuidewayCase", "Mechanics", "SingleMagnetCarrier",
+           "TwoPointUnit",
+           "EnergyFlow", "Equilibrium", "GirderModel", "static_deflection_exact",
            "Dominant", "MarginPair", "critical_gain", "delay_margins", "dominant",
            "envelope_fit", "moving_force_amplification", "rigid_and_flexible",
-           "stability_map", "TwoPointGirderPlant", "current_pd_for"]
+           "stability_map", "GirderPlant", "current_pd_for"]

@@ -1,19 +1,20 @@
-"""The two-point levitation unit on a flexible girder: equations, loaded equilibrium,
-linearisation, the delayed-measurement split and the energy audit.
+"""A vehicle on a flexible girder: equations, loaded equilibrium, linearisation, the
+delayed-measurement split and the energy audit.
 
-State (down-positive increments about the **loaded** static equilibrium; currents
-absolute)::
+The vehicle is any level of :mod:`.params` (V1 one magnet under a car body, V2 the
+two-point unit, V3 the four-point bogie) through its :class:`~.params.Mechanics`:
+``D`` degrees of freedom ``y``, the first ``P`` the magnets. State (down-positive
+increments about the **loaded** static equilibrium; currents absolute)::
 
-    x = [z1, z2, zc, v1, v2, vc, q1 .. qJ, p1 .. pJ, i1, i2]
+    x = [y_1 .. y_D, v_1 .. v_D, q1 .. qJ, p1 .. pJ, i_1 .. i_P]
 
-``z_j`` magnet displacements, ``zc`` the common mass, ``v`` their velocities, ``q_n`` the
-girder's modal increments (``Q_n = Q_n* + q_n``), ``p_n = dq_n/dt``, ``i_j`` the coil
-currents. With ``w_j = sum_n phi_n(x_j) q_n`` the girder under point j::
+(V2: ``y = [z1, z2, zc]``), ``q_n`` the girder's modal increments (``Q_n = Q_n* +
+q_n``), ``p_n = dq_n/dt``, ``i_j`` the coil currents. With ``w_j = sum_n phi_n(x_j) q_n``
+the girder under point j::
 
-    delta_j  = delta_0 + z_j - w_j                      (the gap)
+    delta_j  = delta_0 + y_j - w_j                      (the gap)
     dF_j     = C_e i_j^2 / delta_j^2 - F_j*
-    m_j dv_j = -dF_j - k_j (z_j - zc) - c_j (v_j - vc)
-    M dvc    = sum_j k_j (z_j - zc) + c_j (v_j - vc)
+    m dv     = -K y - C v - S^T dF                      (diag(m); S picks the magnets)
     dp_n     = -2 zeta w_n p_n - w_n^2 q_n + (1 / M_n) sum_j phi_n(x_j) (dF_j + P_j)
     di_j     = (k_I / L_e(delta_j)) (i_ref_j - i_j) + (i_j / delta_j)(v_j - dw_j)
     i_ref_j  = i_0j + k_p (delta_j - delta_0) + k_d v_j       (v_j: see CurrentLoopPD)
@@ -22,14 +23,14 @@ currents. With ``w_j = sum_n phi_n(x_j) q_n`` the girder under point j::
 increments with ``i = i_0`` are an exact fixed point: the girder's static deflection
 ``Q_n* = sum_j phi_n(x_j) F_j* / (M_n w_n^2)`` is in the reference, not in the state.
 
-The **rigid guideway** is the same unit with the girder states removed (``w = 0``):
-:meth:`TwoPointGirder.rigid`.
+The **rigid guideway** is the same vehicle with the girder states removed (``w = 0``):
+:meth:`GirderModel.rigid`.
 
 **Delay.** With the same delay ``tau`` on every point's measurement, ``i_ref`` reads
 the state at ``t - tau``; the linearisation splits into ``A0`` (everything else: the
 mechanics, the girder, the current loop's own ``-k_I/L_0 i`` and the back-EMF) and
 ``A1`` (the ``i_ref`` feedback, ``(k_I / L_0)(k_p d(delta) + k_d dv)``), so that
-``x' = A0 x + A1 x(t - tau)``: :meth:`TwoPointGirder.delay_split`.
+``x' = A0 x + A1 x(t - tau)``: :meth:`GirderModel.delay_split`.
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ import numpy as np
 from ..errors import ParameterError
 from .params import LI2015_TWO_POINT, GuidewayCase
 
-__all__ = ["TwoPointGirder", "Equilibrium", "EnergyFlow", "static_deflection_exact"]
+__all__ = ["GirderModel", "Equilibrium", "EnergyFlow", "static_deflection_exact"]
 
 
 @dataclass(frozen=True)
@@ -88,10 +89,10 @@ def static_deflection_exact(span_m: float, EI_Nm2: float, loads_N, at_m, x_m) ->
     return out
 
 
-class TwoPointGirder:
-    """The two-point unit of a :class:`~.params.GuidewayCase` on its girder
-    (``flexible=True``) or on a rigid guideway (``flexible=False``: the girder states
-    are not in the state vector)."""
+class GirderModel:
+    """The vehicle of a :class:`~.params.GuidewayCase` on its girder (``flexible=True``)
+    or on a rigid guideway (``flexible=False``: the girder states are not in the state
+    vector)."""
 
     def __init__(self, case: GuidewayCase = LI2015_TWO_POINT, *, flexible: bool = True):
         if not isinstance(case, GuidewayCase):
@@ -99,41 +100,57 @@ class TwoPointGirder:
         self.case = case
         self.flexible = bool(flexible)
         u, g = case.unit, case.girder
+        mech = u.mechanics()
+        self.mechanics = mech
         self._J = g.n_modes
-        self._phi = g.shapes(u.positions_m)  # (2, J)
+        self._D = mech.n_dof
+        self._P = mech.n_points
+        self._phi = g.shapes(u.positions_m)  # (P, J)
         self._w = g.omegas
         self._Mn = g.modal_mass_kg
         self._Ce = u.force_coefficient
-        self._Fs = u.static_loads_N
         self._i0 = u.equilibrium_currents_A
-        self._m = np.asarray(u.magnet_masses_kg, float)
-        self._k = np.asarray(u.link_stiffness_N_m, float)
-        self._c = np.asarray(u.link_damping_Ns_m, float)
+        # the loads as the force law below gives them at (i0, delta0): zero increments are
+        # then an exact fixed point (the static balance's loads round-trip through i0)
+        d0 = u.nominal_gap_m
+        self._Fs = self._Ce * self._i0 * self._i0 / (d0 * d0)
+        self._m = np.asarray(mech.mass, float)
+        self._K = np.asarray(mech.K, float)
+        self._C = np.asarray(mech.C, float)
 
     # ---- layout ---------------------------------------------------------------------
+    @property
+    def n_points(self) -> int:
+        return self._P
+
+    @property
+    def n_dof(self) -> int:
+        return self._D
+
     @property
     def state_names(self) -> tuple[str, ...]:
         J = self._J
         girder = (tuple(f"q{n}_m" for n in range(1, J + 1))
                   + tuple(f"p{n}_m_s" for n in range(1, J + 1))) if self.flexible else ()
-        return ("z1_m", "z2_m", "zc_m", "v1_m_s", "v2_m_s", "vc_m_s", *girder, "i1_A", "i2_A")
+        cur = tuple(f"i{j}_A" for j in range(1, self._P + 1))
+        return (*self.mechanics.dof_names, *self.mechanics.rate_names, *girder, *cur)
 
     @property
     def n_state(self) -> int:
         return len(self.state_names)
 
-    def rigid(self) -> TwoPointGirder:
-        return TwoPointGirder(self.case, flexible=False)
+    def rigid(self) -> GirderModel:
+        return GirderModel(self.case, flexible=False)
 
     @property
     def point_shapes(self) -> np.ndarray:
-        """``phi_n(x_j)``, shape ``(2, n_modes)``."""
+        """``phi_n(x_j)``, shape ``(n_points, n_modes)``."""
         return self._phi.copy()
 
     def force_increments(self, x) -> np.ndarray:
         """``dF_j = C_e i_j^2 / delta_j^2 - F_j*`` [N] at state ``x``."""
-        z, _, _, _, _, _, i, w, _ = self._parts(np.asarray(x))
-        delta = self.case.unit.nominal_gap_m + z - w
+        y, _, _, _, i, w, _ = self._parts(np.asarray(x))
+        delta = self.case.unit.nominal_gap_m + y[:self._P] - w
         return self._Ce * i * i / (delta * delta) - self._Fs
 
     def equilibrium(self) -> Equilibrium:
@@ -143,50 +160,54 @@ class TwoPointGirder:
 
     def equilibrium_state(self) -> np.ndarray:
         x = np.zeros(self.n_state)
-        x[-2:] = self._i0
+        x[-self._P:] = self._i0
         return x
 
     def _parts(self, x):
+        D, P = self._D, self._P
         J = self._J if self.flexible else 0
-        z, zc, v, vc = x[0:2], x[2], x[3:5], x[5]
-        q, p = x[6:6 + J], x[6 + J:6 + 2 * J]
-        i = x[6 + 2 * J:8 + 2 * J]
+        y, v = x[0:D], x[D:2 * D]
+        q, p = x[2 * D:2 * D + J], x[2 * D + J:2 * D + 2 * J]
+        i = x[2 * D + 2 * J:2 * D + 2 * J + P]
         if self.flexible:
             w, wd = self._phi @ q, self._phi @ p
         else:
-            w = wd = np.zeros(2)
-        return z, zc, v, vc, q, p, i, w, wd
+            w = wd = np.zeros(P)
+        return y, v, q, p, i, w, wd
 
     # ---- dynamics -------------------------------------------------------------------
-    def rhs(self, x, forces_N=(0.0, 0.0), measured=None, i_ref=None) -> np.ndarray:
-        """``dx/dt`` at state ``x`` with external girder forces ``forces_N`` (``P_j``);
-        the controller reads ``measured`` (default ``x``; the state ``tau`` ago for a
-        delayed measurement), or the current commands are given as ``i_ref`` (a sampled
-        controller's held commands). Complex states pass through (complex-step
-        derivatives)."""
+    def rhs(self, x, forces_N=None, measured=None, i_ref=None) -> np.ndarray:
+        """``dx/dt`` at state ``x`` with external girder forces ``forces_N`` (``P_j``, one
+        per point; default none); the controller reads ``measured`` (default ``x``; the
+        state ``tau`` ago for a delayed measurement), or the current commands are given as
+        ``i_ref`` (a sampled controller's held commands). Complex states pass through
+        (complex-step derivatives)."""
         x = np.asarray(x)
         if x.shape != (self.n_state,):
             raise ParameterError(f"state must have shape ({self.n_state},), got {x.shape}")
         ctl, u = self.case.controller, self.case.unit
-        z, zc, v, vc, q, p, i, w, wd = self._parts(x)
-        delta = u.nominal_gap_m + z - w
+        P = self._P
+        y, v, q, p, i, w, wd = self._parts(x)
+        delta = u.nominal_gap_m + y[:P] - w
         dF = self._Ce * i * i / (delta * delta) - self._Fs
-        link = self._k * (z - zc) + self._c * (v - vc)
-        dv = (-dF - link) / self._m
-        dvc = link.sum() / u.common_mass_kg
+        acc = -(self._K @ y + self._C @ v)
+        acc[:P] = acc[:P] - dF
+        dv = acc / self._m
         if i_ref is None:
             xm = x if measured is None else np.asarray(measured)
-            zm, _, vm, _, _, pm, _, wm, wdm = self._parts(xm)
-            rate = vm if ctl.velocity == "magnet" else vm - wdm
-            i_ref = self._i0 + ctl.k_p_A_m * (zm - wm) + ctl.k_d_As_m * rate
+            ym, vm, _, _, _, wm, wdm = self._parts(xm)
+            rate = vm[:P] if ctl.velocity == "magnet" else vm[:P] - wdm
+            i_ref = self._i0 + ctl.k_p_A_m * (ym[:P] - wm) + ctl.k_d_As_m * rate
         else:
             i_ref = np.asarray(i_ref)
         L_e = 2.0 * self._Ce / delta
-        di = ctl.k_I_V_A / L_e * (i_ref - i) + i / delta * (v - wd)
-        out = [v, [vc], dv, [dvc]]
+        di = ctl.k_I_V_A / L_e * (i_ref - i) + i / delta * (v[:P] - wd)
+        out = [v, dv]
         if self.flexible:
-            P = np.asarray(forces_N, float)
-            out += [p, self.case.girder.modal_acceleration(q, p, self._phi.T @ (dF + P))]
+            Pf = np.zeros(P) if forces_N is None else np.asarray(forces_N, float)
+            if Pf.shape != (P,):
+                raise ParameterError(f"forces_N must hold {P} forces, got {Pf.shape}")
+            out += [p, self.case.girder.modal_acceleration(q, p, self._phi.T @ (dF + Pf))]
         out.append(di)
         return np.concatenate([np.asarray(o).ravel() for o in out])
 
@@ -203,7 +224,7 @@ class TwoPointGirder:
                 e[a] += 1j * h
                 A[:, a] = self.rhs(e).imag / h
         elif method == "central":
-            scale = np.where(np.arange(n) >= n - 2, 1e-4, 1e-8)
+            scale = np.where(np.arange(n) >= n - self._P, 1e-4, 1e-8)
             for a in range(n):
                 e = np.zeros(n)
                 e[a] = scale[a]
@@ -232,14 +253,17 @@ class TwoPointGirder:
         return ev[np.lexsort((-np.abs(ev.imag), -ev.real))]
 
     def body_acceleration(self, states) -> np.ndarray:
-        """The common mass's (car body share's) acceleration [m/s^2, down-positive] at
-        states ``(n, N)``, from the dynamics (the link forces), not by differencing."""
+        """The car body's acceleration at its comfort point [m/s^2, down-positive] at
+        states ``(n, N)`` (V2: the common mass), from the dynamics (the suspension
+        forces), not by differencing."""
         X = np.atleast_2d(np.asarray(states))
-        link = (self._k * (X[:, 0:2] - X[:, 2:3]) + self._c * (X[:, 3:5] - X[:, 5:6]))
-        return link.sum(axis=1) / self.case.unit.common_mass_kg
+        D = self._D
+        row = self.mechanics.body_row
+        acc = -(X[:, 0:D] @ self._K.T + X[:, D:2 * D] @ self._C.T) / self._m
+        return acc @ row
 
     # ---- energy ---------------------------------------------------------------------
-    def energy_flow(self, states, forces_N=(0.0, 0.0), *, linear: bool = False) -> EnergyFlow:
+    def energy_flow(self, states, forces_N=None, *, linear: bool = False) -> EnergyFlow:
         """The girder's energy audit (:class:`EnergyFlow`) at ``states`` ``(n, N)`` or
         ``(N,)``. ``linear``: the force increments from the linearisation
         (``2 F*/i0 di - 2 F*/delta_0 d(delta)``), for eigenmodes."""
@@ -247,9 +271,9 @@ class TwoPointGirder:
             raise ParameterError("the energy audit is the girder's: use the flexible model")
         X = np.atleast_2d(np.asarray(states))
         g, u = self.case.girder, self.case.unit
-        J = self._J
-        q, p = X[:, 6:6 + J], X[:, 6 + J:6 + 2 * J]
-        z, i = X[:, 0:2], X[:, 6 + 2 * J:8 + 2 * J]
+        J, D, P = self._J, self._D, self._P
+        q, p = X[:, 2 * D:2 * D + J], X[:, 2 * D + J:2 * D + 2 * J]
+        z, i = X[:, 0:P], X[:, 2 * D + 2 * J:2 * D + 2 * J + P]
         w = q @ self._phi.T
         wd = p @ self._phi.T
         delta = u.nominal_gap_m + z - w
@@ -258,18 +282,21 @@ class TwoPointGirder:
                 * (delta - u.nominal_gap_m)
         else:
             dF = self._Ce * i * i / (delta * delta) - self._Fs
-        P = np.broadcast_to(np.asarray(forces_N, float), dF.shape)
+        Pf = np.zeros(P) if forces_N is None else np.asarray(forces_N, float)
+        Pf = np.broadcast_to(Pf, dF.shape)
         Mn, om = self._Mn, self._w
         return EnergyFlow(girder_J=0.5 * Mn * np.sum(p * p + om ** 2 * q * q, axis=1),
                           input_W=np.sum(dF * wd, axis=1),
-                          external_W=np.sum(P * wd, axis=1),
+                          external_W=np.sum(Pf * wd, axis=1),
                           damping_W=np.sum(2.0 * g.damping_ratio * om * Mn * p * p, axis=1))
 
     def describe(self) -> dict:
         eq = self.equilibrium()
         c = self.case
-        return {"model": "two-point unit on a girder" if self.flexible else
-                "two-point unit on a rigid guideway",
+        kind = {1: "one-magnet carrier (V1)", 2: "two-point unit (V2)",
+                4: "four-point bogie (V3)"}.get(self._P, f"{self._P}-point vehicle")
+        return {"model": f"{kind} on a girder" if self.flexible else
+                f"{kind} on a rigid guideway", "n_points": self._P,
                 "k_I_V_A": c.controller.k_I_V_A, "k_p_A_m": c.controller.k_p_A_m,
                 "k_d_As_m": c.controller.k_d_As_m, "velocity": c.controller.velocity,
                 "girder_f1_Hz": float(c.girder.frequencies_Hz[0]), "n_modes": self._J,

@@ -8,6 +8,7 @@ a set that is not from the literature says so.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field, replace
 from typing import Literal
@@ -16,8 +17,9 @@ import numpy as np
 
 from ..errors import ParameterError, check_finite, check_positive
 
-__all__ = ["Girder", "TwoPointUnit", "CurrentLoopPD", "GuidewayCase", "LI2015_TWO_POINT",
-           "MU0"]
+__all__ = ["Girder", "Mechanics", "SingleMagnetCarrier", "TwoPointUnit", "FourPointBogie",
+           "Vehicle", "CurrentLoopPD", "GuidewayCase", "LI2015_TWO_POINT", "SEED_ONE_POINT",
+           "FOUR_POINT_BOGIE", "CASES", "MU0"]
 
 MU0 = 4e-7 * math.pi
 MAX_MODES = 32
@@ -89,11 +91,152 @@ class Girder:
 
 
 @dataclass(frozen=True)
-class TwoPointUnit:
-    """The two-point levitation unit: magnets ``m1``, ``m2`` linked by stiffness ``k_j``
-    and damping ``c_j`` to a common mass ``M`` (the common arm and the car body's share),
-    the magnets at ``positions_m`` on the girder. Magnet ``F = C_e i^2 / delta^2``,
-    ``C_e = mu0 N^2 A / 4``, coil inductance ``L_e(delta) = 2 C_e / delta``."""
+class Mechanics:
+    """A vehicle's carrier as a linear mechanical system of ``D`` degrees of freedom
+    (down-positive; rotations in rad, positive when a point ahead of the centre moves
+    down): ``diag(mass) y'' + C y' + K y = weight - S^T F``, the magnet forces ``F_j``
+    acting up on the first ``n_points`` degrees of freedom (the magnets; point ``j`` is
+    degree of freedom ``j``). In increments about the static equilibrium the weight
+    drops out: ``diag(mass) y'' = -K y - C y' - S^T dF``.
+
+    ``body_row``: the car body's vertical displacement at its comfort point as a row
+    over the degrees of freedom (ride comfort reads ``body_row . y''``)."""
+
+    dof_names: tuple[str, ...]
+    rate_names: tuple[str, ...]
+    mass: np.ndarray
+    K: np.ndarray
+    C: np.ndarray
+    weight_N: np.ndarray
+    n_points: int
+    body_row: np.ndarray
+
+    @property
+    def n_dof(self) -> int:
+        return len(self.dof_names)
+
+    def static_loads_N(self) -> np.ndarray:
+        """The magnets' loads ``F_j*`` [N] with every magnet at its nominal gap: the
+        suspended degrees of freedom settle where ``K_ff y_f = weight_f``, and each
+        magnet carries its own weight plus its links' pull."""
+        P = self.n_points
+        Kff = self.K[P:, P:]
+        yf = np.linalg.solve(Kff, self.weight_N[P:]) if Kff.size else np.zeros(0)
+        return self.weight_N[:P] - self.K[:P, P:] @ yf
+
+    def free_following(self, y_magnets) -> np.ndarray:
+        """The suspended degrees of freedom in static balance with the magnets displaced
+        by ``y_magnets`` (increments): ``y_f = -K_ff^-1 K_fm y_m``."""
+        P = self.n_points
+        ym = np.asarray(y_magnets, float)
+        if self.n_dof == P:
+            return np.zeros(0)
+        return -np.linalg.solve(self.K[P:, P:], self.K[P:, :P] @ ym)
+
+
+def _assemble(n_dof: int, links) -> tuple[np.ndarray, np.ndarray]:
+    """Stiffness and damping matrices of spring-dampers ``(k, c, row_a, row_b)`` between
+    two attachment displacements ``row . y``."""
+    K = np.zeros((n_dof, n_dof))
+    C = np.zeros((n_dof, n_dof))
+    for k, c, a, b in links:
+        d = np.asarray(a, float) - np.asarray(b, float)
+        K += k * np.outer(d, d)
+        C += c * np.outer(d, d)
+    return K, C
+
+
+def _unit_row(n: int, *entries) -> np.ndarray:
+    row = np.zeros(n)
+    for idx, val in entries:
+        row[idx] = val
+    return row
+
+
+class _Magnets:
+    """What every vehicle level shares: the magnet and coil (``turns``, ``pole_area_m2``,
+    ``nominal_gap_m``), the points' positions on the girder and gravity."""
+
+    def _check_coil(self) -> None:
+        check_positive("turns", self.turns)
+        check_positive("pole_area_m2", self.pole_area_m2)
+        check_positive("nominal_gap_m", self.nominal_gap_m)
+        check_positive("gravity_m_s2", self.gravity_m_s2)
+        pos = tuple(self.positions_m)
+        for x in pos:
+            check_finite("positions_m", x)
+        if any(b <= a for a, b in itertools.pairwise(pos)):
+            raise ParameterError(f"positions_m = {pos!r}: the points must be ordered rear to "
+                                 f"front (increasing)")
+        loads = self.mechanics().static_loads_N()
+        if np.any(loads <= 0.0):
+            raise ParameterError(f"the static loads {loads.tolist()} N must all be > 0 (a "
+                                 f"magnet can only pull up)")
+
+    @property
+    def n_points(self) -> int:
+        return len(self.positions_m)
+
+    @property
+    def force_coefficient(self) -> float:
+        """``C_e = mu0 N^2 A / 4`` [N m^2 / A^2]."""
+        return MU0 * self.turns ** 2 * self.pole_area_m2 / 4.0
+
+    @property
+    def static_loads_N(self) -> np.ndarray:
+        """``F_j*`` [N]: :meth:`Mechanics.static_loads_N`."""
+        return self.mechanics().static_loads_N()
+
+    @property
+    def equilibrium_currents_A(self) -> np.ndarray:
+        """``i_0j = delta_0 sqrt(F_j* / C_e)``."""
+        return self.nominal_gap_m * np.sqrt(self.static_loads_N / self.force_coefficient)
+
+    @property
+    def nominal_inductance_H(self) -> float:
+        return 2.0 * self.force_coefficient / self.nominal_gap_m
+
+
+@dataclass(frozen=True)
+class SingleMagnetCarrier(_Magnets):
+    """V1: one magnet (mass ``magnet_mass_kg``) carrying a car-body mass on a
+    spring-damper (the secondary suspension), at ``positions_m`` (one point)."""
+
+    magnet_mass_kg: float = 20.0
+    body_mass_kg: float = 80.0
+    suspension_stiffness_N_m: float = 8.0e4
+    suspension_damping_Ns_m: float = 800.0
+    turns: int = 340
+    pole_area_m2: float = 0.028 * 0.700
+    nominal_gap_m: float = 0.0085
+    positions_m: tuple[float] = (3.0,)
+    gravity_m_s2: float = 9.81
+
+    def __post_init__(self) -> None:
+        check_positive("magnet_mass_kg", self.magnet_mass_kg)
+        check_positive("body_mass_kg", self.body_mass_kg)
+        check_positive("suspension_stiffness_N_m", self.suspension_stiffness_N_m)
+        if not self.suspension_damping_Ns_m >= 0.0:
+            raise ParameterError(f"suspension_damping_Ns_m = {self.suspension_damping_Ns_m!r} "
+                                 f"must be >= 0")
+        if len(self.positions_m) != 1:
+            raise ParameterError(f"positions_m = {self.positions_m!r} must hold one position")
+        self._check_coil()
+
+    def mechanics(self) -> Mechanics:
+        K, C = _assemble(2, [(self.suspension_stiffness_N_m, self.suspension_damping_Ns_m,
+                              _unit_row(2, (0, 1.0)), _unit_row(2, (1, 1.0)))])
+        m = np.array([self.magnet_mass_kg, self.body_mass_kg])
+        return Mechanics(("z1_m", "zb_m"), ("v1_m_s", "vb_m_s"), m, K, C,
+                         m * self.gravity_m_s2, 1, _unit_row(2, (1, 1.0)))
+
+
+@dataclass(frozen=True)
+class TwoPointUnit(_Magnets):
+    """V2: the two-point levitation unit: magnets ``m1``, ``m2`` linked by stiffness
+    ``k_j`` and damping ``c_j`` to a common mass ``M`` (the common arm and the car body's
+    share), the magnets at ``positions_m`` on the girder. Magnet ``F = C_e i^2 /
+    delta^2``, ``C_e = mu0 N^2 A / 4``, coil inductance ``L_e(delta) = 2 C_e / delta``."""
 
     magnet_masses_kg: tuple[float, float] = (300.0, 300.0)
     common_mass_kg: float = 330.0 + 2437.5
@@ -121,33 +264,90 @@ class TwoPointUnit:
             if x < 0.0:
                 raise ParameterError(f"link_damping_Ns_m = {x!r} must be >= 0")
         check_positive("common_mass_kg", self.common_mass_kg)
-        check_positive("turns", self.turns)
-        check_positive("pole_area_m2", self.pole_area_m2)
-        check_positive("nominal_gap_m", self.nominal_gap_m)
-        check_positive("gravity_m_s2", self.gravity_m_s2)
         if not self.positions_m[0] < self.positions_m[1]:
             raise ParameterError(f"positions_m = {self.positions_m!r}: the rear point must "
                                  f"come first (x1 < x2)")
+        self._check_coil()
+
+    def mechanics(self) -> Mechanics:
+        e = [_unit_row(3, (a, 1.0)) for a in range(3)]
+        K, C = _assemble(3, [(k, c, e[j], e[2]) for j, (k, c) in enumerate(
+            zip(self.link_stiffness_N_m, self.link_damping_Ns_m, strict=True))])
+        m = np.array([*self.magnet_masses_kg, self.common_mass_kg], float)
+        return Mechanics(("z1_m", "z2_m", "zc_m"), ("v1_m_s", "v2_m_s", "vc_m_s"), m, K, C,
+                         m * self.gravity_m_s2, 2, e[2])
+
+
+@dataclass(frozen=True)
+class FourPointBogie(_Magnets):
+    """V3: a four-point bogie as on mid-low-speed vehicles: four magnets, each on a
+    primary link to a frame (heave ``zf``, pitch ``thf``) at its longitudinal offset
+    from the frame's centre, the frame under a car body (heave ``zb``, pitch ``thb``) on
+    a secondary suspension at offsets ``+-secondary_offset_m``. ``centre_m``: the
+    frame's centre on the girder (the points at ``centre_m + point_offsets_m``); the
+    comfort point is the body above the frame's centre."""
+
+    magnet_mass_kg: float = 150.0
+    frame_mass_kg: float = 800.0
+    frame_pitch_inertia_kgm2: float = 420.0
+    body_mass_kg: float = 5000.0
+    body_pitch_inertia_kgm2: float = 3750.0
+    primary_stiffness_N_m: float = 2.0e7
+    primary_damping_Ns_m: float = 5000.0
+    secondary_stiffness_N_m: float = 1.2e5
+    secondary_damping_Ns_m: float = 6000.0
+    point_offsets_m: tuple[float, float, float, float] = (-1.875, -0.625, 0.625, 1.875)
+    secondary_offset_m: float = 1.25
+    centre_m: float = 12.0
+    turns: int = 270
+    pole_area_m2: float = 0.115
+    nominal_gap_m: float = 0.010
+    gravity_m_s2: float = 9.81
+
+    def __post_init__(self) -> None:
+        for name in ("magnet_mass_kg", "frame_mass_kg", "frame_pitch_inertia_kgm2",
+                     "body_mass_kg", "body_pitch_inertia_kgm2", "primary_stiffness_N_m",
+                     "secondary_stiffness_N_m", "secondary_offset_m"):
+            check_positive(name, getattr(self, name))
+        for name in ("primary_damping_Ns_m", "secondary_damping_Ns_m"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ParameterError(f"{name} = {v!r} must be >= 0")
+        if len(self.point_offsets_m) != 4:
+            raise ParameterError(f"point_offsets_m = {self.point_offsets_m!r} must hold four "
+                                 f"offsets (rear to front)")
+        check_finite("centre_m", self.centre_m)
+        self._check_coil()
 
     @property
-    def force_coefficient(self) -> float:
-        """``C_e = mu0 N^2 A / 4`` [N m^2 / A^2]."""
-        return MU0 * self.turns ** 2 * self.pole_area_m2 / 4.0
+    def positions_m(self) -> tuple[float, ...]:
+        return tuple(self.centre_m + a for a in self.point_offsets_m)
 
-    @property
-    def static_loads_N(self) -> np.ndarray:
-        """``F_j* = m_j g + M g / 2`` (equal links share the common mass equally)."""
-        m = np.asarray(self.magnet_masses_kg, float)
-        return (m + 0.5 * self.common_mass_kg) * self.gravity_m_s2
+    def mechanics(self) -> Mechanics:
+        D = 8  # z1..z4, zf, thf, zb, thb
+        ZF, TF, ZB, TB = 4, 5, 6, 7
+        links = [(self.primary_stiffness_N_m, self.primary_damping_Ns_m,
+                  _unit_row(D, (j, 1.0)), _unit_row(D, (ZF, 1.0), (TF, a)))
+                 for j, a in enumerate(self.point_offsets_m)]
+        b = self.secondary_offset_m
+        links += [(self.secondary_stiffness_N_m, self.secondary_damping_Ns_m,
+                   _unit_row(D, (ZF, 1.0), (TF, s)), _unit_row(D, (ZB, 1.0), (TB, s)))
+                  for s in (-b, b)]
+        K, C = _assemble(D, links)
+        m = np.array([self.magnet_mass_kg] * 4 + [self.frame_mass_kg,
+                                                  self.frame_pitch_inertia_kgm2,
+                                                  self.body_mass_kg,
+                                                  self.body_pitch_inertia_kgm2])
+        g = self.gravity_m_s2
+        weight = np.array([self.magnet_mass_kg * g] * 4
+                          + [self.frame_mass_kg * g, 0.0, self.body_mass_kg * g, 0.0])
+        return Mechanics(("z1_m", "z2_m", "z3_m", "z4_m", "zf_m", "thf_rad", "zb_m",
+                          "thb_rad"),
+                         ("v1_m_s", "v2_m_s", "v3_m_s", "v4_m_s", "vf_m_s", "wf_rad_s",
+                          "vb_m_s", "wb_rad_s"), m, K, C, weight, 4, _unit_row(D, (ZB, 1.0)))
 
-    @property
-    def equilibrium_currents_A(self) -> np.ndarray:
-        """``i_0j = delta_0 sqrt(F_j* / C_e)``."""
-        return self.nominal_gap_m * np.sqrt(self.static_loads_N / self.force_coefficient)
 
-    @property
-    def nominal_inductance_H(self) -> float:
-        return 2.0 * self.force_coefficient / self.nominal_gap_m
+Vehicle = SingleMagnetCarrier | TwoPointUnit | FourPointBogie
 
 
 @dataclass(frozen=True)
@@ -177,15 +377,19 @@ class CurrentLoopPD:
 
 @dataclass(frozen=True)
 class GuidewayCase:
-    """A two-point unit on a girder with its controller, and where the numbers come
-    from."""
+    """A vehicle (V1 :class:`SingleMagnetCarrier`, V2 :class:`TwoPointUnit` or V3
+    :class:`FourPointBogie`) on a girder with its per-point controller, and where the
+    numbers come from."""
 
-    unit: TwoPointUnit = field(default_factory=TwoPointUnit)
+    unit: Vehicle = field(default_factory=TwoPointUnit)
     girder: Girder = field(default_factory=Girder)
     controller: CurrentLoopPD = field(default_factory=CurrentLoopPD)
     source: str = "not from the literature"
 
     def __post_init__(self) -> None:
+        if not isinstance(self.unit, (SingleMagnetCarrier, TwoPointUnit, FourPointBogie)):
+            raise ParameterError(f"unit must be a SingleMagnetCarrier, TwoPointUnit or "
+                                 f"FourPointBogie, got {type(self.unit).__name__}")
         for x in self.unit.positions_m:
             if not 0.0 < x < self.girder.span_m:
                 raise ParameterError(f"a levitation point at {x!r} m is off the "
@@ -222,3 +426,33 @@ LI2015_TWO_POINT = GuidewayCase(
             "supplied code; its Table 1 prints 450 kg); equations as written out in the "
             "public repository Sailero/MaglevCoupledDynamics, docs/dynamic_model.md"),
 )
+
+#: V1: the seed paper's Table 1 magnet carrying a car-body share on a demonstration
+#: girder — not from the literature.
+SEED_ONE_POINT = GuidewayCase(
+    unit=SingleMagnetCarrier(),
+    girder=Girder.with_first_frequency(12.0, span_m=6.0, mass_per_length_kg_m=50.0,
+                                       damping_ratio=0.02, n_modes=2),
+    controller=CurrentLoopPD(k_p_A_m=2400.0, k_d_As_m=30.0, k_I_V_A=40.0),
+    source=("not from the literature: the magnet of the seed paper's Table 1 (Sun, Xie, Xu & "
+            "Lin 2020: N = 340, pole face 28 mm x 700 mm, 8.5 mm target gap, 100 kg "
+            "levitated) split here into a 20 kg magnet under an 80 kg car-body share on an "
+            "8e4 N/m, 800 N s/m suspension, at mid-span of a 6 m, 50 kg/m demonstration "
+            "girder with f1 = 12 Hz; the current-loop gains are ours"),
+)
+
+#: V3: a four-point bogie with a car-body share on the section-2 girder — not from the
+#: literature.
+FOUR_POINT_BOGIE = GuidewayCase(
+    unit=FourPointBogie(),
+    girder=Girder(),
+    controller=CurrentLoopPD(k_p_A_m=5500.0, k_d_As_m=50.0, k_I_V_A=65.0),
+    source=("not from the literature: a demonstration four-point bogie (four 150 kg magnets "
+            "on 2e7 N/m primary links to an 800 kg frame, a 5000 kg car-body share on two "
+            "1.2e5 N/m secondary springs at +-1.25 m; magnet coils and the current-loop "
+            "gains of Li et al. 2015) centred on the 24 m girder of Li et al. 2015"),
+)
+
+#: the shipped cases by name (CLI ``--case``, scenario files)
+CASES = {"li2015-two-point": LI2015_TWO_POINT, "seed-one-point": SEED_ONE_POINT,
+         "four-point-bogie": FOUR_POINT_BOGIE}

@@ -1,10 +1,10 @@
-"""The two-point unit on a girder as a plant plug: runs in the compiled engine.
+"""A vehicle (V1, V2, V3) on a girder as a plant plug: runs in the compiled engine.
 
-``RunSpec(controller=current_pd_for(case), plant=TwoPointGirderPlant(case), delay=...)``
-runs the unit with a controller per point (any registered law; the industrial
+``RunSpec(controller=current_pd_for(case), plant=GirderPlant(case), delay=...)``
+runs the vehicle with a controller per point (any registered law; the industrial
 current law ``current-pd`` is the case's own), any measurement delay per point, the
 batch engine across runs and cores. The equations and the state are
-:class:`~.model.TwoPointGirder`'s (the numpy model is the plug's reference); the
+:class:`~.model.GirderModel`'s (the numpy model is the plug's reference); the
 compiled half is :mod:`maglev_control.plants._girder`.
 """
 
@@ -19,19 +19,20 @@ import numpy as np
 from ..errors import ConfigurationError, ParameterError, check_positive
 from ..plants import GIRDER_KERNEL, ElectromagnetParams, PlantKernel, PlantModel, PlantPlug
 from ..plants import _girder as G
-from .model import TwoPointGirder
+from .model import GirderModel
 from .params import LI2015_TWO_POINT, GuidewayCase
 
-__all__ = ["TwoPointGirderPlant", "current_pd_for"]
+__all__ = ["GirderPlant", "current_pd_for"]
 
 #: the force law's gap floor inside the compiled right-hand side (contact is declared at 0)
 GAP_FLOOR_M = 1e-5
 
 
 @dataclass(frozen=True)
-class TwoPointGirderPlant(PlantPlug):
-    """The two-point unit of ``case`` on its girder (``flexible``) or a rigid guideway,
-    at rest or moving over several spans, with or without track irregularity.
+class GirderPlant(PlantPlug):
+    """The vehicle of ``case`` (V1, V2 or V3: :mod:`.params`) on its girder
+    (``flexible``) or a rigid guideway, at rest or moving over several spans, with or
+    without track irregularity.
 
     Parameters
     ----------
@@ -53,13 +54,14 @@ class TwoPointGirderPlant(PlantPlug):
         Moving: the front point's position at t = 0 (default: 1 m before the first span,
         the unit on rigid ground, the girder at rest and unloaded).
     profile : irregularity.Profile or None
-        The track profile both points ride on (the rear one the same profile, later).
+        The track profile every point rides on (the trailing ones the same profile,
+        later).
     girder_reference : "loaded" or "unloaded" or None
         Girder coordinates as increments about the loaded static equilibrium (a unit at
         rest: zero increments are an exact fixed point), or absolute (unloaded girder at
         zero). Default: "loaded" at rest, "unloaded" when moving (only that is valid).
-    girder_alone_forces_N : (float, float) or None
-        The girder alone (magnets' force off) under constant forces at the two points,
+    girder_alone_forces_N : tuple of float or None
+        The girder alone (magnets' force off) under constant forces at the points,
         down-positive: Fryba's moving force. The magnets' states then play no part.
     current_limit_A : float
         Commands are clipped to ``[0, current_limit_A]`` (100 A, as in the source's
@@ -88,7 +90,7 @@ class TwoPointGirderPlant(PlantPlug):
     start_m: float | None = None
     profile: Any = None
     girder_reference: str | None = None
-    girder_alone_forces_N: tuple[float, float] | None = None
+    girder_alone_forces_N: tuple[float, ...] | None = None
     current_limit_A: float = 100.0
     skid_gap_m: float = 0.020
     profile_step_m: float = 0.05
@@ -131,9 +133,10 @@ class TwoPointGirderPlant(PlantPlug):
                                  "profile; use velocity='magnet'")
         if self.girder_alone_forces_N is not None:
             f = tuple(float(x) for x in self.girder_alone_forces_N)
-            if len(f) != 2 or not all(math.isfinite(x) for x in f):
+            if len(f) != self.n_points or not all(math.isfinite(x) for x in f):
                 raise ParameterError(f"girder_alone_forces_N = {self.girder_alone_forces_N!r} "
-                                     f"must be two finite forces [N]")
+                                     f"must be {self.n_points} finite forces [N] (one per "
+                                     f"point)")
             object.__setattr__(self, "girder_alone_forces_N", f)
         if self.start_m is not None and not math.isfinite(self.start_m):
             raise ParameterError(f"start_m = {self.start_m!r} must be finite")
@@ -150,12 +153,14 @@ class TwoPointGirderPlant(PlantPlug):
 
     # ---- what the points' controllers see -------------------------------------------
     def point_plant(self, p: int) -> PlantModel:
-        """Point ``p``'s magnet as a single-magnet model (its share of the load:
-        ``m_p + M/2``; force constant ``C_e``; target the nominal gap)."""
-        if p not in (0, 1):
-            raise ParameterError(f"point must be 0 or 1, got {p!r}")
+        """Point ``p``'s magnet as a single-magnet model (its share of the load, ``F_p* /
+        g``; force constant ``C_e``; target the nominal gap)."""
+        if not (isinstance(p, (int, np.integer)) and 0 <= p < self.n_points):
+            raise ParameterError(f"point must be an integer in [0, {self.n_points - 1}], "
+                                 f"got {p!r}")
         u = self.case.unit
-        ep = ElectromagnetParams(mass_kg=u.magnet_masses_kg[p] + 0.5 * u.common_mass_kg,
+        load = float(u.static_loads_N[p])
+        ep = ElectromagnetParams(mass_kg=load / u.gravity_m_s2,
                                  turns=float(u.turns), pole_width_m=u.pole_area_m2,
                                  pole_length_m=1.0, target_gap_m=u.nominal_gap_m,
                                  gravity_m_per_s2=u.gravity_m_s2)
@@ -163,7 +168,8 @@ class TwoPointGirderPlant(PlantPlug):
                           rail_gap_m=0.0, skid_gap_m=self.skid_gap_m)
 
     def _i0(self) -> np.ndarray:
-        return np.array([self.point_plant(p).params.equilibrium_current() for p in (0, 1)])
+        return np.array([self.point_plant(p).params.equilibrium_current()
+                         for p in range(self.n_points)])
 
     # ---- geometry -------------------------------------------------------------------
     @property
@@ -175,12 +181,12 @@ class TwoPointGirderPlant(PlantPlug):
         return self.speed_m_s != 0.0
 
     def start_positions_m(self) -> np.ndarray:
-        """The two points' positions along the line at t = 0 [m]."""
-        x1, x2 = self.case.unit.positions_m
+        """The points' positions along the line at t = 0 [m] (rear to front)."""
+        x = np.asarray(self.case.unit.positions_m, float)
         if not self.moving and self.start_m is None:
-            return np.array([x1, x2])
+            return x
         front = -1.0 if self.start_m is None else float(self.start_m)
-        return np.array([front - (x2 - x1), front])
+        return front - (x[-1] - x)
 
     def _table_span(self) -> tuple[float, int]:
         """Start and length of the profile's table on the path the points cover."""
@@ -209,7 +215,7 @@ class TwoPointGirderPlant(PlantPlug):
         T = self.profile_taper_m
         if T == 0.0:
             return r, dr
-        u = np.clip((x - self.start_positions_m()[1]) / T, 0.0, 1.0)
+        u = np.clip((x - self.start_positions_m()[-1]) / T, 0.0, 1.0)
         w = 0.5 - 0.5 * np.cos(np.pi * u)
         dw = np.where((u > 0.0) & (u < 1.0), 0.5 * np.pi / T * np.sin(np.pi * u), 0.0)
         return r * w, dr * w + r * dw
@@ -224,8 +230,8 @@ class TwoPointGirderPlant(PlantPlug):
         """Runs of one batch share the layout and the packed length (the profile's table
         grows with speed and run length)."""
         table = 0 if self.profile is None else 2 * self._table_span()[1]
-        return (f"girder-two-point, {self.modes} mode(s), {self.spans} span(s), "
-                f"profile table {table}")
+        return (f"girder, {self.n_points} point(s), {self.n_dof} dof, {self.modes} "
+                f"mode(s), {self.spans} span(s), profile table {table}")
 
     def step_warnings(self, dt_s: float) -> list[str]:
         """RK4 needs ``omega_max dt`` well below 1 for the kept modes (and the mechanics),
@@ -242,7 +248,11 @@ class TwoPointGirderPlant(PlantPlug):
 
     @property
     def n_points(self) -> int:
-        return 2
+        return self.case.unit.n_points
+
+    @property
+    def n_dof(self) -> int:
+        return self.case.unit.mechanics().n_dof
 
     @property
     def state_names(self) -> tuple[str, ...]:
@@ -253,16 +263,22 @@ class TwoPointGirderPlant(PlantPlug):
         else:
             qs = tuple(f"q{n}[{k}]_m" for k in range(K) for n in range(1, J + 1))
             ps = tuple(f"p{n}[{k}]_m_s" for k in range(K) for n in range(1, J + 1))
-        return ("z1_m", "z2_m", "zc_m", "v1_m_s", "v2_m_s", "vc_m_s", *qs, *ps, "i1_A",
-                "i2_A", "gap1_m", "gap2_m")
+        mech = self.case.unit.mechanics()
+        P = self.n_points
+        return (*mech.dof_names, *mech.rate_names, *qs, *ps,
+                *(f"i{j}_A" for j in range(1, P + 1)), *(f"gap{j}_m" for j in range(1, P + 1)))
+
+    def _sizes(self) -> tuple[int, int, int, int]:
+        return self.modes, self.spans, self.n_dof, self.n_points
 
     @property
     def n_srows(self) -> int:
-        return G.n_srows(self.modes, self.spans)
+        return G.n_srows(*self._sizes())
 
     @property
     def n_q(self) -> int:
-        return G.n_q(self.modes)
+        J, _, D, P = self._sizes()
+        return G.n_q(J, D, P)
 
     @property
     def default_start(self) -> str:
@@ -270,75 +286,83 @@ class TwoPointGirderPlant(PlantPlug):
 
     def pack(self) -> np.ndarray:
         u, g, c = self.case.unit, self.case.girder, self.case.controller
-        J = self.modes
+        J, _, D, P = self._sizes()
+        mech = u.mechanics()
         i0 = self._i0()
         ce = self.point_plant(0).params.force_constant
         d0 = u.nominal_gap_m
-        p = np.zeros(G.head_len(J))
+        p = np.zeros(G.head_len(J, D, P))
         p[G.CE], p[G.D0], p[G.KI] = ce, d0, c.k_I_V_A
-        p[G.M1], p[G.M2] = u.magnet_masses_kg
-        p[G.MC] = u.common_mass_kg
-        p[G.K1], p[G.K2] = u.link_stiffness_N_m
-        p[G.C1], p[G.C2] = u.link_damping_Ns_m
-        # the static loads as the kernel's force law gives them at (i0, delta0): zero
-        # increments are then an exact fixed point
-        p[G.F1], p[G.F2] = (ce * i * i / (d0 * d0) for i in i0)
         p[G.ZETA], p[G.MN], p[G.NJ], p[G.NK] = g.damping_ratio, g.modal_mass_kg, J, self.spans
+        p[G.ND], p[G.NP] = D, P
         p[G.IMAX], p[G.SKID] = self.current_limit_A, self.skid_gap_m
         p[G.VEL] = G.VEL_MAGNET if c.velocity == "magnet" else G.VEL_GAP
         p[G.XMIN] = GAP_FLOOR_M
         p[G.SPAN], p[G.SPEED] = g.span_m, self.speed_m_s
-        p[G.X10], p[G.X20] = self.start_positions_m()
         p[G.LOADREF] = 1.0 if self.girder_reference == "loaded" else 0.0
         alone = self.girder_alone_forces_N
         p[G.MAG] = 0.0 if alone is not None else 1.0
-        p[G.P1], p[G.P2] = alone if alone is not None else (0.0, 0.0)
         p[G.FLEX] = 1.0 if self.flexible else 0.0
-        p[G.HEAD0:G.HEAD0 + J] = g.omegas
-        p[G.IM1], p[G.IM2] = (1.0 / m for m in u.magnet_masses_kg)
-        p[G.IMC], p[G.IMN] = 1.0 / u.common_mass_kg, 1.0 / g.modal_mass_kg
+        p[G.IMN] = 1.0 / g.modal_mass_kg
         p[G.KI2CE] = c.k_I_V_A / (2.0 * ce)
+        om, im, km, cm, fs, x0, px = G.offsets(J, D, P)
+        p[om:om + J] = g.omegas
+        p[im:im + D] = 1.0 / np.asarray(mech.mass, float)
+        p[km:km + D * D] = np.asarray(mech.K, float).ravel()
+        p[cm:cm + D * D] = np.asarray(mech.C, float).ravel()
+        # the static loads as the kernel's force law gives them at (i0, delta0), the same
+        # operations in the same order: zero increments are then an exact fixed point
+        for j, i in enumerate(i0):
+            rr = i * (1.0 / d0)
+            p[fs + j] = ce * rr * rr
+        p[x0:x0 + P] = self.start_positions_m()
+        p[px:px + P] = alone if alone is not None else 0.0
         if self.profile is None:
             return p
-        x0, r, dr = self._profile_table(self.max_duration_s)
-        p[G.IRR_N], p[G.IRR_X0], p[G.IRR_H] = r.size, x0, self.profile_step_m
+        xt, r, dr = self._profile_table(self.max_duration_s)
+        p[G.IRR_N], p[G.IRR_X0], p[G.IRR_H] = r.size, xt, self.profile_step_m
         return np.concatenate([p, r, dr])
 
     def output_rows(self) -> np.ndarray:
-        J, K = self.modes, self.spans
+        J, K, D, P = self._sizes()
         KJ = K * J
-        girder = list(range(6, 6 + 2 * KJ))
-        return np.array([[8 + 2 * KJ + j, 3 + j, 6 + 2 * KJ + j, *girder] for j in (0, 1)],
+        g0 = 2 * D
+        girder = list(range(g0, g0 + 2 * KJ))
+        N = G.n_state(J, K, D, P)
+        return np.array([[N - P + j, D + j, N - 2 * P + j, *girder] for j in range(P)],
                         dtype=np.int64)
 
     def _rows(self):
-        KJ = self.spans * self.modes
-        return slice(6, 6 + KJ), slice(6 + KJ, 6 + 2 * KJ), slice(6 + 2 * KJ, 8 + 2 * KJ), \
-            slice(8 + 2 * KJ, 10 + 2 * KJ)
+        J, K, D, P = self._sizes()
+        KJ = K * J
+        g0 = 2 * D
+        return slice(g0, g0 + KJ), slice(g0 + KJ, g0 + 2 * KJ), \
+            slice(g0 + 2 * KJ, g0 + 2 * KJ + P), slice(g0 + 2 * KJ + P, g0 + 2 * KJ + 2 * P)
 
     def initial_state(self, start: Any = "equilibrium") -> np.ndarray:
-        """``"equilibrium"`` (or ``"target"``): the unit at its equilibrium currents with
+        """``"equilibrium"`` (or ``"target"``): the vehicle at its equilibrium currents with
         zero increments — at rest, about the loaded equilibrium (or, with the unloaded
         reference, the girder statically deflected and the magnets following it);
         moving, on rigid ground before the first span with the girder at rest. The gaps
         follow from the geometry. Resting on the skids is not modelled for this unit."""
         if start not in ("equilibrium", "target"):
-            raise ConfigurationError(f"start {start!r}: the two-point unit starts at its "
+            raise ConfigurationError(f"start {start!r}: a vehicle on a girder starts at its "
                                      f"equilibrium ('equilibrium'); pass initial_state= for any "
                                      f"other state (resting on skids is not modelled)")
-        x = np.zeros(G.n_state(self.modes, self.spans))
+        x = np.zeros(G.n_state(*self._sizes()))
         qs, _, cur, _ = self._rows()
         x[cur] = self._i0()
         if self.girder_reference == "unloaded" and not self.moving and self.flexible \
                 and self.girder_alone_forces_N is None:
-            # the girder statically deflected, the magnets following it; the common mass
-            # where the links balance (an equilibrium for a symmetric placement, where the
-            # two deflections are equal)
-            eq = TwoPointGirder(self.case).equilibrium()
+            # the girder statically deflected, the magnets following it; the suspended
+            # masses where the links balance (an equilibrium when the deflections under
+            # the points are a rigid motion of the carrier, e.g. a symmetric two-point
+            # placement)
+            eq = GirderModel(self.case).equilibrium()
+            P = self.n_points
             x[qs.start:qs.start + self.modes] = eq.modal_m
-            x[0:2] = eq.deflection_m
-            k = np.asarray(self.case.unit.link_stiffness_N_m, float)
-            x[2] = float(k @ eq.deflection_m / k.sum())
+            x[0:P] = eq.deflection_m
+            x[P:self.n_dof] = self.case.unit.mechanics().free_following(eq.deflection_m)
         return self._with_gaps(x)
 
     def _with_gaps(self, x: np.ndarray) -> np.ndarray:
@@ -348,20 +372,21 @@ class TwoPointGirderPlant(PlantPlug):
         J = self.modes
         pos = self.start_positions_m()
         L = self.case.girder.span_m
-        w = np.zeros(2)
+        P = self.n_points
+        w = np.zeros(P)
         if self.flexible:
-            for j in (0, 1):
+            for j in range(P):
                 k = int(math.floor(pos[j] / L))
                 if 0 <= k < self.spans and pos[j] > 0.0:
                     w[j] = self.case.girder.shapes([pos[j] - k * L])[0] @ x[qs][k * J:(k + 1) * J]
-        x[gaps] = self.case.unit.nominal_gap_m + x[0:2] - w - self.track(pos)[0]
+        x[gaps] = self.case.unit.nominal_gap_m + x[0:P] - w - self.track(pos)[0]
         return x
 
     def check_initial_state(self, x0: np.ndarray) -> np.ndarray:
         """A validated start: the gap rows are derived (set from the displacements, the
         girder and the profile at t = 0); currents >= 0, gaps within (0, skid)."""
         x = np.asarray(x0, float)
-        N = G.n_state(self.modes, self.spans)
+        N = G.n_state(*self._sizes())
         if x.shape != (N,):
             raise ParameterError(f"initial_state must have shape ({N},) "
                                  f"({', '.join(self.state_names)}), got {x.shape}")
@@ -377,7 +402,7 @@ class TwoPointGirderPlant(PlantPlug):
         return x
 
     def gaps(self, states: np.ndarray) -> np.ndarray:
-        """The two gaps ``(n, 2)`` [m] of recorded states ``(n, N)``."""
+        """The gaps ``(n, P)`` [m] of recorded states ``(n, N)``."""
         return np.asarray(states)[:, self._rows()[3]]
 
     def outputs_from_states(self, states: np.ndarray) -> dict[str, np.ndarray]:
@@ -386,16 +411,17 @@ class TwoPointGirderPlant(PlantPlug):
         the girder under them) and ``current``."""
         s = np.asarray(states)
         qs, ps, cur, gaps = self._rows()
-        rate = s[:, 3:5].copy()
+        D, P = self.n_dof, self.n_points
+        rate = s[:, D:D + P].copy()
         if self.case.controller.velocity == "gap" and self.flexible:  # at rest, one span
             phi = self.case.girder.shapes(self.start_positions_m())
             rate -= s[:, ps] @ phi.T
         return {"gap": s[:, gaps], "velocity": rate, "current": s[:, cur]}
 
-    def model(self) -> TwoPointGirder:
-        """The numpy model of the same unit at rest on one span (the reference; rigid
+    def model(self) -> GirderModel:
+        """The numpy model of the same vehicle at rest on one span (the reference; rigid
         when not flexible)."""
-        return TwoPointGirder(self.case, flexible=self.flexible)
+        return GirderModel(self.case, flexible=self.flexible)
 
     def describe(self) -> dict[str, Any]:
         d = self.model().describe()

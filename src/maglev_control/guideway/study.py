@@ -14,7 +14,7 @@ from scipy.optimize import brentq
 
 from ..analysis.delay_ss import StateDelayMargin, delay_margin_ss
 from ..errors import ParameterError
-from .model import TwoPointGirder
+from .model import GirderModel
 from .params import LI2015_TWO_POINT, GuidewayCase
 
 __all__ = ["Dominant", "dominant", "envelope_fit", "moving_force_amplification",
@@ -40,14 +40,14 @@ class Dominant:
         return "oscillatory (Hopf)" if self.frequency_Hz > 0.0 else "divergent"
 
 
-def dominant(model: TwoPointGirder) -> Dominant:
+def dominant(model: GirderModel) -> Dominant:
     ev = model.eigenvalues()[0]
     return Dominant(float(ev.real), float(abs(ev.imag) / (2.0 * np.pi)))
 
 
 def rigid_and_flexible(case: GuidewayCase = LI2015_TWO_POINT) -> dict[str, Dominant]:
     """The dominant eigenvalue on a rigid guideway and on the case's girder."""
-    flex = TwoPointGirder(case)
+    flex = GirderModel(case)
     return {"rigid": dominant(flex.rigid()), "flexible": dominant(flex)}
 
 
@@ -60,7 +60,7 @@ def critical_gain(case: GuidewayCase = LI2015_TWO_POINT, *, lo: float = 20.0,
         raise ParameterError(f"need 0 < lo < hi, got lo = {lo!r}, hi = {hi!r}")
 
     def alpha(kI: float) -> float:
-        return dominant(TwoPointGirder(case.with_(k_I_V_A=kI), flexible=flexible)).alpha_1_s
+        return dominant(GirderModel(case.with_(k_I_V_A=kI), flexible=flexible)).alpha_1_s
 
     a, b = alpha(lo), alpha(hi)
     if np.sign(a) == np.sign(b):
@@ -78,7 +78,7 @@ def stability_map(case: GuidewayCase, k_I_V_A, f1_Hz) -> dict[str, np.ndarray]:
     for b, f in enumerate(f1):
         base = case.with_(f1_Hz=float(f))
         for a, k in enumerate(kI):
-            d = dominant(TwoPointGirder(base.with_(k_I_V_A=float(k))))
+            d = dominant(GirderModel(base.with_(k_I_V_A=float(k))))
             alpha[a, b], freq[a, b] = d.alpha_1_s, d.frequency_Hz
     return {"k_I_V_A": kI, "f1_Hz": f1, "alpha_1_s": alpha, "frequency_Hz": freq}
 
@@ -97,7 +97,7 @@ def delay_margins(case: GuidewayCase, k_I_V_A) -> list[MarginPair]:
     """:class:`MarginPair` for each gain."""
     out = []
     for k in np.atleast_1d(np.asarray(k_I_V_A, float)):
-        m = TwoPointGirder(case.with_(k_I_V_A=float(k)))
+        m = GirderModel(case.with_(k_I_V_A=float(k)))
         out.append(MarginPair(float(k), delay_margin_ss(*m.rigid().delay_split()),
                               delay_margin_ss(*m.delay_split())))
     return out

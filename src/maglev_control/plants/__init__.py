@@ -7,7 +7,7 @@ electromagnet of the paper (:class:`PlantModel`, :mod:`.magnet`, compiled in
 :mod:`._magnet`) has three input models: the ideal current source, the
 first-order current loop and the coil behind a chopper: one plug, one kernel. The
 two-point levitation unit on a modal girder is compiled in :mod:`._girder` (its Python
-half is :class:`maglev_control.guideway.TwoPointGirderPlant`).
+half is :class:`maglev_control.guideway.GirderPlant`).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from ._registry import plant_id, plant_kernels, register_plant_kernel
 MAGNET_KERNEL = register_plant_kernel(PlantKernel("magnet", 0,
                                                   *(getattr(M, hook) for hook in HOOKS)))
 # the two-point levitation unit on a modal girder (its Python half:
-# maglev_control.guideway.TwoPointGirderPlant)
+# maglev_control.guideway.GirderPlant)
 GIRDER_KERNEL = register_plant_kernel(PlantKernel("girder-two-point", 0,
                                                   *(getattr(G, hook) for hook in HOOKS)))
 

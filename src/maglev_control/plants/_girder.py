@@ -1,27 +1,30 @@
-"""The two-point unit on girders as a compiled plant plug of the one engine (its Python
-half: :class:`maglev_control.guideway.TwoPointGirderPlant`).
+"""A vehicle on girders as a compiled plant plug of the one engine (its Python half:
+:class:`maglev_control.guideway.GirderPlant`).
 
 The equations are :mod:`maglev_control.guideway.model`'s (that numpy model is this
-plug's reference for a unit at rest on one span), extended to a unit moving at speed
-``V`` over ``K`` independent simply supported spans with a vertical track profile
-``r(x)``. State (``N = 10 + 2 K J``)::
+plug's reference for a vehicle at rest on one span), extended to a vehicle moving at
+speed ``V`` over ``K`` independent simply supported spans with a vertical track profile
+``r(x)``. The vehicle is any linear carrier of ``D`` degrees of freedom whose first
+``P`` are the magnets (V1: ``P = 1, D = 2``; V2: ``2, 3``; V3: ``4, 8``): its mass
+(diagonal), stiffness and damping matrices are packed. State
+(``N = 2 D + 2 K J + 2 P``)::
 
-    [z1, z2, zc, v1, v2, vc, q (K J: span-major), p (K J), i1, i2, delta1, delta2]
+    [y (D), v (D), q (K J: span-major), p (K J), i (P), delta (P)]
 
 Point ``j`` at ``x_j(t) = x_j0 + V t`` on span ``k = floor(x_j / L)`` (none when off the
 ``K`` spans: rigid ground) sees the girder ``w_j = sum_n phi_n q_kn`` and the profile
 ``r_j``; its gap obeys ``d(delta_j)/dt = v_j - dw_j/dt - V r'(x_j)`` with
 ``dw_j/dt = sum_n phi_n p_kn + V sum_n phi_n' q_kn``: the gaps are states, integrated
 with the rest, so a delayed measurement reads the gap as it was (``delta_j = delta_0 +
-z_j - w_j - r_j`` holds to the integration's accuracy; exactly, to rounding, at rest,
+y_j - w_j - r_j`` holds to the integration's accuracy; exactly, to rounding, at rest,
 where it is a linear invariant of RK4). The mode shapes, their slopes and the profile
 at the step's three stage times are coefficients (:func:`coeffs`), the profile a table
 of values and slopes interpolated by cubic Hermite.
 
 The girder's load from point ``j`` is ``MAG (dF_j + (1 - LOADREF) F_j*) + P_j``:
 ``LOADREF = 1`` — girder coordinates are increments about the loaded equilibrium (a
-unit at rest: zero increments are an exact fixed point); ``0`` — absolute (unloaded
-girder at zero: a moving unit). ``MAG = 0`` takes the magnets' force off the girder
+vehicle at rest: zero increments are an exact fixed point); ``0`` — absolute (unloaded
+girder at zero: a moving vehicle). ``MAG = 0`` takes the magnets' force off the girder
 and the magnets (the girder alone under the constant forces ``P_j``: Fryba's moving
 force).
 
@@ -31,9 +34,10 @@ Lanes (one column per run)::
            3N.. 4N.. 5N.. the stages k2, k3, k4
     Q row 0 live, rows 1..HEAD the packed head, then per coefficient block (the step's
            three stage times; a sub-step's three) and point j the span index,
-           phi_1..J, phi'_1..J, r, r', x, then the two commands
+           phi_1..J, phi'_1..J, r, r', x, then the P commands
 
-Any number of modes and spans runs through one compiled step (loops over the rows).
+Any number of modes, spans, points and degrees of freedom runs through one compiled
+step (loops over the rows).
 """
 
 from __future__ import annotations
@@ -44,12 +48,12 @@ from numba import njit
 
 from ..engine import _layout as EL
 
-# ---- the packed parameter head (TwoPointGirderPlant.pack); then omega_n, n = 1..J,
-# then the profile table: r at x0 + k h (IRR_N values), then r' there (IRR_N values)
-(CE, D0, KI, M1, M2, MC, K1, K2, C1, C2, F1, F2, ZETA, MN, NJ, IMAX, SKID, VEL, XMIN, NK,
- SPAN, SPEED, X10, X20, LOADREF, MAG, P1, P2, IRR_N, IRR_X0, IRR_H, FLEX,
- IM1, IM2, IMC, IMN, KI2CE) = range(37)  # the last five: reciprocals, k_I / (2 C_e)
-HEAD0 = 37
+# ---- the packed parameter head (GirderPlant.pack): scalars, then omega_n (J), 1/mass
+# (D), K (D x D, row-major), C (D x D), F* (P), x_j0 (P), P_j (P); then the profile
+# table: r at x0 + k h (IRR_N values), then r' there (IRR_N values)
+(CE, D0, KI, ZETA, MN, NJ, IMAX, SKID, VEL, XMIN, NK, SPAN, SPEED, LOADREF, MAG, IRR_N,
+ IRR_X0, IRR_H, FLEX, IMN, KI2CE, ND, NP) = range(23)  # IMN = 1 / M_n, KI2CE = k_I / (2 C_e)
+HEAD0 = 23
 VEL_MAGNET, VEL_GAP = 0.0, 1.0
 
 _JIT = dict(cache=True, error_model="numpy", inline="always")
@@ -60,9 +64,20 @@ _CALL = dict(cache=True, error_model="numpy", _nrt=False)  # no refcounting per 
 
 
 @njit(**_JIT)
-def head_len(J):
-    """Length of the packed head (before the profile table) for ``J`` modes."""
-    return HEAD0 + J
+def head_len(J, D, P):
+    """Length of the packed head (before the profile table)."""
+    return HEAD0 + J + D + 2 * D * D + 3 * P
+
+
+@njit(**_JIT)
+def offsets(J, D, P):
+    """Head offsets of omega, 1/mass, K, C, F*, x0, P_j."""
+    om = HEAD0
+    im = om + J
+    km = im + D
+    cm = km + D * D
+    fs = cm + D * D
+    return om, im, km, cm, fs, fs + P, fs + 2 * P
 
 
 @njit(**_JIT)
@@ -74,46 +89,49 @@ def stage_width(J):
 N_BLOCKS = 6  # coefficient blocks: the step's three stage times, a sub-step's three
 
 
-def n_state(J: int, K: int) -> int:
-    return 10 + 2 * K * J
+def n_state(J: int, K: int, D: int, P: int) -> int:
+    return 2 * D + 2 * K * J + 2 * P
 
 
-def n_q(J: int) -> int:
-    return 1 + head_len(J) + 2 * N_BLOCKS * stage_width(J) + 2
+def n_q(J: int, D: int, P: int) -> int:
+    return 1 + head_len(J, D, P) + N_BLOCKS * P * stage_width(J) + P
 
 
-def n_srows(J: int, K: int) -> int:
-    return 6 * n_state(J, K)
+def n_srows(J: int, K: int, D: int, P: int) -> int:
+    return 6 * n_state(J, K, D, P)
 
 
 @njit(**_JIT)
 def _dims(Q, r):
     J = int(Q[1 + NJ, r])
     K = int(Q[1 + NK, r])
-    return J, K, 10 + 2 * K * J
+    D = int(Q[1 + ND, r])
+    P = int(Q[1 + NP, r])
+    return J, K, D, P, 2 * D + 2 * K * J + 2 * P
 
 
 @njit(**_JIT)
-def _stage_row(J, s, j):
+def _stage_row(J, D, P, s, j):
     """First Q row of stage ``s``'s coefficients of point ``j``."""
-    return 1 + head_len(J) + (2 * s + j) * stage_width(J)
+    return 1 + head_len(J, D, P) + (P * s + j) * stage_width(J)
 
 
 @njit(**_JIT)
-def _u_row(J):
-    return 1 + head_len(J) + 2 * N_BLOCKS * stage_width(J)
+def _u_row(J, D, P):
+    return 1 + head_len(J, D, P) + N_BLOCKS * P * stage_width(J)
 
 
 @njit(**_JIT)
-def _point(Q, S, r, src, dst, c, J, KJ, V, load, vj):
-    """Point coupling (inlined twice): the girder under the point gets ``load`` [N / M_n]
-    on the span of coefficient rows ``c``; returns the point's gap rate."""
+def _point(Q, S, r, src, dst, c, J, KJ, g0, V, load, vj):
+    """Point coupling: the girder under the point gets ``load`` [N / M_n] on the span of
+    coefficient rows ``c``; returns the point's gap rate (``g0``: the girder's first
+    state row)."""
     k = int(Q[c, r])
     wd = 0.0
     if k >= 0:
-        q0 = src + 6 + k * J
-        p0 = src + 6 + KJ + k * J
-        d0 = dst + 6 + KJ + k * J
+        q0 = src + g0 + k * J
+        p0 = src + g0 + KJ + k * J
+        d0 = dst + g0 + KJ + k * J
         for n in range(J):
             ph = Q[c + 1 + n, r]
             wd += ph * S[p0 + n, r] + V * Q[c + 1 + J + n, r] * S[q0 + n, r]
@@ -126,64 +144,60 @@ def _rhs(Q, S, r, src, dst, s):
     """``dx/dt`` of run ``r`` from the state in rows ``src ..`` into rows ``dst ..``, with
     coefficient block ``s`` (0: t, 1: t + dt/2, 2: t + dt; 3-5: a sub-step's)."""
     b = 1
-    J = int(Q[b + NJ, r])
-    KJ = int(Q[b + NK, r]) * J
+    J, K, D, P, N = _dims(Q, r)
+    KJ = K * J
+    om0, im0, km0, cm0, fs0, _, px0 = offsets(J, D, P)
     ce = Q[b + CE, r]
     V = Q[b + SPEED, r]
     mag = Q[b + MAG, r]
     xmin = Q[b + XMIN, r]
-    i1 = S[src + 6 + 2 * KJ, r]
-    i2 = S[src + 7 + 2 * KJ, r]
-    d1 = max(S[src + 8 + 2 * KJ, r], xmin)
-    d2 = max(S[src + 9 + 2 * KJ, r], xmin)
-    r1 = 1.0 / d1
-    r2 = 1.0 / d2
-    dF1 = mag * (ce * (i1 * r1) * (i1 * r1) - Q[b + F1, r])
-    dF2 = mag * (ce * (i2 * r2) * (i2 * r2) - Q[b + F2, r])
-    z1 = S[src, r]
-    z2 = S[src + 1, r]
-    zc = S[src + 2, r]
-    v1 = S[src + 3, r]
-    v2 = S[src + 4, r]
-    vc = S[src + 5, r]
-    l1 = Q[b + K1, r] * (z1 - zc) + Q[b + C1, r] * (v1 - vc)
-    l2 = Q[b + K2, r] * (z2 - zc) + Q[b + C2, r] * (v2 - vc)
-    S[dst, r] = v1
-    S[dst + 1, r] = v2
-    S[dst + 2, r] = vc
-    S[dst + 3, r] = (-dF1 - l1) * Q[b + IM1, r]
-    S[dst + 4, r] = (-dF2 - l2) * Q[b + IM2, r]
-    S[dst + 5, r] = (l1 + l2) * Q[b + IMC, r]
+    g0 = 2 * D
+    i0 = g0 + 2 * KJ
+    d0 = i0 + P
+    for j in range(P):  # the force increments, parked in the gap-rate rows
+        rr = S[src + i0 + j, r] * (1.0 / max(S[src + d0 + j, r], xmin))
+        S[dst + d0 + j, r] = mag * (ce * rr * rr - Q[b + fs0 + j, r])
+    for a in range(D):
+        S[dst + a, r] = S[src + D + a, r]
+    for a in range(D):
+        acc = 0.0
+        ka = b + km0 + a * D
+        ca = b + cm0 + a * D
+        for c in range(D):
+            acc += Q[ka + c, r] * S[src + c, r] + Q[ca + c, r] * S[src + D + c, r]
+        if a < P:
+            acc += S[dst + d0 + a, r]
+        S[dst + D + a, r] = -acc * Q[b + im0 + a, r]
     z2w = 2.0 * Q[b + ZETA, r]
     for n in range(J):
-        om = Q[b + HEAD0 + n, r]
+        om = Q[b + om0 + n, r]
         cp = z2w * om
         om2 = om * om
         for m in range(n, KJ, J):
-            p = S[src + 6 + KJ + m, r]
-            S[dst + 6 + m, r] = p
-            S[dst + 6 + KJ + m, r] = -cp * p - om2 * S[src + 6 + m, r]
+            p = S[src + g0 + KJ + m, r]
+            S[dst + g0 + m, r] = p
+            S[dst + g0 + KJ + m, r] = -cp * p - om2 * S[src + g0 + m, r]
     unl = (1.0 - Q[b + LOADREF, r]) * mag
     imn = Q[b + IMN, r]
-    c1 = _stage_row(J, s, 0)
-    c2 = c1 + stage_width(J)
-    rate1 = _point(Q, S, r, src, dst, c1, J, KJ, V,
-                   (dF1 + unl * Q[b + F1, r] + Q[b + P1, r]) * imn, v1)
-    rate2 = _point(Q, S, r, src, dst, c2, J, KJ, V,
-                   (dF2 + unl * Q[b + F2, r] + Q[b + P2, r]) * imn, v2)
     kc = Q[b + KI2CE, r]  # k_I / (2 C_e): k_I / L_e = kc delta
-    u = _u_row(J)
-    S[dst + 6 + 2 * KJ, r] = kc * d1 * (Q[u, r] - i1) + i1 * r1 * rate1
-    S[dst + 7 + 2 * KJ, r] = kc * d2 * (Q[u + 1, r] - i2) + i2 * r2 * rate2
-    S[dst + 8 + 2 * KJ, r] = rate1
-    S[dst + 9 + 2 * KJ, r] = rate2
-    return 10 + 2 * KJ
+    u = _u_row(J, D, P)
+    for j in range(P):
+        dF = S[dst + d0 + j, r]
+        c = _stage_row(J, D, P, s, j)
+        rate = _point(Q, S, r, src, dst, c, J, KJ, g0, V,
+                      (dF + unl * Q[b + fs0 + j, r] + Q[b + px0 + j, r]) * imn,
+                      S[src + D + j, r])
+        i = S[src + i0 + j, r]
+        dl = max(S[src + d0 + j, r], xmin)
+        S[dst + i0 + j, r] = kc * dl * (Q[u + j, r] - i) + i * (1.0 / dl) * rate
+        S[dst + d0 + j, r] = rate
+    return N
 
 
 @njit(**_CALL)
 def _events(Q, S, r):
     """How many points of run ``r`` are on the rail, on their skids, or not finite."""
-    J, K, N = _dims(Q, r)
+    J, K, D, P, N = _dims(Q, r)
     sk = Q[1 + SKID, r]
     n = 0
     if Q[1 + MAG, r] == 0.0:  # the girder alone: the magnets' gaps play no part
@@ -191,8 +205,8 @@ def _events(Q, S, r):
             if not math.isfinite(S[a, r]):
                 return 1
         return 0
-    for j in range(2):
-        g = S[8 + 2 * K * J + j, r]
+    for j in range(P):
+        g = S[N - P + j, r]
         if not (0.0 < g < sk):  # NaN counts
             n += 1
     return n
@@ -222,11 +236,11 @@ def _rk4(Q, S, r, N, h, b0, b1, b2, fresh):
 
 
 @njit(**_CALL)
-def _crossing(Q, r, J, j):
+def _crossing(Q, r, J, D, P, j):
     """The step fraction at which point ``j`` crosses a span end in this step (a
     support: the gap rate has a kink there), or 2.0 when it does not."""
-    c0 = _stage_row(J, 0, j)
-    c2 = _stage_row(J, 2, j)
+    c0 = _stage_row(J, D, P, 0, j)
+    c2 = _stage_row(J, D, P, 2, j)
     if Q[c0, r] == Q[c2, r]:
         return 2.0
     x0 = Q[c0 + 3 + 2 * J, r]
@@ -254,7 +268,7 @@ def _span_shapes(Q, r, c, J, K, L, on_girder, x, x_span):
 
 
 @njit(**_CALL)
-def _sub_block(Q, r, J, blk, s, smid):
+def _sub_block(Q, r, J, D, P, blk, s, smid):
     """Fill coefficient block ``blk`` at step fraction ``s`` for a sub-step whose
     midpoint is ``smid`` (the span each point is on inside the sub-step): the mode
     shapes from the position, the profile by the quadratic through the step's three
@@ -262,11 +276,11 @@ def _sub_block(Q, r, J, blk, s, smid):
     L = Q[1 + SPAN, r]
     K = int(Q[1 + NK, r])
     flex = Q[1 + FLEX, r] == 1.0
-    for j in range(2):
-        c0 = _stage_row(J, 0, j)
-        c1 = _stage_row(J, 1, j)
-        c2 = _stage_row(J, 2, j)
-        c = _stage_row(J, blk, j)
+    for j in range(P):
+        c0 = _stage_row(J, D, P, 0, j)
+        c1 = _stage_row(J, D, P, 1, j)
+        c2 = _stage_row(J, D, P, 2, j)
+        c = _stage_row(J, D, P, blk, j)
         x0 = Q[c0 + 3 + 2 * J, r]
         x2 = Q[c2 + 3 + 2 * J, r]
         x = x0 + s * (x2 - x0)
@@ -289,25 +303,25 @@ def _step_run(dt, S, Q, r):
     event."""
     if Q[EL.Q_LIVE, r] != 1.0:
         return 0
-    J, K, N = _dims(Q, r)
-    s1 = 2.0
-    s2 = 2.0
+    J, K, D, P, N = _dims(Q, r)
+    first = 2.0
     if Q[1 + SPEED, r] != 0.0:
-        s1 = _crossing(Q, r, J, 0)
-        s2 = _crossing(Q, r, J, 1)
-        if s2 < s1:
-            s1, s2 = s2, s1
-    if s1 > 1.0:
+        for j in range(P):
+            first = min(first, _crossing(Q, r, J, D, P, j))
+    if first > 1.0:
         _rk4(Q, S, r, N, dt, 0, 1, 2, False)
     else:
         a = 0.0
-        for b in (s1, s2, 1.0):
-            if b > 1.0 or b <= a:
-                continue
+        while a < 1.0:  # sub-steps between the crossings, in their order
+            b = 1.0
+            for j in range(P):
+                sj = _crossing(Q, r, J, D, P, j)
+                if a < sj < b:
+                    b = sj
             m = 0.5 * (a + b)
-            _sub_block(Q, r, J, 3, a, m)
-            _sub_block(Q, r, J, 4, m, m)
-            _sub_block(Q, r, J, 5, b, m)
+            _sub_block(Q, r, J, D, P, 3, a, m)
+            _sub_block(Q, r, J, D, P, 4, m, m)
+            _sub_block(Q, r, J, D, P, 5, b, m)
             _rk4(Q, S, r, N, (b - a) * dt, 3, 4, 5, True)
             a = b
     _rhs(Q, S, r, 0, N, 2)
@@ -320,8 +334,7 @@ def _profile(pp, r, x):
     n = int(pp[r, IRR_N])
     if n < 2:
         return 0.0, 0.0
-    J = int(pp[r, NJ])
-    t0 = head_len(J)
+    t0 = head_len(int(pp[r, NJ]), int(pp[r, ND]), int(pp[r, NP]))
     h = pp[r, IRR_H]
     uu = (x - pp[r, IRR_X0]) / h
     if uu < 0.0:  # before the table: its first value, level
@@ -349,11 +362,14 @@ def _set_stage(pp, r, Q, s, t):
     shapes and slopes there, the profile and its slope."""
     J = int(pp[r, NJ])
     K = int(pp[r, NK])
+    D = int(pp[r, ND])
+    P = int(pp[r, NP])
+    x0 = offsets(J, D, P)[5]
     L = pp[r, SPAN]
     V = pp[r, SPEED]
-    for j in range(2):
-        c = _stage_row(J, s, j)
-        x = (pp[r, X10] if j == 0 else pp[r, X20]) + V * t
+    for j in range(P):
+        c = _stage_row(J, D, P, s, j)
+        x = pp[r, x0 + j] + V * t
         _span_shapes(Q, r, c, J, K, L, pp[r, FLEX] == 1.0, x, x)
         val, der = _profile(pp, r, x)
         Q[c + 1 + 2 * J, r] = val
@@ -375,18 +391,20 @@ def init(v, pp, x0, S, Q, P):
         Q[EL.Q_LIVE, r] = 1.0
         J = int(pp[r, NJ])
         K = int(pp[r, NK])
-        for k in range(head_len(J)):
+        D = int(pp[r, ND])
+        NP_ = int(pp[r, NP])
+        for k in range(head_len(J, D, NP_)):
             Q[1 + k, r] = pp[r, k]
         for s in range(3):
             _set_stage(pp, r, Q, s, 0.0)
         if _moving(pp, r):
             any_tv = True
-        N = 10 + 2 * K * J
-        u = _u_row(J)
+        N = 2 * D + 2 * K * J + 2 * NP_
+        u = _u_row(J, D, NP_)
         for a in range(N):
             S[a, r] = x0[r, a]
-        Q[u, r] = min(max(x0[r, 6 + 2 * K * J], 0.0), pp[r, IMAX])  # held: the start currents
-        Q[u + 1, r] = min(max(x0[r, 7 + 2 * K * J], 0.0), pp[r, IMAX])
+        for j in range(NP_):  # held: the start currents
+            Q[u + j, r] = min(max(x0[r, N - 2 * NP_ + j], 0.0), pp[r, IMAX])
         _rhs(Q, S, r, 0, N, 0)
     return any_tv, False, 0
 
@@ -395,10 +413,11 @@ def init(v, pp, x0, S, Q, P):
 def commands(v, cmd, S, Q, P):
     R = S.shape[1]
     for r in range(R):
-        u = _u_row(int(Q[1 + NJ, r]))
+        J, K, D, NP_, N = _dims(Q, r)
+        u = _u_row(J, D, NP_)
         imax = Q[1 + IMAX, r]
-        Q[u, r] = min(max(cmd[r], 0.0), imax)
-        Q[u + 1, r] = min(max(cmd[R + r], 0.0), imax)
+        for j in range(NP_):
+            Q[u + j, r] = min(max(cmd[j * R + r], 0.0), imax)
 
 
 @njit(**_JIT)
@@ -409,9 +428,11 @@ def coeffs(v, pp, t, dt, Q):
     for r in range(Q.shape[1]):
         if _moving(pp, r):
             J = int(pp[r, NJ])
-            c0 = _stage_row(J, 0, 0)
-            c2 = _stage_row(J, 2, 0)
-            for a in range(2 * stage_width(J)):  # both points' rows
+            D = int(pp[r, ND])
+            NP_ = int(pp[r, NP])
+            c0 = _stage_row(J, D, NP_, 0, 0)
+            c2 = _stage_row(J, D, NP_, 2, 0)
+            for a in range(NP_ * stage_width(J)):  # every point's rows
                 Q[c0 + a, r] = Q[c2 + a, r]
             _set_stage(pp, r, Q, 1, t + 0.5 * dt)
             _set_stage(pp, r, Q, 2, t + dt)
@@ -441,13 +462,13 @@ def unpin(v, S, Q, P, flag):
 
 @njit(**_JIT)
 def first_stage(v, S, Q, P, r):
-    _rhs(Q, S, r, 0, _dims(Q, r)[2], 0)
+    _rhs(Q, S, r, 0, _dims(Q, r)[4], 0)
 
 
 @njit(**_JIT)
 def first_stage_lanes(v, S, Q, P):
     for r in range(S.shape[1]):
-        _rhs(Q, S, r, 0, _dims(Q, r)[2], 0)
+        _rhs(Q, S, r, 0, _dims(Q, r)[4], 0)
 
 
 @njit(**_JIT)
@@ -484,14 +505,15 @@ def resolve(v, r, t, dt, W, ws, b0, S, Q, P):
     """A point left ``(0, skid)`` in the step from ``t``: the crossing is located on the
     cubic Hermite interpolant of its gap over the step (third order in ``dt``; bisection
     to 2e-13 of the step), every state is put there and the touching gap at its limit."""
-    N = _dims(Q, r)[2]
-    g0 = N - 2
+    N = _dims(Q, r)[4]
+    NP_ = int(Q[1 + NP, r])
+    g0 = N - NP_
     sk = Q[1 + SKID, r]
     best = 2.0
     hit = -1
     code = 0
     level = 0.0
-    for j in range(2):
+    for j in range(NP_):
         a = g0 + j
         g_end = S[a, r]
         if g_end <= 0.0:
@@ -531,17 +553,17 @@ def resolve(v, r, t, dt, W, ws, b0, S, Q, P):
 @njit(**_JIT)
 def outputs(v, j, XD, Q, Y, l0, P):
     """Point ``j``'s measured gap (its state), rate (the magnet's velocity, or the gap
-    rate: a unit at rest on one span, which the Python half enforces) and current."""
+    rate: a vehicle at rest on one span, which the Python half enforces) and current."""
     for r in range(XD.shape[1]):
-        J, K, N = _dims(Q, r)
+        J, K, D, NP_, N = _dims(Q, r)
         KJ = K * J
-        Y[0, l0 + r] = XD[8 + 2 * KJ + j, r]
-        rate = XD[3 + j, r]
+        Y[0, l0 + r] = XD[N - NP_ + j, r]
+        rate = XD[D + j, r]
         if Q[1 + VEL, r] == VEL_GAP:
-            c = _stage_row(J, 0, j)
+            c = _stage_row(J, D, NP_, 0, j)
             k = int(Q[c, r])
             if k >= 0:
                 for n in range(J):
-                    rate -= Q[c + 1 + n, r] * XD[6 + KJ + k * J + n, r]
+                    rate -= Q[c + 1 + n, r] * XD[2 * D + KJ + k * J + n, r]
         Y[1, l0 + r] = rate
-        Y[2, l0 + r] = XD[6 + 2 * KJ + j, r]
+        Y[2, l0 + r] = XD[N - 2 * NP_ + j, r]

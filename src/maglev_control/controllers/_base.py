@@ -162,6 +162,13 @@ class Controller(ABC):
 
     # ---- public API ---------------------------------------------------------------
     @property
+    def second_channel(self) -> str | None:
+        """What the law needs on the second measured row (``y[1]``): None — whatever the
+        plant puts there (its rate); ``"acceleration"`` — the magnet's acceleration,
+        which only some plants supply (the engine refuses a plant that does not)."""
+        return None
+
+    @property
     def compiled(self) -> bool:
         """True when the controller has a compiled law (it then runs on the compiled
         engine; its kernel id comes from the registry)."""

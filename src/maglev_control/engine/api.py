@@ -197,6 +197,13 @@ class RunSpec:
         object.__setattr__(self, "controller", ctrls[0] if P == 1 and not isinstance(
             self.controller, (list, tuple)) else ctrls)
         object.__setattr__(self, "_controllers", ctrls)
+        need = ctrls[0].second_channel
+        if need is not None and need != self.plant.second_channel:
+            raise ConfigurationError(
+                f"controller {ctrls[0].name!r} reads the {need} on the second measured "
+                f"channel, but {type(self.plant).__name__} supplies its "
+                f"{self.plant.second_channel} there (the girder plant: "
+                f"second_channel='acceleration'; or choose the law's other velocity source)")
         x0 = (self.plant.initial_state(self.plant.default_start) if self.initial_state is None
               else self.initial_state)
         object.__setattr__(self, "initial_state", self.plant.check_initial_state(x0))

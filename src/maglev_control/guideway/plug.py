@@ -76,6 +76,11 @@ class GirderPlant(PlantPlug):
     max_duration_s : float
         The profile's table covers the path of a run this long (60 s); past its end the
         track is level at the table's last value.
+    second_channel : "rate" or "acceleration"
+        What each point's second measured channel carries: the rate (above), or the
+        magnet's absolute acceleration from the carrier's equations at the measured
+        (delayed) state — an accelerometer, for laws that estimate the velocity
+        themselves (``current-observer`` with ``velocity_source="acceleration"``).
     profile_taper_m : float
         The profile fades in over this distance from where the front point starts (a
         raised-cosine ramp, 10 m; level before it), so that a run starts at its
@@ -96,6 +101,7 @@ class GirderPlant(PlantPlug):
     profile_step_m: float = 0.05
     max_duration_s: float = 60.0
     profile_taper_m: float = 10.0
+    second_channel: str = "rate"
 
     def __post_init__(self) -> None:
         from .irregularity import Profile
@@ -131,6 +137,12 @@ class GirderPlant(PlantPlug):
             raise ParameterError("velocity='gap' (the gap rate on the second channel) is "
                                  "available for a unit at rest on one span without a "
                                  "profile; use velocity='magnet'")
+        if self.second_channel not in ("rate", "acceleration"):
+            raise ParameterError(f"second_channel = {self.second_channel!r} must be 'rate' or "
+                                 f"'acceleration'")
+        if self.second_channel == "acceleration" and self.case.controller.velocity == "gap":
+            raise ParameterError("second_channel='acceleration' carries the magnet's "
+                                 "acceleration; velocity='gap' names a rate: use one")
         if self.girder_alone_forces_N is not None:
             f = tuple(float(x) for x in self.girder_alone_forces_N)
             if len(f) != self.n_points or not all(math.isfinite(x) for x in f):
@@ -295,6 +307,7 @@ class GirderPlant(PlantPlug):
         p[G.CE], p[G.D0], p[G.KI] = ce, d0, c.k_I_V_A
         p[G.ZETA], p[G.MN], p[G.NJ], p[G.NK] = g.damping_ratio, g.modal_mass_kg, J, self.spans
         p[G.ND], p[G.NP] = D, P
+        p[G.ACC] = 1.0 if self.second_channel == "acceleration" else 0.0
         p[G.IMAX], p[G.SKID] = self.current_limit_A, self.skid_gap_m
         p[G.VEL] = G.VEL_MAGNET if c.velocity == "magnet" else G.VEL_GAP
         p[G.XMIN] = GAP_FLOOR_M
@@ -329,8 +342,9 @@ class GirderPlant(PlantPlug):
         g0 = 2 * D
         girder = list(range(g0, g0 + 2 * KJ))
         N = G.n_state(J, K, D, P)
-        return np.array([[N - P + j, D + j, N - 2 * P + j, *girder] for j in range(P)],
-                        dtype=np.int64)
+        carrier = list(range(2 * D)) if self.second_channel == "acceleration" else []
+        return np.array([[N - P + j, D + j, N - 2 * P + j, *girder, *carrier]
+                         for j in range(P)], dtype=np.int64)
 
     def _rows(self):
         J, K, D, P = self._sizes()
@@ -406,9 +420,11 @@ class GirderPlant(PlantPlug):
         return np.asarray(states)[:, self._rows()[3]]
 
     def outputs_from_states(self, states: np.ndarray) -> dict[str, np.ndarray]:
-        """``gap`` (the gap states), ``velocity`` (the rate the controllers read: the
-        magnets' own velocities, or with ``velocity="gap"`` their velocities relative to
-        the girder under them) and ``current``."""
+        """``gap`` (the gap states), ``velocity`` (the rate: the magnets' own velocities,
+        or with ``velocity="gap"`` their velocities relative to the girder under them;
+        with ``second_channel="acceleration"`` still the magnets' velocities — the
+        acceleration the controllers read is in the result's ``measured["velocity"]``)
+        and ``current``."""
         s = np.asarray(states)
         qs, ps, cur, gaps = self._rows()
         D, P = self.n_dof, self.n_points

@@ -195,6 +195,12 @@ class PlantPlug(ABC):
         return "skids"
 
     @property
+    def second_channel(self) -> str:
+        """What the second measured row carries: ``"rate"`` (a velocity: the magnet's gap
+        rate) or ``"acceleration"`` (a plug that offers it)."""
+        return "rate"
+
+    @property
     def state_delay_s(self) -> float:
         """The longest delay of a delayed-state term (sizes the history); 0: none."""
         return 0.0

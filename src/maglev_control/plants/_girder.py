@@ -52,8 +52,8 @@ from ..engine import _layout as EL
 # (D), K (D x D, row-major), C (D x D), F* (P), x_j0 (P), P_j (P); then the profile
 # table: r at x0 + k h (IRR_N values), then r' there (IRR_N values)
 (CE, D0, KI, ZETA, MN, NJ, IMAX, SKID, VEL, XMIN, NK, SPAN, SPEED, LOADREF, MAG, IRR_N,
- IRR_X0, IRR_H, FLEX, IMN, KI2CE, ND, NP) = range(23)  # IMN = 1 / M_n, KI2CE = k_I / (2 C_e)
-HEAD0 = 23
+ IRR_X0, IRR_H, FLEX, IMN, KI2CE, ND, NP, ACC) = range(24)  # IMN = 1 / M_n, KI2CE = k_I / (2 C_e)
+HEAD0 = 24
 VEL_MAGNET, VEL_GAP = 0.0, 1.0
 
 _JIT = dict(cache=True, error_model="numpy", inline="always")
@@ -550,14 +550,33 @@ def resolve(v, r, t, dt, W, ws, b0, S, Q, P):
     return code, t + best * dt, hit
 
 
+@njit(**_CALL)
+def _acceleration(Q, XD, r, j):
+    """The magnet ``j``'s absolute acceleration at the (delayed) state ``XD``: its row
+    of the carrier's equations (an accelerometer on the magnet)."""
+    b = 1
+    J, K, D, NP_, N = _dims(Q, r)
+    om0, im0, km0, cm0, fs0, _, _ = offsets(J, D, NP_)
+    rr = XD[N - 2 * NP_ + j, r] * (1.0 / max(XD[N - NP_ + j, r], Q[b + XMIN, r]))
+    acc = Q[b + MAG, r] * (Q[b + CE, r] * rr * rr - Q[b + fs0 + j, r])
+    for c in range(D):
+        acc += Q[b + km0 + j * D + c, r] * XD[c, r] + Q[b + cm0 + j * D + c, r] * XD[D + c, r]
+    return -acc * Q[b + im0 + j, r]
+
+
 @njit(**_JIT)
 def outputs(v, j, XD, Q, Y, l0, P):
     """Point ``j``'s measured gap (its state), rate (the magnet's velocity, or the gap
-    rate: a vehicle at rest on one span, which the Python half enforces) and current."""
+    rate: a vehicle at rest on one span, which the Python half enforces; or with
+    ``ACC`` the magnet's acceleration) and current."""
     for r in range(XD.shape[1]):
         J, K, D, NP_, N = _dims(Q, r)
         KJ = K * J
         Y[0, l0 + r] = XD[N - NP_ + j, r]
+        Y[2, l0 + r] = XD[N - 2 * NP_ + j, r]
+        if Q[1 + ACC, r] == 1.0:
+            Y[1, l0 + r] = _acceleration(Q, XD, r, j)
+            continue
         rate = XD[D + j, r]
         if Q[1 + VEL, r] == VEL_GAP:
             c = _stage_row(J, D, NP_, 0, j)
@@ -566,4 +585,3 @@ def outputs(v, j, XD, Q, Y, l0, P):
                 for n in range(J):
                     rate -= Q[c + 1 + n, r] * XD[2 * D + KJ + k * J + n, r]
         Y[1, l0 + r] = rate
-        Y[2, l0 + r] = XD[N - 2 * NP_ + j, r]

@@ -448,3 +448,67 @@ def test_the_compiled_bus_reports_when_its_room_ran_out_and_the_bus_runs_again()
     for rows, pend in ((10, 64), (4096, 3)):  # too few rows; too few pending events
         assert run_bus(*args, np.random.default_rng(0), rows, pend)[1][2] == -1
     _assert_same_bus(bus.run(0.05, engine="compiled"), bus.run(0.05, engine="python"))
+
+
+# ---- several levitation points on one bus (issue 13) --------------------------------
+
+
+def test_the_points_frames_share_one_bus_and_queue_in_identifier_order():
+    """Two sensors sampled at the same instants on one bus: the rear point's frame
+    (lower identifier) wins arbitration, the front point's starts after it and the
+    3-bit intermission; its delay exceeds the rear's by that frame, and each stays
+    within its own analytic worst case (which counts the other point's frame)."""
+    from maglev_control.canbus import CanBusDelay
+
+    d = CanBusDelay(load=0.6, shared_bus=True)
+    bus = d.bus(1e-3, 11, points=2)
+    res = bus.run(0.5)
+    a, b = res.logs["GapSensor"], res.logs["GapSensor2"]
+    bits = 1.0 / bus.bitrate
+    clean = (a.start == a.release) & (b.start > a.start) & (b.start - a.reception < 4 * bits)
+    assert clean.sum() > 100
+    np.testing.assert_allclose((b.start - a.reception)[clean] / bits, 3.0, atol=1e-6)
+    ticks = np.arange(5000) * 1e-4
+    one, two = d.draw_points(ticks, np.random.default_rng(3), 2)
+    late = ticks > 0.01
+    assert np.mean(two.ages[late] - one.ages[late]) > 0.8 * 113 * bits
+    for draw in (one, two):
+        assert draw.stats["shared_bus_points"] == 2
+    # at the lowest priorities the other point's frame blocks the rear one (it may be
+    # on the wire at release) and interferes with the front one: the same worst case,
+    # as the two frames have the same worst-case length
+    assert one.stats["analytic_bound_s"] == pytest.approx(two.stats["analytic_bound_s"],
+                                                          rel=1e-12)
+    alone = d.draw_points(ticks, np.random.default_rng(3), 1)[0]
+    assert "sensor_frame" not in alone.stats
+    for name, draw in (("GapSensor", one), ("GapSensor2", two)):
+        assert draw.stats["sensor_frame"] == name
+        assert np.max(res.delays(name)) <= draw.stats["analytic_bound_s"] + 1e-12
+
+
+def test_a_shared_bus_in_the_engine_gives_each_point_its_own_frames_ages():
+    """The two-point unit with one shared CAN bus: both points' ages come from one bus
+    run (the front point's later), separate instances are refused, and a one-point
+    plant draws exactly what the unshared model draws."""
+    from maglev_control.canbus import CanBusDelay
+    from maglev_control.engine.api import RunSpec, TimeGrid, simulate_batch
+    from maglev_control.guideway import LI2015_TWO_POINT, GirderPlant, current_pd_for
+
+    case = LI2015_TWO_POINT.with_(k_I_V_A=100.0)
+    plant = GirderPlant(case)
+    bus = CanBusDelay(load=0.6, shared_bus=True)
+    grid = TimeGrid(duration_s=0.2, dt_s=1e-5, controller_rate_Hz=1e4)
+    r = simulate_batch([RunSpec(controller=current_pd_for(case), plant=plant, delay=bus,
+                                seed=4)], grid)[0]
+    assert r.status == "completed"
+    late = r.time > 0.01
+    assert np.mean(r.delay[late, 1] - r.delay[late, 0]) > 0.1e-3
+    meta = r.meta["delay"]
+    assert [m["sensor_frame"] for m in meta] == ["GapSensor", "GapSensor2"]
+    with pytest.raises(ConfigurationError, match="one delay model instance"):
+        simulate_batch([RunSpec(controller=current_pd_for(case), plant=plant,
+                                delay=[bus, CanBusDelay(load=0.6, shared_bus=True)])], grid)
+    kw = dict(duration_s=0.05, start="target", seed=2)
+    a = mc.simulate("pd", delay=CanBusDelay(load=0.5, shared_bus=True), **kw)
+    b = mc.simulate("pd", delay=CanBusDelay(load=0.5), **kw)
+    assert np.array_equal(a.delay, b.delay)

@@ -6,12 +6,12 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ..delay import DelayModel, ages_from_arrivals
+from ..delay import DelayDraw, DelayModel, ages_from_arrivals
 from ..errors import ParameterError, check_nonnegative
 from .bus import CanBus
 from .frames import BITRATES, parse_bitrate
 from .rta import response_times
-from .traffic import SENSOR_NAME, background_messages, loop_messages
+from .traffic import background_messages, loop_messages, sensor_name
 
 __all__ = ["CanBusDelay"]
 
@@ -53,6 +53,12 @@ class CanBusDelay(DelayModel):
         Release jitter of the background messages, as a fraction of their period.
     traffic_seed : int
         Seeds the background message set (the bus run itself uses the run's seed).
+    shared_bus : bool
+        For a plant of several levitation points given this one instance for every
+        point: one bus carries every point's sensor frame (identifiers in point order,
+        all sampled at the same instants), so a point's frame may wait behind another
+        point's; each point's ages come from its own frame on that bus. False: each
+        point has a bus of its own (the points' frames never meet).
     """
 
     name = "can"
@@ -62,7 +68,8 @@ class CanBusDelay(DelayModel):
                  period_s: float | None = 1e-3, command_frame: bool = False,
                  buffer: Literal["overwrite", "fifo"] = "overwrite",
                  hop_latency_s: float = 20e-6, bit_error_rate: float = 0.0,
-                 jitter_fraction: float = 0.0, traffic_seed: int = 0) -> None:
+                 jitter_fraction: float = 0.0, traffic_seed: int = 0,
+                 shared_bus: bool = False) -> None:
         self.bitrate = parse_bitrate(bitrate, BITRATES)
         self.load = float(load)
         if not 0.0 <= self.load < 1.0:
@@ -75,20 +82,25 @@ class CanBusDelay(DelayModel):
         self.bit_error_rate = float(bit_error_rate)
         self.jitter_fraction = check_nonnegative("jitter_fraction", jitter_fraction)
         self.traffic_seed = int(traffic_seed)
+        if not isinstance(shared_bus, bool):
+            raise ParameterError(f"shared_bus = {shared_bus!r} must be True or False")
+        self.shared_bus = shared_bus
 
     #: its draws run the compiled bus, which lets go of the GIL: a batch draws its runs'
     #: buses in parallel threads (``simulate_batch``)
     draws_in_threads = True
 
-    def messages(self, period_s: float):
-        """The loop's frames and the background set for a sensor period (planned once
-        per setting and kept: every run's bus has the same frame set, and its own seed)."""
+    def messages(self, period_s: float, points: int = 1):
+        """The loop's frames (``points`` sensor frames) and the background set for a
+        sensor period (planned once per setting and kept: every run's bus has the same
+        frame set, and its own seed)."""
         key = (float(period_s), self.bitrate, self.load, str(self.priority),
-               self.command_frame, self.buffer, self.jitter_fraction, self.traffic_seed)
+               self.command_frame, self.buffer, self.jitter_fraction, self.traffic_seed,
+               int(points))
         cache = self.__dict__.setdefault("_planned", {})
         if key not in cache:
             loop = loop_messages(period_s, self.priority, command=self.command_frame,
-                                 buffer=self.buffer)
+                                 buffer=self.buffer, points=points)
             bg = background_messages(self.bitrate, self.load, reserved=loop,
                                      jitter_fraction=self.jitter_fraction,
                                      seed=self.traffic_seed)
@@ -96,37 +108,55 @@ class CanBusDelay(DelayModel):
         loop, bg = cache[key]
         return list(loop), list(bg)
 
-    def _bound(self, bus: CanBus) -> float:
-        """The sensor frame's analytic worst-case response time (kept per frame set)."""
-        key = tuple(bus.messages)
+    def _bound(self, bus: CanBus, name: str) -> float:
+        """A sensor frame's analytic worst-case response time (kept per frame set)."""
+        key = (tuple(bus.messages), name)
         cache = self.__dict__.setdefault("_bounds", {})
         if key not in cache:
-            cache[key] = response_times(bus.messages, bus.bitrate)[SENSOR_NAME].R_s
+            cache[key] = response_times(bus.messages, bus.bitrate)[name].R_s
         return cache[key]
 
-    def bus(self, period_s: float, seed: int) -> CanBus:
-        loop, bg = self.messages(period_s)
+    def bus(self, period_s: float, seed: int, points: int = 1) -> CanBus:
+        loop, bg = self.messages(period_s, points)
         return CanBus(loop + bg, self.bitrate, bit_error_rate=self.bit_error_rate,
                       hop_latency_s=self.hop_latency_s, seed=seed)
 
+    def draw_points(self, tick_times: np.ndarray, rng: np.random.Generator,
+                    points: int) -> list[DelayDraw]:
+        """One bus run carrying ``points`` sensor frames: each point's ages at
+        ``tick_times`` and statistics (``shared_bus``; the engine calls it once per run
+        with the first point's generator, so one point is the unshared draw)."""
+        t = np.asarray(tick_times, dtype=float)
+        if t.size < 2 and self.period_s is None:
+            raise ParameterError("CanBusDelay needs at least two ticks or an explicit period_s")
+        period = self.period_s or float(t[1] - t[0])
+        bus = self.bus(period, int(rng.integers(0, 2**31 - 1)), points)
+        res = bus.run(float(t[-1]) + 2 * period)
+        out = []
+        for p in range(points):
+            name = sensor_name(p)
+            log = res.logs[name]
+            delays = np.where(log.lost, np.nan, res.delays(name))
+            stats = {"achieved_load": res.offered_load, "carried_load": res.load,
+                     "analytic_bound_s": self._bound(bus, name) + 2 * self.hop_latency_s,
+                     "sensor_samples": int(log.lost.size), "sensor_lost": int(log.lost.sum())}
+            if points > 1:
+                stats.update(sensor_frame=name, shared_bus_points=points)
+            ages = ages_from_arrivals(log.activation, delays, t)
+            if not (np.all(np.isfinite(ages)) and np.all(ages >= 0.0)):
+                raise ParameterError(f"{name}: ages outside [0, inf)")
+            out.append(DelayDraw(ages, stats))
+        return out
+
     def _ages_impl(self, tick_times: np.ndarray,
                    rng: np.random.Generator) -> tuple[np.ndarray, dict[str, Any]]:
-        if tick_times.size < 2 and self.period_s is None:
-            raise ParameterError("CanBusDelay needs at least two ticks or an explicit period_s")
-        period = self.period_s or float(tick_times[1] - tick_times[0])
-        bus = self.bus(period, int(rng.integers(0, 2**31 - 1)))
-        res = bus.run(float(tick_times[-1]) + 2 * period)
-        log = res.logs[SENSOR_NAME]
-        delays = np.where(log.lost, np.nan, res.delays(SENSOR_NAME))
-        stats = {"achieved_load": res.offered_load, "carried_load": res.load,
-                 "analytic_bound_s": self._bound(bus) + 2 * self.hop_latency_s,
-                 "sensor_samples": int(log.lost.size), "sensor_lost": int(log.lost.sum())}
-        return ages_from_arrivals(log.activation, delays, tick_times), stats
+        d = self.draw_points(tick_times, rng, 1)[0]
+        return d.ages, d.stats
 
     def describe(self) -> dict[str, Any]:
         d = {"delay_model": self.name, "bitrate": self.bitrate, "target_load": self.load,
              "priority": self.priority, "period_s": self.period_s,
              "command_frame": self.command_frame, "buffer": self.buffer,
              "hop_latency_s": self.hop_latency_s, "bit_error_rate": self.bit_error_rate,
-             "traffic_seed": self.traffic_seed}
+             "traffic_seed": self.traffic_seed, "shared_bus": self.shared_bus}
         return d

@@ -25,7 +25,8 @@ from .bus import Message
 from .frames import stuffed_body_bits
 
 __all__ = ["load_dbc", "loop_messages", "background_messages", "expected_frame_bits",
-           "message_frame_bits", "DEFAULT_PERIODS_S", "SENSOR_NAME", "COMMAND_NAME"]
+           "message_frame_bits", "DEFAULT_PERIODS_S", "SENSOR_NAME", "COMMAND_NAME",
+           "sensor_name"]
 
 SENSOR_NAME = "GapSensor"
 COMMAND_NAME = "CurrentCommand"
@@ -111,21 +112,33 @@ def _priority_id(priority: str | int, offset: int) -> int:
                          f"got {priority!r}")
 
 
+def sensor_name(p: int) -> str:
+    """The gap-sensor frame of levitation point ``p`` (0: ``GapSensor``, then
+    ``GapSensor2``, ...)."""
+    return SENSOR_NAME if p == 0 else f"{SENSOR_NAME}{p + 1}"
+
+
 def loop_messages(period_s: float, priority: str | int = "lowest", *, command: bool = False,
                   buffer: Literal["fifo", "overwrite"] = "overwrite",
-                  phase_s: float = 0.0) -> list[Message]:
-    """The gap-sensor frame (and the command frame) at ``period_s``.
+                  phase_s: float = 0.0, points: int = 1) -> list[Message]:
+    """The gap-sensor frame of each of ``points`` levitation points (and the command
+    frame) at ``period_s``, every sensor sampling at the same instants.
 
-    ``priority`` sets the sensor frame's identifier: ``"highest"`` (0x010),
-    ``"lowest"`` (0x7F0) or an identifier; the command frame gets the next one.
+    ``priority`` sets the first sensor frame's identifier: ``"highest"`` (0x010),
+    ``"lowest"`` (0x7F0) or an identifier; point ``p``'s frame gets the ``p``-th next
+    one (the rear point wins arbitration), the command frame the one after them.
     """
     check_positive("period_s", period_s, "s")
+    if not (isinstance(points, (int, np.integer)) and 1 <= points <= 8):
+        raise ParameterError(f"points = {points!r} must be an integer in [1, 8]")
     db = load_dbc()
     sid = _priority_id(priority, 0)
-    out = [Message(SENSOR_NAME, sid, db.get_message_by_name(SENSOR_NAME).length,
-                   period_s=period_s, phase_s=phase_s, buffer=buffer, payload=_sensor_payload)]
+    n = db.get_message_by_name(SENSOR_NAME).length
+    out = [Message(sensor_name(p), sid + p, n, period_s=period_s, phase_s=phase_s,
+                   buffer=buffer, payload=_sensor_payload) for p in range(points)]
     if command:
-        out.append(Message(COMMAND_NAME, sid + 1, db.get_message_by_name(COMMAND_NAME).length,
+        out.append(Message(COMMAND_NAME, sid + points,
+                           db.get_message_by_name(COMMAND_NAME).length,
                            period_s=period_s, phase_s=phase_s, buffer=buffer,
                            payload=_command_payload))
     return out

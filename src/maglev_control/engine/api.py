@@ -276,6 +276,14 @@ class _Packed:
 def _pack_run(spec: RunSpec, grid: TimeGrid) -> _Packed:
     P = spec.n_points
     cps, css, ages, stats = [], [], [], []
+    shared = None
+    d0 = spec.delays[0]
+    if P > 1 and getattr(d0, "shared_bus", False):
+        if any(d is not d0 for d in spec.delays):
+            raise ConfigurationError("a shared bus (shared_bus=True) carries every point's "
+                                     "frame: give the run one delay model instance for all "
+                                     "its points")
+        shared = d0.draw_points(grid.tick_times(), np.random.default_rng([spec.seed, 1]), P)
     for p in range(P):
         st = spec.controllers[p].init(spec.plant.point_plant(p), grid.period_s)
         cps.append(st.params)
@@ -283,7 +291,10 @@ def _pack_run(spec: RunSpec, grid: TimeGrid) -> _Packed:
         d = spec.delays[p]
         rng = np.random.default_rng([spec.seed, 1] if p == 0 else [spec.seed, 1, p])
         const = d.constant_value
-        drawn = d.draw(grid.tick_times(), rng) if const is None else None
+        if shared is not None:
+            drawn = shared[p]
+        else:
+            drawn = d.draw(grid.tick_times(), rng) if const is None else None
         ages.append(np.array([const]) if drawn is None else drawn.ages)
         stats.append({} if drawn is None else drawn.stats)
     tau = spec.plant.state_delay_s

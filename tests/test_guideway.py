@@ -355,6 +355,55 @@ def test_bad_parameters_are_refused_with_the_allowed_range():
 # ---- command line ---------------------------------------------------------------------
 
 
+def test_parameter_maps_classify_the_loss_and_agree_with_closed_forms():
+    """Stability maps over two parameters: on a rigid guideway the real root crosses 0
+    exactly where the static stiffness vanishes, k_p = i0 / delta0 (divergent below,
+    the current loop's DC gain being 1); along the delay axis the sign change brackets
+    the exact delay margin; high k_p self-excites through a complex pair (Hopf)."""
+    from maglev_control.guideway.study import parameter_map
+
+    u = CASE.unit
+    kc = float(u.equilibrium_currents_A[0] / u.nominal_gap_m)
+    rig = parameter_map(CASE, ("f1_Hz", [5.0]), ("k_p_A_m", [0.98 * kc, 1.02 * kc]),
+                        flexible=False)
+    assert rig["kind"][:, 0].tolist() == [2, 0]
+    A = GirderModel(CASE.with_(k_p_A_m=kc)).rigid().jacobian()
+    ev = np.linalg.eigvals(A)
+    assert np.min(np.abs(ev)) < 1e-9 * np.max(np.abs(ev))  # a zero root at k_p = i0/delta0
+    hi = parameter_map(CASE, ("f1_Hz", [5.589]), ("k_p_A_m", [5500.0 * 2.4]))
+    assert hi["kind"][0, 0] == 1 and hi["frequency_Hz"][0, 0] > 1.0
+    k = 100.0
+    tau = delay_margins(CASE, [k])[0].flexible.tau_s
+    dm = parameter_map(CASE, ("delay_s", [0.97 * tau, 1.03 * tau]), ("k_I_V_A", [k]))
+    assert dm["alpha_1_s"][0, 0] < 0.0 < dm["alpha_1_s"][0, 1]
+    assert dm["kind"][0].tolist() == [0, 1]
+    with pytest.raises(ParameterError, match="map axis"):
+        parameter_map(CASE, ("mass", [1.0]), ("k_I_V_A", [80.0]))
+    with pytest.raises(ParameterError, match="differ"):
+        parameter_map(CASE, ("k_I_V_A", [1.0]), ("k_I_V_A", [80.0]))
+
+
+def test_cli_guideway_other_vehicle_levels_and_the_case_table(tmp_path, capsys):
+    """``--case`` reaches every shipped case (the CLI's list is the package's), and the
+    eigenvalue study names the vehicle and its per-point equilibrium."""
+    import json
+
+    from maglev_control.cli import GUIDEWAY_CASES, main
+    from maglev_control.guideway import CASES
+
+    assert set(GUIDEWAY_CASES) == set(CASES)
+    assert main(["guideway", "eig", "--case", "four-point-bogie", "--k-I", "65",
+                 "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "four-point bogie (V3)" in out and "15696.0000 N" in out
+    rep = json.loads((tmp_path / "guideway.json").read_text())
+    assert rep["case"]["n_points"] == 4 and rep["case"]["name"] == "four-point-bogie"
+    assert "not from the literature" in rep["case"]["source"]
+    assert main(["guideway", "eig", "--case", "seed-one-point", "--k-I", "40",
+                 "--out", str(tmp_path)]) == 0
+    assert "one-magnet carrier (V1)" in capsys.readouterr().out
+
+
 def test_cli_guideway_writes_its_tables_and_figures(tmp_path, capsys):
     import json
 

@@ -243,6 +243,34 @@ def test_cli_guideway_run_writes_the_run_and_the_report(tmp_path, capsys):
     assert cols.shape[1] == 7 and cols[-1, 0] == pytest.approx(3.0)
 
 
+def test_cli_guideway_run_other_vehicles_the_observer_and_a_shared_bus(tmp_path, capsys):
+    """The observer law on the magnets' accelerometers with both points' frames on one
+    CAN bus holds the unit at 80 V/A; the four-point bogie runs with a column per point;
+    the one-magnet carrier rides (V1)."""
+    import json
+
+    from maglev_control.cli import main
+
+    assert main(["guideway", "run", "--law", "current-observer", "--bus-load", "0.6",
+                 "--k-I", "80", "--duration", "0.5", "--out", str(tmp_path)]) == 0
+    run = json.loads((tmp_path / "guideway.json").read_text())["run"]
+    assert run["status"] == "completed" and run["rigid_status"] == "completed"
+    assert run["law"] == "current-observer" and "CAN bus at 0.6" in run["delay"]
+    assert "no linear root to compare" in run["text"]
+    assert main(["guideway", "run", "--case", "four-point-bogie", "--duration", "0.5",
+                 "--out", str(tmp_path)]) == 0
+    head = (tmp_path / "run.csv").read_text().splitlines()[0].split(",")
+    assert head[1:5] == ["gap1_m", "gap2_m", "gap3_m", "gap4_m"] and len(head) == 11
+    assert main(["guideway", "ride", "--case", "seed-one-point", "--ride-k-I", "40",
+                 "--spans", "1", "--speed", "20", "--out", str(tmp_path)]) == 0
+    ride = json.loads((tmp_path / "guideway.json").read_text())["ride"]
+    assert ride["girder"]["status"] == "completed" and ride["rigid"]["status"] == "completed"
+    capsys.readouterr()
+    assert main(["guideway", "run", "--bus-load", "0.6", "--delay", "1e-3", "--out",
+                 str(tmp_path)]) == 2
+    assert "give one" in capsys.readouterr().err
+
+
 # ---- moving over spans ------------------------------------------------------------------
 
 

@@ -50,6 +50,11 @@ def _gap(text: str) -> float:
     return parse_quantity(text, _GAP_UNITS, "m")
 
 
+#: the shipped guideway cases (guideway.CASES; kept here so that building the parser
+#: imports no compiled code)
+GUIDEWAY_CASES = ("li2015-two-point", "seed-one-point", "four-point-bogie")
+
+
 def _freq(text: str) -> float:
     return parse_quantity(text, _FREQ_UNITS, "hz")
 
@@ -556,12 +561,26 @@ def _cmd_guideway(args: argparse.Namespace) -> int:
     import numpy as np
 
     from .errors import ConfigurationError
-    from .guideway import LI2015_TWO_POINT, GirderModel, static_deflection_exact
-    from .guideway.study import critical_gain, delay_margins, dominant, stability_map
-    from .plotting import plot_guideway_eigenvalues, plot_guideway_map, plot_guideway_margins
+    from .guideway import CASES, GirderModel, static_deflection_exact
+    from .guideway.study import (
+        critical_gain,
+        delay_margins,
+        dominant,
+        parameter_map,
+        stability_map,
+    )
+    from .plotting import (
+        plot_guideway_eigenvalues,
+        plot_guideway_map,
+        plot_guideway_margins,
+        plot_guideway_param_maps,
+    )
 
-    base = LI2015_TWO_POINT.with_(n_modes=args.modes, velocity=args.velocity,
+    base = CASES[args.case].with_(n_modes=args.modes, velocity=args.velocity,
                                   **({"f1_Hz": args.f1} if args.f1 is not None else {}))
+    if args.law == "current-observer" and args.velocity == "gap":
+        raise ConfigurationError("--law current-observer reads the magnets' accelerometers; "
+                                 "--velocity gap names a rate: use one")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     what = ({"eig", "margin", "map", "run", "ride", "fryba"} if args.action == "all"
@@ -577,22 +596,35 @@ def _cmd_guideway(args: argparse.Namespace) -> int:
     eq = m0.equilibrium()
     exact = static_deflection_exact(g.span_m, g.bending_stiffness_Nm2, eq.load_N,
                                     u.positions_m, u.positions_m)
-    report: dict = {"case": m0.describe(), "interpretation": {
+    report: dict = {"case": {**m0.describe(), "name": args.case}, "interpretation": {
         "delay": "the same delay on every point's measurement (gap and the velocity k_d "
                  "multiplies); the chopper's current loop acts on the undelayed current",
-        "velocity_feedback": args.velocity, "rigid": "the girder states removed (w = 0)"}}
+        "velocity_feedback": args.velocity, "rigid": "the girder states removed (w = 0)",
+        "law": args.law + (" (gap LPF 80 us, second-order observer 400 pi rad/s fusing the "
+                           "gap with the magnet's accelerometer)"
+                           if args.law == "current-observer" else " (the magnet's velocity "
+                           "measured exactly)"),
+        "bus": (f"one CAN bus at load {args.bus_load:g} carrying every point's sensor frame"
+                if args.bus_load else "no bus")}}
     report["equilibrium"] = {"load_N": eq.load_N.tolist(), "current_A": eq.current_A.tolist(),
                              "deflection_mm": (eq.deflection_m * 1e3).tolist(),
                              "deflection_exact_mm": (exact * 1e3).tolist(),
                              "truncation_um": ((eq.deflection_m - exact) * 1e6).tolist()}
-    print(f"maglev guideway: two-point unit on a {g.span_m:g} m girder, f1 = "
-          f"{g.frequencies_Hz[0]:.4g} Hz, {g.n_modes} mode(s), k_d on the "
+    print(f"maglev guideway: {m0.describe()['model']} ({args.case}), {g.span_m:g} m span, "
+          f"f1 = {g.frequencies_Hz[0]:.4g} Hz, {g.n_modes} mode(s), k_d on the "
           f"{args.velocity} velocity")
     print(f"  source: {base.source}")
-    print(f"  equilibrium: {eq.load_N[0]:.4f} N and {eq.current_A[0]:.5f} A per point; "
-          f"girder {eq.deflection_m[0] * 1e3:.6f} mm under each magnet "
-          f"(exact beam {exact[0] * 1e3:.6f} mm: {g.n_modes} mode(s) cost "
-          f"{(eq.deflection_m[0] - exact[0]) * 1e6:+.3f} um)")
+
+    def per_point(v, fmt):
+        v = np.asarray(v)
+        return (format(v[0], fmt) if np.ptp(v) <= 1e-12 * max(1.0, abs(v[0])) else
+                "[" + ", ".join(format(x, fmt) for x in v) + "]")
+
+    print(f"  equilibrium: {per_point(eq.load_N, '.4f')} N and "
+          f"{per_point(eq.current_A, '.5f')} A per point; girder "
+          f"{per_point(eq.deflection_m * 1e3, '.6f')} mm under the magnets (exact beam "
+          f"{per_point(exact * 1e3, '.6f')} mm: {g.n_modes} mode(s) cost "
+          f"{per_point((eq.deflection_m - exact) * 1e6, '+.3f')} um)")
     figs = []
     if "eig" in what:
         eigs, rows = {}, []
@@ -659,6 +691,45 @@ def _cmd_guideway(args: argparse.Namespace) -> int:
         p = out / "stability_map.png"
         plot_guideway_map(smap, (f1s, crit), p)
         figs.append(p)
+        # (k_p, k_d) x f1 at the case's k_I, and k_I x delay: how stability is lost
+        f1m = np.linspace(3.0, 15.0, 25)
+        kp0, kd0 = base.controller.k_p_A_m, base.controller.k_d_As_m
+        maps = [parameter_map(base, ("f1_Hz", f1m), ("k_p_A_m", np.linspace(0.2, 2.4, 23) * kp0)),
+                parameter_map(base, ("f1_Hz", f1m), ("k_d_As_m", np.linspace(0.1, 3.0, 24) * kd0)),
+                parameter_map(base, ("delay_s", np.linspace(0.0, 2.0e-3, 21)),
+                              ("k_I_V_A", np.linspace(40.0, 200.0, 17)))]
+        kIm = np.linspace(40.0, 200.0, 33)
+        mcurve = delay_margins(base, kIm)
+        p = out / "stability_maps.png"
+        plot_guideway_param_maps(maps, p, margins=(kIm, [c.rigid.tau_s for c in mcurve],
+                                                   [c.flexible.tau_s for c in mcurve]),
+                                 title=f"{args.case}: hatched divergent, other red Hopf "
+                                       f"(self-excited); k_I = {base.controller.k_I_V_A:g} V/A "
+                                       f"in the gain maps")
+        figs.append(p)
+        losses = []
+        for mp in maps:
+            unstable = mp["kind"] > 0
+            hopf = mp["kind"] == 1
+            losses.append({"x": mp["x_name"], "y": mp["y_name"],
+                           "points": int(mp["kind"].size), "unstable": int(unstable.sum()),
+                           "hopf": int(hopf.sum()), "divergent": int((mp["kind"] == 2).sum()),
+                           "hopf_frequency_Hz": ([float(np.min(mp["frequency_Hz"][hopf])),
+                                                  float(np.max(mp["frequency_Hz"][hopf]))]
+                                                 if hopf.any() else None)})
+            print(f"  map {mp['y_name']} x {mp['x_name']}: {losses[-1]['unstable']} of "
+                  f"{losses[-1]['points']} points unstable ({losses[-1]['hopf']} Hopf"
+                  + (f" at {losses[-1]['hopf_frequency_Hz'][0]:.1f}.."
+                     f"{losses[-1]['hopf_frequency_Hz'][1]:.1f} Hz" if hopf.any() else "")
+                  + f", {losses[-1]['divergent']} divergent)")
+            name = f"map_{mp['y_name']}_vs_{mp['x_name']}.csv"
+            with open(out / name, "w") as f:
+                f.write(f"{mp['y_name']},{mp['x_name']},alpha_1_s,frequency_Hz,kind\n")
+                for a, yy in enumerate(mp["y"]):
+                    for b, xx in enumerate(mp["x"]):
+                        f.write(f"{yy},{xx},{mp['alpha_1_s'][a, b]},{mp['frequency_Hz'][a, b]},"
+                                f"{mp['kind'][a, b]}\n")
+        report["stability_maps"] = losses
     if "run" in what:
         figs += _guideway_run(args, base, report, out)
     if "ride" in what:
@@ -674,52 +745,97 @@ def _cmd_guideway(args: argparse.Namespace) -> int:
     return 0
 
 
+def _guideway_law(args: argparse.Namespace, case):
+    """The per-point law, the plant's second channel and the measurement delay that
+    ``--law``, ``--bus-load`` and ``--delay`` ask for."""
+    from .canbus import CanBusDelay
+    from .controllers import get_controller
+    from .errors import ConfigurationError
+    from .guideway import current_pd_for
+
+    if args.law == "current-observer":
+        c = case.controller
+        law = get_controller("current-observer", k_p_A_per_m=c.k_p_A_m,
+                             k_d_A_s_per_m=c.k_d_As_m, velocity_source="acceleration")
+        channel = "acceleration"
+    else:
+        law, channel = current_pd_for(case), "rate"
+    if args.bus_load and args.delay:
+        raise ConfigurationError("--bus-load (a CAN bus's delays) and --delay (a constant "
+                                 "one) both set the measurement delay: give one")
+    delay = CanBusDelay(load=args.bus_load, shared_bus=True) if args.bus_load else args.delay
+    return law, channel, delay
+
+
+def _delay_words(args: argparse.Namespace) -> str:
+    return (f"one CAN bus at {args.bus_load:g} load for every point's frame" if args.bus_load
+            else f"measurement delay {args.delay * 1e3:g} ms")
+
+
 def _guideway_run(args: argparse.Namespace, base, report: dict, out: Path) -> list[Path]:
-    """``maglev guideway run``: the unit in the compiled engine on the girder and on a
+    """``maglev guideway run``: the vehicle in the compiled engine on the girder and on a
     rigid guideway, from a push on the rear magnet."""
     import numpy as np
 
     from .analysis import rightmost_roots_ss
     from .engine.api import RunSpec, TimeGrid, simulate_batch
-    from .guideway import GirderPlant, current_pd_for
+    from .guideway import GirderPlant
     from .guideway.comfort import fra_1994, sperling_wz, weighted_rms
     from .guideway.study import envelope_fit
     from .plotting import plot_guideway_energy, plot_guideway_run
 
     kI = args.k_I[0]
     case = base.with_(k_I_V_A=kI)
+    law, channel, delay = _guideway_law(args, case)
     grid = TimeGrid(duration_s=args.duration, dt_s=1e-5, controller_rate_Hz=args.rate)
     specs = []
     for flexible in (True, False):
-        plant = GirderPlant(case, flexible=flexible)
+        plant = GirderPlant(case, flexible=flexible, second_channel=channel)
         x0 = plant.initial_state()
         x0[0] += args.push
-        specs.append(RunSpec(controller=current_pd_for(case), plant=plant, initial_state=x0,
-                             delay=args.delay))
-    print(f"  run: k_I = {kI:g} V/A, {args.duration:g} s at dt 10 us, control at "
-          f"{args.rate:g} Hz, measurement delay {args.delay * 1e3:g} ms, rear magnet pushed "
+        specs.append(RunSpec(controller=law, plant=plant,
+                             initial_state=plant.check_initial_state(x0), delay=delay,
+                             seed=args.seed))
+    print(f"  run: k_I = {kI:g} V/A, {args.duration:g} s at dt 10 us, {args.law} at "
+          f"{args.rate:g} Hz, {_delay_words(args)}, rear magnet pushed "
           f"{args.push * 1e6:g} um (compiled engine, both guideways)")
     flex, rigid = simulate_batch(specs, grid)
     plant = specs[0].plant
     model = plant.model()
-    J = case.girder.n_modes
+    J, D, P = case.girder.n_modes, model.n_dof, model.n_points
     mid = np.sin(np.arange(1, J + 1) * np.pi / 2)
     st = flex.states
-    midspan = st[:, 6:6 + J] @ mid
-    growth, freq = envelope_fit(flex.time, st[:, 6], after_s=min(1.0, 0.2 * flex.t_end))
-    A0, A1 = model.delay_split()
-    root = rightmost_roots_ss(A0, A1, args.delay + 0.5 / args.rate, k=1)[0]
+    midspan = st[:, 2 * D:2 * D + J] @ mid
+    comparable = args.law == "current-pd" and not args.bus_load
+    n = model.n_state
+    signal = st[:, 2 * D]  # the girder's first mode
+    if comparable:
+        A0, A1 = model.delay_split()
+        tau = args.delay + 0.5 / args.rate
+        root = rightmost_roots_ss(A0, A1, tau, k=1)[0]
+        # the root's own mode: the run projected on the left null vector of
+        # s I - A0 - A1 exp(-s tau) (other modes fall out of the fit)
+        Ms = root * np.eye(n) - A0 - A1 * np.exp(-root * tau)
+        u = np.linalg.svd(Ms)[0][:, -1]
+        signal = np.real((st[:, :n] - model.equilibrium_state()) @ np.conj(u))
+    else:
+        root = complex("nan")
+    growth, freq = envelope_fit(flex.time, signal, after_s=min(1.0, 0.2 * flex.t_end))
     flow = model.energy_flow(st)
     half = flex.time > 0.5 * flex.t_end
     a_up = -model.body_acceleration(st)
     comfort = {"sperling_wz": sperling_wz(flex.time, a_up),
                "iso2631_aw_m_s2": weighted_rms(flex.time, a_up)}
     fra = fra_1994(a_up)
+    d0 = case.unit.nominal_gap_m
+    lin = (f"of the run projected on the mode of the linear loop's rightmost root, against "
+           f"that root {root.real:+.4f} 1/s at {abs(root.imag) / (2 * np.pi):.4f} Hz (delay "
+           f"+ half a control period)" if comparable else "of the girder's first mode (the "
+           "linear model has neither the observer nor the bus: no linear root to compare)")
     text = (f"Girder: {flex.status} at t = {flex.t_end:.3g} s; envelope growth {growth:+.4f} "
-            f"1/s at {freq:.4f} Hz against the linear loop's rightmost root "
-            f"{root.real:+.4f} 1/s at {abs(root.imag) / (2 * np.pi):.4f} Hz (delay + half a "
-            f"control period). Rigid guideway: {rigid.status}, gap within "
-            f"{np.max(np.abs(rigid.gap[-100:] - 0.01)) * 1e6:.3g} um of 10 mm at the end. "
+            f"1/s at {freq:.4f} Hz {lin}. Rigid guideway: {rigid.status}, gap within "
+            f"{np.max(np.abs(rigid.gap[-100:] - d0)) * 1e6:.3g} um of {d0 * 1e3:g} mm at "
+            f"the end. "
             f"Energy audit over the second half: input {np.mean(flow.input_W[half]):.4g} W "
             f"against girder damping {np.mean(flow.damping_W[half]):.4g} W. Car body: "
             f"Sperling Wz {comfort['sperling_wz']:.3f}, ISO 2631 a_w "
@@ -727,7 +843,8 @@ def _guideway_run(args: argparse.Namespace, base, report: dict, out: Path) -> li
             f"{'held' if fra.holds else 'NOT held'} (peaks +{fra.peak_up_g:.3g} g / "
             f"-{fra.peak_down_g:.3g} g).")
     print("  " + text)
-    report["run"] = {"k_I_V_A": kI, "status": flex.status, "t_end_s": flex.t_end,
+    report["run"] = {"k_I_V_A": kI, "law": args.law, "delay": _delay_words(args),
+                     "status": flex.status, "t_end_s": flex.t_end,
                      "growth_1_s": growth, "frequency_Hz": freq,
                      "linear_root": [root.real, root.imag], "rigid_status": rigid.status,
                      "mean_input_W": float(np.mean(flow.input_W[half])),
@@ -737,14 +854,18 @@ def _guideway_run(args: argparse.Namespace, base, report: dict, out: Path) -> li
                                              "holds": fra.holds},
                      "text": text}
     step = max(1, flex.time.size // 20000)
-    cols = np.column_stack([flex.time, flex.gap, midspan, flex.current, -a_up])[::step]
-    np.savetxt(out / "run.csv", cols, delimiter=",", header="time_s,gap1_m,gap2_m,"
-               "midspan_m,current1_A,current2_A,body_acc_down_m_s2", comments="")
+    gaps = np.asarray(flex.gap).reshape(flex.time.size, -1)
+    cur = np.asarray(flex.current).reshape(flex.time.size, -1)
+    cols = np.column_stack([flex.time, gaps, midspan, cur, -a_up])[::step]
+    head = ",".join(["time_s", *(f"gap{j + 1}_m" for j in range(P)), "midspan_m",
+                     *(f"current{j + 1}_A" for j in range(P)), "body_acc_down_m_s2"])
+    np.savetxt(out / "run.csv", cols, delimiter=",", header=head, comments="")
     p1, p2 = out / "run.png", out / "energy.png"
     n = min(rigid.time.size, flex.time.size)
     plot_guideway_run(flex.time[:n:step], flex.gap[:n:step], midspan[:n:step],
                       flex.current[:n:step], p1, rigid_gaps=rigid.gap[:n:step],
-                      title=f"k_I = {kI:g} V/A, delay {args.delay * 1e3:g} ms")
+                      title=f"{args.case}, k_I = {kI:g} V/A, {args.law}, {_delay_words(args)}",
+                      nominal_gap_m=d0)
     plot_guideway_energy(flex.time[::step], type(flow)(*(a[::step] for a in (
         flow.girder_J, flow.input_W, flow.external_W, flow.damping_W))), p2)
     print(f"wrote {out / 'run.csv'}")
@@ -752,31 +873,32 @@ def _guideway_run(args: argparse.Namespace, base, report: dict, out: Path) -> li
 
 
 def _guideway_ride(args: argparse.Namespace, base, report: dict, out: Path) -> list[Path]:
-    """``maglev guideway ride``: the unit crossing spans at speed on a rough track, on
+    """``maglev guideway ride``: the vehicle crossing spans at speed on a rough track, on
     the girder and on a rigid guideway; the car body's ride comfort."""
     import numpy as np
 
     from .engine.api import RunSpec, TimeGrid, simulate_batch
-    from .guideway import GirderPlant, current_pd_for
+    from .guideway import GirderPlant
     from .guideway.comfort import fra_1994, sperling_wz, weighted_rms
     from .guideway.irregularity import synthesize
     from .plotting import plot_guideway_ride
 
     case = base.with_(k_I_V_A=args.ride_k_I)
+    law, channel, delay = _guideway_law(args, case)
     V, K = args.speed, args.spans
     L = case.girder.span_m
-    sep = case.unit.positions_m[1] - case.unit.positions_m[0]
+    sep = case.unit.positions_m[-1] - case.unit.positions_m[0]
     duration = round((K * L + sep + 2.0) / V, 3)
     # wavelengths 1-80 m (the German spectrum's band of interest), components on 0.01 rad/m
     prof = synthesize(2 * np.pi / 80.0, 2 * np.pi / 1.0, 0.01, level=args.level,
                       scale=args.scale, seed=args.seed)
     grid = TimeGrid(duration_s=duration, dt_s=1e-5, controller_rate_Hz=args.rate)
-    specs = [RunSpec(controller=current_pd_for(case), plant=GirderPlant(
-        case, flexible=f, speed_m_s=V, spans=K, profile=prof, max_duration_s=duration + 0.1),
-        delay=args.delay) for f in (True, False)]
+    specs = [RunSpec(controller=law, plant=GirderPlant(
+        case, flexible=f, speed_m_s=V, spans=K, profile=prof, max_duration_s=duration + 0.1,
+        second_channel=channel), delay=delay, seed=args.seed) for f in (True, False)]
     print(f"  ride: k_I = {args.ride_k_I:g} V/A at {V:g} m/s over {K} span(s) of {L:g} m, "
-          f"{args.level} track x{args.scale:g} (seed {args.seed}), delay "
-          f"{args.delay * 1e3:g} ms: {duration:g} s")
+          f"{args.level} track x{args.scale:g} (seed {args.seed}), {args.law}, "
+          f"{_delay_words(args)}: {duration:g} s")
     flex, rigid = simulate_batch(specs, grid)
     model = specs[0].plant.model()
     rows = {}
@@ -796,7 +918,8 @@ def _guideway_ride(args: argparse.Namespace, base, report: dict, out: Path) -> l
               f"-{fra.peak_down_g:.3g} g); gaps {rows[name]['gap_range_mm'][0]:.3f}.."
               f"{rows[name]['gap_range_mm'][1]:.3f} mm")
     report["ride"] = {"k_I_V_A": args.ride_k_I, "speed_m_s": V, "spans": K,
-                      "profile": prof.description, "delay_s": args.delay, **rows}
+                      "profile": prof.description, "delay": _delay_words(args),
+                      "law": args.law, **rows}
     p = out / "ride.png"
     plot_guideway_ride(flex.time, accs, flex.gap, rigid.gap, p,
                        title=f"{V:g} m/s, {args.level} track, k_I = {args.ride_k_I:g} V/A")
@@ -820,19 +943,21 @@ def _guideway_fryba(base, report: dict, out: Path) -> list[Path]:
     f1, L = float(g.frequencies_Hz[0]), g.span_m
     alphas = np.array([0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5])
     speeds = alphas * 2 * f1 * L
-    sep = u.positions_m[1] - u.positions_m[0]
+    sep = u.positions_m[-1] - u.positions_m[0]
     T = L / speeds.min()
+    forces = (F,) + (0.0,) * (u.n_points - 1)  # one force, on the rear point
     specs = [RunSpec(controller=current_pd_for(base), plant=GirderPlant(
-        base, speed_m_s=float(v), start_m=sep, girder_alone_forces_N=(F, 0.0)))
+        base, speed_m_s=float(v), start_m=sep, girder_alone_forces_N=forces))
         for v in speeds]
     res = simulate_batch(specs, TimeGrid(duration_s=round(T, 4), dt_s=1e-5,
                                          controller_rate_Hz=1e4))
     static = F * L ** 3 / (48 * g.bending_stiffness_Nm2)
     mid = np.sin(np.arange(1, g.n_modes + 1) * np.pi / 2)
+    g0 = 2 * u.mechanics().n_dof
     daf = []
     for v, r in zip(speeds, res, strict=True):
         on = r.time <= L / v
-        daf.append(float(np.max(r.states[on, 6:6 + g.n_modes] @ mid) / static))
+        daf.append(float(np.max(r.states[on, g0:g0 + g.n_modes] @ mid) / static))
     # the closed form, densely, with the same modes
     a_line = np.linspace(0.02, 0.55, 107)
     line = [moving_force_amplification(g, F, a) for a in a_line]
@@ -1046,6 +1171,17 @@ def build_parser() -> argparse.ArgumentParser:
                         "rigid vs flexible, exact delay margins, stability map over k_I x f1")
     gw.add_argument("action", nargs="?", default="all",
                     choices=["all", "eig", "margin", "map", "run", "ride", "fryba"])
+    gw.add_argument("--case", choices=list(GUIDEWAY_CASES), default="li2015-two-point",
+                    help="vehicle and girder: li2015-two-point (V2, the published set), "
+                         "seed-one-point (V1), four-point-bogie (V3; both demonstration "
+                         "sets, not from the literature)")
+    gw.add_argument("--law", choices=["current-pd", "current-observer"], default="current-pd",
+                    help="run/ride: per-point law (current-pd: the magnet's velocity measured "
+                         "exactly; current-observer: gap LPF and velocity observer on the "
+                         "magnets' accelerometers)")
+    gw.add_argument("--bus-load", dest="bus_load", type=float, default=0.0,
+                    help="run/ride: one 500 kbit/s CAN bus at this load carrying every "
+                         "point's sensor frame (0: none; replaces --delay)")
     gw.add_argument("--k-I", dest="k_I", type=_positive_float, nargs="+", default=[65.0, 80.0],
                     metavar="V_PER_A", help="current-loop gains for the eigenvalues "
                     "(default 65 80)")

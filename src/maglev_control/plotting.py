@@ -431,26 +431,68 @@ def plot_guideway_map(smap: dict, critical, path: str | Path, title: str = ""):
     _save(fig, path)
 
 
+_AXIS_LABELS = {"k_I_V_A": "current-loop gain k_I [V/A]", "k_p_A_m": "gap gain k_p [A/m]",
+                "k_d_As_m": "velocity gain k_d [A s/m]",
+                "f1_Hz": "girder first frequency f1 [Hz]", "delay_s": "delay [ms]"}
+
+
+def plot_guideway_param_maps(maps: list, path: str | Path, margins=None, title: str = ""):
+    """Panels of :func:`maglev_control.guideway.study.parameter_map` results: the
+    dominant growth rate (red: unstable), the stability boundary, divergent losses
+    hatched (the rest of the unstable region is a Hopf crossing: self-excited
+    oscillation). ``margins``: ``(k_I, rigid_s, flexible_s)`` exact delay margins drawn
+    on a (delay, k_I) panel."""
+    import numpy as np
+
+    plt = _plt()
+    n = len(maps)
+    fig, axs = plt.subplots(1, n, figsize=(4.6 * n, 4.4), squeeze=False)
+    for ax, mp in zip(axs[0], maps, strict=True):
+        sx = 1e3 if mp["x_name"] == "delay_s" else 1.0
+        sy = 1e3 if mp["y_name"] == "delay_s" else 1.0
+        x, y, a = mp["x"] * sx, mp["y"] * sy, mp["alpha_1_s"]
+        lim = np.nanmax(np.abs(a))
+        m = ax.pcolormesh(x, y, a, cmap="RdBu_r", vmin=-lim, vmax=lim, shading="auto")
+        ax.contour(x, y, a, levels=[0.0], colors="k", linewidths=1.2)
+        div = (mp["kind"] == 2).astype(float)
+        if div.any():
+            ax.contourf(x, y, div, levels=[0.5, 1.5], hatches=["///"], colors="none")
+        if margins is not None and mp["x_name"] == "delay_s" and mp["y_name"] == "k_I_V_A":
+            kI, rig, flx = margins
+            ax.plot(np.asarray(rig) * 1e3, kI, "g--", lw=1.2, label="exact margin, rigid")
+            ax.plot(np.asarray(flx) * 1e3, kI, "k:", lw=1.4, label="exact margin, girder")
+            ax.set_xlim(x.min(), x.max())
+            ax.legend(fontsize=7, loc="lower right")
+        fig.colorbar(m, ax=ax, label="growth rate [1/s]")
+        ax.set_xlabel(_AXIS_LABELS[mp["x_name"]])
+        ax.set_ylabel(_AXIS_LABELS[mp["y_name"]])
+    fig.suptitle(title or "stability maps (hatched: divergent; other red: Hopf)", fontsize=10)
+    _save(fig, path)
+
+
 def plot_guideway_run(t, gaps, midspan, currents, path: str | Path, rigid_gaps=None,
-                      title: str = ""):
-    """Gaps of both points (and on a rigid guideway, dashed), the girder's mid-span
+                      title: str = "", nominal_gap_m: float = 0.010):
+    """Gaps of every point (and on a rigid guideway, dashed), the girder's mid-span
     deflection increment and the coil currents over time."""
     import numpy as np
 
     plt = _plt()
     fig, ax = plt.subplots(3, 1, figsize=(7.5, 7.2), sharex=True)
+    gaps = np.asarray(gaps).reshape(len(t), -1)
+    currents = np.asarray(currents).reshape(len(t), -1)
     for j in range(gaps.shape[1]):
-        ax[0].plot(t, (np.asarray(gaps)[:, j] - 0.01) * 1e3, lw=0.8,
+        ax[0].plot(t, (gaps[:, j] - nominal_gap_m) * 1e3, lw=0.8,
                    label=f"point {j + 1}, girder")
     if rigid_gaps is not None:
-        ax[0].plot(t, (np.asarray(rigid_gaps)[:, 0] - 0.01) * 1e3, "k--", lw=0.8,
+        rg = np.asarray(rigid_gaps).reshape(len(t), -1)
+        ax[0].plot(t, (rg[:, 0] - nominal_gap_m) * 1e3, "k--", lw=0.8,
                    label="point 1, rigid guideway")
-    ax[0].set_ylabel("gap - 10 mm [mm]")
+    ax[0].set_ylabel(f"gap - {nominal_gap_m * 1e3:g} mm [mm]")
     ax[0].legend(fontsize=7, loc="upper left")
     ax[1].plot(t, np.asarray(midspan) * 1e3, lw=0.8, color="C2")
     ax[1].set_ylabel("girder mid-span [mm]\n(increment, down +)")
     for j in range(currents.shape[1]):
-        ax[2].plot(t, np.asarray(currents)[:, j], lw=0.8)
+        ax[2].plot(t, currents[:, j], lw=0.8)
     ax[2].set_ylabel("current [A]")
     ax[2].set_xlabel("time [s]")
     ax[0].set_title(title, fontsize=10)
@@ -481,6 +523,9 @@ def plot_guideway_ride(t, accs: dict, gaps_girder, gaps_rigid, path: str | Path,
     front point's gap on both."""
     import numpy as np
 
+    gaps_girder = np.asarray(gaps_girder).reshape(len(t), -1)
+    gaps_rigid = np.asarray(gaps_rigid).reshape(len(t), -1)
+
     plt = _plt()
     fig, ax = plt.subplots(2, 1, figsize=(7.5, 5.6), sharex=True)
     for name, a in accs.items():
@@ -489,8 +534,8 @@ def plot_guideway_ride(t, accs: dict, gaps_girder, gaps_rigid, path: str | Path,
     ax[0].axhline(-0.20 * 9.80665, color="r", ls=":", lw=0.8)
     ax[0].set_ylabel("car body acceleration\n[m/s^2, up +]")
     ax[0].legend(fontsize=7, loc="upper right")
-    ax[1].plot(t, np.asarray(gaps_girder)[:, 1] * 1e3, lw=0.6, label="front gap, girder")
-    ax[1].plot(t, np.asarray(gaps_rigid)[:, 1] * 1e3, lw=0.6, label="front gap, rigid")
+    ax[1].plot(t, gaps_girder[:, -1] * 1e3, lw=0.6, label="front gap, girder")
+    ax[1].plot(t, gaps_rigid[:, -1] * 1e3, lw=0.6, label="front gap, rigid")
     ax[1].set_ylabel("gap [mm]")
     ax[1].set_xlabel("time [s]")
     ax[1].legend(fontsize=7, loc="upper right")

@@ -299,17 +299,23 @@ def write_guideway_report(out: Path, rep: dict, figs: list[Path]) -> list[Path]:
     run_flips = bool(run and run["growth_1_s"] > 0.0 and run["rigid_status"] == "completed")
     heading = ("Stable on the rig, unstable on the girder" if flips or run_flips else
                "Rigid guideway against the girder")
+    def pts(v, fmt):
+        return (format(v[0], fmt) if max(v) - min(v) <= 1e-12 * max(1.0, abs(v[0])) else
+                "[" + ", ".join(format(x, fmt) for x in v) + "]")
+
     md = [f"# {heading}", "",
-          f"The two-point levitation unit on a {c['span_m']:g} m simply supported girder "
+          f"The {c['model'].replace(' on a girder', '').replace(' on a rigid guideway', '')} "
+          f"on a {c['span_m']:g} m simply supported girder "
           f"(first mode {c['girder_f1_Hz']:.4g} Hz, {c['n_modes']} mode(s)), each magnet "
           f"under the current law i_ref = i0 + k_p (delta - delta0) + k_d v (k_p = "
           f"{c['k_p_A_m']:g} A/m, k_d = {c['k_d_As_m']:g} A s/m on the {c['velocity']} "
           "velocity) with the chopper as a proportional current loop of gain k_I. "
           f"Source of the numbers: {c['source']}.", "",
-          f"Loaded equilibrium: {eq['load_N'][0]:.4f} N and {eq['current_A'][0]:.5f} A per "
-          f"point; the girder deflects {eq['deflection_mm'][0]:.6f} mm under each magnet "
-          f"({c['n_modes']} modes; the exact beam: {eq['deflection_exact_mm'][0]:.6f} mm, "
-          f"truncation {eq['truncation_um'][0]:+.3f} um).", "",
+          f"Loaded equilibrium: {pts(eq['load_N'], '.4f')} N and "
+          f"{pts(eq['current_A'], '.5f')} A per point; the girder deflects "
+          f"{pts(eq['deflection_mm'], '.6f')} mm under the magnets ({c['n_modes']} modes; "
+          f"the exact beam: {pts(eq['deflection_exact_mm'], '.6f')} mm, truncation "
+          f"{pts(eq['truncation_um'], '+.3f')} um).", "",
           "Interpretations: " + "; ".join(f"{k}: {v}" for k, v in rep["interpretation"].items())
           + ".", ""]
     if "eigenvalues" in rep:
@@ -327,7 +333,7 @@ def write_guideway_report(out: Path, rep: dict, figs: list[Path]) -> list[Path]:
                f"{rep['critical_k_I_V_A']:.4f} V/A (self-excited below it).", ""]
     if "delay_margins" in rep:
         md += ["## The delay margin a rigid rig promises, and what the girder leaves", "",
-               "Exact (no Pade), the same delay on both points' measurements.", "",
+               "Exact (no Pade), the same delay on every point's measurement.", "",
                "| k_I [V/A] | rigid [ms] | at [Hz] | girder [ms] | at [Hz] | left |",
                "|---|---|---|---|---|---|"]
         for r in rep["delay_margins"]:
@@ -340,13 +346,26 @@ def write_guideway_report(out: Path, rep: dict, figs: list[Path]) -> list[Path]:
         md += ["## Critical k_I over the girder's first frequency", "",
                ", ".join(f"{f:g} Hz: {k:.2f} V/A" for f, k in zip(d["f1_Hz"], d["k_I_V_A"],
                                                                    strict=True)), ""]
+    if "stability_maps" in rep:
+        md += ["## How stability is lost", "",
+               "Dominant root over two parameters (linear, the figure stability_maps.png); "
+               "Hopf: a complex pair crosses (self-excited oscillation), divergent: a real "
+               "root (the magnet pulls onto the rail or drops).", "",
+               "| map | points | unstable | Hopf | divergent | Hopf frequencies [Hz] |",
+               "|---|---|---|---|---|---|"]
+        for m in rep["stability_maps"]:
+            f = m["hopf_frequency_Hz"]
+            md.append(f"| {m['y']} x {m['x']} | {m['points']} | {m['unstable']} | "
+                      f"{m['hopf']} | {m['divergent']} | "
+                      f"{'-' if f is None else f'{f[0]:.1f}..{f[1]:.1f}'} |")
+        md.append("")
     if "run" in rep:
         r = rep["run"]
         md += ["## A nonlinear run in the compiled engine", "", r["text"], ""]
     if "ride" in rep:
         r = rep["ride"]
         md += [f"## Ride at {r['speed_m_s']:g} m/s over {r['spans']} span(s)", "",
-               f"k_I = {r['k_I_V_A']:g} V/A, measurement delay {r['delay_s'] * 1e3:g} ms; "
+               f"k_I = {r['k_I_V_A']:g} V/A, {r['law']}, {r['delay']}; "
                f"track: {r['profile']}.", "",
                "| guideway | status | Sperling Wz | ISO 2631 a_w [m/s^2] | FRA 1994 | "
                "gaps [mm] |", "|---|---|---|---|---|---|"]

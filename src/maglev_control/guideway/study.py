@@ -1,5 +1,6 @@
-"""Studies of the two-point unit: rigid against flexible, the critical current-loop
-gain, stability maps and the delay margins a rigid rig promises and a girder leaves.
+"""Studies of a vehicle on a girder: rigid against flexible, the critical current-loop
+gain, stability maps (over gains, the girder's frequency and the delay, with how
+stability is lost) and the delay margins a rigid rig promises and a girder leaves.
 
 Every function takes a :class:`~.params.GuidewayCase` and returns plain data (the CLI
 writes it; :mod:`maglev_control.plotting` draws it).
@@ -12,13 +13,14 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-from ..analysis.delay_ss import StateDelayMargin, delay_margin_ss
+from ..analysis.delay_ss import StateDelayMargin, delay_margin_ss, rightmost_roots_ss
 from ..errors import ParameterError
 from .model import GirderModel
 from .params import LI2015_TWO_POINT, GuidewayCase
 
 __all__ = ["Dominant", "dominant", "envelope_fit", "moving_force_amplification",
-           "rigid_and_flexible", "critical_gain", "stability_map", "delay_margins", "MarginPair"]
+           "rigid_and_flexible", "critical_gain", "stability_map", "parameter_map",
+           "MAP_AXES", "LOSS_KINDS", "delay_margins", "MarginPair"]
 
 
 @dataclass(frozen=True)
@@ -81,6 +83,53 @@ def stability_map(case: GuidewayCase, k_I_V_A, f1_Hz) -> dict[str, np.ndarray]:
             d = dominant(GirderModel(base.with_(k_I_V_A=float(k))))
             alpha[a, b], freq[a, b] = d.alpha_1_s, d.frequency_Hz
     return {"k_I_V_A": kI, "f1_Hz": f1, "alpha_1_s": alpha, "frequency_Hz": freq}
+
+
+#: the axes a :func:`parameter_map` spans: case fields, the girder's first frequency
+#: and the measurement delay (the same on every point)
+MAP_AXES = ("k_I_V_A", "k_p_A_m", "k_d_As_m", "f1_Hz", "delay_s")
+#: the codes of a map's ``kind``: how the dominant root sits
+LOSS_KINDS = ("stable", "oscillatory (Hopf)", "divergent")
+
+
+def parameter_map(case: GuidewayCase, x: tuple[str, object], y: tuple[str, object], *,
+                  flexible: bool = True, n_nodes: int = 24) -> dict[str, np.ndarray]:
+    """The dominant root over two parameters ``x = (name, values)`` (columns) and ``y``
+    (rows), each of :data:`MAP_AXES`: its growth rate ``alpha_1_s``, frequency
+    ``frequency_Hz`` and ``kind`` (codes of :data:`LOSS_KINDS`: 0 stable, 1 lost through
+    a complex pair — a Hopf crossing, self-excited oscillation — 2 through a real root,
+    divergence). With a delay axis the root is the delay system's rightmost (spectral
+    method, ``n_nodes`` intervals; 0 s: the eigenvalues)."""
+    (xn, xv), (yn, yv) = x, y
+    for name in (xn, yn):
+        if name not in MAP_AXES:
+            raise ParameterError(f"map axis {name!r} must be one of {MAP_AXES}")
+    if xn == yn:
+        raise ParameterError(f"the two map axes must differ, both are {xn!r}")
+    xv = np.atleast_1d(np.asarray(xv, float))
+    yv = np.atleast_1d(np.asarray(yv, float))
+    for name, v in ((xn, xv), (yn, yv)):
+        if not np.all(np.isfinite(v)) or (np.any(v < 0.0) if name == "delay_s" else
+                                          name in ("k_I_V_A", "f1_Hz") and np.any(v <= 0.0)):
+            raise ParameterError(f"map axis {name} values {v.tolist()} out of range")
+    alpha = np.empty((yv.size, xv.size))
+    freq = np.empty_like(alpha)
+    kind = np.zeros(alpha.shape, dtype=np.int8)
+    for a, yy in enumerate(yv):
+        for b, xx in enumerate(xv):
+            vals = {xn: float(xx), yn: float(yy)}
+            tau = vals.pop("delay_s", 0.0)
+            m = GirderModel(case.with_(**vals), flexible=flexible)
+            if tau > 0.0:
+                root = rightmost_roots_ss(*m.delay_split(), tau, n_nodes=n_nodes, k=1)[0]
+            else:
+                root = m.eigenvalues()[0]
+            alpha[a, b] = root.real
+            freq[a, b] = abs(root.imag) / (2.0 * np.pi)
+            if root.real >= 0.0:
+                kind[a, b] = 1 if freq[a, b] > 1e-9 * max(1.0, abs(root.real)) else 2
+    return {"x_name": xn, "x": xv, "y_name": yn, "y": yv, "alpha_1_s": alpha,
+            "frequency_Hz": freq, "kind": kind, "flexible": flexible}
 
 
 @dataclass(frozen=True)

@@ -576,8 +576,21 @@ def _cmd_guideway(args: argparse.Namespace) -> int:
         plot_guideway_param_maps,
     )
 
-    base = CASES[args.case].with_(n_modes=args.modes, velocity=args.velocity,
-                                  **({"f1_Hz": args.f1} if args.f1 is not None else {}))
+    scen = None
+    if args.action == "scenario":
+        from .guideway.scenario import load_guideway_scenario
+
+        if not args.scenario:
+            raise ConfigurationError("guideway scenario: name the file with --scenario "
+                                     "(or a shipped name: li2015-two-point, li2015-ride, "
+                                     "four-point-bogie)")
+        scen = load_guideway_scenario(args.scenario)
+        base = scen.case
+    elif args.scenario:
+        raise ConfigurationError("--scenario goes with the action 'scenario'")
+    else:
+        base = CASES[args.case].with_(n_modes=args.modes, velocity=args.velocity,
+                                      **({"f1_Hz": args.f1} if args.f1 is not None else {}))
     if args.law == "current-observer" and args.velocity == "gap":
         raise ConfigurationError("--law current-observer reads the magnets' accelerometers; "
                                  "--velocity gap names a rate: use one")
@@ -596,7 +609,8 @@ def _cmd_guideway(args: argparse.Namespace) -> int:
     eq = m0.equilibrium()
     exact = static_deflection_exact(g.span_m, g.bending_stiffness_Nm2, eq.load_N,
                                     u.positions_m, u.positions_m)
-    report: dict = {"case": {**m0.describe(), "name": args.case}, "interpretation": {
+    report: dict = {"case": {**m0.describe(), "name": args.case if scen is None else
+                             scen.data.get("case", "li2015-two-point")}, "interpretation": {
         "delay": "the same delay on every point's measurement (gap and the velocity k_d "
                  "multiplies); the chopper's current loop acts on the undelayed current",
         "velocity_feedback": args.velocity, "rigid": "the girder states removed (w = 0)",
@@ -736,6 +750,10 @@ def _cmd_guideway(args: argparse.Namespace) -> int:
         figs += _guideway_ride(args, base, report, out)
     if "fryba" in what:
         figs += _guideway_fryba(base, report, out)
+    if scen is not None:
+        report["interpretation"].update(law=scen.describe()["law"], bus=str(
+            scen.data.get("delay", {"model": "none"})))
+        figs += _guideway_scenario(scen, report, out)
     (out / "guideway.json").write_text(json.dumps(report, indent=1, default=float))
     from .report import write_guideway_report
 
@@ -923,6 +941,52 @@ def _guideway_ride(args: argparse.Namespace, base, report: dict, out: Path) -> l
     p = out / "ride.png"
     plot_guideway_ride(flex.time, accs, flex.gap, rigid.gap, p,
                        title=f"{V:g} m/s, {args.level} track, k_I = {args.ride_k_I:g} V/A")
+    return [p]
+
+
+def _guideway_scenario(scen, report: dict, out: Path) -> list[Path]:
+    """``maglev guideway scenario``: the scenario file's run, its gaps, the girder and the
+    car body's ride."""
+    import numpy as np
+
+    from .engine.api import simulate_batch
+    from .guideway.comfort import fra_1994, sperling_wz, weighted_rms
+    from .plotting import plot_guideway_run
+
+    spec, grid = scen.run_spec(), scen.grid()
+    print(f"  scenario {scen.name}: {scen.title} ({grid.duration_s:g} s)")
+    r = simulate_batch([spec], grid)[0]
+    model = spec.plant.model()
+    D, J, P = model.n_dof, scen.case.girder.n_modes, model.n_points
+    st = r.states
+    mid = np.sin(np.arange(1, J + 1) * np.pi / 2)
+    midspan = st[:, 2 * D:2 * D + J] @ mid
+    a_up = -model.body_acceleration(st)
+    gaps = np.asarray(r.gap).reshape(r.time.size, -1)
+    fra = fra_1994(a_up)
+    row = {"name": scen.name, "title": scen.title, "status": r.status, "t_end_s": r.t_end,
+           "gap_range_mm": [float(gaps.min() * 1e3), float(gaps.max() * 1e3)],
+           "sperling_wz": sperling_wz(r.time, a_up),
+           "iso2631_aw_m_s2": weighted_rms(r.time, a_up),
+           "fra_1994": {"peak_up_g": fra.peak_up_g, "peak_down_g": fra.peak_down_g,
+                        "holds": fra.holds},
+           "delay": r.meta.get("delay"), "file": scen.path}
+    row["text"] = (f"{r.status} at t = {r.t_end:.4g} s; gaps {row['gap_range_mm'][0]:.4f}.."
+                   f"{row['gap_range_mm'][1]:.4f} mm; car body Sperling Wz "
+                   f"{row['sperling_wz']:.3f}, ISO 2631 a_w {row['iso2631_aw_m_s2']:.4g} m/s^2, "
+                   f"FRA 1994 {'held' if fra.holds else 'NOT held'}")
+    print("  " + row["text"])
+    report["scenario"] = row
+    cur = np.asarray(r.current).reshape(r.time.size, -1)
+    step = max(1, r.time.size // 20000)
+    head = ",".join(["time_s", *(f"gap{j + 1}_m" for j in range(P)), "midspan_m",
+                     *(f"current{j + 1}_A" for j in range(P)), "body_acc_up_m_s2"])
+    np.savetxt(out / "scenario.csv", np.column_stack([r.time, gaps, midspan, cur, a_up])[::step],
+               delimiter=",", header=head, comments="")
+    print(f"wrote {out / 'scenario.csv'}")
+    p = out / "scenario.png"
+    plot_guideway_run(r.time[::step], gaps[::step], midspan[::step], cur[::step], p,
+                      title=scen.title, nominal_gap_m=scen.case.unit.nominal_gap_m)
     return [p]
 
 
@@ -1170,7 +1234,10 @@ def build_parser() -> argparse.ArgumentParser:
     gw = sub.add_parser("guideway", help="two-point unit on a flexible girder: eigenvalues "
                         "rigid vs flexible, exact delay margins, stability map over k_I x f1")
     gw.add_argument("action", nargs="?", default="all",
-                    choices=["all", "eig", "margin", "map", "run", "ride", "fryba"])
+                    choices=["all", "eig", "margin", "map", "run", "ride", "fryba", "scenario"])
+    gw.add_argument("--scenario", default=None, metavar="FILE_OR_NAME",
+                    help="scenario: a guideway scenario file or a shipped name "
+                         "(li2015-two-point, li2015-ride, four-point-bogie)")
     gw.add_argument("--case", choices=list(GUIDEWAY_CASES), default="li2015-two-point",
                     help="vehicle and girder: li2015-two-point (V2, the published set), "
                          "seed-one-point (V1), four-point-bogie (V3; both demonstration "

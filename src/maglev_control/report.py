@@ -298,7 +298,9 @@ def write_guideway_report(out: Path, rep: dict, figs: list[Path]) -> list[Path]:
     run = rep.get("run")
     run_flips = bool(run and run["growth_1_s"] > 0.0 and run["rigid_status"] == "completed")
     heading = ("Stable on the rig, unstable on the girder" if flips or run_flips else
-               "Rigid guideway against the girder")
+               f"Guideway scenario {rep['scenario']['name']}" if set(rep) & {
+                   "eigenvalues", "run", "ride", "delay_margins"} == set() and "scenario" in rep
+               else "Rigid guideway against the girder")
     def pts(v, fmt):
         return (format(v[0], fmt) if max(v) - min(v) <= 1e-12 * max(1.0, abs(v[0])) else
                 "[" + ", ".join(format(x, fmt) for x in v) + "]")
@@ -362,6 +364,10 @@ def write_guideway_report(out: Path, rep: dict, figs: list[Path]) -> list[Path]:
     if "run" in rep:
         r = rep["run"]
         md += ["## A nonlinear run in the compiled engine", "", r["text"], ""]
+    if "scenario" in rep:
+        r = rep["scenario"]
+        md += [f"## Scenario {r['name']}", "", r["title"] + ".", "", r["text"] + ".",
+               "", f"File: {r['file']}.", ""]
     if "ride" in rep:
         r = rep["ride"]
         md += [f"## Ride at {r['speed_m_s']:g} m/s over {r['spans']} span(s)", "",

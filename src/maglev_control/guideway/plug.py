@@ -308,6 +308,9 @@ class GirderPlant(PlantPlug):
         p[G.ZETA], p[G.MN], p[G.NJ], p[G.NK] = g.damping_ratio, g.modal_mass_kg, J, self.spans
         p[G.ND], p[G.NP] = D, P
         p[G.ACC] = 1.0 if self.second_channel == "acceleration" else 0.0
+        Km, Cm = np.asarray(mech.K, float), np.asarray(mech.C, float)
+        p[G.UNIT2] = 1.0 if (D, P) == (3, 2) and Km[0, 1] == Km[1, 0] == Cm[0, 1] == \
+            Cm[1, 0] == 0.0 else 0.0
         p[G.IMAX], p[G.SKID] = self.current_limit_A, self.skid_gap_m
         p[G.VEL] = G.VEL_MAGNET if c.velocity == "magnet" else G.VEL_GAP
         p[G.XMIN] = GAP_FLOOR_M

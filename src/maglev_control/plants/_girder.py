@@ -52,8 +52,10 @@ from ..engine import _layout as EL
 # (D), K (D x D, row-major), C (D x D), F* (P), x_j0 (P), P_j (P); then the profile
 # table: r at x0 + k h (IRR_N values), then r' there (IRR_N values)
 (CE, D0, KI, ZETA, MN, NJ, IMAX, SKID, VEL, XMIN, NK, SPAN, SPEED, LOADREF, MAG, IRR_N,
- IRR_X0, IRR_H, FLEX, IMN, KI2CE, ND, NP, ACC) = range(24)  # IMN = 1 / M_n, KI2CE = k_I / (2 C_e)
-HEAD0 = 24
+ IRR_X0, IRR_H, FLEX, IMN, KI2CE, ND, NP, ACC, UNIT2) = range(25)
+# IMN = 1 / M_n, KI2CE = k_I / (2 C_e); UNIT2 = 1: the two-point unit's layout (two
+# magnets each linked to the common mass only), whose right-hand side is unrolled
+HEAD0 = 25
 VEL_MAGNET, VEL_GAP = 0.0, 1.0
 
 _JIT = dict(cache=True, error_model="numpy", inline="always")
@@ -139,6 +141,70 @@ def _point(Q, S, r, src, dst, c, J, KJ, g0, V, load, vj):
     return vj - wd - V * Q[c + 2 + 2 * J, r]
 
 
+@njit(**_JIT)
+def _rhs_unit2(Q, S, r, src, dst, s, J, KJ):
+    """The right-hand side of the two-point unit (``UNIT2``), unrolled: the generic
+    loops of :func:`_rhs` cost it 2.2x per step (a step measured 902 against 410 ns). The
+    same equations; the links read from the packed matrices (``K[0, 1] = K[1, 0] = 0``,
+    which the Python half checks before it sets the flag)."""
+    b = 1
+    om0, im0, km0, cm0, fs0, _, px0 = offsets(J, 3, 2)
+    ce = Q[b + CE, r]
+    V = Q[b + SPEED, r]
+    mag = Q[b + MAG, r]
+    xmin = Q[b + XMIN, r]
+    i0 = 6 + 2 * KJ
+    i1 = S[src + i0, r]
+    i2 = S[src + i0 + 1, r]
+    d1 = max(S[src + i0 + 2, r], xmin)
+    d2 = max(S[src + i0 + 3, r], xmin)
+    r1 = i1 * (1.0 / d1)
+    r2 = i2 * (1.0 / d2)
+    dF1 = mag * (ce * r1 * r1 - Q[b + fs0, r])
+    dF2 = mag * (ce * r2 * r2 - Q[b + fs0 + 1, r])
+    z1 = S[src, r]
+    z2 = S[src + 1, r]
+    zc = S[src + 2, r]
+    v1 = S[src + 3, r]
+    v2 = S[src + 4, r]
+    vc = S[src + 5, r]
+    k = b + km0
+    c = b + cm0
+    S[dst, r] = v1
+    S[dst + 1, r] = v2
+    S[dst + 2, r] = vc
+    S[dst + 3, r] = -(Q[k, r] * z1 + Q[k + 2, r] * zc + Q[c, r] * v1 + Q[c + 2, r] * vc
+                      + dF1) * Q[b + im0, r]
+    S[dst + 4, r] = -(Q[k + 4, r] * z2 + Q[k + 5, r] * zc + Q[c + 4, r] * v2
+                      + Q[c + 5, r] * vc + dF2) * Q[b + im0 + 1, r]
+    S[dst + 5, r] = -(Q[k + 6, r] * z1 + Q[k + 7, r] * z2 + Q[k + 8, r] * zc
+                      + Q[c + 6, r] * v1 + Q[c + 7, r] * v2 + Q[c + 8, r] * vc) \
+        * Q[b + im0 + 2, r]
+    z2w = 2.0 * Q[b + ZETA, r]
+    for n in range(J):
+        om = Q[b + om0 + n, r]
+        cp = z2w * om
+        om2 = om * om
+        for m in range(n, KJ, J):
+            p = S[src + 6 + KJ + m, r]
+            S[dst + 6 + m, r] = p
+            S[dst + 6 + KJ + m, r] = -cp * p - om2 * S[src + 6 + m, r]
+    unl = (1.0 - Q[b + LOADREF, r]) * mag
+    imn = Q[b + IMN, r]
+    c1 = _stage_row(J, 3, 2, s, 0)
+    rate1 = _point(Q, S, r, src, dst, c1, J, KJ, 6, V,
+                   (dF1 + unl * Q[b + fs0, r] + Q[b + px0, r]) * imn, v1)
+    rate2 = _point(Q, S, r, src, dst, c1 + stage_width(J), J, KJ, 6, V,
+                   (dF2 + unl * Q[b + fs0 + 1, r] + Q[b + px0 + 1, r]) * imn, v2)
+    kc = Q[b + KI2CE, r]
+    u = _u_row(J, 3, 2)
+    S[dst + i0, r] = kc * d1 * (Q[u, r] - i1) + i1 * (1.0 / d1) * rate1
+    S[dst + i0 + 1, r] = kc * d2 * (Q[u + 1, r] - i2) + i2 * (1.0 / d2) * rate2
+    S[dst + i0 + 2, r] = rate1
+    S[dst + i0 + 3, r] = rate2
+    return 10 + 2 * KJ
+
+
 @njit(**_CALL)
 def _rhs(Q, S, r, src, dst, s):
     """``dx/dt`` of run ``r`` from the state in rows ``src ..`` into rows ``dst ..``, with
@@ -146,6 +212,8 @@ def _rhs(Q, S, r, src, dst, s):
     b = 1
     J, K, D, P, N = _dims(Q, r)
     KJ = K * J
+    if Q[b + UNIT2, r] == 1.0:
+        return _rhs_unit2(Q, S, r, src, dst, s, J, KJ)
     om0, im0, km0, cm0, fs0, _, px0 = offsets(J, D, P)
     ce = Q[b + CE, r]
     V = Q[b + SPEED, r]

@@ -1,0 +1,1 @@
+"""Guideway scenario files shipped with the package (see maglev_control.guideway.scenario)."""

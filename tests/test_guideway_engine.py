@@ -103,6 +103,34 @@ def test_engine_against_the_numpy_model_in_the_sampled_loop(name):
     assert np.max(np.abs(gap - geo)) < 1e-16
 
 
+def test_the_unrolled_two_point_step_is_the_generic_one():
+    """The two-point unit's right-hand side is unrolled (UNIT2); the generic loops that
+    every other vehicle runs give the same run to rounding (a moving unit on a rough
+    track over two spans, both delays and the joints)."""
+    from dataclasses import dataclass
+
+    from maglev_control.guideway.irregularity import synthesize
+    from maglev_control.plants import _girder as G
+
+    @dataclass(frozen=True)
+    class Generic(GirderPlant):
+        def pack(self):
+            p = super().pack()
+            assert p[G.UNIT2] == 1.0
+            p[G.UNIT2] = 0.0
+            return p
+
+    prof = synthesize(0.1, 3.0, 0.05, seed=1)
+    kw = dict(speed_m_s=60.0, spans=2, profile=prof, max_duration_s=1.0)
+    case = CASE.with_(k_I_V_A=100.0)
+    runs = [_run(cls(case, **kw), duration=0.5, dt=2e-5, rate=1e4, delay=3e-4)
+            for cls in (GirderPlant, Generic)]
+    a, b = (r.states for r in runs)
+    assert runs[0].status == runs[1].status == "completed"
+    scale = np.max(np.abs(a), axis=0) + 1e-30
+    assert np.max(np.abs(a - b) / scale) < 1e-11
+
+
 def test_rk4_is_fourth_order_on_the_unit():
     plant = GirderPlant(CASE)
     x0 = plant.initial_state()

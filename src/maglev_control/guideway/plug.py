@@ -448,6 +448,7 @@ class GirderPlant(PlantPlug):
                  spans=self.spans, girder_reference=self.girder_reference,
                  profile=None if self.profile is None else self.profile.description,
                  girder_alone_forces_N=self.girder_alone_forces_N,
+                 second_channel=self.second_channel,
                  current_limit_A=self.current_limit_A, skid_gap_m=self.skid_gap_m)
         return d
 

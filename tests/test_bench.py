@@ -493,9 +493,14 @@ def test_injected_delay_and_bus_load_show_in_the_latency(tmp_path):
 
 
 def test_ctrl_c_stops_the_bench_and_keeps_the_data(tmp_path):
-    threading.Timer(1.2, _thread.interrupt_main).start()
+    # the interrupt 1 s after the nodes run (a fixed 1.2 s from the call once landed
+    # before the run had started: the supervisor's garbage collection in a large test
+    # process, and the summary was never written)
+    def arm(nodes):
+        threading.Timer(1.0, _thread.interrupt_main).start()
+
     with pytest.raises(KeyboardInterrupt):
-        run_bench(BenchConfig(controller="pd", duration_s=10.0), tmp_path)
+        run_bench(BenchConfig(controller="pd", duration_s=10.0), tmp_path, _after_start=arm)
     summary = json.loads((tmp_path / "bench_summary.json").read_text())
     assert summary["status"] == "interrupted"
     data = np.genfromtxt(tmp_path / "bench_trajectory.csv", delimiter=",", names=True)

@@ -110,12 +110,14 @@ def run_bench(cfg: BenchConfig, out_dir: str | Path, *, live: bool | None = None
     # measured here, a 160 ms stall of both node threads. Freeze what exists, pause the
     # collector while the nodes run (they make little cyclic garbage), restore after.
     gc_was_enabled = gc.isenabled()
-    gc.collect()
-    gc.freeze()
-    gc.disable()
     deaths: dict[str, Any] = {}
     t_wall = time.perf_counter()
     try:
+        # inside the try: in a large process the collection itself can take a second or
+        # more, and a Ctrl-C then must still end in a written (interrupted) run
+        gc.collect()
+        gc.freeze()
+        gc.disable()
         for _, n in nodes:
             n.start()
         t_ready = time.monotonic()

@@ -75,6 +75,7 @@ def test_cli_runs_a_guideway_scenario(tmp_path, capsys):
 
     assert main(["guideway", "scenario", "--scenario", "four-point-bogie", "--out",
                  str(tmp_path)]) == 0
+    assert "four-point bogie (V3) on a girder (four-point-bogie)" in capsys.readouterr().out
     rep = json.loads((tmp_path / "guideway.json").read_text())["scenario"]
     assert rep["status"] == "completed" and rep["t_end_s"] == pytest.approx(3.0)
     assert [d["delay_s"] for d in rep["delay"]] == [5e-4] * 4

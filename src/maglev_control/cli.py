@@ -613,7 +613,8 @@ def _cmd_guideway(args: argparse.Namespace) -> int:
                              scen.data.get("case", "li2015-two-point")}, "interpretation": {
         "delay": "the same delay on every point's measurement (gap and the velocity k_d "
                  "multiplies); the chopper's current loop acts on the undelayed current",
-        "velocity_feedback": args.velocity, "rigid": "the girder states removed (w = 0)",
+        "velocity_feedback": base.controller.velocity,
+        "rigid": "the girder states removed (w = 0)",
         "law": args.law + (" (gap LPF 80 us, second-order observer 400 pi rad/s fusing the "
                            "gap with the magnet's accelerometer)"
                            if args.law == "current-observer" else " (the magnet's velocity "
@@ -624,9 +625,10 @@ def _cmd_guideway(args: argparse.Namespace) -> int:
                              "deflection_mm": (eq.deflection_m * 1e3).tolist(),
                              "deflection_exact_mm": (exact * 1e3).tolist(),
                              "truncation_um": ((eq.deflection_m - exact) * 1e6).tolist()}
-    print(f"maglev guideway: {m0.describe()['model']} ({args.case}), {g.span_m:g} m span, "
+    print(f"maglev guideway: {m0.describe()['model']} ({report['case']['name']}), "
+          f"{g.span_m:g} m span, "
           f"f1 = {g.frequencies_Hz[0]:.4g} Hz, {g.n_modes} mode(s), k_d on the "
-          f"{args.velocity} velocity")
+          f"{base.controller.velocity} velocity")
     print(f"  source: {base.source}")
 
     def per_point(v, fmt):

@@ -298,28 +298,44 @@ class Scenario:
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file (a path, or the name of a shipped scenario)."""
-    p = Path(path)
-    if not p.exists() and not p.suffix:
-        p = scenario_path(str(path))
-    data = read_toml(p, ScenarioError, "scenario",
-                     f"; shipped: {', '.join(shipped_scenarios())}")
-    try:
-        return Scenario.from_dict(data, str(p))
-    except RecursionError:
-        raise ScenarioError(f"{p}: nested too deeply") from None
+    return load_file(path, Scenario.from_dict, "maglev_control.scenarios", "scenario")
 
 
 def shipped_scenarios() -> list[str]:
     """Names of the scenarios shipped with the package."""
-    root = resources.files("maglev_control.scenarios")
-    return sorted(f.name[:-5] for f in root.iterdir() if f.name.endswith(".toml"))
+    return shipped_in("maglev_control.scenarios")
 
 
 def scenario_path(name: str) -> Path:
     """Path of a shipped scenario."""
-    root = resources.files("maglev_control.scenarios")
-    p = Path(str(root.joinpath(f"{name}.toml")))
+    return shipped_path("maglev_control.scenarios", name, "scenario")
+
+
+# ---- shipped files of any scenario kind (also guideway.scenario's) --------------------
+def shipped_in(package: str) -> list[str]:
+    """Names of the ``.toml`` files shipped in ``package``."""
+    root = resources.files(package)
+    return sorted(f.name[:-5] for f in root.iterdir() if f.name.endswith(".toml"))
+
+
+def shipped_path(package: str, name: str, what: str) -> Path:
+    """Path of the shipped ``name.toml`` of ``package``; a :class:`ScenarioError` naming
+    the shipped ones when there is none."""
+    p = Path(str(resources.files(package).joinpath(f"{name}.toml")))
     if not p.exists():
-        raise ScenarioError(f"no shipped scenario {name!r}; shipped: "
-                            f"{', '.join(shipped_scenarios())}")
+        raise ScenarioError(f"no shipped {what} {name!r}; shipped: "
+                            f"{', '.join(shipped_in(package))}")
     return p
+
+
+def load_file(path: str | Path, from_dict, package: str, what: str):
+    """Read a TOML file (a path, or the name of one shipped in ``package``) and build it
+    with ``from_dict(data, path)``."""
+    p = Path(path)
+    if not p.exists() and not p.suffix:
+        p = shipped_path(package, str(path), what)
+    data = read_toml(p, ScenarioError, what, f"; shipped: {', '.join(shipped_in(package))}")
+    try:
+        return from_dict(data, str(p))
+    except RecursionError:
+        raise ScenarioError(f"{p}: nested too deeply") from None

@@ -33,15 +33,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields, replace
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .._toml import read_toml
 from ..errors import MaglevError
-from ..scenario import ScenarioError, _validate
+from ..scenario import ScenarioError, _validate, load_file, shipped_in, shipped_path
 
 __all__ = ["GuidewayScenario", "load_guideway_scenario", "shipped_guideway_scenarios",
            "guideway_scenario_path"]
@@ -270,28 +268,17 @@ class GuidewayScenario:
                 "plant": self.plant.describe()}
 
 
+_PACKAGE = "maglev_control.guideway.scenarios"
+
+
 def load_guideway_scenario(path: str | Path) -> GuidewayScenario:
     """Read and validate a guideway scenario file (a path, or a shipped name)."""
-    p = Path(path)
-    if not p.exists() and not p.suffix:
-        p = guideway_scenario_path(str(path))
-    data = read_toml(p, ScenarioError, "guideway scenario",
-                     f"; shipped: {', '.join(shipped_guideway_scenarios())}")
-    try:
-        return GuidewayScenario.from_dict(data, str(p))
-    except RecursionError:
-        raise ScenarioError(f"{p}: nested too deeply") from None
+    return load_file(path, GuidewayScenario.from_dict, _PACKAGE, "guideway scenario")
 
 
 def shipped_guideway_scenarios() -> list[str]:
-    root = resources.files("maglev_control.guideway.scenarios")
-    return sorted(f.name[:-5] for f in root.iterdir() if f.name.endswith(".toml"))
+    return shipped_in(_PACKAGE)
 
 
 def guideway_scenario_path(name: str) -> Path:
-    root = resources.files("maglev_control.guideway.scenarios")
-    p = Path(str(root.joinpath(f"{name}.toml")))
-    if not p.exists():
-        raise ScenarioError(f"no shipped guideway scenario {name!r}; shipped: "
-                            f"{', '.join(shipped_guideway_scenarios())}")
-    return p
+    return shipped_path(_PACKAGE, name, "guideway scenario")

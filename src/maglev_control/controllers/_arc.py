@@ -81,6 +81,21 @@ class ArcBase(Controller):
     signal_names = ("eta_hat_N", "s", "force_cmd_N")
     n_state = 1
     kernel = staticmethod(arc_kernel)
+    packed_rows = (("length_unit_m", "m", "the design's length unit l"),
+                   ("pb0", "1/unit", "(B^T P)_1: s = pb0 e + pb1 de/dt"),
+                   ("pb1", "s/unit", "(B^T P)_2"),
+                   ("k2_gap", "N/unit", "K2 on the gap"), ("k2_velocity", "N s/unit", "K2 on the"
+                                                                                  " velocity"),
+                   ("bias_N", "N", "m g (feed-forward) or -K1 X_d - K3 sigma"),
+                   ("xi", "N/(unit s)", "adaptation gain"),
+                   ("leakage_per_s", "1/s", "leakage lambda of the adaptive law"),
+                   ("eta_max_N", "N", "upper bound of eta_hat"),
+                   ("boundary_layer", "", "phi of sat/tanh"),
+                   ("switching_kind", "", "0 sgn, 1 sat, 2 tanh"),
+                   ("force_constant", "N m^2/A^2", "k_F of Eq. 12"),
+                   ("period_s", "s", "controller period (explicit Euler of eta_hat)"),
+                   ("absolute_state", "", "1: K2 acts on the absolute state X (arc-paper)"))
+    state_rows = (("eta_hat_N", "N", "the adaptive gain"),)
     absolute_state = 0.0
 
     def _validate(self, params: dict[str, Any]) -> dict[str, Any]:

@@ -38,6 +38,10 @@ Subclass :class:`Controller`, decorate it with
      ``py_func``, on the plain-Python reference engine;
    * or as the Python method :meth:`_update_impl` (runs on the plain-Python engine only).
 
+5. optionally name the packed rows and the state rows (``packed_rows``, ``state_rows``):
+   the C export (``maglev export-c``) translates the compiled law's source to C99 and
+   uses these names in its parameter and state structs.
+
 A compiled law must be registered before the first compiled run of a process (the
 engine then seals its dispatch); ``"package.module:Class"`` references and entry
 points (group ``maglev_control.controllers``) do that for you.
@@ -128,6 +132,11 @@ class Controller(ABC):
     #: the compiled law (a numba njit function, see the module docs), or None for a
     #: controller written only in Python (:meth:`_update_impl`)
     kernel: ClassVar[Any] = None
+    #: names of the packed parameter rows, ``(c_name, unit, meaning)`` each, for the C
+    #: export's parameter struct (:mod:`maglev_control.export`); None: ``p0, p1, ...``
+    packed_rows: ClassVar[tuple[tuple[str, str, str], ...] | None] = None
+    #: names of the state rows, the same way (None: ``s0, s1, ...``)
+    state_rows: ClassVar[tuple[tuple[str, str, str], ...] | None] = None
 
     def __init__(self, **params: Any) -> None:
         unknown = sorted(set(params) - set(self.params_spec))

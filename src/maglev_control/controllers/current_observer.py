@@ -128,6 +128,22 @@ class CurrentObserver(Controller):
                    "observer_omega_rad_s": 400.0 * math.pi, "observer_zeta": 0.707,
                    "gap_filter_s": 80e-6, "velocity_source": "gap", "gain_changes": ()}
     kernel = staticmethod(current_observer_kernel)
+    packed_rows = (
+        ("k_p_A_per_m", "A/m", "gap gain"), ("k_d_A_s_per_m", "A s/m", "velocity gain"),
+        ("k_a_A_s2_per_m", "A s^2/m", "acceleration gain"),
+        ("i0_per_gap_A_per_m", "A/m", "sqrt(m g / k_F): i_0 = x_ref * this"),
+        ("alpha", "", "gap low-pass: exp(-T / tau_f)"),
+        ("phi00", "", "observer Phi[0][0]"), ("phi01", "s", "Phi[0][1]"),
+        ("phi10", "1/s", "Phi[1][0]"), ("phi11", "", "Phi[1][1]"),
+        ("gamma_a0", "s^2", "Gamma[0][0] (acceleration input)"), ("gamma_a1", "s", "Gamma[1][0]"),
+        ("gamma_z0", "", "Gamma[0][1] (gap input)"), ("gamma_z1", "1/s", "Gamma[1][1]"),
+        ("use_acceleration", "", "1: the second channel is the magnet's acceleration"),
+        ("n_changes", "", "number of gain changes in use (0..4)"),
+    ) + tuple((f"change{k}_{q}", u, f"gain change {k}: {q}") for k in range(MAX_CHANGES)
+              for q, u in (("t_s", "s"), ("k_p", "A/m"), ("k_d", "A s/m"), ("k_a", "A s^2/m")))
+    state_rows = (("gap_filtered_m", "m", "low-passed gap"), ("z_hat_m", "m", "observer gap"),
+                  ("v_hat_m_s", "m/s", "observer velocity"),
+                  ("started", "", "0 before the first tick, then 1"))
 
     def _validate(self, params):
         out = {}

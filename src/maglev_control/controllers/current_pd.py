@@ -58,6 +58,8 @@ class CurrentPD(Controller):
     description = "current law i0 + kp e + kd v (EMS industrial law; chopper gain in the plant)"
     params_spec = {"k_p_A_per_m": 5500.0, "k_d_A_s_per_m": 50.0}
     kernel = staticmethod(current_pd_kernel)
+    packed_rows = (("k_p_A_per_m", "A/m", "gap gain"), ("k_d_A_s_per_m", "A s/m", "velocity gain"),
+                   ("i0_per_gap_A_per_m", "A/m", "sqrt(m g / k_F): i_0 = x_ref * this"))
 
     def _validate(self, params):
         return {"k_p_A_per_m": check_finite("current-pd.k_p_A_per_m", params["k_p_A_per_m"]),

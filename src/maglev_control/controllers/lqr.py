@@ -67,6 +67,12 @@ class LQRController(Controller):
     params_spec = {"q_gap_per_m2": 1e6, "q_vel_per_m2_s2": 400.0, "q_int_per_m2_s2": 0.0,
                    "r_per_A2": 0.25}
     kernel = staticmethod(lqr_kernel)
+    packed_rows = (("k_e_A_per_m", "A/m", "LQR gain on the gap error"),
+                   ("k_v_A_s_per_m", "A s/m", "LQR gain on the velocity"),
+                   ("k_int_A_per_m_s", "A/(m s)", "LQR gain on the error's integral"),
+                   ("i0_A", "A", "equilibrium current at the target gap"),
+                   ("period_s", "s", "controller period"))
+    state_rows = (("integral_e_m_s", "m s", "integral of the gap error"),)
 
     def _validate(self, params):
         out = dict(params)

@@ -40,6 +40,7 @@ class ConstantCurrent(Controller):
     description = "open loop: constant current command"
     params_spec = {"current_A": 0.0}
     kernel = staticmethod(constant_kernel)
+    packed_rows = (("current_A", "A", "the commanded current"),)
 
     def _validate(self, params):
         return {"current_A": check_nonnegative("constant.current_A", params["current_A"], "A")}

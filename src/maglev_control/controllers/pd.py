@@ -64,6 +64,10 @@ class PDController(Controller):
     n_state = 0
     params_spec = {"kp_N_per_m": 9.0e4, "kd_N_s_per_m": 5.4e3, "feedforward": True}
     kernel = staticmethod(pd_kernel)
+    packed_rows = (("kp_N_per_m", "N/m", "proportional gain"),
+                   ("kd_N_s_per_m", "N s/m", "derivative gain on the measured gap velocity"),
+                   ("feedforward_N", "N", "force feed-forward (nominal weight m g, or 0)"),
+                   ("force_constant", "N m^2/A^2", "k_F of Eq. 12"))
 
     def _validate(self, params):
         return {

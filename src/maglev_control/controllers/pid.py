@@ -112,6 +112,21 @@ class PIDController(Controller):
                    "feedforward": True, "derivative": "filtered", "derivative_filter_s": 1e-3,
                    "anti_windup": True}
     kernel = staticmethod(pid_kernel)
+    packed_rows = (("kp", "", "proportional gain (units per structure)"),
+                   ("ki", "", "integral gain"), ("kd", "", "derivative gain"),
+                   ("error_unit_m", "m", "the error's unit: 1 (SI) or 1e-3 (mm)"),
+                   ("derivative_filter_s", "s", "T_f of the derivative filter"),
+                   ("period_s", "s", "controller period"),
+                   ("bias", "N or A", "feed-forward: m g (force) or i0 (current structures)"),
+                   ("is_force", "", "1: the output is a force (Eq. 12 follows); 0: a current"),
+                   ("force_constant", "N m^2/A^2", "k_F of Eq. 12"),
+                   ("current_limit_A", "A", "the driver's current limit (anti-windup)"),
+                   ("derivative_from_velocity", "", "1: kd acts on the measured velocity"),
+                   ("anti_windup", "", "1: conditional integration"))
+    state_rows = (("integral_e", "unit s", "integral of the error"),
+                  ("derivative_filtered", "", "filtered derivative term"),
+                  ("e_previous", "unit", "previous error"),
+                  ("started", "", "0 before the first tick, then 1"))
 
     def _validate(self, params):
         out = dict(params)

@@ -84,6 +84,16 @@ class SMCController(Controller):
     params_spec = {"c1": 20.0, "c2": 5.0, "k_smc": 15.0, "xi_smc": 20.0, "surface": "pd",
                    "switching": "sgn", "boundary_layer": 0.01, "units": "si"}
     kernel = staticmethod(smc_kernel)
+    packed_rows = (("c1", "", "surface coefficient"), ("c2", "", "surface coefficient"),
+                   ("k_smc", "", "switching gain"), ("xi_smc", "", "proportional reaching gain"),
+                   ("error_unit_m", "m", "the error's unit: 1 (SI) or 1e-3 (mm)"),
+                   ("mass_kg", "kg", "nominal mass"), ("gravity_m_s2", "m/s^2", "g"),
+                   ("force_constant", "N m^2/A^2", "k_F of Eq. 12"),
+                   ("boundary_layer", "", "phi of sat/tanh"),
+                   ("switching_kind", "", "0 sgn, 1 sat, 2 tanh"),
+                   ("pid_surface", "", "1: s = de/dt + c1 e + c2 int e; 0: s = c1 e + c2 de/dt"),
+                   ("period_s", "s", "controller period"))
+    state_rows = (("integral_e", "unit s", "integral of the error (pid surface)"),)
 
     def _validate(self, params):
         out = dict(params)

@@ -163,8 +163,22 @@ class _SubStep:
         return xn, kn
 
 
-def run_reference(spec, grid, pk, out, r: int) -> None:
-    """Simulate one packed run of ``spec``; write into row ``r`` of the outputs."""
+def _law_runner(controller, state, law_impl: str):
+    """How the reference steps a law: its Python source (``"python"``, the default: the
+    compiled kernel is checked against plain Python arithmetic), the numba law
+    (``"numba"``), or the law exported to C and compiled by the system compiler
+    (``"c"``, ``"c-float32"``: :mod:`maglev_control.export`)."""
+    if law_impl in ("c", "c-float32"):
+        from ..export import CLawRunner
+
+        return CLawRunner(controller, state,
+                          float_type="float32" if law_impl == "c-float32" else "float64")
+    return LawRunner(controller, state, compiled=law_impl == "numba")
+
+
+def run_reference(spec, grid, pk, out, r: int, law_impl: str = "python") -> None:
+    """Simulate one packed run of ``spec``; write into row ``r`` of the outputs
+    (``law_impl``: see :func:`_law_runner`)."""
     plant = spec.plant
     if not isinstance(plant, PlantModel):
         raise ConfigurationError(f"the plain-Python reference engine runs the magnet plug "
@@ -178,9 +192,9 @@ def run_reference(spec, grid, pk, out, r: int) -> None:
     k_act = grid.actuation_steps
     n_ticks = grid.n_ticks
     seeds = [int(s) for s in pk.seeds]
-    laws = [LawRunner(spec.controllers[q], ControllerState(
+    laws = [_law_runner(spec.controllers[q], ControllerState(
         params=pk.cp[q], values=pk.cs[q][:spec.controllers[q].n_state],
-        period_s=grid.period_s), compiled=False) for q in range(P)]
+        period_s=grid.period_s), law_impl) for q in range(P)]
     consts = (p[M.XMIN], 1.0 / p[M.TLAG], p[M.RES], p[M.KC], p[M.UMAX], 1.0 / p[M.LC])
     ideal = model == M.MODEL_CURRENT
     tau = float(p[M.A2_TAU])

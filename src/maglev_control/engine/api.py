@@ -336,7 +336,8 @@ def _one_or_list(items: Sequence[Any]) -> Any:
     return items[0] if len(items) == 1 else list(items)
 
 
-def _meta(spec: RunSpec, grid: TimeGrid, engine: str, packed: _Packed) -> dict[str, Any]:
+def _meta(spec: RunSpec, grid: TimeGrid, engine: str, packed: _Packed,
+          law_impl: str = "numba") -> dict[str, Any]:
     delays = [{**d.describe(), **st} for d, st in zip(spec.delays, packed.delay_stats,
                                                       strict=True)]
     return {
@@ -350,7 +351,34 @@ def _meta(spec: RunSpec, grid: TimeGrid, engine: str, packed: _Packed) -> dict[s
         "grid": grid.describe(),
         "seed": spec.seed,
         "engine": engine,
+        "controller_impl": law_impl,
     }
+
+
+#: how the controller's law runs: ``auto`` — the engine's own (the compiled law in the
+#: compiled engine, its Python source in the plain-Python one); ``numba`` — the compiled
+#: law; ``python`` — its Python source; ``c`` / ``c-float32`` — the law exported to C
+#: (:mod:`maglev_control.export`), compiled by the system compiler and called from the
+#: plain-Python engine's loop
+CONTROLLER_IMPLS = ("auto", "numba", "python", "c", "c-float32")
+
+
+def _choose_impl(controller: Controller, engine: str, impl: str) -> tuple[str, str]:
+    """``(engine, law_impl)`` for an engine choice and a controller implementation."""
+    if impl not in CONTROLLER_IMPLS:
+        raise ParameterError(f"controller_impl must be one of {CONTROLLER_IMPLS}, got {impl!r}")
+    if impl == "auto" or (impl == "numba" and engine in ("auto", "compiled")):
+        eng = _choose_engine(controller, engine)
+        return eng, ("numba" if eng == "compiled" else "python")
+    if engine == "compiled":
+        raise ConfigurationError(
+            f"controller_impl={impl!r} runs the law from the plain-Python engine's loop "
+            f"(the compiled kernel inlines the numba law): use engine='python' or 'auto'")
+    if not controller.compiled:
+        raise ConfigurationError(
+            f"controller_impl={impl!r} needs a compiled law; controller {controller.name!r} "
+            f"is written only in Python (_update_impl)")
+    return "python", impl
 
 
 def _choose_engine(controller: Controller, engine: str) -> str:
@@ -405,7 +433,7 @@ def _squeeze(a: np.ndarray, P: int) -> np.ndarray:
 
 
 def _results(specs: Sequence[RunSpec], grid: TimeGrid, out: Outputs, engine: str,
-             packed: Sequence[_Packed]) -> list[SimulationResult]:
+             packed: Sequence[_Packed], law_impl: str = "numba") -> list[SimulationResult]:
     res = []
     for r, spec in enumerate(specs):
         n = int(out.n_valid[r])
@@ -427,7 +455,7 @@ def _results(specs: Sequence[RunSpec], grid: TimeGrid, out: Outputs, engine: str
             status=EL.STATUS_NAMES[code], t_end=float(out.t_end[r]),
             reference=spec.targets[0] if P == 1 else np.array(spec.targets),
             force_constant=spec.plant.point_plant(0).params.force_constant,
-            meta=_meta(spec, grid, engine, packed[r]), reason=EL.STATUS_REASONS[code],
+            meta=_meta(spec, grid, engine, packed[r], law_impl), reason=EL.STATUS_REASONS[code],
             states=states, state_names=spec.plant.state_names,
             event_point=where if where >= 0 else None))
     return res
@@ -479,7 +507,8 @@ def _run_compiled(specs: Sequence[RunSpec], grid: TimeGrid, packed: Sequence[_Pa
 
 
 def _run_python(specs: Sequence[RunSpec], grid: TimeGrid, packed: Sequence[_Packed],
-                progress: Callable[[int, int], None] | None) -> Outputs:
+                progress: Callable[[int, int], None] | None, law_impl: str = "python"
+                ) -> Outputs:
     from ._reference import run_reference
 
     R = len(specs)
@@ -487,7 +516,7 @@ def _run_python(specs: Sequence[RunSpec], grid: TimeGrid, packed: Sequence[_Pack
     out = _alloc(R, grid, len(first.controllers[0].signal_names), first.plant.n_state,
                  first.n_points)
     for r, (spec, pk) in enumerate(zip(specs, packed, strict=True)):
-        run_reference(spec, grid, pk, out, r)
+        run_reference(spec, grid, pk, out, r, law_impl)
         if progress is not None:
             progress(r + 1, R)
     return out
@@ -508,6 +537,7 @@ def _caller_level() -> int:
 def simulate_batch(
     specs: Sequence[RunSpec], grid: TimeGrid | None = None, *, engine: EngineName = "auto",
     progress: bool | Callable[[int, int], None] = False, chunk: int | str = "auto",
+    controller_impl: str = "auto",
 ) -> BatchResult:
     """Simulate many runs that share a time grid, in parallel across cores.
 
@@ -520,6 +550,10 @@ def simulate_batch(
     grid : TimeGrid
         Shared time settings (default ``TimeGrid()``).
     engine : {"auto", "compiled", "python"}
+    controller_impl : {"auto", "numba", "python", "c", "c-float32"}
+        How the law runs (:data:`CONTROLLER_IMPLS`): the engine's own (default), or, on
+        the plain-Python engine, the numba law, its Python source, or the law exported
+        to C (float64 or float32) — the deployment check of ``maglev export-c``.
     progress : bool or callable
         ``True`` prints a progress line to stderr; a callable gets ``(done, total)``.
     chunk : int or "auto"
@@ -571,7 +605,7 @@ def simulate_batch(
             if w not in said:
                 said.add(w)
                 warnings.warn(w, NumericsWarning, stacklevel=_caller_level())
-    eng = _choose_engine(first.controllers[0], engine)
+    eng, law_impl = _choose_impl(first.controllers[0], engine, controller_impl)
     cb = _progress_printer() if progress is True else (progress or None)
     t0 = _time.perf_counter()
     packed = _pack_all(specs, grid)
@@ -581,8 +615,8 @@ def simulate_batch(
         if len(specs) > 1 or grid.n_ticks > 20000:
             warnings.warn("the plain-Python engine is about 100x slower than the compiled one; "
                           "give the controller a kernel to use engine='compiled'", stacklevel=2)
-        out = _run_python(specs, grid, packed, cb)
-    res = _results(specs, grid, out, eng, packed)
+        out = _run_python(specs, grid, packed, cb, law_impl)
+    res = _results(specs, grid, out, eng, packed, law_impl)
     return BatchResult(runs=res, wall_time_s=_time.perf_counter() - t0)
 
 
@@ -619,6 +653,7 @@ def simulate(
     seed: int = 0,
     record_every: int = 1,
     engine: EngineName = "auto",
+    controller_impl: str = "auto",
 ) -> SimulationResult:
     """Simulate one closed-loop run.
 
@@ -646,6 +681,8 @@ def simulate(
     seed : int
         Seeds noise and random delays.
     engine : {"auto", "compiled", "python"}
+    controller_impl : {"auto", "numba", "python", "c", "c-float32"}
+        See :func:`simulate_batch` (``"c"``: the law exported to C runs the loop).
 
     Returns
     -------
@@ -666,4 +703,4 @@ def simulate(
                    delay=delay, sensor=SensorModel() if sensor is None else sensor, seed=seed)
     grid = TimeGrid(duration_s=duration_s, dt_s=dt_s, controller_rate_Hz=controller_rate_Hz,
                     actuation_delay_s=actuation_delay_s, record_every=record_every)
-    return simulate_batch([spec], grid, engine=engine)[0]
+    return simulate_batch([spec], grid, engine=engine, controller_impl=controller_impl)[0]

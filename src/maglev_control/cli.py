@@ -155,6 +155,25 @@ def _cmd_canbus(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_export_c(args: argparse.Namespace) -> int:
+    from .export import export_c
+
+    controller = args.controller if (args.controller or args.scenario) else "pd"
+    res = export_c(controller, out=args.out, params=dict(args.param or []) or None,
+                   scenario=args.scenario, float_type=args.float_type, name=args.name,
+                   period_s=None if args.rate is None else 1.0 / args.rate)
+    d = res.describe()
+    src = res.sources
+    print(f"maglev export-c: {d['name']} ({d['float']}), {len(d['parameters'])} parameters, "
+          f"{len(d['state'])} states, signals {', '.join(d['signals']) or 'none'}")
+    for note in d["notes"]:
+        print(f"  note: {note}")
+    print(f"  {src.name}_step(&st, &prm, t_s, gap_m, {src.layout.channel_2}, current_A, "
+          f"reference_m, &sig) -> current command [A]")
+    print(f"wrote {res.header}\n      {res.source}")
+    return 0
+
+
 def _simulate_scenario(args: argparse.Namespace) -> int:
     from .engine import simulate_batch
     from .scenario import load_scenario
@@ -165,7 +184,8 @@ def _simulate_scenario(args: argparse.Namespace) -> int:
     print(f"maglev: scenario {sc.name!r} ({sc.path}) with controller {ctrl.name!r}, "
           f"{grid.duration_s:g} s", file=sys.stderr)
     t0 = time.perf_counter()
-    res = simulate_batch([sc.run_spec(ctrl)], grid)[0]
+    res = simulate_batch([sc.run_spec(ctrl)], grid, engine=args.engine,
+                         controller_impl=args.controller_impl)[0]
     res.meta["scenario"] = sc.describe()
     return _write_run(res, args, time.perf_counter() - t0)
 
@@ -234,7 +254,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     res = simulate(ctrl, plant, duration_s=duration, dt_s=args.dt,
                    controller_rate_Hz=args.rate, target_gap_m=args.target_gap, start=start,
                    delay=delay, actuation_delay_s=args.actuation_delay, sensor=sensor,
-                   seed=args.seed, record_every=args.record_every, engine=args.engine)
+                   seed=args.seed, record_every=args.record_every, engine=args.engine,
+                   controller_impl=args.controller_impl)
     return _write_run(res, args, time.perf_counter() - t0)
 
 
@@ -494,7 +515,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         bus_load=args.bus_load, background_frames=not args.no_background_frames,
         mass_offset_kg=args.mass_offset, gap_noise_m=args.gap_noise,
         watchdog_s=args.watchdog, spin_s=args.spin, seed=args.seed, live=not args.quiet,
-        nodes=args.nodes, scheduling=args.scheduling)
+        nodes=args.nodes, scheduling=args.scheduling, controller_impl=args.controller_impl)
     where = ("threads of one process" if not cfg.cross_process else
              "two processes" if cfg.nodes == "both" else f"the {cfg.nodes} node alone")
     print(f"maglev bench: {cfg.controller} at {cfg.rate_Hz:g} Hz for {cfg.duration_s:g} s over "
@@ -1110,6 +1131,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--record-every", type=int, default=1, help="record one tick in N")
     s.add_argument("--engine", default="auto", choices=["auto", "compiled", "python"])
+    s.add_argument("--controller-impl", default="auto",
+                   choices=["auto", "numba", "python", "c", "c-float32"],
+                   help="how the law runs: the engine's own (auto), or the law exported to C "
+                        "(c, c-float32: compiled by the system compiler, called from the "
+                        "plain-Python engine's loop)")
     s.add_argument("--out", default="out/simulate", help="output directory")
     s.set_defaults(func=_cmd_simulate)
 
@@ -1221,6 +1247,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="node processes: SCHED_FIFO where allowed (auto, default), "
                          "required (realtime: root or CAP_SYS_NICE), or the normal scheduler")
     bn.add_argument("--seed", type=int, default=0)
+    bn.add_argument("--controller-impl", default="numba", choices=["numba", "c", "c-float32"],
+                    help="the controller node runs the compiled law (numba) or the law "
+                         "exported to C (maglev export-c), float64 or float32")
     bn.add_argument("--nodes", default="both", choices=["both", "controller", "plant"],
                     help="run both nodes (default), the controller alone against a plant "
                          "elsewhere on the interface (a rig), or the plant emulator alone "
@@ -1288,6 +1317,27 @@ def build_parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser("controllers", help="list the registered controllers")
     c.set_defaults(func=_cmd_controllers)
+
+    ex = sub.add_parser("export-c", help="export a controller's compiled law as C99 "
+                                         "(<name>.h, <name>.c), checked with the C compiler",
+                        description="Translate the controller's compiled law to C99: a "
+                                    "parameter struct filled with the designed values, an "
+                                    "explicit state, <name>_init and <name>_step. Verify it "
+                                    "in closed loop with 'maglev simulate --controller-impl "
+                                    "c' or 'maglev bench --controller-impl c'.")
+    ex.add_argument("--controller", default=None,
+                    help=f"{ctrl_help} (default: the scenario's, else pd)")
+    ex.add_argument("--param", action="append", type=_param, metavar="NAME=VALUE")
+    ex.add_argument("--scenario", default=None,
+                    help="design for this scenario's plant and controller rate (a file or a "
+                         "shipped name)")
+    ex.add_argument("--rate", type=_freq, default=None,
+                    help="controller rate (default: the scenario's, else 10kHz)")
+    ex.add_argument("--float", dest="float_type", default="float64",
+                    choices=["float64", "float32"], help="arithmetic of the C (float64)")
+    ex.add_argument("--name", default=None, help="C prefix (default: the controller's name)")
+    ex.add_argument("--out", required=True, help="output directory")
+    ex.set_defaults(func=_cmd_export_c)
     return ap
 
 

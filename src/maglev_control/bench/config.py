@@ -100,6 +100,10 @@ class BenchConfig:
         (the result then holds what the controller measured; there is no true
         state). ``plant``: the emulator alone, as a software rig for a controller
         elsewhere; its watchdog arms at the first command.
+    controller_impl : {"numba", "c", "c-float32"}
+        What the controller node runs: the compiled law (default), or the law exported to
+        C (:mod:`maglev_control.export`, compiled by the system compiler) in float64 or
+        float32 — the deployed code, in the real-time loop.
     live : bool
         Print a live status line.
     seed : int
@@ -133,6 +137,7 @@ class BenchConfig:
     spin_s: float = 3e-4
     scheduling: str = "auto"
     nodes: str = "both"
+    controller_impl: str = "numba"
     live: bool = False
     seed: int = 0
 
@@ -188,6 +193,9 @@ class BenchConfig:
         if self.stop_commands_at_s is not None:
             check_nonnegative("stop_commands_at_s", self.stop_commands_at_s, "s")
         check_nonnegative("spin_s", self.spin_s, "s")
+        if self.controller_impl not in ("numba", "c", "c-float32"):
+            raise ConfigurationError(f"controller_impl must be 'numba', 'c' or 'c-float32', "
+                                     f"got {self.controller_impl!r}")
         if self.scheduling not in SCHEDULING:
             raise ConfigurationError(f"scheduling must be one of {SCHEDULING}, got "
                                      f"{self.scheduling!r}")

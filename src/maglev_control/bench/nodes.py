@@ -512,8 +512,14 @@ def controller_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str
         T = cfg.period_s
         state = ctrl.init(plant, T)
         ref = plant.params.target_gap_m
-        LawRunner(ctrl, state).step(0.0, ref, 0.0, 0.0, ref)  # compile/load the law now
-        law = LawRunner(ctrl, state)  # the offline law, on its own state
+        if cfg.controller_impl == "numba":
+            LawRunner(ctrl, state).step(0.0, ref, 0.0, 0.0, ref)  # compile/load the law now
+            law = LawRunner(ctrl, state)  # the offline law, on its own state
+        else:  # the law exported to C, compiled by the system compiler (before the start)
+            from ..export import CLawRunner
+
+            law = CLawRunner(ctrl, state, float_type="float32" if cfg.controller_impl ==
+                             "c-float32" else "float64")
         sig = law.signal_values
         codec = Codec()
         bus = node.bus = open_bus(link, (SENSOR_ID,))

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from ._c99 import CSources
+from ._c99 import CSources, c_values
 from ._translate import ExportError
 
 __all__ = ["CFLAGS", "compiler", "build", "CLawRunner", "cache_dir"]
@@ -114,8 +114,8 @@ class CLawRunner:
         self._st = ffi.new(f"{n}_state_t *")
         self._sigs = ffi.new(f"{n}_signals_t *")
         prm = np.frombuffer(ffi.buffer(self._prm), dtype=dtype)
-        prm[:p.size] = p
-        prm[p.size:p.size + v.size] = v
+        prm[:p.size] = c_values(p, src.ctype)
+        prm[p.size:p.size + v.size] = c_values(v, src.ctype)
         self._n_state = v.size
         self._state_view = np.frombuffer(ffi.buffer(self._st), dtype=dtype)
         self._sig_view = np.frombuffer(ffi.buffer(self._sigs), dtype=dtype)

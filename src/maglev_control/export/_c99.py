@@ -25,7 +25,7 @@ import numpy as np
 
 from ._translate import LawLayout, TranslatedLaw, translate_law
 
-__all__ = ["CSources", "c_identifier", "emit"]
+__all__ = ["CSources", "c_identifier", "c_values", "emit", "FLT_MAX"]
 
 _IDENT = re.compile(r"[^0-9A-Za-z_]")
 
@@ -65,10 +65,24 @@ class CSources:
         return {f"{self.name}.h": self.header, f"{self.name}.c": self.source}
 
 
+#: the largest finite float32: a parameter beyond it (an "unbounded" limit such as
+#: 1e300) is written as +-FLT_MAX in a float32 export, which bounds nothing either
+FLT_MAX = float(np.finfo(np.float32).max)
+
+
+def c_values(values, ctype: str) -> np.ndarray:
+    """``values`` as the C struct holds them: float64, or float32 with magnitudes
+    beyond float32's range clamped to +-FLT_MAX (not rounded to infinity)."""
+    v = np.asarray(values, dtype=float)
+    if ctype == "double":
+        return v.copy()
+    return np.clip(v, -FLT_MAX, FLT_MAX).astype(np.float32)
+
+
 def _literal(v: float, ctype: str) -> str:
     v = float(v)
     if ctype == "float":
-        f32 = float(np.float32(v))
+        f32 = float(c_values([v], ctype)[0])
         return f"{f32.hex()}f /* {f32!r} */"
     return f"{v.hex()} /* {v!r} */"
 
@@ -173,6 +187,12 @@ def emit(name: str, kernel, param_rows: tuple[Row, ...], state_rows: tuple[Row, 
            f"void {cid}_init({cid}_state_t *st, const {cid}_params_t *prm)", "{"] + init
         + ["}", ""] + step + [""])
     notes = []
+    if ctype == "float":
+        big = [r.name for r, v in zip(param_rows + init_rows, list(params) + list(init_state),
+                                      strict=True) if abs(float(v)) > FLT_MAX]
+        if big:
+            notes.append(f"float32: {', '.join(big)} beyond the float32 range, written as "
+                         f"+-FLT_MAX")
     if law.libm:
         notes.append(f"calls libm ({', '.join(sorted(law.libm))}): the C library's rounding may "
                      f"differ from numba's by an ULP or so (the harness bounds it)")

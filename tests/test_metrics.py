@@ -41,3 +41,26 @@ def test_steady_state_error_and_failed_runs():
     assert metrics.steady_state_error(bad) == math.inf
     r2 = make_result(t, 0.0085 + 0.0075 * np.exp(-t), 0.0085, current=5 + np.sin(t))
     assert metrics.peak_current(r2) == pytest.approx(6.0, abs=1e-6)
+
+
+def test_settling_about_the_final_value_settles_despite_an_offset():
+    """python-control's step_info convention: a first-order approach to a final value
+    0.5 mm off the target settles at tau ln 50 about that final value, and never about
+    the target (its 2 % band is 0.15 mm)."""
+    tau = 0.05
+    t = np.linspace(0.0, 2.0, 400001)
+    xf = 0.0085 + 5e-4
+    x = xf + (0.016 - xf) * np.exp(-t / tau)
+    r = make_result(t, x, 0.0085)
+    assert metrics.settling_time(r) == math.inf
+    assert metrics.settling_time(r, about="final") == pytest.approx(tau * math.log(50), abs=1e-5)
+    assert metrics.final_value(r) == pytest.approx(xf, abs=1e-15)
+    # without an offset the two conventions agree
+    r0 = make_result(t, 0.0085 + 0.0075 * np.exp(-t / tau), 0.0085)
+    assert metrics.settling_time(r0, about="final") == pytest.approx(
+        metrics.settling_time(r0), abs=1e-5)
+    m = metrics.performance_metrics(r)
+    assert m["settling_time_s"] == math.inf
+    assert m["settling_time_final_value_s"] == pytest.approx(tau * math.log(50), abs=1e-5)
+    with pytest.raises(ValueError, match="about must be one of"):
+        metrics.settling_time(r, about="peak")

@@ -183,3 +183,32 @@ def test_study_results_are_typed_and_written_as_they_are(study):
     from maglev_control.engine.result import json_safe
 
     assert rows == [json_safe(r.as_dict()) for r in study.table]
+
+
+def test_table2_compares_the_settling_convention_the_papers_pair_needs():
+    """The paper prints PID in Case 1 as 2.1 s with 0.248 mm of steady-state error:
+    about the target (band 0.15 mm for the 7.5 mm lift) that run could never settle, so
+    the row is compared about the final value — decided from the paper's numbers alone.
+    The other rows keep the target convention; both figures appear in the table."""
+    from maglev_control.report import table2_markdown
+    from maglev_control.reproduce import PAPER_TABLE2, _table_rows, settling_convention
+
+    step = 0.0075
+    assert settling_convention(PAPER_TABLE2["case1"]["pid"], step) == "final"
+    assert settling_convention(PAPER_TABLE2["case1"]["smc"], step) == "target"
+    assert settling_convention(PAPER_TABLE2["case1"]["proposed"], step) == "target"
+    assert all(settling_convention(v, step) == "target" for v in PAPER_TABLE2["case2"].values())
+    # an offset run: never settled about the target, 2.0 s about its final value
+    t = np.linspace(0.0, 5.0, 50001)
+    xf = 0.0085 + 2.5e-4
+    r = make_result(t, xf + (0.016 - xf) * np.exp(-t * math.log(50) / 2.0), 0.0085)
+    m = metrics.performance_metrics(r)
+    row = _table_rows("case1", "case1", "paper", "pid", "pid", m, step)
+    assert row.time_convention == "final" and row.time_s == math.inf
+    assert row.time_final_s == pytest.approx(2.0, abs=5e-3)  # the final window holds 1 um of tail
+    assert row.v_time == verdict(2.10, row.time_final_s) == "yes"
+    smc = _table_rows("case1", "case1", "paper", "smc", "smc", m, step)
+    assert smc.time_convention == "target" and smc.v_time == "no"
+    md = table2_markdown([row, smc])
+    assert "2 s *(final value)* [about target: not settled]" in md
+    assert "[final value: 2 s]" in md

@@ -201,8 +201,13 @@ def _write_run(res, args: argparse.Namespace, wall: float) -> int:
     js = out / "summary.json"
     js.write_text(json.dumps(_json_safe(summary), indent=2, default=str))
     print(f"status: {res.status} — {res.message}")
-    st = summary["settling_time_s"]
-    print(f"settling time (2 %): {st:.4g} s" if math.isfinite(st) else "settling time: not settled")
+    st, sf = summary["settling_time_s"], summary.get("settling_time_final_value_s", math.inf)
+
+    def _s(x):
+        return f"{x:.4g} s" if math.isfinite(x) else "not settled"
+
+    print(f"settling time (2 % band): {_s(st)} about the target, {_s(sf)} about the final "
+          f"value")
     print(f"overshoot: {summary['overshoot_percent']:.3g} %   "
           f"steady-state error: {summary['steady_state_error_m'] * 1e3:.4g} mm   "
           f"peak current: {summary['peak_current_A']:.4g} A")

@@ -2,6 +2,11 @@
 
 Thresholds are keywords. A metric that does not exist for a run (a settling
 time of a run that never settles) is ``math.inf``; JSON output writes it as null.
+
+Settling time comes in two conventions, and every table names the one it shows:
+``settling_time_s`` about the target (a steady offset above the band never settles)
+and ``settling_time_final_value_s`` about the final value (python-control's
+``step_info``, MATLAB's ``stepinfo``).
 """
 
 from __future__ import annotations
@@ -24,6 +29,8 @@ __all__ = [
     "levitation_lost",
     "chattering",
     "settling_time",
+    "final_value",
+    "SETTLING_CONVENTIONS",
     "overshoot_percent",
     "steady_state_error",
     "peak_current",
@@ -35,18 +42,42 @@ def _step(result: SimulationResult) -> float:
     return float(result.gap[0] - result.reference)
 
 
-def settling_time(result: SimulationResult, *, band: float = 0.02) -> float:
-    """Time [s] after which the gap stays within ``band`` x |step| of the target.
+#: the two settling-time conventions (see :func:`settling_time`)
+SETTLING_CONVENTIONS = ("target", "final")
 
-    The step is ``x(0) - x_ref``. Returns ``inf`` when the run ended early (contact,
-    divergence) or the gap is outside the band at the end.
+
+def final_value(result: SimulationResult, *, final_window_s: float = 0.5) -> float:
+    """The gap's final value [m]: its mean over the last ``final_window_s`` of the run."""
+    t = result.time
+    return float(np.mean(result.gap[t >= t[-1] - final_window_s]))
+
+
+def settling_time(result: SimulationResult, *, band: float = 0.02, about: str = "target",
+                  final_window_s: float = 0.5) -> float:
+    """Time [s] after which the gap stays within a band of ``band`` x |step|.
+
+    ``about="target"`` (the default, the paper's reading of a regulator): the band is
+    about the target gap and the step is ``x(0) - x_ref``; a run with a steady offset
+    above the band never settles. ``about="final"`` (python-control's ``step_info`` and
+    MATLAB's ``stepinfo`` convention): the band is about the final value ``y_f``
+    (:func:`final_value`, the mean over the last ``final_window_s``) and the step is
+    ``x(0) - y_f``, so an offset does not keep the run from settling. Returns ``inf``
+    when the run ended early (contact, divergence) or the gap is outside the band at the
+    end.
     """
+    if about not in SETTLING_CONVENTIONS:
+        from .errors import ParameterError
+
+        raise ParameterError(f"settling_time: about must be one of {SETTLING_CONVENTIONS}, "
+                             f"got {about!r}")
     if not result.ok:
         return math.inf
-    step = abs(_step(result))
+    centre = result.reference if about == "target" else final_value(
+        result, final_window_s=final_window_s)
+    step = abs(float(result.gap[0]) - centre)
     if step == 0.0:
         return 0.0
-    err = np.abs(result.gap - result.reference)
+    err = np.abs(result.gap - centre)
     outside = np.nonzero(err > band * step)[0]
     if outside.size == 0:
         return float(result.time[0])
@@ -85,6 +116,8 @@ def step_metrics(result: SimulationResult, *, band: float = 0.02,
     """The basic step metrics in one dict (SI units in the keys)."""
     return {
         "settling_time_s": settling_time(result, band=band),
+        "settling_time_final_value_s": settling_time(result, band=band, about="final",
+                                                     final_window_s=final_window_s),
         "overshoot_percent": overshoot_percent(result),
         "steady_state_error_m": steady_state_error(result, final_window_s=final_window_s),
         "peak_current_A": peak_current(result),
@@ -209,6 +242,8 @@ def performance_metrics(result: SimulationResult, *, band: float = 0.02,
         "levitation_lost": lost["lost"],
         "lost_at_s": lost["time_s"],
         "settling_time_s": settling_time(result, band=band),
+        "settling_time_final_value_s": settling_time(result, band=band, about="final",
+                                                     final_window_s=final_window_s),
         "overshoot_percent": overshoot_percent(result),
         "steady_state_error_m": steady_state_error(result, final_window_s=final_window_s),
         "max_error_after_settling_m": max_error_after_settling(result, start_s=window_start_s),

@@ -31,6 +31,20 @@ def _case_rows(rows: list, case: str) -> list:
     return [r for r in rows if r.case == case]
 
 
+def _settle(r) -> str:
+    """The settling cell: the compared convention first, the other in brackets."""
+    tgt, fin = _v(r.time_s, 3, " s"), _v(r.time_final_s, 3, " s")
+    if getattr(r, "time_convention", "target") == "final":
+        return f"{fin} *(final value)* [about target: {tgt}]"
+    return f"{tgt} [final value: {fin}]"
+
+
+def _settle_short(r) -> str:
+    if getattr(r, "time_convention", "target") == "final":
+        return _v(r.time_final_s, 3, " s") + "*"
+    return _v(r.time_s, 3, " s")
+
+
 def table2_markdown(rows: list) -> str:
     """Table 2, reproduced (ours | paper | verdict per cell), one table per case."""
     out = []
@@ -46,7 +60,7 @@ def table2_markdown(rows: list) -> str:
             out.append("|---|---|---|---|---|---|---|")
             for r in rs:
                 out.append(
-                    f"| {r.controller} | {r.status} | {_v(r.time_s, 3, ' s')} / "
+                    f"| {r.controller} | {r.status} | {_settle(r)} / "
                     f"{r.paper_time_s} {_MARK[r.v_time]} | {_v(r.error_mm, 3, ' mm')} / "
                     f"{r.paper_error_mm} {_MARK[r.v_error]} | "
                     f"{_v(r.overshoot_percent, 3, ' %')} / {r.paper_overshoot_percent} "
@@ -61,7 +75,7 @@ def table2_markdown(rows: list) -> str:
             for r in rs:
                 status = r.status + (f" at {r.lost_at_s:.3g} s" if r.lost_at_s else "")
                 out.append(
-                    f"| {r.controller} | {status} | {_v(r.time_s, 3, ' s')} / "
+                    f"| {r.controller} | {status} | {_settle(r)} / "
                     f"{r.paper_time_s} {_MARK[r.v_time]} | "
                     f"{_v(r.max_error_mm, 3, ' mm')} / {r.paper_max_error_mm} "
                     f"{_MARK[r.v_max_error]} | {_v(r.fluctuation_percent, 3, ' %')} / "
@@ -69,6 +83,12 @@ def table2_markdown(rows: list) -> str:
                     f"{_v(r.chattering)} ({r.chattering_hf_rms_A:.2g} A) / "
                     f"{r.paper_chattering} {_MARK[r.v_chattering]} | **{r.verdict}** |")
         out.append("")
+    out.append("Settling time: the 2 % band about the target, unless marked *(final value)*: "
+               "there the paper's pair (a finite settling time beside a steady-state error "
+               "larger than the band) is only possible about the final value "
+               "(python-control's `step_info` convention), and that one is compared; the "
+               "other convention follows in brackets.")
+    out.append("")
     out.append("✔ reproduced (within 20 %, or the bound holds), ≈ partly (within 50 %, or "
                "within twice the bound), ✘ not reproduced, – not applicable. 'Proposed method' "
                "rows compare both `arc` and `arc-paper` with the paper's column.")
@@ -78,12 +98,13 @@ def table2_markdown(rows: list) -> str:
 def summary_table(study) -> str:
     """A compact text table for the terminal."""
     lines = [f"{'case':15s} {'controller':10s} {'status':13s} {'settling':>11s} "
-             f"{'overshoot':>9s} {'error':>10s} {'chatter':>7s}  verdict"]
+             f"{'overshoot':>9s} {'error':>10s} {'chatter':>7s}  verdict   (settling: about "
+             f"the target; * about the final value, the convention the paper's pair needs)"]
     for r in study.table:
         err = r.error_mm if r.is_case1 else r.max_error_mm
         ovs = study.metrics[(r.case, r.controller)]["overshoot_percent"]
         lines.append(f"{r.case:15s} {r.controller:10s} {r.status:13s} "
-                     f"{_v(r.time_s, 3, ' s'):>11s} "
+                     f"{_settle_short(r):>11s} "
                      f"{_v(ovs, 3):>8s}%"
                      f" {_v(err, 3, ' mm'):>10s} {_v(r.chattering):>7s}  {r.verdict}")
     return "\n".join(lines)
@@ -97,7 +118,7 @@ def _claims(study) -> list[str]:
             continue
         what = "reproduced" if r.verdict == "reproduced" else (
             "partly reproduced" if r.verdict == "partly" else "NOT reproduced")
-        bits = [f"settling {_v(r.time_s, 3, ' s')} vs {r.paper_time_s}"]
+        bits = [f"settling {_settle(r)} vs {r.paper_time_s}"]
         if r.is_case1:
             bits += [f"error {_v(r.error_mm, 3, ' mm')} vs {r.paper_error_mm}",
                      f"overshoot {_v(r.overshoot_percent, 3, ' %')} vs "

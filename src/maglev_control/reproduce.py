@@ -183,6 +183,11 @@ class Table2Row:
     fluctuation_percent: float | None = None
     paper_fluctuation_percent: str | None = None
     v_fluctuation: str | None = None
+    #: settling time about the final value (python-control's step_info) [s]
+    time_final_s: float | None = None
+    #: the settling convention the time verdict uses: "target" or "final" (see
+    #: :func:`settling_convention`)
+    time_convention: str = "target"
 
     @property
     def is_case1(self) -> bool:
@@ -301,16 +306,32 @@ def _bench_study(out: Path, duration: float, say: Callable[[str], None]) -> Benc
                       figures=tuple(figures))
 
 
+def settling_convention(paper: dict[str, Any], step_m: float, band: float = 0.02) -> str:
+    """Which settling convention can have produced a printed Table 2 pair: ``"final"``
+    (about the final value) where the paper prints a steady-state error larger than the
+    settling band (``band`` x the step) beside a finite settling time — about the target
+    such a run never settles, so the pair is impossible by construction (PID in Case 1:
+    2.1 s with 0.248 mm against a 0.15 mm band) — else ``"target"``. Decided from the
+    paper's figures only, never from ours."""
+    err = paper.get("error_mm")
+    if isinstance(err, (int, float)) and isinstance(paper.get("time_s"), (int, float)) \
+            and err * 1e-3 > band * step_m:
+        return "final"
+    return "target"
+
+
 def _table_rows(case: str, paper_case: str, role: str, ctrl: str, col: str,
-                m: dict[str, Any]) -> Table2Row:
+                m: dict[str, Any], step_m: float) -> Table2Row:
     paper = PAPER_TABLE2[paper_case][col]
     lost = bool(m["levitation_lost"])
     row: dict[str, Any] = {"case": case, "role": role, "controller": ctrl, "paper_column": col,
                            "status": m["status"], "lost_at_s": m["lost_at_s"]}
     cells = []
     row["time_s"] = m["settling_time_s"]
+    row["time_final_s"] = m["settling_time_final_value_s"]
+    row["time_convention"] = conv = settling_convention(paper, step_m, m["settling_band"])
     row["paper_time_s"] = _fmt_paper(paper["time_s"], " s")
-    row["v_time"] = verdict(paper["time_s"], m["settling_time_s"])
+    row["v_time"] = verdict(paper["time_s"], row["time_final_s" if conv == "final" else "time_s"])
     cells.append(row["v_time"])
     if paper_case == "case1":
         row["error_mm"] = m["steady_state_error_m"] * 1e3
@@ -396,7 +417,8 @@ def reproduce(out: str | Path = "out", *, quick: bool = False, quiet: bool = Fal
             m = metrics.performance_metrics(r)
             study.runs[(case, ctrl)] = r
             study.metrics[(case, ctrl)] = m
-            study.table.append(_table_rows(case, paper_case, role, ctrl, col, m))
+            study.table.append(_table_rows(case, paper_case, role, ctrl, col, m,
+                                           abs(float(r.gap[0]) - float(r.reference))))
             say(f"[{k:2d}/{total}] {case:15s} {ctrl:10s} {r.status:13s} settling "
                 f"{fmt_value(m['settling_time_s'], 3, ' s'):>12s}  overshoot "
                 f"{m['overshoot_percent']:6.2f} %  ({time.perf_counter() - t1:.1f} s)")

@@ -311,8 +311,12 @@ def test_a_killed_plant_process_ends_the_run_and_nothing_survives(tmp_path):
 
     res = _bench(BenchConfig(controller="pd", duration_s=5.0, interface="udp_multicast"),
                  tmp_path, "plant_lost", killer)
-    assert res.wall_s < 4.5  # ended at the kill, not after 5 s
     assert res.run.status == "plant_lost", _why(res)
+    # ended at the kill (0.6 s into the run), not after 5 s: the controller node's own
+    # clock says when its loop stopped (the wall time also holds the nodes' start-up,
+    # seconds on a loaded machine: CI saw 5.3 s of wall time for a run that ended at
+    # the kill)
+    assert res.node_status["controller"]["t_loop_end"] < 4.0, res.node_status
     assert res.node_status["plant"]["exit_code"] == -signal.SIGKILL
     assert res.run.time.size > 200  # the plant's records up to its last flush are kept
     assert _no_children_left()

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from numba import njit
 
+from _export_helpers import useb
 from maglev_control import ConfigurationError, Controller, ParameterError, UnknownNameError
 from maglev_control.controllers import LawRunner, force_to_current, get_controller
 from maglev_control.controllers._registry import registered_classes
@@ -50,6 +51,8 @@ CASES = [
     ("arc", {}),
     ("arc", {"switching": "tanh"}),
     ("arc-paper", {}),
+    ("arc-yt", {}),
+    ("arc-yt", {"gamma_d": 50.0, "d_max_N": 40.0, "lift_time_s": 0.3}),
     ("current-pd", {}),
     ("current-observer", {"gain_changes": [(2.0, 4000.0, 40.0, 0.01), (6.0, 6000.0, 60.0, 0.0)]}),
     ("current-observer", {"velocity_source": "acceleration", "k_a_A_s2_per_m": 0.05}),
@@ -105,7 +108,7 @@ def test_every_compiled_controller_exports_and_compiles_cleanly():
     """All registered controllers with a compiled law translate, and the C compiles
     with -Wall -Wextra -pedantic without a single warning."""
     names = sorted(c.name for c in registered_classes() if c.kernel is not None)
-    assert {"constant", "pd", "pid", "smc", "lqr", "arc", "arc-paper", "current-pd",
+    assert {"constant", "pd", "pid", "smc", "lqr", "arc", "arc-paper", "arc-yt", "current-pd",
             "current-observer"} <= set(names)
     for name in names:
         src = c_sources(name)
@@ -471,3 +474,113 @@ def test_bench_runs_the_c_controller_and_its_commands_are_the_numba_laws(tmp_pat
                      for k in range(n)])
     np.testing.assert_array_equal(tk["command"], want)
     assert res.config.controller_impl == "c"
+
+
+# ---- the translation keeps Python's semantics (found by review: each was wrong once) --
+
+
+@njit(inline="always")
+def sat(x):
+    """Not _export_helpers.sat: same name, another function."""
+    return x * x if x > 0.0 else -x
+
+
+@njit(inline="always")
+def _leaf(x):
+    return x * 0.5 + 1.0
+
+
+@njit(inline="always")
+def _via_a(x):
+    return _leaf(x) - 2.0
+
+
+@njit(inline="always")
+def _via_c(x):
+    return _leaf(x) * 3.0
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _semantics_law(p, s, sig, t, y, ref, cmd):
+    for lane in range(cmd.shape[0]):
+        n = 3
+        acc = 0.0
+        for k in range(n):  # the bound is read once, however n changes
+            if n < 10:
+                n += 1
+            acc += k
+            k = 100  # rebinding the loop name lasts until the next pass binds it again
+        after = k  # 100: the last pass's rebinding
+        w = math.ceil(y[1, lane] * 0.3)  # an int: ceil(-0.3) is 0, not -0.0
+        f = math.floor(y[0, lane] * 1e3)
+        ia = abs(f - 7)
+        sig[0, lane] = acc + after + n
+        sig[1, lane] = w * 1.0
+        cmd[lane] = _via_c(y[0, lane]) + _via_a(ia * 1.0) + sat(y[1, lane]) \
+            + useb(y[1, lane]) + p[0, lane] * s[0, lane]
+        s[0, lane] = s[0, lane] + 1e-3 * (f * 1.0)
+
+
+class _SemanticsLaw(Controller):
+    name = "semantics-export"
+    signal_names = ("loops", "ceil")
+    n_state = 1
+    kernel = staticmethod(_semantics_law)
+
+    def _pack(self, plant, period_s):
+        return np.array([0.5])
+
+
+@njit(cache=True)
+def _assigns_time(p, s, sig, t, y, ref, cmd):
+    for lane in range(cmd.shape[0]):
+        t = t - 1.0
+        cmd[lane] = t
+
+
+@njit(inline="always")
+def _with_default(x, k=2.0):
+    return k * x
+
+
+@njit(cache=True)
+def _calls_default(p, s, sig, t, y, ref, cmd):
+    for lane in range(cmd.shape[0]):
+        cmd[lane] = _with_default(y[0, lane])
+
+
+def test_translation_keeps_pythons_semantics():
+    """range() bounds read once, rebinding the loop name in the body, the name after it,
+    math.floor/ceil as integers (ceil(-0.3) is +0), abs of an integer, two different
+    helpers of the same Python name (``sat`` here and in _export_helpers), helpers that
+    share a helper (prototypes first):
+    the C agrees with the numba law bit for bit."""
+    ctrl = _SemanticsLaw()
+    st = ctrl.init()
+    inputs = _inputs(3, 5000)
+    a = _drive(LawRunner(ctrl, st), inputs)
+    run = CLawRunner(ctrl, st)
+    b = _drive(run, inputs)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert np.all(a[2][:, 0] == (0 + 1 + 2) + 100 + 6)
+    assert np.signbit(a[2][:, 1]).sum() == np.signbit(b[2][:, 1]).sum() == 0
+    src = run.sources.source
+    assert "mcf_sat(" in src and "mcf_sat_2(" in src
+    # mcf__via_c is defined before the helper it calls: the prototypes come first
+    assert src.index("static double mcf__leaf(double x);") < src.index("mcf__via_c(double x)\n{")
+
+
+def test_constructs_outside_the_subset_are_refused_with_their_line():
+    class _T(_UserLaw):
+        name = "assigns-time"
+        kernel = staticmethod(_assigns_time)
+
+    class _D(_UserLaw):
+        name = "calls-default"
+        kernel = staticmethod(_calls_default)
+
+    with pytest.raises(ExportError, match=r"test_export_c.py:\d+: .*assigning to the argument 't'"):
+        c_sources(_T())
+    with pytest.raises(ExportError, match="default, keyword-only or variable arguments"):
+        c_sources(_D())

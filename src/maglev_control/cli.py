@@ -196,6 +196,7 @@ def _write_run(res, args: argparse.Namespace, wall: float) -> int:
     csv = res.to_csv(out / "trajectory.csv")
     png = out / "trajectory.png"
     res.plot(png)
+    sig_png = _plot_signals(res, out / "signals.png")
     summary = res.summary()
     summary.update({"wall_time_s": wall, "settings": res.meta})
     js = out / "summary.json"
@@ -211,8 +212,26 @@ def _write_run(res, args: argparse.Namespace, wall: float) -> int:
     print(f"overshoot: {summary['overshoot_percent']:.3g} %   "
           f"steady-state error: {summary['steady_state_error_m'] * 1e3:.4g} mm   "
           f"peak current: {summary['peak_current_A']:.4g} A")
-    print(f"wrote {csv}\n      {png}\n      {js}")
+    print(f"wrote {csv}\n      {png}\n      {js}" + (f"\n      {sig_png}" if sig_png else ""))
     return 0
+
+
+def _plot_signals(res, path: Path):
+    """The controller's signals (an adaptive law's estimate converging), with the plant's
+    mass (nominal + offset, then the mass step) beside a mass estimate."""
+    from .plotting import plot_signals
+
+    if not res.signals:
+        return None
+    plant = res.meta.get("plant", {})
+    true = None
+    if "m_hat_kg" in res.signals and isinstance(plant, dict):
+        m0 = plant.get("mass_kg", 100.0) + plant.get("mass_offset_kg", 0.0)
+        dist = plant.get("disturbance") or {}
+        dm, ts = dist.get("mass_step_kg", 0.0), dist.get("mass_step_time_s", 0.0)
+        t_end = float(res.time[-1])
+        true = ([0.0, ts, t_end], [m0, m0 + dm, m0 + dm]) if dm else ([0.0, t_end], [m0, m0])
+    return plot_signals(res, path, true_mass_kg=true)
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:

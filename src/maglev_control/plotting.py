@@ -5,6 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 if TYPE_CHECKING:  # pragma: no cover
     from .engine.result import SimulationResult
 
@@ -66,6 +68,33 @@ def plot_result(result: SimulationResult, path: str | Path | None = None,
         fig.savefig(path, dpi=120)
         plt.close(fig)
     return fig
+
+
+def plot_signals(result: SimulationResult, path: str | Path, title: str | None = None,
+                 true_mass_kg=None):
+    """The controller's recorded signals, one panel each (an adaptive law's estimates
+    show their convergence here); ``true_mass_kg`` (times, values) draws the plant's
+    mass beside a ``m_hat_kg`` signal."""
+    plt = _plt()
+    names = [n for n in result.signals if n]
+    if not names:
+        return None
+    fig, axes = plt.subplots(len(names), 1, figsize=(7.5, 1.9 * len(names) + 0.8),
+                             sharex=True, squeeze=False)
+    t = result.time
+    for ax, n in zip(axes[:, 0], names, strict=True):
+        v = np.asarray(result.signals[n])
+        ax.plot(t[:v.shape[0]], v, lw=1.0, label=n)
+        if n == "m_hat_kg" and true_mass_kg is not None:
+            tt, mm = true_mass_kg
+            ax.step(tt, mm, where="post", ls="--", color="k", lw=1.0, label="plant mass")
+        ax.set_ylabel(n, fontsize=8)
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize=7)
+    axes[-1, 0].set_xlabel("time [s]")
+    fig.suptitle(title or f"controller signals: {result.message}", fontsize=10)
+    _save(fig, path)
+    return path
 
 
 def plot_overlay(results: dict, path: str | Path, title: str = ""):

@@ -33,6 +33,7 @@ from ._runner import LawRunner
 # the built-ins, one file each; importing a file registers its class
 from .arc import ARC as ARC
 from .arc_paper import ARCPaper as ARCPaper
+from .arc_yt import ArcYT as ArcYT
 from .current_observer import CurrentObserver as CurrentObserver
 from .current_pd import CurrentPD as CurrentPD
 from .lqr import LQRController as LQRController

@@ -88,13 +88,28 @@ def c_sources(controller: Any = "pd", *, params: dict[str, Any] | None = None, p
     if float_type not in FLOAT_TYPES:
         raise ParameterError(f"float_type must be one of {sorted(FLOAT_TYPES)}, got "
                              f"{float_type!r}")
-    ctrl = get_controller(controller, **(params or {}))
+    from ..controllers import Controller
+
+    # an instance or a class is exported as it is: the export needs no registration (a
+    # process whose compiled engine is sealed refuses new laws, not their export)
+    if isinstance(controller, Controller):
+        if params:
+            raise ParameterError("give params with a controller name or class, not with an "
+                                 "instance")
+        ctrl = controller
+    elif isinstance(controller, type) and issubclass(controller, Controller):
+        ctrl = controller(**(params or {}))
+    else:
+        ctrl = get_controller(controller, **(params or {}))
     if type(ctrl).kernel is None:
         raise ExportError(f"controller {ctrl.name!r} cannot be exported to C: it is written "
                           f"only in Python (_update_impl), so there is no compiled law to "
                           f"translate; give it a compiled law (see "
                           f"maglev_control.controllers._base)")
-    period_s = float(period_s)
+    try:
+        period_s = float(period_s)
+    except (TypeError, ValueError):
+        period_s = math.nan
     if not (math.isfinite(period_s) and period_s > 0):
         raise ParameterError(f"period_s must be a finite number > 0, got {period_s!r}")
     plant = PlantModel() if plant is None else plant
@@ -187,19 +202,29 @@ def export_c(controller: Any = None, *, out: str | os.PathLike,
     except OSError as exc:
         raise ExportError(f"cannot create the output directory {str(out)!r}: {exc.strerror}") \
             from exc
-    written: list[Path] = []
     temps: list[Path] = []
+    backups: dict[Path, Path] = {}
+    placed: list[Path] = []
     try:
         for fname, text in src.files.items():
             tmp = out / f".{fname}.tmp{os.getpid()}"
-            tmp.write_text(text)
             temps.append(tmp)
+            tmp.write_text(text)
         for tmp, fname in zip(temps, src.files, strict=True):
-            os.replace(tmp, out / fname)
-            written.append(out / fname)
+            dest = out / fname
+            if dest.is_file():  # an earlier export: kept until both new files are in place
+                bak = out / f".{fname}.bak{os.getpid()}"
+                os.replace(dest, bak)
+                backups[dest] = bak
+            os.replace(tmp, dest)
+            placed.append(dest)
     except OSError as exc:
-        for f in temps + written:
+        for f in placed + temps:
             f.unlink(missing_ok=True)
+        for dest, bak in backups.items():
+            os.replace(bak, dest)
         raise ExportError(f"cannot write the exported files into {str(out)!r}: "
                           f"{exc.strerror or exc}") from exc
+    for bak in backups.values():
+        bak.unlink(missing_ok=True)
     return ExportResult(header=out / f"{src.name}.h", source=out / f"{src.name}.c", sources=src)

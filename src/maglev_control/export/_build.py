@@ -62,7 +62,11 @@ def build(src: CSources, *, keep_warnings: list[str] | None = None) -> tuple[Any
     so = where / f"lib{src.name}.so"
     log = where / "compiler.txt"
     if not so.exists() or keep_warnings is not None:
-        where.mkdir(parents=True, exist_ok=True)
+        try:
+            where.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ExportError(f"cannot use the cache directory {str(where)!r} for the "
+                              f"compiled C ({exc.strerror or exc}); set XDG_CACHE_HOME") from exc
         with tempfile.TemporaryDirectory(dir=where) as tmp:
             for fname, text in src.files.items():
                 Path(tmp, fname).write_text(text)
@@ -72,7 +76,7 @@ def build(src: CSources, *, keep_warnings: list[str] | None = None) -> tuple[Any
             proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
             if proc.returncode != 0:
                 raise ExportError(f"the C compiler failed on the exported {src.name}.c "
-                                  f"({' '.join(cmd[:-3])}):\n{proc.stderr.strip()}")
+                                  f"({' '.join(cmd)}):\n{proc.stderr.strip()}")
             Path(tmp, "compiler.txt").write_text(proc.stderr)
             os.replace(out, so)
             os.replace(Path(tmp, "compiler.txt"), log)

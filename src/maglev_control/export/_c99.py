@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._translate import LawLayout, TranslatedLaw, translate_law
+from ._translate import C_KEYWORDS, LIBM, ExportError, LawLayout, TranslatedLaw, translate_law
 
 __all__ = ["CSources", "c_identifier", "c_values", "emit", "FLT_MAX"]
 
@@ -98,6 +98,15 @@ def emit(name: str, kernel, param_rows: tuple[Row, ...], state_rows: tuple[Row, 
     cid = c_identifier(name)
     up = cid.upper()
     sig_rows = tuple(Row(c_identifier(s), "", f"signal {s!r}") for s in signal_names)
+    init_names = tuple("init_" + r.name for r in state_rows)
+    for what, names in (("parameter and initial-state", tuple(r.name for r in param_rows)
+                         + init_names), ("state", tuple(r.name for r in state_rows)),
+                        ("signal", tuple(r.name for r in sig_rows))):
+        bad = sorted({n for n in names if n in C_KEYWORDS or n == "unused_"}
+                     | {n for n in names if names.count(n) > 1})
+        if bad:
+            raise ExportError(f"controller {name!r}: its {what} names {bad} clash (C keywords, "
+                              f"or the same name twice after '-' -> '_')")
     layout = LawLayout(params=tuple(r.name for r in param_rows),
                        state=tuple(r.name for r in state_rows),
                        signals=tuple(r.name for r in sig_rows), channel_2=channel_2)
@@ -151,12 +160,27 @@ def emit(name: str, kernel, param_rows: tuple[Row, ...], state_rows: tuple[Row, 
                       if not line.lstrip().startswith(("/*", "*", "/**"))])
     cdef = re.sub(r"/\*.*?\*/", "", cdef)
 
-    used = [f for f in ("mc_min", "mc_max", "mc_mini", "mc_maxi")
-            if f + "(" in body or any(f + "(" in h for h in law.helpers)]
+    # only the helpers the step reaches (type inference may have translated others)
+    defs = {re.match(r"static \w+ (mcf_\w+)\(", h).group(1): h for h in law.helpers}
+    reach: list[str] = []
+    todo = re.findall(r"\b(mcf_\w+)\(", body)
+    while todo:
+        f = todo.pop()
+        if f not in reach:
+            reach.append(f)
+            todo += re.findall(r"\b(mcf_\w+)\(", defs[f].split("\n", 1)[1])
+    helpers = [defs[f] for f in defs if f in reach]
+    code = "\n".join([body, *helpers])
+    used = [f for f in ("mc_min", "mc_max", "mc_mini", "mc_maxi", "mc_iabs") if f + "(" in code]
     minmax = {"mc_min": f"static {T} mc_min({T} a, {T} b) {{ return (b < a) ? b : a; }}",
               "mc_max": f"static {T} mc_max({T} a, {T} b) {{ return (b > a) ? b : a; }}",
-              "mc_mini": "static long mc_mini(long a, long b) { return (b < a) ? b : a; }",
-              "mc_maxi": "static long mc_maxi(long a, long b) { return (b > a) ? b : a; }"}
+              "mc_mini": "static int64_t mc_mini(int64_t a, int64_t b) "
+                         "{ return (b < a) ? b : a; }",
+              "mc_maxi": "static int64_t mc_maxi(int64_t a, int64_t b) "
+                         "{ return (b > a) ? b : a; }",
+              "mc_iabs": "static int64_t mc_iabs(int64_t a) { return a < 0 ? -a : a; }"}
+    protos = [h.split("\n", 1)[0] + ";" for h in helpers]
+    libm = sorted({f for f in LIBM.values() if re.search(rf"\b{f}f?\(", code)})
     fill = [f"    prm->{r.name} = {_literal(v, T)};" for r, v in zip(param_rows, params,
                                                                       strict=True)]
     fill += [f"    prm->{r.name} = {_literal(v, T)};" for r, v in zip(init_rows, init_state,
@@ -177,12 +201,14 @@ def emit(name: str, kernel, param_rows: tuple[Row, ...], state_rows: tuple[Row, 
         step.append(f"    const {T} *P_ = (const {T} *)prm;  /* rows by index (all {T}) */")
     step += [f"    {T} cmd_ = 0;", body] + unused + ["    return cmd_;", "}"]
     source = "\n".join(
-        head_comment + [f'#include "{cid}.h"', "", "#include <math.h>", "#include <stddef.h>", "",
+        head_comment + [f'#include "{cid}.h"', "", "#include <math.h>", "#include <stddef.h>",
+                        "#include <stdint.h>", "",
                         "/* every member is a " + T + ": the rows can be read by index */",
                         f"typedef char {cid}_params_layout_check[(sizeof({cid}_params_t) == "
                         f"{n_p + n_s or 1} * sizeof({T})) ? 1 : -1];", ""]
         + [minmax[f] for f in used] + ([""] if used else [])
-        + [h + "\n" for h in reversed(law.helpers)]
+        + protos + ([""] if protos else [])
+        + [h + "\n" for h in helpers]
         + [f"void {cid}_default_params({cid}_params_t *prm)", "{"] + fill + ["}", "",
            f"void {cid}_init({cid}_state_t *st, const {cid}_params_t *prm)", "{"] + init
         + ["}", ""] + step + [""])
@@ -193,8 +219,14 @@ def emit(name: str, kernel, param_rows: tuple[Row, ...], state_rows: tuple[Row, 
         if big:
             notes.append(f"float32: {', '.join(big)} beyond the float32 range, written as "
                          f"+-FLT_MAX")
-    if law.libm:
-        notes.append(f"calls libm ({', '.join(sorted(law.libm))}): the C library's rounding may "
-                     f"differ from numba's by an ULP or so (the harness bounds it)")
+    law.libm = set(libm)
+    if libm:
+        notes.append(f"its code calls libm ({', '.join(libm)}; on the branches that use it): "
+                     f"the C library's rounding may differ from numba's by an ULP or so (the "
+                     f"harness bounds it)")
+    if "/" in code.replace("/*", "").replace("*/", "") and \
+            getattr(kernel, "targetoptions", {}).get("error_model") != "numpy":
+        notes.append("the law is compiled with numba's error_model='python': a division by "
+                     "zero raises there and gives inf/nan in C (built-in laws use 'numpy')")
     return CSources(name=cid, ctype=T, header=header, source=source, cdef=cdef, law=law,
                     layout=layout, param_rows=param_rows, state_rows=state_rows, notes=notes)

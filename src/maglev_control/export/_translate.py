@@ -54,19 +54,26 @@ LIBM = {"tanh": "tanh", "exp": "exp", "log": "log", "sin": "sin", "cos": "cos", 
         "atan": "atan", "atan2": "atan2", "sinh": "sinh", "cosh": "cosh", "expm1": "expm1",
         "log1p": "log1p", "pow": "pow", "hypot": "hypot"}
 #: ``math`` functions that IEEE 754 defines exactly (correctly rounded or exact)
-EXACT_MATH = {"sqrt": "sqrt", "fabs": "fabs", "floor": "floor", "ceil": "ceil",
-              "trunc": "trunc", "copysign": "copysign"}
+EXACT_MATH = {"sqrt": "sqrt", "fabs": "fabs", "copysign": "copysign"}
+#: ``math`` functions that return an integer in Python and numba (int64 there)
+INT_MATH = {"floor": "floor", "ceil": "ceil", "trunc": "trunc"}
 
-_C_RESERVED = {
+#: C99's keywords (and names a C++ compiler of the header would refuse)
+C_KEYWORDS = {
     "auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else",
     "enum", "extern", "float", "for", "goto", "if", "inline", "int", "long", "register",
     "restrict", "return", "short", "signed", "sizeof", "static", "struct", "switch",
-    "typedef", "union", "unsigned", "void", "volatile", "while", "_Bool", "bool", "main",
+    "typedef", "union", "unsigned", "void", "volatile", "while", "_Bool", "_Complex",
+    "_Imaginary", "bool", "class", "delete", "new", "private", "public", "template", "this",
+    "operator", "namespace", "true", "false"}
+_C_RESERVED = C_KEYWORDS | {
+    "main",
     # the generated function's own names
     "st", "prm", "sig", "P_", "cmd_", "t_s", "gap_m", "velocity_m_s", "acceleration_m_s2",
     "current_A",
-    "reference_m", "mc_min", "mc_max", "mc_mini", "mc_maxi", "NULL",
-}
+    "reference_m", "NULL", "int64_t", "INT64_C", "labs", "abs",
+} | {f + suffix for f in (*LIBM.values(), *EXACT_MATH.values(), *INT_MATH.values())
+     for suffix in ("", "f")}
 
 F, I, B = "f", "i", "b"  # double, integer, boolean
 
@@ -135,6 +142,8 @@ class _Translator:
         self.lane: str | None = None
         self.args = [a.arg for a in self.fdef.args.args]
         self.ret_types: list[str] = []
+        self.n_loops = 0
+        self.hidden: list[str] = []
 
     # ---- diagnostics -----------------------------------------------------------------
     def fail(self, node: ast.AST, what: str) -> ExportError:
@@ -145,7 +154,8 @@ class _Translator:
 
     # ---- names and constants ---------------------------------------------------------
     def cname(self, name: str) -> str:
-        return f"v_{name}" if name in _C_RESERVED or name.startswith("mc_") else name
+        return f"v_{name}" if name in _C_RESERVED or name.startswith(("mc_", "mcf_", "v_")) \
+            else name
 
     def const(self, node: ast.AST) -> Any:
         """The value of a constant expression (module constants fold), else None."""
@@ -169,13 +179,17 @@ class _Translator:
             return {ast.Add: a + b, ast.Sub: a - b, ast.Mult: a * b}[type(node.op)]
         return None
 
-    def literal(self, v: Any) -> tuple[str, str]:
+    def literal(self, v: Any, node: ast.AST | None = None) -> tuple[str, str]:
         if isinstance(v, bool):
             return ("1" if v else "0"), B
         if isinstance(v, int):
-            return f"{v}L" if abs(v) > 2**31 - 1 else str(v), I
+            if not -2**63 < v < 2**63:
+                raise self.fail(node or self.fdef, f"the integer {v} (beyond int64)")
+            return f"INT64_C({v})" if abs(v) > 2**31 - 1 else str(v), I
         if not math.isfinite(v):
-            raise ExportError(f"in {self.fname!r}: the constant {v!r} has no C literal")
+            raise self.fail(node or self.fdef, f"the constant {v!r} (no C literal)")
+        if self.ctype == "float" and abs(v) > 3.4028234663852886e38:
+            raise self.fail(node or self.fdef, f"the constant {v!r} (beyond float32)")
         text = repr(float(v))
         if "e" not in text and "." not in text:
             text += ".0"
@@ -183,7 +197,7 @@ class _Translator:
 
     # ---- types -------------------------------------------------------------------------
     def c_of(self, t: str) -> str:
-        return self.ctype if t == F else ("long" if t == I else "int")
+        return self.ctype if t == F else ("int64_t" if t == I else "int")
 
     def infer_locals(self, body: list[ast.stmt]) -> None:
         """numba's unification, by fixed point: a name's type is the union of what is
@@ -214,7 +228,7 @@ class _Translator:
     def expr(self, node: ast.AST, dry: bool = False) -> tuple[str, str]:
         v = self.const(node)
         if v is not None:
-            return self.literal(v)
+            return self.literal(v, node)
         if isinstance(node, ast.Name):
             return self.name(node, dry)
         if isinstance(node, ast.Subscript):
@@ -304,6 +318,12 @@ class _Translator:
         if isinstance(fn, ast.Attribute) and isinstance(fn.value, ast.Name) \
                 and self.globals.get(fn.value.id) is math:
             name = fn.attr
+            suffix = "f" if self.ctype == "float" else ""
+            if name in INT_MATH:
+                if len(args) != 1:
+                    raise self.fail(node, f"math.{name} of {len(args)} arguments")
+                (c, t), = args
+                return f"((int64_t){INT_MATH[name]}{suffix}({self.cast(c, t, F)}))", I
             if name in EXACT_MATH or name in LIBM:
                 if name in LIBM and not dry:
                     self.law.libm.add(name)
@@ -323,13 +343,15 @@ class _Translator:
                 helper = f"mc_{name}" + ("i" if tt == I else "")
                 code, t = f"{helper}({self.cast(code, t, tt)}, {self.cast(c2, t2, tt)})", tt
             return code, t
+        if name in ("abs", "int", "float") and name not in self.globals and len(args) != 1:
+            raise self.fail(node, f"{name}() of {len(args)} arguments")
         if name == "abs" and name not in self.globals:
             (c, t), = args
             return (f"fabs{'f' if self.ctype == 'float' else ''}({c})", F) if t == F \
-                else (f"labs({c})", I)
+                else (f"mc_iabs({c})", I)
         if name == "int" and name not in self.globals:
             (c, t), = args
-            return f"((long)({c}))", I
+            return f"((int64_t)({c}))", I
         if name == "float" and name not in self.globals:
             (c, t), = args
             return self.cast(c, t, F), F
@@ -341,10 +363,22 @@ class _Translator:
 
     def helper(self, name: str, target: Any, types: tuple[str, ...], dry: bool,
                args: list[tuple[str, str]]) -> tuple[str, str]:
-        key = f"{name}:{''.join(types)}"
+        py = getattr(target, "py_func", target)
+        key = f"{id(py)}:{''.join(types)}"  # the function itself, not its name
         if key not in self.helpers:
             sub = _Translator(target, self.ctype, self.helpers, self.law, arg_types=types)
-            cname = f"mc_{name}" + ("" if all(t == F for t in types) else "_" + "".join(types))
+            if sub.fdef.args.defaults or sub.fdef.args.kwonlyargs or sub.fdef.args.vararg \
+                    or sub.fdef.args.kwarg:
+                raise sub.fail(sub.fdef, "a helper with default, keyword-only or variable "
+                                         "arguments")
+            if len(sub.args) != len(types):
+                raise self.fail(sub.fdef, f"a call of {name!r} with {len(types)} arguments "
+                                          f"(it takes {len(sub.args)})")
+            cname = f"mcf_{name}" + ("" if all(t == F for t in types) else "_" + "".join(types))
+            taken = {v[0] for v in self.helpers.values()}
+            base, n = cname, 2
+            while cname in taken:
+                cname, n = f"{base}_{n}", n + 1
             self.helpers[key] = (cname, "", F)  # a recursive call sees the name
             definition, rtype = sub.function(cname)
             self.helpers[key] = (cname, definition, rtype)
@@ -463,7 +497,7 @@ class _Translator:
         code, t = self.expr(value)
         if isinstance(target, ast.Name):
             n = target.id
-            if self.layout is None and n in self.args:
+            if n in self.args:
                 raise self.fail(target, f"assigning to the argument {n!r}")
             return f"{self.cname(n)} = {self.cast(code, t, self.locals[n])};"
         if isinstance(target, ast.Subscript) and self.layout is not None:
@@ -497,8 +531,18 @@ class _Translator:
             (self.expr(it.args[0]), self.expr(it.args[1]))
         if F in (lo[1], hi[1]):
             raise self.fail(node, "range() of a float")
+        if node.target.id in self.args:
+            raise self.fail(node, f"a loop over the argument {node.target.id!r}")
         k = self.cname(node.target.id)
-        out = [f"{pad}for ({k} = {lo[0]}; {k} < {hi[0]}; ++{k}) {{"]
+        # Python's semantics: the bound is evaluated once, and the name is bound from a
+        # hidden counter at each pass (assigning to it in the body does not change the
+        # iteration; after the loop it holds the last value)
+        self.n_loops += 1
+        ctr, bound = f"mc_k{self.n_loops}", f"mc_n{self.n_loops}"
+        self.hidden += [ctr, bound]
+        out = [f"{pad}{bound} = {hi[0]};",
+               f"{pad}for ({ctr} = {lo[0]}; {ctr} < {bound}; ++{ctr}) {{",
+               f"{pad}    {k} = {ctr};"]
         out += self.block(node.body, depth + 1)
         out.append(pad + "}")
         return out
@@ -507,7 +551,7 @@ class _Translator:
     def declarations(self) -> list[str]:
         return [f"    {self.c_of(t)} {self.cname(n)} = "
                 f"{'0.0f' if t == F and self.ctype == 'float' else ('0.0' if t == F else '0')};"
-                for n, t in self.locals.items()]
+                for n, t in self.locals.items()] + [f"    int64_t {h} = 0;" for h in self.hidden]
 
     def law_body(self) -> str:
         """The step function's body (the lane loop's body, one lane)."""

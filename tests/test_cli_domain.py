@@ -112,3 +112,17 @@ def test_cli_options_abbreviated_or_not_override_the_scenario(tmp_path, capsys):
     assert summary["settings"]["controller"]["controller"] == "pd"
     assert "controller 'pd', 0.05 s" in capsys.readouterr().err
     assert PlantModel().n_points == 1
+
+
+def test_cli_runs_the_exported_c_controller_and_keeps_controller_abbreviations(tmp_path):
+    """``--controller-impl c`` (or ``--impl``) runs the law exported to C in the loop;
+    ``--contr`` still abbreviates ``--controller`` (the long name is not declared to
+    argparse, so it makes no prefix ambiguous)."""
+    for flag in (["--controller-impl", "c"], ["--controller-impl=c"], ["--impl", "c"]):
+        out = tmp_path / "-".join(flag)
+        assert main(["simulate", "--contr", "pd", "--duration", "0.02", *flag,
+                     "--out", str(out)]) == 0
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["settings"]["controller_impl"] == "c"
+        assert summary["settings"]["engine"] == "python"
+        assert summary["settings"]["controller"]["controller"] == "pd"

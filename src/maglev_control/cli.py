@@ -1155,11 +1155,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--record-every", type=int, default=1, help="record one tick in N")
     s.add_argument("--engine", default="auto", choices=["auto", "compiled", "python"])
-    s.add_argument("--controller-impl", default="auto",
+    s.add_argument("--impl", dest="controller_impl", default="auto",
                    choices=["auto", "numba", "python", "c", "c-float32"],
-                   help="how the law runs: the engine's own (auto), or the law exported to C "
-                        "(c, c-float32: compiled by the system compiler, called from the "
-                        "plain-Python engine's loop)")
+                   help="(also --controller-impl) how the law runs: the engine's own (auto), "
+                        "or the law exported to C (c, c-float32: compiled by the system "
+                        "compiler, called from the plain-Python engine's loop)")
     s.add_argument("--out", default="out/simulate", help="output directory")
     s.set_defaults(func=_cmd_simulate)
 
@@ -1271,9 +1271,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="node processes: SCHED_FIFO where allowed (auto, default), "
                          "required (realtime: root or CAP_SYS_NICE), or the normal scheduler")
     bn.add_argument("--seed", type=int, default=0)
-    bn.add_argument("--controller-impl", default="numba", choices=["numba", "c", "c-float32"],
-                    help="the controller node runs the compiled law (numba) or the law "
-                         "exported to C (maglev export-c), float64 or float32")
+    bn.add_argument("--impl", dest="controller_impl", default="numba",
+                    choices=["numba", "c", "c-float32"],
+                    help="(also --controller-impl) the controller node runs the compiled law "
+                         "(numba) or the law exported to C (maglev export-c), float64 or "
+                         "float32")
     bn.add_argument("--nodes", default="both", choices=["both", "controller", "plant"],
                     help="run both nodes (default), the controller alone against a plant "
                          "elsewhere on the interface (a rig), or the plant emulator alone "
@@ -1369,6 +1371,10 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``maglev`` console script."""
     ap = build_parser()
     argv = sys.argv[1:] if argv is None else list(argv)
+    # --controller-impl is spelled out here, not declared to argparse: declared, it would
+    # make every abbreviation of --controller (--contr, --control) ambiguous
+    argv = [("--impl" + a[len("--controller-impl"):]) if a == "--controller-impl"
+            or a.startswith("--controller-impl=") else a for a in argv]
     for flag, value in zip(argv, argv[1:], strict=False):
         # argparse reads "--delay -1ms" as two options and says only "expected one argument"
         if flag.startswith("--") and "=" not in flag and re.match(r"-\.?\d", value) and \

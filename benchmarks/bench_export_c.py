@@ -37,6 +37,7 @@ from maglev_control.export import CFLAGS, c_sources, compiler
 LAWS = [("constant", {"current_A": 7.5}), ("pd", {}), ("pid", {}), ("smc", {}),
         ("smc", {"switching": "sat", "units": "mm"}), ("smc", {"switching": "tanh"}),
         ("lqr", {}), ("arc", {}), ("arc", {"switching": "tanh"}), ("arc-paper", {}),
+        ("arc-yt", {}),
         ("current-pd", {}), ("current-observer", {})]
 
 _TIMER = r"""

@@ -342,7 +342,10 @@ int main(void) {
 
 
 def test_export_c_writes_both_files_from_a_scenario(tmp_path):
-    res = export_c(None, scenario="case1", out=tmp_path / "x", float_type="float32")
+    import maglev_control as mc
+
+    assert mc.export_c is export_c  # the package's own entry point
+    res = mc.export_c(None, scenario="case1", out=tmp_path / "x", float_type="float32")
     assert res.header.name == "arc.h" and res.source.exists()
     text = res.header.read_text()
     assert "Arithmetic: float (IEEE 754 binary32)" in text

@@ -44,11 +44,13 @@ from .errors import (  # noqa: E402
 from .plants import ElectromagnetParams, PlantModel, StateDelayTerm  # noqa: E402
 from .engine.result import BatchResult, SimulationResult  # noqa: E402
 from .sensors import SensorModel  # noqa: E402
+from .export import export_c  # noqa: E402
 
 __version__ = "0.1.0"
 
 __all__ = [
     "metrics",
+    "export_c",
     "ConstantCurrent",
     "Controller",
     "ControllerState",

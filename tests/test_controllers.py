@@ -209,3 +209,28 @@ def test_arc_in_si_units_reports_the_riccati_failure():
     plant = PlantModel(state_delay=StateDelayTerm.paper_draw(1, tau_s=1e-3))
     with pytest.raises(RiccatiError):
         mc.simulate("arc", plant, controller_params={"units": "si"}, duration_s=0.01)
+
+
+def test_row_indices_take_the_layout_from_the_table_and_refuse_what_it_lacks():
+    from maglev_control.controllers._base import row_indices
+
+    rows = (("a", "", ""), ("b", "", ""), ("c", "", ""))
+    assert row_indices(rows, "c", "a", "b") == (2, 0, 1)
+    assert row_indices(rows, "b", partial=True) == (1,)
+    for bad, match in ((("a", "b"), "not asked for"), (("a", "b", "d"), "no such rows"),
+                       (("a", "a", "b"), "twice")):
+        with pytest.raises(ValueError, match=match):
+            row_indices(rows, *bad)
+    with pytest.raises(ValueError, match="repeat"):
+        row_indices(rows + (("a", "", ""),), "a", "b", "c", partial=True)
+
+
+def test_the_laws_constants_name_the_rows_of_their_tables():
+    from maglev_control.controllers import _arc, arc_yt, current_observer, pid, smc
+
+    for mod, const, row in ((_arc, "_KF", "force_constant"), (_arc, "_ABS", "absolute_state"),
+                            (arc_yt, "_T", "period_s"), (pid, "_AW", "anti_windup"),
+                            (smc, "_PIDSURF", "pid_surface"),
+                            (current_observer, "CH0", "change0_t_s")):
+        names = [r[0] for r in mod.PACKED_ROWS]
+        assert getattr(mod, const) == names.index(row), (mod.__name__, const)

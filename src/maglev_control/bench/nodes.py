@@ -501,7 +501,8 @@ def _send(bus, payload: bytes, can_id: int) -> None:
 def controller_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
                     ctl: dict[str, Any], as_process: bool) -> None:
     """The controller node (see module docs); writes ``controller_*`` logs."""
-    from ..controllers import LawRunner, get_controller
+    from ..controllers import get_controller
+    from ..engine._reference import law_runner
     from .link import COMMAND_ID, SENSOR_ID, Codec, Unwrapper, open_bus
 
     node = _NodeRun("controller", cfg_dict, run_dir, as_process)
@@ -512,14 +513,9 @@ def controller_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str
         T = cfg.period_s
         state = ctrl.init(plant, T)
         ref = plant.params.target_gap_m
-        if cfg.controller_impl == "numba":
-            LawRunner(ctrl, state).step(0.0, ref, 0.0, 0.0, ref)  # compile/load the law now
-            law = LawRunner(ctrl, state)  # the offline law, on its own state
-        else:  # the law exported to C, compiled by the system compiler (before the start)
-            from ..export import CLawRunner
-
-            law = CLawRunner(ctrl, state, float_type="float32" if cfg.controller_impl ==
-                             "c-float32" else "float64")
+        # the offline law on its own state: numba (compiled or loaded now) or the law
+        # exported to C (compiled by the system compiler now), both before the start
+        law = law_runner(ctrl, state, cfg.controller_impl, warm_at_m=ref)
         sig = law.signal_values
         codec = Codec()
         bus = node.bus = open_bus(link, (SENSOR_ID,))

@@ -44,14 +44,31 @@ from ..design import PAPER_K2, PAPER_K3, PAPER_SIGMA, PAPER_XI, ArcDesign, desig
 from ..errors import ParameterError, check_nonnegative, check_positive
 from ..plants import PlantModel
 from ..plants._magnet import force_to_current
-from ._base import Controller
+from ._base import Controller, row_indices
 from ._common import switch_fn
 
 __all__ = ["arc_kernel", "ArcBase", "COMMON_SPEC"]
 
-# packed parameter rows
-_L, _PB0, _PB1, _K20, _K21, _BIAS, _XI, _LEAK, _ETAMAX, _PHI, _KIND, _KF, _T, _ABS = range(14)
-_NP = 14
+# packed parameter rows: the table, then the constants the law reads
+PACKED_ROWS = (("length_unit_m", "m", "the design's length unit l"),
+               ("pb0", "1/unit", "(B^T P)_1: s = pb0 e + pb1 de/dt"),
+               ("pb1", "s/unit", "(B^T P)_2"),
+               ("k2_gap", "N/unit", "K2 on the gap"), ("k2_velocity", "N s/unit", "K2 on the"
+                                                                              " velocity"),
+               ("bias_N", "N", "m g (feed-forward) or -K1 X_d - K3 sigma"),
+               ("xi", "N/(unit s)", "adaptation gain"),
+               ("leakage_per_s", "1/s", "leakage lambda of the adaptive law"),
+               ("eta_max_N", "N", "upper bound of eta_hat"),
+               ("boundary_layer", "", "phi of sat/tanh"),
+               ("switching_kind", "", "0 sgn, 1 sat, 2 tanh"),
+               ("force_constant", "N m^2/A^2", "k_F of Eq. 12"),
+               ("period_s", "s", "controller period (explicit Euler of eta_hat)"),
+               ("absolute_state", "", "1: K2 acts on the absolute state X (arc-paper)"))
+(_L, _PB0, _PB1, _K20, _K21, _BIAS, _XI, _LEAK, _ETAMAX, _PHI, _KIND, _KF, _T, _ABS) = row_indices(
+    PACKED_ROWS, "length_unit_m", "pb0", "pb1", "k2_gap", "k2_velocity", "bias_N", "xi",
+    "leakage_per_s", "eta_max_N", "boundary_layer", "switching_kind", "force_constant",
+    "period_s", "absolute_state")
+_NP = len(PACKED_ROWS)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -81,20 +98,7 @@ class ArcBase(Controller):
     signal_names = ("eta_hat_N", "s", "force_cmd_N")
     n_state = 1
     kernel = staticmethod(arc_kernel)
-    packed_rows = (("length_unit_m", "m", "the design's length unit l"),
-                   ("pb0", "1/unit", "(B^T P)_1: s = pb0 e + pb1 de/dt"),
-                   ("pb1", "s/unit", "(B^T P)_2"),
-                   ("k2_gap", "N/unit", "K2 on the gap"), ("k2_velocity", "N s/unit", "K2 on the"
-                                                                                  " velocity"),
-                   ("bias_N", "N", "m g (feed-forward) or -K1 X_d - K3 sigma"),
-                   ("xi", "N/(unit s)", "adaptation gain"),
-                   ("leakage_per_s", "1/s", "leakage lambda of the adaptive law"),
-                   ("eta_max_N", "N", "upper bound of eta_hat"),
-                   ("boundary_layer", "", "phi of sat/tanh"),
-                   ("switching_kind", "", "0 sgn, 1 sat, 2 tanh"),
-                   ("force_constant", "N m^2/A^2", "k_F of Eq. 12"),
-                   ("period_s", "s", "controller period (explicit Euler of eta_hat)"),
-                   ("absolute_state", "", "1: K2 acts on the absolute state X (arc-paper)"))
+    packed_rows = PACKED_ROWS
     state_rows = (("eta_hat_N", "N", "the adaptive gain"),)
     absolute_state = 0.0
 

@@ -62,6 +62,7 @@ from ..plants import PlantModel
 from ..plants._magnet import force_to_current
 
 __all__ = ["Controller", "ControllerState", "Measurement", "current_from_force", "force_law_tf",
+           "row_indices",
            "force_to_current", "Y_GAP", "Y_RATE", "Y_CURRENT", "N_MEASURED"]
 
 #: rows of the measurement matrix ``y`` a compiled law reads
@@ -119,6 +120,29 @@ def current_from_force(force_N: float, gap_m: float, force_constant: float) -> f
     laws use (:func:`force_to_current`), run as Python.
     """
     return float(force_to_current.py_func(float(force_N), float(gap_m), float(force_constant)))
+
+
+def row_indices(rows: tuple[tuple[str, str, str], ...], *names: str,
+                partial: bool = False) -> tuple[int, ...]:
+    """The indices of the named rows of a ``packed_rows`` / ``state_rows`` table, in
+    the order asked, so that the constants a compiled law reads come from the table
+    (one description of the layout: moving a row in the table moves the constant).
+
+    Every name must be a row of the table, once; unless ``partial``, every row of the
+    table must be asked for. Raises ``ValueError`` naming what is missing (a bug in a
+    controller module, met at import).
+    """
+    table = [r[0] for r in rows]
+    if len(set(table)) != len(table):
+        raise ValueError(f"row names repeat in the table: {table}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"a row is asked for twice: {names}")
+    unknown = [n for n in names if n not in table]
+    if unknown:
+        raise ValueError(f"no such rows {unknown}; the table has {table}")
+    if not partial and len(names) != len(table):
+        raise ValueError(f"rows not asked for: {[n for n in table if n not in names]}")
+    return tuple(table.index(n) for n in names)
 
 
 class Controller(ABC):

@@ -68,13 +68,27 @@ from numba import njit
 from ..errors import ParameterError, check_nonnegative, check_positive
 from ..plants import PlantModel
 from ..plants._magnet import force_to_current
-from ._base import Controller, force_law_tf
+from ._base import Controller, force_law_tf, row_indices
 from ._registry import register_controller
 
 __all__ = ["ArcYT"]
 
-(_G, _MMIN, _MMAX, _DMAX, _GM, _GD, _K1, _KS, _TLIFT, _KF, _T) = range(11)
-_NP = 11
+# packed parameter rows: the table, then the constants the law reads
+PACKED_ROWS = (("gravity_m_s2", "m/s^2", "g"),
+               ("m_min_kg", "kg", "projection: lower mass bound"),
+               ("m_max_kg", "kg", "projection: upper mass bound"),
+               ("d_max_N", "N", "projection: |d_hat| bound"),
+               ("gamma_m", "kg s^2/m^2", "mass adaptation gain"),
+               ("gamma_d", "N/m", "force adaptation gain"),
+               ("k1_per_s", "1/s", "sliding variable p = e' + k1 e"),
+               ("ks_N_s_per_m", "N s/m", "robust feedback gain"),
+               ("lift_time_s", "s", "duration of the planned lift"),
+               ("force_constant", "N m^2/A^2", "k_F of Eq. 12"),
+               ("period_s", "s", "controller period (Euler step of the estimates)"))
+(_G, _MMIN, _MMAX, _DMAX, _GM, _GD, _K1, _KS, _TLIFT, _KF, _T) = row_indices(
+    PACKED_ROWS, "gravity_m_s2", "m_min_kg", "m_max_kg", "d_max_N", "gamma_m", "gamma_d",
+    "k1_per_s", "ks_N_s_per_m", "lift_time_s", "force_constant", "period_s")
+_NP = len(PACKED_ROWS)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -150,17 +164,7 @@ class ArcYT(Controller):
     params_spec = {"k1_per_s": 8.0, "ks_N_s_per_m": 5500.0, "gamma_m": 400.0, "gamma_d": 0.0,
                    "mass_bounds_kg": None, "d_max_N": 300.0, "lift_time_s": 0.6}
     kernel = staticmethod(arc_yt_kernel)
-    packed_rows = (("gravity_m_s2", "m/s^2", "g"),
-                   ("m_min_kg", "kg", "projection: lower mass bound"),
-                   ("m_max_kg", "kg", "projection: upper mass bound"),
-                   ("d_max_N", "N", "projection: |d_hat| bound"),
-                   ("gamma_m", "kg s^2/m^2", "mass adaptation gain"),
-                   ("gamma_d", "N/m", "force adaptation gain"),
-                   ("k1_per_s", "1/s", "sliding variable p = e' + k1 e"),
-                   ("ks_N_s_per_m", "N s/m", "robust feedback gain"),
-                   ("lift_time_s", "s", "duration of the planned lift"),
-                   ("force_constant", "N m^2/A^2", "k_F of Eq. 12"),
-                   ("period_s", "s", "controller period (Euler step of the estimates)"))
+    packed_rows = PACKED_ROWS
     state_rows = (("m_hat_kg", "kg", "mass estimate"), ("d_hat_N", "N", "force estimate"),
                   ("t_start_s", "s", "time of the first tick"),
                   ("x_start_m", "m", "gap at the first tick"),

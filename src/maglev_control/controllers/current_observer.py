@@ -36,16 +36,33 @@ from numba import njit
 
 from ..errors import ParameterError, check_finite
 from ..plants import PlantModel
-from ._base import Controller
+from ._base import Controller, row_indices
 from ._registry import register_controller
 
 __all__ = ["CurrentObserver", "observer_matrices"]
 
 MAX_CHANGES = 4
-# rows of p
-(KP, KD, KA, I0M, ALPHA, F00, F01, F10, F11, GA0, GA1, GZ0, GZ1, USEACC, NCH) = range(15)
-CH0 = 15  # then MAX_CHANGES x (t, k_p, k_d, k_a)
-N_PARAMS = CH0 + 4 * MAX_CHANGES
+# rows of p: the table, then the constants the law reads
+PACKED_ROWS = (
+    ("k_p_A_per_m", "A/m", "gap gain"), ("k_d_A_s_per_m", "A s/m", "velocity gain"),
+    ("k_a_A_s2_per_m", "A s^2/m", "acceleration gain"),
+    ("i0_per_gap_A_per_m", "A/m", "sqrt(m g / k_F): i_0 = x_ref * this"),
+    ("alpha", "", "gap low-pass: exp(-T / tau_f)"),
+    ("phi00", "", "observer Phi[0][0]"), ("phi01", "s", "Phi[0][1]"),
+    ("phi10", "1/s", "Phi[1][0]"), ("phi11", "", "Phi[1][1]"),
+    ("gamma_a0", "s^2", "Gamma[0][0] (acceleration input)"), ("gamma_a1", "s", "Gamma[1][0]"),
+    ("gamma_z0", "", "Gamma[0][1] (gap input)"), ("gamma_z1", "1/s", "Gamma[1][1]"),
+    ("use_acceleration", "", "1: the second channel is the magnet's acceleration"),
+    ("n_changes", "", "number of gain changes in use (0..4)"),
+) + tuple((f"change{k}_{q}", u, f"gain change {k}: {q}") for k in range(MAX_CHANGES)
+          for q, u in (("t_s", "s"), ("k_p", "A/m"), ("k_d", "A s/m"), ("k_a", "A s^2/m")))
+(KP, KD, KA, I0M, ALPHA, F00, F01, F10, F11, GA0, GA1, GZ0, GZ1, USEACC, NCH, CH0) = row_indices(
+    PACKED_ROWS, "k_p_A_per_m", "k_d_A_s_per_m", "k_a_A_s2_per_m", "i0_per_gap_A_per_m",
+    "alpha", "phi00", "phi01", "phi10", "phi11", "gamma_a0", "gamma_a1", "gamma_z0", "gamma_z1",
+    "use_acceleration", "n_changes", "change0_t_s", partial=True)
+# CH0: then MAX_CHANGES x (t, k_p, k_d, k_a)
+N_PARAMS = len(PACKED_ROWS)
+assert N_PARAMS == CH0 + 4 * MAX_CHANGES
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -128,19 +145,7 @@ class CurrentObserver(Controller):
                    "observer_omega_rad_s": 400.0 * math.pi, "observer_zeta": 0.707,
                    "gap_filter_s": 80e-6, "velocity_source": "gap", "gain_changes": ()}
     kernel = staticmethod(current_observer_kernel)
-    packed_rows = (
-        ("k_p_A_per_m", "A/m", "gap gain"), ("k_d_A_s_per_m", "A s/m", "velocity gain"),
-        ("k_a_A_s2_per_m", "A s^2/m", "acceleration gain"),
-        ("i0_per_gap_A_per_m", "A/m", "sqrt(m g / k_F): i_0 = x_ref * this"),
-        ("alpha", "", "gap low-pass: exp(-T / tau_f)"),
-        ("phi00", "", "observer Phi[0][0]"), ("phi01", "s", "Phi[0][1]"),
-        ("phi10", "1/s", "Phi[1][0]"), ("phi11", "", "Phi[1][1]"),
-        ("gamma_a0", "s^2", "Gamma[0][0] (acceleration input)"), ("gamma_a1", "s", "Gamma[1][0]"),
-        ("gamma_z0", "", "Gamma[0][1] (gap input)"), ("gamma_z1", "1/s", "Gamma[1][1]"),
-        ("use_acceleration", "", "1: the second channel is the magnet's acceleration"),
-        ("n_changes", "", "number of gain changes in use (0..4)"),
-    ) + tuple((f"change{k}_{q}", u, f"gain change {k}: {q}") for k in range(MAX_CHANGES)
-              for q, u in (("t_s", "s"), ("k_p", "A/m"), ("k_d", "A s/m"), ("k_a", "A s^2/m")))
+    packed_rows = PACKED_ROWS
     state_rows = (("gap_filtered_m", "m", "low-passed gap"), ("z_hat_m", "m", "observer gap"),
                   ("v_hat_m_s", "m/s", "observer velocity"),
                   ("started", "", "0 before the first tick, then 1"))

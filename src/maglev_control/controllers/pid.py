@@ -33,15 +33,29 @@ from numba import njit
 from ..errors import ParameterError, check_nonnegative, check_positive
 from ..plants import PlantModel
 from ..plants._magnet import force_to_current
-from ._base import Controller, force_law_tf
+from ._base import Controller, force_law_tf, row_indices
 from ._registry import register_controller
 
 __all__ = ["PIDController", "PID_STRUCTURES"]
 
 PID_STRUCTURES = ("force-si", "force-mm", "current-si", "current-mm")
 
-_KP, _KI, _KD, _L, _TF, _T, _BIAS, _ISFORCE, _KF, _IMAX, _DVEL, _AW = range(12)
-_NP = 12
+# packed parameter rows: the table, then the constants the law reads
+PACKED_ROWS = (("kp", "", "proportional gain (units per structure)"),
+               ("ki", "", "integral gain"), ("kd", "", "derivative gain"),
+               ("error_unit_m", "m", "the error's unit: 1 (SI) or 1e-3 (mm)"),
+               ("derivative_filter_s", "s", "T_f of the derivative filter"),
+               ("period_s", "s", "controller period"),
+               ("bias", "N or A", "feed-forward: m g (force) or i0 (current structures)"),
+               ("is_force", "", "1: the output is a force (Eq. 12 follows); 0: a current"),
+               ("force_constant", "N m^2/A^2", "k_F of Eq. 12"),
+               ("current_limit_A", "A", "the driver's current limit (anti-windup)"),
+               ("derivative_from_velocity", "", "1: kd acts on the measured velocity"),
+               ("anti_windup", "", "1: conditional integration"))
+(_KP, _KI, _KD, _L, _TF, _T, _BIAS, _ISFORCE, _KF, _IMAX, _DVEL, _AW) = row_indices(
+    PACKED_ROWS, "kp", "ki", "kd", "error_unit_m", "derivative_filter_s", "period_s", "bias",
+    "is_force", "force_constant", "current_limit_A", "derivative_from_velocity", "anti_windup")
+_NP = len(PACKED_ROWS)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -112,17 +126,7 @@ class PIDController(Controller):
                    "feedforward": True, "derivative": "filtered", "derivative_filter_s": 1e-3,
                    "anti_windup": True}
     kernel = staticmethod(pid_kernel)
-    packed_rows = (("kp", "", "proportional gain (units per structure)"),
-                   ("ki", "", "integral gain"), ("kd", "", "derivative gain"),
-                   ("error_unit_m", "m", "the error's unit: 1 (SI) or 1e-3 (mm)"),
-                   ("derivative_filter_s", "s", "T_f of the derivative filter"),
-                   ("period_s", "s", "controller period"),
-                   ("bias", "N or A", "feed-forward: m g (force) or i0 (current structures)"),
-                   ("is_force", "", "1: the output is a force (Eq. 12 follows); 0: a current"),
-                   ("force_constant", "N m^2/A^2", "k_F of Eq. 12"),
-                   ("current_limit_A", "A", "the driver's current limit (anti-windup)"),
-                   ("derivative_from_velocity", "", "1: kd acts on the measured velocity"),
-                   ("anti_windup", "", "1: conditional integration"))
+    packed_rows = PACKED_ROWS
     state_rows = (("integral_e", "unit s", "integral of the error"),
                   ("derivative_filtered", "", "filtered derivative term"),
                   ("e_previous", "unit", "previous error"),

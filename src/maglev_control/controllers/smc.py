@@ -25,14 +25,26 @@ from numba import njit
 from ..errors import ParameterError, check_nonnegative, check_positive
 from ..plants import PlantModel
 from ..plants._magnet import force_to_current
-from ._base import Controller, force_law_tf
+from ._base import Controller, force_law_tf, row_indices
 from ._common import SWITCH_CODES, switch_fn
 from ._registry import register_controller
 
 __all__ = ["SMCController"]
 
-_C1, _C2, _K, _XI, _L, _M, _G, _KF, _PHI, _KIND, _PIDSURF, _T = range(12)
-_NP = 12
+# packed parameter rows: the table, then the constants the law reads
+PACKED_ROWS = (("c1", "", "surface coefficient"), ("c2", "", "surface coefficient"),
+               ("k_smc", "", "switching gain"), ("xi_smc", "", "proportional reaching gain"),
+               ("error_unit_m", "m", "the error's unit: 1 (SI) or 1e-3 (mm)"),
+               ("mass_kg", "kg", "nominal mass"), ("gravity_m_s2", "m/s^2", "g"),
+               ("force_constant", "N m^2/A^2", "k_F of Eq. 12"),
+               ("boundary_layer", "", "phi of sat/tanh"),
+               ("switching_kind", "", "0 sgn, 1 sat, 2 tanh"),
+               ("pid_surface", "", "1: s = de/dt + c1 e + c2 int e; 0: s = c1 e + c2 de/dt"),
+               ("period_s", "s", "controller period"))
+(_C1, _C2, _K, _XI, _L, _M, _G, _KF, _PHI, _KIND, _PIDSURF, _T) = row_indices(
+    PACKED_ROWS, "c1", "c2", "k_smc", "xi_smc", "error_unit_m", "mass_kg", "gravity_m_s2",
+    "force_constant", "boundary_layer", "switching_kind", "pid_surface", "period_s")
+_NP = len(PACKED_ROWS)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -84,15 +96,7 @@ class SMCController(Controller):
     params_spec = {"c1": 20.0, "c2": 5.0, "k_smc": 15.0, "xi_smc": 20.0, "surface": "pd",
                    "switching": "sgn", "boundary_layer": 0.01, "units": "si"}
     kernel = staticmethod(smc_kernel)
-    packed_rows = (("c1", "", "surface coefficient"), ("c2", "", "surface coefficient"),
-                   ("k_smc", "", "switching gain"), ("xi_smc", "", "proportional reaching gain"),
-                   ("error_unit_m", "m", "the error's unit: 1 (SI) or 1e-3 (mm)"),
-                   ("mass_kg", "kg", "nominal mass"), ("gravity_m_s2", "m/s^2", "g"),
-                   ("force_constant", "N m^2/A^2", "k_F of Eq. 12"),
-                   ("boundary_layer", "", "phi of sat/tanh"),
-                   ("switching_kind", "", "0 sgn, 1 sat, 2 tanh"),
-                   ("pid_surface", "", "1: s = de/dt + c1 e + c2 int e; 0: s = c1 e + c2 de/dt"),
-                   ("period_s", "s", "controller period"))
+    packed_rows = PACKED_ROWS
     state_rows = (("integral_e", "unit s", "integral of the error (pid surface)"),)
 
     def _validate(self, params):

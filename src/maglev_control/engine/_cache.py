@@ -3,9 +3,13 @@
 numba's on-disk cache keys a function on its own source file: the engine kernel
 in ``engine/_kernel.py`` inlines the controller laws of other modules, and a cached
 kernel would keep an old law after that law's file changed (or after an upgrade).
-So the cache lives in a directory named after a hash of every source file of the
-package (and the numba version): any change anywhere compiles afresh, and
-unchanged sources load in well under a second.
+So the cache lives in a directory named after a hash of the source files a
+compiled function can see (and the numba version): every module that imports numba,
+and every package module those import, transitively (numba freezes the globals of
+the module a function is defined in, so a module outside that closure cannot change
+a kernel). A change there compiles afresh; an edit of the CLI, the report, the
+sweep driver or the analysis does not, and unchanged sources load in well under a
+second.
 
 A user's ``NUMBA_CACHE_DIR`` is respected (then it is their job to clear it).
 Called once from ``engine/__init__`` before any kernel module is imported.
@@ -15,16 +19,90 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 from pathlib import Path
+
+_NUMBA_IMPORT = re.compile(rb"^[ \t]*(?:import numba|from numba)\b", re.M)
+_FROM_IMPORT = re.compile(rb"^[ \t]*from[ \t]+(\.*)([\w.]*)[ \t]+import[ \t]+"
+                          rb"(\([^)]*\)|[^\n]*)", re.M)
+_IMPORT = re.compile(rb"^[ \t]*import[ \t]+([^\n]+)", re.M)
+
+
+def _module_files(root: Path) -> dict[str, Path]:
+    """Dotted name (relative to the package, "" for the package) -> source file."""
+    out = {}
+    for f in root.rglob("*.py"):
+        parts = list(f.relative_to(root).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts.pop()
+        out[".".join(parts)] = f
+    return out
+
+
+def _imports(name: str, source: bytes, files: dict[str, Path], pkg: str) -> set[str]:
+    """The package's modules that ``source`` (module ``name``) imports, read from its
+    import statements (relative, or absolute through the package's name)."""
+    is_pkg = files[name].name == "__init__.py"
+    here = name.split(".") if name else []
+    base = here if is_pkg else here[:-1]
+    found = set()
+
+    def add(dotted: str) -> bool:
+        if dotted in files:
+            found.add(dotted)
+            return True
+        return False
+
+    for dots, mod, names in _FROM_IMPORT.findall(source):
+        mod = mod.decode()
+        if dots:
+            up = base[:len(base) - (len(dots) - 1)] if len(dots) > 1 else base
+            target = ".".join(up + ([mod] if mod else []))
+        elif mod == pkg or mod.startswith(pkg + "."):
+            target = mod[len(pkg) + 1:]
+        else:
+            continue
+        add(target)
+        for item in names.decode().strip("()").replace("\n", " ").split(","):
+            item = item.split("#")[0].split(" as ")[0].strip()
+            if item:
+                add(f"{target}.{item}" if target else item)
+    for line in _IMPORT.findall(source):
+        for item in line.decode().split("#")[0].split(","):
+            item = item.split(" as ")[0].strip()
+            if item == pkg or item.startswith(pkg + "."):
+                add(item[len(pkg) + 1:])
+    return found
+
+
+def compiled_sources(root: Path | None = None) -> list[Path]:
+    """The source files a compiled function can see: the modules that import numba
+    and, transitively, the package modules they import (with their parent packages)."""
+    root = Path(__file__).resolve().parent.parent if root is None else root
+    pkg = root.name
+    files = _module_files(root)
+    text = {name: f.read_bytes() for name, f in files.items()}
+    todo = [name for name, src in text.items() if _NUMBA_IMPORT.search(src)]
+    seen: set[str] = set()
+    while todo:
+        name = todo.pop()
+        if name in seen:
+            continue
+        seen.add(name)
+        parts = name.split(".") if name else []
+        todo.extend(".".join(parts[:i]) for i in range(len(parts)))  # parent packages
+        todo.extend(_imports(name, text[name], files, pkg))
+    return sorted(files[name] for name in seen)
 
 
 def source_hash() -> str:
-    """Hash of the package's Python sources and the numba version."""
+    """Hash of the sources a compiled function can see (:func:`compiled_sources`) and
+    the numba version."""
     import numba
 
     h = hashlib.sha1(numba.__version__.encode())
     root = Path(__file__).resolve().parent.parent  # the package, not engine/
-    for f in sorted(root.rglob("*.py")):
+    for f in compiled_sources(root):
         h.update(str(f.relative_to(root)).encode())
         h.update(f.read_bytes())
     return h.hexdigest()[:16]

@@ -163,22 +163,30 @@ class _SubStep:
         return xn, kn
 
 
-def _law_runner(controller, state, law_impl: str):
-    """How the reference steps a law: its Python source (``"python"``, the default: the
-    compiled kernel is checked against plain Python arithmetic), the numba law
-    (``"numba"``), or the law exported to C and compiled by the system compiler
-    (``"c"``, ``"c-float32"``: :mod:`maglev_control.export`)."""
+def law_runner(controller, state, law_impl: str, *, warm_at_m: float | None = None):
+    """How a law is stepped outside the compiled kernel (the reference engine, the
+    bench's controller node): its Python source (``"python"``: the compiled kernel is
+    checked against plain Python arithmetic), the numba law (``"numba"``), or the law
+    exported to C and compiled by the system compiler (``"c"``, ``"c-float32"``:
+    :mod:`maglev_control.export`; compiled here, in the constructor).
+
+    ``warm_at_m``: compile or load the numba law now, by one step at rest at this gap
+    on a scratch runner (its own copy of the state), so that the first real step does
+    not pay for it (the bench starts its clock after this)."""
     if law_impl in ("c", "c-float32"):
         from ..export import CLawRunner
 
         return CLawRunner(controller, state,
                           float_type="float32" if law_impl == "c-float32" else "float64")
-    return LawRunner(controller, state, compiled=law_impl == "numba")
+    compiled = law_impl == "numba"
+    if warm_at_m is not None and compiled:
+        LawRunner(controller, state, compiled=True).step(0.0, warm_at_m, 0.0, 0.0, warm_at_m)
+    return LawRunner(controller, state, compiled=compiled)
 
 
 def run_reference(spec, grid, pk, out, r: int, law_impl: str = "python") -> None:
     """Simulate one packed run of ``spec``; write into row ``r`` of the outputs
-    (``law_impl``: see :func:`_law_runner`)."""
+    (``law_impl``: see :func:`law_runner`)."""
     plant = spec.plant
     if not isinstance(plant, PlantModel):
         raise ConfigurationError(f"the plain-Python reference engine runs the magnet plug "
@@ -192,7 +200,7 @@ def run_reference(spec, grid, pk, out, r: int, law_impl: str = "python") -> None
     k_act = grid.actuation_steps
     n_ticks = grid.n_ticks
     seeds = [int(s) for s in pk.seeds]
-    laws = [_law_runner(spec.controllers[q], ControllerState(
+    laws = [law_runner(spec.controllers[q], ControllerState(
         params=pk.cp[q], values=pk.cs[q][:spec.controllers[q].n_state],
         period_s=grid.period_s), law_impl) for q in range(P)]
     consts = (p[M.XMIN], 1.0 / p[M.TLAG], p[M.RES], p[M.KC], p[M.UMAX], 1.0 / p[M.LC])

@@ -104,6 +104,8 @@ class TranslatedLaw:
 
     body: str
     helpers: list[str]
+    #: the libm functions the emitted C calls (set by ``_c99.emit`` from the text it
+    #: writes: a helper that is never emitted does not count)
     libm: set[str] = field(default_factory=set)
     dynamic_params: bool = False
     uses_time: bool = False
@@ -325,8 +327,6 @@ class _Translator:
                 (c, t), = args
                 return f"((int64_t){INT_MATH[name]}{suffix}({self.cast(c, t, F)}))", I
             if name in EXACT_MATH or name in LIBM:
-                if name in LIBM and not dry:
-                    self.law.libm.add(name)
                 cfun = (EXACT_MATH.get(name) or LIBM[name]) + ("f" if self.ctype == "float"
                                                                else "")
                 return f"{cfun}(" + ", ".join(self.cast(c, t, F) for c, t in args) + ")", F

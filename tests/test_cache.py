@@ -1,0 +1,42 @@
+"""The compiled-kernel cache is keyed by the sources a compiled function can see."""
+
+from pathlib import Path
+
+from maglev_control.engine import _cache
+
+
+def _write(root: Path, rel: str, text: str) -> None:
+    f = root / rel
+    f.parent.mkdir(parents=True, exist_ok=True)
+    f.write_text(text)
+
+
+def test_the_closure_follows_imports_from_the_modules_that_import_numba(tmp_path):
+    root = tmp_path / "pkg"
+    _write(root, "__init__.py", "from . import core\n")
+    _write(root, "core/__init__.py", "")
+    _write(root, "core/kernel.py", "import numba\nfrom .consts import (\n    A,\n    B,\n)\n"
+                                   "from ..shared import helper as h  # noqa\n")
+    _write(root, "core/consts.py", "A = 1\nB = 2\n")
+    _write(root, "shared/__init__.py", "")
+    _write(root, "shared/helper.py", "import pkg.deep.leaf\n")
+    _write(root, "deep/__init__.py", "")
+    _write(root, "deep/leaf.py", "X = 3\n")
+    _write(root, "cli.py", "from .core import kernel\nfrom . import report\n")
+    _write(root, "report.py", "R = 1\n")
+    got = {str(f.relative_to(root)) for f in _cache.compiled_sources(root)}
+    assert got == {"__init__.py", "core/__init__.py", "core/kernel.py", "core/consts.py",
+                   "shared/__init__.py", "shared/helper.py", "deep/__init__.py",
+                   "deep/leaf.py"}
+
+
+def test_the_package_closure_holds_the_kernel_and_the_laws_but_not_the_cli():
+    root = Path(_cache.__file__).resolve().parent.parent
+    got = {str(f.relative_to(root)) for f in _cache.compiled_sources(root)}
+    for must in ("engine/_kernel.py", "engine/_dispatch.py", "controllers/pd.py",
+                 "controllers/arc_yt.py", "plants/_magnet.py", "plants/_girder.py",
+                 "canbus/_compiled.py", "errors.py"):
+        assert must in got, must
+    for outside in ("cli.py", "report.py", "reproduce.py", "sweep.py",
+                    "analysis/critical.py", "bench/supervisor.py"):
+        assert outside not in got, outside

@@ -11,23 +11,28 @@ def _write(root: Path, rel: str, text: str) -> None:
     f.write_text(text)
 
 
-def test_the_closure_follows_imports_from_the_modules_that_import_numba(tmp_path):
+def test_the_closure_follows_imports_from_the_modules_that_compile(tmp_path):
     root = tmp_path / "pkg"
-    _write(root, "__init__.py", "from . import core\n")
-    _write(root, "core/__init__.py", "")
-    _write(root, "core/kernel.py", "import numba\nfrom .consts import (\n    A,\n    B,\n)\n"
-                                   "from ..shared import helper as h  # noqa\n")
+    _write(root, "__init__.py", "from . import core\nfrom .report import R\n")
+    _write(root, "core/__init__.py", "from .consts import A\nSCALE = 2.0\n")
+    _write(root, "core/kernel.py", "from numba import njit\nfrom .consts import (\n    A,\n"
+                                   "    B,\n)\nfrom ..shared import helper as h  # noqa\n"
+                                   "from ..tables import LIMIT\n\n@njit\ndef f(x):\n"
+                                   "    return x * A\n")
     _write(root, "core/consts.py", "A = 1\nB = 2\n")
     _write(root, "shared/__init__.py", "")
     _write(root, "shared/helper.py", "import pkg.deep.leaf\n")
     _write(root, "deep/__init__.py", "")
     _write(root, "deep/leaf.py", "X = 3\n")
+    _write(root, "tables/__init__.py", "from .limits import LIMIT\n")
+    _write(root, "tables/limits.py", "LIMIT = 4.0\n")
     _write(root, "cli.py", "from .core import kernel\nfrom . import report\n")
     _write(root, "report.py", "R = 1\n")
     got = {str(f.relative_to(root)) for f in _cache.compiled_sources(root)}
-    assert got == {"__init__.py", "core/__init__.py", "core/kernel.py", "core/consts.py",
-                   "shared/__init__.py", "shared/helper.py", "deep/__init__.py",
-                   "deep/leaf.py"}
+    # the kernel's own imports, transitively; a package's __init__ where a name comes
+    # from its namespace (tables); not the modules that only use the kernel (cli, report)
+    assert got == {"core/kernel.py", "core/consts.py", "shared/helper.py", "deep/leaf.py",
+                   "tables/__init__.py", "tables/limits.py"}
 
 
 def test_the_package_closure_holds_the_kernel_and_the_laws_but_not_the_cli():

@@ -4,12 +4,12 @@ numba's on-disk cache keys a function on its own source file: the engine kernel
 in ``engine/_kernel.py`` inlines the controller laws of other modules, and a cached
 kernel would keep an old law after that law's file changed (or after an upgrade).
 So the cache lives in a directory named after a hash of the source files a
-compiled function can see (and the numba version): every module that imports numba,
-and every package module those import, transitively (numba freezes the globals of
-the module a function is defined in, so a module outside that closure cannot change
-a kernel). A change there compiles afresh; an edit of the CLI, the report, the
-sweep driver or the analysis does not, and unchanged sources load in well under a
-second.
+compiled function can see (and the numba version): every module that compiles
+something (numba's decorators), and the package modules those import, transitively
+(numba freezes the globals of the module a function is defined in; a name imported
+from a package's namespace brings in that package's ``__init__`` and its imports). A
+change there compiles afresh; an edit of the CLI, the report, the sweep driver, the
+tuner or the analysis does not, and unchanged sources load in well under a second.
 
 A user's ``NUMBA_CACHE_DIR`` is respected (then it is their job to clear it).
 Called once from ``engine/__init__`` before any kernel module is imported.
@@ -22,7 +22,9 @@ import os
 import re
 from pathlib import Path
 
-_NUMBA_IMPORT = re.compile(rb"^[ \t]*(?:import numba|from numba)\b", re.M)
+#: a module that compiles something: numba's decorators or their calls (a mention in a
+#: docstring counts too: erring towards a larger closure is safe)
+_COMPILES = re.compile(rb"\b(?:njit|jit|vectorize|guvectorize|cfunc|jitclass)\b")
 _FROM_IMPORT = re.compile(rb"^[ \t]*from[ \t]+(\.*)([\w.]*)[ \t]+import[ \t]+"
                           rb"(\([^)]*\)|[^\n]*)", re.M)
 _IMPORT = re.compile(rb"^[ \t]*import[ \t]+([^\n]+)", re.M)
@@ -62,11 +64,12 @@ def _imports(name: str, source: bytes, files: dict[str, Path], pkg: str) -> set[
             target = mod[len(pkg) + 1:]
         else:
             continue
-        add(target)
-        for item in names.decode().strip("()").replace("\n", " ").split(","):
-            item = item.split("#")[0].split(" as ")[0].strip()
-            if item:
-                add(f"{target}.{item}" if target else item)
+        items = [i.split("#")[0].split(" as ")[0].strip()
+                 for i in names.decode().strip("()").replace("\n", " ").split(",")]
+        for item in filter(None, items):
+            # a submodule, or a name from the module's own namespace (then all of it)
+            if not add(f"{target}.{item}" if target else item):
+                add(target)
     for line in _IMPORT.findall(source):
         for item in line.decode().split("#")[0].split(","):
             item = item.split(" as ")[0].strip()
@@ -76,21 +79,21 @@ def _imports(name: str, source: bytes, files: dict[str, Path], pkg: str) -> set[
 
 
 def compiled_sources(root: Path | None = None) -> list[Path]:
-    """The source files a compiled function can see: the modules that import numba
-    and, transitively, the package modules they import (with their parent packages)."""
+    """The source files a compiled function can see: the modules that compile with
+    numba and, transitively, the package modules they import. (A parent package's
+    ``__init__`` runs on import but defines nothing a kernel reads unless a module
+    imports from it, which the import statements show.)"""
     root = Path(__file__).resolve().parent.parent if root is None else root
     pkg = root.name
     files = _module_files(root)
     text = {name: f.read_bytes() for name, f in files.items()}
-    todo = [name for name, src in text.items() if _NUMBA_IMPORT.search(src)]
+    todo = [name for name, src in text.items() if _COMPILES.search(src)]
     seen: set[str] = set()
     while todo:
         name = todo.pop()
         if name in seen:
             continue
         seen.add(name)
-        parts = name.split(".") if name else []
-        todo.extend(".".join(parts[:i]) for i in range(len(parts)))  # parent packages
         todo.extend(_imports(name, text[name], files, pkg))
     return sorted(files[name] for name in seen)
 

@@ -153,3 +153,43 @@ def test_bad_block_size_is_refused(sweep, tmp_path, bad):
     with pytest.raises(SweepError, match="block_size"):
         run_sweep(sweep, tmp_path, block_size=bad, progress=False)
     assert not (tmp_path / "results.sqlite").exists()
+
+
+def test_pool_executors_submit_blocks_as_they_are_needed_not_the_whole_plan():
+    """A 10-million-run plan must not be materialised: the window of blocks in flight
+    stays bounded while the blocks are consumed lazily, and every block comes back."""
+    from concurrent.futures import Future
+
+    from maglev_control import sweep as sw
+
+    consumed = []
+
+    def plan():
+        for k in range(1000):
+            consumed.append(k)
+            yield [k]
+
+    live_max = [0]
+    live = set()
+
+    def submit(b):
+        f = Future()
+        f.set_result([(b[0], {}, {})])
+        live.add(f)
+        live_max[0] = max(live_max[0], len(live))
+        return f
+
+    def wait_some(futs):
+        f = next(iter(futs))
+        live.discard(f)
+        # before a block finishes, the plan has been read only as far as the window
+        assert len(consumed) <= 1000 and len(consumed) - out_count[0] <= 4
+        return {f}
+
+    out_count = [0]
+    got = []
+    for rows in sw._windowed(submit, plan(), 4, wait_some):
+        got.extend(r[0] for r in rows)
+        out_count[0] += 1
+    assert sorted(got) == list(range(1000))
+    assert live_max[0] == 4

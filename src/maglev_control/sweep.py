@@ -548,8 +548,6 @@ def run_sweep(sweep: Sweep, out: str | Path, *, resume: bool = False,
         blocks = _blocks((k for k in range(sweep.runs) if k not in stored), block_size)
         if stop_after_blocks is not None:
             blocks = itertools.islice(blocks, stop_after_blocks)
-        if executor != "inprocess":  # submitted at once to a pool or a cluster
-            blocks = list(blocks)
         cb = _printer() if progress is True else (progress or None)
         done = done0
         if progress is True:
@@ -571,12 +569,44 @@ def run_sweep(sweep: Sweep, out: str | Path, *, resume: bool = False,
     return out / "results.sqlite"
 
 
+#: blocks submitted ahead per worker: enough to keep every worker busy, few enough that
+#: a 10-million-run sweep never holds its whole plan (or its futures) in memory
+_IN_FLIGHT_PER_WORKER = 2
+
+
+def _wait_futures(futs):
+    from concurrent.futures import FIRST_COMPLETED, wait
+
+    return wait(futs, return_when=FIRST_COMPLETED).done
+
+
+def _added(queue, fut):
+    queue.add(fut)
+    return fut
+
+
+def _windowed(submit, blocks, window: int, wait_some):
+    """Submit blocks as they are needed (at most ``window`` in flight) and yield each
+    finished block's rows, in the order they finish."""
+    it = iter(blocks)
+    live: set = set()
+    for b in itertools.islice(it, window):
+        live.add(submit(b))
+    while live:
+        for f in wait_some(live):
+            live.discard(f)
+            rows = f.result()
+            for b in itertools.islice(it, 1):
+                live.add(submit(b))
+            yield rows
+
+
 def _execute(sweep: Sweep, blocks, executor: str, workers: int, scheduler):
     if executor == "inprocess":
         for b in blocks:
             yield run_block(sweep, b)
     elif executor == "processes":
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+        from concurrent.futures import ProcessPoolExecutor
 
         if not isinstance(workers, int) or workers < 1:
             raise SweepError(f"workers must be an integer >= 1, got {workers!r}")
@@ -585,9 +615,8 @@ def _execute(sweep: Sweep, blocks, executor: str, workers: int, scheduler):
         # spawn, not fork: a forked child inherits numba's thread pool in an unusable state
         ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            futs = [pool.submit(run_block, sweep, b) for b in blocks]
-            for f in as_completed(futs):
-                yield f.result()
+            yield from _windowed(lambda b: pool.submit(run_block, sweep, b), blocks,
+                                 _IN_FLIGHT_PER_WORKER * workers, _wait_futures)
     elif executor == "dask":
         try:
             from dask.distributed import Client, as_completed
@@ -599,9 +628,11 @@ def _execute(sweep: Sweep, blocks, executor: str, workers: int, scheduler):
         own = not isinstance(scheduler, Client)
         client = Client(scheduler) if own else scheduler
         try:
-            futs = client.map(run_block, [sweep] * len(blocks), blocks, pure=False)
-            for f in as_completed(futs):
-                yield f.result()
+            n_workers = max(len(client.scheduler_info().get("workers", {})), 1)
+            done_q = as_completed()
+            yield from _windowed(
+                lambda b: _added(done_q, client.submit(run_block, sweep, b, pure=False)),
+                blocks, _IN_FLIGHT_PER_WORKER * n_workers, lambda futs: {next(done_q)})
         finally:
             if own:
                 client.close()

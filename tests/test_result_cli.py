@@ -120,3 +120,50 @@ def test_cli_first_hour_rough_edges(tmp_path, capsys):
                  str(tmp_path / "b")]) == 0
     assert main(["simulate", "--delay", "can", "--bus-load", "0.5", "--duration", "0.01",
                  "--out", str(tmp_path / "c")]) == 0
+
+
+@pytest.mark.parametrize("command", [["simulate", "--controller", "pd", "--duration", "0.01"],
+                                     ["reproduce", "--quick", "--no-bench"],
+                                     ["tune", "table2-pid", "--no-bench"]])
+def test_an_output_path_that_cannot_be_a_directory_is_one_line_and_exit_2(tmp_path, capsys,
+                                                                          command):
+    f = tmp_path / "a-file"
+    f.write_text("keep me")
+    for out, what in ((f, "a file of that name exists"), (f / "sub", "is a file")):
+        assert main(command + ["--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert what in err and "Traceback" not in err and err.count("\n") == 1
+    assert f.read_text() == "keep me"  # nothing written over it
+
+
+def test_a_reversed_range_is_refused(capsys):
+    with pytest.raises(SystemExit) as ei:
+        main(["bench", "--extra-delay", "3ms..1ms", "--duration", "1"])
+    assert ei.value.code == 2
+    assert "low..high" in capsys.readouterr().err
+
+
+def test_ctrl_c_in_a_sweep_says_what_is_kept_and_exits_130(tmp_path, monkeypatch, capsys):
+    import maglev_control.sweep as sw
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sw, "run_sweep", interrupted)
+    f = tmp_path / "s.toml"
+    f.write_text('name = "x"\nscenario = "nominal"\ncontroller = "pd"\nruns = 4\n')
+    assert main(["sweep", str(f), "--out", str(tmp_path / "o")]) == 130
+    err = capsys.readouterr().err
+    assert "--resume" in err and "Traceback" not in err
+
+
+def test_design_writes_the_figure_and_the_numbers_it_prints(tmp_path, capsys):
+    assert main(["design", "--baselines", "--out", str(tmp_path)]) == 0
+    d = json.loads((tmp_path / "design.json").read_text())
+    assert (tmp_path / "poles.png").stat().st_size > 5000
+    from maglev_control.design import design_arc
+
+    ref = design_arc()
+    assert np.allclose(d["K2"], ref.K2, rtol=1e-12)
+    assert len(d["poles"]["ARC: A1 - B K2"]["re"]) == len(ref.closed_loop_poles)
+    assert any(k.startswith("PID ") for k in d["poles"])

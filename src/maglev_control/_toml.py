@@ -35,3 +35,51 @@ def read_toml(path: Path, error: type[Exception], what: str,
     except RecursionError:
         raise error(f"{path}: nested too deeply to parse (tables or arrays within each other "
                     f"hundreds of levels deep)") from None
+
+
+def _value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if v != v:
+            return "nan"
+        if v in (float("inf"), float("-inf")):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + "".join(_ESCAPE.get(c, c if c >= " " else f"\\u{ord(c):04x}")
+                             for c in v) + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{_key(k)} = {_value(x)}" for k, x in v.items()) + "}"
+    raise TypeError(f"cannot write {type(v).__name__} {v!r} to TOML")
+
+
+_ESCAPE = {'"': '\\"', "\\": "\\\\", "\n": "\\n", "\t": "\\t", "\r": "\\r"}
+
+
+def _key(k: str) -> str:
+    bare = k and all(c.isalnum() and c.isascii() or c in "-_" for c in k)
+    return k if bare else _value(k)
+
+
+def dumps(data: dict[str, Any]) -> str:
+    """``data`` (tables of scalars, arrays and tables) as TOML text that ``tomllib``
+    reads back equal (the files the tools write: tuned scenarios)."""
+    lines: list[str] = []
+
+    def table(d: dict[str, Any], prefix: str) -> None:
+        scalars = {k: v for k, v in d.items() if not isinstance(v, dict)}
+        subs = {k: v for k, v in d.items() if isinstance(v, dict)}
+        if prefix and (scalars or not subs):
+            lines.append(f"\n[{prefix}]")
+        for k, v in scalars.items():
+            lines.append(f"{_key(k)} = {_value(v)}")
+        for k, v in subs.items():
+            table(v, f"{prefix}.{_key(k)}" if prefix else _key(k))
+
+    table(data, "")
+    return "\n".join(lines).lstrip("\n") + "\n"

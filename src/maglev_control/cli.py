@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import re
 import sys
 import time
@@ -43,7 +44,11 @@ def _time(text: str) -> float:
 def _time_range(text: str) -> tuple[float, float]:
     """``2ms`` (constant) or ``1ms..3ms`` (uniform range)."""
     lo, sep, hi = text.partition("..")
-    return (_time(lo), _time(hi) if sep else 0.0)
+    a, b = _time(lo), (_time(hi) if sep else 0.0)
+    if sep and b < a:
+        raise argparse.ArgumentTypeError(f"{text}: a range is written low..high "
+                                         f"({hi}..{lo})")
+    return (a, b)
 
 
 def _gap(text: str) -> float:
@@ -131,10 +136,13 @@ def _cmd_canbus(args: argparse.Namespace) -> int:
         print(f"{sensor} delay [ms]: mean {st['mean'] * 1e3:.4f}  p50 {st['p50'] * 1e3:.4f}  "
               f"p99 {st['p99'] * 1e3:.4f}  max {st['max'] * 1e3:.4f}")
     print(f"analytic worst case (Davis et al. 2007, incl. {res.hop_latency_s * 1e3:g} ms of "
-          f"hops): {bound * 1e3:.4f} ms" + ("" if np.isfinite(bound) else " (unschedulable)"))
+          f"hops): {bound * 1e3:.4f} ms" + ("" if np.isfinite(bound) else " (unschedulable: the "
+                                            "busy period does not end within the period)"))
     print(f"samples lost or overwritten: {st['lost']} of {st['samples']}")
     if unsched:
-        print(f"unschedulable messages: {', '.join(unsched[:8])}"
+        print(f"unschedulable by the analysis (the worst-case response time bound exceeds "
+              f"the message's period or deadline; the simulated bus may still deliver "
+              f"them, as above): {', '.join(unsched[:8])}"
               + (" ..." if len(unsched) > 8 else ""))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -193,7 +201,9 @@ def _simulate_scenario(args: argparse.Namespace) -> int:
 def _write_run(res, args: argparse.Namespace, wall: float) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    csv = res.to_csv(out / "trajectory.csv")
+    fmt = getattr(args, "format", "csv")
+    csv = res.to_parquet(out / "trajectory.parquet") if fmt == "parquet" else \
+        res.to_csv(out / "trajectory.csv")
     png = out / "trajectory.png"
     res.plot(png)
     sig_png = _plot_signals(res, out / "signals.png")
@@ -357,6 +367,22 @@ def _cmd_design(args: argparse.Namespace) -> int:
               f"{_fmt(np.roots([1.0, 20.0, 5.0]))} 1/s")
         K = get_controller("lqr").gain()
         print(f"LQR (default weights): K = {_fmt(K)} [A/m, A s/m, A/(m s)]")
+    if args.out is not None:
+        from .plotting import plot_poles
+
+        sets = {"ARC: A1 - B K2": d.closed_loop_poles}
+        if args.baselines:
+            sets.update({f"PID {k}": v for k, v in structure_poles(1800.0, 150.0,
+                                                                    1150.0).items()})
+        out = Path(args.out)
+        plot_poles(sets, out / "poles.png", title=f"closed-loop poles (ARC gain units "
+                                                  f"{args.units}; A2 {a2_note})")
+        (out / "design.json").write_text(json.dumps(_json_safe({
+            "units": args.units, "A2": d.A2, "P": d.P, "K1": d.K1, "K2": d.K2, "K3": d.K3,
+            "sigma": d.sigma, "BtP": d.pb, "residual": d.residual,
+            "poles": {k: {"re": np.real(v), "im": np.imag(v)} for k, v in sets.items()}}),
+            indent=1))
+        print(f"wrote {out / 'poles.png'}\n      {out / 'design.json'}")
     return 0
 
 
@@ -512,6 +538,60 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 def _num(v: float | None) -> str:
     return "n/a" if v is None else f"{v:.3g}"
+
+
+def _cmd_tune(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from .tune import load_spec, tune
+
+    spec = load_spec(args.file)
+    over = {k: v for k, v in (("generations", args.generations), ("population", args.population),
+                              ("draws", args.draws), ("held_out_runs", args.held_out))
+            if v is not None}
+    for k, v in over.items():
+        lo = 0 if k == "held_out_runs" else (2 if k == "population" else 1)
+        if not lo <= v <= 10_000_000:
+            from .tune import TuneError
+
+            raise TuneError(f"--{k.replace('_runs', '').replace('_', '-')} must be an integer "
+                            f">= {lo}, got {v}")
+    if over:  # the store's digest covers what was run: the overrides are part of it
+        spec = replace(spec, **over, digest=spec.digest + ":" + json.dumps(over, sort_keys=True))
+    if args.no_bench:
+        spec = replace(spec, bench_s=0.0)
+    out = Path(args.out)
+    print(f"maglev tune: {spec.name!r} ({spec.controller}; our design, not the paper's) -> "
+          f"{out}" + (" (resuming)" if args.resume else ""), file=sys.stderr)
+    res = tune(spec, out, resume=args.resume)
+    b = res.best
+    print(f"best cost {b.cost:.4g} ({spec.objective} {b.objective:.4g}, violation "
+          f"{b.violation:.3g}); requirements held in {b.held} of {b.runs} tuning runs")
+    print("tuned: " + ", ".join(f"{k} = {v:.6g}" for k, v in b.values.items()))
+    dm = b.delay_margin_s
+    print(f"exact linear delay margin: {dm * 1e3:.3f} ms" if math.isfinite(dm) else
+          f"exact linear delay margin: {dm}")
+    if res.held_out:
+        h = res.held_out
+        lo, hi = h["interval95"]
+        print(f"held-out check: {h['failures']} of {h['runs']} fresh runs miss a requirement "
+              f"({h['failure_rate'] * 100:.2f} %, 95 % interval {lo * 100:.2f} .. "
+              f"{hi * 100:.2f} %)")
+        for name, c in h["cases"].items():
+            miss = ", ".join(f"{k} {n}" for k, n in c["not_held_by_requirement"].items())
+            print(f"  {name:20s} {c['failures']:5d} of {c['runs']}" + (f"  ({miss})" if miss
+                                                                       else ""))
+    if res.bench:
+        bb = res.bench
+        print("bench: " + (f"{bb['status']} over {bb['duration_s']:g} s at "
+                           f"{bb['rate_Hz']:g} Hz, bus load {bb['bus_load']:g}; settling "
+                           f"{bb['settling_time_s']:.3g} s, error "
+                           f"{bb['steady_state_error_m'] * 1e3:.4f} mm" if "status" in bb
+                           else f"not run: {bb.get('error')}"))
+    print(f"wrote {out / 'tune.json'}\n      {out / 'tuned.toml'} (maglev simulate "
+          f"--scenario {out / 'tuned.toml'})\n      {out / 'tune.png'}\n      "
+          f"{out / 'tune.sqlite'} (--resume continues it)")
+    return 0
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -1145,6 +1225,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--duration", type=_time, default=None,
                    help="simulated time (default 5 s, or the scenario's)")
     s.add_argument("--dt", type=_time, default=1e-5, help="RK4 step (default 10us)")
+    s.add_argument("--format", choices=["csv", "parquet"], default="csv",
+                   help="trajectory file: CSV (default) or Parquet (a tenth of the size; the "
+                        "settings in its metadata; SimulationResult.from_parquet reads it)")
     s.add_argument("--rate", type=_freq, default=1e4, help="controller rate (default 10kHz)")
     s.add_argument("--plant-input", default="current", choices=["current", "current_lag",
                                                                  "voltage"])
@@ -1180,6 +1263,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--j", type=float, nargs=2, default=None, help="diagonal of J (default I)")
     d.add_argument("--baselines", action="store_true",
                    help="also print the PID interpretations' poles, SMC and LQR gains")
+    d.add_argument("--out", default=None,
+                   help="also write poles.png (the closed-loop poles; with --baselines the "
+                        "PID interpretations' too) and design.json here")
     d.set_defaults(func=_cmd_design)
 
     b = sub.add_parser("canbus", help="simulate CAN traffic; delay statistics of the gap "
@@ -1189,7 +1275,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--load", type=float, default=0.6, help="target total bus load (0..1)")
     b.add_argument("--period", type=_time, default=1e-3, help="sensor frame period (1ms)")
     b.add_argument("--priority", default="lowest", help="lowest, highest or an identifier")
-    b.add_argument("--seconds", type=_time, default=20.0, help="traffic to simulate (20 s)")
+    b.add_argument("--duration", "--seconds", dest="seconds", type=_time, default=20.0,
+                   help="simulated bus time (20 s); --seconds is the older spelling")
     b.add_argument("--buffer", default="overwrite", choices=["overwrite", "fifo"])
     b.add_argument("--command-frame", action="store_true", help="also send the command frame")
     b.add_argument("--ber", type=float, default=0.0, help="bit error rate")
@@ -1242,13 +1329,29 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--runs", type=int, default=None, help="override the file's run count")
     sw.set_defaults(func=_cmd_sweep)
 
+    tn = sub.add_parser("tune", help="tune a controller to a specification (TOML) with "
+                                     "CMA-ES; held-out check, delay margin, bench run")
+    tn.add_argument("file", help="specification file (see maglev_control.tune)")
+    tn.add_argument("--out", default="out/tune")
+    tn.add_argument("--resume", action="store_true",
+                    help="continue an interrupted tuning run from its store")
+    tn.add_argument("--generations", type=int, default=None, help="override the file's")
+    tn.add_argument("--population", type=int, default=None, help="override the file's")
+    tn.add_argument("--draws", type=int, default=None, help="override the file's")
+    tn.add_argument("--held-out", type=int, default=None,
+                    help="override the file's held_out_runs (0: no held-out check)")
+    tn.add_argument("--no-bench", action="store_true", help="skip the real-time bench run")
+    tn.set_defaults(func=_cmd_tune)
+
     bn = sub.add_parser("bench", help="real-time test bench: controller and plant nodes over "
                                       "a CAN interface (python-can)",
                         description="Run a controller in real time against the plant emulator "
                                     "over python-can; record timing; replay offline.")
     bn.add_argument("--controller", default="pd", help=f"{ctrl_help} (default pd)")
     bn.add_argument("--param", action="append", type=_param, metavar="NAME=VALUE")
-    bn.add_argument("--duration", type=_time, default=20.0, help="wall-clock seconds (20)")
+    bn.add_argument("--duration", type=_time, default=20.0,
+                    help="wall-clock time of the real-time run (20 s); unlike simulate's "
+                         "--duration, which is simulated time")
     bn.add_argument("--rate", type=_freq, default=1000.0, help="controller rate (1kHz)")
     bn.add_argument("--interface", default="virtual",
                     help="virtual (threads), udp_multicast (processes, loopback), or a "
@@ -1388,10 +1491,51 @@ def main(argv: list[str] | None = None) -> int:
         ap.print_help()
         return 2
     try:
+        if getattr(args, "out", None) is not None and args.command not in _READS_OUT:
+            _check_out(args.out)
         return int(args.func(args) or 0)
     except (MaglevError, ValueError, ImportError) as exc:
         print(f"maglev {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        if args.command in ("sweep", "tune"):
+            print(f"maglev {args.command}: interrupted; what finished is stored in "
+                  f"{args.out}/ — run the same command with --resume to continue",
+                  file=sys.stderr)
+        else:
+            print(f"maglev {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except OSError as exc:  # a file the command writes: one line, not a traceback
+        where = f": {exc.filename}" if exc.filename else ""
+        print(f"maglev {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        return 2
+
+
+#: commands whose --out names something to read (nothing to prepare)
+_READS_OUT: set[str] = set()
+
+
+def _check_out(out: str) -> None:
+    """Refuse an output directory the command could not write, before any work: an
+    existing file, a path through a file, a directory without write permission; create
+    it otherwise (so a failure cannot leave half the outputs behind)."""
+    from .errors import ConfigurationError
+
+    p = Path(out)
+    if p.exists() and not p.is_dir():
+        raise ConfigurationError(f"--out {out}: a file of that name exists; give a directory")
+    anc = p
+    while not anc.exists() and anc != anc.parent:
+        anc = anc.parent
+    if not anc.is_dir():
+        raise ConfigurationError(f"--out {out}: {anc} is a file, not a directory")
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise ConfigurationError(f"--out {out}: {anc} is not writable by this user")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigurationError(f"--out {out}: cannot create it ({exc.strerror or exc})") \
+            from None
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -13,15 +13,30 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["plot_result"]
 
 
-def _plt():
-    try:
-        import matplotlib
+class _Figures:
+    """Figures without pyplot: ``matplotlib.figure.Figure`` objects, drawn by the Agg
+    canvas when saved. The user's backend is never touched (``plt.show()`` in a
+    notebook keeps working), no display is needed, and figures made here are not
+    registered with pyplot (nothing to close, no memory kept)."""
 
-        matplotlib.use("Agg", force=False)
-        import matplotlib.pyplot as plt
+    @staticmethod
+    def subplots(nrows: int = 1, ncols: int = 1, *, figsize=None, dpi=None, **kw):
+        from matplotlib.figure import Figure
+
+        fig = Figure(**{k: v for k, v in (("figsize", figsize), ("dpi", dpi)) if v})
+        return fig, fig.subplots(nrows, ncols, **kw)
+
+    @staticmethod
+    def close(fig) -> None:
+        """Nothing to do: the figure is not pyplot's."""
+
+
+def _plt() -> _Figures:
+    try:
+        import matplotlib  # noqa: F401
     except ImportError as exc:  # pragma: no cover
         raise ImportError("plotting needs matplotlib: pip install matplotlib") from exc
-    return plt
+    return _Figures()
 
 
 def _save(fig, path: str | Path, dpi: int = 110) -> None:
@@ -32,11 +47,20 @@ def _save(fig, path: str | Path, dpi: int = 110) -> None:
 
 
 def plot_result(result: SimulationResult, path: str | Path | None = None,
-                title: str | None = None):
+                title: str | None = None, *, axes=None):
     """Air gap (reference dashed), gap velocity and coil current, stacked; a run with
-    several levitation points draws one line per point (``p0``, ``p1``, ...)."""
+    several levitation points draws one line per point (``p0``, ``p1``, ...).
+
+    ``axes``: three matplotlib axes to draw into (e.g. from ``plt.subplots(3, 1)`` in a
+    notebook, to overlay runs); by default a new figure. Returns the figure."""
     plt = _plt()
-    fig, axes = plt.subplots(3, 1, figsize=(7.5, 7.5), sharex=True)
+    own = axes is None
+    if own:
+        fig, axes = plt.subplots(3, 1, figsize=(7.5, 7.5), sharex=True)
+    else:
+        if len(axes) != 3:
+            raise ValueError(f"axes: three axes (gap, velocity, current), got {len(axes)}")
+        fig = axes[0].figure
     t = result.time
     P = result.n_points
     for j in range(P):
@@ -62,8 +86,11 @@ def plot_result(result: SimulationResult, path: str | Path | None = None,
     ctrl = (ctrl[0] if isinstance(ctrl, list) and ctrl else ctrl)
     ctrl = ctrl.get("controller", "") if isinstance(ctrl, dict) else ""
     head = title or f"{ctrl}: {result.message}"
-    fig.suptitle(head, fontsize=10)
-    fig.tight_layout()
+    if own:
+        fig.suptitle(head, fontsize=10)
+        fig.tight_layout()
+    else:  # the caller's figure: its title and layout stay theirs
+        axes[0].set_title(head, fontsize=9)
     if path is not None:
         fig.savefig(path, dpi=120)
         plt.close(fig)
@@ -584,4 +611,73 @@ def plot_guideway_fryba(alphas, daf, a_line, line, path: str | Path):
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title("a constant force crossing the span", fontsize=10)
+    _save(fig, path)
+
+
+def plot_tuning(res, path: str | Path):
+    """A tuning run: best cost per generation; the final population's settling time
+    against its delay margin (colour: peak current, the Pareto front ringed); the
+    held-out runs' failure rate per case with its 95 % interval."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.2))
+    h = res.history
+    ax = axes[0]
+    ax.semilogy([r["generation"] for r in h], [max(r["best_cost"], 1e-12) for r in h],
+                "-o", ms=3, label="best so far")
+    ax.semilogy([r["generation"] for r in h],
+                [max(r["generation_best_cost"], 1e-12) for r in h], ".", color="0.5",
+                label="generation's best")
+    ax.set_xlabel("generation")
+    ax.set_ylabel(f"cost ({res.spec.objective} + penalty x violation)")
+    ax.set_title("convergence")
+    ax.legend(fontsize=8)
+    ax = axes[1]
+    pop = res.population
+    x = np.array([e.delay_margin_s * 1e3 for e in pop])
+    y = np.array([e.p95_settling_s for e in pop])
+    c = np.array([e.p95_peak_current_A for e in pop])
+    fin = np.isfinite(y)
+    sc = ax.scatter(x[fin], y[fin], c=c[fin], cmap="viridis", s=28)
+    fig.colorbar(sc, ax=ax, label="p95 peak current [A]")
+    front = [i for i in res.pareto if fin[i]]
+    ax.scatter(x[front], y[front], s=90, facecolors="none", edgecolors="k",
+               label="Pareto front")
+    ax.set_xlabel("exact linear delay margin [ms]")
+    ax.set_ylabel("p95 settling time [s]")
+    ax.set_title(f"final population ({len(pop)}), {int((~fin).sum())} unsettled not drawn")
+    ax.legend(fontsize=8)
+    ax = axes[2]
+    ho = res.held_out
+    if ho:
+        names = list(ho["cases"])
+        rate = [ho["cases"][n]["failure_rate"] * 100 for n in names]
+        lo = [max(r - ho["cases"][n]["interval95"][0] * 100, 0.0)
+              for r, n in zip(rate, names, strict=True)]
+        hi = [max(ho["cases"][n]["interval95"][1] * 100 - r, 0.0)
+              for r, n in zip(rate, names, strict=True)]
+        ax.bar(range(len(names)), rate, yerr=[lo, hi], capsize=4, color="tab:red")
+        ax.set_xticks(range(len(names)), names, rotation=20, fontsize=8)
+        ax.set_ylabel("runs not holding every requirement [%]")
+        ax.set_title(f"held-out check: {ho['runs']} fresh draws (95 % interval)")
+    else:
+        ax.text(0.5, 0.5, "no held-out check", ha="center", va="center")
+        ax.set_axis_off()
+    fig.suptitle(f"{res.spec.controller} tuned to {res.spec.name} (our design)")
+    _save(fig, path)
+
+
+def plot_poles(sets: dict, path: str | Path, title: str = ""):
+    """Poles in the complex plane, one marker set per entry of ``sets`` [1/s]."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    markers = "oxs^vD*P"
+    for k, (name, poles) in enumerate(sets.items()):
+        z = np.asarray(poles, dtype=complex)
+        ax.plot(z.real, z.imag, markers[k % len(markers)], ms=8, mfc="none", label=name)
+    ax.axvline(0.0, color="k", lw=0.8)
+    ax.axhline(0.0, color="0.6", lw=0.5)
+    ax.set_xlabel("Re s [1/s]")
+    ax.set_ylabel("Im s [rad/s]")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=8)
     _save(fig, path)

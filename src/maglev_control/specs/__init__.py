@@ -1,0 +1,1 @@
+"""Shipped tuning specifications (maglev tune) and the gains they produced."""

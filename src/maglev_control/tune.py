@@ -1,0 +1,874 @@
+"""Tuning to a specification: gains of any registered controller against delay and load
+distributions, with CMA-ES, verified on draws the tuning never saw.
+
+A specification file (TOML)::
+
+    name = "table2-pid"
+    controller = "pid"            # any registered controller
+    seed = 1
+    generations = 30              # CMA-ES generations
+    population = 12               # candidates per generation (CMA-ES's lambda)
+    draws = 6                     # scenario draws per case and candidate (the same
+                                  #   draws for every candidate: common random numbers)
+    held_out_runs = 1000          # verification on fresh draws, split over the cases
+    objective = "p95_iae"         # p95_iae | mean_iae | p95_settling (see below)
+    penalty = 100.0               # weight of the requirements' violations
+    bench_s = 20.0                # 0: no bench check
+    min_delay_margin_s = 0.005    # the exact linear delay margin must be at least this
+
+    [controller_params]           # fixed (not tuned) parameters of the controller
+    structure = "force-si"
+
+    [parameters.kp]               # tuned: low, high, scale = "linear" | "log"
+    low = 1e4
+    high = 1e5
+    scale = "log"
+
+    [requirements]                # for every case (a case may override any of them)
+    settling_s = 0.82             # 2 % band about the target (settling_about = "final":
+    overshoot_percent = 1.0       #   about the final value, python-control's convention)
+    steady_state_error_m = 1e-5
+    peak_current_A = 30.0
+    no_chattering = true          # metrics.chattering's verdict
+
+    [[cases]]                     # a sweep's base scenario and distributions
+    scenario = "case1"
+    duration_s = 3.0
+    [cases.params.bus_load]       dist = "uniform", low = 0.3, high = 0.9
+    [cases.params.mass_offset_kg] dist = "uniform", low = -10.0, high = 30.0
+    [cases.requirements]
+    settling_s = 0.82
+
+Every case is validated as a sweep file is (:mod:`maglev_control.sweep`: the same
+distributions, ranges and build checks), with the tuned parameters at both ends of
+their ranges. Draw ``k`` of a case is the sweep's run ``k``; tuning uses ``k`` in
+``[0, draws)``, verification ``k`` from :data:`HELD_OUT_START` on, so the two sets never
+meet.
+
+**Cost** of a candidate: the objective over all its tuning runs — ``p95_iae`` the 95th
+percentile of the IAE [mm s] (a run that loses levitation counts as
+:data:`LOST_IAE_MM_S`), ``mean_iae`` its mean, ``p95_settling`` the 95th percentile of the
+settling time [s] — plus ``penalty`` times the mean over runs of the requirements'
+relative excesses (``(value - limit) / limit``, each capped at :data:`EXCESS_CAP`; a lost
+run, an unsettled run or chattering counts the cap) plus ``penalty`` times the relative
+shortfall of the delay margin.
+
+**Optimiser**: CMA-ES (the ``cma`` package, Hansen's reference implementation): the
+cost is a noisy, non-smooth black box (settling times jump, runs are lost) of a handful
+of continuous gains, which is what CMA-ES is for; it needs no gradients, is invariant to
+the gains' scaling (the parameters are searched in [0, 1] on their linear or log scale),
+and its ask/tell interface hands a whole generation to the batch engine at once (one
+``simulate_batch`` call per case and generation). optuna's TPE proposes one trial at a
+time and is built for hyper-parameters with categorical structure; it would waste the
+batch engine.
+
+**Resume**: every evaluated candidate is stored (``tune.sqlite``, keyed by generation and
+index, with a digest of the specification, the resolved scenarios and the package
+version). CMA-ES is deterministic for a seed, so a resumed run replays the stored
+generations (the same candidates, their stored costs) and computes only what is missing.
+
+**Verification**: the best candidate on ``held_out_runs`` fresh draws (failure rate of
+"every requirement held" with its Wilson 95 % interval), its exact linear delay margin
+(:func:`maglev_control.analysis.delay_margin`), and optionally a run on the real-time bench
+with a CAN-like delay. The tuned gains are **our design**, never the paper's.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import re
+import sqlite3
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import metrics
+from ._toml import read_toml
+from .engine.result import json_safe
+from .errors import MaglevError
+from .sweep import Sweep, SweepError, _is_number, _version, wilson_interval
+
+__all__ = ["TuneError", "TuneSpec", "TunedParameter", "Requirements", "TuneCase",
+           "TuneResult", "load_spec", "shipped_specs", "tune", "evaluate", "pareto_front",
+           "HELD_OUT_START"]
+
+#: first draw index of the held-out set (tuning draws are 0 .. draws - 1)
+HELD_OUT_START = 1_000_000
+#: a requirement's relative excess counts at most this much (lost / unsettled: this)
+EXCESS_CAP = 10.0
+#: the IAE a lost run counts in the objective [mm s]
+LOST_IAE_MM_S = 1e3
+
+_TOP = {"name", "controller", "seed", "generations", "population", "draws", "held_out_runs",
+        "objective", "penalty", "bench_s", "bench_rate_Hz", "bench_bus_load",
+        "min_delay_margin_s", "sigma0", "controller_params", "parameters", "requirements",
+        "cases", "description"}
+_CASE = {"scenario", "duration_s", "record_every", "params", "requirements", "name"}
+_REQ = {"settling_s": (0.0, math.inf), "overshoot_percent": (0.0, math.inf),
+        "steady_state_error_m": (0.0, 0.1), "peak_current_A": (0.0, math.inf)}
+_REQ_FLAGS = {"no_chattering", "settling_about"}
+OBJECTIVES = ("p95_iae", "mean_iae", "p95_settling")
+
+
+class TuneError(MaglevError, ValueError):
+    """A tuning specification or store is malformed: the message names the file and key."""
+
+
+@dataclass(frozen=True)
+class TunedParameter:
+    """One tuned controller parameter, searched in [0, 1] on its scale."""
+
+    name: str
+    low: float
+    high: float
+    scale: str = "linear"
+
+    def value(self, u: float) -> float:
+        u = float(u)
+        if u <= 0.0 or u >= 1.0:  # the range's ends exactly (and clipped to them)
+            return self.low if u <= 0.0 else self.high
+        if self.scale == "log":
+            return float(math.exp(math.log(self.low) + u * (math.log(self.high)
+                                                            - math.log(self.low))))
+        return float(self.low + u * (self.high - self.low))
+
+    def unit(self, v: float) -> float:
+        if self.high == self.low:
+            return 0.5
+        if self.scale == "log":
+            u = (math.log(v) - math.log(self.low)) / (math.log(self.high) - math.log(self.low))
+        else:
+            u = (v - self.low) / (self.high - self.low)
+        return min(max(u, 0.0), 1.0)
+
+
+@dataclass(frozen=True)
+class Requirements:
+    """What every run of a case must hold (limits in SI units; inf: not required)."""
+
+    settling_s: float = math.inf
+    settling_about: str = "target"
+    overshoot_percent: float = math.inf
+    steady_state_error_m: float = math.inf
+    peak_current_A: float = math.inf
+    no_chattering: bool = False
+
+    def checks(self, m: dict[str, Any]) -> dict[str, tuple[bool, float]]:
+        """``{requirement: (held, relative excess)}`` for the metrics ``m`` of one run."""
+        lost = m["status"] != "completed"
+        out = {"levitation": (not lost, EXCESS_CAP if lost else 0.0)}
+        settle = m["settling_time_s"] if self.settling_about == "target" \
+            else m["settling_time_final_value_s"]
+        for key, value in (("settling_s", settle),
+                           ("overshoot_percent", m["overshoot_percent"]),
+                           ("steady_state_error_m", m["steady_state_error_m"]),
+                           ("peak_current_A", m["peak_current_A"])):
+            lim = getattr(self, key)
+            if math.isinf(lim):
+                continue
+            v = float(value)
+            if lost or not math.isfinite(v):
+                out[key] = (False, EXCESS_CAP)
+            elif v <= lim:
+                out[key] = (True, 0.0)
+            else:
+                out[key] = (False, min((v - lim) / lim if lim > 0 else EXCESS_CAP, EXCESS_CAP))
+        if self.no_chattering:
+            ch = bool(m["chattering"]) or lost
+            out["no_chattering"] = (not ch, EXCESS_CAP if ch else 0.0)
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: getattr(self, k) for k in ("settling_s", "settling_about",
+                                              "overshoot_percent", "steady_state_error_m",
+                                              "peak_current_A", "no_chattering")}
+
+
+@dataclass(frozen=True)
+class TuneCase:
+    name: str
+    sweep: Sweep
+    requirements: Requirements
+
+
+@dataclass(frozen=True)
+class TuneSpec:
+    """A validated specification (see the module docs)."""
+
+    name: str
+    controller: str
+    parameters: tuple[TunedParameter, ...]
+    cases: tuple[TuneCase, ...]
+    controller_params: dict[str, Any] = field(default_factory=dict)
+    seed: int = 1
+    generations: int = 20
+    population: int = 10
+    draws: int = 4
+    held_out_runs: int = 1000
+    objective: str = "p95_iae"
+    penalty: float = 100.0
+    bench_s: float = 20.0
+    bench_rate_Hz: float = 1000.0
+    bench_bus_load: float = 0.6
+    min_delay_margin_s: float = 0.0
+    sigma0: float = 0.25
+    path: str = "<dict>"
+    digest: str = ""
+    data: dict[str, Any] = field(default_factory=dict)
+
+    # ---- loading -----------------------------------------------------------------------
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], path: str = "<dict>") -> TuneSpec:
+        if not isinstance(data, dict):
+            raise TuneError(f"{path}: a specification is a table")
+        unknown = sorted(set(data) - _TOP)
+        if unknown:
+            raise TuneError(f"{path}: unknown keys {unknown}; allowed: {sorted(_TOP)}")
+        for key in ("name", "controller", "parameters", "cases"):
+            if key not in data:
+                raise TuneError(f"{path}: missing required key '{key}'")
+        for key in ("name", "controller"):
+            if not isinstance(data[key], str) or not data[key]:
+                raise TuneError(f"{path}: '{key}' must be a non-empty string")
+        from .controllers import controller_names, get_controller
+
+        try:
+            get_controller(data["controller"])
+        except (MaglevError, ValueError, TypeError, KeyError):
+            raise TuneError(f"{path}: 'controller' = {data['controller']!r} is not a "
+                            f"registered controller; registered: "
+                            f"{', '.join(controller_names())}") from None
+
+        def integer(key, default, lo, hi):
+            v = data.get(key, default)
+            if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+                raise TuneError(f"{path}: '{key}' must be an integer in [{lo}, {hi}], got "
+                                f"{v!r}")
+            return v
+
+        def number(key, default, lo, hi, lo_open=False):
+            v = data.get(key, default)
+            ok = _is_number(v) and math.isfinite(v) and (lo < v if lo_open else lo <= v) \
+                and v <= hi
+            if not ok:
+                left = "(" if lo_open else "["
+                raise TuneError(f"{path}: '{key}' must be a number in {left}{lo:g}, {hi:g}], "
+                                f"got {v!r}")
+            return float(v)
+
+        seed = integer("seed", 1, 1, 2**31 - 1)
+        kw = dict(seed=seed, generations=integer("generations", 20, 1, 10_000),
+                  population=integer("population", 10, 2, 1000),
+                  draws=integer("draws", 4, 1, 10_000),
+                  held_out_runs=integer("held_out_runs", 1000, 0, 10_000_000),
+                  penalty=number("penalty", 100.0, 0.0, 1e9),
+                  bench_s=number("bench_s", 20.0, 0.0, 3600.0),
+                  bench_rate_Hz=number("bench_rate_Hz", 1000.0, 10.0, 20_000.0),
+                  bench_bus_load=number("bench_bus_load", 0.6, 0.0, 0.95),
+                  min_delay_margin_s=number("min_delay_margin_s", 0.0, 0.0, 10.0),
+                  sigma0=number("sigma0", 0.25, 0.0, 1.0, lo_open=True))
+        obj = data.get("objective", "p95_iae")
+        if obj not in OBJECTIVES:
+            raise TuneError(f"{path}: 'objective' = {obj!r}; allowed: {', '.join(OBJECTIVES)}")
+        fixed = data.get("controller_params", {})
+        if not isinstance(fixed, dict):
+            raise TuneError(f"{path}: 'controller_params' must be a table")
+        # tuned parameters
+        tp = data["parameters"]
+        if not isinstance(tp, dict) or not tp:
+            raise TuneError(f"{path}: 'parameters' must name at least one tuned parameter")
+        params = []
+        for name, spec in tp.items():
+            where = f"parameters.{name}"
+            if not isinstance(spec, dict):
+                raise TuneError(f"{path}: '{where}' must be a table (low, high, scale)")
+            bad = sorted(set(spec) - {"low", "high", "scale"})
+            if bad:
+                raise TuneError(f"{path}: '{where}': unknown keys {bad}")
+            if name in fixed:
+                raise TuneError(f"{path}: '{name}' is both tuned and in controller_params")
+            lo, hi = spec.get("low"), spec.get("high")
+            for k, v in (("low", lo), ("high", hi)):
+                if not (_is_number(v) and math.isfinite(v) and abs(v) <= 1e12):
+                    raise TuneError(f"{path}: '{where}.{k}' must be a finite number, got {v!r}")
+            if not lo <= hi:
+                raise TuneError(f"{path}: '{where}': low ({lo}) must be <= high ({hi})")
+            scale = spec.get("scale", "linear")
+            if scale not in ("linear", "log"):
+                raise TuneError(f"{path}: '{where}.scale' = {scale!r}; allowed: linear, log")
+            if scale == "log" and lo <= 0:
+                raise TuneError(f"{path}: '{where}': a log scale needs low > 0")
+            params.append(TunedParameter(name, float(lo), float(hi), scale))
+        try:  # the parameters must exist for the controller, at both ends of their ranges
+            for corner in (0.0, 1.0):
+                get_controller(data["controller"], **_assemble(
+                    data["controller"], fixed, {p.name: p.value(corner) for p in params}))
+        except (MaglevError, ValueError, TypeError, KeyError, IndexError) as exc:
+            msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+            raise TuneError(f"{path}: controller {data['controller']!r}: {msg}") from exc
+        reqs = cls._requirements(data.get("requirements", {}), path, "requirements",
+                                 Requirements())
+        cases = data["cases"]
+        if not isinstance(cases, list) or not cases:
+            raise TuneError(f"{path}: 'cases' must be a non-empty array of tables "
+                            f"([[cases]])")
+        built = []
+        for i, c in enumerate(cases):
+            where = f"cases[{i}]"
+            if not isinstance(c, dict):
+                raise TuneError(f"{path}: '{where}' must be a table")
+            bad = sorted(set(c) - _CASE)
+            if bad:
+                raise TuneError(f"{path}: '{where}': unknown keys {bad}; allowed: "
+                                f"{sorted(_CASE)}")
+            if "scenario" not in c:
+                raise TuneError(f"{path}: '{where}' needs a 'scenario'")
+            cname = c.get("name", str(c["scenario"]))
+            if not isinstance(cname, str) or not cname:
+                raise TuneError(f"{path}: '{where}.name' must be a non-empty string")
+            cparams = c.get("params", {})
+            if not isinstance(cparams, dict):
+                raise TuneError(f"{path}: '{where}.params' must be a table")
+            clash = sorted(k for k in cparams if k.startswith("controller."))
+            if clash:
+                raise TuneError(f"{path}: '{where}.params' draws controller parameters "
+                                f"{clash}: the tuner sets those")
+            sweep_data = {"name": f"{data['name']}-{cname}", "scenario": c["scenario"],
+                          "controller": data["controller"], "runs": 1, "seed": seed,
+                          "params": cparams}
+            for k in ("duration_s", "record_every"):
+                if k in c:
+                    sweep_data[k] = c[k]
+            try:
+                sw = Sweep.from_dict(sweep_data, f"{path} [{where}]")
+            except SweepError as exc:
+                raise TuneError(str(exc)) from exc
+            built.append(TuneCase(cname, sw, cls._requirements(
+                c.get("requirements", {}), path, f"{where}.requirements", reqs)))
+        names = [c.name for c in built]
+        if len(set(names)) != len(names):
+            raise TuneError(f"{path}: case names repeat ({names}); give each a 'name'")
+        digest = hashlib.sha1(json.dumps(
+            {"spec": data, "scenarios": [c.sweep.digest for c in built],
+             "version": _version()}, sort_keys=True, default=str).encode()).hexdigest()
+        return cls(name=data["name"], controller=data["controller"],
+                   parameters=tuple(params), cases=tuple(built), controller_params=dict(fixed),
+                   objective=obj, path=path, digest=digest, data=data, **kw)
+
+    @staticmethod
+    def _requirements(d: Any, path: str, where: str, base: Requirements) -> Requirements:
+        if not isinstance(d, dict):
+            raise TuneError(f"{path}: '{where}' must be a table")
+        bad = sorted(set(d) - set(_REQ) - _REQ_FLAGS)
+        if bad:
+            raise TuneError(f"{path}: '{where}': unknown keys {bad}; allowed: "
+                            f"{sorted(set(_REQ) | _REQ_FLAGS)}")
+        out = base.to_dict()
+        for k, (lo, hi) in _REQ.items():
+            if k in d:
+                v = d[k]
+                if not (_is_number(v) and lo < v <= hi) or math.isnan(v):
+                    raise TuneError(f"{path}: '{where}.{k}' must be a number in ({lo:g}, "
+                                    f"{hi:g}], got {v!r}")
+                out[k] = float(v)
+        if "no_chattering" in d:
+            if not isinstance(d["no_chattering"], bool):
+                raise TuneError(f"{path}: '{where}.no_chattering' must be true or false")
+            out["no_chattering"] = d["no_chattering"]
+        if "settling_about" in d:
+            if d["settling_about"] not in ("target", "final"):
+                raise TuneError(f"{path}: '{where}.settling_about' must be 'target' or "
+                                f"'final', got {d['settling_about']!r}")
+            out["settling_about"] = d["settling_about"]
+        return Requirements(**out)
+
+    # ---- candidates ----------------------------------------------------------------------
+    def values(self, u) -> dict[str, float]:
+        """The tuned parameters' values at the unit-cube point ``u``."""
+        return {p.name: p.value(x) for p, x in zip(self.parameters, u, strict=True)}
+
+    def params_of(self, values: dict[str, float]) -> dict[str, Any]:
+        """The controller's keyword parameters: the fixed ones with the tuned ``values``
+        (an element ``K2[1]`` set inside its vector)."""
+        return _assemble(self.controller, self.controller_params, values)
+
+    def controller_of(self, values: dict[str, float]):
+        from .controllers import get_controller
+
+        return get_controller(self.controller, **self.params_of(values))
+
+    def start(self) -> list[float]:
+        """Unit-cube start: the controller's own defaults where they lie in range."""
+        from .controllers import get_controller
+
+        defaults = get_controller(self.controller, **self.controller_params).params
+        out = []
+        for p in self.parameters:
+            m = _INDEXED.match(p.name)
+            v = defaults.get(p.name) if m is None else \
+                list(defaults.get(m.group(1)))[int(m.group(2))]
+            ok = _is_number(v) and p.low <= v <= p.high and (p.scale != "log" or v > 0)
+            out.append(p.unit(v) if ok else 0.5)
+        return out
+
+
+_SHIPPED = "maglev_control.specs"
+
+
+def shipped_specs() -> list[str]:
+    """Names of the shipped specifications (``maglev tune NAME``)."""
+    from .scenario import shipped_in
+
+    return shipped_in(_SHIPPED)
+
+
+_INDEXED = re.compile(r"^(\w+)\[(\d+)\]$")
+
+
+def _assemble(controller: str, fixed: dict[str, Any], values: dict[str, float]
+              ) -> dict[str, Any]:
+    """``fixed`` with ``values``; a name ``P[i]`` sets element ``i`` of the vector ``P``
+    (from ``fixed``, else the controller's default)."""
+    from .controllers import controller_class
+
+    out = dict(fixed)
+    for name, v in values.items():
+        m = _INDEXED.match(name)
+        if m is None:
+            out[name] = v
+            continue
+        base, i = m.group(1), int(m.group(2))
+        vec = out.get(base, controller_class(controller).params_spec.get(base))
+        if vec is None or isinstance(vec, (str, bytes)) or not hasattr(vec, "__len__"):
+            raise ValueError(f"'{name}': {controller} has no vector parameter {base!r}")
+        vec = [float(x) for x in vec]
+        if not 0 <= i < len(vec):
+            raise ValueError(f"'{name}': {base} has {len(vec)} elements")
+        vec[i] = v
+        out[base] = vec
+    return out
+
+
+def load_spec(path: str | Path) -> TuneSpec:
+    """Read and validate a specification file (a path, or the name of a shipped one:
+    :func:`shipped_specs`)."""
+    from .scenario import ScenarioError, shipped_path
+
+    p = Path(path)
+    if not p.exists() and not p.suffix:
+        try:
+            p = shipped_path(_SHIPPED, str(path), "tuning specification")
+        except ScenarioError as exc:
+            raise TuneError(str(exc)) from None
+    data = read_toml(p, TuneError, "tuning specification")
+    try:
+        return TuneSpec.from_dict(data, str(p))
+    except RecursionError:
+        raise TuneError(f"{p}: nested too deeply") from None
+
+
+# ---- evaluation ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Evaluation:
+    """One candidate over a set of draws."""
+
+    values: dict[str, float]
+    cost: float
+    objective: float
+    violation: float
+    delay_margin_s: float
+    runs: int
+    held: int  # runs holding every requirement
+    held_by: dict[str, float]  # requirement -> fraction of runs holding it
+    p95_settling_s: float
+    p95_peak_current_A: float
+    p95_iae_mm_s: float
+    per_case: dict[str, dict[str, float]]
+
+    def to_dict(self) -> dict[str, Any]:
+        return json_safe({k: getattr(self, k) for k in self.__dataclass_fields__})
+
+
+def _margin(spec: TuneSpec, ctrl, case: TuneCase) -> float:
+    from .analysis import delay_margin, loop_model
+    from .plants import PlantModel
+
+    sc = case.sweep._base()
+    plant = sc.plant
+    if plant.input not in ("current", "current_lag"):
+        plant = PlantModel(params=plant.params)
+    period = sc.grid().period_s
+    try:
+        return float(delay_margin(loop_model(ctrl, plant, period)).tau_s)
+    except (MaglevError, ValueError, NotImplementedError):
+        return math.nan
+
+
+def evaluate(spec: TuneSpec, candidates: list[dict[str, float]], draws: range | list[int],
+             *, rows: list | None = None) -> list[Evaluation]:
+    """Cost and requirement table of each candidate on draws ``draws`` of every case:
+    one batch per case holds every candidate's runs. ``rows``: a list to which each run's
+    ``(candidate, case, k, metrics, checks)`` is appended."""
+    from .engine import simulate_batch
+
+    draws = list(draws)
+    n_c = len(candidates)
+    per_cand: list[list[tuple[dict, dict]]] = [[] for _ in range(n_c)]
+    case_stats: list[dict[str, dict[str, float]]] = [{} for _ in range(n_c)]
+    for case in spec.cases:
+        sw = case.sweep
+        base = sw._base()
+        specs = []
+        for vals in candidates:
+            over = {f"controller.{k}": v for k, v in spec.params_of(vals).items()}
+            for k in draws:
+                specs.append(sw.build_from({**sw.draw(k), **over}, base, seed=sw.seed + k))
+        res = simulate_batch(specs, sw.grid())
+        for i in range(n_c):
+            held = 0
+            for j, k in enumerate(draws):
+                m = metrics.performance_metrics(res[i * len(draws) + j])
+                ch = case.requirements.checks(m)
+                per_cand[i].append((m, ch))
+                held += all(h for h, _ in ch.values())
+                if rows is not None:
+                    rows.append((i, case.name, k, m, ch))
+            case_stats[i][case.name] = {"runs": len(draws), "held": held}
+    out = []
+    for i, vals in enumerate(candidates):
+        ctrl = spec.controller_of(vals)
+        margin = min((_margin(spec, ctrl, c) for c in spec.cases), default=math.nan)
+        runs = per_cand[i]
+        iae = np.array([m["iae_m_s"] * 1e3 if m["status"] == "completed" else LOST_IAE_MM_S
+                        for m, _ in runs])
+        # settling over the cases that require it (a load step's case never settles in
+        # the band about the target: it would make every p95 infinite)
+        of_case = [c for c in spec.cases for _ in draws]  # the case of each run
+        timed = [r for r, c in zip(runs, of_case, strict=True)
+                 if math.isfinite(c.requirements.settling_s)]
+        settle = np.array([m["settling_time_s"] if m["status"] == "completed" else math.inf
+                           for m, _ in (timed or runs)])
+        peak = np.array([m["peak_current_A"] for m, _ in runs])
+        if spec.objective == "p95_iae":
+            obj = _quantile(iae, 0.95)
+        elif spec.objective == "mean_iae":
+            obj = float(np.mean(iae))
+        else:
+            s = np.where(np.isfinite(settle), settle, 1e3)
+            obj = _quantile(s, 0.95)
+        viol = float(np.mean([sum(x for _, x in ch.values()) for _, ch in runs]))
+        short = 0.0
+        if spec.min_delay_margin_s > 0:
+            short = EXCESS_CAP if not math.isfinite(margin) and not margin == math.inf else \
+                max(0.0, (spec.min_delay_margin_s - margin) / spec.min_delay_margin_s)
+        keys = sorted({k for _, ch in runs for k in ch})
+        held_by = {k: float(np.mean([ch[k][0] for _, ch in runs if k in ch])) for k in keys}
+        if spec.min_delay_margin_s > 0:
+            held_by["delay_margin"] = float(margin >= spec.min_delay_margin_s)
+        out.append(Evaluation(
+            values=dict(vals), cost=obj + spec.penalty * (viol + short), objective=obj,
+            violation=viol + short, delay_margin_s=margin, runs=len(runs),
+            held=int(sum(all(h for h, _ in ch.values()) for _, ch in runs)),
+            held_by=held_by,
+            p95_settling_s=_quantile(settle, 0.95),
+            p95_peak_current_A=_quantile(peak, 0.95),
+            p95_iae_mm_s=_quantile(iae, 0.95), per_case=case_stats[i]))
+    return out
+
+
+def _quantile(x, q: float) -> float:
+    """The ``q`` quantile as an order statistic (the next higher sample: no
+    interpolation, so an unsettled run's inf stays inf instead of becoming NaN)."""
+    return float(np.quantile(np.asarray(x, dtype=float), q, method="higher"))
+
+
+def pareto_front(points: list[tuple[float, ...]]) -> list[int]:
+    """Indices of the non-dominated points (every coordinate minimised)."""
+    pts = [tuple(float(x) for x in p) for p in points]
+    front = []
+    for i, p in enumerate(pts):
+        dominated = any(all(q[d] <= p[d] for d in range(len(p))) and q != p
+                        for j, q in enumerate(pts) if j != i)
+        if not dominated:
+            front.append(i)
+    return front
+
+
+# ---- the store -----------------------------------------------------------------------------
+class TuneStore:
+    """SQLite store of evaluated candidates, keyed by (generation, index)."""
+
+    def __init__(self, path: Path, spec: TuneSpec, resume: bool) -> None:
+        self.path = path
+        if path.exists() and not resume:
+            raise TuneError(f"{path} exists: pass resume=True (--resume) to continue it, or "
+                            f"choose another output directory")
+        if resume and path.exists() and path.stat().st_size == 0:
+            raise TuneError(f"{path} is empty (0 bytes): nothing to resume; remove it")
+        try:
+            self.db = sqlite3.connect(path)
+            self.db.execute("CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT)")
+            self.db.execute("CREATE TABLE IF NOT EXISTS evals (gen INTEGER, i INTEGER, "
+                            "x TEXT, evaluation TEXT, PRIMARY KEY (gen, i))")
+            row = self.db.execute("SELECT value FROM meta WHERE key='digest'").fetchone()
+        except sqlite3.DatabaseError as exc:
+            raise TuneError(f"{path} is not a readable tuning store ({exc}); remove it to "
+                            f"start afresh") from None
+        if row is None:
+            self.db.execute("INSERT INTO meta VALUES ('digest', ?)", (spec.digest,))
+            self.db.commit()
+        elif row[0] != spec.digest:
+            self.db.close()
+            raise TuneError(f"{path} was made by another specification (or its scenarios or "
+                            f"the package changed since): refusing to mix them; use another "
+                            f"output directory")
+
+    def get(self, gen: int) -> dict[int, tuple[list[float], dict]]:
+        return {i: (json.loads(x), json.loads(e)) for i, x, e in self.db.execute(
+            "SELECT i, x, evaluation FROM evals WHERE gen=?", (gen,))}
+
+    def put(self, gen: int, xs, evals: list[Evaluation]) -> None:
+        with self.db:
+            self.db.executemany("INSERT OR REPLACE INTO evals VALUES (?, ?, ?, ?)",
+                                [(gen, i, json.dumps([float(v) for v in x]),
+                                  json.dumps(e.to_dict()))
+                                 for i, (x, e) in enumerate(zip(xs, evals, strict=True))])
+
+    def close(self) -> None:
+        self.db.close()
+
+
+def _from_dict(d: dict) -> Evaluation:
+    f = {k: d[k] for k in Evaluation.__dataclass_fields__}
+    for k in ("cost", "objective", "violation", "delay_margin_s", "p95_settling_s",
+              "p95_peak_current_A", "p95_iae_mm_s"):
+        f[k] = math.nan if f[k] is None else float(f[k])
+    return Evaluation(**f)
+
+
+# ---- the tuner ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TuneResult:
+    spec: TuneSpec
+    best: Evaluation
+    history: list[dict[str, Any]]  # per generation: best cost so far, best held, wall
+    population: list[Evaluation]  # the final generation
+    pareto: list[int]  # indices into population
+    held_out: dict[str, Any] | None
+    bench: dict[str, Any] | None
+    out: Path | None
+
+    def summary(self) -> dict[str, Any]:
+        return json_safe({
+            "name": self.spec.name, "controller": self.spec.controller,
+            "label": "our design: tuned by maglev tune to the specification, not the paper's",
+            "specification": self.spec.path, "objective": self.spec.objective,
+            "tuned": self.best.values, "fixed": self.spec.controller_params,
+            "controller_params": self.spec.params_of(self.best.values),
+            "best": self.best.to_dict(), "history": self.history,
+            "population": [e.to_dict() for e in self.population], "pareto": self.pareto,
+            "held_out": self.held_out, "bench": self.bench,
+            "requirements": {c.name: c.requirements.to_dict() for c in self.spec.cases},
+            "min_delay_margin_s": self.spec.min_delay_margin_s})
+
+
+def _cma(spec: TuneSpec):
+    try:
+        import cma
+    except ImportError as exc:  # pragma: no cover - a dependency of the package
+        raise ImportError("maglev tune needs the cma package: pip install cma") from exc
+    opts = {"seed": spec.seed, "popsize": spec.population, "bounds": [0.0, 1.0],
+            "verbose": -9, "maxiter": spec.generations, "tolfun": 0.0, "tolx": 0.0,
+            "tolfunhist": 0.0, "tolstagnation": 10**9}
+    return cma.CMAEvolutionStrategy(spec.start(), spec.sigma0, opts)
+
+
+def tune(spec: TuneSpec, out: str | Path | None = None, *, resume: bool = False,
+         progress: bool | Callable[[dict], None] = True, verify: bool = True,
+         bench: bool = True) -> TuneResult:
+    """Tune ``spec`` (see the module docs); with ``out``, store and write the results."""
+    out_p = Path(out) if out is not None else None
+    store = None
+    if out_p is not None:
+        out_p.mkdir(parents=True, exist_ok=True)
+        store = TuneStore(out_p / "tune.sqlite", spec, resume)
+    say = progress if callable(progress) else (_printer(spec) if progress else None)
+    es = _cma(spec)
+    history = []
+    best: Evaluation | None = None
+    best_u = None
+    population: list[Evaluation] = []
+    t0 = time.perf_counter()
+    draws = range(spec.draws)
+    try:
+        for gen in range(spec.generations):
+            xs = es.ask()
+            stored = store.get(gen) if store is not None else {}
+            todo = [i for i, x in enumerate(xs)
+                    if i not in stored or not np.allclose(stored[i][0], x, rtol=0, atol=1e-12)]
+            evals: list[Evaluation | None] = [None] * len(xs)
+            for i in set(range(len(xs))) - set(todo):
+                evals[i] = _from_dict(stored[i][1])
+            if todo:
+                fresh = evaluate(spec, [spec.values(xs[i]) for i in todo], draws)
+                for i, e in zip(todo, fresh, strict=True):
+                    evals[i] = e
+                if store is not None:
+                    store.put(gen, xs, evals)
+            es.tell(xs, [e.cost for e in evals])
+            population = list(evals)
+            g_best = min(range(len(evals)), key=lambda i: evals[i].cost)
+            if best is None or evals[g_best].cost < best.cost:
+                best, best_u = evals[g_best], list(xs[g_best])
+            history.append({"generation": gen + 1, "best_cost": best.cost,
+                            "generation_best_cost": evals[g_best].cost,
+                            "best_held": best.held, "runs": best.runs,
+                            "computed": len(todo), "wall_s": time.perf_counter() - t0})
+            if say:
+                say(history[-1])
+    finally:
+        if store is not None:
+            store.close()
+    assert best is not None and best_u is not None
+    pts = [(e.p95_settling_s, -e.delay_margin_s if math.isfinite(e.delay_margin_s) else 0.0,
+            e.p95_peak_current_A) for e in population]
+    front = pareto_front(pts)
+    note = (lambda m: sys.stderr.write(f"  {m}\n")) if progress is True else (lambda m: None)
+    held_out = None
+    if verify and spec.held_out_runs:
+        note(f"held-out check: the best gains on {spec.held_out_runs} fresh draws ...")
+        held_out = _held_out(spec, best.values, out_p)
+    bench_res = None
+    if bench and spec.bench_s > 0:
+        note(f"bench: {spec.bench_s:g} s in real time at {spec.bench_rate_Hz:g} Hz, CAN-like "
+             f"delay (bus load {spec.bench_bus_load:g}) ...")
+        bench_res = _bench(spec, best.values, out_p)
+    res = TuneResult(spec, best, history, population, front, held_out, bench_res, out_p)
+    if out_p is not None:
+        write_outputs(res)
+    return res
+
+
+def _held_out(spec: TuneSpec, values: dict[str, float], out: Path | None) -> dict[str, Any]:
+    """The tuned gains on fresh draws: the failure rate (any requirement not held) with
+    its Wilson 95 % interval, per case and in all; block-wise so the memory stays small."""
+    n_case = max(1, -(-spec.held_out_runs // len(spec.cases)))
+    cases: dict[str, Any] = {}
+    fails_all = runs_all = 0
+    worst: dict[str, Any] = {}
+    iae_all = []
+    for case in spec.cases:
+        sub = TuneSpec(**{**spec.__dict__, "cases": (case,)})
+        fails = 0
+        by_req: dict[str, int] = {}
+        for start in range(0, n_case, 256):
+            rows: list = []
+            ks = range(HELD_OUT_START + start, HELD_OUT_START + min(n_case, start + 256))
+            evaluate(sub, [values], ks, rows=rows)
+            for _, _, k, m, ch in rows:
+                bad = [r for r, (h, _) in ch.items() if not h]
+                fails += bool(bad)
+                for r in bad:
+                    by_req[r] = by_req.get(r, 0) + 1
+                iae_all.append(m["iae_m_s"] * 1e3 if m["status"] == "completed"
+                               else LOST_IAE_MM_S)
+                if bad and case.name not in worst:
+                    worst[case.name] = {"draw": k, "not_held": bad,
+                                        "params": case.sweep.draw(k)}
+        lo, hi = wilson_interval(fails, n_case)
+        cases[case.name] = {"runs": n_case, "failures": fails, "failure_rate": fails / n_case,
+                            "interval95": [lo, hi], "not_held_by_requirement": by_req}
+        fails_all += fails
+        runs_all += n_case
+    lo, hi = wilson_interval(fails_all, runs_all)
+    iae = np.asarray(iae_all)
+    return {"runs": runs_all, "failures": fails_all, "failure_rate": fails_all / runs_all,
+            "interval95": [lo, hi], "cases": cases, "first_failure": worst,
+            "iae_mm_s": {"p50": _quantile(iae, 0.5), "p95": _quantile(iae, 0.95),
+                         "max": float(iae.max())},
+            "draws_from": HELD_OUT_START}
+
+
+def _bench(spec: TuneSpec, values: dict[str, float], out: Path | None) -> dict[str, Any]:
+    """A run of the tuned controller on the real-time bench with a CAN-like delay."""
+    import tempfile
+
+    from .bench import BenchConfig, run_bench
+
+    cfg = BenchConfig(controller=spec.controller, controller_params=spec.params_of(values),
+                      duration_s=spec.bench_s, rate_Hz=spec.bench_rate_Hz,
+                      bus_load=spec.bench_bus_load, live=False)
+    where = out / "bench" if out is not None else Path(tempfile.mkdtemp(prefix="tune-bench-"))
+    try:
+        r = run_bench(cfg, where)
+    except (MaglevError, OSError) as exc:
+        return {"ok": False, "error": str(exc)}
+    m = metrics.performance_metrics(r.run)
+    return {"ok": r.run.ok, "status": r.run.status, "duration_s": spec.bench_s,
+            "rate_Hz": spec.bench_rate_Hz, "bus_load": spec.bench_bus_load,
+            "settling_time_s": m["settling_time_s"],
+            "steady_state_error_m": m["steady_state_error_m"],
+            "peak_current_A": m["peak_current_A"], "dir": str(where)}
+
+
+def _printer(spec: TuneSpec):
+    n_runs = spec.population * spec.draws * len(spec.cases)
+    sys.stderr.write(f"  tuning {spec.controller} ({', '.join(p.name for p in spec.parameters)})"
+                     f": {spec.generations} generations of {spec.population} candidates x "
+                     f"{spec.draws} draws x {len(spec.cases)} cases = {n_runs} runs each\n")
+
+    def cb(h: dict) -> None:
+        done = h["generation"]
+        rate = h["wall_s"] / done
+        eta = rate * (spec.generations - done)
+        sys.stderr.write(f"  generation {done:3d}/{spec.generations}  best cost "
+                         f"{h['best_cost']:10.4g}  requirements held in {h['best_held']}/"
+                         f"{h['runs']} runs  ({h['wall_s']:.0f} s, about {eta:.0f} s left)\n")
+        sys.stderr.flush()
+
+    return cb
+
+
+# ---- outputs -------------------------------------------------------------------------------
+def tuned_scenario(res: TuneResult) -> dict[str, Any]:
+    """The first case's base scenario with the tuned controller: a scenario file that
+    ``maglev simulate --scenario`` accepts."""
+    sc = res.spec.cases[0].sweep._base()
+    data = {k: v for k, v in sc.data.items() if k != "controller"}
+    data["name"] = f"{res.spec.name}-tuned"
+    data["title"] = (f"{res.spec.controller} tuned to {res.spec.name} (our design, "
+                     f"maglev tune; base scenario {sc.name})")
+    data["controller"] = {"name": res.spec.controller,
+                          "params": res.spec.params_of(res.best.values)}
+    return data
+
+
+def write_outputs(res: TuneResult) -> None:
+    from ._toml import dumps
+
+    out = res.out
+    assert out is not None
+    _atomic_write(out / "tune.json", json.dumps(res.summary(), indent=1))
+    _atomic_write(out / "tuned.toml", dumps(tuned_scenario(res)))
+    try:
+        from .plotting import plot_tuning
+
+        plot_tuning(res, out / "tune.png")
+    except ImportError:  # pragma: no cover - matplotlib is a dependency
+        pass
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file (never half-written)."""
+    import os
+
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)

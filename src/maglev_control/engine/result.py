@@ -159,6 +159,7 @@ class SimulationResult:
             "measured_velocity_m_s": self.measured["velocity"],
             "measured_current_A": self.measured["current"],
             "delay_s": self.delay,
+            "reference_m": np.full(np.shape(self.time), float(self.reference)),
         }
         for k, v in self.signals.items():
             cols[f"signal_{k}"] = v
@@ -207,14 +208,101 @@ class SimulationResult:
         pq.write_table(table.replace_schema_metadata(md), path)
         return path
 
-    def plot(self, path: str | Path | None = None, title: str | None = None):
+    def plot(self, path: str | Path | None = None, title: str | None = None, *, axes=None):
         """The paper's panels: air gap (reference dashed), gap velocity, coil current.
 
-        Returns the matplotlib figure; saves it to ``path`` when given.
+        Returns the matplotlib figure; saves it to ``path`` when given; ``axes``: three
+        axes of the caller's figure to draw into. The matplotlib backend is left as it
+        is (a notebook's ``plt.show()`` keeps working; no display is needed).
         """
         from ..plotting import plot_result
 
-        return plot_result(self, path=path, title=title)
+        return plot_result(self, path=path, title=title, axes=axes)
+
+    # ---- display (a terminal, a notebook) --------------------------------------------
+    def _headline(self) -> dict[str, str]:
+        from ..metrics import overshoot_percent, settling_time, steady_state_error
+
+        ctrl = self.meta.get("controller", {})
+        ctrl = ctrl[0] if isinstance(ctrl, list) and ctrl else ctrl
+        name = ctrl.get("controller", "?") if isinstance(ctrl, dict) else "?"
+        out = {"controller": name, "status": self.status, "t_end": f"{self.t_end:.4g} s",
+               "points": str(self.n_points), "records": str(np.shape(self.time)[0])}
+        if self.n_points == 1 and np.size(self.time) > 8:
+            st = settling_time(self)
+            out["settling"] = f"{st:.3g} s" if math.isfinite(st) else "not settled"
+            out["overshoot"] = f"{overshoot_percent(self):.3g} %"
+            out["error"] = f"{steady_state_error(self) * 1e3:.3g} mm"
+        d = self.meta.get("delay")
+        if isinstance(d, dict) and d.get("model"):
+            out["delay"] = str(d["model"])
+        return out
+
+    def __repr__(self) -> str:
+        h = self._headline()
+        return "SimulationResult(" + ", ".join(f"{k}={v}" for k, v in h.items()) + ")"
+
+    def _repr_html_(self) -> str:
+        import html
+
+        h = self._headline()
+        rows = "".join(f"<tr><th style='text-align:left'>{html.escape(k)}</th>"
+                       f"<td>{html.escape(v)}</td></tr>" for k, v in h.items())
+        return (f"<table><caption>SimulationResult: {html.escape(self.message)}</caption>"
+                f"{rows}</table>")
+
+    @classmethod
+    def from_csv(cls, path: str | Path) -> SimulationResult:
+        """Read back what :meth:`to_csv` wrote: the time series (status and settings
+        are not in a CSV: see :meth:`from_parquet`)."""
+        path = Path(path)
+        with path.open(encoding="utf-8") as fh:
+            names = fh.readline().strip().split(",")
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        return cls._from_columns({n: data[:, k] for k, n in enumerate(names)}, {})
+
+    @classmethod
+    def from_parquet(cls, path: str | Path) -> SimulationResult:
+        """Read back what :meth:`to_parquet` wrote: the time series, the status, the end
+        time and every setting (the Parquet schema's metadata)."""
+        import pyarrow.parquet as pq
+
+        table = pq.read_table(path)
+        md = table.schema.metadata or {}
+        info = json.loads(md.get(b"maglev_control", b"{}"))
+        return cls._from_columns({n: table.column(n).to_numpy() for n in table.column_names},
+                                 info)
+
+    @classmethod
+    def _from_columns(cls, cols: dict[str, np.ndarray], info: dict) -> SimulationResult:
+        if any("[" in n for n in cols):
+            raise ValueError("reading back a run with several levitation points is not "
+                             "supported; read it with pandas")
+        need = ("time_s", "gap_m", "velocity_m_s", "current_A", "command_A", "delay_s")
+        missing = [n for n in need if n not in cols]
+        if missing:
+            raise ValueError(f"not a maglev-control run: columns {missing} are missing")
+        t, gap = cols["time_s"], cols["gap_m"]
+        meta = info.get("meta") or {}
+        cur = cols["current_A"]
+        with np.errstate(divide="ignore", invalid="ignore"):  # k_F = F gap^2 / i^2
+            fc = cols["force_N"] * gap**2 / cur**2 if "force_N" in cols else np.full(1, np.nan)
+        ok = np.isfinite(fc) & (cur > 1e-6) if "force_N" in cols else np.zeros(1, bool)
+        force_constant = float(np.median(fc[ok])) if np.any(ok) else math.nan
+        ref = cols["reference_m"][0] if "reference_m" in cols and len(t) else None
+        return cls(time=t, gap=gap, velocity=cols["velocity_m_s"], current=cols["current_A"],
+                   command=cols["command_A"],
+                   measured={"gap": cols.get("measured_gap_m", gap),
+                             "velocity": cols.get("measured_velocity_m_s",
+                                                  cols["velocity_m_s"]),
+                             "current": cols.get("measured_current_A", cols["current_A"])},
+                   delay=cols["delay_s"],
+                   signals={n[len("signal_"):]: v for n, v in cols.items()
+                            if n.startswith("signal_")},
+                   status=info.get("status") or "completed",
+                   t_end=float(info["t_end"]) if info.get("t_end") is not None else float(t[-1]),
+                   reference=float(ref) if ref is not None else math.nan,
+                   force_constant=force_constant, meta=meta)
 
     def summary(self, **metric_options: Any) -> dict[str, Any]:
         """Status and the basic step metrics (see :mod:`maglev_control.metrics`)."""
@@ -264,3 +352,60 @@ class BatchResult:
     def status(self) -> list[str]:
         """Status of each run."""
         return [r.status for r in self.runs]
+
+    def __repr__(self) -> str:
+        from collections import Counter
+
+        c = Counter(self.status)
+        return (f"BatchResult({len(self.runs)} runs: " + ", ".join(
+            f"{n} {k}" for k, n in c.most_common()) + f"; {self.wall_time_s:.3g} s)")
+
+    def _repr_html_(self) -> str:
+        import html
+
+        df = self.to_pandas(metrics_only=True)
+        head = html.escape(repr(self))
+        return f"<p>{head}</p>" + df.head(20).to_html(max_cols=12, float_format="%.4g")
+
+    def to_pandas(self, *, metrics_only: bool = False):
+        """One row per run: its metrics (:func:`maglev_control.metrics.performance_metrics`)
+        and the settings that differ between the runs (flattened meta: the controller's
+        parameters, the plant's mass offset, the delay model, the seed, ...). Needs pandas.
+        ``metrics_only``: leave the settings out."""
+        try:
+            import pandas as pd
+        except ImportError as exc:  # pragma: no cover - depends on the environment
+            raise ImportError("to_pandas needs pandas: pip install 'maglev-control[data]'") from exc
+        from ..metrics import performance_metrics
+
+        rows = []
+        for r in self.runs:
+            row = {} if r.n_points > 1 else {
+                k: v for k, v in performance_metrics(r).items()
+                if not isinstance(v, (dict, list))}
+            row["status"] = r.status
+            row["t_end_s"] = r.t_end
+            rows.append(row)
+        df = pd.DataFrame(rows)
+        if not metrics_only:
+            flat = [_flatten(json_safe(r.meta)) for r in self.runs]
+            keys = sorted({k for f in flat for k in f})
+            varying = [k for k in keys if len({json.dumps(f.get(k), sort_keys=True,
+                                                          default=str) for f in flat}) > 1]
+            for k in varying:
+                df[k] = [f.get(k) for f in flat]
+        return df
+
+
+def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
+    """Nested dicts as ``a.b.c`` keys; lists of scalars kept as values."""
+    out: dict[str, Any] = {}
+    if isinstance(d, dict):
+        for k, v in d.items():
+            out.update(_flatten(v, f"{prefix}{k}."))
+    elif isinstance(d, list) and d and all(isinstance(x, dict) for x in d):
+        for i, v in enumerate(d):
+            out.update(_flatten(v, f"{prefix}{i}."))
+    else:
+        out[prefix[:-1]] = d
+    return out

@@ -1,0 +1,81 @@
+"""Results as a notebook and pandas see them: short reprs, HTML, tables, files read back,
+figures that leave the user's matplotlib backend alone."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import maglev_control as mc
+from maglev_control.engine.result import SimulationResult
+
+
+@pytest.fixture(scope="module")
+def run():
+    return mc.simulate("pd", duration_s=0.4)
+
+
+def test_a_result_shows_as_a_short_line_and_a_small_table(run):
+    text = repr(run)
+    assert len(text) < 300 and "status=completed" in text and "settling=" in text
+    h = run._repr_html_()
+    assert h.startswith("<table>") and "pd" in h and len(h) < 2000
+
+
+def test_a_batch_is_one_row_per_run_with_what_differs(run):
+    specs = [mc.RunSpec(controller=mc.get_controller("pd", kp_N_per_m=k)) for k in (8e4, 9e4,
+                                                                                    1e5)]
+    br = mc.simulate_batch(specs, mc.TimeGrid(duration_s=0.4))
+    assert repr(br).startswith("BatchResult(3 runs: 3 completed")
+    df = br.to_pandas()
+    assert len(df) == 3
+    assert list(df["controller.params.kp_N_per_m"]) == [8e4, 9e4, 1e5]
+    assert "seed" not in df.columns  # the same in every run: not a column
+    for k in range(3):  # the metrics are the run's own
+        assert df["settling_time_s"][k] == mc.metrics.settling_time(br[k])
+    assert "<table" in br._repr_html_()
+
+
+@pytest.mark.parametrize("fmt", ["csv", "parquet"])
+def test_files_read_back_as_results_whose_metrics_agree(run, tmp_path, fmt):
+    path = tmp_path / f"r.{fmt}"
+    getattr(run, f"to_{fmt}")(path)
+    back = getattr(SimulationResult, f"from_{fmt}")(path)
+    tol = 0.0 if fmt == "parquet" else 1e-9  # the CSV keeps 10 significant digits
+    for name in ("time", "gap", "velocity", "current", "command", "delay"):
+        np.testing.assert_allclose(getattr(back, name), getattr(run, name), rtol=tol, atol=0)
+    assert back.reference == run.reference and back.status == run.status
+    assert back.force_constant == pytest.approx(run.force_constant, rel=1e-8)
+    assert mc.metrics.settling_time(back) == pytest.approx(mc.metrics.settling_time(run),
+                                                           abs=1e-12)
+    assert sorted(back.signals) == sorted(run.signals)
+    if fmt == "parquet":
+        assert back.meta == mc.engine.result.json_safe(run.meta)
+
+
+def test_a_file_that_is_not_a_run_is_refused(tmp_path):
+    f = tmp_path / "x.csv"
+    f.write_text("a,b\n1,2\n")
+    with pytest.raises(ValueError, match="not a maglev-control run"):
+        SimulationResult.from_csv(f)
+
+
+def test_plotting_leaves_the_backend_alone_and_draws_into_given_axes(tmp_path):
+    code = f"""
+import matplotlib
+matplotlib.use("svg")  # the user's choice (a notebook's inline backend, say)
+import matplotlib.pyplot as plt
+import maglev_control as mc
+r = mc.simulate("pd", duration_s=0.05)
+fig = r.plot({str(tmp_path / 'a.png')!r})
+assert matplotlib.get_backend().lower() == "svg", matplotlib.get_backend()
+assert plt.get_fignums() == [], plt.get_fignums()  # nothing registered with pyplot
+f2, axes = plt.subplots(3, 1)
+assert r.plot(axes=axes) is f2 and len(axes[0].lines) >= 1
+print("ok")
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / "a.png").stat().st_size > 10_000

@@ -397,6 +397,79 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _delay_list(text: str) -> tuple[float, ...]:
+    """``1ms`` or ``0,1ms,2ms``: one or several delays."""
+    vals = tuple(_time(t) for t in text.split(",") if t.strip())
+    if not vals:
+        raise argparse.ArgumentTypeError(f"{text!r}: give one delay or a comma-separated list")
+    return vals
+
+
+def _cmd_loop(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .analysis import loop_model
+    from .analysis.frequency import frequency_grid, loop_margins, open_loop, to_control
+    from .controllers import get_controller
+    from .plants import PlantModel
+    from .plotting import plot_bode, plot_nyquist
+
+    if args.scenario:
+        from .scenario import load_scenario
+
+        sc = load_scenario(args.scenario)
+        plant = sc.plant if sc.plant.input in ("current", "current_lag") else PlantModel(
+            params=sc.plant.params)
+        ctrl = sc.controller(args.controller, **dict(args.param or []))
+    else:
+        plant = PlantModel()
+        ctrl = get_controller(args.controller, **dict(args.param or []))
+    T = 1.0 / args.rate
+    loop = loop_model(ctrl, plant, T)
+    w = frequency_grid(loop)
+    out = Path(args.out)
+    curves, margins, rows = {}, {}, []
+    print(f"maglev loop: {args.controller} on the linearised plant ({plant.input} input), "
+          f"sampled at {args.rate:g} Hz (not in the continuous model: about T/2 = "
+          f"{T / 2 * 1e3:g} ms more delay); the delay exact (e^(-j w tau), no Pade)")
+    print(f"{'delay':>9s} {'stable':>6s} {'PM [deg]':>9s} {'at [Hz]':>9s} {'delay margin':>13s} "
+          f"{'gain factors (low, high)':>26s} {'Ms':>7s}")
+    for tau in args.delay:
+        m = loop_margins(loop, tau, w)
+        label = f"delay {tau * 1e3:g} ms"
+        curves[label] = (w, open_loop(loop, w, tau))
+        margins[label] = m
+        fc = m.delay_margin_frequency_rad_s / (2 * np.pi)
+        hi = "inf" if not math.isfinite(m.gain_margin_high) else f"{m.gain_margin_high:.4g}"
+        print(f"{tau * 1e3:7.3g}ms {('yes' if m.stable else 'NO'):>6s} "
+              f"{m.phase_margin_deg:9.3f} {fc:9.4g} {m.delay_margin_s * 1e3:10.4f} ms "
+              f"{f'({m.gain_margin_low:.4g}, {hi})':>26s} {m.ms:7.3f}")
+        rows.append({"delay_s": tau, "stable": m.stable, "phase_margin_deg": m.phase_margin_deg,
+                     "crossovers_rad_s": list(m.crossovers_rad_s),
+                     "phase_margins_deg": list(m.phase_margins_deg),
+                     "delay_margin_s": m.delay_margin_s,
+                     "delay_margin_frequency_rad_s": m.delay_margin_frequency_rad_s,
+                     "gain_factor_low": m.gain_margin_low, "gain_factor_high": m.gain_margin_high,
+                     "gain_margin_low_dB": m.gain_margin_low_dB,
+                     "gain_margin_high_dB": m.gain_margin_high_dB,
+                     "ms": m.ms, "ms_frequency_rad_s": m.ms_frequency_rad_s})
+    title = f"{args.controller}: open loop L(jw) with the exact delay"
+    plot_bode(curves, out / "bode.png", title=title, margins=margins)
+    plot_nyquist(curves, out / "nyquist.png", title=title, margins=margins)
+    info = {"controller": args.controller, "params": ctrl.params, "rate_Hz": args.rate,
+            "plant_input": plant.input, "P": loop.P, "Q": loop.Q, "notes": list(loop.notes),
+            "delays": rows}
+    if args.pade is not None:
+        cl = to_control(ctrl, plant, period_s=T, delay_s=args.delay[0], pade_order=args.pade)
+        info["python_control"] = {"note": cl.note, "loop": str(cl.loop)}
+        print(f"python-control: {cl.note}")
+    (out / "loop.json").write_text(json.dumps(_json_safe(info), indent=1, default=str))
+    if loop.notes:
+        print("linear model: " + "; ".join(loop.notes))
+    print(f"wrote {out / 'bode.png'}\n      {out / 'nyquist.png'}\n      {out / 'loop.json'}")
+    return 0
+
+
 def _cmd_margin(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -1313,6 +1386,19 @@ def build_parser() -> argparse.ArgumentParser:
                     help="diagonal of A2 for --delay-location state")
     mg.add_argument("--out", default="out/margin")
     mg.set_defaults(func=_cmd_margin)
+
+    lp = sub.add_parser("loop", help="the linearised loop in the frequency domain with the "
+                                     "exact delay: Bode, Nyquist, gain/phase/delay margins, Ms")
+    lp.add_argument("--controller", default="arc", help=f"{ctrl_help} (default arc)")
+    lp.add_argument("--param", action="append", type=_param, metavar="NAME=VALUE")
+    lp.add_argument("--scenario", default=None, help="take the plant from a scenario")
+    lp.add_argument("--rate", type=_freq, default=1e4, help="controller rate (10kHz)")
+    lp.add_argument("--delay", type=_delay_list, default=(0.0,),
+                    help="the loop's delay, or several: 0,1ms,2ms (default 0)")
+    lp.add_argument("--pade", type=int, default=None,
+                    help="also build the python-control loop with a Pade delay of this order")
+    lp.add_argument("--out", default="out/loop")
+    lp.set_defaults(func=_cmd_loop)
 
     sw = sub.add_parser("sweep", help="Monte Carlo sweep from a TOML file; resumable store, "
                                       "local processes or a Dask cluster")

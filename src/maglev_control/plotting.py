@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -679,5 +680,58 @@ def plot_poles(sets: dict, path: str | Path, title: str = ""):
     ax.set_xlabel("Re s [1/s]")
     ax.set_ylabel("Im s [rad/s]")
     ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=8)
+    _save(fig, path)
+
+
+def plot_bode(curves: dict, path: str | Path, title: str = "", margins: dict | None = None):
+    """Bode diagram of open loops ``{label: (w [rad/s], L(jw))}`` (the delay exact);
+    ``margins``: ``{label: LoopMargins}`` marks each gain crossover and its phase margin."""
+    plt = _plt()
+    fig, (am, ap) = plt.subplots(2, 1, figsize=(7.5, 6.5), sharex=True)
+    for label, (w, L) in curves.items():
+        f = np.asarray(w) / (2 * np.pi)
+        line, = am.semilogx(f, 20 * np.log10(np.abs(L)), label=label)
+        ap.semilogx(f, np.degrees(np.unwrap(np.angle(L))), color=line.get_color())
+        m = (margins or {}).get(label)
+        if m is not None:
+            for wc in m.crossovers_rad_s:
+                am.axvline(wc / (2 * np.pi), color=line.get_color(), ls=":", lw=0.8)
+    am.axhline(0.0, color="k", lw=0.8)
+    ap.axhline(-180.0, color="k", lw=0.8)
+    am.set_ylabel("|L| [dB]")
+    ap.set_ylabel("phase of L [deg]")
+    ap.set_xlabel("frequency [Hz]")
+    am.set_title(title, fontsize=9)
+    am.legend(fontsize=8)
+    for a in (am, ap):
+        a.grid(True, which="both", alpha=0.3)
+    _save(fig, path)
+
+
+def plot_nyquist(curves: dict, path: str | Path, title: str = "", margins: dict | None = None):
+    """Nyquist curves of open loops ``{label: (w, L(jw))}`` (positive frequencies solid,
+    their mirror dashed), the critical point -1 and the circle of radius 1/Ms about it."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.8, 6.0))
+    for label, (_, L) in curves.items():
+        L = np.asarray(L)
+        keep = np.isfinite(L) & (np.abs(L) < 50)
+        line, = ax.plot(L.real[keep], L.imag[keep], lw=1.2, label=label)
+        ax.plot(L.real[keep], -L.imag[keep], lw=0.8, ls="--", color=line.get_color())
+        m = (margins or {}).get(label)
+        if m is not None and math.isfinite(m.ms) and m.ms > 0:
+            th = np.linspace(0, 2 * np.pi, 200)
+            ax.plot(-1 + np.cos(th) / m.ms, np.sin(th) / m.ms, ":", lw=0.8,
+                    color=line.get_color())
+    ax.plot([-1], [0], "kx", ms=9, label="-1")
+    ax.set_xlim(-4, 2)
+    ax.set_ylim(-3, 3)
+    ax.set_aspect("equal")
+    ax.axhline(0, color="0.6", lw=0.5)
+    ax.axvline(0, color="0.6", lw=0.5)
+    ax.set_xlabel("Re L(jw)")
+    ax.set_ylabel("Im L(jw)")
+    ax.set_title(title + "\n(dotted: the circle of radius 1/Ms about -1)", fontsize=9)
     ax.legend(fontsize=8)
     _save(fig, path)

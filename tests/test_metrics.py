@@ -64,3 +64,28 @@ def test_settling_about_the_final_value_settles_despite_an_offset():
     assert m["settling_time_final_value_s"] == pytest.approx(tau * math.log(50), abs=1e-5)
     with pytest.raises(ValueError, match="about must be one of"):
         metrics.settling_time(r, about="peak")
+
+
+@pytest.mark.parametrize("name, kw", [("pd", {}), ("pid", {}), ("smc", {"switching": "sat"})])
+@pytest.mark.parametrize("about", ["target", "final"])
+def test_step_info_agrees_with_python_controls_on_the_same_trajectory(name, kw, about):
+    import control as ct
+
+    import maglev_control as mc
+
+    r = mc.simulate(mc.get_controller(name, **kw), duration_s=3.0)
+    ours = metrics.step_info(r, about=about)
+    x0 = float(r.gap[0])
+    yf = (float(r.reference) if about == "target" else metrics.final_value(r)) - x0
+    ref = ct.step_info(r.gap - x0, timepts=r.time, final_output=yf)
+    assert ours["rise_time_s"] == pytest.approx(ref["RiseTime"], abs=1e-12)
+    if math.isfinite(ours["settling_time_s"]):
+        assert ours["settling_time_s"] == pytest.approx(ref["SettlingTime"], abs=1e-12)
+    else:
+        assert math.isnan(ref["SettlingTime"]) or ref["SettlingTime"] == r.time[-1]
+    assert ours["overshoot_percent"] == pytest.approx(ref["Overshoot"], rel=1e-12, abs=1e-12)
+    assert ours["undershoot_percent"] == pytest.approx(ref["Undershoot"], rel=1e-12, abs=1e-12)
+    assert ours["peak_m"] == pytest.approx(ref["Peak"], rel=1e-12)
+    assert ours["peak_time_s"] == ref["PeakTime"]
+    assert ours["settling_min_m"] == pytest.approx(x0 + ref["SettlingMin"], abs=1e-15)
+    assert ours["settling_max_m"] == pytest.approx(x0 + ref["SettlingMax"], abs=1e-15)

@@ -167,3 +167,27 @@ def test_design_writes_the_figure_and_the_numbers_it_prints(tmp_path, capsys):
     assert np.allclose(d["K2"], ref.K2, rtol=1e-12)
     assert len(d["poles"]["ARC: A1 - B K2"]["re"]) == len(ref.closed_loop_poles)
     assert any(k.startswith("PID ") for k in d["poles"])
+
+
+def test_compare_overlays_saved_runs_and_tabulates_their_step_metrics(tmp_path, capsys):
+    import maglev_control as mc
+    from maglev_control.metrics import step_info
+
+    a, b = tmp_path / "pd", tmp_path / "pid"
+    assert main(["simulate", "--controller", "pd", "--duration", "0.5", "--out", str(a)]) == 0
+    assert main(["simulate", "--controller", "pid", "--duration", "0.5", "--format", "parquet",
+                 "--out", str(b)]) == 0
+    assert main(["compare", str(a), str(b), "--out", str(tmp_path / "c")]) == 0
+    d = json.loads((tmp_path / "c" / "compare.json").read_text())
+    assert [r["run"] for r in d["runs"]] == ["pd", "pid"]
+    for row, f in zip(d["runs"], (a / "trajectory.csv", b / "trajectory.parquet"), strict=True):
+        r = (mc.SimulationResult.from_csv(f) if f.suffix == ".csv"
+             else mc.SimulationResult.from_parquet(f))
+        si = mc.engine.result.json_safe(step_info(r))  # NaN (pid has not risen) -> null
+        assert row["rise_time_s"] == si["rise_time_s"]
+        assert row["overshoot_percent"] == si["overshoot_percent"]
+        assert row["status"] == "completed"
+    assert (tmp_path / "c" / "compare.png").stat().st_size > 10_000
+    assert main(["compare", str(a), "--out", str(tmp_path / "c")]) == 2
+    assert main(["compare", str(a), str(tmp_path / "nothing"), "--out", str(tmp_path / "c")]) == 2
+    assert "no saved run" in capsys.readouterr().err

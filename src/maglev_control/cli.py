@@ -470,6 +470,70 @@ def _cmd_loop(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from .engine.result import SimulationResult
+    from .errors import ConfigurationError
+    from .metrics import step_info
+    from .plotting import plot_overlay
+
+    runs = {}
+    for d in args.dirs:
+        p = Path(d)
+        files = [p / "trajectory.parquet", p / "trajectory.csv"] if p.is_dir() else [p]
+        f = next((x for x in files if x.is_file()), None)
+        if f is None:
+            raise ConfigurationError(f"{d}: no saved run (trajectory.parquet or trajectory.csv "
+                                     f"from maglev simulate --out)")
+        r = SimulationResult.from_parquet(f) if f.suffix == ".parquet" else \
+            SimulationResult.from_csv(f)
+        if f.suffix == ".csv" and (p / "summary.json").is_file():  # the CSV has no status
+            info = json.loads((p / "summary.json").read_text())
+            r.status = info.get("status", r.status)
+            r.t_end = float(info.get("t_end_s", r.t_end))
+        label = p.name if p.is_dir() else p.stem
+        k = 2
+        while label in runs:
+            label, k = f"{p.name}-{k}", k + 1
+        runs[label] = r
+    if len(runs) < 2:
+        raise ConfigurationError("compare needs at least two saved runs")
+    out = Path(args.out)
+    keys = ("rise_time_s", "settling_time_s", "overshoot_percent", "undershoot_percent",
+            "peak_time_s", "settling_min_m", "settling_max_m")
+    rows = []
+    print(f"{'run':24s} {'status':13s} {'rise':>9s} {'settling':>10s} {'overshoot':>10s} "
+          f"{'error':>10s} {'peak I':>8s}   (step_info about the {args.about})")
+    for label, r in runs.items():
+        si = step_info(r, about=args.about)
+        from .metrics import peak_current, steady_state_error
+
+        row = {"run": label, "status": r.status, **si,
+               "steady_state_error_m": steady_state_error(r), "peak_current_A": peak_current(r)}
+        rows.append(row)
+        print(f"{label:24s} {r.status:13s} {_fmt_s(si['rise_time_s']):>9s} "
+              f"{_fmt_s(si['settling_time_s']):>10s} {si['overshoot_percent']:9.3g}% "
+              f"{row['steady_state_error_m'] * 1e3:8.4g}mm {row['peak_current_A']:7.4g}A")
+    plot_overlay(runs, out / "compare.png", title="maglev compare: " + ", ".join(runs))
+    (out / "compare.json").write_text(json.dumps(_json_safe({"about": args.about, "runs": rows}),
+                                                 indent=1))
+    import csv
+
+    with (out / "compare.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=["run", "status", *keys, "peak_m",
+                                           "steady_state_value_m", "steady_state_error_m",
+                                           "peak_current_A"])
+        w.writeheader()
+        for row in rows:
+            w.writerow({k: row.get(k) for k in w.fieldnames})
+    print(f"wrote {out / 'compare.png'}\n      {out / 'compare.csv'}\n      "
+          f"{out / 'compare.json'}")
+    return 0
+
+
+def _fmt_s(x: float) -> str:
+    return "n/a" if x != x else ("not settled" if not math.isfinite(x) else f"{x:.4g} s")
+
+
 def _cmd_margin(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -1399,6 +1463,14 @@ def build_parser() -> argparse.ArgumentParser:
                     help="also build the python-control loop with a Pade delay of this order")
     lp.add_argument("--out", default="out/loop")
     lp.set_defaults(func=_cmd_loop)
+
+    cm = sub.add_parser("compare", help="overlay saved runs (maglev simulate --out DIRs) and "
+                                        "tabulate their step metrics")
+    cm.add_argument("dirs", nargs="+", help="run directories (or trajectory files)")
+    cm.add_argument("--about", choices=["target", "final"], default="target",
+                    help="step metrics about the target (default) or the final value")
+    cm.add_argument("--out", default="out/compare")
+    cm.set_defaults(func=_cmd_compare)
 
     sw = sub.add_parser("sweep", help="Monte Carlo sweep from a TOML file; resumable store, "
                                       "local processes or a Dask cluster")

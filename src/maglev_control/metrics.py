@@ -20,6 +20,7 @@ from .engine.result import SimulationResult
 
 __all__ = [
     "performance_metrics",
+    "step_info",
     "max_error_after_settling",
     "gap_fluctuation_percent",
     "iae",
@@ -85,6 +86,56 @@ def settling_time(result: SimulationResult, *, band: float = 0.02, about: str = 
     if last == len(err) - 1:
         return math.inf
     return float(result.time[last + 1])
+
+
+def step_info(result: SimulationResult, *, about: str = "target", band: float = 0.02,
+              rise: tuple[float, float] = (0.1, 0.9), final_window_s: float = 0.5
+              ) -> dict[str, float]:
+    """MATLAB's ``stepinfo`` / python-control's ``step_info`` for the gap's step from
+    ``x(0)`` towards the target (``about="target"``) or to the final value
+    (``about="final"``, :func:`final_value`), with the same definitions on the
+    deviation ``y = x - x(0)`` and ``y_f`` its end value:
+
+    ``rise_time_s`` (from ``rise[0]`` to ``rise[1]`` of ``y_f``), ``settling_time_s``
+    (:func:`settling_time` in the same convention), ``settling_min_m`` /
+    ``settling_max_m`` (the gap's extremes after the rise, including the end value),
+    ``overshoot_percent`` (beyond ``y_f``), ``undershoot_percent`` (the wrong way at
+    first), ``peak_m`` (the largest ``|y|``), ``peak_time_s`` and
+    ``steady_state_value_m`` (the gap at ``y_f``). Gaps are absolute, not deviations.
+    A run that ended early has NaN for everything but the peak."""
+    if about not in SETTLING_CONVENTIONS:
+        from .errors import ParameterError
+
+        raise ParameterError(f"step_info: about must be one of {SETTLING_CONVENTIONS}, "
+                             f"got {about!r}")
+    t = np.asarray(result.time, dtype=float)
+    x0 = float(result.gap[0])
+    y = np.asarray(result.gap, dtype=float) - x0
+    end = float(result.reference) if about == "target" else final_value(
+        result, final_window_s=final_window_s)
+    yf = end - x0
+    peak_i = int(np.argmax(np.abs(y)))
+    out = {"rise_time_s": math.nan, "settling_time_s": math.nan, "settling_min_m": math.nan,
+           "settling_max_m": math.nan, "overshoot_percent": math.nan,
+           "undershoot_percent": math.nan, "peak_m": float(abs(y[peak_i])),
+           "peak_time_s": float(t[peak_i]), "steady_state_value_m": end}
+    if not result.ok or yf == 0.0:
+        return out
+    sg = math.copysign(1.0, yf)
+    lo_i = np.nonzero(sg * (y - rise[0] * yf) >= 0)[0]
+    hi_i = np.nonzero(sg * (y - rise[1] * yf) >= 0)[0]
+    if lo_i.size and hi_i.size:
+        out["rise_time_s"] = float(t[hi_i[0]] - t[lo_i[0]])
+        after = y[hi_i[0]:]
+        out["settling_min_m"] = x0 + min(float(after.min()), yf)
+        out["settling_max_m"] = x0 + max(float(after.max()), yf)
+    out["settling_time_s"] = settling_time(result, band=band, about=about,
+                                           final_window_s=final_window_s)
+    over = float((sg * y).max()) - abs(yf)
+    out["overshoot_percent"] = abs(100.0 * over / yf) if over > 0 else 0.0
+    y_us = float(y[int(np.argmin(sg * y))])
+    out["undershoot_percent"] = -100.0 * y_us / yf if sg * y_us < 0 else 0.0
+    return out
 
 
 def overshoot_percent(result: SimulationResult) -> float:

@@ -193,3 +193,16 @@ def test_pool_executors_submit_blocks_as_they_are_needed_not_the_whole_plan():
         out_count[0] += 1
     assert sorted(got) == list(range(1000))
     assert live_max[0] == 4
+
+
+def test_blocks_are_small_enough_for_the_bar_to_move_and_the_rate_is_real(sweep, tmp_path,
+                                                                           capsys):
+    from maglev_control.sweep import default_block_size
+
+    assert default_block_size(200, cores=2) == 32  # the shipped 200-run example: 7 blocks
+    assert default_block_size(100_000, cores=2) == 256  # large sweeps keep 128 per core
+    assert default_block_size(10, cores=1) == 16
+    run_sweep(sweep, tmp_path, block_size=4)  # progress=True: the bar on stderr
+    err = capsys.readouterr().err
+    assert "12/12" in err and "run/s" in err and "inf" not in err
+    assert "first block: 4 runs" in err

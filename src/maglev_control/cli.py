@@ -608,8 +608,22 @@ def _cmd_margin(args: argparse.Namespace) -> int:
         figs.append(p)
     if not args.linear_only and np.isfinite(dm.tau_s) and args.delay_location == "measurement":
         window = math.ceil(max(1.0, 3.0 / max(dm.frequency_Hz, 1e-3)) * 10) / 10  # 0.1 s grid
-        cd = nonlinear_critical_delay(ctrl, plant, tau_hi_s=1.2 * dm.tau_s, window_s=window,
-                                      duration_s=3 * window + 0.5, controller_rate_Hz=args.rate)
+        from tqdm import tqdm
+
+        # bisection steps from the first bracket to 50 us: a few more if the guess is low
+        steps = 2 + max(1, math.ceil(math.log2(1.2 * dm.tau_s / 5e-5)))
+        with tqdm(total=steps, unit="run", desc="  nonlinear bisection", file=sys.stderr,
+                  dynamic_ncols=True, mininterval=0.2) as bar:
+            def seen(o, lo, hi):
+                if bar.n + 1 > bar.total:
+                    bar.total = bar.n + 1
+                bar.set_postfix_str(f"{o.delay_s * 1e3:.3f} ms {o.kind}; bracket "
+                                    f"[{lo * 1e3:.3f}, {hi * 1e3:.3f}] ms", refresh=False)
+                bar.update(1)
+
+            cd = nonlinear_critical_delay(ctrl, plant, tau_hi_s=1.2 * dm.tau_s,
+                                          window_s=window, duration_s=3 * window + 0.5,
+                                          controller_rate_Hz=args.rate, progress=seen)
         at = cd.at
         desc = (f"sustained oscillation, amplitude {cd.amplitude_m * 1e6:.3g} um at "
                 f"{cd.frequency_Hz:.3g} Hz" if cd.mode == "oscillating"
@@ -706,8 +720,11 @@ def _cmd_tune(args: argparse.Namespace) -> int:
           f"{b.violation:.3g}); requirements held in {b.held} of {b.runs} tuning runs")
     print("tuned: " + ", ".join(f"{k} = {v:.6g}" for k, v in b.values.items()))
     dm = b.delay_margin_s
-    print(f"exact linear delay margin: {dm * 1e3:.3f} ms" if math.isfinite(dm) else
-          f"exact linear delay margin: {dm}")
+    need = spec.min_delay_margin_s
+    req = (f" (required >= {need * 1e3:g} ms: {'held' if dm >= need else 'NOT held'})"
+           if need > 0 else "")
+    print((f"exact linear delay margin: {dm * 1e3:.3f} ms" if math.isfinite(dm) else
+           f"exact linear delay margin: {dm}") + req)
     if res.held_out:
         h = res.held_out
         lo, hi = h["interval95"]

@@ -512,6 +512,12 @@ class SweepStore:
             self._lock = None
 
 
+def default_block_size(runs: int, cores: int | None = None) -> int:
+    """Runs per block: ``min(128 x cores, max(16 x cores, ceil(runs / 10)))``."""
+    cores = cores or os.cpu_count() or 1
+    return int(min(128 * cores, max(16 * cores, -(-int(runs) // 10))))
+
+
 def _blocks(todo: Iterable[int], size: int) -> Iterator[list[int]]:
     it = iter(todo)
     while block := list(itertools.islice(it, size)):
@@ -526,9 +532,11 @@ def run_sweep(sweep: Sweep, out: str | Path, *, resume: bool = False,
     """Run (or resume) ``sweep`` into ``out/results.sqlite``; return the store's path.
 
     ``block_size``: runs per unit of work, written to the store together (an
-    interruption loses at most the blocks in flight). Default: 128 per core, so that
-    the engine's batch path gets chunks of about 128 runs per thread (measured: chunks
-    of 32 cost 1.8x the step time of chunks of 128).
+    interruption loses at most the blocks in flight). Default
+    (:func:`default_block_size`): 128 per core, so that the engine's batch path gets
+    chunks of about 128 runs per thread (measured: chunks of 32 cost 1.8x the step time
+    of chunks of 128), but at most a tenth of the sweep (at least 16 per core), so that
+    the progress bar moves on a small sweep too.
 
     ``executor``: ``"inprocess"`` (batches on the engine's parallel path),
     ``"processes"`` (``workers`` local processes) or ``"dask"`` (an existing
@@ -536,7 +544,7 @@ def run_sweep(sweep: Sweep, out: str | Path, *, resume: bool = False,
     ``stop_after_blocks`` stops early (what an interruption does; for tests).
     """
     if block_size is None:
-        block_size = 128 * (os.cpu_count() or 1)
+        block_size = default_block_size(sweep.runs)
     if isinstance(block_size, bool) or not isinstance(block_size, int) or block_size < 1:
         raise SweepError(f"block_size must be an integer >= 1, got {block_size!r}")
     out = Path(out)
@@ -553,14 +561,17 @@ def run_sweep(sweep: Sweep, out: str | Path, *, resume: bool = False,
         if progress is True:
             sys.stderr.write(f"  {total - done0} of {total} runs to do ({done0} stored), in "
                              f"blocks of {block_size}\n")
-        if cb and done0:
+        if cb:  # at the start (also with nothing stored): the bar's clock starts here
             cb(done0, total)
         t_first = time.perf_counter()
         for rows in _execute(sweep, blocks, executor, workers, scheduler):
             store.write(rows)
             if progress is True and done == done0 and total - done0 > len(rows):
-                sys.stderr.write(_first_estimate(len(rows), time.perf_counter() - t_first,
-                                                 total - done0 - len(rows)))
+                from tqdm import tqdm
+
+                tqdm.write(_first_estimate(len(rows), time.perf_counter() - t_first,
+                                           total - done0 - len(rows)).rstrip("\n"),
+                           file=sys.stderr)
             done += len(rows)
             if cb:
                 cb(done, total)
@@ -662,23 +673,22 @@ def _first_estimate(n: int, wall: float, left: int) -> str:
 
 
 def _printer():
-    t0 = time.perf_counter()
-    first = [None]
+    """A progress bar (tqdm) on stderr: runs done of the total, the rate and the time
+    left, from the first finished block on (the rate counts from the start of this
+    process's work: runs stored by an earlier process are the bar's initial count)."""
+    from tqdm import tqdm
+
+    bar: list = []
 
     def cb(done: int, total: int) -> None:
-        now = time.perf_counter()
-        if first[0] is None:
-            first[0] = (done, now)
-        d0, t_start = first[0]
-        rate = (done - d0) / (now - t_start) if now > t_start else 0.0
-        eta = (total - done) / rate if rate > 0 else math.inf
-        width = 30
-        fill = int(width * done / max(total, 1))
-        sys.stderr.write(f"\r  [{'#' * fill}{'.' * (width - fill)}] {done}/{total} "
-                         f"{rate:7.1f} runs/s  ETA {eta:6.1f} s  ({now - t0:.0f} s)")
+        if not bar:
+            bar.append(tqdm(total=total, initial=done, unit="run", file=sys.stderr,
+                            dynamic_ncols=True, mininterval=0.5, smoothing=0.3,
+                            desc="  sweep"))
+        b = bar[0]
+        b.update(done - b.n)
         if done >= total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
+            b.close()
 
     return cb
 

@@ -819,19 +819,24 @@ def _bench(spec: TuneSpec, values: dict[str, float], out: Path | None) -> dict[s
 
 
 def _printer(spec: TuneSpec):
+    """A progress bar (tqdm) over the generations, with the best cost so far and how many
+    of the best candidate's runs hold every requirement; one line per generation is kept
+    in the result's history (``tune.json``)."""
+    from tqdm import tqdm
+
     n_runs = spec.population * spec.draws * len(spec.cases)
     sys.stderr.write(f"  tuning {spec.controller} ({', '.join(p.name for p in spec.parameters)})"
                      f": {spec.generations} generations of {spec.population} candidates x "
                      f"{spec.draws} draws x {len(spec.cases)} cases = {n_runs} runs each\n")
+    bar = tqdm(total=spec.generations, unit="gen", desc="  CMA-ES", file=sys.stderr,
+               dynamic_ncols=True, mininterval=0.2)
 
     def cb(h: dict) -> None:
-        done = h["generation"]
-        rate = h["wall_s"] / done
-        eta = rate * (spec.generations - done)
-        sys.stderr.write(f"  generation {done:3d}/{spec.generations}  best cost "
-                         f"{h['best_cost']:10.4g}  requirements held in {h['best_held']}/"
-                         f"{h['runs']} runs  ({h['wall_s']:.0f} s, about {eta:.0f} s left)\n")
-        sys.stderr.flush()
+        bar.set_postfix_str(f"best cost {h['best_cost']:.4g}, requirements held in "
+                            f"{h['best_held']}/{h['runs']} runs", refresh=False)
+        bar.update(h["generation"] - bar.n)
+        if h["generation"] >= spec.generations:
+            bar.close()
 
     return cb
 

@@ -16,6 +16,7 @@ compared with the linear margin), at rest, with the equilibrium current.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -122,12 +123,15 @@ def nonlinear_critical_delay(controller: Controller, plant: PlantModel | None = 
                              tau_hi_s: float = 0.02, tol_s: float = 5e-5,
                              start_offset_m: float = 1e-4, duration_s: float = 3.0,
                              window_s: float = 1.0, dt_s: float = 1e-5,
-                             controller_rate_Hz: float = 1e4) -> CriticalDelay:
+                             controller_rate_Hz: float = 1e4,
+                             progress: Callable[[Outcome, float, float], None] | None = None
+                             ) -> CriticalDelay:
     """Smallest constant measurement delay that loses levitation or sustains an oscillation.
 
     ``tau_hi_s`` is a first guess of an unstable delay; it doubles (up to 1 s) until a
     run is unstable. The delay grid is the step ``dt_s`` (delays are interpolated
-    otherwise, so any value works).
+    otherwise, so any value works). ``progress(outcome, lo, hi)`` is called after each
+    tested delay with the bracket so far (``hi`` is inf before an unstable run).
     """
     plant = PlantModel() if plant is None else plant
     if tol_s <= 0 or tau_hi_s <= 0:
@@ -141,6 +145,10 @@ def nonlinear_critical_delay(controller: Controller, plant: PlantModel | None = 
         o = Outcome(tau, o.kind, o.status, o.amplitude_m, o.frequency_Hz,
                     o.current_saturated, o.current_zero)
         outcomes.append(o)
+        if progress is not None:
+            st = [x.delay_s for x in outcomes if not x.unstable]
+            un = [x.delay_s for x in outcomes if x.unstable]
+            progress(o, max(st, default=0.0), min(un, default=math.inf))
         return o
 
     if test(0.0).unstable:

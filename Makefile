@@ -7,7 +7,7 @@ PY      = $(VENV)/bin/python
 STAMP_RUN  = $(VENV)/.installed-run
 STAMP_TEST = $(VENV)/.installed-test
 
-.PHONY: run test bench lint clean
+.PHONY: run test bench lint clean chromium
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -24,7 +24,17 @@ $(STAMP_TEST): pyproject.toml | $(PY)
 run: $(STAMP_RUN)
 	$(VENV)/bin/maglev reproduce --out out
 
-test: $(STAMP_TEST)
+# the report test renders report.html in a real browser: Debian's chromium, installed
+# where it is missing (as root, or through sudo)
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+chromium:
+	@command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1 || \
+	  { echo "installing Debian's chromium (for the report's browser test) ..."; \
+	    $(SUDO) apt-get update -q && \
+	    DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -q \
+	      chromium >/dev/null; }
+
+test: $(STAMP_TEST) chromium
 	$(PY) -m pytest -q
 
 bench: $(STAMP_RUN)

@@ -137,7 +137,7 @@ def test_report_has_the_bench_section(study):
 
 def test_table_numbers_are_the_metrics_of_the_runs(study):
     rows = json.loads((study.out / "table2.json").read_text())["rows"]
-    assert len(rows) == len(study.runs)
+    assert len(rows) == len([k for k in study.runs if not k[1].endswith("-tuned")])
     for row in rows:
         r = study.runs[(row["case"], row["controller"])]
         m = metrics.performance_metrics(r)  # recomputed here, not read back
@@ -212,3 +212,91 @@ def test_table2_compares_the_settling_convention_the_papers_pair_needs():
     md = table2_markdown([row, smc])
     assert "2 s *(final value)* [about target: not settled]" in md
     assert "[final value: 2 s]" in md
+
+
+def test_the_tuned_column_is_the_shipped_gains_run_on_each_case(study):
+    """The third column: the gains `maglev tune table2-<controller>` produced (shipped),
+    run on the paper's cases, its verdict from the specification's own requirements."""
+    from maglev_control.reproduce import TUNED_CONTROLLERS, shipped_tuning
+    from maglev_control.tune import load_spec
+
+    tuning = shipped_tuning()
+    assert set(tuning) == {c for c, _ in TUNED_CONTROLLERS}
+    for ctrl, t in tuning.items():
+        assert "our design" in t["label"] and t["name"] == f"table2-{ctrl}"
+        reqs = {c.name: c.requirements for c in load_spec(f"table2-{ctrl}").cases}
+        for case in ("case1", "case2", "case2-scaled", "case2-boarding"):
+            run = study.runs[(case, f"{ctrl}-tuned")]
+            used = run.meta["controller"]["params"]
+            for k, v in t["controller_params"].items():
+                assert list(np.atleast_1d(used[k])) == list(np.atleast_1d(v))  # exact
+            m = metrics.performance_metrics(run)
+            got = study.tuned[(case, ctrl)]
+            assert (got.time_s == m["settling_time_s"]) or not (
+                math.isfinite(got.time_s) or math.isfinite(m["settling_time_s"]))
+            held = all(h for h, _ in reqs[case].checks(m).values())
+            assert got.held == held
+    beside = dict(TUNED_CONTROLLERS)
+    for row in study.table:
+        mine = [c for c, r in beside.items() if r == row.controller]
+        if mine:
+            assert row.tuned == study.tuned[(row.case, mine[0])].as_dict()
+        else:
+            assert row.tuned is None
+    md = (study.out / "report.md").read_text()
+    assert "## Tuned to the paper's specification (our design, not a reproduction)" in md
+    assert "ours / tuned / paper" in md
+
+
+def _chromium() -> str:
+    import shutil
+
+    exe = shutil.which("chromium") or shutil.which("chromium-browser")
+    assert exe, "chromium is missing: `make test` installs Debian's chromium package"
+    return exe
+
+
+def test_the_report_renders_in_a_real_browser(study):
+    """report.html in headless Chromium: every image decodes, the tables and the table of
+    contents are there, the quick run says it is one; a screenshot goes beside it."""
+    import subprocess
+
+    exe = _chromium()
+    page = (study.out / "report.html").read_text()
+    probe = study.out / "report_probe.html"  # the same page, plus a script that reports
+    probe.write_text(page.replace("</body>", """<script>
+window.addEventListener('load', () => {
+  const imgs = [...document.images];
+  const r = {images: imgs.length,
+             loaded: imgs.filter(i => i.complete && i.naturalWidth > 0).length,
+             tables: document.querySelectorAll('table').length,
+             toc: document.querySelectorAll('nav a').length,
+             broken_links: [...document.querySelectorAll('nav a')].filter(
+                 a => !document.getElementById(a.getAttribute('href').slice(1))).length,
+             captions: [...document.querySelectorAll('figcaption')].map(c => c.textContent),
+             lang: document.documentElement.lang,
+             viewport: !!document.querySelector('meta[name=viewport]'),
+             quick_note: !!document.querySelector('.note')};
+  const pre = document.createElement('pre'); pre.id = 'probe';
+  pre.textContent = JSON.stringify(r); document.body.appendChild(pre);
+});
+</script></body>"""))
+    flags = ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+             "--virtual-time-budget=20000"]
+    dom = subprocess.run([exe, *flags, "--dump-dom", probe.as_uri()], capture_output=True,
+                         text=True, timeout=300)
+    assert dom.returncode == 0, dom.stderr[-2000:]
+    start = dom.stdout.index('<pre id="probe">') + len('<pre id="probe">')
+    import html as htmllib
+
+    r = json.loads(htmllib.unescape(dom.stdout[start:dom.stdout.index("</pre>", start)]))
+    n_png = len(list(study.out.glob("*.png")))
+    assert r["images"] == n_png and r["loaded"] == n_png
+    assert r["tables"] >= 6 and r["toc"] >= 5 and r["broken_links"] == 0
+    assert r["lang"] == "en" and r["viewport"] and r["quick_note"]
+    assert all(not c.startswith(("fig_", "overlay_")) for c in r["captions"])  # real words
+    shot = study.out / "report_screenshot.png"
+    subprocess.run([exe, *flags, f"--screenshot={shot}", "--window-size=1280,4000",
+                    (study.out / "report.html").as_uri()], capture_output=True, timeout=300,
+                   check=True)
+    assert shot.stat().st_size > 50_000

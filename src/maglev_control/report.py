@@ -8,7 +8,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-__all__ = ["table2_markdown", "write_report", "summary_table", "fmt_value"]
+__all__ = ["table2_markdown", "tuned_markdown", "write_report", "summary_table",
+           "fmt_value", "caption"]
 
 _MARK = {"yes": "✔", "partly": "≈", "no": "✘", "n/a": "–"}
 
@@ -45,9 +46,23 @@ def _settle_short(r) -> str:
     return _v(r.time_s, 3, " s")
 
 
-def table2_markdown(rows: list) -> str:
-    """Table 2, reproduced (ours | paper | verdict per cell), one table per case."""
+def _tuned_settle(t: dict | None) -> str:
+    return "" if t is None else f"{_v(t['time_s'], 3, ' s')} / "
+
+
+def _tuned_cell(t: dict | None, key: str, nd: int = 3, unit: str = "") -> str:
+    return "" if t is None else f"{_v(t[key], nd, unit)} / "
+
+
+def table2_markdown(rows: list, figures: dict[str, list[str]] | None = None) -> str:
+    """Table 2, reproduced (ours | tuned | paper | verdict per cell), one table per case
+    (``figures``: Markdown image lines to put under each case's table).
+    The tuned value (our design: the controller tuned to the paper's specification by
+    ``maglev tune``) appears where the row has one; the verdicts compare ours with the
+    paper only."""
     out = []
+    tuned = any(getattr(r, "tuned", None) for r in rows)
+    col = "ours / tuned / paper" if tuned else "ours / paper"
     for case in dict.fromkeys(r.case for r in rows):
         rs = _case_rows(rows, case)
         role = rs[0].role
@@ -55,34 +70,48 @@ def table2_markdown(rows: list) -> str:
                                     if role == "variant" else ""))
         out.append("")
         if rs[0].is_case1:
-            out.append("| controller | status | settling time: ours / paper | error: ours / paper "
-                       "| overshoot: ours / paper | chattering: ours / paper | verdict |")
+            out.append(f"| controller | status | settling time: {col} | error: {col} "
+                       f"| overshoot: {col} | chattering: {col} | verdict |")
             out.append("|---|---|---|---|---|---|---|")
             for r in rs:
+                t = getattr(r, "tuned", None)
                 out.append(
-                    f"| {r.controller} | {r.status} | {_settle(r)} / "
+                    f"| {r.controller} | {r.status} | {_settle(r)} / {_tuned_settle(t)}"
                     f"{r.paper_time_s} {_MARK[r.v_time]} | {_v(r.error_mm, 3, ' mm')} / "
+                    f"{_tuned_cell(t, 'error_mm', 3, ' mm')}"
                     f"{r.paper_error_mm} {_MARK[r.v_error]} | "
-                    f"{_v(r.overshoot_percent, 3, ' %')} / {r.paper_overshoot_percent} "
-                    f"{_MARK[r.v_overshoot]} | {_v(r.chattering)} "
-                    f"({r.chattering_hf_rms_A:.2g} A) / {r.paper_chattering} "
-                    f"{_MARK[r.v_chattering]} | **{r.verdict}** |")
+                    f"{_v(r.overshoot_percent, 3, ' %')} / "
+                    f"{_tuned_cell(t, 'overshoot_percent', 3, ' %')}"
+                    f"{r.paper_overshoot_percent} {_MARK[r.v_overshoot]} | {_v(r.chattering)} "
+                    f"({r.chattering_hf_rms_A:.2g} A) / {_tuned_cell(t, 'chattering')}"
+                    f"{r.paper_chattering} {_MARK[r.v_chattering]} | **{r.verdict}** |")
         else:
-            out.append("| controller | status | settling time: ours / paper | max error: ours / "
-                       "paper | air-gap fluctuation: ours / paper | chattering: ours / paper "
-                       "| verdict |")
+            out.append(f"| controller | status | settling time: {col} | max error: {col} "
+                       f"| air-gap fluctuation: {col} | chattering: {col} | verdict |")
             out.append("|---|---|---|---|---|---|---|")
             for r in rs:
+                t = getattr(r, "tuned", None)
                 status = r.status + (f" at {r.lost_at_s:.3g} s" if r.lost_at_s else "")
                 out.append(
-                    f"| {r.controller} | {status} | {_settle(r)} / "
+                    f"| {r.controller} | {status} | {_settle(r)} / {_tuned_settle(t)}"
                     f"{r.paper_time_s} {_MARK[r.v_time]} | "
-                    f"{_v(r.max_error_mm, 3, ' mm')} / {r.paper_max_error_mm} "
-                    f"{_MARK[r.v_max_error]} | {_v(r.fluctuation_percent, 3, ' %')} / "
+                    f"{_v(r.max_error_mm, 3, ' mm')} / {_tuned_cell(t, 'max_error_mm', 3, ' mm')}"
+                    f"{r.paper_max_error_mm} {_MARK[r.v_max_error]} | "
+                    f"{_v(r.fluctuation_percent, 3, ' %')} / "
+                    f"{_tuned_cell(t, 'fluctuation_percent', 3, ' %')}"
                     f"{r.paper_fluctuation_percent} {_MARK[r.v_fluctuation]} | "
                     f"{_v(r.chattering)} ({r.chattering_hf_rms_A:.2g} A) / "
+                    f"{_tuned_cell(t, 'chattering')}"
                     f"{r.paper_chattering} {_MARK[r.v_chattering]} | **{r.verdict}** |")
         out.append("")
+        for line in (figures or {}).get(case, []):
+            out += [line, ""]
+    if tuned:
+        out.append("*tuned*: the same controller with gains tuned to the paper's specification "
+                   "by `maglev tune table2-<controller>` — **our design, not a reproduction**; "
+                   "the verdicts compare our runs with the paper's gains against the paper only "
+                   "(see \"Tuned to the paper's specification\" below).")
+    out.append("")
     out.append("Settling time: the 2 % band about the target, unless marked *(final value)*: "
                "there the paper's pair (a finite settling time beside a steady-state error "
                "larger than the band) is only possible about the final value "
@@ -208,19 +237,116 @@ def _scale(v, k: float):
     return None if v is None else k * v
 
 
+def tuned_markdown(study) -> list[str]:
+    """The section on the controllers tuned to the paper's specification (our design)."""
+    tuning = getattr(study, "tuning", None) or {}
+    if not tuning:
+        return []
+    md = ["## Tuned to the paper's specification (our design, not a reproduction)", "",
+          "Table 2 taken as a requirement: settling <= 0.82 s (Case 1) and <= 0.91 s (Case 2; "
+          "2 % band about the target), overshoot <= 1 %, steady-state error <= 0.01 mm, no "
+          "chattering, no loss of levitation, over case1, case2, case2-scaled and "
+          "case2-boarding with the bus load drawn in 0.3 .. 0.9 and the mass -10 % .. +30 % "
+          "(`src/maglev_control/specs/table2-<controller>.toml`; the boarding case requires "
+          "the error back under 0.01 mm within 1 s of the step). Gains from `maglev tune "
+          "table2-<controller>` (CMA-ES over the batch engine), checked on fresh draws never "
+          "used in tuning. The rows: the paper's own cases (nominal mass, bus load 0.6).", "",
+          "| controller | tuned gains | held-out runs missing a requirement (95 % interval) "
+          "| exact delay margin | " + " | ".join(
+              c for c in dict.fromkeys(k[0] for k in study.tuned)) + " |",
+          "|---|---|---|---|" + "---|" * len({k[0] for k in study.tuned})]
+    for ctrl, t in tuning.items():
+        gains = ", ".join(f"{k} = {v:.4g}" for k, v in t["tuned"].items())
+        ho = t.get("held_out") or {}
+        if ho:
+            lo, hi = ho["interval95"]
+            hos = (f"{ho['failures']} of {ho['runs']} ({ho['failure_rate'] * 100:.1f} %, "
+                   f"{lo * 100:.1f} .. {hi * 100:.1f} %)")
+        else:
+            hos = "not checked"
+        dm = t["best"].get("delay_margin_s")
+        dms = _v(dm * 1e3, 3, " ms") if isinstance(dm, (int, float)) else "—"
+        cells = []
+        for case in dict.fromkeys(k[0] for k in study.tuned):
+            r = study.tuned.get((case, ctrl))
+            if r is None:
+                cells.append("—")
+                continue
+            ok = "✔ holds" if r.held else "✘ " + ", ".join(r.not_held)
+            cells.append(f"{r.status}, settling {_v(r.time_s, 3, ' s')}, overshoot "
+                         f"{_v(r.overshoot_percent, 2, ' %')}, error "
+                         f"{_v(r.error_mm, 2, ' mm')}: {ok}")
+        md.append(f"| {ctrl} | {gains} | {hos} | {dms} | " + " | ".join(cells) + " |")
+    md += [""]
+    return md
+
+
+def caption(name: str, titles: dict[str, str] | None = None) -> str:
+    """A figure's caption from its file name (the study's naming scheme)."""
+    titles = titles or {}
+    stem = Path(name).stem
+    parts = stem.split("_")
+    what = {"sweep_bus_load": "settling time and steady-state error against the CAN bus "
+                              "load (Case 1)",
+            "sweep_delay": "settling time and steady-state error against a constant "
+                           "measurement delay (Case 1), until levitation is lost",
+            "noise_chattering": "chattering (current RMS above 200 Hz) against the gap-sensor "
+                                "noise"}
+    if stem in what:
+        return what[stem].capitalize()
+    if parts[0] == "overlay" and len(parts) >= 2:
+        case = parts[1]
+        head = titles.get(case, case)
+        if stem.endswith("_tuned"):
+            return (f"{head}: the controllers tuned to the paper's specification (our design), "
+                    f"air gap, velocity and current")
+        return f"{head}: every controller with the paper's gains, air gap, velocity and current"
+    if parts[0] == "fig" and parts[1] == "bench":
+        return (f"Real-time bench, {'_'.join(parts[2:])}: the run (solid) and its offline "
+                f"replay with the recorded latencies (dotted)")
+    if parts[0] == "fig" and len(parts) >= 3:
+        case, ctrl = parts[1], "_".join(parts[2:])
+        tuned = " (tuned to the paper's specification: our design)" \
+            if ctrl.endswith("-tuned") else ""
+        return (f"{titles.get(case, case)} — {ctrl.removesuffix('-tuned')}{tuned}: air gap "
+                f"(reference dashed), gap velocity, coil current")
+    return stem.replace("_", " ")
+
+
+def _fig(p: Path, titles: dict[str, str]) -> str:
+    return f"![{caption(p.name, titles)}]({p.name})"
+
+
 def write_report(study, scenarios: dict, interpretations: list) -> list[Path]:
-    """Write report.md and the self-contained report.html; return their paths."""
+    """Write report.md and the self-contained report.html; return their paths. Each
+    figure sits in the section it belongs to, with a caption."""
     out: Path = study.out
     figs = [p for p in study.files if p.suffix == ".png"]
-    md = ["# Reproduction of Sun, Xie, Xu & Lin (2020), Section 5", "",
-          "Every number in our columns is a metric of a simulation made by this run "
-          f"(maglev-control, {study.wall_s:.0f} s of wall time); the paper's column is copied "
-          "from its Table 2. Where the paper is silent or inconsistent an interpretation was "
-          "made; each is listed below with its reason and is a named option in the code.", "",
-          "## Verdicts on the paper's claims", ""]
+    titles = {name: sc.title for name, sc in scenarios.items()}
+    placed: set[str] = set()
+
+    def take(pred) -> list[str]:
+        got = [p for p in figs if p.name not in placed and pred(p.name)]
+        placed.update(p.name for p in got)
+        return [_fig(p, titles) for p in got]
+
+    md = ["# Reproduction of Sun, Xie, Xu & Lin (2020), Section 5", ""]
+    if getattr(study, "quick", False):
+        md += ["> **Quick run** (`--quick`: 1.5 s runs, short sweeps and bench runs, for tests "
+               "and a first look). The numbers below are **not** the study's: run `maglev "
+               "reproduce` without `--quick` for those.", ""]
+    md += ["Every number in our columns is a metric of a simulation made by this run "
+           f"(maglev-control, {study.wall_s:.0f} s of wall time); the paper's column is copied "
+           "from its Table 2. Where the paper is silent or inconsistent an interpretation was "
+           "made; each is listed below with its reason and is a named option in the code.", "",
+           "## Verdicts on the paper's claims", ""]
     md += [f"- {s}" for s in _claims(study)]
-    md += ["", "## Table 2, reproduced", "", table2_markdown(study.table),
-           "## Scenarios", ""]
+    case_figs = {case: take(lambda n, c=case: n in (f"overlay_{c}.png",
+                                                    f"overlay_{c}_tuned.png"))
+                 for case in dict.fromkeys(r.case for r in study.table)}
+    md += ["", "## Table 2, reproduced", "", table2_markdown(study.table, case_figs)]
+    md += tuned_markdown(study)
+    md += ["## Scenarios", ""]
     for name, sc in scenarios.items():
         a2 = sc.describe()["a2_draw"]
         a2s = (f" A2 draw: randi(10) = {a2['randi10']}, randi(20) = {a2['randi20']}, "
@@ -237,13 +363,24 @@ def write_report(study, scenarios: dict, interpretations: list) -> list[Path]:
            "measurement delay rises until levitation is lost. `arc-paper` is left out of the "
            "sweeps: it does not lift off its skids within a run of this length.", ""]
     md += [f"- {s}" for s in _sweep_text(sw)]
-    md += ["", "Sensor noise: the chattering figure (current RMS above 200 Hz) against the "
+    md += [""]
+    for line in take(lambda n: n in ("sweep_bus_load.png", "sweep_delay.png")):
+        md += [line, ""]
+    md += ["Sensor noise: the chattering figure (current RMS above 200 Hz) against the "
            "gap-sensor noise.", ""]
-    md += _bench_text(getattr(study, "bench", None))
-    md += ["## Figures", ""]
-    for p in figs:
-        md.append(f"![{p.stem}]({p.name})")
-        md.append("")
+    for line in take(lambda n: n == "noise_chattering.png"):
+        md += [line, ""]
+    bench_md = _bench_text(getattr(study, "bench", None))
+    md += bench_md
+    if bench_md:
+        for line in take(lambda n: n.startswith("fig_bench_")):
+            md += [line, ""]
+    rest = take(lambda n: True)
+    if rest:
+        md += ["## Every run", "", "Each run of Table 2 on its own (the cases' overlays are "
+               "under their tables).", ""]
+        for line in rest:
+            md += [line, ""]
     mdp = out / "report.md"
     mdp.write_text("\n".join(md))
     hp = out / "report.html"
@@ -264,6 +401,8 @@ def _html(md: str, figs: list[Path], title: str = "reproduction") -> str:
     """A minimal Markdown-to-HTML for our own report, figures embedded as base64."""
     data = {p.name: base64.b64encode(p.read_bytes()).decode() for p in figs}
     body, table, in_list = [], [], False
+    toc: list[tuple[int, str, str]] = []
+    ids: set[str] = set()
     for line in md.split("\n") + [""]:
         if line.startswith("|"):
             cells = [c.strip() for c in line.strip("|").split("|")]
@@ -288,25 +427,62 @@ def _html(md: str, figs: list[Path], title: str = "reproduction") -> str:
             body.append("</ul>")
             in_list = False
         if line.startswith("!["):
-            name = line[line.index("(") + 1:-1]
-            body.append(f'<figure><img alt="{html.escape(name)}" '
+            cap = line[2:line.index("](")]
+            name = line[line.index("](") + 2:-1]
+            body.append(f'<figure><img alt="{html.escape(cap)}" '
                         f'src="data:image/png;base64,{data[name]}"><figcaption>'
-                        f"{html.escape(name)}</figcaption></figure>")
-        elif line.startswith("### "):
-            body.append(f"<h3>{_inline(line[4:])}</h3>")
-        elif line.startswith("## "):
-            body.append(f"<h2>{_inline(line[3:])}</h2>")
+                        f"{_inline(cap)} <small>({html.escape(name)})</small></figcaption>"
+                        f"</figure>")
+        elif line.startswith("### ") or line.startswith("## "):
+            level = 3 if line.startswith("### ") else 2
+            text = line[level + 1:]
+            ident = _slug(text, ids)
+            toc.append((level, ident, text))
+            body.append(f'<h{level} id="{ident}">{_inline(text)}</h{level}>')
+        elif line.startswith("> "):
+            body.append(f'<p class="note">{_inline(line[2:])}</p>')
         elif line.startswith("# "):
             body.append(f"<h1>{_inline(line[2:])}</h1>")
         elif line.strip():
             body.append(f"<p>{_inline(line)}</p>")
-    css = ("body{font-family:sans-serif;max-width:1100px;margin:2em auto;line-height:1.4}"
-           "table{border-collapse:collapse;margin:1em 0;font-size:0.9em}"
-           "td,th{border:1px solid #bbb;padding:3px 6px}th{background:#eee}"
-           "img{max-width:100%}figure{margin:1em 0}code{background:#f4f4f4}")
-    return ("<!DOCTYPE html><html><head><meta charset='utf-8'><title>maglev-control "
-            f"{html.escape(title)}</title><style>{css}</style></head><body>" + "\n".join(body)
-            + "</body></html>")
+    css = ("body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;"
+           "line-height:1.4}table{border-collapse:collapse;margin:1em 0;font-size:0.9em;"
+           "display:block;overflow-x:auto}td,th{border:1px solid #bbb;padding:3px 6px}"
+           "th{background:#eee}img{max-width:100%}figure{margin:1em 0}"
+           "figcaption{font-size:0.9em;color:#333}code{background:#f4f4f4}"
+           "nav{background:#f7f7f7;padding:0.5em 1em;margin:1em 0}nav ul{margin:0.2em 0}"
+           ".note{background:#fff3cd;border-left:4px solid #e0a800;padding:0.5em 1em}")
+    if toc:
+        items, depth = [], 2
+        for level, ident, text in toc:
+            if level > depth:
+                items.append("<ul>")
+            elif level < depth:
+                items.append("</ul>")
+            depth = level
+            items.append(f'<li><a href="#{ident}">{_inline(text)}</a></li>')
+        if depth > 2:
+            items.append("</ul>")
+        nav = "<nav><b>Contents</b><ul>" + "".join(items) + "</ul></nav>"
+        first = next((i for i, b in enumerate(body) if b.startswith("<h1>")), -1)
+        body.insert(first + 1, nav)
+    return ("<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
+            "<meta name='viewport' content='width=device-width, initial-scale=1'>"
+            f"<title>maglev-control {html.escape(title)}</title><style>{css}</style></head>"
+            "<body>" + "\n".join(body) + "</body></html>")
+
+
+def _slug(text: str, seen: set[str]) -> str:
+    """A unique HTML id for a heading."""
+    import re
+
+    base = re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-") or "section"
+    ident, k = base, 1
+    while ident in seen:
+        k += 1
+        ident = f"{base}-{k}"
+    seen.add(ident)
+    return ident
 
 
 def write_guideway_report(out: Path, rep: dict, figs: list[Path]) -> list[Path]:

@@ -31,7 +31,8 @@ from .report import fmt_value
 from .scenario import Scenario, load_scenario
 
 __all__ = ["PAPER_TABLE2", "CONTROLLERS", "CASES", "reproduce", "verdict", "StudyResult",
-           "Table2Row", "Sweeps", "SweepPoint", "NoisePoint", "BenchStudy", "BenchRun"]
+           "Table2Row", "TunedRun", "TUNED_CONTROLLERS", "shipped_tuning", "Sweeps",
+           "SweepPoint", "NoisePoint", "BenchStudy", "BenchRun"]
 
 #: The paper's Table 2. Tuples are bounds ("<", x) / (">", x); "unstable" a failure.
 PAPER_TABLE2: dict[str, dict[str, dict[str, Any]]] = {
@@ -188,6 +189,10 @@ class Table2Row:
     #: the settling convention the time verdict uses: "target" or "final" (see
     #: :func:`settling_convention`)
     time_convention: str = "target"
+    #: the same case with this controller tuned to the paper's specification (our
+    #: design, ``maglev tune table2-<controller>``; None: no shipped tuning): a
+    #: :class:`TunedRun`'s fields
+    tuned: dict[str, Any] | None = None
 
     @property
     def is_case1(self) -> bool:
@@ -196,6 +201,61 @@ class Table2Row:
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+@dataclass(frozen=True)
+class TunedRun:
+    """One case run with a controller tuned to the paper's specification (our design):
+    the metrics Table 2 reports and whether the specification's requirements hold."""
+
+    case: str
+    controller: str
+    status: str
+    time_s: float
+    time_final_s: float
+    error_mm: float
+    overshoot_percent: float
+    max_error_mm: float
+    fluctuation_percent: float
+    chattering: bool
+    chattering_hf_rms_A: float
+    held: bool
+    not_held: tuple[str, ...]
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+#: controllers tuned to the paper's specification (``specs/table2-<name>.toml``) and the
+#: Table 2 row each sits beside (None: no such row; reported in its own table)
+TUNED_CONTROLLERS = (("pid", "pid"), ("smc", "smc"), ("lqr", None), ("arc", "arc"))
+
+
+def shipped_tuning() -> dict[str, dict[str, Any]]:
+    """The shipped results of ``maglev tune table2-<controller>`` (``tune.json`` of each
+    run, in ``maglev_control/specs/tuned/``): controller -> summary. Our design."""
+    from importlib import resources
+
+    root = resources.files("maglev_control.specs").joinpath("tuned")
+    out = {}
+    for ctrl, _ in TUNED_CONTROLLERS:
+        f = root.joinpath(f"table2-{ctrl}.json")
+        if f.is_file():
+            out[ctrl] = json.loads(f.read_text(encoding="utf-8"))
+    return out
+
+
+def _tuned_run(case: str, ctrl: str, m: dict[str, Any], req) -> TunedRun:
+    checks = req.checks(m)
+    bad = tuple(k for k, (h, _) in checks.items() if not h)
+    return TunedRun(case=case, controller=ctrl, status=m["status"],
+                    time_s=m["settling_time_s"], time_final_s=m["settling_time_final_value_s"],
+                    error_mm=m["steady_state_error_m"] * 1e3,
+                    overshoot_percent=m["overshoot_percent"],
+                    max_error_mm=m["max_error_after_settling_m"] * 1e3,
+                    fluctuation_percent=m["gap_fluctuation_percent"],
+                    chattering=bool(m["chattering"]),
+                    chattering_hf_rms_A=m["chattering_hf_rms_A"], held=not bad, not_held=bad)
 
 
 @dataclass(frozen=True)
@@ -273,6 +333,12 @@ class StudyResult:
     files: list[Path] = field(default_factory=list)
     wall_s: float = 0.0
     bench: BenchStudy | None = None
+    #: (case, controller) -> the run with the controller tuned to the paper's
+    #: specification (our design); and the shipped tuning summaries
+    tuned: dict[tuple[str, str], TunedRun] = field(default_factory=dict)
+    tuning: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: a --quick run (shortened runs: the report says its numbers are not the study's)
+    quick: bool = False
 
 
 def _bench_study(out: Path, duration: float, say: Callable[[str], None]) -> BenchStudy:
@@ -386,13 +452,15 @@ BENCH_CONTROLLERS = ("pid", "arc")
 def reproduce(out: str | Path = "out", *, quick: bool = False, quiet: bool = False,
               cases: tuple = CASES, controllers: tuple = CONTROLLERS,
               progress: Callable[[str], None] | None = None,
-              bench: bool = True, bench_duration_s: float | None = None) -> StudyResult:
+              bench: bool = True, bench_duration_s: float | None = None,
+              tuned: bool = True) -> StudyResult:
     """Run the study and write every output under ``out``.
 
     ``quick=True`` shortens the runs (1.5 s) and the sweeps, for tests.
     ``bench`` adds the real-time bench comparison of PID and ARC
     (:data:`BENCH_SETTINGS`, ``bench_duration_s`` of wall clock each: 20 s, or
-    2 s with ``quick``).
+    2 s with ``quick``). ``tuned`` adds every case with the controllers tuned to the
+    paper's specification (:func:`shipped_tuning`; our design, labelled so).
     """
     from . import plotting
 
@@ -400,7 +468,7 @@ def reproduce(out: str | Path = "out", *, quick: bool = False, quiet: bool = Fal
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     say = progress or (lambda s: _progress(s, quiet))
-    study = StudyResult(out=out)
+    study = StudyResult(out=out, quick=quick)
     duration = 1.5 if quick else 5.0
     scenarios: dict[str, Scenario] = {}
     total = len(cases) * len(controllers)
@@ -422,6 +490,9 @@ def reproduce(out: str | Path = "out", *, quick: bool = False, quiet: bool = Fal
             say(f"[{k:2d}/{total}] {case:15s} {ctrl:10s} {r.status:13s} settling "
                 f"{fmt_value(m['settling_time_s'], 3, ' s'):>12s}  overshoot "
                 f"{m['overshoot_percent']:6.2f} %  ({time.perf_counter() - t1:.1f} s)")
+    # ---- the controllers tuned to the paper's specification (our design) -------------
+    if tuned:
+        _tuned_runs(study, cases, scenarios, duration, say)
     # ---- figures of the runs --------------------------------------------------------
     for (case, ctrl), r in study.runs.items():
         p = out / f"fig_{case}_{ctrl}.png"
@@ -432,6 +503,13 @@ def reproduce(out: str | Path = "out", *, quick: bool = False, quiet: bool = Fal
         plotting.plot_overlay({c: study.runs[(case, c)] for c, _ in controllers}, p,
                               title=scenarios[case].title)
         study.files.append(p)
+        tuned_runs = {f"{c}-tuned": study.runs[(case, f"{c}-tuned")]
+                      for c in study.tuning if (case, f"{c}-tuned") in study.runs}
+        if tuned_runs:
+            p = out / f"overlay_{case}_tuned.png"
+            plotting.plot_overlay(tuned_runs, p, title=f"{scenarios[case].title}\ntuned to the "
+                                  f"paper's specification (our design, maglev tune)")
+            study.files.append(p)
     # ---- beyond the paper -----------------------------------------------------------
     say("sweeps: bus load, constant delay, sensor noise ...")
     study.sweeps = _sweeps(scenarios[cases[0][0]], quick, say)
@@ -452,6 +530,49 @@ def reproduce(out: str | Path = "out", *, quick: bool = False, quiet: bool = Fal
     say(report.summary_table(study))
     say(f"wrote {len(study.files)} files to {out}/ in {study.wall_s:.1f} s")
     return study
+
+
+def _tuned_runs(study: StudyResult, cases: tuple, scenarios: dict[str, Scenario],
+                duration: float, say) -> None:
+    """Every case with each shipped tuned controller (one batch per controller: a batch
+    runs one law, the cases' grids differ); the rows of Table 2 get the tuned values
+    beside theirs."""
+    from dataclasses import replace
+
+    from .controllers import get_controller
+    from .tune import Requirements, load_spec
+
+    study.tuning = shipped_tuning()
+    if not study.tuning:
+        return
+    reqs = {}
+    for ctrl in study.tuning:
+        spec = load_spec(f"table2-{ctrl}")
+        reqs[ctrl] = {c.name: c.requirements for c in spec.cases}
+    for case, _, _ in cases:
+        sc = scenarios[case]
+        ctrls = list(study.tuning)
+        grid = sc.grid(duration_s=duration)
+        res = [simulate_batch([sc.run_spec(get_controller(
+            c, **study.tuning[c]["controller_params"]))], grid)[0] for c in ctrls]
+        for c, r in zip(ctrls, res, strict=True):
+            r.meta["scenario"] = sc.describe()
+            r.meta["tuned"] = {"label": "our design: tuned to the paper's specification",
+                               "specification": f"table2-{c}",
+                               "params": study.tuning[c]["controller_params"]}
+            m = metrics.performance_metrics(r)
+            study.runs[(case, f"{c}-tuned")] = r
+            study.metrics[(case, f"{c}-tuned")] = m
+            study.tuned[(case, c)] = _tuned_run(case, c, m,
+                                                reqs[c].get(case, Requirements()))
+        say(f"tuned (our design) {case:15s} " + "  ".join(
+            f"{c} {study.tuned[(case, c)].status} "
+            f"{fmt_value(study.tuned[(case, c)].time_s, 3, ' s')}" for c in ctrls))
+    beside = dict(TUNED_CONTROLLERS)
+    for i, row in enumerate(study.table):
+        for c, r in beside.items():
+            if r == row.controller and (row.case, c) in study.tuned:
+                study.table[i] = replace(row, tuned=study.tuned[(row.case, c)].as_dict())
 
 
 def _sweeps(sc: Scenario, quick: bool, say) -> Sweeps:

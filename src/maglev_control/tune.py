@@ -669,7 +669,8 @@ class TuneResult:
         return json_safe({
             "name": self.spec.name, "controller": self.spec.controller,
             "label": "our design: tuned by maglev tune to the specification, not the paper's",
-            "specification": self.spec.path, "objective": self.spec.objective,
+            "specification": self.spec.name, "specification_file": self.spec.path,
+            "command": f"maglev tune {self.spec.path}", "objective": self.spec.objective,
             "tuned": self.best.values, "fixed": self.spec.controller_params,
             "controller_params": self.spec.params_of(self.best.values),
             "best": self.best.to_dict(), "history": self.history,

@@ -1,9 +1,10 @@
 """Controllers as one-file plugs: the registry, the generated dispatch, users' own laws.
 
-The user's controller below has its own compiled law. It is *not* registered when
-this file is imported (the suite's own process seals its compiled engine with the
-built-in laws at its first compiled run), so the tests that run it compiled do so in
-fresh processes, reaching it as ``test_plugins:UserPID`` the way a user would.
+The user's controller is the shipped example ``examples/user_pid.py`` (its own compiled
+law). It is *not* registered when this file is imported (the suite's own process seals
+its compiled engine with the built-in laws at its first compiled run), so the tests that
+run it compiled do so in fresh processes, reaching it as ``user_pid:UserPID`` the way a
+user would (and the example's own test then loads the same cached kernel).
 """
 
 from __future__ import annotations
@@ -24,35 +25,13 @@ from numba import njit
 
 import maglev_control as mc
 from maglev_control import ConfigurationError, Controller, PDController, UnknownNameError
-from maglev_control.controllers import force_to_current, registered_classes
+from maglev_control.controllers import registered_classes
 
 TESTS = Path(__file__).resolve().parent
+EXAMPLES = TESTS.parent / "examples"
+sys.path.insert(0, str(EXAMPLES))  # the user's controller is the shipped example's
 
-
-@njit(cache=True, inline="always", error_model="numpy")
-def user_pid_law(p, s, sig, t, y, ref, cmd):
-    """PID on the force with feed-forward: rows kp, ki, kd, m g, k_F, T; state: integral."""
-    for lane in range(cmd.shape[0]):
-        e = y[0, lane] - ref[lane]
-        force = p[3, lane] + p[0, lane] * e + p[1, lane] * s[0, lane] + p[2, lane] * y[1, lane]
-        s[0, lane] += p[5, lane] * e
-        sig[0, lane] = force
-        cmd[lane] = force_to_current(force, y[0, lane], p[4, lane])
-
-
-class UserPID(Controller):
-    """A user's controller with its own compiled law (see the module docs)."""
-
-    name = "user-pid"
-    signal_names = ("force_cmd_N",)
-    n_state = 1
-    params_spec = {"kp_N_per_m": 9.0e4, "ki_N_per_m_s": 2.0e5, "kd_N_s_per_m": 5.4e3}
-    kernel = staticmethod(user_pid_law)
-
-    def _pack(self, plant, period_s):
-        ep = plant.params
-        return np.array([self.params["kp_N_per_m"], self.params["ki_N_per_m_s"],
-                         self.params["kd_N_s_per_m"], ep.weight_N, ep.force_constant, period_s])
+from user_pid import user_pid_law  # noqa: E402
 
 
 @njit(cache=True, inline="always")
@@ -71,7 +50,7 @@ class LateController(Controller):
 
 def _run(code: str, *extra_path: Path, cwd: Path | None = None) -> subprocess.CompletedProcess:
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([*map(str, extra_path), str(TESTS),
+    env["PYTHONPATH"] = os.pathsep.join([*map(str, extra_path), str(TESTS), str(EXAMPLES),
                                          env.get("PYTHONPATH", "")])
     return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], env=env, cwd=cwd,
                           capture_output=True, text=True, timeout=600)
@@ -83,8 +62,8 @@ _USER_RUN = """
     import maglev_control as mc
     from maglev_control.engine import _kernel
     kw = dict(duration_s=0.3, delay=1.5e-3, start="skids", record_every=3)
-    a = mc.simulate("test_plugins:UserPID", **kw)
-    b = mc.simulate("test_plugins:UserPID", engine="python", **kw)
+    a = mc.simulate("user_pid:UserPID", **kw)
+    b = mc.simulate("user_pid:UserPID", engine="python", **kw)
     rel = max(float(np.max(np.abs(getattr(a, k) - getattr(b, k))) / np.max(np.abs(getattr(b, k))))
               for k in ("gap", "velocity", "current", "command"))
     sig = float(np.max(np.abs(a.signals["force_cmd_N"] - b.signals["force_cmd_N"])))
@@ -117,7 +96,7 @@ def test_the_cli_runs_a_users_controller_compiled(tmp_path):
     r = _run(f"""
         import sys
         from maglev_control.cli import main
-        sys.exit(main(["simulate", "--controller", "test_plugins:UserPID", "--param",
+        sys.exit(main(["simulate", "--controller", "user_pid:UserPID", "--param",
                        "kp_N_per_m=8e4", "--duration", "0.05", "--out", {str(out)!r}]))
     """)
     assert r.returncode == 0, r.stderr
@@ -130,7 +109,7 @@ def test_the_cli_runs_a_users_controller_compiled(tmp_path):
 def test_an_installed_entry_point_registers_a_controller(tmp_path):
     """A package that declares the entry point is listed and runs by its name."""
     (tmp_path / "ep_plugin.py").write_text(textwrap.dedent("""
-        from test_plugins import UserPID
+        from user_pid import UserPID
 
         class EpPID(UserPID):
             name = "ep-pid"
@@ -256,4 +235,4 @@ def test_the_dispatch_is_generated_from_the_law_table():
     assert "np.nan" in src
     laws = mc.controllers._registry.laws()
     assert laws_key(laws) != laws_key(laws + (user_pid_law,))
-    assert inspect.getsourcefile(user_pid_law.py_func) == __file__
+    assert inspect.getsourcefile(user_pid_law.py_func) == str(EXAMPLES / "user_pid.py")

@@ -172,6 +172,15 @@ def test_the_outputs_name_the_design_as_ours_and_the_scenario_runs(tuned):
     assert "our design" in summary["label"]
     assert summary["tuned"] == pytest.approx(res.best.values, rel=1e-15)
     assert (out / "tune.png").stat().st_size > 10_000
+    hist = summary["held_out"]["iae_histogram"]
+    assert sum(hist["counts"]) == summary["held_out"]["runs"]
+    md = (out / "report.md").read_text()
+    assert "**Our design**" in md and "Pareto" in md
+    for name, val in res.best.values.items():
+        assert f"| {name} |" in md and f"{val:.6g}" in md
+    assert f"{res.held_out['failures']} of {res.held_out['runs']} runs miss" in md
+    html = (out / "report.html").read_text()
+    assert html.count("data:image/png;base64,") == 1 and "<nav>" in html
     sc = load_scenario(out / "tuned.toml")
     assert sc.data["controller"]["params"] == pytest.approx(res.best.values, rel=1e-15)
     ctrl = sc.controller()

@@ -620,7 +620,7 @@ def plot_tuning(res, path: str | Path):
     against its delay margin (colour: peak current, the Pareto front ringed); the
     held-out runs' failure rate per case with its 95 % interval."""
     plt = _plt()
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4.2))
+    fig, axes = plt.subplots(1, 4, figsize=(18, 4.2))
     h = res.history
     ax = axes[0]
     ax.semilogy([r["generation"] for r in h], [max(r["best_cost"], 1e-12) for r in h],
@@ -662,6 +662,20 @@ def plot_tuning(res, path: str | Path):
         ax.set_title(f"held-out check: {ho['runs']} fresh draws (95 % interval)")
     else:
         ax.text(0.5, 0.5, "no held-out check", ha="center", va="center")
+        ax.set_axis_off()
+    ax = axes[3]
+    hist = (ho or {}).get("iae_histogram")
+    if hist:
+        e = np.asarray(hist["edges_mm_s"])
+        ax.stairs(hist["counts"], e, fill=True, color="tab:blue", alpha=0.7)
+        ax.set_xscale("log")
+        for q, ls in (("p50", "-"), ("p95", "--")):
+            ax.axvline(ho["iae_mm_s"][q], color="k", ls=ls, lw=0.9, label=q)
+        ax.set_xlabel("IAE per run [mm s]")
+        ax.set_ylabel("held-out runs")
+        ax.set_title("cost distribution on the held-out draws")
+        ax.legend(fontsize=8)
+    else:
         ax.set_axis_off()
     fig.suptitle(f"{res.spec.controller} tuned to {res.spec.name} (our design)")
     _save(fig, path)

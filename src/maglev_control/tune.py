@@ -790,7 +790,11 @@ def _held_out(spec: TuneSpec, values: dict[str, float], out: Path | None) -> dic
         runs_all += n_case
     lo, hi = wilson_interval(fails_all, runs_all)
     iae = np.asarray(iae_all)
+    edges = np.logspace(math.log10(max(float(iae.min()), 1e-6)),
+                        math.log10(max(float(iae.max()), 1e-6) * 1.0001), 41)
+    counts = np.histogram(np.clip(iae, edges[0], edges[-1]), bins=edges)[0]
     return {"runs": runs_all, "failures": fails_all, "failure_rate": fails_all / runs_all,
+            "iae_histogram": {"edges_mm_s": edges.tolist(), "counts": counts.tolist()},
             "interval95": [lo, hi], "cases": cases, "first_failure": worst,
             "iae_mm_s": {"p50": _quantile(iae, 0.5), "p95": _quantile(iae, 0.95),
                          "max": float(iae.max())},
@@ -863,12 +867,101 @@ def write_outputs(res: TuneResult) -> None:
     assert out is not None
     _atomic_write(out / "tune.json", json.dumps(res.summary(), indent=1))
     _atomic_write(out / "tuned.toml", dumps(tuned_scenario(res)))
-    try:
-        from .plotting import plot_tuning
+    from .plotting import plot_tuning
+    from .report import _html
 
-        plot_tuning(res, out / "tune.png")
-    except ImportError:  # pragma: no cover - matplotlib is a dependency
-        pass
+    plot_tuning(res, out / "tune.png")
+    md = report_markdown(res)
+    _atomic_write(out / "report.md", md)
+    _atomic_write(out / "report.html", _html(md, [out / "tune.png"],
+                                             title=f"tuning {res.spec.name}"))
+
+
+def report_markdown(res: TuneResult) -> str:
+    """The tuning report: what was tuned and how, the gains, every requirement held or
+    not (tuning runs and held-out runs, per case), the delay margin, the bench run, the
+    held-out cost distribution and the final population's Pareto front."""
+    spec, b, ho, bench = res.spec, res.best, res.held_out, res.bench
+
+    def v(x, nd=4, unit=""):
+        return "—" if x is None else ("inf" if isinstance(x, float) and math.isinf(x) else
+                                      f"{x:.{nd}g}{unit}")
+
+    md = [f"# Tuning {spec.controller} to {spec.name}", "",
+          f"> **Our design**: gains found by `maglev tune` (CMA-ES, {spec.generations} "
+          f"generations of {spec.population}, {spec.draws} draws per case and candidate, "
+          f"seed {spec.seed}), not the paper's. Specification: `{spec.path}`.", "",
+          "## Gains", "", "| parameter | range | scale | tuned |", "|---|---|---|---|"]
+    for p in spec.parameters:
+        md.append(f"| {p.name} | {v(p.low)} .. {v(p.high)} | {p.scale} | "
+                  f"{v(b.values[p.name], 6)} |")
+    if spec.controller_params:
+        md += ["", "Fixed: " + ", ".join(f"`{k} = {x}`" for k, x in
+                                         spec.controller_params.items()) + "."]
+    md += ["", f"Cost {v(b.cost)} = {spec.objective} {v(b.objective)} + {v(spec.penalty)} x "
+           f"violation {v(b.violation)}; every requirement held in {b.held} of {b.runs} "
+           "tuning runs.", "", "## Requirements", "",
+           "| case | requirement | limit | tuning runs holding it | held-out runs missing it |",
+           "|---|---|---|---|---|"]
+    units = {"settling_s": " s", "overshoot_percent": " %", "steady_state_error_m": " m",
+             "peak_current_A": " A"}
+    for c in spec.cases:
+        r = c.requirements
+        miss = (ho or {}).get("cases", {}).get(c.name, {}).get("not_held_by_requirement", {})
+        n_ho = (ho or {}).get("cases", {}).get(c.name, {}).get("runs")
+        limits = {k: getattr(r, k) for k in units if math.isfinite(getattr(r, k))}
+        rows = [("levitation", "no contact")] + [(k, v(x, 4, units[k])) for k, x in
+                                                  limits.items()]
+        if r.no_chattering:
+            rows.append(("no_chattering", "metrics.chattering"))
+        for k, lim in rows:
+            label = f"{k} (about the {r.settling_about})" if k == "settling_s" else k
+            held = b.held_by.get(k)
+            md.append(f"| {c.name} | {label} | {lim} | "
+                      f"{'—' if held is None else f'{held * 100:.0f} % (all cases)'} | "
+                      f"{miss.get(k, 0)} of {n_ho if n_ho else '—'} |")
+    dm = b.delay_margin_s
+    need = spec.min_delay_margin_s
+    md += ["", "## Verification", "",
+           f"- Exact linear delay margin of the tuned loop: "
+           f"{v(dm * 1e3 if math.isfinite(dm) else dm, 4, ' ms')}"
+           + (f" (required >= {need * 1e3:g} ms: {'held' if dm >= need else '**not held**'})"
+              if need > 0 else "") + "."]
+    if ho:
+        lo, hi = ho["interval95"]
+        md.append(f"- Held-out draws (never used in tuning, from draw {ho['draws_from']}): "
+                  f"{ho['failures']} of {ho['runs']} runs miss a requirement, "
+                  f"{ho['failure_rate'] * 100:.2f} % (95 % interval {lo * 100:.2f} .. "
+                  f"{hi * 100:.2f} %); IAE p50 {v(ho['iae_mm_s']['p50'])}, p95 "
+                  f"{v(ho['iae_mm_s']['p95'])}, max {v(ho['iae_mm_s']['max'])} mm s.")
+    else:
+        md.append("- No held-out check was run.")
+    if bench:
+        if "status" in bench:
+            md.append(f"- Real-time bench ({bench['duration_s']:g} s at {bench['rate_Hz']:g} Hz, "
+                      f"CAN-like delay at bus load {bench['bus_load']:g}): {bench['status']}; "
+                      f"settling {v(bench['settling_time_s'], 3, ' s')}, error "
+                      f"{v(bench['steady_state_error_m'], 3, ' m')}, peak current "
+                      f"{v(bench['peak_current_A'], 3, ' A')}. The bench runs at its own rate, "
+                      f"not the cases' 10 kHz: a loop with little delay margin can fail "
+                      f"there.")
+        else:
+            md.append(f"- Real-time bench: not run ({bench.get('error')}).")
+    md += ["", "## The final population and its Pareto front", "",
+           "Settling time (p95 over the cases that require it), exact delay margin and peak "
+           "current (p95): the non-dominated candidates are marked.", "",
+           "| | cost | p95 settling | delay margin | p95 peak current | held | "
+           + " | ".join(p.name for p in spec.parameters) + " |",
+           "|---|---|---|---|---|---|" + "---|" * len(spec.parameters)]
+    for i, e in sorted(enumerate(res.population), key=lambda ie: ie[1].cost):
+        mark = "Pareto" if i in res.pareto else ""
+        md.append(f"| {mark} | {v(e.cost)} | {v(e.p95_settling_s, 3, ' s')} | "
+                  f"{v(e.delay_margin_s * 1e3, 3, ' ms')} | {v(e.p95_peak_current_A, 3, ' A')} "
+                  f"| {e.held}/{e.runs} | "
+                  + " | ".join(v(e.values[p.name], 4) for p in spec.parameters) + " |")
+    md += ["", "![Convergence, the final population, the held-out check and the held-out "
+           "cost distribution](tune.png)", ""]
+    return "\n".join(md)
 
 
 def _atomic_write(path: Path, text: str) -> None:

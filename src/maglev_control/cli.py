@@ -625,7 +625,7 @@ def _cmd_margin(args: argparse.Namespace) -> int:
                                           window_s=window, duration_s=3 * window + 0.5,
                                           controller_rate_Hz=args.rate, progress=seen)
         at = cd.at
-        desc = (f"sustained oscillation, amplitude {cd.amplitude_m * 1e6:.3g} um at "
+        desc = (f"sustained oscillation, amplitude {cd.amplitude_m * 1e6:.3g} µm at "
                 f"{cd.frequency_Hz:.3g} Hz" if cd.mode == "oscillating"
                 else f"levitation lost ({at.status})")
         print(f"  nonlinear critical delay: {cd.tau_s * 1e3:.4f} ms (stable at "
@@ -826,11 +826,17 @@ def _bench_report(res, cfg, args: argparse.Namespace) -> int:
         off.to_csv(Path(args.out) / "offline_replay.csv")
         (Path(args.out) / "bench_vs_offline.json").write_text(json.dumps(cmp, indent=1))
         print(f"offline replay of the recorded latency trace: {off.message}; gap differs by "
-              f"{cmp['gap_rms_diff_um']:.3g} um RMS, {cmp['gap_max_diff_um']:.3g} um at most "
+              f"{cmp['gap_rms_diff_um']:.3g} µm RMS, {cmp['gap_max_diff_um']:.3g} µm at most "
               f"({cmp['gap_max_diff_pct_of_lift']:.2g} % of the lift), "
-              f"{_num(cmp['gap_rms_diff_after_settle_um'])} um RMS after "
+              f"{_num(cmp['gap_rms_diff_after_settle_um'])} µm RMS after "
               f"{cmp['settle_after_s']:g} s")
-    print(f"files: {', '.join(sorted(Path(f).name for f in res.files.values()))}")
+    out = Path(args.out)
+    written = {Path(f).resolve() for f in res.files.values()}
+    written |= {f.resolve() for f in out.glob("*") if f.is_file()}  # the replay's too
+    raw = out / "raw"
+    n_raw = sum(1 for f in raw.glob("*") if f.is_file()) if raw.is_dir() else 0
+    print(f"files in {out}/: {', '.join(sorted(f.name for f in written))}"
+          + (f"; raw/: {n_raw} node logs" if n_raw else ""))
     return 0 if res.run.status == "completed" else 1
 
 
@@ -919,7 +925,7 @@ def _cmd_guideway(args: argparse.Namespace) -> int:
           f"{per_point(eq.current_A, '.5f')} A per point; girder "
           f"{per_point(eq.deflection_m * 1e3, '.6f')} mm under the magnets (exact beam "
           f"{per_point(exact * 1e3, '.6f')} mm: {g.n_modes} mode(s) cost "
-          f"{per_point((eq.deflection_m - exact) * 1e6, '+.3f')} um)")
+          f"{per_point((eq.deflection_m - exact) * 1e6, '+.3f')} µm)")
     figs = []
     if "eig" in what:
         eigs, rows = {}, []
@@ -1097,7 +1103,7 @@ def _guideway_run(args: argparse.Namespace, base, report: dict, out: Path) -> li
                              seed=args.seed))
     print(f"  run: k_I = {kI:g} V/A, {args.duration:g} s at dt 10 us, {args.law} at "
           f"{args.rate:g} Hz, {_delay_words(args)}, rear magnet pushed "
-          f"{args.push * 1e6:g} um (compiled engine, both guideways)")
+          f"{args.push * 1e6:g} µm (compiled engine, both guideways)")
     flex, rigid = simulate_batch(specs, grid)
     plant = specs[0].plant
     model = plant.model()
@@ -1133,7 +1139,7 @@ def _guideway_run(args: argparse.Namespace, base, report: dict, out: Path) -> li
            "linear model has neither the observer nor the bus: no linear root to compare)")
     text = (f"Girder: {flex.status} at t = {flex.t_end:.3g} s; envelope growth {growth:+.4f} "
             f"1/s at {freq:.4f} Hz {lin}. Rigid guideway: {rigid.status}, gap within "
-            f"{np.max(np.abs(rigid.gap[-100:] - d0)) * 1e6:.3g} um of {d0 * 1e3:g} mm at "
+            f"{np.max(np.abs(rigid.gap[-100:] - d0)) * 1e6:.3g} µm of {d0 * 1e3:g} mm at "
             f"the end. "
             f"Energy audit over the second half: input {np.mean(flow.input_W[half]):.4g} W "
             f"against girder damping {np.mean(flow.damping_W[half]):.4g} W. Car body: "

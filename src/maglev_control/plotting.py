@@ -200,7 +200,7 @@ def plot_noise(sw, path: str | Path):
                 marker="o", ms=3, label=c)
     ax.axhline(0.05, ls="--", color="k", lw=0.8, label="chattering threshold")
     ax.set_yscale("log")
-    ax.set_xlabel("gap-sensor noise std [um] (velocity noise 200/s times it)")
+    ax.set_xlabel("gap-sensor noise std [µm] (velocity noise 200/s times it)")
     ax.set_ylabel("coil-current RMS above 200 Hz [A]")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)

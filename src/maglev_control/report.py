@@ -205,9 +205,9 @@ def _bench_text(bench) -> list[str]:
             f"{fmt_value(_scale(ll.get('median'), 1e3), 3)} / "
             f"{fmt_value(_scale(ll.get('p99'), 1e3), 3)} / "
             f"{fmt_value(_scale(ll.get('max'), 1e3), 3)} ms | "
-            f"{fmt_value(s.get('jitter_p99_us'), 3, ' us')} | {s.get('missed_deadlines')} | "
-            f"{fmt_value(c.get('gap_rms_diff_um'), 3, ' um')} "
-            f"({fmt_value(c.get('gap_rms_diff_after_settle_um'), 3, ' um')}) | "
+            f"{fmt_value(s.get('jitter_p99_us'), 3, ' µs')} | {s.get('missed_deadlines')} | "
+            f"{fmt_value(c.get('gap_rms_diff_um'), 3, ' µm')} "
+            f"({fmt_value(c.get('gap_rms_diff_after_settle_um'), 3, ' µm')}) | "
             f"{fmt_value(c.get('gap_max_diff_pct_of_lift'), 2, ' % of lift')} |")
     runs = bench.runs
 
@@ -514,7 +514,7 @@ def write_guideway_report(out: Path, rep: dict, figs: list[Path]) -> list[Path]:
           f"{pts(eq['current_A'], '.5f')} A per point; the girder deflects "
           f"{pts(eq['deflection_mm'], '.6f')} mm under the magnets ({c['n_modes']} modes; "
           f"the exact beam: {pts(eq['deflection_exact_mm'], '.6f')} mm, truncation "
-          f"{pts(eq['truncation_um'], '+.3f')} um).", "",
+          f"{pts(eq['truncation_um'], '+.3f')} µm).", "",
           "Interpretations: " + "; ".join(f"{k}: {v}" for k, v in rep["interpretation"].items())
           + ".", ""]
     if "eigenvalues" in rep:

@@ -191,3 +191,13 @@ def test_compare_overlays_saved_runs_and_tabulates_their_step_metrics(tmp_path, 
     assert main(["compare", str(a), "--out", str(tmp_path / "c")]) == 2
     assert main(["compare", str(a), str(tmp_path / "nothing"), "--out", str(tmp_path / "c")]) == 2
     assert "no saved run" in capsys.readouterr().err
+
+
+def test_a_missing_can_device_is_one_message_and_leaves_nothing(tmp_path, capsys):
+    out = tmp_path / "bench-run"
+    rc = main(["bench", "--interface", "socketcan", "--channel", "maglevtest0",
+               "--duration", "1", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "cannot open CAN interface 'socketcan'" in err
+    assert "Traceback" not in err and err.count("error:") == 1
+    assert not out.exists()  # no raw/ logs, no empty directory

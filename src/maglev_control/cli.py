@@ -1671,11 +1671,13 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         ap.print_help()
         return 2
+    created = None
     try:
         if getattr(args, "out", None) is not None and args.command not in _READS_OUT:
-            _check_out(args.out)
+            created = _check_out(args.out)
         return int(args.func(args) or 0)
     except (MaglevError, ValueError, ImportError) as exc:
+        _drop_if_empty(created)
         print(f"maglev {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
@@ -1687,6 +1689,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"maglev {args.command}: interrupted", file=sys.stderr)
         return 130
     except OSError as exc:  # a file the command writes: one line, not a traceback
+        _drop_if_empty(created)
         where = f": {exc.filename}" if exc.filename else ""
         print(f"maglev {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)
         return 2
@@ -1696,10 +1699,21 @@ def main(argv: list[str] | None = None) -> int:
 _READS_OUT: set[str] = set()
 
 
-def _check_out(out: str) -> None:
+def _drop_if_empty(created: Path | None) -> None:
+    """Remove the output directory this command created if the failed command left
+    nothing in it (an error leaves no trace behind)."""
+    if created is not None:
+        try:
+            created.rmdir()  # only an empty directory goes
+        except OSError:
+            pass
+
+
+def _check_out(out: str) -> Path | None:
     """Refuse an output directory the command could not write, before any work: an
     existing file, a path through a file, a directory without write permission; create
-    it otherwise (so a failure cannot leave half the outputs behind)."""
+    it otherwise (so a failure cannot leave half the outputs behind). Returns the
+    directory when this call created it."""
     from .errors import ConfigurationError
 
     p = Path(out)
@@ -1712,11 +1726,13 @@ def _check_out(out: str) -> None:
         raise ConfigurationError(f"--out {out}: {anc} is a file, not a directory")
     if not os.access(anc, os.W_OK | os.X_OK):
         raise ConfigurationError(f"--out {out}: {anc} is not writable by this user")
+    existed = p.exists()
     try:
         p.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ConfigurationError(f"--out {out}: cannot create it ({exc.strerror or exc})") \
             from None
+    return None if existed else p
 
 
 if __name__ == "__main__":  # pragma: no cover

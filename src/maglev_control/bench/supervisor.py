@@ -70,10 +70,16 @@ def run_bench(cfg: BenchConfig, out_dir: str | Path, *, live: bool | None = None
         raise ConfigurationError(f"run_bench needs a BenchConfig, got {type(cfg).__name__}")
     out_dir = Path(out_dir)
     raw = out_dir / "raw"
+    link = resolve_channel(cfg)
+    if link["interface"] not in ("virtual", "udp_multicast"):
+        # a hardware interface: open it here once, so that a missing device is one clear
+        # error before any node starts or any file is written (not a traceback per node)
+        from .link import open_bus
+
+        open_bus(link).shutdown()
     raw.mkdir(parents=True, exist_ok=True)
     for old in raw.glob("*"):
         old.unlink()
-    link = resolve_channel(cfg)
     (raw / "config.json").write_text(json.dumps({"config": cfg.to_dict(), "link": link},
                                                 indent=1))
     cfg_dict = cfg.to_dict()

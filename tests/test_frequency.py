@@ -106,3 +106,16 @@ def test_maglev_loop_prints_and_writes_the_margins(tmp_path, capsys):
     for f in ("bode.png", "nyquist.png"):
         assert (tmp_path / f).stat().st_size > 10_000
     assert "delay margin" in capsys.readouterr().out
+
+
+def test_a_crossover_whose_wrapped_phase_margin_is_negative_still_gives_the_exact_margin():
+    """A stable loop with two crossovers, one at a phase above 0 deg (PM wraps to < 0):
+    the delay it takes there is (180 + arg L) mod 360 of lag, not zero."""
+    from maglev_control.analysis.linear import LoopModel
+
+    loop = LoopModel(P=np.poly([-100.0] * 3), Q=1e3 * np.poly([-1.0, -1.0]))
+    exact = delay_margin(loop)
+    m = loop_margins(loop)
+    assert exact.stable_without_delay and m.stable
+    assert min(m.phase_margins_deg) < 0  # the wrapped reading
+    assert m.delay_margin_s == pytest.approx(exact.tau_s, rel=1e-9)

@@ -245,7 +245,7 @@ def test_the_tuned_column_is_the_shipped_gains_run_on_each_case(study):
             assert row.tuned is None
     md = (study.out / "report.md").read_text()
     assert "## Tuned to the paper's specification (our design, not a reproduction)" in md
-    assert "ours / tuned / paper" in md
+    assert "ours / tuned / paper" in md and "**What tuning achieves**" in md
 
 
 def _chromium() -> str:

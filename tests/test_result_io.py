@@ -1,6 +1,7 @@
 """Results as a notebook and pandas see them: short reprs, HTML, tables, files read back,
 figures that leave the user's matplotlib backend alone."""
 
+import math
 import subprocess
 import sys
 
@@ -42,6 +43,10 @@ def test_files_read_back_as_results_whose_metrics_agree(run, tmp_path, fmt):
     path = tmp_path / f"r.{fmt}"
     getattr(run, f"to_{fmt}")(path)
     back = getattr(SimulationResult, f"from_{fmt}")(path)
+    if fmt == "csv":  # a CSV has no status: unknown, not ok, unless it is given
+        assert back.status == "unknown" and not back.ok
+        assert mc.metrics.settling_time(back) == math.inf
+        back = SimulationResult.from_csv(path, status="completed")
     tol = 0.0 if fmt == "parquet" else 1e-9  # the CSV keeps 10 significant digits
     for name in ("time", "gap", "velocity", "current", "command", "delay"):
         np.testing.assert_allclose(getattr(back, name), getattr(run, name), rtol=tol, atol=0)

@@ -204,5 +204,5 @@ def test_blocks_are_small_enough_for_the_bar_to_move_and_the_rate_is_real(sweep,
     assert default_block_size(10, cores=1) == 16
     run_sweep(sweep, tmp_path, block_size=4)  # progress=True: the bar on stderr
     err = capsys.readouterr().err
-    assert "12/12" in err and "run/s" in err and "inf" not in err
+    assert "12/12" in err and ("run/s" in err or "s/run" in err) and "inf" not in err
     assert "first block: 4 runs" in err

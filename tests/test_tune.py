@@ -221,3 +221,23 @@ def test_an_element_of_a_vector_parameter_can_be_tuned():
         with pytest.raises(TuneError, match=match):
             TuneSpec.from_dict(_spec(controller="arc", parameters={
                 bad: {"low": 1.0, "high": 2.0}}), "spec")
+
+
+def test_the_store_key_covers_what_shapes_the_search_and_overrides_are_validated(capsys,
+                                                                                 tmp_path):
+    from dataclasses import replace
+
+    from maglev_control.cli import main
+
+    spec = TuneSpec.from_dict(_spec(), "spec")
+    assert replace(spec, generations=50).search_digest == spec.search_digest  # extend a run
+    assert replace(spec, held_out_runs=5, bench_s=1.0).search_digest == spec.search_digest
+    for change in ({"penalty": 5.0}, {"draws": 7}, {"population": 8}, {"seed": 9}):
+        assert replace(spec, **change).search_digest != spec.search_digest, change
+    assert spec.with_overrides(draws=7).draws == 7
+    with pytest.raises(TuneError, match="draws"):  # held-out draws start at 1e6
+        spec.with_overrides(draws=2_000_000)
+    assert main(["tune", "table2-pid", "--draws", "2000000", "--no-bench",
+                 "--out", str(tmp_path / "t")]) == 2
+    assert not (tmp_path / "t").exists()
+    assert "'draws' must be an integer in [1, 10000]" in capsys.readouterr().err

@@ -484,12 +484,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         if f is None:
             raise ConfigurationError(f"{d}: no saved run (trajectory.parquet or trajectory.csv "
                                      f"from maglev simulate --out)")
+        # a CSV's status comes from the summary.json beside it ("unknown" without one)
         r = SimulationResult.from_parquet(f) if f.suffix == ".parquet" else \
             SimulationResult.from_csv(f)
-        if f.suffix == ".csv" and (p / "summary.json").is_file():  # the CSV has no status
-            info = json.loads((p / "summary.json").read_text())
-            r.status = info.get("status", r.status)
-            r.t_end = float(info.get("t_end_s", r.t_end))
         label = p.name if p.is_dir() else p.stem
         k = 2
         while label in runs:
@@ -700,15 +697,8 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     over = {k: v for k, v in (("generations", args.generations), ("population", args.population),
                               ("draws", args.draws), ("held_out_runs", args.held_out))
             if v is not None}
-    for k, v in over.items():
-        lo = 0 if k == "held_out_runs" else (2 if k == "population" else 1)
-        if not lo <= v <= 10_000_000:
-            from .tune import TuneError
-
-            raise TuneError(f"--{k.replace('_runs', '').replace('_', '-')} must be an integer "
-                            f">= {lo}, got {v}")
-    if over:  # the store's digest covers what was run: the overrides are part of it
-        spec = replace(spec, **over, digest=spec.digest + ":" + json.dumps(over, sort_keys=True))
+    if over:  # validated as the file's own values are (ranges, held-out disjointness)
+        spec = spec.with_overrides(**over)
     if args.no_bench:
         spec = replace(spec, bench_s=0.0)
     out = Path(args.out)

@@ -277,6 +277,27 @@ def tuned_markdown(study) -> list[str]:
                          f"{_v(r.overshoot_percent, 2, ' %')}, error "
                          f"{_v(r.error_mm, 2, ' mm')}: {ok}")
         md.append(f"| {ctrl} | {gains} | {hos} | {dms} | " + " | ".join(cells) + " |")
+    rates = {c: t["held_out"]["failure_rate"] for c, t in tuning.items() if t.get("held_out")}
+    if rates:
+        best = min(rates, key=rates.get)
+        need = max((t.get("min_delay_margin_s") or 0.0) for t in tuning.values())
+        short = [c for c, t in tuning.items()
+                 if isinstance(t["best"].get("delay_margin_s"), (int, float))
+                 and t["best"]["delay_margin_s"] < (t.get("min_delay_margin_s") or 0.0)]
+        if rates[best] == 0:
+            text = (f"**What tuning achieves**: {best} holds every requirement in every "
+                    f"held-out run.")
+        else:
+            text = (f"**What tuning achieves**: no tuned controller holds every requirement "
+                    f"in every held-out run — the specification is not met. The closest is "
+                    f"{best} ({rates[best] * 100:.1f} % of its held-out runs miss a "
+                    f"requirement).")
+        md += ["", text]
+        if short:
+            md[-1] += (f" Below the required {need * 1e3:g} ms delay margin: "
+                       f"{', '.join(short)} (the tuner traded margin for the other "
+                       f"requirements; the bench run, with its own delays, shows what that "
+                       f"costs).")
     md += [""]
     return md
 

@@ -48,10 +48,12 @@ meet.
 **Cost** of a candidate: the objective over all its tuning runs — ``p95_iae`` the 95th
 percentile of the IAE [mm s] (a run that loses levitation counts as
 :data:`LOST_IAE_MM_S`), ``mean_iae`` its mean, ``p95_settling`` the 95th percentile of the
-settling time [s] — plus ``penalty`` times the mean over runs of the requirements'
-relative excesses (``(value - limit) / limit``, each capped at :data:`EXCESS_CAP`; a lost
-run, an unsettled run or chattering counts the cap) plus ``penalty`` times the relative
-shortfall of the delay margin.
+settling time [s], in each case's convention, over the cases that require one — plus
+``penalty`` times the mean over runs of the sum of the requirements' relative excesses
+(``(value - limit) / limit``, each capped at :data:`EXCESS_CAP`; an unsettled run or
+chattering counts the cap for that requirement, a lost run the cap for every requirement
+and for levitation) plus ``penalty`` times the relative shortfall of the delay margin
+(the cap when a case's loop cannot be linearised).
 
 **Optimiser**: CMA-ES (the ``cma`` package, Hansen's reference implementation): the
 cost is a noisy, non-smooth black box (settling times jump, runs are lost) of a handful
@@ -63,9 +65,10 @@ time and is built for hyper-parameters with categorical structure; it would wast
 batch engine.
 
 **Resume**: every evaluated candidate is stored (``tune.sqlite``, keyed by generation and
-index, with a digest of the specification, the resolved scenarios and the package
-version). CMA-ES is deterministic for a seed, so a resumed run replays the stored
-generations (the same candidates, their stored costs) and computes only what is missing.
+index, with a digest of what shapes the search: :attr:`TuneSpec.search_digest`).
+CMA-ES is deterministic for a seed, so a resumed run replays the stored generations
+(the same candidates, their stored costs) and computes only what is missing; more
+generations than a finished run had extend it.
 
 **Verification**: the best candidate on ``held_out_runs`` fresh draws (failure rate of
 "every requirement held" with its Wilson 95 % interval), its exact linear delay margin
@@ -105,6 +108,8 @@ HELD_OUT_START = 1_000_000
 EXCESS_CAP = 10.0
 #: the IAE a lost run counts in the objective [mm s]
 LOST_IAE_MM_S = 1e3
+#: runs per simulate_batch call (a generation of a large specification is split)
+_BATCH = 512
 
 _TOP = {"name", "controller", "seed", "generations", "population", "draws", "held_out_runs",
         "objective", "penalty", "bench_s", "bench_rate_Hz", "bench_bus_load",
@@ -220,7 +225,6 @@ class TuneSpec:
     min_delay_margin_s: float = 0.0
     sigma0: float = 0.25
     path: str = "<dict>"
-    digest: str = ""
     data: dict[str, Any] = field(default_factory=dict)
 
     # ---- loading -----------------------------------------------------------------------
@@ -355,12 +359,38 @@ class TuneSpec:
         names = [c.name for c in built]
         if len(set(names)) != len(names):
             raise TuneError(f"{path}: case names repeat ({names}); give each a 'name'")
-        digest = hashlib.sha1(json.dumps(
-            {"spec": data, "scenarios": [c.sweep.digest for c in built],
-             "version": _version()}, sort_keys=True, default=str).encode()).hexdigest()
         return cls(name=data["name"], controller=data["controller"],
                    parameters=tuple(params), cases=tuple(built), controller_params=dict(fixed),
-                   objective=obj, path=path, digest=digest, data=data, **kw)
+                   objective=obj, path=path, data=data, **kw)
+
+    @property
+    def search_digest(self) -> str:
+        """The key of a tuning store: everything that shapes the search and its costs (the
+        controller, parameters and ranges, fixed parameters, cases with their resolved
+        scenarios and requirements, seed, population, draws, objective, penalty, margin
+        requirement, sigma0, the package and cma versions) and nothing that does not
+        (the number of generations: a finished run can be extended; the verification
+        settings)."""
+        try:
+            import cma
+
+            cma_version = cma.__version__
+        except ImportError:  # pragma: no cover - a dependency
+            cma_version = "none"
+        key = {"controller": self.controller,
+               "parameters": [(p.name, p.low, p.high, p.scale) for p in self.parameters],
+               "fixed": self.controller_params,
+               "cases": [(c.name, c.sweep.digest, c.requirements.to_dict()) for c in self.cases],
+               "seed": self.seed, "population": self.population, "draws": self.draws,
+               "objective": self.objective, "penalty": self.penalty,
+               "min_delay_margin_s": self.min_delay_margin_s, "sigma0": self.sigma0,
+               "version": _version(), "cma": cma_version}
+        return hashlib.sha1(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()
+
+    def with_overrides(self, **over: Any) -> TuneSpec:
+        """This specification with top-level values replaced, validated again as a file
+        would be (the command line's overrides go through here)."""
+        return TuneSpec.from_dict({**self.data, **over}, self.path)
 
     @staticmethod
     def _requirements(d: Any, path: str, where: str, base: Requirements) -> Requirements:
@@ -492,8 +522,11 @@ class Evaluation:
     p95_iae_mm_s: float
     per_case: dict[str, dict[str, float]]
 
-    def to_dict(self) -> dict[str, Any]:
-        return json_safe({k: getattr(self, k) for k in self.__dataclass_fields__})
+    def to_dict(self, *, strict_json: bool = True) -> dict[str, Any]:
+        """The fields; ``strict_json``: non-finite floats as null (else kept, for the
+        store, which reads them back as they were)."""
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        return json_safe(d) if strict_json else d
 
 
 def _margin(spec: TuneSpec, ctrl, case: TuneCase) -> float:
@@ -514,7 +547,8 @@ def _margin(spec: TuneSpec, ctrl, case: TuneCase) -> float:
 def evaluate(spec: TuneSpec, candidates: list[dict[str, float]], draws: range | list[int],
              *, rows: list | None = None) -> list[Evaluation]:
     """Cost and requirement table of each candidate on draws ``draws`` of every case:
-    one batch per case holds every candidate's runs. ``rows``: a list to which each run's
+    one batch per case holds every candidate's runs (in batches of at most
+    :data:`_BATCH` runs). ``rows``: a list to which each run's
     ``(candidate, case, k, metrics, checks)`` is appended."""
     from .engine import simulate_batch
 
@@ -525,12 +559,15 @@ def evaluate(spec: TuneSpec, candidates: list[dict[str, float]], draws: range | 
     for case in spec.cases:
         sw = case.sweep
         base = sw._base()
-        specs = []
-        for vals in candidates:
-            over = {f"controller.{k}": v for k, v in spec.params_of(vals).items()}
-            for k in draws:
+        jobs = [(vals, k) for vals in candidates for k in draws]
+        res = []
+        grid = sw.grid()
+        for start in range(0, len(jobs), _BATCH):  # batches of bounded size (memory)
+            specs = []
+            for vals, k in jobs[start:start + _BATCH]:
+                over = {f"controller.{n}": v for n, v in spec.params_of(vals).items()}
                 specs.append(sw.build_from({**sw.draw(k), **over}, base, seed=sw.seed + k))
-        res = simulate_batch(specs, sw.grid())
+            res.extend(simulate_batch(specs, grid))
         for i in range(n_c):
             held = 0
             for j, k in enumerate(draws):
@@ -544,17 +581,21 @@ def evaluate(spec: TuneSpec, candidates: list[dict[str, float]], draws: range | 
     out = []
     for i, vals in enumerate(candidates):
         ctrl = spec.controller_of(vals)
-        margin = min((_margin(spec, ctrl, c) for c in spec.cases), default=math.nan)
+        ms = [_margin(spec, ctrl, c) for c in spec.cases]
+        margin = math.nan if any(math.isnan(m) for m in ms) else min(ms, default=math.nan)
         runs = per_cand[i]
         iae = np.array([m["iae_m_s"] * 1e3 if m["status"] == "completed" else LOST_IAE_MM_S
                         for m, _ in runs])
         # settling over the cases that require it (a load step's case never settles in
         # the band about the target: it would make every p95 infinite)
         of_case = [c for c in spec.cases for _ in draws]  # the case of each run
-        timed = [r for r, c in zip(runs, of_case, strict=True)
-                 if math.isfinite(c.requirements.settling_s)]
-        settle = np.array([m["settling_time_s"] if m["status"] == "completed" else math.inf
-                           for m, _ in (timed or runs)])
+        timed = [(r, c) for r, c in zip(runs, of_case, strict=True)
+                 if math.isfinite(c.requirements.settling_s)] or list(zip(runs, of_case,
+                                                                          strict=True))
+        settle = np.array([(m["settling_time_s"] if c.requirements.settling_about == "target"
+                            else m["settling_time_final_value_s"])
+                           if m["status"] == "completed" else math.inf
+                           for (m, _), c in timed])
         peak = np.array([m["peak_current_A"] for m, _ in runs])
         if spec.objective == "p95_iae":
             obj = _quantile(iae, 0.95)
@@ -622,9 +663,9 @@ class TuneStore:
             raise TuneError(f"{path} is not a readable tuning store ({exc}); remove it to "
                             f"start afresh") from None
         if row is None:
-            self.db.execute("INSERT INTO meta VALUES ('digest', ?)", (spec.digest,))
+            self.db.execute("INSERT INTO meta VALUES ('digest', ?)", (spec.search_digest,))
             self.db.commit()
-        elif row[0] != spec.digest:
+        elif row[0] != spec.search_digest:
             self.db.close()
             raise TuneError(f"{path} was made by another specification (or its scenarios or "
                             f"the package changed since): refusing to mix them; use another "
@@ -638,7 +679,7 @@ class TuneStore:
         with self.db:
             self.db.executemany("INSERT OR REPLACE INTO evals VALUES (?, ?, ?, ?)",
                                 [(gen, i, json.dumps([float(v) for v in x]),
-                                  json.dumps(e.to_dict()))
+                                  json.dumps(e.to_dict(strict_json=False)))
                                  for i, (x, e) in enumerate(zip(xs, evals, strict=True))])
 
     def close(self) -> None:
@@ -738,8 +779,8 @@ def tune(spec: TuneSpec, out: str | Path | None = None, *, resume: bool = False,
         if store is not None:
             store.close()
     assert best is not None and best_u is not None
-    pts = [(e.p95_settling_s, -e.delay_margin_s if math.isfinite(e.delay_margin_s) else 0.0,
-            e.p95_peak_current_A) for e in population]
+    pts = [(e.p95_settling_s, -e.delay_margin_s if not math.isnan(e.delay_margin_s)
+            else math.inf, e.p95_peak_current_A) for e in population]
     front = pareto_front(pts)
     note = (lambda m: sys.stderr.write(f"  {m}\n")) if progress is True else (lambda m: None)
     held_out = None

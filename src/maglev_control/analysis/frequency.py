@@ -11,10 +11,13 @@ so ``1 + L = 0`` is the characteristic equation. In the frequency domain the del
 exact: ``e^(-j w tau)`` is a unit phasor, no Padé approximation is needed (and none is
 used here). From ``L(j w)``:
 
-* **gain crossovers** ``|L(j w_c)| = 1``: the phase margin ``PM = 180° + arg L`` at each,
-  and the **delay margin** ``PM / w_c`` (the extra delay the loop takes before a root
-  crosses at ``w_c``; the smallest over the crossovers). It equals the exact margin of
-  :func:`~maglev_control.analysis.linear.delay_margin` less the loop's own delay (tested);
+* **gain crossovers** ``|L(j w_c)| = 1``: the phase margin ``PM = 180° + arg L`` at each
+  (wrapped into [-180°, 180°)), and the **delay margin**: the extra delay the loop takes
+  before a root crosses at ``w_c`` is the lag that brings ``L`` onto ``-1``,
+  ``((180° + arg L) mod 360°) / w_c`` (a crossover whose wrapped PM is negative in a
+  stable loop needs ``360° + PM``), the smallest over the crossovers. For a stable loop
+  it equals the exact margin of :func:`~maglev_control.analysis.linear.delay_margin`
+  less the loop's own delay (tested);
 * **gain margins**: where ``L(j w)`` crosses the negative real axis, a gain factor
   ``k = 1/|L|`` puts ``-1`` on the locus. The levitation plant is open-loop unstable, so
   the loop is stable for factors in an interval ``(k_low, k_high)`` around 1: lowering
@@ -127,11 +130,14 @@ def loop_margins(loop: LoopModel, delay_s: float = 0.0, w: np.ndarray | None = N
         return np.abs(open_loop(loop, x, delay_s)) - 1.0
 
     wc = _roots_of(mag_minus_1, w)
-    pms = []
+    pms, lags = [], []
     for x in wc:
         ph = math.degrees(float(np.angle(open_loop(loop, [x], delay_s)[0])))
-        pms.append((ph + 180.0 + 180.0) % 360.0 - 180.0)  # 180 + arg L, wrapped
-    dms = [math.radians(pm) / x if pm > 0 else 0.0 for pm, x in zip(pms, wc, strict=True)]
+        pms.append((ph + 180.0 + 180.0) % 360.0 - 180.0)  # 180 + arg L, in [-180, 180)
+        # the lag a delay must add at this crossover to put L on -1: in [0, 360) (a
+        # crossover whose wrapped margin reads negative still needs 360 + PM of lag)
+        lags.append((ph + 180.0) % 360.0)
+    dms = [math.radians(lag) / x for lag, x in zip(lags, wc, strict=True)]
     if dms:
         k = int(np.argmin(dms))
         d_m, d_w = dms[k], wc[k]

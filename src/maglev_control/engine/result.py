@@ -252,14 +252,26 @@ class SimulationResult:
                 f"{rows}</table>")
 
     @classmethod
-    def from_csv(cls, path: str | Path) -> SimulationResult:
-        """Read back what :meth:`to_csv` wrote: the time series (status and settings
-        are not in a CSV: see :meth:`from_parquet`)."""
+    def from_csv(cls, path: str | Path, *, status: str | None = None) -> SimulationResult:
+        """Read back what :meth:`to_csv` wrote: the time series. A CSV holds no status
+        or settings (:meth:`from_parquet` does): the status is ``status`` when given,
+        else the one in a ``summary.json`` beside the file (``maglev simulate`` writes
+        it), else ``"unknown"`` — and a run of unknown status is not ``ok``, so no
+        metric takes it for a completed one."""
         path = Path(path)
         with path.open(encoding="utf-8") as fh:
             names = fh.readline().strip().split(",")
         data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-        return cls._from_columns({n: data[:, k] for k, n in enumerate(names)}, {})
+        info: dict[str, Any] = {"status": status or "unknown"}
+        side = path.with_name("summary.json")
+        if status is None and side.is_file():
+            try:
+                s = json.loads(side.read_text(encoding="utf-8"))
+                info = {"status": s.get("status", "unknown"), "t_end": s.get("t_end_s"),
+                        "meta": s.get("settings") or {}}
+            except (OSError, ValueError):
+                pass
+        return cls._from_columns({n: data[:, k] for k, n in enumerate(names)}, info)
 
     @classmethod
     def from_parquet(cls, path: str | Path) -> SimulationResult:
@@ -299,7 +311,7 @@ class SimulationResult:
                    delay=cols["delay_s"],
                    signals={n[len("signal_"):]: v for n, v in cols.items()
                             if n.startswith("signal_")},
-                   status=info.get("status") or "completed",
+                   status=info.get("status") or "unknown",
                    t_end=float(info["t_end"]) if info.get("t_end") is not None else float(t[-1]),
                    reference=float(ref) if ref is not None else math.nan,
                    force_constant=force_constant, meta=meta)
@@ -363,9 +375,10 @@ class BatchResult:
     def _repr_html_(self) -> str:
         import html
 
-        df = self.to_pandas(metrics_only=True)
-        head = html.escape(repr(self))
-        return f"<p>{head}</p>" + df.head(20).to_html(max_cols=12, float_format="%.4g")
+        shown = BatchResult(self.runs[:20]).to_pandas(metrics_only=True)  # only the rows shown
+        head = html.escape(repr(self)) + (f" — the first 20 of {len(self.runs)}"
+                                          if len(self.runs) > 20 else "")
+        return f"<p>{head}</p>" + shown.to_html(max_cols=12, float_format="%.4g")
 
     def to_pandas(self, *, metrics_only: bool = False):
         """One row per run: its metrics (:func:`maglev_control.metrics.performance_metrics`)

@@ -226,16 +226,22 @@ def plot_roots(taus, roots, dm, path: str | Path, title: str = ""):
 
 
 def plot_stability_chart(gains, taus, chart, path: str | Path, title: str = ""):
-    """Stable (light) and unstable (dark) regions over loop-gain factor and delay."""
+    """Stable and unstable regions over loop-gain factor and delay (two colours that
+    colour-blind readers tell apart: Okabe–Ito blue and orange, with a colour bar)."""
+    from matplotlib.colors import ListedColormap
+
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    ax.pcolormesh(taus * 1e3, gains, chart.astype(float), cmap="RdYlGn", vmin=0, vmax=1,
-                  shading="auto")
+    fig, ax = plt.subplots(figsize=(7.6, 4.5))
+    cmap = ListedColormap(["#E69F00", "#0072B2"])  # unstable, stable
+    m = ax.pcolormesh(taus * 1e3, gains, chart.astype(float), cmap=cmap, vmin=0, vmax=1,
+                      shading="auto")
+    cb = fig.colorbar(m, ax=ax, ticks=[0.25, 0.75])
+    cb.ax.set_yticklabels(["unstable", "stable"])
     ax.axhline(1.0, color="k", ls="--", lw=0.8, label="design gain")
     ax.set_xlabel("delay [ms]")
-    ax.set_ylabel("loop-gain factor")
+    ax.set_ylabel("loop-gain factor [1]")
     ax.legend(fontsize=8, loc="upper right")
-    ax.set_title(title + " (green: stable)", fontsize=10)
+    ax.set_title(title + " (blue: stable)", fontsize=10)
     _save(fig, path)
 
 

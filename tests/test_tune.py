@@ -241,3 +241,21 @@ def test_the_store_key_covers_what_shapes_the_search_and_overrides_are_validated
                  "--out", str(tmp_path / "t")]) == 2
     assert not (tmp_path / "t").exists()
     assert "'draws' must be an integer in [1, 10000]" in capsys.readouterr().err
+
+
+def test_the_delay_margin_is_a_constraint_every_feasible_candidate_ranks_first():
+    from maglev_control.tune import MARGIN_INFEASIBLE
+
+    vals = {"kp_N_per_m": 9e4, "kd_N_s_per_m": 5.4e3}
+    free = evaluate(TuneSpec.from_dict(_spec(draws=1), "spec"), [vals], [0])[0]
+    dm = free.delay_margin_s
+    assert 0 < dm < math.inf
+    ok = evaluate(TuneSpec.from_dict(_spec(draws=1, min_delay_margin_s=0.9 * dm), "s"),
+                  [vals], [0])[0]
+    short = evaluate(TuneSpec.from_dict(_spec(draws=1, min_delay_margin_s=1.1 * dm), "s"),
+                     [vals], [0])[0]
+    assert ok.cost == free.cost < MARGIN_INFEASIBLE
+    shortfall = (1.1 * dm - dm) / (1.1 * dm)
+    assert short.cost == pytest.approx(free.cost + 100.0 * shortfall
+                                       + MARGIN_INFEASIBLE * (1 + shortfall), rel=1e-12)
+    assert short.held_by["delay_margin"] == 0.0 and ok.held_by["delay_margin"] == 1.0

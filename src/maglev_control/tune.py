@@ -52,8 +52,10 @@ settling time [s], in each case's convention, over the cases that require one â€
 ``penalty`` times the mean over runs of the sum of the requirements' relative excesses
 (``(value - limit) / limit``, each capped at :data:`EXCESS_CAP`; an unsettled run or
 chattering counts the cap for that requirement, a lost run the cap for every requirement
-and for levitation) plus ``penalty`` times the relative shortfall of the delay margin
-(the cap when a case's loop cannot be linearised).
+and for levitation). The minimum delay margin is a constraint, not something to trade:
+a candidate below it costs :data:`MARGIN_INFEASIBLE` x (1 + its relative shortfall) more
+(the cap as shortfall when a case's loop cannot be linearised), so every candidate that
+holds the margin ranks before every one that does not.
 
 **Optimiser**: CMA-ES (the ``cma`` package, Hansen's reference implementation): the
 cost is a noisy, non-smooth black box (settling times jump, runs are lost) of a handful
@@ -108,6 +110,9 @@ HELD_OUT_START = 1_000_000
 EXCESS_CAP = 10.0
 #: the IAE a lost run counts in the objective [mm s]
 LOST_IAE_MM_S = 1e3
+#: what a candidate below the required delay margin costs more (so that every candidate
+#: holding the margin ranks before it: feasible costs stay far below this)
+MARGIN_INFEASIBLE = 1e6
 #: runs per simulate_batch call (a generation of a large specification is split)
 _BATCH = 512
 
@@ -613,8 +618,12 @@ def evaluate(spec: TuneSpec, candidates: list[dict[str, float]], draws: range | 
         held_by = {k: float(np.mean([ch[k][0] for _, ch in runs if k in ch])) for k in keys}
         if spec.min_delay_margin_s > 0:
             held_by["delay_margin"] = float(margin >= spec.min_delay_margin_s)
+        # the delay margin is a constraint, not a trade: a candidate below it ranks behind
+        # every candidate that holds it (MARGIN_INFEASIBLE more), by how far below
+        infeasible = MARGIN_INFEASIBLE * (1.0 + short) if short > 0 else 0.0
         out.append(Evaluation(
-            values=dict(vals), cost=obj + spec.penalty * (viol + short), objective=obj,
+            values=dict(vals), cost=obj + spec.penalty * (viol + short) + infeasible,
+            objective=obj,
             violation=viol + short, delay_margin_s=margin, runs=len(runs),
             held=int(sum(all(h for h, _ in ch.values()) for _, ch in runs)),
             held_by=held_by,

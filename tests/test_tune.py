@@ -259,3 +259,17 @@ def test_the_delay_margin_is_a_constraint_every_feasible_candidate_ranks_first()
     assert short.cost == pytest.approx(free.cost + 100.0 * shortfall
                                        + MARGIN_INFEASIBLE * (1 + shortfall), rel=1e-12)
     assert short.held_by["delay_margin"] == 0.0 and ok.held_by["delay_margin"] == 1.0
+
+
+def test_a_candidate_whose_design_has_no_solution_is_ranked_last_not_a_crash():
+    """ARC's Riccati design fails for some K2 (the Hamiltonian has imaginary-axis
+    eigenvalues): the candidate costs INVALID_COST, says why, and the others still run."""
+    from maglev_control.tune import INVALID_COST
+
+    spec = TuneSpec.from_dict(_spec(controller="arc", parameters={
+        "K2[0]": {"low": 5.0, "high": 1e4, "scale": "log"},
+        "K2[1]": {"low": 0.5, "high": 1e3, "scale": "log"}}, draws=1), "spec")
+    good, bad = evaluate(spec, [{"K2[0]": 35.4, "K2[1]": 8.12},
+                                {"K2[0]": 1e4, "K2[1]": 0.5}], [0])
+    assert not good.invalid and good.cost < INVALID_COST and good.runs == 1
+    assert bad.cost == INVALID_COST and bad.runs == 0 and "Hamiltonian" in bad.invalid

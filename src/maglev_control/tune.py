@@ -55,7 +55,9 @@ chattering counts the cap for that requirement, a lost run the cap for every req
 and for levitation). The minimum delay margin is a constraint, not something to trade:
 a candidate below it costs :data:`MARGIN_INFEASIBLE` x (1 + its relative shortfall) more
 (the cap as shortfall when a case's loop cannot be linearised), so every candidate that
-holds the margin ranks before every one that does not.
+holds the margin ranks before every one that does not. A candidate whose controller
+cannot be built for some drawn plant (a design without a solution) is not simulated and
+costs :data:`INVALID_COST`, with the reason stored.
 
 **Optimiser**: CMA-ES (the ``cma`` package, Hansen's reference implementation): the
 cost is a noisy, non-smooth black box (settling times jump, runs are lost) of a handful
@@ -113,6 +115,8 @@ LOST_IAE_MM_S = 1e3
 #: what a candidate below the required delay margin costs more (so that every candidate
 #: holding the margin ranks before it: feasible costs stay far below this)
 MARGIN_INFEASIBLE = 1e6
+#: the cost of a candidate whose controller cannot be built (above every other cost)
+INVALID_COST = 1e9
 #: runs per simulate_batch call (a generation of a large specification is split)
 _BATCH = 512
 
@@ -526,6 +530,7 @@ class Evaluation:
     p95_peak_current_A: float
     p95_iae_mm_s: float
     per_case: dict[str, dict[str, float]]
+    invalid: str = ""  # why the controller could not be built (then nothing was simulated)
 
     def to_dict(self, *, strict_json: bool = True) -> dict[str, Any]:
         """The fields; ``strict_json``: non-finite floats as null (else kept, for the
@@ -561,22 +566,40 @@ def evaluate(spec: TuneSpec, candidates: list[dict[str, float]], draws: range | 
     n_c = len(candidates)
     per_cand: list[list[tuple[dict, dict]]] = [[] for _ in range(n_c)]
     case_stats: list[dict[str, dict[str, float]]] = [{} for _ in range(n_c)]
+    # a candidate whose controller cannot be built for every drawn plant (ARC's Riccati
+    # design without a solution, say) is not simulated: it gets INVALID_COST and the reason
+    built: dict[tuple[int, str, int], Any] = {}
+    invalid: dict[int, str] = {}
+    for case in spec.cases:
+        sw, base, period = case.sweep, case.sweep._base(), case.sweep.grid().period_s
+        for i, vals in enumerate(candidates):
+            if i in invalid:
+                continue
+            over = {f"controller.{n}": v for n, v in spec.params_of(vals).items()}
+            for k in draws:
+                try:
+                    rs = sw.build_from({**sw.draw(k), **over}, base, seed=sw.seed + k)
+                    for q, c in enumerate(rs.controllers):
+                        c.init(rs.plant.point_plant(q), period)
+                except (MaglevError, ValueError, ArithmeticError, KeyError) as exc:
+                    invalid[i] = f"{case.name}, draw {k}: {exc}"
+                    break
+                built[(i, case.name, k)] = rs
     for case in spec.cases:
         sw = case.sweep
-        base = sw._base()
-        jobs = [(vals, k) for vals in candidates for k in draws]
-        res = []
         grid = sw.grid()
+        jobs = [(i, k) for i in range(n_c) if i not in invalid for k in draws]
+        res = {}
         for start in range(0, len(jobs), _BATCH):  # batches of bounded size (memory)
-            specs = []
-            for vals, k in jobs[start:start + _BATCH]:
-                over = {f"controller.{n}": v for n, v in spec.params_of(vals).items()}
-                specs.append(sw.build_from({**sw.draw(k), **over}, base, seed=sw.seed + k))
-            res.extend(simulate_batch(specs, grid))
+            part = jobs[start:start + _BATCH]
+            out_part = simulate_batch([built[(i, case.name, k)] for i, k in part], grid)
+            res.update(zip(part, out_part, strict=True))
         for i in range(n_c):
+            if i in invalid:
+                continue
             held = 0
-            for j, k in enumerate(draws):
-                m = metrics.performance_metrics(res[i * len(draws) + j])
+            for k in draws:
+                m = metrics.performance_metrics(res[(i, k)])
                 ch = case.requirements.checks(m)
                 per_cand[i].append((m, ch))
                 held += all(h for h, _ in ch.values())
@@ -585,6 +608,13 @@ def evaluate(spec: TuneSpec, candidates: list[dict[str, float]], draws: range | 
             case_stats[i][case.name] = {"runs": len(draws), "held": held}
     out = []
     for i, vals in enumerate(candidates):
+        if i in invalid:
+            out.append(Evaluation(
+                values=dict(vals), cost=INVALID_COST, objective=math.nan, violation=math.nan,
+                delay_margin_s=math.nan, runs=0, held=0, held_by={},
+                p95_settling_s=math.nan, p95_peak_current_A=math.nan, p95_iae_mm_s=math.nan,
+                per_case={}, invalid=invalid[i]))
+            continue
         ctrl = spec.controller_of(vals)
         ms = [_margin(spec, ctrl, c) for c in spec.cases]
         margin = math.nan if any(math.isnan(m) for m in ms) else min(ms, default=math.nan)
@@ -696,7 +726,7 @@ class TuneStore:
 
 
 def _from_dict(d: dict) -> Evaluation:
-    f = {k: d[k] for k in Evaluation.__dataclass_fields__}
+    f = {k: d[k] for k in Evaluation.__dataclass_fields__ if k in d}
     for k in ("cost", "objective", "violation", "delay_margin_s", "p95_settling_s",
               "p95_peak_current_A", "p95_iae_mm_s"):
         f[k] = math.nan if f[k] is None else float(f[k])
@@ -788,9 +818,10 @@ def tune(spec: TuneSpec, out: str | Path | None = None, *, resume: bool = False,
         if store is not None:
             store.close()
     assert best is not None and best_u is not None
+    valid = [i for i, e in enumerate(population) if not e.invalid]
     pts = [(e.p95_settling_s, -e.delay_margin_s if not math.isnan(e.delay_margin_s)
-            else math.inf, e.p95_peak_current_A) for e in population]
-    front = pareto_front(pts)
+            else math.inf, e.p95_peak_current_A) for e in (population[i] for i in valid)]
+    front = [valid[j] for j in pareto_front(pts)]
     note = (lambda m: sys.stderr.write(f"  {m}\n")) if progress is True else (lambda m: None)
     held_out = None
     if verify and spec.held_out_runs:

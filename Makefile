@@ -7,7 +7,7 @@ PY      = $(VENV)/bin/python
 STAMP_RUN  = $(VENV)/.installed-run
 STAMP_TEST = $(VENV)/.installed-test
 
-.PHONY: run test bench lint clean chromium
+.PHONY: run test bench lint clean chromium docs
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -45,6 +45,10 @@ bench: $(STAMP_RUN)
 	$(PY) benchmarks/bench_sweep.py --case1
 	$(PY) benchmarks/bench_floor.py
 	$(PY) benchmarks/bench_realtime.py
+
+docs: $(STAMP_TEST)
+	$(VENV)/bin/mkdocs build --strict -d site
+	@echo "the documentation site is in site/ (open site/index.html)"
 
 lint: $(STAMP_TEST)
 	$(VENV)/bin/ruff check src tests benchmarks

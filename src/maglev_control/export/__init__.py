@@ -175,6 +175,8 @@ def export_c(controller: Any = None, *, out: str | os.PathLike,
     check_compiles : bool
         Compile the files with the system compiler before writing them (default True).
 
+    Notes
+    -----
     Nothing is written unless everything succeeds: a bad controller, parameter or
     directory raises before any file appears, and the two files are moved into place
     together.

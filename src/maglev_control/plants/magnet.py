@@ -223,6 +223,8 @@ class StateDelayTerm:
         which shifts the equilibrium (with the paper's A2 the gap would creep at
         ``0.03 a x`` m/s).
 
+    Notes
+    -----
     The term acts once the magnet has lifted off its skids (see
     ``PlantModel.liftoff_margin_m``): on a magnet at rest it would be a velocity
     with nothing to move, and in the deviation form it would hold the magnet on

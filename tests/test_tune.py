@@ -273,3 +273,30 @@ def test_a_candidate_whose_design_has_no_solution_is_ranked_last_not_a_crash():
                                 {"K2[0]": 1e4, "K2[1]": 0.5}], [0])
     assert not good.invalid and good.cost < INVALID_COST and good.runs == 1
     assert bad.cost == INVALID_COST and bad.runs == 0 and "Hamiltonian" in bad.invalid
+
+
+def test_a_held_out_draw_whose_design_fails_counts_as_a_failed_run(monkeypatch):
+    """The held-out check must not skip what it cannot simulate."""
+    import maglev_control.tune as T
+
+    spec = TuneSpec.from_dict(_spec(held_out_runs=4), "spec")
+    real = T.evaluate
+
+    def flaky(sp, cands, draws, rows=None):  # the design fails on one held-out draw
+        draws = list(draws)
+        if T.HELD_OUT_START + 2 in draws:
+            if len(draws) == 1:
+                return [T.Evaluation(values=cands[0], cost=T.INVALID_COST, objective=math.nan,
+                                     violation=math.nan, delay_margin_s=math.nan, runs=0,
+                                     held=0, held_by={}, p95_settling_s=math.nan,
+                                     p95_peak_current_A=math.nan, p95_iae_mm_s=math.nan,
+                                     per_case={}, invalid="no design")]
+            return [T.Evaluation(**{**real(sp, cands, draws[:1])[0].__dict__,
+                                    "invalid": "no design"})]
+        return real(sp, cands, draws, rows=rows)
+
+    monkeypatch.setattr(T, "evaluate", flaky)
+    ho = T._held_out(spec, {"kp_N_per_m": 9e4, "kd_N_s_per_m": 5.4e3}, None)
+    case = ho["cases"]["case1"]
+    assert case["runs"] == 4 and case["not_held_by_requirement"]["design"] == 1
+    assert case["failures"] >= 1 and sum(ho["iae_histogram"]["counts"]) == 4

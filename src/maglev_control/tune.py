@@ -853,7 +853,17 @@ def _held_out(spec: TuneSpec, values: dict[str, float], out: Path | None) -> dic
         for start in range(0, n_case, 256):
             rows: list = []
             ks = range(HELD_OUT_START + start, HELD_OUT_START + min(n_case, start + 256))
-            evaluate(sub, [values], ks, rows=rows)
+            if evaluate(sub, [values], ks, rows=rows)[0].invalid:
+                # the controller cannot be built for some drawn plant: draw by draw, and
+                # such a draw is a failed run (requirement "design")
+                rows = []
+                for k in ks:
+                    if evaluate(sub, [values], [k], rows=rows)[0].invalid:
+                        fails += 1
+                        by_req["design"] = by_req.get("design", 0) + 1
+                        iae_all.append(LOST_IAE_MM_S)
+                        worst.setdefault(case.name, {"draw": k, "not_held": ["design"],
+                                                     "params": case.sweep.draw(k)})
             for _, _, k, m, ch in rows:
                 bad = [r for r, (h, _) in ch.items() if not h]
                 fails += bool(bad)

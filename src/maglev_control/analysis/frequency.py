@@ -42,7 +42,7 @@ import numpy as np
 from ..controllers import Controller
 from ..errors import ParameterError
 from ..plants import PlantModel
-from .linear import LoopModel, delay_margin, loop_model
+from .linear import LoopModel, delay_margin, loop_model, plant_polynomials
 
 __all__ = ["LoopMargins", "open_loop", "loop_margins", "frequency_grid", "ControlLoop",
            "to_control"]
@@ -209,14 +209,9 @@ def to_control(controller: Controller, plant: PlantModel | None = None, *,
         raise ImportError("to_control needs python-control: pip install control") from exc
     plant = PlantModel() if plant is None else plant
     loop = loop_model(controller, plant, period_s)  # validates the plant's input model
-    ep = plant.params
-    a = 2 * ep.gravity_m_per_s2 / ep.target_gap_m
-    b = 2 * ep.gravity_m_per_s2 / ep.equilibrium_current()
-    Dp = np.array([1.0, 0.0, -a])
-    if plant.input == "current_lag":
-        Dp = np.polymul(Dp, [plant.current_lag_s, 1.0])
+    Np, Dp = plant_polynomials(plant)  # the same plant the loop model is made of
     Nc, Dc, _ = controller.linearise(plant, period_s)
-    P = ct.tf([b], Dp)
+    P = ct.tf(Np, Dp)
     C = ct.tf(np.trim_zeros(np.atleast_1d(np.asarray(Nc, float)), "f") if np.any(Nc) else [0.0],
               np.trim_zeros(np.atleast_1d(np.asarray(Dc, float)), "f"))
     L0 = P * C

@@ -68,10 +68,10 @@ class DelayMargin:
         return self.omega_rad_s / (2 * math.pi)
 
 
-def loop_model(controller: Controller, plant: PlantModel | None = None,
-               period_s: float = 1e-4) -> LoopModel:
-    """The closed loop of ``controller`` on ``plant`` about the target gap."""
-    plant = PlantModel() if plant is None else plant
+def plant_polynomials(plant: PlantModel) -> tuple[np.ndarray, np.ndarray]:
+    """``(N_p, D_p)`` of the linearised plant about the target gap, from the current
+    command to the gap deviation (with the sign convention ``I = C E_m``:
+    ``(s^2 - a) X = -b I``; ``T s + 1`` more for the lagged current loop)."""
     if plant.input not in ("current", "current_lag"):
         raise ParameterError(f"linear delay analysis supports the 'current' and 'current_lag' "
                              f"plant inputs, got {plant.input!r}")
@@ -81,7 +81,14 @@ def loop_model(controller: Controller, plant: PlantModel | None = None,
     Dp = np.array([1.0, 0.0, -a])
     if plant.input == "current_lag":
         Dp = np.polymul(Dp, [plant.current_lag_s, 1.0])
-    Np = np.array([b])  # with the sign convention I = C E_m: (s^2 - a) X = -b I
+    return np.array([b]), Dp
+
+
+def loop_model(controller: Controller, plant: PlantModel | None = None,
+               period_s: float = 1e-4) -> LoopModel:
+    """The closed loop of ``controller`` on ``plant`` about the target gap."""
+    plant = PlantModel() if plant is None else plant
+    Np, Dp = plant_polynomials(plant)
     Nc, Dc, notes = controller.linearise(plant, period_s)
     P = np.polymul(Dp, Dc)
     Q = np.polymul(Np, Nc)

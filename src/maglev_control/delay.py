@@ -50,6 +50,22 @@ def ages_from_arrivals(sample_times: np.ndarray, delays: np.ndarray,
     ndarray, shape (J,)
         ``t_j - s_j`` where ``s_j`` is the largest sampling time among samples that
         arrived at or before ``t_j`` (``s_j = 0`` when none has arrived yet).
+
+    Raises
+    ------
+    ParameterError
+        When ``sample_times`` and ``delays`` are not 1-D of one length, or a delay is
+        negative.
+
+    Examples
+    --------
+    The sample taken at 0 arrives at 2.5 ms, after the one taken at 1 ms (arrived at
+    1.5 ms), and is not used; the sample taken at 2 ms is lost, so the 1 ms sample is
+    held:
+
+    >>> ages_from_arrivals(np.array([0.0, 1e-3, 2e-3]), np.array([2.5e-3, 0.5e-3, np.nan]),
+    ...                    np.array([0.0, 1e-3, 2e-3, 3e-3]))
+    array([0.   , 0.001, 0.001, 0.002])
     """
     s = np.asarray(sample_times, dtype=float)
     d = np.asarray(delays, dtype=float)
@@ -87,13 +103,44 @@ class DelayModel(ABC):
     name: str = ""
 
     def ages(self, tick_times: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Measurement age [s] at each controller tick, shape like ``tick_times``."""
+        """Measurement age [s] at each controller tick, shape like ``tick_times``.
+
+        Parameters
+        ----------
+        tick_times : numpy.ndarray
+            Controller tick times [s].
+        rng : numpy.random.Generator
+            Source of the random draws (seeded by the caller).
+
+        Returns
+        -------
+        numpy.ndarray
+            Age of the measurement used at each tick [s], >= 0.
+        """
         return self.draw(tick_times, rng).ages
 
     def draw(self, tick_times: np.ndarray, rng: np.random.Generator) -> DelayDraw:
         """The ages at ``tick_times`` and the statistics of this draw (for a CAN bus the
         load it reached). Nothing is kept on the model: runs that share one instance
-        each get their own draw and their own statistics."""
+        each get their own draw and their own statistics.
+
+        Parameters
+        ----------
+        tick_times : numpy.ndarray
+            Controller tick times [s].
+        rng : numpy.random.Generator
+            Source of the random draws (seeded by the caller).
+
+        Returns
+        -------
+        DelayDraw
+            The ages [s], shaped like ``tick_times``, and the draw's statistics.
+
+        Raises
+        ------
+        ParameterError
+            When the model's ages have the wrong shape or lie outside ``[0, inf)``.
+        """
         t = np.asarray(tick_times, dtype=float)
         out = self._ages_impl(t, rng)
         out, stats = out if isinstance(out, tuple) else (out, {})
@@ -117,11 +164,22 @@ class DelayModel(ABC):
 
     @abstractmethod
     def describe(self) -> dict[str, Any]:
-        """Name and settings, for summaries."""
+        """Name and settings, for summaries.
+
+        Returns
+        -------
+        dict of str to Any
+            ``delay_model`` (the model's name) and its settings.
+        """
 
 
 class ConstantDelay(DelayModel):
     """Every measurement is ``delay_s`` old (0: no delay).
+
+    Parameters
+    ----------
+    delay_s : float, optional
+        Age of every measurement [s], finite and >= 0; default 0.
 
     Examples
     --------
@@ -136,12 +194,20 @@ class ConstantDelay(DelayModel):
 
     @property
     def constant_value(self) -> float:
+        """``delay_s`` [s]."""
         return self.delay_s
 
     def _ages_impl(self, tick_times, rng):
         return np.full_like(tick_times, self.delay_s)
 
     def describe(self) -> dict[str, Any]:
+        """Name and settings, for summaries.
+
+        Returns
+        -------
+        dict of str to Any
+            ``delay_model`` (``"constant"``) and ``delay_s`` [s].
+        """
         return {"delay_model": self.name, "delay_s": self.delay_s}
 
 
@@ -151,6 +217,13 @@ class UniformDelay(DelayModel):
     Samples may overtake each other; the controller uses the newest arrived
     (:func:`ages_from_arrivals`), so the age at a tick lies in
     ``[min_s, max_s + one period]`` once the first sample arrived.
+
+    Parameters
+    ----------
+    min_s : float
+        Shortest delay [s], finite and >= 0.
+    max_s : float
+        Longest delay [s], finite and >= ``min_s``.
     """
 
     name = "uniform"
@@ -166,6 +239,13 @@ class UniformDelay(DelayModel):
         return ages_from_arrivals(tick_times, d, tick_times)
 
     def describe(self) -> dict[str, Any]:
+        """Name and settings, for summaries.
+
+        Returns
+        -------
+        dict of str to Any
+            ``delay_model`` (``"uniform"``), ``min_s`` and ``max_s`` [s].
+        """
         return {"delay_model": self.name, "min_s": self.min_s, "max_s": self.max_s}
 
 
@@ -240,6 +320,15 @@ class TraceDelay(DelayModel):
         return ages_from_arrivals(tick_times, d, tick_times)
 
     def describe(self) -> dict[str, Any]:
+        """Name, settings and a summary of the trace.
+
+        Returns
+        -------
+        dict of str to Any
+            ``delay_model`` (``"trace"``), ``of``, ``source`` (the CSV path or
+            ``"array"``), ``samples`` (the trace's length) and the mean and largest
+            finite delay, ``mean_s`` and ``max_s`` [s].
+        """
         ok = np.isfinite(self.delays)
         return {"delay_model": self.name, "of": self.of, "source": self.source,
                 "samples": int(self.delays.size),
@@ -247,7 +336,25 @@ class TraceDelay(DelayModel):
 
 
 def as_delay_model(spec: DelayModel | float | None) -> DelayModel:
-    """A delay model from a model, a constant delay in seconds, or None (no delay)."""
+    """A delay model from a model, a constant delay in seconds, or None (no delay).
+
+    Parameters
+    ----------
+    spec : DelayModel or float or None
+        A model (returned as is), a constant delay [s] (a :class:`ConstantDelay`), or
+        None (``ConstantDelay(0.0)``).
+
+    Returns
+    -------
+    DelayModel
+        The delay model.
+
+    Raises
+    ------
+    ParameterError
+        When ``spec`` is none of these (booleans are refused) or a negative or non-finite
+        delay.
+    """
     if spec is None:
         return ConstantDelay(0.0)
     if isinstance(spec, DelayModel):

@@ -142,6 +142,26 @@ def reference_model_gains(A1: np.ndarray, B: np.ndarray, K2: np.ndarray, phi_m: 
     """K1 and K3 from the reference model, Eq. 23 (least squares on ``B``).
 
     ``K1 = (B^T B)^-1 B^T (phi_m - A1 + B K2)``, ``K3 = (B^T B)^-1 B^T varphi_m``.
+
+    Parameters
+    ----------
+    A1 : array_like, shape (n, n)
+        State matrix of the nominal plant (``[[0, 1], [0, 0]]`` in :func:`design_arc`).
+    B : array_like, shape (n,)
+        Input vector from the force [N] to the state's derivative.
+    K2 : array_like, shape (n,)
+        State-feedback gains (N per state unit).
+    phi_m : array_like, shape (n, n)
+        State matrix of the reference model (Eq. 22).
+    varphi_m : array_like, shape (n, k)
+        Input matrix of the reference model (Eq. 22).
+
+    Returns
+    -------
+    K1 : numpy.ndarray, shape (n,)
+        Gains on the desired state ``X_d``.
+    K3 : numpy.ndarray, shape (k,)
+        Gains on the reference input ``sigma`` [N].
     """
     B = np.asarray(B, float).reshape(-1, 1)
     pinv = np.linalg.solve(B.T @ B, B.T)
@@ -157,12 +177,19 @@ class ArcDesign:
     Attributes
     ----------
     units : {"mm", "si"}
+        Length unit of the state (see :data:`GAIN_UNITS`).
     A1, B : arrays
         ``A1 = [[0, 1], [0, 0]]``, ``B = [0, scale/m]`` (state in mm or m, force in N).
     K1, K2, K3 : arrays, shape (2,)
+        Gains on the desired state ``X_d`` (N per state unit), on the state (N/unit,
+        N s/unit) and on the reference input ``sigma`` [N].
     A2, Q, J, P : (2, 2) arrays
+        Delayed-state matrix, the weights of Eq. 21 and its stabilising solution.
     residual : float
         Relative residual of Eq. 21.
+    sigma : array, shape (2,)
+        Reference input ``sigma`` of the term ``K3 sigma`` (dimensionless; default the
+        paper's ``(0.6, 0)``).
     """
 
     units: str
@@ -202,6 +229,43 @@ def design_arc(mass_kg: float = 100.0, K2=PAPER_K2, A2=None, Q=None, J=None,
     ``A2`` defaults to zero (no delayed-state term). When ``phi_m`` and ``varphi_m``
     (the reference model of Eq. 22) are given, K1 and K3 follow from Eq. 23 and must
     not be given as well.
+
+    Parameters
+    ----------
+    mass_kg : float, optional
+        Levitated mass ``m`` [kg]; default 100.
+    K2 : array_like, shape (2,), optional
+        State-feedback gains on (gap, velocity) [N/unit, N s/unit]; default the paper's
+        ``(35.4, 8.12)``.
+    A2 : array_like, shape (2, 2), optional
+        Delayed-state matrix; default zero.
+    Q, J : array_like, shape (2, 2), optional
+        Symmetric positive definite weights of Eq. 21; default the identity.
+    units : {"mm", "si"}, optional
+        Length unit of the state the gains act on; default ``"mm"``.
+    K1 : array_like, shape (2,), optional
+        Gains on the desired state (N per state unit); default zero. Not together with
+        ``phi_m``.
+    K3 : array_like, shape (2,), optional
+        Gains on ``sigma`` [N]; default the paper's ``(0.065, 0.0971)``. Replaced by
+        Eq. 23 when ``phi_m`` is given.
+    phi_m, varphi_m : array_like, shape (2, 2), optional
+        State and input matrices of the reference model (Eq. 22); both or neither.
+    sigma : array_like, shape (2,), optional
+        Reference input ``sigma`` (dimensionless); default the paper's ``(0.6, 0)``.
+
+    Returns
+    -------
+    ArcDesign
+        The gains, matrices and the solution ``P`` of Eq. 21.
+
+    Raises
+    ------
+    ParameterError
+        When an argument has the wrong shape or is not finite, ``units`` is unknown,
+        only one of ``phi_m`` and ``varphi_m`` is given, or ``K1`` is given with them.
+    RiccatiError
+        When Eq. 21 has no stabilising solution.
     """
     if units not in GAIN_UNITS:
         raise ParameterError(f"units must be one of {tuple(GAIN_UNITS)}, got {units!r}")

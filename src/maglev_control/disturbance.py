@@ -71,7 +71,13 @@ class Disturbance:
 
     @classmethod
     def none(cls) -> Disturbance:
-        """No disturbance."""
+        """No disturbance.
+
+        Returns
+        -------
+        Disturbance
+            A disturbance with every part zero.
+        """
         return cls()
 
     @classmethod
@@ -80,6 +86,16 @@ class Disturbance:
 
         Taken literally (``scale = 1``) it peaks at 0.514 N (at ``t = atan 2``), i.e.
         0.05 % of the 981 N weight of the 100 kg magnet.
+
+        Parameters
+        ----------
+        scale : float, optional
+            Amplitude ``A`` of the damped sine [N]; default 1 (the paper's).
+
+        Returns
+        -------
+        Disturbance
+            The damped sine with ``a = 0.5`` 1/s and ``w = 1`` rad/s.
         """
         return cls(amplitude_N=float(scale), decay_per_s=0.5, angular_frequency_rad_s=1.0)
 
@@ -89,7 +105,18 @@ class Disturbance:
         return self.amplitude_N != 0.0 or self.step_force_N != 0.0 or self.mass_step_kg != 0.0
 
     def force(self, t: np.ndarray | float) -> np.ndarray:
-        """Disturbance force ``f_d(t)`` [N] at times ``t`` [s]."""
+        """Disturbance force ``f_d(t)`` [N] at times ``t`` [s].
+
+        Parameters
+        ----------
+        t : float or numpy.ndarray
+            Time(s) [s].
+
+        Returns
+        -------
+        numpy.ndarray
+            Force [N], positive downwards (opening the gap), shaped like ``t``.
+        """
         t = np.asarray(t, dtype=float)
         out = self.amplitude_N * np.exp(-self.decay_per_s * t) * np.sin(
             self.angular_frequency_rad_s * t + self.phase_rad
@@ -97,6 +124,17 @@ class Disturbance:
         return out + np.where(t >= self.step_time_s, self.step_force_N, 0.0)
 
     def mass_change(self, t: np.ndarray | float) -> np.ndarray:
-        """Extra levitated mass [kg] at times ``t`` [s]."""
+        """Extra levitated mass [kg] at times ``t`` [s].
+
+        Parameters
+        ----------
+        t : float or numpy.ndarray
+            Time(s) [s].
+
+        Returns
+        -------
+        numpy.ndarray
+            ``mass_step_kg`` from ``mass_step_time_s`` on, else 0 [kg], shaped like ``t``.
+        """
         t = np.asarray(t, dtype=float)
         return np.where(t >= self.mass_step_time_s, self.mass_step_kg, 0.0)

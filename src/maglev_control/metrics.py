@@ -48,7 +48,20 @@ SETTLING_CONVENTIONS = ("target", "final")
 
 
 def final_value(result: SimulationResult, *, final_window_s: float = 0.5) -> float:
-    """The gap's final value [m]: its mean over the last ``final_window_s`` of the run."""
+    """The gap's final value [m]: its mean over the last ``final_window_s`` of the run.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        One run (a single levitation point, see :meth:`SimulationResult.point`).
+    final_window_s : float, optional
+        Length of the final window [s]; default 0.5.
+
+    Returns
+    -------
+    float
+        Mean gap over the final window [m].
+    """
     t = result.time
     return float(np.mean(result.gap[t >= t[-1] - final_window_s]))
 
@@ -65,6 +78,29 @@ def settling_time(result: SimulationResult, *, band: float = 0.02, about: str = 
     ``x(0) - y_f``, so an offset does not keep the run from settling. Returns ``inf``
     when the run ended early (contact, divergence) or the gap is outside the band at the
     end.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        One run (a single levitation point, see :meth:`SimulationResult.point`).
+    band : float, optional
+        Half-width of the band as a fraction of the step size; default 0.02 (2 %).
+    about : {"target", "final"}, optional
+        The centre of the band: the target gap (default) or the final value.
+    final_window_s : float, optional
+        Window of the final value [s] (``about="final"`` only); default 0.5.
+
+    Returns
+    -------
+    float
+        Time of the first record after the last one outside the band [s] (the first
+        record's time when the gap never leaves the band, 0 for a zero step); ``inf``
+        when the run does not settle.
+
+    Raises
+    ------
+    ParameterError
+        When ``about`` is neither ``"target"`` nor ``"final"``.
     """
     if about not in SETTLING_CONVENTIONS:
         from .errors import ParameterError
@@ -102,7 +138,33 @@ def step_info(result: SimulationResult, *, about: str = "target", band: float = 
     ``overshoot_percent`` (beyond ``y_f``), ``undershoot_percent`` (the wrong way at
     first), ``peak_m`` (the largest ``|y|``), ``peak_time_s`` and
     ``steady_state_value_m`` (the gap at ``y_f``). Gaps are absolute, not deviations.
-    A run that ended early has NaN for everything but the peak."""
+    A run that ended early (or a zero step) has NaN for everything but the peak and the
+    steady-state value.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        One run (a single levitation point, see :meth:`SimulationResult.point`).
+    about : {"target", "final"}, optional
+        The end value ``y_f``: the target gap (default) or the final value.
+    band : float, optional
+        Settling band as a fraction of the step (:func:`settling_time`); default 0.02.
+    rise : tuple of (float, float), optional
+        Fractions of ``y_f`` between which the rise time is measured; default
+        ``(0.1, 0.9)``.
+    final_window_s : float, optional
+        Window of the final value [s] (``about="final"``); default 0.5.
+
+    Returns
+    -------
+    dict of str to float
+        The keys above; times [s], gaps [m], percentages [%].
+
+    Raises
+    ------
+    ParameterError
+        When ``about`` is neither ``"target"`` nor ``"final"``.
+    """
     if about not in SETTLING_CONVENTIONS:
         from .errors import ParameterError
 
@@ -139,7 +201,18 @@ def step_info(result: SimulationResult, *, about: str = "target", band: float = 
 
 
 def overshoot_percent(result: SimulationResult) -> float:
-    """Largest excursion past the target, in % of the step size (0 if none)."""
+    """Largest excursion past the target, in % of the step size (0 if none).
+
+    Parameters
+    ----------
+    result : SimulationResult
+        One run (a single levitation point, see :meth:`SimulationResult.point`).
+
+    Returns
+    -------
+    float
+        Overshoot [%] of ``|x(0) - x_ref|``; 0 for a zero step.
+    """
     step = _step(result)
     if step == 0.0:
         return 0.0
@@ -149,7 +222,20 @@ def overshoot_percent(result: SimulationResult) -> float:
 
 
 def steady_state_error(result: SimulationResult, *, final_window_s: float = 0.5) -> float:
-    """Mean |x - x_ref| [m] over the last ``final_window_s`` of the run (inf if it ended early)."""
+    """Mean |x - x_ref| [m] over the last ``final_window_s`` of the run (inf if it ended early).
+
+    Parameters
+    ----------
+    result : SimulationResult
+        One run (a single levitation point, see :meth:`SimulationResult.point`).
+    final_window_s : float, optional
+        Length of the final window [s]; default 0.5.
+
+    Returns
+    -------
+    float
+        Mean absolute gap error over the final window [m]; ``inf`` if the run ended early.
+    """
     if not result.ok:
         return math.inf
     t = result.time
@@ -158,13 +244,42 @@ def steady_state_error(result: SimulationResult, *, final_window_s: float = 0.5)
 
 
 def peak_current(result: SimulationResult) -> float:
-    """Largest coil current [A]."""
+    """Largest coil current [A].
+
+    Parameters
+    ----------
+    result : SimulationResult
+        One run (a single levitation point, see :meth:`SimulationResult.point`).
+
+    Returns
+    -------
+    float
+        The largest recorded coil current [A].
+    """
     return float(np.max(result.current))
 
 
 def step_metrics(result: SimulationResult, *, band: float = 0.02,
                  final_window_s: float = 0.5) -> dict[str, Any]:
-    """The basic step metrics in one dict (SI units in the keys)."""
+    """The basic step metrics in one dict (SI units in the keys).
+
+    Parameters
+    ----------
+    result : SimulationResult
+        One run (a single levitation point, see :meth:`SimulationResult.point`).
+    band : float, optional
+        Settling band as a fraction of the step (:func:`settling_time`); default 0.02.
+    final_window_s : float, optional
+        Final window [s] of the final-value settling time and the steady-state error;
+        default 0.5.
+
+    Returns
+    -------
+    dict of str to Any
+        ``settling_time_s``, ``settling_time_final_value_s``, ``overshoot_percent``,
+        ``steady_state_error_m``, ``peak_current_A``, and the settings
+        ``settling_band``, ``final_window_s``.
+    """
     return {
         "settling_time_s": settling_time(result, band=band),
         "settling_time_final_value_s": settling_time(result, band=band, about="final",
@@ -198,6 +313,25 @@ def chattering(result: SimulationResult, *, cutoff_Hz: float = 200.0,
     the 10 A operating current: far above what sensor-free smooth laws produce,
     far below the +-1 A of a sign-switching law at 10 kHz). The figure needs
     records at the controller rate (``record_every=1``) to see the switching.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        One run (a single levitation point, see :meth:`SimulationResult.point`).
+    cutoff_Hz : float, optional
+        Cut-off frequency between the low and the high part [Hz]; default 200.
+    start_s : float, optional
+        Start of the window [s]; default the middle of the run.
+    threshold_A : float, optional
+        RMS of the high part above which the current chatters [A]; default 0.05.
+
+    Returns
+    -------
+    dict of str to Any
+        ``hf_rms_A``, ``hf_power_share``, ``total_variation_A_per_s``, ``chattering``
+        (bool), and the settings ``cutoff_Hz``, ``threshold_A``, ``window_start_s``; the
+        figures are NaN (and ``chattering`` False) when the window has fewer than 8
+        records.
     """
     t, i = result.time, result.current
     if start_s is None:
@@ -237,6 +371,18 @@ def max_error_after_settling(result: SimulationResult, *, start_s: float | None 
     second half of the run, the window of :func:`chattering`); inf if levitation was lost.
 
     (Measured from the settling time it would be bounded by the settling band itself.)
+
+    Parameters
+    ----------
+    result : SimulationResult
+        One run (a single levitation point, see :meth:`SimulationResult.point`).
+    start_s : float, optional
+        Start of the window [s]; default the middle of the run.
+
+    Returns
+    -------
+    float
+        Largest absolute gap error in the window [m]; ``inf`` if levitation was lost.
     """
     if not result.ok:
         return math.inf
@@ -245,7 +391,21 @@ def max_error_after_settling(result: SimulationResult, *, start_s: float | None 
 
 
 def gap_fluctuation_percent(result: SimulationResult, *, start_s: float | None = None) -> float:
-    """Air-gap fluctuation: :func:`max_error_after_settling` in % of the target gap."""
+    """Air-gap fluctuation: :func:`max_error_after_settling` in % of the target gap.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        One run (a single levitation point, see :meth:`SimulationResult.point`).
+    start_s : float, optional
+        Start of the window [s]; default the middle of the run.
+
+    Returns
+    -------
+    float
+        Largest gap error in the window [%] of the target gap; ``inf`` if levitation
+        was lost.
+    """
     return max_error_after_settling(result, start_s=start_s) / result.reference * 100.0
 
 
@@ -254,28 +414,87 @@ def _integral(t: np.ndarray, y: np.ndarray) -> float:
 
 
 def iae(result: SimulationResult) -> float:
-    """Integral of |x - x_ref| dt [m s] over the run (up to its end or event)."""
+    """Integral of |x - x_ref| dt [m s] over the run (up to its end or event).
+
+    Parameters
+    ----------
+    result : SimulationResult
+        One run (a single levitation point, see :meth:`SimulationResult.point`).
+
+    Returns
+    -------
+    float
+        Integral of the absolute gap error (trapezoidal rule) [m s].
+    """
     return _integral(result.time, np.abs(result.gap - result.reference))
 
 
 def ise(result: SimulationResult) -> float:
-    """Integral of (x - x_ref)^2 dt [m^2 s]."""
+    """Integral of (x - x_ref)^2 dt [m^2 s].
+
+    Parameters
+    ----------
+    result : SimulationResult
+        One run (a single levitation point, see :meth:`SimulationResult.point`).
+
+    Returns
+    -------
+    float
+        Integral of the squared gap error (trapezoidal rule) [m^2 s].
+    """
     return _integral(result.time, (result.gap - result.reference) ** 2)
 
 
 def rms_current(result: SimulationResult) -> float:
-    """RMS coil current [A] over the run."""
+    """RMS coil current [A] over the run.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        One run (a single levitation point, see :meth:`SimulationResult.point`).
+
+    Returns
+    -------
+    float
+        Root mean square of the coil current over the run's span [A] (0 for a run of
+        zero length).
+    """
     span = result.time[-1] - result.time[0]
     return math.sqrt(_integral(result.time, result.current**2) / span) if span > 0 else 0.0
 
 
 def control_effort(result: SimulationResult, resistance_ohm: float = 0.420) -> float:
-    """Energy dissipated in the coil, integral of R i^2 dt [J] (default Table 1's R)."""
+    """Energy dissipated in the coil, integral of R i^2 dt [J] (default Table 1's R).
+
+    Parameters
+    ----------
+    result : SimulationResult
+        One run (a single levitation point, see :meth:`SimulationResult.point`).
+    resistance_ohm : float, optional
+        Coil resistance [ohm]; default 0.420 (Table 1), not taken from the run's plant.
+
+    Returns
+    -------
+    float
+        Dissipated energy [J].
+    """
     return resistance_ohm * _integral(result.time, result.current**2)
 
 
 def levitation_lost(result: SimulationResult) -> dict[str, Any]:
-    """Whether levitation was lost, how and when."""
+    """Whether levitation was lost, how and when.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        One run (a single levitation point, see :meth:`SimulationResult.point`).
+
+    Returns
+    -------
+    dict of str to Any
+        ``lost`` (bool), ``status`` (str) and ``time_s``, when the run ended [s] (None
+        when levitation was not lost).
+    """
     return {"lost": not result.ok, "status": result.status,
             "time_s": None if result.ok else result.t_end}
 
@@ -283,7 +502,30 @@ def levitation_lost(result: SimulationResult) -> dict[str, Any]:
 def performance_metrics(result: SimulationResult, *, band: float = 0.02,
                         final_window_s: float = 0.5, cutoff_Hz: float = 200.0,
                         window_start_s: float | None = None) -> dict[str, Any]:
-    """Every metric of a run in one flat dict (SI units in the keys)."""
+    """Every metric of a run in one flat dict (SI units in the keys).
+
+    Parameters
+    ----------
+    result : SimulationResult
+        One run (a single levitation point, see :meth:`SimulationResult.point`).
+    band : float, optional
+        Settling band as a fraction of the step (:func:`settling_time`); default 0.02.
+    final_window_s : float, optional
+        Final window [s] of the final-value settling time and the steady-state error;
+        default 0.5.
+    cutoff_Hz : float, optional
+        Cut-off frequency of :func:`chattering` [Hz]; default 200.
+    window_start_s : float, optional
+        Start of the window [s] of :func:`chattering`, :func:`max_error_after_settling`
+        and :func:`gap_fluctuation_percent`; default the middle of the run.
+
+    Returns
+    -------
+    dict of str to Any
+        The status, whether the magnet lifted, the loss of levitation, every metric of
+        this module (unit in the key) and the settings ``settling_band``,
+        ``final_window_s``.
+    """
     ch = chattering(result, cutoff_Hz=cutoff_Hz, start_s=window_start_s)
     lost = levitation_lost(result)
     g = result.gap

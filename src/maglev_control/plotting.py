@@ -49,11 +49,35 @@ def _save(fig, path: str | Path, dpi: int = 110) -> None:
 
 def plot_result(result: SimulationResult, path: str | Path | None = None,
                 title: str | None = None, *, axes=None):
-    """Air gap (reference dashed), gap velocity and coil current, stacked; a run with
-    several levitation points draws one line per point (``p0``, ``p1``, ...).
+    """Air gap (reference dashed), gap velocity and coil current, stacked.
 
-    ``axes``: three matplotlib axes to draw into (e.g. from ``plt.subplots(3, 1)`` in a
-    notebook, to overlay runs); by default a new figure. Returns the figure."""
+    A run with several levitation points draws one line per point (``p0``, ``p1``, ...).
+    The gap is drawn in mm, the velocity in mm/s, the current in A. The figure is not
+    registered with pyplot and the matplotlib backend is not changed.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        The run to draw.
+    path : str or pathlib.Path, optional
+        Where to save the figure (120 dpi); default: not saved.
+    title : str, optional
+        Title (of the figure, or of the top axes when ``axes`` is given); default: the
+        controller's name and the result's :attr:`~SimulationResult.message`.
+    axes : sequence of three matplotlib.axes.Axes, optional
+        Axes to draw into, gap, velocity, current (e.g. from ``plt.subplots(3, 1)`` in a
+        notebook, to overlay runs); by default a new figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure drawn into (the one holding ``axes`` when given).
+
+    Raises
+    ------
+    ValueError
+        When ``axes`` does not hold three axes.
+    """
     plt = _plt()
     own = axes is None
     if own:

@@ -109,6 +109,31 @@ def verdict(paper: Any, measured: float | bool | None, *, lost: bool = False) ->
     Numbers: within 20 % -> yes, within 50 % -> partly (zero targets: < 1 / < 5 absolute).
     Bounds ("<", x): measured < x -> yes, < 2x -> partly. (">", x): > x -> yes, > x/2 -> partly.
     "unstable": levitation lost -> yes. Booleans: equal -> yes.
+
+    Parameters
+    ----------
+    paper : float, bool, tuple, str or None
+        The paper's value: a number, a bound ``("<", x)`` or ``(">", x)``, a boolean
+        (chattering), ``"unstable"``, or None (no claim: ``"n/a"``).
+    measured : float, bool or None
+        Our value in the paper's unit; None or a non-finite number gives ``"no"``
+        against a number or bound (``"n/a"`` against a boolean).
+    lost : bool, default False
+        Whether levitation was lost (read only against ``"unstable"``).
+
+    Returns
+    -------
+    str
+        ``"yes"``, ``"partly"``, ``"no"`` or ``"n/a"``.
+
+    Examples
+    --------
+    >>> verdict(0.82, 0.85)
+    'yes'
+    >>> verdict(("<", 0.01), 0.015)
+    'partly'
+    >>> verdict("unstable", None, lost=True)
+    'yes'
     """
     if paper is None:
         return "n/a"
@@ -154,9 +179,78 @@ def _fmt_paper(v: Any, unit: str = "") -> str:
 
 @dataclass(frozen=True)
 class Table2Row:
-    """One row of Table 2 reproduced: our figures, the paper's (as printed) and a verdict
-    per cell ("yes", "partly", "no", "n/a"). Case 1 rows fill the error and overshoot
-    cells, Case 2 rows the max-error and fluctuation cells; the others stay None."""
+    """One row of Table 2 reproduced: our figures, the paper's (as printed) and a verdict.
+
+    A verdict per cell is "yes", "partly", "no" or "n/a" (see :func:`verdict`). Case 1
+    rows fill the error and overshoot cells, Case 2 rows the max-error and fluctuation
+    cells; the others stay None. The ``paper_*`` fields are the paper's values as
+    printed (e.g. ``"<0.01 mm"``, ``"unstable"``, ``"/"`` where it gives none).
+
+    Attributes
+    ----------
+    case : str
+        Scenario of the run (e.g. ``"case1"``, ``"case2-boarding"``).
+    role : str
+        ``"paper"`` (compared with the paper) or ``"variant"`` (a documented variant).
+    controller : str
+        Controller name (e.g. ``"pid"``, ``"arc-paper"``).
+    paper_column : str
+        The paper's column it is compared with (``"pid"``, ``"smc"``, ``"proposed"``).
+    status : str
+        The run's status, or ``"never lifted"`` when the magnet stayed on its skids.
+    lost_at_s : float or None
+        When levitation was lost [s]; None if it was not.
+    time_s : float or None
+        Settling time about the target (2 % band) [s]; inf when not settled.
+    paper_time_s : str
+        The paper's settling time.
+    v_time : str
+        Verdict on the settling time.
+    chattering : bool
+        Whether the coil current chatters (:func:`maglev_control.metrics.chattering`).
+    chattering_hf_rms_A : float
+        RMS of the coil current above 200 Hz [A].
+    paper_chattering : str
+        The paper's chattering claim (``"yes"``, ``"none"``, ``"/"``).
+    v_chattering : str
+        Verdict on chattering.
+    verdict : str
+        The row's verdict: ``"reproduced"``, ``"partly"`` or ``"not reproduced"``.
+    error_mm : float or None
+        Steady-state error, mean ``|e|`` over the last 0.5 s [mm] (Case 1).
+    paper_error_mm : str or None
+        The paper's steady-state error (Case 1).
+    v_error : str or None
+        Verdict on the steady-state error (Case 1).
+    overshoot_percent : float or None
+        Overshoot [%] (Case 1).
+    paper_overshoot_percent : str or None
+        The paper's overshoot (Case 1).
+    v_overshoot : str or None
+        Verdict on the overshoot (Case 1).
+    max_error_mm : float or None
+        Largest ``|e|`` over the second half of the run [mm]; inf if levitation was
+        lost (Case 2).
+    paper_max_error_mm : str or None
+        The paper's max error (Case 2).
+    v_max_error : str or None
+        Verdict on the max error (Case 2).
+    fluctuation_percent : float or None
+        Air-gap fluctuation, the max error in % of the target gap [%] (Case 2).
+    paper_fluctuation_percent : str or None
+        The paper's air-gap fluctuation (Case 2).
+    v_fluctuation : str or None
+        Verdict on the fluctuation (Case 2).
+    time_final_s : float or None
+        Settling time about the final value (python-control's ``step_info``) [s].
+    time_convention : str
+        The settling convention ``v_time`` uses: ``"target"`` (default) or ``"final"``
+        (see :func:`settling_convention`).
+    tuned : dict or None
+        The same case with this controller tuned to the paper's specification (our
+        design, ``maglev tune table2-<controller>``): a :class:`TunedRun`'s fields;
+        None without a shipped tuning.
+    """
 
     case: str
     role: str  # "paper" (compared with the paper) or "variant" (a documented variant)
@@ -200,13 +294,51 @@ class Table2Row:
         return self.v_error is not None
 
     def as_dict(self) -> dict[str, Any]:
+        """The row as a plain dict (``dataclasses.asdict``).
+
+        Returns
+        -------
+        dict
+            Field name -> value.
+        """
         return asdict(self)
 
 
 @dataclass(frozen=True)
 class TunedRun:
-    """One case run with a controller tuned to the paper's specification (our design):
-    the metrics Table 2 reports and whether the specification's requirements hold."""
+    """One case run with a controller tuned to the paper's specification (our design).
+
+    The metrics Table 2 reports and whether the specification's requirements hold.
+
+    Attributes
+    ----------
+    case : str
+        Scenario of the run.
+    controller : str
+        Name of the tuned controller.
+    status : str
+        The run's status.
+    time_s : float
+        Settling time about the target (2 % band) [s]; inf when not settled.
+    time_final_s : float
+        Settling time about the final value [s].
+    error_mm : float
+        Steady-state error [mm].
+    overshoot_percent : float
+        Overshoot [%].
+    max_error_mm : float
+        Largest ``|e|`` over the second half of the run [mm].
+    fluctuation_percent : float
+        Air-gap fluctuation, the max error in % of the target gap [%].
+    chattering : bool
+        Whether the coil current chatters.
+    chattering_hf_rms_A : float
+        RMS of the coil current above 200 Hz [A].
+    held : bool
+        True when every requirement of the specification's case holds.
+    not_held : tuple of str
+        Names of the requirements that do not hold.
+    """
 
     case: str
     controller: str
@@ -223,6 +355,13 @@ class TunedRun:
     not_held: tuple[str, ...]
 
     def as_dict(self) -> dict[str, Any]:
+        """The run as a plain dict (``dataclasses.asdict``).
+
+        Returns
+        -------
+        dict
+            Field name -> value.
+        """
         return asdict(self)
 
 
@@ -232,8 +371,18 @@ TUNED_CONTROLLERS = (("pid", "pid"), ("smc", "smc"), ("lqr", None), ("arc", "arc
 
 
 def shipped_tuning() -> dict[str, dict[str, Any]]:
-    """The shipped results of ``maglev tune table2-<controller>`` (``tune.json`` of each
-    run, in ``maglev_control/specs/tuned/``): controller -> summary. Our design."""
+    """The shipped results of ``maglev tune table2-<controller>``. Our design.
+
+    Read from ``maglev_control/specs/tuned/table2-<controller>.json`` (the ``tune.json``
+    of each tuning run) for the controllers of :data:`TUNED_CONTROLLERS`.
+
+    Returns
+    -------
+    dict of str to dict
+        Controller name -> its tuning summary (among others ``controller_params``,
+        ``tuned``, ``best``, ``held_out``); controllers without a shipped file are left
+        out.
+    """
     from importlib import resources
 
     root = resources.files("maglev_control.specs").joinpath("tuned")
@@ -260,7 +409,23 @@ def _tuned_run(case: str, ctrl: str, m: dict[str, Any], req) -> TunedRun:
 
 @dataclass(frozen=True)
 class SweepPoint:
-    """One run of a delay sweep (bus load or constant delay ``x``)."""
+    """One run of a delay sweep (bus load or constant delay ``x``).
+
+    Attributes
+    ----------
+    x : float
+        The swept value: CAN bus load (fraction, 0..1) or constant delay [s].
+    status : str
+        The run's status.
+    lost : bool
+        True when levitation was lost (the run did not complete).
+    settling_time_s : float
+        Settling time about the target [s]; inf when not settled.
+    steady_state_error_m : float
+        Steady-state error [m].
+    mean_delay_s : float
+        Mean age of the measurements used [s].
+    """
 
     x: float
     status: str
@@ -272,7 +437,22 @@ class SweepPoint:
 
 @dataclass(frozen=True)
 class NoisePoint:
-    """One run of the sensor-noise sweep (gap noise std ``x`` [m])."""
+    """One run of the sensor-noise sweep (gap noise std ``x`` [m]).
+
+    Attributes
+    ----------
+    x : float
+        Standard deviation of the gap-sensor noise [m] (the velocity noise is
+        ``200 x`` [m/s]).
+    hf_rms_A : float
+        RMS of the coil current above 200 Hz [A].
+    chattering : bool
+        Whether that counts as chattering (above 0.05 A).
+    status : str
+        The run's status.
+    tv_A_per_s : float
+        Total variation of the coil current per second [A/s].
+    """
 
     x: float
     hf_rms_A: float
@@ -283,7 +463,30 @@ class NoisePoint:
 
 @dataclass(frozen=True)
 class Sweeps:
-    """The study's sweeps beyond the paper, per controller."""
+    """The study's sweeps beyond the paper, per controller.
+
+    Attributes
+    ----------
+    controllers : tuple of str
+        Controllers of the bus-load and constant-delay sweeps.
+    loads : tuple of float
+        CAN bus loads swept (fractions, 0..1).
+    delays_s : tuple of float
+        Constant measurement delays swept [s].
+    noise_m : tuple of float
+        Gap-sensor noise levels swept (standard deviations) [m].
+    duration_s : float
+        Length of each sweep run [s].
+    load : dict of str to tuple of SweepPoint
+        Controller -> one point per bus load.
+    delay : dict of str to tuple of SweepPoint
+        Controller -> one point per constant delay.
+    noise : dict of str to tuple of NoisePoint
+        Controller (its own set, e.g. ``"smc-sat"``) -> one point per noise level.
+    critical_delay_s : dict of str to float or None
+        Controller -> the smallest constant delay at which levitation was lost [s]
+        (None: never, among those tried).
+    """
 
     controllers: tuple[str, ...]
     loads: tuple[float, ...]
@@ -297,13 +500,32 @@ class Sweeps:
     critical_delay_s: dict[str, float | None]
 
     def as_dict(self) -> dict[str, Any]:
+        """The sweeps as plain nested dicts (``dataclasses.asdict``).
+
+        Returns
+        -------
+        dict
+            Field name -> value, the points as dicts.
+        """
         return asdict(self)
 
 
 @dataclass(frozen=True)
 class BenchRun:
-    """One controller on the real-time bench: the bench summary, the comparison with its
-    offline replay, the metrics of the run and the nodes' timing."""
+    """One controller on the real-time bench.
+
+    Attributes
+    ----------
+    summary : dict
+        The bench run's summary (status, ``t_end_s`` [s], tick jitter, missed deadlines,
+        warnings).
+    compare : dict
+        The comparison with its offline replay (e.g. ``gap_rms_diff_um`` [µm]).
+    metrics : dict
+        :func:`maglev_control.metrics.performance_metrics` of the run, JSON-safe.
+    timing : dict
+        The nodes' timing (e.g. ``loop_latency`` statistics [s]), JSON-safe.
+    """
 
     summary: dict[str, Any]
     compare: dict[str, Any]
@@ -313,7 +535,19 @@ class BenchRun:
 
 @dataclass(frozen=True)
 class BenchStudy:
-    """The bench comparison of the report (:data:`BENCH_SETTINGS`)."""
+    """The bench comparison of the report (:data:`BENCH_SETTINGS`).
+
+    Attributes
+    ----------
+    settings : dict
+        The bench settings used (a copy of :data:`BENCH_SETTINGS`).
+    duration_s : float
+        Wall-clock length of each controller's real-time run [s].
+    runs : dict of str to BenchRun
+        Controller name -> its bench run.
+    figures : tuple of str
+        Paths of the figures written (one per controller).
+    """
 
     settings: dict[str, Any]
     duration_s: float
@@ -323,7 +557,35 @@ class BenchStudy:
 
 @dataclass
 class StudyResult:
-    """Everything :func:`reproduce` produced (also written to disk)."""
+    """Everything :func:`reproduce` produced (also written to disk).
+
+    Attributes
+    ----------
+    out : pathlib.Path
+        The output directory.
+    runs : dict of (str, str) to SimulationResult
+        ``(case, controller)`` -> the run; tuned runs under ``(case, "<name>-tuned")``.
+    metrics : dict of (str, str) to dict
+        ``(case, controller)`` -> :func:`maglev_control.metrics.performance_metrics`.
+    table : list of Table2Row
+        Table 2, reproduced, one row per case and controller.
+    sweeps : Sweeps or None
+        The delay and noise sweeps.
+    files : list of pathlib.Path
+        Every file written.
+    wall_s : float
+        Wall-clock time of the study [s].
+    bench : BenchStudy or None
+        The real-time bench comparison (None without it).
+    tuned : dict of (str, str) to TunedRun
+        ``(case, controller)`` -> the run with the controller tuned to the paper's
+        specification (our design).
+    tuning : dict of str to dict
+        The shipped tuning summaries (:func:`shipped_tuning`).
+    quick : bool
+        True for a ``--quick`` run (shortened runs: the report says its numbers are not
+        the study's).
+    """
 
     out: Path
     runs: dict[tuple[str, str], SimulationResult] = field(default_factory=dict)
@@ -456,11 +718,37 @@ def reproduce(out: str | Path = "out", *, quick: bool = False, quiet: bool = Fal
               tuned: bool = True) -> StudyResult:
     """Run the study and write every output under ``out``.
 
-    ``quick=True`` shortens the runs (1.5 s) and the sweeps, for tests.
-    ``bench`` adds the real-time bench comparison of PID and ARC
-    (:data:`BENCH_SETTINGS`, ``bench_duration_s`` of wall clock each: 20 s, or
-    2 s with ``quick``). ``tuned`` adds every case with the controllers tuned to the
-    paper's specification (:func:`shipped_tuning`; our design, labelled so).
+    Writes the figures, ``table2.md``/``.csv``/``.json``, ``metrics.json``,
+    ``sweeps.json`` and the report (``report.md``, ``report.html``). Runs a full study
+    (minutes of simulation).
+
+    Parameters
+    ----------
+    out : str or pathlib.Path, default "out"
+        Output directory (created if missing).
+    quick : bool, default False
+        Shorten the runs (1.5 s instead of 5 s) and the sweeps, for tests.
+    quiet : bool, default False
+        Do not print progress to stderr (ignored when ``progress`` is given).
+    cases : tuple, default CASES
+        ``(scenario, paper case, role)`` triples, as :data:`CASES`; the sweeps run on the
+        first case's scenario.
+    controllers : tuple, default CONTROLLERS
+        ``(controller, paper column)`` pairs, as :data:`CONTROLLERS`.
+    progress : callable, optional
+        Called with each progress line; default: print it to stderr unless ``quiet``.
+    bench : bool, default True
+        Add the real-time bench comparison of PID and ARC (:data:`BENCH_SETTINGS`).
+    bench_duration_s : float, optional
+        Wall-clock length of each bench run [s]; default 20 s, or 2 s with ``quick``.
+    tuned : bool, default True
+        Add every case with the controllers tuned to the paper's specification
+        (:func:`shipped_tuning`; our design, labelled so).
+
+    Returns
+    -------
+    StudyResult
+        The runs, metrics, table, sweeps, bench and the paths of the files written.
     """
     from . import plotting
 

@@ -8,17 +8,19 @@ Sections and keys (every key optional unless marked; unknown keys are errors)::
 
     [plant]        input = "current" | "current_lag" | "voltage", current_limit_A,
                    mass_offset_kg, current_lag_s, chopper_gain_V_per_A,
-                   voltage_limit_V, skid_gap_m, rail_gap_m
+                   voltage_limit_V, skid_gap_m, rail_gap_m, liftoff_margin_m
     [plant.params] mass_kg, coil_resistance_ohm, turns, pole_width_m, pole_length_m,
                    target_gap_m
     [plant.state_delay]  a2 = "paper" | [[a11, a12], [a21, a22]], tau_s, form
     [disturbance]  kind = "none" | "paper" | "custom", scale (paper), and for custom the
                    fields of Disturbance (amplitude_N, decay_per_s, ...)
-    [initial]      start = "skids" | "target" | "paper-literal", or gap_m; velocity_m_s
+    [initial]      start = "skids" | "target" | "paper-literal", or gap_m; velocity_m_s,
+                   current_A
     [target]       gap_m
     [delay]        model = "none" | "constant" | "uniform" | "can" | "trace";
                    delay_s (constant), min_s/max_s (uniform), load/bitrate/priority/
-                   period_s/buffer/hop_latency_s/bit_error_rate (can), file (trace)
+                   period_s/buffer/hop_latency_s/bit_error_rate/command_frame (can),
+                   file (trace)
     [sensor]       the fields of SensorModel
     [simulation]   duration_s, dt_s, controller_rate_Hz, actuation_delay_s, record_every
     [controller]   name; [controller.params] its parameters
@@ -152,7 +154,30 @@ def _tname(types) -> str:
 
 @dataclass
 class Scenario:
-    """A validated scenario (see the module docs for the file format)."""
+    """A validated scenario (see the module docs for the file format).
+
+    Build one with :meth:`from_dict` or :func:`load_scenario`, which validate the data
+    and build the plant; the other methods build the run's pieces from ``data``.
+
+    Attributes
+    ----------
+    name : str
+        The scenario's name (key ``name``).
+    data : dict
+        The scenario's tables as read from the file (validated by :meth:`from_dict`).
+    path : str
+        The file it came from; ``"<dict>"`` for data given directly.
+    title : str
+        Title (key ``title``; :meth:`from_dict` defaults it to the name).
+    description : str
+        Description (key ``description``), stripped.
+    seed : int
+        Seeds the A2 draw, the sensor noise, random delays and the CAN traffic (>= 0).
+    a2_draw : tuple of int or None
+        ``(randi(10), randi(20))`` of the ``a2 = "paper"`` draw; None without one.
+    plant : PlantModel
+        The plant built from the ``[plant]`` and ``[disturbance]`` tables.
+    """
 
     name: str
     data: dict[str, Any]
@@ -165,6 +190,31 @@ class Scenario:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], path: str = "<dict>") -> Scenario:
+        """A scenario from its tables, validated against the file format.
+
+        Checks every key's type and range, builds the plant, the time grid, the delay
+        model, the initial state and (if the data names one) the controller, so that a
+        malformed file fails here.
+
+        Parameters
+        ----------
+        data : dict
+            The scenario's tables, as read from a TOML file (``name`` is required).
+        path : str, default "<dict>"
+            Where the data came from: named in error messages; a relative
+            ``delay.file`` is read relative to its directory.
+
+        Returns
+        -------
+        Scenario
+            The validated scenario.
+
+        Raises
+        ------
+        ScenarioError
+            When a key is unknown, missing, of the wrong type or out of range, or the
+            settings are rejected by the model they build.
+        """
         _validate(data, _SCHEMA, "", path)
         if "name" not in data:
             raise ScenarioError(f"{path}: missing required key 'name'")
@@ -228,11 +278,44 @@ class Scenario:
         return Disturbance(**d)
 
     def grid(self, **overrides: Any) -> TimeGrid:
+        """The time grid of the ``[simulation]`` table.
+
+        Parameters
+        ----------
+        **overrides
+            :class:`~maglev_control.engine.TimeGrid` fields that replace the file's
+            (e.g. ``duration_s`` [s]).
+
+        Returns
+        -------
+        TimeGrid
+            The grid (defaults of :class:`~maglev_control.engine.TimeGrid` for keys not
+            given).
+        """
         sim = dict(self.data.get("simulation", {}))
         sim.update(overrides)
         return TimeGrid(**sim)
 
     def delay_model(self) -> DelayModel:
+        """The measurement delay model of the ``[delay]`` table.
+
+        ``none`` (default) and ``constant`` give a
+        :class:`~maglev_control.delay.ConstantDelay`, ``uniform`` a
+        :class:`~maglev_control.delay.UniformDelay`, ``trace`` a
+        :class:`~maglev_control.delay.TraceDelay` (a relative file is read relative to
+        the scenario file), ``can`` a :class:`~maglev_control.canbus.CanBusDelay` whose
+        background traffic is seeded by :attr:`seed`.
+
+        Returns
+        -------
+        DelayModel
+            The delay model.
+
+        Raises
+        ------
+        ScenarioError
+            When the table has keys its model does not take, or ``trace`` has no file.
+        """
         d = dict(self.data.get("delay", {}))
         model = d.pop("model", "none")
         allowed = {"none": set(), "constant": {"delay_s"}, "uniform": {"min_s", "max_s"},
@@ -261,6 +344,19 @@ class Scenario:
         return CanBusDelay(traffic_seed=self.seed, **d)
 
     def initial_state(self) -> np.ndarray:
+        """The initial state of the ``[initial]`` table (default: on the skids, at rest).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(gap_m, velocity_m_s, current_A)`` per point, from
+            :meth:`maglev_control.plants.PlantModel.initial_state`.
+
+        Raises
+        ------
+        ScenarioError
+            When both ``start`` and ``gap_m`` are given.
+        """
         ini = self.data.get("initial", {})
         start = ini.get("gap_m", ini.get("start", "skids"))
         if "gap_m" in ini and "start" in ini:
@@ -269,11 +365,37 @@ class Scenario:
                                         current_A=ini.get("current_A", 0.0))
 
     def sensor(self) -> SensorModel:
+        """The sensor model of the ``[sensor]`` table (default: ideal).
+
+        Returns
+        -------
+        SensorModel
+            The sensor model.
+        """
         return SensorModel(**self.data.get("sensor", {}))
 
     def controller(self, name: str | None = None, **params: Any) -> Controller:
         """The scenario's controller (``params`` override the file's), or ``name``
-        with ``params`` instead."""
+        with ``params`` instead.
+
+        Parameters
+        ----------
+        name : str, optional
+            A registered controller name (e.g. ``"pid"``) to use instead of the file's
+            ``[controller]``; the file's parameters are then not used.
+        **params
+            Controller parameters (override the file's ``[controller.params]``).
+
+        Returns
+        -------
+        Controller
+            The controller.
+
+        Raises
+        ------
+        ScenarioError
+            When no ``name`` is given and the file names no controller.
+        """
         if name is not None:
             return get_controller(name, **params)
         c = self.data.get("controller", {})
@@ -282,7 +404,21 @@ class Scenario:
         return get_controller(c["name"], **{**c.get("params", {}), **params})
 
     def run_spec(self, controller: Controller | None = None, seed: int | None = None) -> RunSpec:
-        """The RunSpec of this scenario (controller from the file unless given)."""
+        """The RunSpec of this scenario (controller from the file unless given).
+
+        Parameters
+        ----------
+        controller : Controller, optional
+            The controller; default: :meth:`controller` (the file's).
+        seed : int, optional
+            The run's seed (sensor noise, random delay draws); default: :attr:`seed`.
+
+        Returns
+        -------
+        RunSpec
+            Plant, initial state, target gap (``[target] gap_m`` or the plant's), delay
+            model, sensor and seed of the scenario.
+        """
         tg = self.data.get("target", {}).get("gap_m")
         return RunSpec(controller=controller or self.controller(), plant=self.plant,
                        initial_state=self.initial_state(), target_gap_m=tg,
@@ -290,6 +426,14 @@ class Scenario:
                        seed=self.seed if seed is None else seed)
 
     def describe(self) -> dict[str, Any]:
+        """The scenario's identity for result metadata.
+
+        Returns
+        -------
+        dict
+            ``name``, ``title``, ``file``, ``seed`` and ``a2_draw`` (None, or the two
+            ``randi`` draws and the resulting ``A2`` [1/s]).
+        """
         return {"name": self.name, "title": self.title, "file": self.path, "seed": self.seed,
                 "a2_draw": None if self.a2_draw is None else
                 {"randi10": self.a2_draw[0], "randi20": self.a2_draw[1],
@@ -297,17 +441,57 @@ class Scenario:
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file (a path, or the name of a shipped scenario)."""
+    """Read and validate a scenario file (a path, or the name of a shipped scenario).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        A TOML file, or the name of a shipped scenario (e.g. ``"case1"``, see
+        :func:`shipped_scenarios`), used when no such file exists and the name has no
+        suffix.
+
+    Returns
+    -------
+    Scenario
+        The validated scenario.
+
+    Raises
+    ------
+    ScenarioError
+        When the file is unknown, not valid TOML, or not a valid scenario.
+    """
     return load_file(path, Scenario.from_dict, "maglev_control.scenarios", "scenario")
 
 
 def shipped_scenarios() -> list[str]:
-    """Names of the scenarios shipped with the package."""
+    """Names of the scenarios shipped with the package.
+
+    Returns
+    -------
+    list of str
+        Sorted names (file stems), each accepted by :func:`load_scenario`.
+    """
     return shipped_in("maglev_control.scenarios")
 
 
 def scenario_path(name: str) -> Path:
-    """Path of a shipped scenario."""
+    """Path of a shipped scenario.
+
+    Parameters
+    ----------
+    name : str
+        Name of the shipped scenario (without ``.toml``).
+
+    Returns
+    -------
+    pathlib.Path
+        Path of its TOML file.
+
+    Raises
+    ------
+    ScenarioError
+        When no such scenario is shipped (the message lists the shipped ones).
+    """
     return shipped_path("maglev_control.scenarios", name, "scenario")
 
 

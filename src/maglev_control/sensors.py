@@ -52,5 +52,12 @@ class SensorModel:
         return all(getattr(self, f.name) == 0.0 for f in fields(self))
 
     def pack(self) -> np.ndarray:
-        """``(sd_gap, sd_vel, sd_cur, q_gap, q_vel, q_cur)`` for the kernel."""
+        """``(sd_gap, sd_vel, sd_cur, q_gap, q_vel, q_cur)`` for the kernel.
+
+        Returns
+        -------
+        numpy.ndarray, shape (6,)
+            Noise standard deviations and quantisation steps, in the order of the
+            fields ([m], [m/s], [A]).
+        """
         return np.array([getattr(self, f.name) for f in fields(self)], dtype=float)

@@ -33,7 +33,28 @@ __all__ = ["Outcome", "CriticalDelay", "classify", "nonlinear_critical_delay"]
 
 @dataclass(frozen=True)
 class Outcome:
-    """Classification of one run."""
+    """Classification of one run (see :func:`classify`).
+
+    Attributes
+    ----------
+    delay_s : float
+        Measurement delay of the run [s] (:func:`classify`: the age of the last tick's
+        measurement; :func:`nonlinear_critical_delay`: the tested constant delay).
+    kind : {"stable", "lost", "oscillating"}
+        The verdict: ``"lost"`` when the run ended early (contact, divergence),
+        ``"oscillating"`` for a sustained oscillation, else ``"stable"``.
+    status : str
+        The run's status (``completed``, ``rail_contact``, ``skid_contact``, ``diverged``).
+    amplitude_m : float
+        Half the peak-to-peak gap error over the last window [m]; NaN when lost.
+    frequency_Hz : float
+        Dominant frequency of the error over the last two windows [Hz]; NaN unless
+        ``kind`` is ``"oscillating"``.
+    current_saturated : bool
+        Whether a recorded current reached the current limit [A].
+    current_zero : bool
+        Whether a recorded current after the first record dropped to zero (<= 1e-9 A).
+    """
 
     delay_s: float
     kind: str  # "stable", "lost", "oscillating"
@@ -45,12 +66,30 @@ class Outcome:
 
     @property
     def unstable(self) -> bool:
+        """True unless ``kind`` is ``"stable"``."""
         return self.kind != "stable"
 
 
 @dataclass(frozen=True)
 class CriticalDelay:
-    """Result of :func:`nonlinear_critical_delay`."""
+    """Result of :func:`nonlinear_critical_delay`.
+
+    Attributes
+    ----------
+    tau_s : float
+        Smallest unstable delay found, the upper end of the bracket [s] (0 when the loop
+        is unstable without delay).
+    lower_s : float
+        Largest stable delay found, the lower end of the bracket [s].
+    mode : {"lost", "oscillating"}
+        How the run at ``tau_s`` is unstable.
+    amplitude_m : float
+        Error amplitude of the run at ``tau_s`` [m] (NaN when levitation was lost).
+    frequency_Hz : float
+        Oscillation frequency of the run at ``tau_s`` [Hz] (NaN when levitation was lost).
+    outcomes : tuple of Outcome
+        Every tested delay, in the order tested.
+    """
 
     tau_s: float  # the smallest unstable delay found (upper end of the bracket)
     lower_s: float  # the largest stable delay found
@@ -69,17 +108,45 @@ class CriticalDelay:
 
     @property
     def monotone(self) -> bool:
+        """True when no tested delay contradicts the bracket (``violations`` is empty)."""
         return not self.violations
 
     @property
     def at(self) -> Outcome:
+        """The outcome of the smallest unstable tested delay."""
         return min((o for o in self.outcomes if o.unstable), key=lambda o: o.delay_s)
 
 
 def classify(result: SimulationResult, *, window_s: float = 1.0,
              sustain_ratio: float = 0.9, min_amplitude_m: float = 1e-6,
              current_limit_A: float = math.inf) -> Outcome:
-    """Stable, lost or oscillating (see the module docs)."""
+    """Stable, lost or oscillating (see the module docs).
+
+    Parameters
+    ----------
+    result : SimulationResult
+        One run (a single levitation point).
+    window_s : float, optional
+        Length of each of the two windows compared at the end of the run [s]; default
+        1.0. Each must hold at least 4 records.
+    sustain_ratio : float, optional
+        Amplitude of the last window relative to the one before at or above which an
+        oscillation counts as sustained; default 0.9.
+    min_amplitude_m : float, optional
+        Amplitude [m] at or below which the run is stable; default 1e-6 (1 um).
+    current_limit_A : float, optional
+        Current limit [A] for ``current_saturated``; default inf (never saturated).
+
+    Returns
+    -------
+    Outcome
+        The verdict, with the amplitude and frequency of the last windows.
+
+    Raises
+    ------
+    ParameterError
+        When the run is too short for two windows of ``window_s``.
+    """
     cur = result.current
     sat = bool(np.max(cur) >= current_limit_A * (1 - 1e-9))
     zero = bool(np.min(cur[1:]) <= 1e-9) if cur.size > 1 else False
@@ -132,6 +199,40 @@ def nonlinear_critical_delay(controller: Controller, plant: PlantModel | None = 
     run is unstable. The delay grid is the step ``dt_s`` (delays are interpolated
     otherwise, so any value works). ``progress(outcome, lo, hi)`` is called after each
     tested delay with the bracket so far (``hi`` is inf before an unstable run).
+
+    Parameters
+    ----------
+    controller : Controller
+        The controller under test.
+    plant : PlantModel, optional
+        The plant; default ``PlantModel()``.
+    tau_hi_s : float, optional
+        First guess of an unstable delay [s], > 0; default 0.02.
+    tol_s : float, optional
+        Width of the final bracket [s], > 0; default 5e-5 (50 us).
+    start_offset_m : float, optional
+        Initial offset of the gap from the target [m]; default 1e-4 (0.1 mm).
+    duration_s : float, optional
+        Simulated time of each run [s]; default 3.0 (at least two windows).
+    window_s : float, optional
+        Window of :func:`classify` [s]; default 1.0.
+    dt_s : float, optional
+        Integration (RK4) step [s]; default 1e-5.
+    controller_rate_Hz : float, optional
+        Controller sample rate [Hz]; default 1e4.
+    progress : callable, optional
+        ``progress(outcome, lo, hi)``, called after each tested delay with the largest
+        stable and smallest unstable delay so far [s].
+
+    Returns
+    -------
+    CriticalDelay
+        The bracket, the mode of instability at its upper end and every outcome.
+
+    Raises
+    ------
+    ParameterError
+        When ``tau_hi_s`` or ``tol_s`` is not > 0, or no delay up to 1 s is unstable.
     """
     plant = PlantModel() if plant is None else plant
     if tol_s <= 0 or tau_hi_s <= 0:
@@ -178,7 +279,29 @@ def compare_with_linear(cd: CriticalDelay, linear_tau_s: float, linear_frequency
     (within 5 %: agreement; a much faster oscillation: a switching term's limit cycle;
     current at its limit or zero: saturation; else the force law's nonlinearity).
     ``linear_notes``: what the linear model froze or left out (its ``LoopModel.notes``);
-    the simulation has it, so the comparison says so."""
+    the simulation has it, so the comparison says so.
+
+    Parameters
+    ----------
+    cd : CriticalDelay
+        The nonlinear result (:func:`nonlinear_critical_delay`); it must hold an
+        unstable outcome.
+    linear_tau_s : float
+        Exact linear delay margin [s] (:func:`~maglev_control.analysis.delay_margin`).
+    linear_frequency_Hz : float
+        Frequency of the linear margin's crossing [Hz].
+    period_s : float
+        Controller period [s]; half of it is taken off ``linear_tau_s``.
+    linear_notes : tuple of str, optional
+        What the linear model froze or left out; default none.
+
+    Returns
+    -------
+    ratio : float
+        ``cd.tau_s / (linear_tau_s - period_s / 2)``.
+    why : str
+        The likely reason for the difference.
+    """
     ratio = cd.tau_s / (linear_tau_s - period_s / 2)
     at = cd.at
     if abs(ratio - 1) <= 0.05:

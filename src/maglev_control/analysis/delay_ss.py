@@ -45,7 +45,15 @@ __all__ = ["Crossing", "StateDelayMargin", "delay_margin_ss", "spectral_abscissa
 @dataclass(frozen=True)
 class Crossing:
     """A root on the imaginary axis at ``s = j 2 pi frequency_Hz`` for delay ``tau_s``
-    (the smallest of ``tau_s + k / frequency_Hz``, k = 0, 1, ...)."""
+    (the smallest of ``tau_s + k / frequency_Hz``, k = 0, 1, ...).
+
+    Attributes
+    ----------
+    tau_s : float
+        Smallest delay of the crossing [s], in ``[0, 1 / frequency_Hz)``.
+    frequency_Hz : float
+        Frequency of the root on the imaginary axis [Hz].
+    """
 
     tau_s: float
     frequency_Hz: float
@@ -55,10 +63,18 @@ class Crossing:
 class StateDelayMargin:
     """The delay margin of ``x' = A0 x + A1 x(t - tau)``.
 
-    ``tau_s``: the smallest delay at which a root reaches the imaginary axis (0 when
-    the loop is unstable without delay; ``inf`` when no delay destabilises it),
-    ``frequency_Hz`` that root's frequency, ``stable_without_delay`` whether
-    ``A0 + A1`` is Hurwitz, ``crossings`` every crossing found (sorted by delay)."""
+    Attributes
+    ----------
+    tau_s : float
+        Smallest delay at which a root reaches the imaginary axis [s] (0 when the loop
+        is unstable without delay; ``inf`` when no delay destabilises it).
+    frequency_Hz : float
+        That root's frequency [Hz] (NaN when ``tau_s`` is 0 or ``inf``).
+    stable_without_delay : bool
+        Whether ``A0 + A1`` is Hurwitz.
+    crossings : tuple of Crossing
+        Every crossing found, sorted by delay (empty when ``tau_s`` is ``inf``).
+    """
 
     tau_s: float
     frequency_Hz: float
@@ -109,7 +125,38 @@ def delay_margin_ss(A0, A1, *, n_grid: int = 20000, w_min: float = 1e-3) -> Stat
     """The exact delay margin of ``x' = A0 x + A1 x(t - tau)`` (see the module docs).
 
     ``n_grid`` frequencies, geometrically spaced from ``w_min`` rad/s to the bound
-    beyond which no crossing exists, locate the crossings before refinement."""
+    beyond which no crossing exists, locate the crossings before refinement.
+
+    Parameters
+    ----------
+    A0 : array_like, shape (n, n)
+        State matrix of the undelayed term ``x(t)``.
+    A1 : array_like, shape (n, n)
+        State matrix of the delayed term ``x(t - tau)``, of the shape of ``A0``.
+    n_grid : int, optional
+        Number of grid frequencies, >= 100; default 20000.
+    w_min : float, optional
+        Lowest grid frequency [rad/s], > 0; default 1e-3.
+
+    Returns
+    -------
+    StateDelayMargin
+        The margin, its frequency and every crossing found.
+
+    Raises
+    ------
+    ParameterError
+        When ``A0`` and ``A1`` are not square, finite and of one shape, or ``n_grid`` or
+        ``w_min`` is out of range.
+
+    Examples
+    --------
+    ``x' = -x(t - tau)`` loses stability at ``tau = pi / 2``, oscillating at 1 rad/s:
+
+    >>> m = delay_margin_ss([[0.0]], [[-1.0]])
+    >>> round(m.tau_s, 6), round(2 * np.pi * m.frequency_Hz, 6)
+    (1.570796, 1.0)
+    """
     A0, A1 = _check_pair(A0, A1)
     if n_grid < 100:
         raise ParameterError(f"n_grid = {n_grid} is too coarse; use 100 or more")
@@ -142,7 +189,33 @@ def delay_margin_ss(A0, A1, *, n_grid: int = 20000, w_min: float = 1e-3) -> Stat
 
 def rightmost_roots_ss(A0, A1, tau_s: float, *, n_nodes: int = 40, k: int = 4) -> np.ndarray:
     """The ``k`` rightmost roots of ``det(sI - A0 - A1 e^{-s tau}) = 0`` by the spectral
-    (Chebyshev collocation) method with ``n_nodes`` intervals (see the module docs)."""
+    (Chebyshev collocation) method with ``n_nodes`` intervals (see the module docs).
+
+    Parameters
+    ----------
+    A0 : array_like, shape (n, n)
+        State matrix of the undelayed term ``x(t)``.
+    A1 : array_like, shape (n, n)
+        State matrix of the delayed term ``x(t - tau)``, of the shape of ``A0``.
+    tau_s : float
+        The delay [s], finite and >= 0 (0: the eigenvalues of ``A0 + A1``).
+    n_nodes : int, optional
+        Number of Chebyshev intervals ``N`` (``N + 1`` points); default 40.
+    k : int, optional
+        Number of roots returned; default 4.
+
+    Returns
+    -------
+    numpy.ndarray of complex
+        Up to ``k`` roots [1/s], rightmost first (the discretisation's spurious
+        eigenvalues, ``|s| >= 0.1 N^2 / tau``, are dropped).
+
+    Raises
+    ------
+    ParameterError
+        When ``A0`` and ``A1`` are not square, finite and of one shape, or ``tau_s`` is
+        negative or not finite.
+    """
     A0, A1 = _check_pair(A0, A1)
     if not (np.isfinite(tau_s) and tau_s >= 0.0):
         raise ParameterError(f"tau_s = {tau_s!r} must be finite and >= 0")
@@ -169,5 +242,31 @@ def rightmost_roots_ss(A0, A1, tau_s: float, *, n_nodes: int = 40, k: int = 4) -
 
 
 def spectral_abscissa(A0, A1, tau_s: float, *, n_nodes: int = 40) -> float:
-    """The real part of the rightmost root at delay ``tau_s`` (spectral method)."""
+    """The real part of the rightmost root at delay ``tau_s`` (spectral method).
+
+    Parameters
+    ----------
+    A0 : array_like, shape (n, n)
+        State matrix of the undelayed term ``x(t)``.
+    A1 : array_like, shape (n, n)
+        State matrix of the delayed term ``x(t - tau)``, of the shape of ``A0``.
+    tau_s : float
+        The delay [s], finite and >= 0.
+    n_nodes : int, optional
+        Number of Chebyshev intervals (:func:`rightmost_roots_ss`); default 40.
+
+    Returns
+    -------
+    float
+        Real part of the rightmost root [1/s]; negative when the system is stable.
+
+    Examples
+    --------
+    A scalar loop ``x' = -x(t - tau)`` is stable up to ``tau = pi / 2``:
+
+    >>> spectral_abscissa([[0.0]], [[-1.0]], 1.0) < 0
+    True
+    >>> spectral_abscissa([[0.0]], [[-1.0]], 2.0) > 0
+    True
+    """
     return float(rightmost_roots_ss(A0, A1, tau_s, n_nodes=n_nodes, k=1)[0].real)

@@ -50,7 +50,20 @@ __all__ = ["LoopMargins", "open_loop", "loop_margins", "frequency_grid", "Contro
 
 def frequency_grid(loop: LoopModel, n: int = 4000) -> np.ndarray:
     """A log grid [rad/s] wide enough for the loop: three decades around its roots'
-    magnitudes (plant and controller), at least 1e-2 .. 1e5 rad/s."""
+    magnitudes (plant and controller), at least 1e-2 .. 1e5 rad/s.
+
+    Parameters
+    ----------
+    loop : LoopModel
+        The loop whose polynomials ``P`` and ``Q`` set the range.
+    n : int, optional
+        Number of frequencies; default 4000.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``n`` logarithmically spaced frequencies [rad/s], ascending.
+    """
     mags = [abs(r) for c in (loop.P, loop.Q) if len(c) > 1 for r in np.roots(c) if abs(r) > 0]
     lo = min([1e-2] + [m / 1e3 for m in mags])
     hi = max([1e5] + [m * 1e3 for m in mags])
@@ -58,7 +71,27 @@ def frequency_grid(loop: LoopModel, n: int = 4000) -> np.ndarray:
 
 
 def open_loop(loop: LoopModel, w, delay_s: float = 0.0) -> np.ndarray:
-    """``L(j w) = Q(j w) / P(j w) e^(-j w delay)`` (see the module docs)."""
+    """``L(j w) = Q(j w) / P(j w) e^(-j w delay)`` (see the module docs).
+
+    Parameters
+    ----------
+    loop : LoopModel
+        A loop ``P + Q e^(-s tau)`` (``R = 0``; not the state-delay form).
+    w : array_like
+        Frequencies [rad/s].
+    delay_s : float, optional
+        The loop's delay [s]; default 0.
+
+    Returns
+    -------
+    numpy.ndarray of complex
+        ``L(j w)``, shaped like ``w``.
+
+    Raises
+    ------
+    ParameterError
+        When the loop has a second delay term (``R != 0``).
+    """
     if loop.R != 0.0:
         raise ParameterError("the open loop is defined for P + Q e^(-s tau); this loop has a "
                              "second delay term (R, the 2x2 state-delay form)")
@@ -69,7 +102,37 @@ def open_loop(loop: LoopModel, w, delay_s: float = 0.0) -> np.ndarray:
 
 @dataclass(frozen=True)
 class LoopMargins:
-    """Result of :func:`loop_margins` (angles in degrees, frequencies in rad/s)."""
+    """Result of :func:`loop_margins` (angles in degrees, frequencies in rad/s).
+
+    Attributes
+    ----------
+    delay_s : float
+        The loop's own delay the margins are measured from [s].
+    stable : bool
+        Whether the closed loop is stable at that delay (see :func:`loop_margins`).
+    crossovers_rad_s : tuple of float
+        Gain crossover frequencies, ``|L(j w)| = 1`` [rad/s].
+    phase_margins_deg : tuple of float
+        Phase margin ``180° + arg L`` at each crossover [deg], in [-180, 180).
+    phase_margin_deg : float
+        The smallest phase margin [deg] (inf without a crossover).
+    delay_margin_s : float
+        Extra delay the loop takes before a root crosses [s]: the smallest lag that
+        puts ``L`` onto ``-1``, over the crossovers (inf without a crossover).
+    delay_margin_frequency_rad_s : float
+        The crossover of ``delay_margin_s`` [rad/s] (NaN without a crossover).
+    gain_margin_low : float
+        Largest gain factor below 1 that puts ``-1`` on the locus (0: none).
+    gain_margin_high : float
+        Smallest gain factor above 1 that puts ``-1`` on the locus (inf: none).
+    gain_crossings : tuple of (float, float)
+        ``(w [rad/s], gain factor)`` of each crossing of the negative real axis, the
+        static one (``w = 0``) first.
+    ms : float
+        Sensitivity peak ``max |1 / (1 + L(j w))|`` over the frequency grid.
+    ms_frequency_rad_s : float
+        Grid frequency of the peak [rad/s].
+    """
 
     delay_s: float  # the loop's own delay the margins are measured from
     stable: bool  # closed loop stable at that delay (see loop_margins)
@@ -86,10 +149,12 @@ class LoopMargins:
 
     @property
     def gain_margin_low_dB(self) -> float:
+        """``gain_margin_low`` [dB] (-inf when it is 0)."""
         return 20 * math.log10(self.gain_margin_low) if self.gain_margin_low > 0 else -math.inf
 
     @property
     def gain_margin_high_dB(self) -> float:
+        """``gain_margin_high`` [dB] (inf when it is inf)."""
         return 20 * math.log10(self.gain_margin_high) if math.isfinite(
             self.gain_margin_high) else math.inf
 
@@ -119,7 +184,29 @@ def loop_margins(loop: LoopModel, delay_s: float = 0.0, w: np.ndarray | None = N
     """Gain, phase and delay margins and Ms of the loop with its delay ``delay_s``
     (module docs). ``stable``: the loop is stable without delay and ``delay_s`` is below
     its exact delay margin (the first crossing; stability regained at larger delays is
-    not looked for)."""
+    not looked for).
+
+    Parameters
+    ----------
+    loop : LoopModel
+        A loop ``P + Q e^(-s tau)`` (``R = 0``), e.g. from
+        :func:`~maglev_control.analysis.loop_model`.
+    delay_s : float, optional
+        The loop's own delay [s], finite and >= 0; default 0.
+    w : array_like, optional
+        Frequency grid [rad/s] on which crossings are located (then refined) and ``Ms``
+        is taken; default :func:`frequency_grid`.
+
+    Returns
+    -------
+    LoopMargins
+        Crossovers, phase, delay and gain margins, and the sensitivity peak.
+
+    Raises
+    ------
+    ParameterError
+        When ``delay_s`` is negative or not finite, or the loop has ``R != 0``.
+    """
     if not (math.isfinite(delay_s) and delay_s >= 0):
         raise ParameterError(f"delay_s must be a finite number >= 0, got {delay_s!r}")
     w = frequency_grid(loop) if w is None else np.asarray(w, dtype=float)
@@ -175,15 +262,31 @@ def loop_margins(loop: LoopModel, delay_s: float = 0.0, w: np.ndarray | None = N
 class ControlLoop:
     """The linearised loop as python-control objects (see :func:`to_control`).
 
-    ``plant``: ``N_p / D_p`` from the current command to the gap deviation (the sign
-    convention of :mod:`.linear`: the loop is ``L = plant · controller · delay`` with
-    negative feedback); ``controller``: ``N_c / D_c`` from the measured gap deviation to
-    the current command; ``open_loop``: ``plant · controller`` without the delay;
-    ``delay``: the delay as ``control.pade(delay_s, pade_order)`` (a ``TransferFunction``)
-    or None with ``pade_order=None`` (then multiply by ``e^(-s tau)`` yourself: the
-    frequency response is exact, :func:`open_loop`); ``loop``: ``open_loop · delay``
-    (= ``open_loop`` without a Padé factor); ``closed``: the loop closed with unit
-    negative feedback. ``note`` says which delay representation was chosen."""
+    Attributes
+    ----------
+    plant : control.TransferFunction
+        ``N_p / D_p`` from the current command [A] to the gap deviation [m] (the sign
+        convention of :mod:`.linear`: the loop is ``L = plant · controller · delay`` with
+        negative feedback).
+    controller : control.TransferFunction
+        ``N_c / D_c`` from the measured gap deviation [m] to the current command [A].
+    open_loop : control.TransferFunction
+        ``plant · controller`` without the delay.
+    delay : control.TransferFunction or None
+        The delay as ``control.pade(delay_s, pade_order)``, or None with
+        ``pade_order=None`` (then multiply by ``e^(-s tau)`` yourself: the frequency
+        response is exact, :func:`open_loop`).
+    loop : control.TransferFunction
+        ``open_loop · delay`` (= ``open_loop`` without a Padé factor).
+    closed : control.TransferFunction
+        ``loop`` closed with unit negative feedback.
+    delay_s : float
+        The loop's delay [s].
+    pade_order : int or None
+        Order of the Padé approximation of the delay (None: left out).
+    note : str
+        Which delay representation was chosen (and the controller's linearisation).
+    """
 
     plant: object
     controller: object
@@ -202,7 +305,39 @@ def to_control(controller: Controller, plant: PlantModel | None = None, *,
     """The plant, controller and loop as python-control transfer functions (needs the
     ``control`` package). The delay ``delay_s`` is a separate factor: python-control's
     ``pade(delay_s, pade_order)`` when ``pade_order`` is given, else left out (stated in
-    ``note``)."""
+    ``note``).
+
+    Parameters
+    ----------
+    controller : Controller
+        A controller with a linearisation
+        (:meth:`~maglev_control.controllers.Controller.linearise`).
+    plant : PlantModel, optional
+        The plant, with the ``"current"`` or ``"current_lag"`` input; default
+        ``PlantModel()``.
+    period_s : float, optional
+        Controller period [s] the controller is linearised at; default 1e-4.
+    delay_s : float, optional
+        The loop's delay [s], finite and >= 0; default 0.
+    pade_order : int, optional
+        Order of the Padé approximation of the delay, an integer in [1, 20]; default
+        None (the delay is left out of the objects).
+
+    Returns
+    -------
+    ControlLoop
+        Plant, controller, open and closed loop as ``control.TransferFunction``.
+
+    Raises
+    ------
+    ImportError
+        When python-control is not installed.
+    ParameterError
+        When ``delay_s`` or ``pade_order`` is out of range, or the plant's input model
+        is not supported.
+    ConfigurationError
+        When the controller has no linearisation.
+    """
     try:
         import control as ct
     except ImportError as exc:  # pragma: no cover - depends on the environment

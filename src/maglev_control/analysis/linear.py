@@ -37,7 +37,24 @@ __all__ = ["LoopModel", "DelayMargin", "loop_model", "state_delay_loop", "delay_
 @dataclass(frozen=True)
 class LoopModel:
     """``Delta(s) = P(s) + Q(s) e^(-s tau) + R e^(-2 s tau)``; coefficients highest power
-    first. ``R`` (a constant, ``det A2``) appears only for the 2x2 state-delay term."""
+    first. ``R`` (a constant, ``det A2``) appears only for the 2x2 state-delay term.
+
+    Attributes
+    ----------
+    P : numpy.ndarray
+        Coefficients of ``P(s)``, the undelayed part (``D_p D_c``), highest power first.
+    Q : numpy.ndarray
+        Coefficients of ``Q(s)``, the part with ``e^(-s tau)`` (``N_p N_c``).
+    controller : str
+        Name of the linearised controller ("" if not given).
+    notes : tuple of str
+        What the linearisation froze or left out.
+    R : float
+        Coefficient of ``e^(-2 s tau)`` (``det A2`` of the state-delay form; default 0).
+    location : {"measurement", "state"}
+        Where the delay acts: on the measurement (:func:`loop_model`) or on the state
+        (:func:`state_delay_loop`).
+    """
 
     P: np.ndarray
     Q: np.ndarray
@@ -47,16 +64,51 @@ class LoopModel:
     location: str = "measurement"
 
     def delta(self, s: complex, tau: float) -> complex:
+        """The characteristic quasi-polynomial ``Delta(s)`` at delay ``tau``.
+
+        Parameters
+        ----------
+        s : complex
+            Point of the complex plane [1/s].
+        tau : float
+            The delay [s].
+
+        Returns
+        -------
+        complex
+            ``P(s) + Q(s) e^(-s tau) + R e^(-2 s tau)``.
+        """
         z = np.exp(-s * tau)
         return np.polyval(self.P, s) + np.polyval(self.Q, s) * z + self.R * z * z
 
     def roots_without_delay(self) -> np.ndarray:
+        """Roots of ``Delta(s)`` at ``tau = 0``, i.e. of ``P + Q + R``.
+
+        Returns
+        -------
+        numpy.ndarray of complex
+            The closed-loop poles without delay [1/s].
+        """
         return np.roots(np.polyadd(np.polyadd(self.P, self.Q), [self.R]))
 
 
 @dataclass(frozen=True)
 class DelayMargin:
-    """Result of :func:`delay_margin`."""
+    """Result of :func:`delay_margin`.
+
+    Attributes
+    ----------
+    tau_s : float
+        The exact delay margin [s]; inf: stable for every delay; 0: unstable without
+        delay.
+    omega_rad_s : float
+        Frequency of the oscillation born at the margin [rad/s] (NaN if none).
+    stable_without_delay : bool
+        Whether every root of ``P + Q + R`` has a negative real part.
+    crossings : tuple of (float, float)
+        ``(omega [rad/s], smallest delay [s])`` of every crossing frequency, sorted by
+        delay.
+    """
 
     tau_s: float  # inf: delay-independent stability; 0: unstable without delay
     omega_rad_s: float  # frequency of the oscillation born at the margin (nan if none)
@@ -65,6 +117,7 @@ class DelayMargin:
 
     @property
     def frequency_Hz(self) -> float:
+        """``omega_rad_s`` in [Hz]."""
         return self.omega_rad_s / (2 * math.pi)
 
 
@@ -86,7 +139,31 @@ def plant_polynomials(plant: PlantModel) -> tuple[np.ndarray, np.ndarray]:
 
 def loop_model(controller: Controller, plant: PlantModel | None = None,
                period_s: float = 1e-4) -> LoopModel:
-    """The closed loop of ``controller`` on ``plant`` about the target gap."""
+    """The closed loop of ``controller`` on ``plant`` about the target gap.
+
+    Parameters
+    ----------
+    controller : Controller
+        A controller with a linearisation
+        (:meth:`~maglev_control.controllers.Controller.linearise`).
+    plant : PlantModel, optional
+        The plant, with the ``"current"`` or ``"current_lag"`` input; default
+        ``PlantModel()``.
+    period_s : float, optional
+        Controller period [s] the controller is linearised at; default 1e-4.
+
+    Returns
+    -------
+    LoopModel
+        ``P = D_p D_c``, ``Q = N_p N_c``, with the controller's name and notes.
+
+    Raises
+    ------
+    ParameterError
+        When the plant's input is neither ``"current"`` nor ``"current_lag"``.
+    ConfigurationError
+        When the controller has no linearisation.
+    """
     plant = PlantModel() if plant is None else plant
     Np, Dp = plant_polynomials(plant)
     Nc, Dc, notes = controller.linearise(plant, period_s)
@@ -125,7 +202,21 @@ def _margin_quadratic(loop: LoopModel) -> DelayMargin:
 
 
 def delay_margin(loop: LoopModel) -> DelayMargin:
-    """Exact delay margin of ``P(s) + Q(s) e^(-s tau) [+ R e^(-2 s tau)]`` (module docs)."""
+    """Exact delay margin of ``P(s) + Q(s) e^(-s tau) [+ R e^(-2 s tau)]`` (module docs).
+
+    With ``R != 0`` the crossings are searched on a logarithmic grid from 1e-4 to
+    1e6 rad/s and refined.
+
+    Parameters
+    ----------
+    loop : LoopModel
+        The loop, from :func:`loop_model` or :func:`state_delay_loop`.
+
+    Returns
+    -------
+    DelayMargin
+        The margin, the frequency of its crossing and every crossing.
+    """
     P, Q = loop.P, loop.Q
     stable0 = bool(np.all(loop.roots_without_delay().real < 0))
     if not stable0:
@@ -171,6 +262,29 @@ def state_delay_loop(controller: Controller, plant: PlantModel | None = None,
     ``A_cl`` is the loop closed by a static law ``I = (c0 + c1 s) E`` (pd, smc with the
     pd surface, lqr without integral, arc) without measurement delay; ``A2`` defaults
     to the plant's. ``det(sI - A_cl - A2 z) = P(s) + Q(s) z + det(A2) z^2``.
+
+    Parameters
+    ----------
+    controller : Controller
+        A controller whose linearisation is a static law ``c0 + c1 s``.
+    plant : PlantModel, optional
+        The plant, with the ``"current"`` input; default ``PlantModel()``.
+    A2 : array_like, shape (2, 2), optional
+        Delayed-state matrix acting on ``X = (gap deviation, velocity)``; default
+        ``plant.state_delay.matrix``.
+    period_s : float, optional
+        Controller period [s] the controller is linearised at; default 1e-4.
+
+    Returns
+    -------
+    LoopModel
+        The loop with ``R = det(A2)`` and ``location="state"``.
+
+    Raises
+    ------
+    ParameterError
+        When the plant's input is not ``"current"``, ``A2`` is not 2x2, or the
+        controller has dynamics of its own.
     """
     plant = PlantModel() if plant is None else plant
     if plant.input != "current":
@@ -202,7 +316,33 @@ def state_delay_loop(controller: Controller, plant: PlantModel | None = None,
 
 def quasi_polynomial_root(loop: LoopModel, tau: float, s0: complex, tol: float = 1e-12,
                           max_iter: int = 100) -> complex:
-    """A root of ``Delta(s)`` near ``s0`` by Newton's method."""
+    """A root of ``Delta(s)`` near ``s0`` by Newton's method.
+
+    The Newton step is limited to half of ``max(1, |s|)``.
+
+    Parameters
+    ----------
+    loop : LoopModel
+        The loop.
+    tau : float
+        The delay [s].
+    s0 : complex
+        Starting point [1/s].
+    tol : float, optional
+        Convergence when the step is at most ``tol * max(1, |s|)``; default 1e-12.
+    max_iter : int, optional
+        Most Newton iterations; default 100.
+
+    Returns
+    -------
+    complex
+        The root [1/s].
+
+    Raises
+    ------
+    ArithmeticError
+        When Newton's method does not converge in ``max_iter`` iterations.
+    """
     P, Q = loop.P, loop.Q
     dP, dQ = np.polyder(P), np.polyder(Q) if len(Q) > 1 else np.zeros(1)
     s = complex(s0)
@@ -224,10 +364,31 @@ def quasi_polynomial_root(loop: LoopModel, tau: float, s0: complex, tol: float =
 def rightmost_roots(loop: LoopModel, taus: np.ndarray, n: int = 4) -> np.ndarray:
     """The ``n`` rightmost roots continued from ``tau = 0`` along ``taus`` (ascending).
 
-    Returns an array (len(taus), n) of complex roots. Each root of ``P + Q`` at
-    ``tau = 0`` is followed by Newton's method in small steps of ``tau`` (roots of a
-    retarded system that appear from ``Re s = -inf`` as ``tau`` grows stay far left
-    over the delays of interest and are not followed).
+    Each root of ``P + Q + R`` at ``tau = 0`` is followed by Newton's method in small steps
+    of ``tau`` (roots of a retarded system that appear from ``Re s = -inf`` as ``tau``
+    grows stay far left over the delays of interest and are not followed).
+
+    Parameters
+    ----------
+    loop : LoopModel
+        The loop.
+    taus : array_like
+        Delays [s], ascending and >= 0.
+    n : int, optional
+        Number of roots followed: the ``n`` rightmost at ``tau = 0``; default 4.
+
+    Returns
+    -------
+    numpy.ndarray of complex, shape (len(taus), n)
+        Row ``i``: the followed roots at ``taus[i]`` [1/s] (fewer than ``n`` columns
+        when the loop has fewer roots without delay).
+
+    Raises
+    ------
+    ParameterError
+        When ``taus`` is not ascending or has a negative delay.
+    ArithmeticError
+        When Newton's method does not converge for a root (after one retry).
     """
     taus = np.asarray(taus, dtype=float)
     if np.any(np.diff(taus) < 0) or taus[0] < 0:
@@ -263,6 +424,20 @@ def stability_chart(loop: LoopModel, gains: np.ndarray, taus: np.ndarray) -> np.
 
     Row ``i`` is the loop ``P + g_i Q e^(-s tau)`` (the controller's linear part scaled by
     ``g_i``): stable where it is stable without delay and ``tau`` is below its margin.
+
+    Parameters
+    ----------
+    loop : LoopModel
+        The loop at gain factor 1.
+    gains : array_like
+        Loop-gain factors ``g_i`` (dimensionless) multiplying ``Q``.
+    taus : array_like
+        Delays [s].
+
+    Returns
+    -------
+    numpy.ndarray of bool, shape (len(gains), len(taus))
+        True where the loop with gain ``gains[i]`` is stable at delay ``taus[j]``.
     """
     grid = np.zeros((len(gains), len(taus)), dtype=bool)
     for i, g in enumerate(gains):

@@ -22,9 +22,29 @@ def lyapunov_krasovskii(result: SimulationResult, design: ArcDesign, tau_s: floa
     signal. ``eta`` is the bound of Theorem 2 that ``eta_hat`` never exceeds; by
     default the largest ``eta_hat`` of the run.
 
+    Parameters
+    ----------
+    result : SimulationResult
+        A run of an ``arc`` or ``arc-paper`` controller (with the ``eta_hat_N`` signal).
+    design : ArcDesign
+        The controller's design (:func:`~maglev_control.design.design_arc`): ``P``,
+        ``J`` and the length unit of ``E``.
+    tau_s : float
+        The delay of the integral term [s] (0: no delay term).
+    xi : float
+        Adaptation gain ``xi`` of the adaptive law (the controller's ``xi``), in the design's units.
+    eta : float, optional
+        Bound ``eta`` of Theorem 2 [N]; default the largest ``eta_hat`` of the run.
+
     Returns
     -------
-    dict with ``time``, ``V`` and its three terms ``V_state``, ``V_delay``, ``V_adapt``.
+    dict of str to numpy.ndarray
+        ``time`` [s], ``V`` and its three terms ``V_state``, ``V_delay``, ``V_adapt``.
+
+    Raises
+    ------
+    ValueError
+        When the result has no ``eta_hat_N`` signal.
     """
     if "eta_hat_N" not in result.signals:
         raise ValueError("the result has no 'eta_hat_N' signal: run an arc or arc-paper "

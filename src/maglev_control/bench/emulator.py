@@ -37,9 +37,16 @@ class PlantEmulator:
         Any input model, one point; the bench default is the chopper's first-order
         current loop (``input="current_lag"``). The ``A2 X(t - tau)`` term is rejected.
     dt_s : float
-        RK4 step [s] (default 10 us, as offline).
+        RK4 step [s] (default 10 us, as offline); must lie in (0, 1e-3] s.
     initial_state : (gap_m, velocity_m_s, current_A) or None
-        Default: resting on the skids.
+        Initial gap [m], velocity [m/s] and coil current [A], checked against the
+        plant's gap limits. Default: resting on the skids.
+
+    Raises
+    ------
+    ConfigurationError
+        For a plant with an active ``state_delay``, more than one levitation point, or
+        ``dt_s`` outside (0, 1e-3] s.
     """
 
     def __init__(self, plant: PlantModel, dt_s: float = 1e-5,
@@ -101,6 +108,8 @@ class PlantEmulator:
 
     @property
     def status(self) -> str:
+        """``"completed"`` while the run goes on, else what ended it (``"rail_contact"``,
+        ``"skid_contact"``, ``"diverged"``)."""
         return EL.STATUS_NAMES[self._status]
 
     @property
@@ -109,7 +118,23 @@ class PlantEmulator:
         return bool(self._S[6, 0] < self._p[M.LIFT])
 
     def advance_to(self, t_s: float) -> str:
-        """Integrate up to the last whole step at or before ``t_s``; return the status."""
+        """Integrate up to the last whole step at or before ``t_s``; return the status.
+
+        The coil-current command is held constant over the steps. Once the run has
+        ended (a contact), nothing is integrated any more.
+
+        Parameters
+        ----------
+        t_s : float
+            Emulated time to advance to [s]; a time at or before the current one does
+            nothing.
+
+        Returns
+        -------
+        str
+            The status after the advance (see :attr:`status`): ``"completed"`` while
+            the magnet is free, else the contact that ended the run.
+        """
         if self._status != EL.ST_COMPLETED:
             return self.status
         n = int(math.floor((t_s - self._t) / self.dt_s + 1e-9))

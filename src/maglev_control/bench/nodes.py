@@ -67,6 +67,19 @@ class ChunkLog:
 
     ``<name>.json`` names the columns. :func:`read_log` reads whatever was
     flushed, dropping a half-written last row.
+
+    Parameters
+    ----------
+    run_dir : Path
+        Directory of the files (it must exist).
+    name : str
+        Log name: the files are ``<name>.f64`` and ``<name>.json``.
+    columns : tuple of str
+        Column names; every row has one float per column.
+    flush_every_s : float
+        Longest time between flushes [s] (default 0.2 s), checked when a row is added.
+    capacity : int
+        Rows buffered in memory; a full buffer is flushed at once (default 4096).
     """
 
     def __init__(self, run_dir: Path, name: str, columns: tuple[str, ...],
@@ -80,12 +93,14 @@ class ChunkLog:
         self._last = clock()
 
     def add(self, *row: float) -> None:
+        """Append one row (one float per column); flushes when due."""
         self._buf[self._n] = row
         self._n += 1
         if self._n == self._buf.shape[0] or clock() - self._last > self._every:
             self.flush()
 
     def flush(self) -> None:
+        """Write the buffered rows to the file now."""
         if self._n:
             self._f.write(self._buf[: self._n].tobytes())
             self._f.flush()
@@ -93,13 +108,28 @@ class ChunkLog:
         self._last = clock()
 
     def close(self) -> None:
+        """Flush and close the file (again: nothing)."""
         if not self._f.closed:
             self.flush()
             self._f.close()
 
 
 def read_log(run_dir: Path, name: str) -> dict[str, np.ndarray]:
-    """Columns of a :class:`ChunkLog` (empty arrays when nothing was written)."""
+    """Columns of a :class:`ChunkLog` (empty arrays when nothing was written).
+
+    Parameters
+    ----------
+    run_dir : Path
+        Directory of the log.
+    name : str
+        Log name (``<name>.json`` and ``<name>.f64``).
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        Column name to its values (every whole row flushed); an empty dict when the
+        log's ``<name>.json`` does not exist.
+    """
     run_dir = Path(run_dir)
     head = run_dir / f"{name}.json"
     if not head.exists():
@@ -188,8 +218,29 @@ class _NodeRun:
 
 def set_scheduling(mode: str, spin_ok: bool = True) -> str:
     """Give the calling thread the CPU scheduling ``mode`` asks for (``BenchConfig.
-    scheduling``); return what it got, in words. ``spin_ok``: the node's busy-wait is
-    short enough for a real-time thread (``auto`` falls back to normal when not)."""
+    scheduling``); return what it got, in words.
+
+    Parameters
+    ----------
+    mode : {"auto", "realtime", "normal"}
+        ``realtime``: ``SCHED_FIFO`` at :data:`~.config.REALTIME_PRIORITY` or an error;
+        ``auto``: ``SCHED_FIFO`` where the OS allows it (and ``spin_ok``), else normal;
+        ``normal``: leave the scheduling as it is.
+    spin_ok : bool
+        The node's busy-wait is short enough for a real-time thread (``auto`` falls
+        back to normal when not; default True).
+
+    Returns
+    -------
+    str
+        What the thread got: ``"SCHED_FIFO <priority>"``, or ``"normal"`` with the
+        reason in parentheses when real-time scheduling was not taken.
+
+    Raises
+    ------
+    ConfigurationError
+        With ``mode="realtime"`` where the OS has no ``SCHED_FIFO`` or refuses it.
+    """
     from ..errors import ConfigurationError
     from .config import REALTIME_PRIORITY
 
@@ -248,7 +299,20 @@ def _extra_delays(cfg, n: int) -> np.ndarray:
 def arbitration_delays(cfg, n: int) -> np.ndarray:
     """Queueing + transmission delay of the sensor frame on a CAN bus at ``bitrate``
     carrying the loop frames and background traffic at ``bus_load`` (the package's
-    discrete-event bus, :meth:`BenchConfig.can_model`)."""
+    discrete-event bus, :meth:`BenchConfig.can_model`).
+
+    Parameters
+    ----------
+    cfg : BenchConfig
+        The run's settings (``bus_load``, ``bitrate``, ``sensor_period_s``, ``seed``).
+    n : int
+        Number of sensor samples.
+
+    Returns
+    -------
+    numpy.ndarray
+        Delay of each of the ``n`` sensor frames [s] (NaN: the bus lost the frame).
+    """
     from ..canbus.traffic import SENSOR_NAME
 
     bus = cfg.can_model().bus(cfg.sensor_period_s, cfg.seed)
@@ -260,7 +324,24 @@ def arbitration_delays(cfg, n: int) -> np.ndarray:
 
 def plant_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
                ctl: dict[str, Any], as_process: bool) -> None:
-    """The plant node (see module docs); writes ``plant_*`` logs and ``plant_status.json``."""
+    """The plant node (see module docs); writes ``plant_*`` logs and ``plant_status.json``.
+
+    Parameters
+    ----------
+    cfg_dict : dict
+        The run's :class:`~.config.BenchConfig` as keyword arguments (``safe_band_m`` a
+        tuple).
+    link : dict
+        Interface settings (:func:`~.link.resolve_channel`).
+    run_dir : str
+        Directory the node writes its logs and its status file to.
+    ctl : dict
+        The supervisor's control block (:func:`~.control.control_block`) plus this
+        node's ``"ready"`` flag and ``"own_process"``.
+    as_process : bool
+        The node runs as a process of its own (signals handled, scheduling taken);
+        False: as a thread of the supervisor's process.
+    """
     from ..engine._rng import normal_py
     from .emulator import PlantEmulator
     from .link import COMMAND_ID, SENSOR_ID, Codec, Unwrapper, open_bus
@@ -500,7 +581,25 @@ def _send(bus, payload: bytes, can_id: int) -> None:
 
 def controller_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
                     ctl: dict[str, Any], as_process: bool) -> None:
-    """The controller node (see module docs); writes ``controller_*`` logs."""
+    """The controller node (see module docs); writes ``controller_*`` logs and
+    ``controller_status.json``.
+
+    Parameters
+    ----------
+    cfg_dict : dict
+        The run's :class:`~.config.BenchConfig` as keyword arguments (``safe_band_m`` a
+        tuple).
+    link : dict
+        Interface settings (:func:`~.link.resolve_channel`).
+    run_dir : str
+        Directory the node writes its logs and its status file to.
+    ctl : dict
+        The supervisor's control block (:func:`~.control.control_block`) plus this
+        node's ``"ready"`` flag and ``"own_process"``.
+    as_process : bool
+        The node runs as a process of its own (signals handled, scheduling taken);
+        False: as a thread of the supervisor's process.
+    """
     from ..controllers import get_controller
     from ..engine._reference import law_runner
     from .link import COMMAND_ID, SENSOR_ID, Codec, Unwrapper, open_bus
@@ -603,7 +702,25 @@ def controller_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str
 
 def background_node(cfg_dict: dict[str, Any], link: dict[str, Any], run_dir: str,
                     ctl: dict[str, Any], as_process: bool) -> None:
-    """Background frames at ``bus_load`` (rate-monotonic set of the CAN model)."""
+    """Background frames at ``bus_load`` (rate-monotonic set of the CAN model), random
+    payloads; writes ``background_status.json``.
+
+    Parameters
+    ----------
+    cfg_dict : dict
+        The run's :class:`~.config.BenchConfig` as keyword arguments (``safe_band_m`` a
+        tuple).
+    link : dict
+        Interface settings (:func:`~.link.resolve_channel`).
+    run_dir : str
+        Directory the node writes its logs and its status file to.
+    ctl : dict
+        The supervisor's control block (:func:`~.control.control_block`) plus this
+        node's ``"ready"`` flag and ``"own_process"``.
+    as_process : bool
+        The node runs as a process of its own (signals handled, scheduling taken);
+        False: as a thread of the supervisor's process.
+    """
     from .link import open_bus
 
     node = _NodeRun("background", cfg_dict, run_dir, as_process, frames=0)

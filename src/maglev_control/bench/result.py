@@ -80,7 +80,38 @@ def _stalls(times: np.ndarray, period_s: float) -> dict[str, Any]:
 
 @dataclass
 class BenchResult:
-    """One bench run (see module docs)."""
+    """One bench run (see module docs).
+
+    Attributes
+    ----------
+    run : SimulationResult
+        The trajectory at the sensor instants (true state, command acting, what the
+        sensor sent); with ``nodes="controller"``, what the controller measured at its
+        ticks.
+    timing : dict
+        Timing statistics (module docs): per quantity a dict of ``n``, ``mean``,
+        ``std``, ``min``, ``median``, ``p99``, ``max`` [s], plus counts
+        (``missed_deadlines``, ``skipped_ticks``, lost frames), ``achieved_rate_Hz``
+        [Hz] and ``stalls``.
+    ticks : dict of str to numpy.ndarray
+        The controller's per-tick log (:data:`~.nodes.TICK_COLUMNS` and ``signal_*``;
+        times [s] from the start).
+    samples : dict of str to numpy.ndarray
+        The plant's per-sample log (:data:`~.nodes.SAMPLE_COLUMNS`; SI units).
+    commands : dict of str to numpy.ndarray
+        The commands the plant received (:data:`~.nodes.CMD_COLUMNS`).
+    config : BenchConfig
+        The run's settings.
+    link : dict
+        The interface settings the nodes used.
+    node_status : dict
+        Each node's final status (``status``, ``message``, ``scheduling``, ...;
+        ``exit_code`` for a node that died).
+    wall_s : float
+        Wall-clock time of the whole run, start-up and shutdown included [s].
+    files : dict of str to str
+        What :meth:`write` wrote last: kind to path (empty before).
+    """
 
     run: SimulationResult
     timing: dict[str, Any]
@@ -95,10 +126,22 @@ class BenchResult:
 
     @property
     def status(self) -> str:
+        """How the run ended (the trajectory's status)."""
         return self.run.status
 
     def latency_trace(self) -> tuple[np.ndarray, float]:
-        """``(ages, actuation_delay_s)`` for the offline replay (see module docs)."""
+        """``(ages, actuation_delay_s)`` for the offline replay (see module docs).
+
+        Returns
+        -------
+        ages : numpy.ndarray
+            Measurement age of each tick ``j T`` of the run [s]: its loop latency minus
+            ``actuation_delay_s`` (ticks before the first sample: the initial state;
+            a skipped tick or lost command: the previous command's age, one period on).
+        actuation_delay_s : float
+            The constant actuation delay [s]: the smallest loop latency, rounded down
+            to ``dt_s`` (0 when no command arrived).
+        """
         cfg = self.config
         T = cfg.period_s
         n = int(math.floor(self.run.t_end * cfg.rate_Hz + 1e-9))
@@ -127,7 +170,15 @@ class BenchResult:
 
     def warnings(self) -> list[str]:
         """What may make this run's outcome the machine's, not the controller's: a node
-        held off the CPU (``timing["stalls"]``) shortly before a run ended early."""
+        held off the CPU (``timing["stalls"]``) shortly before a run ended early.
+
+        Returns
+        -------
+        list of str
+            One sentence per node stalled for at least :data:`STALL_WARN_S` within
+            :data:`STALL_WINDOW_S` before the run ended or began landing; empty for a
+            completed or interrupted run.
+        """
         out = []
         r = self.run
         if r.status in ("completed", "interrupted"):
@@ -146,6 +197,17 @@ class BenchResult:
         return out
 
     def summary(self) -> dict[str, Any]:
+        """The run's headline numbers.
+
+        Returns
+        -------
+        dict
+            JSON-safe: status and message, end time ``t_end_s`` [s], controller,
+            interface, nominal and achieved rate [Hz], tick jitter (std, p99) [us], loop
+            latency (median, p99, max) [ms], missed deadlines, skipped ticks, lost sensor
+            frames, final gap ``gap_final_mm`` [mm], ``wall_s`` [s], the node status and
+            :meth:`warnings`.
+        """
         t = self.timing
         return json_safe({
             "status": self.run.status, "message": self.run.message, "t_end_s": self.run.t_end,
@@ -165,7 +227,24 @@ class BenchResult:
 
     def write(self, out_dir: str | Path, figures: bool = True) -> dict[str, str]:
         """Trajectory CSV (+ Parquet when pyarrow is there), per-tick timing CSV, the
-        latency trace CSV, ``bench_summary.json`` and the figures."""
+        latency trace CSV, ``bench_summary.json`` and the figures.
+
+        The latency trace is written for ``nodes="both"`` only (it needs both ends'
+        records); the figures when ``figures`` and the run has more than one sample.
+
+        Parameters
+        ----------
+        out_dir : str or Path
+            Output directory (created when missing); existing files are overwritten.
+        figures : bool
+            Also draw ``bench.png`` and ``bench_timing.png`` (default True).
+
+        Returns
+        -------
+        dict of str to str
+            Kind (``trajectory_csv``, ``ticks_csv``, ``summary_json``, ...) to the path
+            written; also kept in :attr:`files`.
+        """
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         files = {"trajectory_csv": str(self.run.to_csv(out / "bench_trajectory.csv"))}
@@ -207,7 +286,29 @@ def _status(raw: Path, name: str) -> dict[str, Any]:
 
 def assemble(raw: str | Path, wall_s: float = 0.0, interrupted: bool = False,
              deaths: dict[str, Any] | None = None) -> BenchResult:
-    """Build the result from a run directory's node logs (also after a crash)."""
+    """Build the result from a run directory's node logs (also after a crash).
+
+    Parameters
+    ----------
+    raw : str or Path
+        The run's raw directory (``out_dir/raw`` of :func:`~.supervisor.run_bench`): its
+        ``config.json``, node logs and status files.
+    wall_s : float
+        Wall-clock time of the run [s], kept in the result (default 0).
+    interrupted : bool
+        The run was stopped by Ctrl-C: a run that would otherwise count as completed
+        gets status ``interrupted`` (default False).
+    deaths : dict or None
+        Node name to the exit code of a node that died during the run (recorded in its
+        ``node_status`` as ``exit_code``).
+
+    Returns
+    -------
+    BenchResult
+        Timing, logs and the trajectory; the status is the plant node's (the
+        controller node's with ``nodes="controller"``), ``plant_lost`` when the plant
+        node left no status or never started.
+    """
     raw = Path(raw)
     meta = json.loads((raw / "config.json").read_text())
     cd = dict(meta["config"])
@@ -378,7 +479,29 @@ def _controller_view(tk, ctrl, plant, status, cfg, meta, nstat) -> SimulationRes
 
 
 def replay_offline(bench: BenchResult) -> SimulationResult:
-    """The bench run replayed by the offline engine (see module docs)."""
+    """The bench run replayed by the offline engine (see module docs).
+
+    The same controller, plant, sensor-noise levels and DBC quantisation at the
+    bench's rate, with
+    the bench's per-tick latencies (:meth:`BenchResult.latency_trace`) as a
+    ``TraceDelay(of="tick")`` and its constant actuation delay.
+
+    Parameters
+    ----------
+    bench : BenchResult
+        A run with ``nodes="both"`` and at least two ticks.
+
+    Returns
+    -------
+    SimulationResult
+        The offline run, ``floor(t_end * rate_Hz)`` controller periods long (the
+        bench run's whole ticks).
+
+    Raises
+    ------
+    ConfigurationError
+        For a run of one node only, or one too short to replay.
+    """
     from ..delay import TraceDelay
     from ..engine import simulate
     from ..sensors import SensorModel
@@ -407,7 +530,27 @@ def replay_offline(bench: BenchResult) -> SimulationResult:
 
 def compare_offline(bench: BenchResult, offline: SimulationResult,
                     settle_after_s: float = 1.0) -> dict[str, Any]:
-    """How closely the offline replay follows the bench, on the bench's sample instants."""
+    """How closely the offline replay follows the bench, on the bench's sample instants.
+
+    Parameters
+    ----------
+    bench : BenchResult
+        The bench run.
+    offline : SimulationResult
+        Its replay (:func:`replay_offline`), interpolated to the bench's samples up to
+        the earlier of the two end times.
+    settle_after_s : float
+        Start of the after-settling window [s] for ``gap_rms_diff_after_settle_um``
+        (default 1 s).
+
+    Returns
+    -------
+    dict
+        JSON-safe: both statuses, ``compared_until_s`` [s], gap RMS and largest
+        difference [um] (also after settling), the largest gap difference as a
+        percentage of the lift (initial gap minus reference), and the coil-current RMS
+        difference [A]; None where there is nothing to compare.
+    """
     t = bench.run.time
     t_max = min(bench.run.t_end, offline.t_end)
     m = t <= t_max

@@ -32,7 +32,11 @@ _READY_TIMEOUT_S = 120.0  # first start compiles the kernels (cold cache: about 
 
 
 class BenchError(MaglevError, RuntimeError):
-    """A bench node failed to start or crashed."""
+    """A bench node failed to start, or a node thread did not stop.
+
+    A node that dies during the run does not raise: its exit code is in the result's
+    ``node_status``.
+    """
 
 
 def _live_printer(cfg: BenchConfig, stream) -> Any:
@@ -62,7 +66,34 @@ def run_bench(cfg: BenchConfig, out_dir: str | Path, *, live: bool | None = None
     """Run the bench once; return a :class:`~.result.BenchResult` (also written to
     ``out_dir``: raw node logs under ``out_dir/raw``).
 
-    ``_after_start(nodes)`` is a test hook called once the nodes run (e.g. to kill one).
+    Parameters
+    ----------
+    cfg : BenchConfig
+        The run's settings.
+    out_dir : str or Path
+        Output directory (created when missing); the files of an earlier run in
+        ``out_dir/raw`` are deleted first.
+    live : bool or None
+        Print a live status line to stderr; None (default): ``cfg.live``.
+    _after_start : callable or None
+        Test hook: ``_after_start(nodes)`` is called once with ``{name: thread or
+        process}`` after the start (e.g. to kill a node).
+
+    Returns
+    -------
+    BenchResult
+        The run, after :meth:`~.result.BenchResult.write` into ``out_dir``.
+
+    Raises
+    ------
+    BenchError
+        When a node ends before the start, the nodes are not ready within 120 s, or a
+        node thread does not stop at the end.
+    ConfigurationError
+        For a ``cfg`` that is not a :class:`BenchConfig`, or a hardware interface
+        that cannot be opened.
+    KeyboardInterrupt
+        After Ctrl-C, once the (interrupted) run is assembled and written.
     """
     from .result import assemble
 

@@ -58,22 +58,26 @@ class Message:
     Parameters
     ----------
     name : str
+        Message name (unique on a bus; the key of its log).
     can_id : int
         Identifier: lower wins arbitration (11-bit unless ``extended``).
     n_bytes : int
-        Data bytes, 0..8.
+        Data bytes, 0..8 (default 8).
     period_s : float
-        Period (periodic) or mean inter-arrival time (sporadic) [s].
+        Period (periodic) or mean inter-arrival time (sporadic) [s] (default 1 ms; > 0).
     phase_s, jitter_s : float
-        First activation [s] and largest release jitter [s].
+        First activation [s] and largest release jitter [s] (default 0; >= 0).
     drift_ppm : float
         Clock drift of the sending node [ppm] (periodic messages).
     kind : {"periodic", "sporadic"}
+        Periodic activations (default) or exponential inter-arrival times.
     buffer : {"fifo", "overwrite"}
+        Transmit buffer: a queue of ``queue_length`` frames (default) or a one-frame
+        mailbox whose frame a new release replaces.
     queue_length : int
-        Capacity of the FIFO buffer.
+        Capacity of the FIFO buffer (default 16; >= 1).
     extended : bool
-        29-bit identifier.
+        29-bit identifier (default False).
     payload : callable or None
         ``payload(k, rng) -> bytes`` for instance ``k``; default: uniformly random bytes.
     """
@@ -113,13 +117,40 @@ class Message:
             raise ParameterError(f"message {self.name!r}: queue_length must be >= 1")
 
     def worst_case_time(self, bitrate: int) -> float:
-        """Worst-case frame time C [s] (Davis et al.), interframe space included."""
+        """Worst-case frame time C [s] (Davis et al.), interframe space included.
+
+        Parameters
+        ----------
+        bitrate : int
+            Bit rate [bit/s].
+
+        Returns
+        -------
+        float
+            Worst-case stuffed frame length over the bit rate [s].
+        """
         return worst_case_bits(self.n_bytes, self.extended) / bitrate
 
 
 @dataclass
 class MessageLog:
-    """What happened to every instance of one message (arrays, one entry per instance)."""
+    """What happened to every instance of one message (arrays, one entry per instance).
+
+    Attributes
+    ----------
+    activation : numpy.ndarray
+        Activation (sample) time [s].
+    release : numpy.ndarray
+        Time the frame was queued for transmission [s].
+    start : numpy.ndarray
+        Start of its (last) transmission attempt [s]; NaN if never sent.
+    reception : numpy.ndarray
+        Reception time [s] (end of the end-of-frame field); NaN if lost.
+    lost : numpy.ndarray
+        bool: overwritten, dropped from a full queue, or unsent at the end.
+    retransmissions : numpy.ndarray
+        int: attempts hit by a bit error and repeated.
+    """
 
     activation: np.ndarray  # sample time [s]
     release: np.ndarray  # queued for transmission [s]
@@ -136,7 +167,32 @@ class MessageLog:
 
 @dataclass
 class BusResult:
-    """Output of :meth:`CanBus.run`."""
+    """Output of :meth:`CanBus.run`.
+
+    Attributes
+    ----------
+    bitrate : int
+        Bit rate [bit/s].
+    duration_s : float
+        Simulated time [s].
+    busy_s : float
+        Time the bus carried frames, error frames and interframe spaces [s], within
+        ``duration_s``.
+    frames_sent : int
+        Frames received without error.
+    error_frames : int
+        Transmission attempts hit by a bit error.
+    logs : dict of str to MessageLog
+        Each message's per-instance record, by message name.
+    hop_latency_s : float
+        Software latency of both hops together [s] (twice the bus's per-hop value),
+        added by :meth:`delays`.
+    wall_s : float
+        Wall-clock time of the simulation [s].
+    offered_s : float
+        Frame time of every released frame [s], also those later overwritten or
+        dropped.
+    """
 
     bitrate: int
     duration_s: float
@@ -151,7 +207,7 @@ class BusResult:
 
     @property
     def load(self) -> float:
-        """Carried bus load: busy time over simulated time."""
+        """Carried bus load: busy time over simulated time (a fraction, 0..1)."""
         return self.busy_s / self.duration_s
 
     @property
@@ -161,12 +217,36 @@ class BusResult:
         return self.offered_s / self.duration_s
 
     def delays(self, name: str) -> np.ndarray:
-        """Per-instance delay of message ``name`` incl. both hops' latency [s], NaN = lost."""
+        """Per-instance delay of message ``name`` incl. both hops' latency [s], NaN = lost.
+
+        Parameters
+        ----------
+        name : str
+            Message name.
+
+        Returns
+        -------
+        numpy.ndarray
+            Reception minus activation plus :attr:`hop_latency_s`, per instance [s];
+            NaN where the frame never arrived.
+        """
         return self.logs[name].delay + self.hop_latency_s
 
     def delay_statistics(self, name: str) -> dict[str, Any]:
         """Message ``name``'s delays [s] of the instances that arrived (mean, p50, p99,
-        max; None when none did) and how many were lost or overwritten."""
+        max; None when none did) and how many were lost or overwritten.
+
+        Parameters
+        ----------
+        name : str
+            Message name.
+
+        Returns
+        -------
+        dict
+            ``mean``, ``p50``, ``p99``, ``max`` [s] (float or None), ``samples`` (the
+            instances) and ``lost`` (int).
+        """
         d = self.delays(name)
         ok = ~self.logs[name].lost
         dl = d[ok]
@@ -193,7 +273,13 @@ class CanBus:
     hop_latency_s : float
         Software latency per hop [s]; sender and receiver add ``2 * hop_latency_s``.
     seed : int
-        Seeds jitter, sporadic arrivals, payloads and errors.
+        Seeds jitter, sporadic arrivals, payloads and errors (an integer >= 0).
+
+    Raises
+    ------
+    ParameterError
+        For no messages, duplicate identifiers or names, an unknown bit rate, or
+        ``bit_error_rate``, ``hop_latency_s`` or ``seed`` out of range.
     """
 
     def __init__(self, messages: list[Message], bitrate: str | int = "500k",
@@ -226,7 +312,14 @@ class CanBus:
 
     def compiled_payloads(self) -> list[int] | None:
         """Each message's payload kind for the compiled bus, or None when some message
-        has a payload function it does not know (then only the reference runs it)."""
+        has a payload function it does not know (then only the reference runs it).
+
+        Returns
+        -------
+        list of int or None
+            One payload code of :mod:`._compiled` per message (random bytes, the DBC
+            sensor frame, the DBC command frame), or None.
+        """
         from . import _compiled as C
         from .traffic import _command_payload, _sensor_payload
 
@@ -239,10 +332,27 @@ class CanBus:
             engine: Literal["auto", "compiled", "python"] = "auto") -> BusResult:
         """Simulate ``duration_s`` of traffic.
 
-        ``engine``: ``"compiled"`` (numba, :mod:`._compiled`: the same frame timings,
-        frame by frame, some 50x faster), ``"python"`` (this class's reference loop) or
-        ``"auto"`` (default: compiled unless a message has a payload function other than
-        random bytes or the loop's DBC frames)."""
+        Parameters
+        ----------
+        duration_s : float
+            Simulated time [s] (> 0).
+        engine : {"auto", "compiled", "python"}
+            ``"compiled"`` (numba, :mod:`._compiled`: the same frame timings, frame by
+            frame, some 50x faster), ``"python"`` (this class's reference loop) or
+            ``"auto"`` (default: compiled unless a message has a payload function other
+            than random bytes or the loop's DBC frames).
+
+        Returns
+        -------
+        BusResult
+            Every instance's timing and the bus totals.
+
+        Raises
+        ------
+        ConfigurationError
+            With ``engine="compiled"`` when a message has a payload function the
+            compiled bus does not know.
+        """
         duration_s = check_positive("duration_s", duration_s, "s")
         if engine not in ("auto", "compiled", "python"):
             raise ParameterError(f"engine must be 'auto', 'compiled' or 'python', got "

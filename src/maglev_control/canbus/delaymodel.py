@@ -34,23 +34,28 @@ class CanBusDelay(DelayModel):
     Parameters
     ----------
     load : float
-        Target total bus load in [0, 1).
+        Target total bus load in [0, 1) (default 0.6): loop frames plus background.
     bitrate : str or int
-        ``"125k"``, ``"250k"``, ``"500k"`` (default), ``"1M"``.
+        ``"125k"``, ``"250k"``, ``"500k"`` (default), ``"1M"``, or the number [bit/s].
     priority : {"lowest", "highest"} or int
-        The sensor frame's identifier relative to the background traffic.
+        The sensor frame's identifier relative to the background traffic (default
+        ``"lowest"``), or an 11-bit identifier.
     period_s : float or None
         Sensor period [s] (default 1 ms); None: the controller period.
     command_frame : bool
-        Also carry the controller-to-chopper frame (it loads the bus; its own
-        delay is not applied to the plant: the engine's actuation delay is constant).
+        Also carry the controller-to-chopper frame (default False; it loads the bus;
+        its own delay is not applied to the plant: the engine's actuation delay is
+        constant).
     buffer : {"overwrite", "fifo"}
         The sensor node's transmit buffer (default overwrite-latest mailbox).
     hop_latency_s : float
-        Software latency per hop [s] (sender and receiver: twice this).
+        Software latency per hop [s] (default 20 us; sender and receiver: twice this).
     bit_error_rate : float
+        Probability that a bit is corrupted, in [0, 1) (default 0); a hit frame is
+        retransmitted.
     jitter_fraction : float
-        Release jitter of the background messages, as a fraction of their period.
+        Release jitter of the background messages, as a fraction of their period
+        (default 0; >= 0).
     traffic_seed : int
         Seeds the background message set (the bus run itself uses the run's seed).
     shared_bus : bool
@@ -58,7 +63,13 @@ class CanBusDelay(DelayModel):
         point: one bus carries every point's sensor frame (identifiers in point order,
         all sampled at the same instants), so a point's frame may wait behind another
         point's; each point's ages come from its own frame on that bus. False: each
-        point has a bus of its own (the points' frames never meet).
+        point has a bus of its own (the points' frames never meet; default).
+
+    Raises
+    ------
+    ParameterError
+        For a ``load`` outside [0, 1), an unknown bit rate, a negative
+        ``hop_latency_s`` or ``jitter_fraction``, or a ``shared_bus`` that is not a bool.
     """
 
     name = "can"
@@ -93,7 +104,27 @@ class CanBusDelay(DelayModel):
     def messages(self, period_s: float, points: int = 1):
         """The loop's frames (``points`` sensor frames) and the background set for a
         sensor period (planned once per setting and kept: every run's bus has the same
-        frame set, and its own seed)."""
+        frame set, and its own seed).
+
+        Parameters
+        ----------
+        period_s : float
+            Sensor period [s] (also the command frame's).
+        points : int
+            Number of sensor frames, one per levitation point, 1..8 (default 1).
+
+        Returns
+        -------
+        loop : list of Message
+            The sensor frames (and the command frame), :func:`~.traffic.loop_messages`.
+        background : list of Message
+            The background set that brings the bus to ``load``.
+
+        Raises
+        ------
+        ConfigurationError
+            When the loop's own frames already exceed ``load``.
+        """
         key = (float(period_s), self.bitrate, self.load, str(self.priority),
                self.command_frame, self.buffer, self.jitter_fraction, self.traffic_seed,
                int(points))
@@ -117,6 +148,22 @@ class CanBusDelay(DelayModel):
         return cache[key]
 
     def bus(self, period_s: float, seed: int, points: int = 1) -> CanBus:
+        """The bus of one run: the planned frame set (:meth:`messages`), seeded.
+
+        Parameters
+        ----------
+        period_s : float
+            Sensor period [s].
+        seed : int
+            Seed of the bus run (jitter, payloads, bit errors; >= 0).
+        points : int
+            Number of sensor frames (default 1).
+
+        Returns
+        -------
+        CanBus
+            At this model's bit rate, bit-error rate and hop latency.
+        """
         loop, bg = self.messages(period_s, points)
         return CanBus(loop + bg, self.bitrate, bit_error_rate=self.bit_error_rate,
                       hop_latency_s=self.hop_latency_s, seed=seed)
@@ -125,7 +172,31 @@ class CanBusDelay(DelayModel):
                     points: int) -> list[DelayDraw]:
         """One bus run carrying ``points`` sensor frames: each point's ages at
         ``tick_times`` and statistics (``shared_bus``; the engine calls it once per run
-        with the first point's generator, so one point is the unshared draw)."""
+        with the first point's generator, so one point is the unshared draw).
+
+        Parameters
+        ----------
+        tick_times : numpy.ndarray
+            Controller tick instants [s]; the bus runs up to the last plus two sensor
+            periods.
+        rng : numpy.random.Generator
+            Draws the bus run's seed.
+        points : int
+            Number of levitation points (sensor frames on the bus).
+
+        Returns
+        -------
+        list of DelayDraw
+            Per point: the measurement age at each tick [s] and the statistics
+            (``achieved_load``, ``carried_load``, ``analytic_bound_s`` [s],
+            ``sensor_samples``, ``sensor_lost``).
+
+        Raises
+        ------
+        ParameterError
+            With fewer than two ticks and no ``period_s``, or (a consistency check)
+            when an age comes out non-finite or negative.
+        """
         t = np.asarray(tick_times, dtype=float)
         if t.size < 2 and self.period_s is None:
             raise ParameterError("CanBusDelay needs at least two ticks or an explicit period_s")
@@ -154,6 +225,15 @@ class CanBusDelay(DelayModel):
         return d.ages, d.stats
 
     def describe(self) -> dict[str, Any]:
+        """Name and settings, for summaries.
+
+        Returns
+        -------
+        dict
+            ``delay_model`` (``"can"``) and the settings: bit rate [bit/s], target
+            load, priority, ``period_s`` [s], command frame, buffer, ``hop_latency_s``
+            [s], bit-error rate, traffic seed and ``shared_bus``.
+        """
         d = {"delay_model": self.name, "bitrate": self.bitrate, "target_load": self.load,
              "priority": self.priority, "period_s": self.period_s,
              "command_frame": self.command_frame, "buffer": self.buffer,

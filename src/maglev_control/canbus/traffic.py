@@ -38,7 +38,13 @@ _BG_FIRST, _BG_LAST = 0x020, 0x7E0
 
 @lru_cache(maxsize=1)
 def load_dbc():
-    """The shipped DBC database (cantools)."""
+    """The shipped DBC database (cantools).
+
+    Returns
+    -------
+    cantools.database.can.Database
+        ``maglev.dbc``, loaded once and cached.
+    """
     try:
         import cantools
     except ImportError as exc:  # pragma: no cover - a core dependency
@@ -51,7 +57,24 @@ def load_dbc():
 def expected_frame_bits(can_id: int, n_bytes: int, samples: int = 64, seed: int = 0) -> float:
     """Mean stuffed length (SOF..IFS) of frames with uniformly random payloads (cached:
     planning a background set asks for it once per message, 8.5 ms of a 17 ms CAN delay
-    draw before it was)."""
+    draw before it was).
+
+    Parameters
+    ----------
+    can_id : int
+        11-bit identifier.
+    n_bytes : int
+        Data bytes, 0..8.
+    samples : int
+        Number of random payloads averaged (default 64).
+    seed : int
+        Seeds the payloads (with ``can_id``).
+
+    Returns
+    -------
+    float
+        Mean frame length [bit], interframe space included.
+    """
     rng = np.random.default_rng([seed, can_id])
     tot = 0
     for _ in range(samples):
@@ -64,7 +87,23 @@ def message_frame_bits(m: Message, samples: int = 256, seed: int = 0) -> float:
     (instances ``0 .. samples-1``) where it has a payload function, else
     :func:`expected_frame_bits` (uniformly random payloads). The loop's DBC frames
     stuff about two bits more than random bytes would: planned with random payloads,
-    the background overshot every target by about 0.004 (0.999 gave an offered 1.003)."""
+    the background overshot every target by about 0.004 (0.999 gave an offered 1.003).
+
+    Parameters
+    ----------
+    m : Message
+        The message.
+    samples : int
+        Number of instances averaged when ``m`` has a payload function (default 256;
+        random payloads use :func:`expected_frame_bits`' own 64).
+    seed : int
+        Seeds the payloads (default 0).
+
+    Returns
+    -------
+    float
+        Mean frame length [bit], interframe space included.
+    """
     if m.payload is None:
         return expected_frame_bits(m.can_id, m.n_bytes, seed=seed)
     return _payload_frame_bits(m.payload, m.can_id, m.extended, samples, seed)
@@ -114,7 +153,18 @@ def _priority_id(priority: str | int, offset: int) -> int:
 
 def sensor_name(p: int) -> str:
     """The gap-sensor frame of levitation point ``p`` (0: ``GapSensor``, then
-    ``GapSensor2``, ...)."""
+    ``GapSensor2``, ...).
+
+    Parameters
+    ----------
+    p : int
+        Levitation point index, from 0.
+
+    Returns
+    -------
+    str
+        The message name.
+    """
     return SENSOR_NAME if p == 0 else f"{SENSOR_NAME}{p + 1}"
 
 
@@ -127,6 +177,32 @@ def loop_messages(period_s: float, priority: str | int = "lowest", *, command: b
     ``priority`` sets the first sensor frame's identifier: ``"highest"`` (0x010),
     ``"lowest"`` (0x7F0) or an identifier; point ``p``'s frame gets the ``p``-th next
     one (the rear point wins arbitration), the command frame the one after them.
+
+    Parameters
+    ----------
+    period_s : float
+        Sensor (and command) period [s] (> 0).
+    priority : {"lowest", "highest"} or int
+        The first sensor frame's identifier (default ``"lowest"``); an 11-bit
+        identifier may also be given as a string (``"0x100"``).
+    command : bool
+        Also the ``CurrentCommand`` frame (default False).
+    buffer : {"fifo", "overwrite"}
+        The frames' transmit buffer (default ``"overwrite"``: newest sample only).
+    phase_s : float
+        First activation of every frame [s] (default 0).
+    points : int
+        Number of levitation points, 1..8 (default 1).
+
+    Returns
+    -------
+    list of Message
+        The sensor frames (DBC payloads), then the command frame.
+
+    Raises
+    ------
+    ParameterError
+        For a non-positive period, ``points`` outside 1..8, or a bad ``priority``.
     """
     check_positive("period_s", period_s, "s")
     if not (isinstance(points, (int, np.integer)) and 1 <= points <= 8):
@@ -155,6 +231,41 @@ def background_messages(bitrate: int, target_load: float, *, reserved: list[Mess
     slots; the last message's period is tuned so the expected load meets the
     target. ``jitter_fraction`` gives each message a release jitter of that
     fraction of its period.
+
+    Parameters
+    ----------
+    bitrate : int
+        Bit rate [bit/s].
+    target_load : float
+        Total expected bus load to reach, in [0, 1).
+    reserved : list of Message
+        Frames already on the bus (the loop's; default none); their load counts
+        towards the target.
+    periods_s : tuple of float
+        Periods the background messages are drawn from [s] (default
+        :data:`DEFAULT_PERIODS_S`, 1 ms .. 100 ms).
+    n_bytes : int
+        Data bytes of every background frame (default 8).
+    kind : {"periodic", "sporadic"}
+        The background messages' kind (default ``"periodic"``).
+    jitter_fraction : float
+        Release jitter as a fraction of each message's period (default 0).
+    seed : int
+        Seeds the periods and phases (default 0).
+
+    Returns
+    -------
+    list of Message
+        ``bg000``, ``bg001``, ... with random payloads and uniformly drawn phases;
+        empty when nothing is left to fill.
+
+    Raises
+    ------
+    ParameterError
+        For a ``target_load`` outside [0, 1).
+    ConfigurationError
+        When ``reserved`` already loads the bus beyond the target, or the target needs
+        more messages than the identifier range holds.
     """
     target_load = float(target_load)
     if not 0.0 <= target_load < 1.0:

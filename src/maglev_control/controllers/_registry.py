@@ -59,6 +59,16 @@ def register_controller(cls: type[Controller]) -> type[Controller]:
     Its compiled law, if it has one, gets a kernel id. Registering the same class
     again is harmless; another class under a taken name is refused.
 
+    Parameters
+    ----------
+    cls : type
+        A :class:`Controller` subclass with a non-empty ``name``.
+
+    Returns
+    -------
+    type
+        ``cls`` itself, so that the function works as a class decorator.
+
     Raises
     ------
     ConfigurationError
@@ -132,13 +142,25 @@ def _load_entry_points() -> None:
 
 
 def controller_names() -> tuple[str, ...]:
-    """Names of the registered controllers (installed entry points included), sorted."""
+    """Names of the registered controllers (installed entry points included), sorted.
+
+    Returns
+    -------
+    tuple of str
+        The registry keys, as ``get_controller`` and ``--controller`` accept them.
+    """
     _load_entry_points()
     return tuple(sorted(_NAMES))
 
 
 def registered_classes() -> tuple[type, ...]:
-    """The registered classes, in registration order (each once)."""
+    """The registered classes, in registration order (each once).
+
+    Returns
+    -------
+    tuple of type
+        The :class:`Controller` subclasses.
+    """
     return tuple(dict.fromkeys(_NAMES.values()))
 
 
@@ -166,6 +188,22 @@ def controller_class(spec: str | type) -> type:
 
     A class reached by reference, or given directly, is registered on the way (so its
     compiled law joins the dispatch when that is still open).
+
+    Parameters
+    ----------
+    spec : str or type
+        A registered name (``"pd"``), a ``"package.module:Class"`` reference, or a
+        :class:`Controller` subclass.
+
+    Returns
+    -------
+    type
+        The controller class.
+
+    Raises
+    ------
+    UnknownNameError
+        An unknown name, or a reference that cannot be imported.
     """
     from ._base import Controller
 
@@ -198,6 +236,20 @@ def controller_class(spec: str | type) -> type:
 
 def get_controller(spec: str | type | Controller, **params: Any) -> Controller:
     """A controller from a registered name, ``"package.module:Class"``, a class or an instance.
+
+    Parameters
+    ----------
+    spec : str, type or Controller
+        What :func:`controller_class` accepts, or an instance (returned as it is; then
+        no ``params`` may be given).
+    **params
+        The controller's parameters (``maglev controllers`` lists them with units);
+        unknown names are refused, naming the allowed ones.
+
+    Returns
+    -------
+    Controller
+        The built, validated controller.
 
     Examples
     --------

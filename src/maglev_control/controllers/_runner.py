@@ -48,7 +48,27 @@ class LawRunner:
 
     def step(self, t: float, gap_m: float, velocity_m_s: float, current_A: float,
              reference_m: float) -> float:
-        """One tick at time ``t`` [s] on a measurement; returns the current command [A]."""
+        """One tick at time ``t`` [s] on a measurement.
+
+        Parameters
+        ----------
+        t : float
+            Tick time [s].
+        gap_m : float
+            Measured air gap [m].
+        velocity_m_s : float
+            The second measured row [m/s]: the gap rate (or the magnet's acceleration
+            [m/s^2] for a law whose ``second_channel`` is ``"acceleration"``).
+        current_A : float
+            Measured coil current [A].
+        reference_m : float
+            Target gap [m].
+
+        Returns
+        -------
+        float
+            The current command [A] (before the plant's clipping to its limits).
+        """
         if self._law is None:
             return float(self.controller._update_impl(
                 self._p[:, 0], self._s[:, 0], t, Measurement(gap_m, velocity_m_s, current_A),
@@ -72,5 +92,11 @@ class LawRunner:
         return self._sig[:self._nsig, 0]
 
     def signals(self) -> dict[str, float]:
-        """The signals of the last tick by name."""
+        """The signals of the last tick by name.
+
+        Returns
+        -------
+        dict of str to float
+            ``signal_names`` to their values.
+        """
         return dict(zip(self.controller.signal_names, self.signal_values.tolist(), strict=True))

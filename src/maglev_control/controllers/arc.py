@@ -64,7 +64,24 @@ class ARC(ArcBase):
 
     def linearise(self, plant, period_s=1e-4, eta_hat_N: float | None = None):
         """Linear part about the target with the adaptive gain frozen at ``eta_hat_N``
-        (default its equilibrium 0: with leakage and no disturbance it decays to 0)."""
+        (default its equilibrium 0: with leakage and no disturbance it decays to 0).
+
+        Parameters
+        ----------
+        plant : PlantModel
+            The plant whose equilibrium the law is linearised about.
+        period_s : float
+            Controller period [s] (unused: the linear model is continuous).
+        eta_hat_N : float, optional
+            The frozen adaptive gain [N] (default 0).
+
+        Returns
+        -------
+        num, den : numpy.ndarray
+            ``C(s)`` from the measured gap deviation [m] to the current command [A].
+        notes : list of str
+            What the linearisation left out (the frozen gain).
+        """
         from ..errors import ConfigurationError
 
         if not self.params["feedforward"]:

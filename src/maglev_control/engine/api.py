@@ -132,10 +132,24 @@ class TimeGrid:
             f"for example {round(self.actuation_delay_s / self.dt_s) * self.dt_s:g} s")
 
     def tick_times(self) -> np.ndarray:
-        """Controller tick times [s]."""
+        """Controller tick times [s].
+
+        Returns
+        -------
+        numpy.ndarray
+            The ``n_ticks`` tick times [s], from 0 in steps of the controller period.
+        """
         return np.arange(self.n_ticks) * (self.steps_per_tick * self.dt_s)
 
     def describe(self) -> dict[str, Any]:
+        """The grid's settings, JSON-serialisable (as recorded in a result's ``meta``).
+
+        Returns
+        -------
+        dict
+            ``duration_s`` [s], ``dt_s`` [s], ``controller_rate_Hz`` [Hz],
+            ``actuation_delay_s`` [s] and ``record_every``.
+        """
         return {"duration_s": self.duration_s, "dt_s": self.dt_s,
                 "controller_rate_Hz": self.controller_rate_Hz,
                 "actuation_delay_s": self.actuation_delay_s, "record_every": self.record_every}
@@ -693,7 +707,7 @@ def simulate(
     >>> r = simulate("pd", duration_s=0.5, delay=1e-3)
     >>> r.status
     'completed'
-    >>> abs(r.gap[-1] - 0.0085) < 1e-5
+    >>> bool(abs(r.gap[-1] - 0.0085) < 1e-5)
     True
     """
     plant = PlantModel() if plant is None else plant

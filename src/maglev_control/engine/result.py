@@ -90,7 +90,25 @@ class SimulationResult:
         return 1 if np.ndim(self.gap) == 1 else int(np.shape(self.gap)[1])
 
     def point(self, j: int) -> SimulationResult:
-        """Point ``j``'s view as a one-point result (the metrics apply to it)."""
+        """Point ``j``'s view as a one-point result (the metrics apply to it).
+
+        Parameters
+        ----------
+        j : int
+            Index of the levitation point, ``0 <= j < n_points``.
+
+        Returns
+        -------
+        SimulationResult
+            The run as seen at point ``j`` (1-D arrays, scalar ``reference``, ``meta``
+            with ``point=j``); the result itself when the run has one point. The
+            plant's full ``states`` are not carried over.
+
+        Raises
+        ------
+        IndexError
+            When ``j`` is not a point of the run.
+        """
         P = self.n_points
         if not 0 <= j < P:
             raise IndexError(f"point {j} of a run with {P} point(s)")
@@ -139,8 +157,17 @@ class SimulationResult:
         return self.gap - self.reference
 
     def columns(self) -> dict[str, np.ndarray]:
-        """All time series as named columns (SI units in the names); with several
-        points, per-point columns ``gap_m[0]``, ``gap_m[1]``, ..."""
+        """All time series as named columns (SI units in the names).
+
+        With several points, per-point columns ``gap_m[0]``, ``gap_m[1]``, ...
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+            ``time_s``, ``gap_m``, ``velocity_m_s``, ``current_A``, ``force_N``,
+            ``command_A``, the ``measured_*`` columns, ``delay_s``, ``reference_m`` and
+            one ``signal_<name>`` column per controller signal.
+        """
         if self.n_points > 1:
             cols: dict[str, np.ndarray] = {"time_s": self.time}
             for j in range(self.n_points):
@@ -186,7 +213,18 @@ class SimulationResult:
         return df
 
     def to_csv(self, path: str | Path) -> Path:
-        """Write the time series as CSV (header row, SI units in the names)."""
+        """Write the time series as CSV (header row, SI units in the names).
+
+        Parameters
+        ----------
+        path : str or pathlib.Path
+            File to write (overwritten if it exists).
+
+        Returns
+        -------
+        pathlib.Path
+            ``path``, as a :class:`~pathlib.Path`.
+        """
         path = Path(path)
         cols = self.columns()
         data = np.column_stack(list(cols.values()))
@@ -194,7 +232,21 @@ class SimulationResult:
         return path
 
     def to_parquet(self, path: str | Path) -> Path:
-        """Write the time series as Parquet (needs pandas and pyarrow); meta in the schema."""
+        """Write the time series as Parquet (needs pyarrow); meta in the schema.
+
+        The status, end time and ``meta`` are stored as JSON in the schema's metadata, so
+        :meth:`from_parquet` reads them back.
+
+        Parameters
+        ----------
+        path : str or pathlib.Path
+            File to write.
+
+        Returns
+        -------
+        pathlib.Path
+            ``path``, as a :class:`~pathlib.Path`.
+        """
         path = Path(path)
         try:
             import pyarrow as pa
@@ -211,9 +263,23 @@ class SimulationResult:
     def plot(self, path: str | Path | None = None, title: str | None = None, *, axes=None):
         """The paper's panels: air gap (reference dashed), gap velocity, coil current.
 
-        Returns the matplotlib figure; saves it to ``path`` when given; ``axes``: three
-        axes of the caller's figure to draw into. The matplotlib backend is left as it
-        is (a notebook's ``plt.show()`` keeps working; no display is needed).
+        The matplotlib backend is left as it is (a notebook's ``plt.show()`` keeps
+        working; no display is needed). See :func:`maglev_control.plotting.plot_result`.
+
+        Parameters
+        ----------
+        path : str or pathlib.Path, optional
+            Where to save the figure (120 dpi); default: not saved.
+        title : str, optional
+            Title; default: the controller's name and :attr:`message`.
+        axes : sequence of three matplotlib.axes.Axes, optional
+            Axes of the caller's figure to draw into (gap, velocity, current); default:
+            a new figure.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            The figure drawn into.
         """
         from ..plotting import plot_result
 
@@ -253,11 +319,31 @@ class SimulationResult:
 
     @classmethod
     def from_csv(cls, path: str | Path, *, status: str | None = None) -> SimulationResult:
-        """Read back what :meth:`to_csv` wrote: the time series. A CSV holds no status
-        or settings (:meth:`from_parquet` does): the status is ``status`` when given,
-        else the one in a ``summary.json`` beside the file (``maglev simulate`` writes
-        it), else ``"unknown"`` — and a run of unknown status is not ``ok``, so no
-        metric takes it for a completed one."""
+        """Read back what :meth:`to_csv` wrote: the time series.
+
+        A CSV holds no status or settings (:meth:`from_parquet` does): the status is
+        ``status`` when given, else the one in a ``summary.json`` beside the file
+        (``maglev simulate`` writes it), else ``"unknown"`` — and a run of unknown status
+        is not ``ok``, so no metric takes it for a completed one. The force constant is
+        recovered from the ``force_N`` column (NaN without it).
+
+        Parameters
+        ----------
+        path : str or pathlib.Path
+            CSV file written by :meth:`to_csv` (one levitation point).
+        status : str, optional
+            Status to give the run; default: read from ``summary.json`` beside the file.
+
+        Returns
+        -------
+        SimulationResult
+            The run read back.
+
+        Raises
+        ------
+        ValueError
+            When the file holds several levitation points or lacks a needed column.
+        """
         path = Path(path)
         with path.open(encoding="utf-8") as fh:
             names = fh.readline().strip().split(",")
@@ -275,8 +361,26 @@ class SimulationResult:
 
     @classmethod
     def from_parquet(cls, path: str | Path) -> SimulationResult:
-        """Read back what :meth:`to_parquet` wrote: the time series, the status, the end
-        time and every setting (the Parquet schema's metadata)."""
+        """Read back what :meth:`to_parquet` wrote.
+
+        Restores the time series, the status, the end time and every setting (the
+        Parquet schema's metadata). Needs pyarrow.
+
+        Parameters
+        ----------
+        path : str or pathlib.Path
+            Parquet file written by :meth:`to_parquet` (one levitation point).
+
+        Returns
+        -------
+        SimulationResult
+            The run read back.
+
+        Raises
+        ------
+        ValueError
+            When the file holds several levitation points or lacks a needed column.
+        """
         import pyarrow.parquet as pq
 
         table = pq.read_table(path)
@@ -317,7 +421,20 @@ class SimulationResult:
                    force_constant=force_constant, meta=meta)
 
     def summary(self, **metric_options: Any) -> dict[str, Any]:
-        """Status and the basic step metrics (see :mod:`maglev_control.metrics`)."""
+        """Status and the basic step metrics (see :mod:`maglev_control.metrics`).
+
+        Parameters
+        ----------
+        **metric_options
+            Keyword arguments of :func:`maglev_control.metrics.step_metrics`
+            (``band``, ``final_window_s`` [s]).
+
+        Returns
+        -------
+        dict
+            ``status``, ``message``, ``t_end_s`` [s] and the step metrics; with several
+            points, the metrics of each point as a list under ``points``.
+        """
         from ..metrics import step_metrics
 
         out = {"status": self.status, "message": self.message, "t_end_s": self.t_end}
@@ -346,7 +463,17 @@ def json_safe(o: Any) -> Any:
 
 @dataclass
 class BatchResult:
-    """Results of :func:`maglev_control.simulate_batch`, one per run, in order."""
+    """Results of :func:`maglev_control.simulate_batch`, one per run, in order.
+
+    Indexing, iteration and ``len`` go through the runs.
+
+    Attributes
+    ----------
+    runs : list of SimulationResult
+        One result per run, in the order of the specs.
+    wall_time_s : float
+        Wall-clock time the batch took [s] (default 0).
+    """
 
     runs: list[SimulationResult]
     wall_time_s: float = 0.0
@@ -381,10 +508,23 @@ class BatchResult:
         return f"<p>{head}</p>" + shown.to_html(max_cols=12, float_format="%.4g")
 
     def to_pandas(self, *, metrics_only: bool = False):
-        """One row per run: its metrics (:func:`maglev_control.metrics.performance_metrics`)
-        and the settings that differ between the runs (flattened meta: the controller's
-        parameters, the plant's mass offset, the delay model, the seed, ...). Needs pandas.
-        ``metrics_only``: leave the settings out."""
+        """One row per run: its metrics and the settings that differ between the runs.
+
+        The metrics are :func:`maglev_control.metrics.performance_metrics` (a run with
+        several points gets only its status and end time); the settings are the
+        flattened meta (the controller's parameters, the plant's mass offset, the delay
+        model, the seed, ...) as ``a.b.c`` columns. Needs pandas.
+
+        Parameters
+        ----------
+        metrics_only : bool, default False
+            Leave the settings out.
+
+        Returns
+        -------
+        pandas.DataFrame
+            One row per run, with ``status`` and ``t_end_s`` [s] columns.
+        """
         try:
             import pandas as pd
         except ImportError as exc:  # pragma: no cover - depends on the environment

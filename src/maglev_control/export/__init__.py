@@ -80,6 +80,43 @@ def c_sources(controller: Any = "pd", *, params: dict[str, Any] | None = None, p
     ``packed``/``init_state`` override the packed parameters and initial state (the
     C runner passes a run's own). Raises :class:`ExportError` for a controller without
     a compiled law or a law outside the translatable subset.
+
+    Parameters
+    ----------
+    controller : str, Controller class or instance
+        Any controller with a compiled law: a registered name, ``"pkg.mod:Class"``, a
+        class or an instance (default ``"pd"``).
+    params : dict or None
+        The controller's parameters (with a name or class; not with an instance).
+    plant : PlantModel or None
+        The plant the law is designed for (default ``PlantModel()``, the Table 1
+        magnet).
+    period_s : float
+        Controller period [s] (default 1e-4 s; finite and > 0).
+    float_type : {"float64", "float32"}
+        The C arithmetic: ``double`` (default) or ``float``.
+    name : str or None
+        The C prefix (default the controller's name; made a C identifier, ``-`` as
+        ``_``).
+    packed : numpy.ndarray or None
+        Packed parameter vector to write instead of the designed one (None: designed
+        by ``controller.init(plant, period_s)``, which also gives the initial state).
+    init_state : numpy.ndarray or None
+        Initial state values, used with ``packed`` only (default zeros).
+
+    Returns
+    -------
+    CSources
+        The header and source texts and what produced them (nothing is written).
+
+    Raises
+    ------
+    ExportError
+        For a controller without a compiled law, a law outside the translatable
+        subset, non-finite values, or row names that are not distinct C identifiers.
+    ParameterError
+        For an unknown ``float_type``, ``params`` given with an instance, or a bad
+        ``period_s``.
     """
     from ..controllers import get_controller
     from ..errors import ParameterError
@@ -131,13 +168,31 @@ def c_sources(controller: Any = "pd", *, params: dict[str, Any] | None = None, p
 
 @dataclass(frozen=True)
 class ExportResult:
-    """What :func:`export_c` wrote."""
+    """What :func:`export_c` wrote.
+
+    Attributes
+    ----------
+    header : Path
+        The written ``<name>.h``.
+    source : Path
+        The written ``<name>.c``.
+    sources : CSources
+        Their texts and what produced them.
+    """
 
     header: Path
     source: Path
     sources: CSources
 
     def describe(self) -> dict[str, Any]:
+        """A JSON-ready summary of the export.
+
+        Returns
+        -------
+        dict
+            ``header`` and ``source`` paths, the C ``name`` and ``float`` type, the
+            ``parameters``, ``state`` and ``signals`` row names, and the ``notes``.
+        """
         return {"header": str(self.header), "source": str(self.source),
                 "name": self.sources.name, "float": self.sources.ctype,
                 "parameters": [r.name for r in self.sources.param_rows],
@@ -170,10 +225,22 @@ def export_c(controller: Any = None, *, out: str | os.PathLike,
     period_s : float
         Controller period [s] (default: the scenario's, else 1e-4 s).
     float_type : {"float64", "float32"}
+        The C arithmetic: ``double`` (default) or ``float``.
     name : str
         The C prefix (default the controller's name with ``-`` as ``_``).
     check_compiles : bool
         Compile the files with the system compiler before writing them (default True).
+
+    Returns
+    -------
+    ExportResult
+        The two paths written and the sources.
+
+    Raises
+    ------
+    ExportError
+        When no controller is given, the controller cannot be exported, the C does
+        not compile (``check_compiles``), or the files cannot be written.
 
     Notes
     -----

@@ -32,7 +32,18 @@ CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-fno-fast-math", "-fPIC", "-W
 
 
 def compiler() -> str:
-    """The C compiler: ``$CC`` or ``cc``/``gcc`` on the PATH."""
+    """The C compiler: ``$CC`` or ``cc``/``gcc`` on the PATH.
+
+    Returns
+    -------
+    str
+        The first of ``$CC``, ``cc``, ``gcc`` found on the PATH.
+
+    Raises
+    ------
+    ExportError
+        When none is found.
+    """
     for cand in (os.environ.get("CC"), "cc", "gcc"):
         if cand and shutil.which(cand):
             return cand
@@ -41,6 +52,13 @@ def compiler() -> str:
 
 
 def cache_dir() -> Path:
+    """Where compiled exports are cached.
+
+    Returns
+    -------
+    Path
+        ``$XDG_CACHE_HOME/maglev_control/c`` (default ``~/.cache/maglev_control/c``).
+    """
     base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
     return base / "maglev_control" / "c"
 
@@ -51,7 +69,30 @@ _LOADED: dict[str, tuple[Any, Any]] = {}
 def build(src: CSources, *, keep_warnings: list[str] | None = None) -> tuple[Any, Any]:
     """Compile ``src`` (cached) and load it: ``(ffi, lib)``. Compiler warnings go to
     ``keep_warnings`` when given; an error raises :class:`ExportError` with the
-    compiler's message."""
+    compiler's message.
+
+    Parameters
+    ----------
+    src : CSources
+        The exported sources (:func:`c_sources`).
+    keep_warnings : list of str or None
+        A list the compiler's warning lines are appended to; given, the sources are
+        compiled again even when cached. None (default): reuse the cache.
+
+    Returns
+    -------
+    ffi : cffi.FFI
+        Holds the header's declarations (``src.cdef``).
+    lib : object
+        The loaded shared library (cffi ABI mode): ``<name>_init``, ``<name>_step``,
+        ``<name>_default_params``.
+
+    Raises
+    ------
+    ExportError
+        When no compiler is found, the cache directory cannot be used, or the
+        compilation fails.
+    """
     import cffi
 
     cc = compiler()
@@ -130,7 +171,27 @@ class CLawRunner:
 
     def step(self, t: float, gap_m: float, velocity_m_s: float, current_A: float,
              reference_m: float) -> float:
-        """One tick (see :meth:`LawRunner.step`); returns the C function's command [A]."""
+        """One tick (see :meth:`LawRunner.step`); returns the C function's command [A].
+
+        Parameters
+        ----------
+        t : float
+            Time of the tick from the run's start [s].
+        gap_m : float
+            Measured gap [m].
+        velocity_m_s : float
+            Second measured channel: the gap rate [m/s] (the magnet's acceleration
+            [m/s^2] for a law whose ``second_channel`` is ``"acceleration"``).
+        current_A : float
+            Measured coil current [A].
+        reference_m : float
+            Target gap [m].
+
+        Returns
+        -------
+        float
+            The coil-current command [A], as the C step function returns it.
+        """
         return float(self._step(self._st, self._prm, t, gap_m, velocity_m_s, current_A,
                                 reference_m, self._sigs))
 
@@ -145,4 +206,11 @@ class CLawRunner:
         return self._sig_view[:self._nsig]
 
     def signals(self) -> dict[str, float]:
+        """The controller's signals of the last tick, by name.
+
+        Returns
+        -------
+        dict of str to float
+            Signal name to its value.
+        """
         return dict(zip(self.controller.signal_names, self.signal_values.tolist(), strict=True))

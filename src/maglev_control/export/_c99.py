@@ -31,7 +31,19 @@ _IDENT = re.compile(r"[^0-9A-Za-z_]")
 
 
 def c_identifier(text: str) -> str:
-    """A C identifier from a name (``arc-paper`` -> ``arc_paper``)."""
+    """A C identifier from a name (``arc-paper`` -> ``arc_paper``).
+
+    Parameters
+    ----------
+    text : str
+        The name.
+
+    Returns
+    -------
+    str
+        ``text`` with every character other than ``[0-9A-Za-z_]`` replaced by ``_``,
+        prefixed with ``_`` when it is empty or starts with a digit.
+    """
     out = _IDENT.sub("_", text)
     return ("_" + out) if (not out or out[0].isdigit()) else out
 
@@ -47,7 +59,31 @@ class Row:
 
 @dataclass
 class CSources:
-    """The generated files and what produced them."""
+    """The generated files and what produced them.
+
+    Attributes
+    ----------
+    name : str
+        The C prefix (a C identifier).
+    ctype : {"double", "float"}
+        The C arithmetic type.
+    header : str
+        Text of ``<name>.h``.
+    source : str
+        Text of ``<name>.c``.
+    cdef : str
+        The header's declarations without comments, for ``cffi.FFI.cdef``.
+    law : TranslatedLaw
+        The translated step function.
+    layout : LawLayout
+        The C names of the law's rows.
+    param_rows : tuple of Row
+        The packed parameter rows (C name, unit, meaning).
+    state_rows : tuple of Row
+        The state rows.
+    notes : list of str
+        Caveats of this export (float32 clamping, libm calls, division by zero).
+    """
 
     name: str
     ctype: str
@@ -62,6 +98,7 @@ class CSources:
 
     @property
     def files(self) -> dict[str, str]:
+        """File name (``<name>.h``, ``<name>.c``) to its text."""
         return {f"{self.name}.h": self.header, f"{self.name}.c": self.source}
 
 
@@ -72,7 +109,20 @@ FLT_MAX = float(np.finfo(np.float32).max)
 
 def c_values(values, ctype: str) -> np.ndarray:
     """``values`` as the C struct holds them: float64, or float32 with magnitudes
-    beyond float32's range clamped to +-FLT_MAX (not rounded to infinity)."""
+    beyond float32's range clamped to +-FLT_MAX (not rounded to infinity).
+
+    Parameters
+    ----------
+    values : array_like
+        The values.
+    ctype : {"double", "float"}
+        The C type.
+
+    Returns
+    -------
+    numpy.ndarray
+        A float64 copy, or the clamped float32 values.
+    """
     v = np.asarray(values, dtype=float)
     if ctype == "double":
         return v.copy()

@@ -89,7 +89,20 @@ def _unify(a: str, b: str) -> str:
 @dataclass(frozen=True)
 class LawLayout:
     """Names of a law's rows in C: parameters, state, signals (one C identifier each)
-    and the name of the second measured channel's argument."""
+    and the name of the second measured channel's argument.
+
+    Parameters
+    ----------
+    params : tuple of str
+        C names of the packed parameter rows, in row order.
+    state : tuple of str
+        C names of the state rows.
+    signals : tuple of str
+        C names of the signal rows.
+    channel_2 : str
+        Name of the step function's second measurement argument: ``"velocity_m_s"``
+        (default) or ``"acceleration_m_s2"``.
+    """
 
     params: tuple[str, ...]
     state: tuple[str, ...]
@@ -611,7 +624,29 @@ class _Unknown(Exception):
 
 def translate_law(kernel: Any, layout: LawLayout, ctype: str = "double") -> TranslatedLaw:
     """Translate ``kernel`` (a numba law or its Python function) with ``layout``'s C names
-    to a :class:`TranslatedLaw` in ``ctype`` (``"double"`` or ``"float"``)."""
+    to a :class:`TranslatedLaw` in ``ctype`` (``"double"`` or ``"float"``).
+
+    Parameters
+    ----------
+    kernel : callable
+        The compiled law (numba ``njit`` function) or its Python function; its source
+        file must be available.
+    layout : LawLayout
+        The C names of its rows.
+    ctype : {"double", "float"}
+        The C arithmetic type (default ``"double"``).
+
+    Returns
+    -------
+    TranslatedLaw
+        The step function's body and the static helpers it calls.
+
+    Raises
+    ------
+    ExportError
+        For an unknown ``ctype``, a missing source, or a construct outside the
+        translatable subset (named with its line).
+    """
     if ctype not in ("double", "float"):
         raise ExportError(f"ctype must be 'double' or 'float', got {ctype!r}")
     law = TranslatedLaw(body="", helpers=[])

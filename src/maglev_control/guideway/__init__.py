@@ -15,8 +15,8 @@ vehicle as a plant plug (a controller and any delay model per point, batches), a
 moving over several spans on a track profile (:mod:`.irregularity`); :mod:`.comfort`
 rates the ride.
 
-Not yet here (issue 13's later parts): the observer-based industrial law, scenario
-files for guideway runs.
+Guideway runs as data: scenario files (:mod:`.scenario`), with the current-loop law
+``current-pd`` or the observer-based industrial law ``current-observer`` per point.
 """
 
 from .model import EnergyFlow, Equilibrium, GirderModel, static_deflection_exact

@@ -33,7 +33,23 @@ G = 9.80665  # standard gravity for the g-based criterion [m/s^2]
 
 
 def wk_weighting(f_Hz) -> np.ndarray:
-    """``|W_k(f)|`` of ISO 2631-1 (band-limited), at frequencies ``f_Hz``."""
+    """``|W_k(f)|`` of ISO 2631-1 (band-limited), at frequencies ``f_Hz``.
+
+    Parameters
+    ----------
+    f_Hz : float or array_like
+        Frequencies [Hz], >= 0.
+
+    Returns
+    -------
+    ndarray
+        The weighting's magnitude [-], shaped as ``f_Hz``.
+
+    Examples
+    --------
+    >>> wk_weighting([1.0, 6.3]).round(3).tolist()
+    [0.482, 1.054]
+    """
     s = 2j * math.pi * np.asarray(f_Hz, float)
     w1, w2, w3, w4, w5, w6 = (2 * math.pi * f for f in (0.4, 100.0, 12.5, 12.5, 2.37, 3.35))
     q1, q2, q3, q4 = 1 / math.sqrt(2), 0.63, 0.91, 0.91
@@ -67,19 +83,69 @@ def _spectrum(t, a):
 
 def weighted_rms(t, a_up) -> float:
     """ISO 2631-1 ``a_w`` [m/s^2]: the ``W_k``-weighted r.m.s. of the record (its mean
-    removed)."""
+    removed).
+
+    Parameters
+    ----------
+    t : array_like
+        Sample times [s], 1-D, increasing and uniformly spaced, at least 8 samples.
+    a_up : array_like
+        Vertical acceleration [m/s^2], up positive, finite, of the shape of ``t``.
+
+    Returns
+    -------
+    float
+        The weighted r.m.s. acceleration ``a_w`` [m/s^2].
+
+    Raises
+    ------
+    ParameterError
+        For a record that breaks these rules.
+    """
     f, amp = _spectrum(t, a_up)
     return float(math.sqrt(0.5 * np.sum((amp * wk_weighting(f)) ** 2)))
 
 
 def sperling_factor(f_Hz) -> np.ndarray:
-    """Sperling's frequency correction ``F(f)`` for vertical vibration."""
+    """Sperling's frequency correction ``F(f)`` for vertical vibration.
+
+    Parameters
+    ----------
+    f_Hz : float or array_like
+        Frequencies [Hz].
+
+    Returns
+    -------
+    ndarray
+        ``F`` [-], shaped as ``f_Hz``: ``0.325 f^2`` below 5.9 Hz, ``400 / f^2`` from 5.9
+        to 20 Hz, 1 from 20 Hz.
+    """
     f = np.asarray(f_Hz, float)
     return np.where(f < 5.9, 0.325 * f * f, np.where(f < 20.0, 400.0 / (f * f), 1.0))
 
 
 def sperling_wz(t, a_up, band_Hz=(0.5, 30.0)) -> float:
-    """Sperling's ride index ``W_z`` (vertical) over the record's lines in ``band_Hz``."""
+    """Sperling's ride index ``W_z`` (vertical) over the record's lines in ``band_Hz``.
+
+    Parameters
+    ----------
+    t : array_like
+        Sample times [s], 1-D, increasing and uniformly spaced, at least 8 samples.
+    a_up : array_like
+        Vertical acceleration [m/s^2], up positive, finite, of the shape of ``t``.
+    band_Hz : tuple of float
+        The band ``(lo, hi)`` [Hz], ``0 < lo < hi`` (default ``(0.5, 30.0)``).
+
+    Returns
+    -------
+    float
+        The ride index ``W_z`` [-].
+
+    Raises
+    ------
+    ParameterError
+        For a bad band or a record that breaks the rules above.
+    """
     lo, hi = band_Hz
     if not 0.0 < lo < hi:
         raise ParameterError(f"band_Hz = {band_Hz!r} must be 0 < lo < hi")
@@ -92,17 +158,44 @@ def sperling_wz(t, a_up, band_Hz=(0.5, 30.0)) -> float:
 @dataclass(frozen=True)
 class FRAVerdict:
     """Peak upward and downward acceleration in g and whether they hold the FRA (1994)
-    limits +0.30 g / -0.20 g."""
+    limits +0.30 g / -0.20 g.
+
+    Attributes
+    ----------
+    peak_up_g : float
+        Peak upward acceleration [g], >= 0.
+    peak_down_g : float
+        Peak downward acceleration, as a magnitude [g], >= 0.
+    """
 
     peak_up_g: float
     peak_down_g: float
 
     @property
     def holds(self) -> bool:
+        """Whether ``peak_up_g <= 0.30`` and ``peak_down_g <= 0.20``."""
         return self.peak_up_g <= 0.30 and self.peak_down_g <= 0.20
 
 
 def fra_1994(a_up) -> FRAVerdict:
+    """The FRA (1994) maglev criterion on a vertical acceleration record.
+
+    Parameters
+    ----------
+    a_up : array_like
+        Vertical acceleration [m/s^2], up positive, non-empty and finite.
+
+    Returns
+    -------
+    FRAVerdict
+        The peaks in units of standard gravity :data:`G` (0 for a direction the record
+        never takes) and whether they hold the limits.
+
+    Raises
+    ------
+    ParameterError
+        For an empty or non-finite record.
+    """
     a = np.asarray(a_up, float)
     if a.size == 0 or not np.all(np.isfinite(a)):
         raise ParameterError("the acceleration record must be non-empty and finite")

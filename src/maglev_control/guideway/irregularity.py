@@ -48,7 +48,20 @@ def _level(level) -> float:
 
 
 def german_psd(omega_rad_m, level="low") -> np.ndarray:
-    """``S(Omega)`` [m^2/(rad/m)] at wavenumbers ``omega_rad_m`` (one-sided)."""
+    """``S(Omega)`` [m^2/(rad/m)] at wavenumbers ``omega_rad_m`` (one-sided).
+
+    Parameters
+    ----------
+    omega_rad_m : float or array_like
+        Wavenumbers ``Omega`` [rad/m].
+    level : {"low", "high"} or float
+        The interference class, or ``A_v`` itself [m rad], > 0 (default ``"low"``).
+
+    Returns
+    -------
+    ndarray
+        The spectral density [m^2/(rad/m)], shaped as ``omega_rad_m``.
+    """
     a = _level(level)
     w2 = np.asarray(omega_rad_m, float) ** 2
     return a * OMEGA_C ** 2 / ((w2 + OMEGA_R ** 2) * (w2 + OMEGA_C ** 2))
@@ -60,7 +73,22 @@ def _antiderivative(w, a):
 
 
 def german_band_power(lo_rad_m, hi_rad_m, level="low") -> np.ndarray:
-    """``int_lo^hi S dOmega`` [m^2] in closed form (partial fractions)."""
+    """``int_lo^hi S dOmega`` [m^2] in closed form (partial fractions).
+
+    Parameters
+    ----------
+    lo_rad_m : float or array_like
+        Lower band edge [rad/m].
+    hi_rad_m : float or array_like
+        Upper band edge [rad/m] (broadcast against ``lo_rad_m``).
+    level : {"low", "high"} or float
+        The interference class, or ``A_v`` itself [m rad], > 0 (default ``"low"``).
+
+    Returns
+    -------
+    ndarray
+        The band's power, the profile's variance from that band [m^2].
+    """
     a = _level(level)
     return _antiderivative(np.asarray(hi_rad_m, float), a) - _antiderivative(
         np.asarray(lo_rad_m, float), a)
@@ -69,7 +97,19 @@ def german_band_power(lo_rad_m, hi_rad_m, level="low") -> np.ndarray:
 @dataclass(frozen=True)
 class Profile:
     """A synthesised profile ``r(x) = sum_k a_k cos(Omega_k x + phi_k)`` [m]: evaluate
-    it with :meth:`at`, its slope with :meth:`slope` (``r'(x)``; ``dr/dt = v r'``)."""
+    it with :meth:`at`, its slope with :meth:`slope` (``r'(x)``; ``dr/dt = v r'``).
+
+    Parameters
+    ----------
+    wavenumbers_rad_m : ndarray
+        The components' wavenumbers ``Omega_k`` [rad/m].
+    amplitudes_m : ndarray
+        Their amplitudes ``a_k`` [m], one per wavenumber.
+    phases_rad : ndarray
+        Their phases ``phi_k`` [rad], one per wavenumber.
+    description : str
+        What the profile is (default ``""``).
+    """
 
     wavenumbers_rad_m: np.ndarray
     amplitudes_m: np.ndarray
@@ -77,6 +117,18 @@ class Profile:
     description: str = ""
 
     def at(self, x_m) -> np.ndarray:
+        """The profile ``r(x)`` at positions ``x_m``.
+
+        Parameters
+        ----------
+        x_m : float or array_like
+            Positions along the track [m].
+
+        Returns
+        -------
+        ndarray
+            The profile [m], shaped as ``x_m``.
+        """
         x = np.asarray(x_m, float)
         out = np.zeros(x.shape)
         for w, a, p in zip(self.wavenumbers_rad_m, self.amplitudes_m, self.phases_rad,
@@ -85,6 +137,18 @@ class Profile:
         return out
 
     def slope(self, x_m) -> np.ndarray:
+        """The profile's slope ``r'(x)`` at positions ``x_m``.
+
+        Parameters
+        ----------
+        x_m : float or array_like
+            Positions along the track [m].
+
+        Returns
+        -------
+        ndarray
+            The slope ``dr/dx`` [m/m], shaped as ``x_m``.
+        """
         x = np.asarray(x_m, float)
         out = np.zeros(x.shape)
         for w, a, p in zip(self.wavenumbers_rad_m, self.amplitudes_m, self.phases_rad,
@@ -94,8 +158,8 @@ class Profile:
 
     @property
     def rms_m(self) -> float:
-        """The r.m.s. over a record on which every component is periodic (the sum of the
-        components' mean squares)."""
+        """The r.m.s. [m] over a record on which every component is periodic (the sum of
+        the components' mean squares)."""
         return float(math.sqrt(0.5 * np.sum(self.amplitudes_m ** 2)))
 
 
@@ -104,8 +168,36 @@ def synthesize(lo_rad_m: float, hi_rad_m: float, d_omega_rad_m: float, *, level=
                ) -> Profile:
     """A seeded profile with components at ``lo, lo + dOmega, ...`` up to ``hi``
     (inclusive within rounding), each standing for the bin ``[Omega_k, Omega_k +
-    dOmega)``; ``scale`` multiplies the amplitudes (0.62: 0.62 of the spectrum's
-    amplitude, i.e. 0.384 of its power); ``amplitudes``: see the module docs."""
+    dOmega)``.
+
+    Parameters
+    ----------
+    lo_rad_m : float
+        Lowest wavenumber [rad/m], > 0.
+    hi_rad_m : float
+        Highest wavenumber [rad/m], > ``lo_rad_m``.
+    d_omega_rad_m : float
+        Spacing of the components ``dOmega`` [rad/m], > 0 (at most 200000 components).
+    level : {"low", "high"} or float
+        The interference class, or ``A_v`` itself [m rad], > 0 (default ``"low"``).
+    scale : float
+        Multiplies the amplitudes, > 0 (default 1; 0.62: 0.62 of the spectrum's
+        amplitude, i.e. 0.384 of its power).
+    seed : int
+        Seed of the random phases (uniform in ``[0, 2 pi)``), an integer >= 0 (default 0).
+    amplitudes : {"bin-integral", "point"}
+        The amplitude rule (module docs; default ``"bin-integral"``).
+
+    Returns
+    -------
+    Profile
+        The components, with a description of how they were drawn.
+
+    Raises
+    ------
+    ParameterError
+        For a value out of its range or too many components.
+    """
     check_positive("lo_rad_m", lo_rad_m, "rad/m")
     check_positive("d_omega_rad_m", d_omega_rad_m, "rad/m")
     if not hi_rad_m > lo_rad_m:
@@ -140,7 +232,25 @@ def for_speed(speed_m_s: float, duration_s: float, band_Hz=(1.0, 80.0), **kw) ->
     with ``amplitudes="point"`` (a public implementation's figure, reproduced), and
     1.71205 mm with the default ``"bin-integral"`` — the spectrum's own integral over
     the band (the last component stands for its bin, so the band ends at 80.05 Hz); the
-    1.2 % is the point rule's overweight of the 1/Omega^2 low end."""
+    1.2 % is the point rule's overweight of the 1/Omega^2 low end.
+
+    Parameters
+    ----------
+    speed_m_s : float
+        The point's speed [m/s], > 0.
+    duration_s : float
+        The record's length [s], > 0.
+    band_Hz : tuple of float
+        The temporal band ``(f_lo, f_hi)`` [Hz], ``0 < f_lo < f_hi`` (default
+        ``(1.0, 80.0)``).
+    **kw
+        Passed on to :func:`synthesize`: ``level``, ``scale``, ``seed``, ``amplitudes``.
+
+    Returns
+    -------
+    Profile
+        Components at wavenumbers ``2 pi f / speed_m_s`` [rad/m].
+    """
     check_positive("speed_m_s", speed_m_s, "m/s")
     check_positive("duration_s", duration_s, "s")
     f_lo, f_hi = band_Hz

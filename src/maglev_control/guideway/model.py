@@ -49,7 +49,20 @@ __all__ = ["GirderModel", "Equilibrium", "EnergyFlow", "static_deflection_exact"
 class Equilibrium:
     """The loaded static equilibrium: per point the load ``F_j*`` [N], the current
     ``i_0j`` [A] and the girder's deflection under it [m] (from the kept modes), and
-    the modal coordinates ``Q_n*`` [m]."""
+    the modal coordinates ``Q_n*`` [m].
+
+    Attributes
+    ----------
+    load_N : ndarray
+        Static load ``F_j*`` of each point [N], shape ``(n_points,)``.
+    current_A : ndarray
+        Equilibrium current ``i_0j`` of each point [A], shape ``(n_points,)``.
+    deflection_m : ndarray
+        The girder's static deflection under each point [m] (down-positive, from the
+        kept modes), shape ``(n_points,)``.
+    modal_m : ndarray
+        Static modal coordinates ``Q_n*`` [m], shape ``(n_modes,)``.
+    """
 
     load_N: np.ndarray
     current_A: np.ndarray
@@ -62,7 +75,20 @@ class EnergyFlow:
     """The girder's energy balance at given states (arrays over the states):
     ``dE_b/dt = input_W + external_W - damping_W`` with ``input_W = sum_j dF_j dw_j``
     (the electromagnetic power into the girder), ``external_W = sum_j P_j dw_j`` and
-    ``damping_W = sum_n 2 zeta w_n M_n p_n^2``; ``girder_J`` is ``E_b``."""
+    ``damping_W = sum_n 2 zeta w_n M_n p_n^2``; ``girder_J`` is ``E_b``.
+
+    Attributes
+    ----------
+    girder_J : ndarray
+        The girder's energy ``E_b = sum_n M_n (p_n^2 + w_n^2 q_n^2) / 2`` [J] (kinetic and
+        strain energy of the modal increments), one per state.
+    input_W : ndarray
+        Electromagnetic power into the girder ``sum_j dF_j dw_j`` [W], one per state.
+    external_W : ndarray
+        Power of the external forces ``sum_j P_j dw_j`` [W], one per state.
+    damping_W : ndarray
+        Power dissipated by the modal damping [W] (>= 0), one per state.
+    """
 
     girder_J: np.ndarray
     input_W: np.ndarray
@@ -71,13 +97,41 @@ class EnergyFlow:
 
     @property
     def rate_W(self) -> np.ndarray:
+        """``dE_b/dt = input_W + external_W - damping_W`` [W]."""
         return self.input_W + self.external_W - self.damping_W
 
 
 def static_deflection_exact(span_m: float, EI_Nm2: float, loads_N, at_m, x_m) -> np.ndarray:
     """The exact (all modes) static deflection of a simply supported beam under point
     loads ``loads_N`` at ``at_m``, evaluated at ``x_m`` (the closed form of the
-    elastic line, superposed)."""
+    elastic line, superposed).
+
+    Parameters
+    ----------
+    span_m : float
+        Span length ``L`` [m].
+    EI_Nm2 : float
+        Bending stiffness ``EI`` [N m^2].
+    loads_N : float or array_like
+        Point loads [N], down-positive.
+    at_m : float or array_like
+        Positions of the loads from the left support [m], within the span; one per load.
+    x_m : float or array_like
+        Positions at which to evaluate the deflection [m], within the span.
+
+    Returns
+    -------
+    ndarray
+        Deflection at ``x_m`` [m], down-positive, shaped as ``np.atleast_1d(x_m)``.
+
+    Examples
+    --------
+    A load at mid-span deflects it by ``F L^3 / (48 EI)``:
+
+    >>> w = static_deflection_exact(24.0, 1.68e9, 1e5, 12.0, 12.0)
+    >>> round(float(w[0]), 9), round(1e5 * 24.0**3 / (48 * 1.68e9), 9)
+    (0.017142857, 0.017142857)
+    """
     L = float(span_m)
     x = np.atleast_1d(np.asarray(x_m, float))
     out = np.zeros_like(x)
@@ -92,7 +146,15 @@ def static_deflection_exact(span_m: float, EI_Nm2: float, loads_N, at_m, x_m) ->
 class GirderModel:
     """The vehicle of a :class:`~.params.GuidewayCase` on its girder (``flexible=True``)
     or on a rigid guideway (``flexible=False``: the girder states are not in the state
-    vector)."""
+    vector).
+
+    Parameters
+    ----------
+    case : GuidewayCase
+        The vehicle, girder and controller (default ``LI2015_TWO_POINT``).
+    flexible : bool
+        True (default): the girder's modes are in the state; False: a rigid guideway.
+    """
 
     def __init__(self, case: GuidewayCase = LI2015_TWO_POINT, *, flexible: bool = True):
         if not isinstance(case, GuidewayCase):
@@ -121,14 +183,17 @@ class GirderModel:
     # ---- layout ---------------------------------------------------------------------
     @property
     def n_points(self) -> int:
+        """Number of levitation points ``P``."""
         return self._P
 
     @property
     def n_dof(self) -> int:
+        """Number of the vehicle's mechanical degrees of freedom ``D``."""
         return self._D
 
     @property
     def state_names(self) -> tuple[str, ...]:
+        """Names of the state vector's entries (module docs), units in the names."""
         J = self._J
         girder = (tuple(f"q{n}_m" for n in range(1, J + 1))
                   + tuple(f"p{n}_m_s" for n in range(1, J + 1))) if self.flexible else ()
@@ -137,9 +202,17 @@ class GirderModel:
 
     @property
     def n_state(self) -> int:
+        """Length of the state vector."""
         return len(self.state_names)
 
     def rigid(self) -> GirderModel:
+        """The same case on a rigid guideway.
+
+        Returns
+        -------
+        GirderModel
+            The model with ``flexible=False``.
+        """
         return GirderModel(self.case, flexible=False)
 
     @property
@@ -148,17 +221,42 @@ class GirderModel:
         return self._phi.copy()
 
     def force_increments(self, x) -> np.ndarray:
-        """``dF_j = C_e i_j^2 / delta_j^2 - F_j*`` [N] at state ``x``."""
+        """``dF_j = C_e i_j^2 / delta_j^2 - F_j*`` [N] at state ``x``.
+
+        Parameters
+        ----------
+        x : array_like
+            State vector, shape ``(n_state,)`` (module docs).
+
+        Returns
+        -------
+        ndarray
+            Magnet force increments ``dF_j`` [N] (up on the magnet), shape ``(n_points,)``.
+        """
         y, _, _, _, i, w, _ = self._parts(np.asarray(x))
         delta = self.case.unit.nominal_gap_m + y[:self._P] - w
         return self._Ce * i * i / (delta * delta) - self._Fs
 
     def equilibrium(self) -> Equilibrium:
+        """The loaded static equilibrium.
+
+        Returns
+        -------
+        Equilibrium
+            Loads, currents, the girder's deflection under the points and ``Q_n*``.
+        """
         Q = self._phi.T @ self._Fs / (self._Mn * self._w ** 2)
         return Equilibrium(load_N=self._Fs.copy(), current_A=self._i0.copy(),
                            deflection_m=self._phi @ Q, modal_m=Q)
 
     def equilibrium_state(self) -> np.ndarray:
+        """The state at the loaded equilibrium.
+
+        Returns
+        -------
+        ndarray
+            Shape ``(n_state,)``: zero increments, the currents at ``i_0j`` [A].
+        """
         x = np.zeros(self.n_state)
         x[-self._P:] = self._i0
         return x
@@ -181,7 +279,31 @@ class GirderModel:
         per point; default none); the controller reads ``measured`` (default ``x``; the
         state ``tau`` ago for a delayed measurement), or the current commands are given as
         ``i_ref`` (a sampled controller's held commands). Complex states pass through
-        (complex-step derivatives)."""
+        (complex-step derivatives).
+
+        Parameters
+        ----------
+        x : array_like
+            State vector, shape ``(n_state,)`` (module docs), real or complex.
+        forces_N : array_like, optional
+            External forces ``P_j`` on the girder at the points [N], down-positive, one
+            per point (default none); not used on a rigid guideway.
+        measured : array_like, optional
+            The state the controller reads, shape ``(n_state,)`` (default ``x``); not used
+            when ``i_ref`` is given.
+        i_ref : array_like, optional
+            Current commands [A], one per point, in place of the controller's law.
+
+        Returns
+        -------
+        ndarray
+            ``dx/dt``, shape ``(n_state,)``.
+
+        Raises
+        ------
+        ParameterError
+            When ``x`` or ``forces_N`` has the wrong shape.
+        """
         x = np.asarray(x)
         if x.shape != (self.n_state,):
             raise ParameterError(f"state must have shape ({self.n_state},), got {x.shape}")
@@ -213,7 +335,21 @@ class GirderModel:
 
     def jacobian(self, x=None, *, method: str = "complex-step") -> np.ndarray:
         """``d rhs / dx`` at ``x`` (default the equilibrium): ``"complex-step"`` (exact to
-        rounding) or ``"central"`` finite differences (the check)."""
+        rounding) or ``"central"`` finite differences (the check).
+
+        Parameters
+        ----------
+        x : array_like, optional
+            State at which to linearise, shape ``(n_state,)`` (default: the equilibrium,
+            :meth:`equilibrium_state`).
+        method : {"complex-step", "central"}
+            How to differentiate (default ``"complex-step"``).
+
+        Returns
+        -------
+        ndarray
+            The Jacobian, shape ``(n_state, n_state)``.
+        """
         x0 = self.equilibrium_state() if x is None else np.asarray(x, float)
         n = self.n_state
         A = np.zeros((n, n))
@@ -235,7 +371,14 @@ class GirderModel:
 
     def delay_split(self) -> tuple[np.ndarray, np.ndarray]:
         """``(A0, A1)`` of ``x' = A0 x + A1 x(t - tau)``: the linearisation at the
-        equilibrium with the controller's measurement delayed (module docs)."""
+        equilibrium with the controller's measurement delayed (module docs).
+
+        Returns
+        -------
+        A0, A1 : ndarray
+            The undelayed and the delayed part of the Jacobian, each of shape
+            ``(n_state, n_state)``; ``A0 + A1`` is :meth:`jacobian`.
+        """
         x0 = self.equilibrium_state()
         n = self.n_state
         A1 = np.zeros((n, n))
@@ -248,14 +391,32 @@ class GirderModel:
         return self.jacobian() - A1, A1
 
     def eigenvalues(self) -> np.ndarray:
-        """Eigenvalues of the linearisation without delay, rightmost first."""
+        """Eigenvalues of the linearisation without delay, rightmost first.
+
+        Returns
+        -------
+        ndarray
+            Complex eigenvalues [1/s], shape ``(n_state,)``, by decreasing real part (at
+            equal real parts, larger ``|imag|`` first).
+        """
         ev = np.linalg.eigvals(self.jacobian())
         return ev[np.lexsort((-np.abs(ev.imag), -ev.real))]
 
     def body_acceleration(self, states) -> np.ndarray:
         """The car body's acceleration at its comfort point [m/s^2, down-positive] at
         states ``(n, N)`` (V2: the common mass), from the dynamics (the suspension
-        forces), not by differencing."""
+        forces), not by differencing.
+
+        Parameters
+        ----------
+        states : array_like
+            States, shape ``(n, n_state)`` or ``(n_state,)``.
+
+        Returns
+        -------
+        ndarray
+            Acceleration [m/s^2], down-positive, shape ``(n,)``.
+        """
         X = np.atleast_2d(np.asarray(states))
         D = self._D
         row = self.mechanics.body_row
@@ -266,7 +427,28 @@ class GirderModel:
     def energy_flow(self, states, forces_N=None, *, linear: bool = False) -> EnergyFlow:
         """The girder's energy audit (:class:`EnergyFlow`) at ``states`` ``(n, N)`` or
         ``(N,)``. ``linear``: the force increments from the linearisation
-        (``2 F*/i0 di - 2 F*/delta_0 d(delta)``), for eigenmodes."""
+        (``2 F*/i0 di - 2 F*/delta_0 d(delta)``), for eigenmodes.
+
+        Parameters
+        ----------
+        states : array_like
+            States of this (flexible) model, shape ``(n, n_state)`` or ``(n_state,)``.
+        forces_N : array_like, optional
+            External forces ``P_j`` on the girder at the points [N], down-positive, shape
+            ``(n_points,)`` or ``(n, n_points)`` (default none).
+        linear : bool
+            False (default): the nonlinear force law; True: the linearised increments.
+
+        Returns
+        -------
+        EnergyFlow
+            The energy and powers, arrays of shape ``(n,)``.
+
+        Raises
+        ------
+        ParameterError
+            On a rigid-guideway model (``flexible=False``).
+        """
         if not self.flexible:
             raise ParameterError("the energy audit is the girder's: use the flexible model")
         X = np.atleast_2d(np.asarray(states))
@@ -291,6 +473,15 @@ class GirderModel:
                           damping_W=np.sum(2.0 * g.damping_ratio * om * Mn * p * p, axis=1))
 
     def describe(self) -> dict:
+        """The model's settings, for the CLI and result metadata.
+
+        Returns
+        -------
+        dict
+            JSON-serialisable: the model kind, ``n_points``, the gains (``k_I_V_A``,
+            ``k_p_A_m``, ``k_d_As_m``), ``velocity``, ``girder_f1_Hz``, ``n_modes``,
+            ``equilibrium_current_A``, ``source``, ``delta0_m`` and ``span_m``.
+        """
         eq = self.equilibrium()
         c = self.case
         kind = {1: "one-magnet carrier (V1)", 2: "two-point unit (V2)",

@@ -31,7 +31,21 @@ class Girder:
 
     ``phi_n(x) = sin(n pi x / L)``, ``omega_n = (n pi / L)^2 sqrt(EI / mu)``,
     modal mass ``M_n = mu L / 2``, modal damping ratio ``zeta`` (every mode), the first
-    ``n_modes`` modes kept."""
+    ``n_modes`` modes kept.
+
+    Parameters
+    ----------
+    span_m : float
+        Span length ``L`` [m], > 0 (default 24 m).
+    mass_per_length_kg_m : float
+        Mass per unit length ``mu`` [kg/m], > 0 (default 400 kg/m).
+    bending_stiffness_Nm2 : float
+        Bending stiffness ``EI`` [N m^2], > 0 (default 1.68e9 N m^2: ``f1`` = 5.59 Hz).
+    damping_ratio : float
+        Modal damping ratio ``zeta`` of every mode [-], in [0, 1) (default 0.02).
+    n_modes : int
+        Number of modes kept, an integer in [1, 32] (default 2).
+    """
 
     span_m: float = 24.0
     mass_per_length_kg_m: float = 400.0
@@ -54,7 +68,28 @@ class Girder:
     @classmethod
     def with_first_frequency(cls, f1_Hz: float, **kw) -> Girder:
         """The girder whose first mode is at ``f1_Hz`` (span and mass per length as given
-        or default): ``EI = mu (2 pi f1)^2 (L / pi)^4``."""
+        or default): ``EI = mu (2 pi f1)^2 (L / pi)^4``.
+
+        Parameters
+        ----------
+        f1_Hz : float
+            First natural frequency ``f1`` [Hz], > 0.
+        **kw
+            Other fields of :class:`Girder` (``span_m``, ``mass_per_length_kg_m``,
+            ``damping_ratio``, ``n_modes``); a ``bending_stiffness_Nm2`` given is replaced.
+
+        Returns
+        -------
+        Girder
+            The girder with ``bending_stiffness_Nm2`` set so that its first mode is at
+            ``f1_Hz``.
+
+        Examples
+        --------
+        >>> g = Girder.with_first_frequency(8.0)
+        >>> g.frequencies_Hz.round(6).tolist()
+        [8.0, 32.0]
+        """
         check_positive("f1_Hz", f1_Hz)
         g = cls(**kw)
         ei = g.mass_per_length_kg_m * (2.0 * math.pi * f1_Hz) ** 2 * (g.span_m / math.pi) ** 4
@@ -62,6 +97,7 @@ class Girder:
 
     @property
     def modal_mass_kg(self) -> float:
+        """Modal mass ``M_n = mu L / 2`` [kg] (the same for every mode)."""
         return 0.5 * self.mass_per_length_kg_m * self.span_m
 
     @property
@@ -73,17 +109,45 @@ class Girder:
 
     @property
     def frequencies_Hz(self) -> np.ndarray:
+        """Natural frequencies ``f_n = omega_n / (2 pi)`` [Hz], n = 1 .. n_modes."""
         return self.omegas / (2.0 * math.pi)
 
     def modal_acceleration(self, q, p, modal_load_N):
         """``d p_n / dt = -2 zeta w_n p_n - w_n^2 q_n + load_n / M_n`` (the modal
-        equation; ``modal_load_N`` is ``sum_j phi_n(x_j) F_j``)."""
+        equation).
+
+        Parameters
+        ----------
+        q : array_like
+            Modal displacements ``q_n`` [m], one per kept mode (last axis).
+        p : array_like
+            Modal velocities ``p_n = dq_n/dt`` [m/s], shaped as ``q``.
+        modal_load_N : array_like
+            Modal loads ``sum_j phi_n(x_j) F_j`` [N] (down-positive), shaped as ``q``.
+
+        Returns
+        -------
+        ndarray
+            Modal accelerations ``dp_n/dt`` [m/s^2], shaped as ``q``.
+        """
         om = self.omegas
         return (-2.0 * self.damping_ratio * om * p - om * om * q
                 + np.asarray(modal_load_N) / self.modal_mass_kg)
 
     def shapes(self, x_m) -> np.ndarray:
-        """``phi_n(x)``, shape ``(len(x), n_modes)`` (0 off the span)."""
+        """The mode shapes ``phi_n(x) = sin(n pi x / L)`` at positions ``x_m``.
+
+        Parameters
+        ----------
+        x_m : float or array_like
+            Positions along the span [m], from the left support.
+
+        Returns
+        -------
+        ndarray
+            ``phi_n(x)`` [-], shape ``(len(x), n_modes)``; 0 where ``x`` is off the span
+            ``[0, L]``.
+        """
         x = np.atleast_1d(np.asarray(x_m, float))
         n = np.arange(1, self.n_modes + 1)
         on = (x >= 0.0) & (x <= self.span_m)
@@ -99,8 +163,28 @@ class Mechanics:
     degree of freedom ``j``). In increments about the static equilibrium the weight
     drops out: ``diag(mass) y'' = -K y - C y' - S^T dF``.
 
-    ``body_row``: the car body's vertical displacement at its comfort point as a row
-    over the degrees of freedom (ride comfort reads ``body_row . y''``)."""
+    Attributes
+    ----------
+    dof_names : tuple of str
+        Names of the ``D`` degrees of freedom, units in the names (e.g. ``"z1_m"``,
+        ``"thf_rad"``); the first ``n_points`` are the magnets.
+    rate_names : tuple of str
+        Names of their rates, in the same order (e.g. ``"v1_m_s"``, ``"wf_rad_s"``).
+    mass : ndarray
+        Diagonal of the mass matrix, shape ``(D,)``: masses [kg], pitch inertias
+        [kg m^2] on rotations.
+    K : ndarray
+        Stiffness matrix, shape ``(D, D)`` [N/m] (N/rad, N m/rad where a rotation enters).
+    C : ndarray
+        Damping matrix, shape ``(D, D)`` [N s/m] (likewise for rotations).
+    weight_N : ndarray
+        Gravity load on each degree of freedom, shape ``(D,)`` [N] (0 on rotations).
+    n_points : int
+        Number of magnets ``P`` (the first ``P`` degrees of freedom).
+    body_row : ndarray
+        The car body's vertical displacement at its comfort point as a row over the
+        degrees of freedom, shape ``(D,)`` (ride comfort reads ``body_row . y''``).
+    """
 
     dof_names: tuple[str, ...]
     rate_names: tuple[str, ...]
@@ -113,12 +197,19 @@ class Mechanics:
 
     @property
     def n_dof(self) -> int:
+        """Number of degrees of freedom ``D``."""
         return len(self.dof_names)
 
     def static_loads_N(self) -> np.ndarray:
         """The magnets' loads ``F_j*`` [N] with every magnet at its nominal gap: the
         suspended degrees of freedom settle where ``K_ff y_f = weight_f``, and each
-        magnet carries its own weight plus its links' pull."""
+        magnet carries its own weight plus its links' pull.
+
+        Returns
+        -------
+        ndarray
+            Static load of each magnet [N] (up on the magnet), shape ``(n_points,)``.
+        """
         P = self.n_points
         Kff = self.K[P:, P:]
         yf = np.linalg.solve(Kff, self.weight_N[P:]) if Kff.size else np.zeros(0)
@@ -126,7 +217,21 @@ class Mechanics:
 
     def free_following(self, y_magnets) -> np.ndarray:
         """The suspended degrees of freedom in static balance with the magnets displaced
-        by ``y_magnets`` (increments): ``y_f = -K_ff^-1 K_fm y_m``."""
+        by ``y_magnets`` (increments): ``y_f = -K_ff^-1 K_fm y_m``.
+
+        Parameters
+        ----------
+        y_magnets : array_like
+            Displacement increments of the magnets ``y_m`` [m] (down-positive), shape
+            ``(n_points,)``.
+
+        Returns
+        -------
+        ndarray
+            Increments of the suspended degrees of freedom ``y_f``, shape
+            ``(D - n_points,)`` ([m]; [rad] for rotations); empty when every degree of
+            freedom is a magnet.
+        """
         P = self.n_points
         ym = np.asarray(y_magnets, float)
         if self.n_dof == P:
@@ -175,6 +280,7 @@ class _Magnets:
 
     @property
     def n_points(self) -> int:
+        """Number of levitation points (magnets) ``P``."""
         return len(self.positions_m)
 
     @property
@@ -189,18 +295,42 @@ class _Magnets:
 
     @property
     def equilibrium_currents_A(self) -> np.ndarray:
-        """``i_0j = delta_0 sqrt(F_j* / C_e)``."""
+        """``i_0j = delta_0 sqrt(F_j* / C_e)`` [A]: each magnet's current at the nominal
+        gap."""
         return self.nominal_gap_m * np.sqrt(self.static_loads_N / self.force_coefficient)
 
     @property
     def nominal_inductance_H(self) -> float:
+        """``L_0 = 2 C_e / delta_0`` [H]: the coil inductance at the nominal gap."""
         return 2.0 * self.force_coefficient / self.nominal_gap_m
 
 
 @dataclass(frozen=True)
 class SingleMagnetCarrier(_Magnets):
     """V1: one magnet (mass ``magnet_mass_kg``) carrying a car-body mass on a
-    spring-damper (the secondary suspension), at ``positions_m`` (one point)."""
+    spring-damper (the secondary suspension), at ``positions_m`` (one point).
+
+    Parameters
+    ----------
+    magnet_mass_kg : float
+        Magnet mass [kg], > 0 (default 20 kg).
+    body_mass_kg : float
+        Car-body share the magnet carries [kg], > 0 (default 80 kg).
+    suspension_stiffness_N_m : float
+        Secondary-suspension stiffness [N/m], > 0 (default 8e4 N/m).
+    suspension_damping_Ns_m : float
+        Secondary-suspension damping [N s/m], >= 0 (default 800 N s/m).
+    turns : int
+        Coil turns ``N``, > 0 (default 340).
+    pole_area_m2 : float
+        Pole-face area ``A`` [m^2], > 0 (default 0.028 m x 0.700 m).
+    nominal_gap_m : float
+        Nominal (target) air gap ``delta_0`` [m], > 0 (default 8.5 mm).
+    positions_m : tuple of float
+        The point's position on the girder [m], exactly one value (default ``(3.0,)``).
+    gravity_m_s2 : float
+        Gravitational acceleration [m/s^2], > 0 (default 9.81).
+    """
 
     magnet_mass_kg: float = 20.0
     body_mass_kg: float = 80.0
@@ -224,6 +354,14 @@ class SingleMagnetCarrier(_Magnets):
         self._check_coil()
 
     def mechanics(self) -> Mechanics:
+        """The carrier as a linear mechanical system.
+
+        Returns
+        -------
+        Mechanics
+            Two degrees of freedom, the magnet ``z1_m`` and the car body ``zb_m`` (the
+            comfort point), linked by the secondary suspension.
+        """
         K, C = _assemble(2, [(self.suspension_stiffness_N_m, self.suspension_damping_Ns_m,
                               _unit_row(2, (0, 1.0)), _unit_row(2, (1, 1.0)))])
         m = np.array([self.magnet_mass_kg, self.body_mass_kg])
@@ -236,7 +374,32 @@ class TwoPointUnit(_Magnets):
     """V2: the two-point levitation unit: magnets ``m1``, ``m2`` linked by stiffness
     ``k_j`` and damping ``c_j`` to a common mass ``M`` (the common arm and the car body's
     share), the magnets at ``positions_m`` on the girder. Magnet ``F = C_e i^2 /
-    delta^2``, ``C_e = mu0 N^2 A / 4``, coil inductance ``L_e(delta) = 2 C_e / delta``."""
+    delta^2``, ``C_e = mu0 N^2 A / 4``, coil inductance ``L_e(delta) = 2 C_e / delta``.
+
+    Parameters
+    ----------
+    magnet_masses_kg : tuple of float
+        Masses of the rear and front magnets ``(m1, m2)`` [kg], each > 0 (default 300 kg).
+    common_mass_kg : float
+        Common mass ``M`` [kg]: the common arm and the car body's share, > 0 (default
+        330 + 2437.5 kg).
+    link_stiffness_N_m : tuple of float
+        Link stiffnesses ``(k_1, k_2)`` between each magnet and the common mass [N/m],
+        each > 0 (default 2e7 N/m).
+    link_damping_Ns_m : tuple of float
+        Link dampings ``(c_1, c_2)`` [N s/m], each >= 0 (default 5000 N s/m).
+    turns : int
+        Coil turns ``N``, > 0 (default 270).
+    pole_area_m2 : float
+        Pole-face area ``A`` [m^2], > 0 (default 0.115 m^2).
+    nominal_gap_m : float
+        Nominal (target) air gap ``delta_0`` [m], > 0 (default 10 mm).
+    positions_m : tuple of float
+        Positions of the rear and front points on the girder ``(x1, x2)`` [m], with
+        ``x1 < x2`` (default ``(9.6, 14.4)``).
+    gravity_m_s2 : float
+        Gravitational acceleration [m/s^2], > 0 (default 9.81).
+    """
 
     magnet_masses_kg: tuple[float, float] = (300.0, 300.0)
     common_mass_kg: float = 330.0 + 2437.5
@@ -270,6 +433,14 @@ class TwoPointUnit(_Magnets):
         self._check_coil()
 
     def mechanics(self) -> Mechanics:
+        """The unit as a linear mechanical system.
+
+        Returns
+        -------
+        Mechanics
+            Three degrees of freedom: the magnets ``z1_m``, ``z2_m`` and the common mass
+            ``zc_m`` (the comfort point), each magnet linked to the common mass.
+        """
         e = [_unit_row(3, (a, 1.0)) for a in range(3)]
         K, C = _assemble(3, [(k, c, e[j], e[2]) for j, (k, c) in enumerate(
             zip(self.link_stiffness_N_m, self.link_damping_Ns_m, strict=True))])
@@ -283,9 +454,47 @@ class FourPointBogie(_Magnets):
     """V3: a four-point bogie as on mid-low-speed vehicles: four magnets, each on a
     primary link to a frame (heave ``zf``, pitch ``thf``) at its longitudinal offset
     from the frame's centre, the frame under a car body (heave ``zb``, pitch ``thb``) on
-    a secondary suspension at offsets ``+-secondary_offset_m``. ``centre_m``: the
-    frame's centre on the girder (the points at ``centre_m + point_offsets_m``); the
-    comfort point is the body above the frame's centre."""
+    a secondary suspension at offsets ``+-secondary_offset_m``. The comfort point is the
+    body above the frame's centre.
+
+    Parameters
+    ----------
+    magnet_mass_kg : float
+        Mass of each of the four magnets [kg], > 0 (default 150 kg).
+    frame_mass_kg : float
+        Frame mass [kg], > 0 (default 800 kg).
+    frame_pitch_inertia_kgm2 : float
+        Frame pitch inertia [kg m^2], > 0 (default 420 kg m^2).
+    body_mass_kg : float
+        Car-body share on the frame [kg], > 0 (default 5000 kg).
+    body_pitch_inertia_kgm2 : float
+        Pitch inertia of that car-body share [kg m^2], > 0 (default 3750 kg m^2).
+    primary_stiffness_N_m : float
+        Stiffness of each magnet's primary link to the frame [N/m], > 0 (default 2e7 N/m).
+    primary_damping_Ns_m : float
+        Damping of each primary link [N s/m], >= 0 (default 5000 N s/m).
+    secondary_stiffness_N_m : float
+        Stiffness of each of the two secondary springs [N/m], > 0 (default 1.2e5 N/m).
+    secondary_damping_Ns_m : float
+        Damping of each secondary suspension [N s/m], >= 0 (default 6000 N s/m).
+    point_offsets_m : tuple of float
+        The four magnets' longitudinal offsets from the frame's centre [m], rear to front
+        (increasing; default ``(-1.875, -0.625, 0.625, 1.875)``).
+    secondary_offset_m : float
+        Offset of the two secondary suspensions from the centre, at ``+-`` it [m], > 0
+        (default 1.25 m).
+    centre_m : float
+        The frame's centre on the girder [m], finite (default 12 m); the points are at
+        ``centre_m + point_offsets_m``.
+    turns : int
+        Coil turns ``N``, > 0 (default 270).
+    pole_area_m2 : float
+        Pole-face area ``A`` [m^2], > 0 (default 0.115 m^2).
+    nominal_gap_m : float
+        Nominal (target) air gap ``delta_0`` [m], > 0 (default 10 mm).
+    gravity_m_s2 : float
+        Gravitational acceleration [m/s^2], > 0 (default 9.81).
+    """
 
     magnet_mass_kg: float = 150.0
     frame_mass_kg: float = 800.0
@@ -321,9 +530,19 @@ class FourPointBogie(_Magnets):
 
     @property
     def positions_m(self) -> tuple[float, ...]:
+        """The four points' positions on the girder [m], ``centre_m + point_offsets_m``."""
         return tuple(self.centre_m + a for a in self.point_offsets_m)
 
     def mechanics(self) -> Mechanics:
+        """The bogie as a linear mechanical system.
+
+        Returns
+        -------
+        Mechanics
+            Eight degrees of freedom: the magnets ``z1_m`` .. ``z4_m``, the frame's heave
+            ``zf_m`` and pitch ``thf_rad``, the body's heave ``zb_m`` (the comfort point)
+            and pitch ``thb_rad``.
+        """
         D = 8  # z1..z4, zf, thf, zb, thb
         ZF, TF, ZB, TB = 4, 5, 6, 7
         links = [(self.primary_stiffness_N_m, self.primary_damping_Ns_m,
@@ -357,10 +576,20 @@ class CurrentLoopPD:
     ``u = R i + k_I (i_ref - i)``, so ``di/dt = (k_I / L_e)(i_ref - i) + (i / delta)
     d(delta)/dt``.
 
-    ``velocity``: which rate ``k_d`` multiplies — ``"magnet"`` (the magnet's absolute
-    velocity ``dz/dt``, from its accelerometer: Li et al. 2015's law) or ``"gap"``
-    (the gap rate ``d(delta)/dt``, what a gap sensor alone gives). On a rigid guideway
-    they are the same."""
+    Parameters
+    ----------
+    k_p_A_m : float
+        Proportional gain ``k_p`` on the gap error [A/m], finite (default 5500 A/m).
+    k_d_As_m : float
+        Gain ``k_d`` on the rate chosen by ``velocity`` [A s/m], finite (default 50 A s/m).
+    k_I_V_A : float
+        The chopper's current-loop gain ``k_I`` [V/A], > 0 (default 65 V/A).
+    velocity : {"magnet", "gap"}
+        Which rate ``k_d`` multiplies: ``"magnet"`` (default; the magnet's absolute
+        velocity ``dz/dt``, from its accelerometer: Li et al. 2015's law) or ``"gap"``
+        (the gap rate ``d(delta)/dt``, what a gap sensor alone gives). On a rigid
+        guideway they are the same.
+    """
 
     k_p_A_m: float = 5500.0
     k_d_As_m: float = 50.0
@@ -379,7 +608,20 @@ class CurrentLoopPD:
 class GuidewayCase:
     """A vehicle (V1 :class:`SingleMagnetCarrier`, V2 :class:`TwoPointUnit` or V3
     :class:`FourPointBogie`) on a girder with its per-point controller, and where the
-    numbers come from."""
+    numbers come from.
+
+    Parameters
+    ----------
+    unit : SingleMagnetCarrier or TwoPointUnit or FourPointBogie
+        The vehicle (default ``TwoPointUnit()``); every point must lie inside the span,
+        ``0 < x < girder.span_m``.
+    girder : Girder
+        The girder (default ``Girder()``).
+    controller : CurrentLoopPD
+        The controller on every point (default ``CurrentLoopPD()``).
+    source : str
+        Where the numbers come from (default ``"not from the literature"``).
+    """
 
     unit: Vehicle = field(default_factory=TwoPointUnit)
     girder: Girder = field(default_factory=Girder)
@@ -397,7 +639,27 @@ class GuidewayCase:
 
     def with_(self, **changes) -> GuidewayCase:
         """A copy with controller or girder fields changed: ``k_I_V_A=80``,
-        ``f1_Hz=8`` (the first girder frequency, EI adjusted), ``n_modes=1``, ..."""
+        ``f1_Hz=8`` (the first girder frequency, EI adjusted), ``n_modes=1``, ...
+
+        Parameters
+        ----------
+        **changes
+            Fields of :class:`CurrentLoopPD` (``k_p_A_m`` [A/m], ``k_d_As_m`` [A s/m],
+            ``k_I_V_A`` [V/A], ``velocity``) and of :class:`Girder` (``span_m`` [m], ...,
+            ``n_modes``), and ``f1_Hz`` [Hz]: the first girder frequency, for which
+            ``bending_stiffness_Nm2`` is recomputed after the other girder changes (it
+            overrides a ``bending_stiffness_Nm2`` given too).
+
+        Returns
+        -------
+        GuidewayCase
+            The changed copy (same unit and ``source``).
+
+        Raises
+        ------
+        ParameterError
+            For a name that is none of these fields.
+        """
         ctl = {k: v for k, v in changes.items() if k in CurrentLoopPD.__dataclass_fields__}
         gir = {k: v for k, v in changes.items() if k in Girder.__dataclass_fields__}
         f1 = changes.get("f1_Hz")

@@ -40,52 +40,64 @@ class GirderPlant(PlantPlug):
         Unit, girder and current-loop gain ``k_I`` (``case.controller.k_I_V_A``: the
         chopper is the plant's) and which rate the plant reports on each point's second
         measured channel (``case.controller.velocity``: the magnet's absolute velocity,
-        ``"magnet"``, or the gap rate, ``"gap"``, for a unit at rest on one span).
+        ``"magnet"``, or the gap rate, ``"gap"``, for a unit at rest on one span without
+        a profile). Default ``LI2015_TWO_POINT``.
     flexible : bool
-        False: a rigid guideway (the girder's modes are in the state but nothing
-        reaches them, so rigid and flexible runs share a layout).
+        True (default): on the girder. False: a rigid guideway (the girder's modes are
+        in the state but nothing reaches them, so rigid and flexible runs share a
+        layout).
     speed_m_s : float
-        The unit's speed (0: at rest at ``case.unit.positions_m`` on the first span).
+        The unit's speed [m/s], in [0, 200] (0, the default: at rest at
+        ``case.unit.positions_m`` on the first span).
     spans : int
-        Independent simply supported spans of ``case.girder`` end to end (1 .. 16); a
-        point moves onto the next span at the end of one, and off the last onto rigid
-        ground.
+        Independent simply supported spans of ``case.girder`` end to end, an integer in
+        [1, 16] (default 1); a point moves onto the next span at the end of one, and off
+        the last onto rigid ground.
     start_m : float or None
-        Moving: the front point's position at t = 0 (default: 1 m before the first span,
-        the unit on rigid ground, the girder at rest and unloaded).
+        Moving only: the front point's position at t = 0 [m] (default: 1 m before the
+        first span, the unit on rigid ground, the girder at rest and unloaded).
     profile : irregularity.Profile or None
         The track profile every point rides on (the trailing ones the same profile,
-        later).
+        later); default none (a level track).
     girder_reference : "loaded" or "unloaded" or None
         Girder coordinates as increments about the loaded static equilibrium (a unit at
         rest: zero increments are an exact fixed point), or absolute (unloaded girder at
-        zero). Default: "loaded" at rest, "unloaded" when moving (only that is valid).
+        zero). Default: "loaded" at rest on one span, "unloaded" when moving or on
+        several spans (only that is valid there).
     girder_alone_forces_N : tuple of float or None
-        The girder alone (magnets' force off) under constant forces at the points,
-        down-positive: Fryba's moving force. The magnets' states then play no part.
+        The girder alone (magnets' force off) under constant forces at the points [N],
+        down-positive, one per point: Fryba's moving force. The magnets' states then
+        play no part. Default none.
     current_limit_A : float
-        Commands are clipped to ``[0, current_limit_A]`` (100 A, as in the source's
-        code).
+        Commands are clipped to ``[0, current_limit_A]`` [A] (default 100 A, as in the
+        source's code); it must not be below the equilibrium currents.
     skid_gap_m : float
-        A gap reaching it ends the run ``skid_contact`` (20 mm: two nominal gaps; not
-        from the literature). The rail is at gap 0.
+        A gap reaching it ends the run ``skid_contact`` [m] (default 20 mm: two nominal
+        gaps; not from the literature); it must exceed the nominal gap. The rail is at
+        gap 0.
     profile_step_m : float
-        Spacing of the profile's table in the kernel (cubic Hermite between values and
-        slopes: 5 cm keeps it within 1e-6 of the sum of cosines for wavelengths above
-        1.7 m).
+        Spacing of the profile's table in the kernel [m], > 0 (cubic Hermite between
+        values and slopes: the default 5 cm keeps it within 1e-6 of the sum of cosines
+        for wavelengths above 1.7 m).
     max_duration_s : float
-        The profile's table covers the path of a run this long (60 s); past its end the
-        track is level at the table's last value.
-    second_channel : "rate" or "acceleration"
-        What each point's second measured channel carries: the rate (above), or the
-        magnet's absolute acceleration from the carrier's equations at the measured
-        (delayed) state — an accelerometer, for laws that estimate the velocity
-        themselves (``current-observer`` with ``velocity_source="acceleration"``).
+        The profile's table covers the path of a run this long [s], > 0 (default 60 s);
+        past its end the track is level at the table's last value.
     profile_taper_m : float
-        The profile fades in over this distance from where the front point starts (a
-        raised-cosine ramp, 10 m; level before it), so that a run starts at its
-        equilibrium on a smooth track instead of with a step of the profile's value
-        there (0: no taper).
+        The profile fades in over this distance from where the front point starts [m],
+        >= 0 (a raised-cosine ramp, default 10 m; level before it), so that a run starts
+        at its equilibrium on a smooth track instead of with a step of the profile's
+        value there (0: no taper).
+    second_channel : "rate" or "acceleration"
+        What each point's second measured channel carries: the rate (default, above),
+        or the magnet's absolute acceleration from the carrier's equations at the
+        measured (delayed) state — an accelerometer, for laws that estimate the velocity
+        themselves (``current-observer`` with ``velocity_source="acceleration"``); not
+        with ``velocity="gap"``.
+
+    Raises
+    ------
+    ParameterError
+        For a value out of its range or a combination that is not valid (above).
     """
 
     case: GuidewayCase = field(default_factory=lambda: LI2015_TWO_POINT)
@@ -166,7 +178,19 @@ class GirderPlant(PlantPlug):
     # ---- what the points' controllers see -------------------------------------------
     def point_plant(self, p: int) -> PlantModel:
         """Point ``p``'s magnet as a single-magnet model (its share of the load, ``F_p* /
-        g``; force constant ``C_e``; target the nominal gap)."""
+        g``; force constant ``C_e``; target the nominal gap).
+
+        Parameters
+        ----------
+        p : int
+            The point, an integer in ``[0, n_points - 1]`` (rear to front).
+
+        Returns
+        -------
+        PlantModel
+            A current-lag input magnet with this plug's current limit and skid gap, the
+            rail at gap 0.
+        """
         if not (isinstance(p, (int, np.integer)) and 0 <= p < self.n_points):
             raise ParameterError(f"point must be an integer in [0, {self.n_points - 1}], "
                                  f"got {p!r}")
@@ -186,14 +210,23 @@ class GirderPlant(PlantPlug):
     # ---- geometry -------------------------------------------------------------------
     @property
     def modes(self) -> int:
+        """Number of girder modes kept per span."""
         return self.case.girder.n_modes
 
     @property
     def moving(self) -> bool:
+        """Whether the unit moves (``speed_m_s`` != 0)."""
         return self.speed_m_s != 0.0
 
     def start_positions_m(self) -> np.ndarray:
-        """The points' positions along the line at t = 0 [m] (rear to front)."""
+        """The points' positions along the line at t = 0 [m] (rear to front).
+
+        Returns
+        -------
+        ndarray
+            Positions [m], shape ``(n_points,)``: ``case.unit.positions_m`` at rest; when
+            moving, the unit's layout with the front point at ``start_m`` (default -1 m).
+        """
         x = np.asarray(self.case.unit.positions_m, float)
         if not self.moving and self.start_m is None:
             return x
@@ -219,7 +252,20 @@ class GirderPlant(PlantPlug):
 
     def track(self, x_m) -> tuple[np.ndarray, np.ndarray]:
         """The profile the points ride on and its slope at ``x_m`` (the tapered
-        ``profile``; zeros without one)."""
+        ``profile``; zeros without one).
+
+        Parameters
+        ----------
+        x_m : float or array_like
+            Positions along the line [m].
+
+        Returns
+        -------
+        r : ndarray
+            The profile [m], shaped as ``x_m``.
+        dr : ndarray
+            Its slope ``dr/dx`` [m/m], shaped as ``x_m``.
+        """
         x = np.asarray(x_m, float)
         if self.profile is None:
             return np.zeros(x.shape), np.zeros(x.shape)
@@ -235,6 +281,7 @@ class GirderPlant(PlantPlug):
     # ---- the plug -------------------------------------------------------------------
     @property
     def kernel(self) -> PlantKernel:
+        """The compiled half, ``GIRDER_KERNEL``."""
         return GIRDER_KERNEL
 
     @property
@@ -247,7 +294,19 @@ class GirderPlant(PlantPlug):
 
     def step_warnings(self, dt_s: float) -> list[str]:
         """RK4 needs ``omega_max dt`` well below 1 for the kept modes (and the mechanics),
-        and a step may pass at most one support per point."""
+        and a step may pass at most one support per point.
+
+        Parameters
+        ----------
+        dt_s : float
+            The engine's integration step [s].
+
+        Returns
+        -------
+        list of str
+            Why ``dt_s`` is too coarse (``omega dt`` > 0.3 for the highest kept mode, or a
+            step longer than a quarter span); empty when it is fine.
+        """
         out = []
         om = float(self.case.girder.omegas[-1])
         if om * dt_s > 0.3:
@@ -260,14 +319,19 @@ class GirderPlant(PlantPlug):
 
     @property
     def n_points(self) -> int:
+        """Number of levitation points ``P``."""
         return self.case.unit.n_points
 
     @property
     def n_dof(self) -> int:
+        """Number of the vehicle's mechanical degrees of freedom ``D``."""
         return self.case.unit.mechanics().n_dof
 
     @property
     def state_names(self) -> tuple[str, ...]:
+        """Names of the state vector's entries, units in the names: displacements,
+        rates, the girder's modal coordinates and rates (per span when several), the
+        currents and the gaps."""
         J, K = self.modes, self.spans
         if K == 1:
             qs = tuple(f"q{n}_m" for n in range(1, J + 1))
@@ -285,18 +349,30 @@ class GirderPlant(PlantPlug):
 
     @property
     def n_srows(self) -> int:
+        """Rows of the lane state ``S``."""
         return G.n_srows(*self._sizes())
 
     @property
     def n_q(self) -> int:
+        """Rows of the lane matrix ``Q``."""
         J, _, D, P = self._sizes()
         return G.n_q(J, D, P)
 
     @property
     def default_start(self) -> str:
+        """The named start of a run that names none: ``"equilibrium"``."""
         return "equilibrium"
 
     def pack(self) -> np.ndarray:
+        """The float parameter vector the kernel reads.
+
+        Returns
+        -------
+        ndarray
+            The header (coil, gains, girder, flags, limits), the modal frequencies, the
+            mechanics, the static loads, the start positions and the girder-alone forces;
+            with a profile, its table's values and slopes appended.
+        """
         u, g, c = self.case.unit, self.case.girder, self.case.controller
         J, _, D, P = self._sizes()
         mech = u.mechanics()
@@ -340,6 +416,15 @@ class GirderPlant(PlantPlug):
         return np.concatenate([p, r, dr])
 
     def output_rows(self) -> np.ndarray:
+        """The state rows each point's measured outputs read.
+
+        Returns
+        -------
+        ndarray
+            int64, shape ``(n_points, K)``: per point its gap, its magnet's velocity and
+            its current rows, the girder's modal rows and, with
+            ``second_channel="acceleration"``, the carrier's displacement and rate rows.
+        """
         J, K, D, P = self._sizes()
         KJ = K * J
         g0 = 2 * D
@@ -361,7 +446,23 @@ class GirderPlant(PlantPlug):
         zero increments — at rest, about the loaded equilibrium (or, with the unloaded
         reference, the girder statically deflected and the magnets following it);
         moving, on rigid ground before the first span with the girder at rest. The gaps
-        follow from the geometry. Resting on the skids is not modelled for this unit."""
+        follow from the geometry. Resting on the skids is not modelled for this unit.
+
+        Parameters
+        ----------
+        start : str
+            ``"equilibrium"`` (default) or ``"target"``, the same start.
+
+        Returns
+        -------
+        ndarray
+            The state, shape ``(n_state,)``.
+
+        Raises
+        ------
+        ConfigurationError
+            For any other ``start`` (pass an explicit ``initial_state`` to the run).
+        """
         if start not in ("equilibrium", "target"):
             raise ConfigurationError(f"start {start!r}: a vehicle on a girder starts at its "
                                      f"equilibrium ('equilibrium'); pass initial_state= for any "
@@ -401,7 +502,24 @@ class GirderPlant(PlantPlug):
 
     def check_initial_state(self, x0: np.ndarray) -> np.ndarray:
         """A validated start: the gap rows are derived (set from the displacements, the
-        girder and the profile at t = 0); currents >= 0, gaps within (0, skid)."""
+        girder and the profile at t = 0); currents >= 0, gaps within (0, skid).
+
+        Parameters
+        ----------
+        x0 : array_like
+            A state, shape ``(n_state,)``, finite (its gap rows are replaced).
+
+        Returns
+        -------
+        ndarray
+            A copy with the gap rows derived.
+
+        Raises
+        ------
+        ParameterError
+            For a wrong shape, a non-finite entry, a negative current or a gap outside
+            ``(0, skid_gap_m)``.
+        """
         x = np.asarray(x0, float)
         N = G.n_state(*self._sizes())
         if x.shape != (N,):
@@ -419,7 +537,18 @@ class GirderPlant(PlantPlug):
         return x
 
     def gaps(self, states: np.ndarray) -> np.ndarray:
-        """The gaps ``(n, P)`` [m] of recorded states ``(n, N)``."""
+        """The gaps ``(n, P)`` [m] of recorded states ``(n, N)``.
+
+        Parameters
+        ----------
+        states : ndarray
+            Recorded states, shape ``(n, n_state)``.
+
+        Returns
+        -------
+        ndarray
+            The gaps [m], shape ``(n, n_points)``.
+        """
         return np.asarray(states)[:, self._rows()[3]]
 
     def outputs_from_states(self, states: np.ndarray) -> dict[str, np.ndarray]:
@@ -427,7 +556,19 @@ class GirderPlant(PlantPlug):
         or with ``velocity="gap"`` their velocities relative to the girder under them;
         with ``second_channel="acceleration"`` still the magnets' velocities — the
         acceleration the controllers read is in the result's ``measured["velocity"]``)
-        and ``current``."""
+        and ``current``.
+
+        Parameters
+        ----------
+        states : ndarray
+            Recorded states, shape ``(n, n_state)``.
+
+        Returns
+        -------
+        dict of str to ndarray
+            ``gap`` [m], ``velocity`` [m/s] and ``current`` [A], each of shape
+            ``(n, n_points)``.
+        """
         s = np.asarray(states)
         qs, ps, cur, gaps = self._rows()
         D, P = self.n_dof, self.n_points
@@ -439,10 +580,26 @@ class GirderPlant(PlantPlug):
 
     def model(self) -> GirderModel:
         """The numpy model of the same vehicle at rest on one span (the reference; rigid
-        when not flexible)."""
+        when not flexible).
+
+        Returns
+        -------
+        GirderModel
+            ``GirderModel(case, flexible=flexible)``.
+        """
         return GirderModel(self.case, flexible=self.flexible)
 
     def describe(self) -> dict[str, Any]:
+        """Settings for result metadata.
+
+        Returns
+        -------
+        dict
+            :meth:`GirderModel.describe` of :meth:`model`, with the plug's class name,
+            ``flexible``, ``speed_m_s``, ``spans``, ``girder_reference``, the profile's
+            description, ``girder_alone_forces_N``, ``second_channel``,
+            ``current_limit_A`` and ``skid_gap_m``.
+        """
         d = self.model().describe()
         d.update(plant=type(self).__name__, flexible=self.flexible, speed_m_s=self.speed_m_s,
                  spans=self.spans, girder_reference=self.girder_reference,
@@ -454,7 +611,19 @@ class GirderPlant(PlantPlug):
 
 
 def current_pd_for(case: GuidewayCase = LI2015_TWO_POINT):
-    """The case's own per-point law: ``current-pd`` with its ``k_p``, ``k_d``."""
+    """The case's own per-point law: ``current-pd`` with its ``k_p``, ``k_d``.
+
+    Parameters
+    ----------
+    case : GuidewayCase
+        The case whose controller gains to use (default ``LI2015_TWO_POINT``).
+
+    Returns
+    -------
+    Controller
+        ``current-pd`` with ``k_p_A_per_m`` = ``k_p`` [A/m] and ``k_d_A_s_per_m`` =
+        ``k_d`` [A s/m] (``k_I`` is the plant's, :class:`GirderPlant`).
+    """
     from ..controllers import get_controller
 
     c = case.controller

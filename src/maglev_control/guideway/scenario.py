@@ -101,7 +101,33 @@ def _per_point(value, P: int, key: str, path: str, lo: float = -math.inf) -> lis
 
 @dataclass
 class GuidewayScenario:
-    """A validated guideway scenario (see the module docs for the file format)."""
+    """A validated guideway scenario (see the module docs for the file format).
+
+    Build it with :meth:`from_dict` or :func:`load_guideway_scenario`, which fill
+    ``case``, ``plant`` and ``controllers``.
+
+    Parameters
+    ----------
+    name : str
+        The scenario's name (the file's ``name``).
+    data : dict
+        The file's contents as parsed (validated by :meth:`from_dict`).
+    path : str
+        Where the data came from, named in error messages (default ``"<dict>"``).
+    title : str
+        Title (default ``""``; :meth:`from_dict`: the file's ``title``, else ``name``).
+    description : str
+        Description (default ``""``).
+    seed : int
+        The run's seed, >= 0 (default 0): random delays, the bus, the profile's phases
+        unless ``[irregularity] seed`` is given.
+    case : GuidewayCase or None
+        The vehicle, girder and controller gains (default None: not built yet).
+    plant : GirderPlant or None
+        The plant plug (default None: not built yet).
+    controllers : list
+        One controller per point (default empty: not built yet).
+    """
 
     name: str
     data: dict[str, Any]
@@ -115,6 +141,26 @@ class GuidewayScenario:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], path: str = "<dict>") -> GuidewayScenario:
+        """Validate scenario data and build its case, plant and controllers.
+
+        Parameters
+        ----------
+        data : dict
+            The contents of a scenario file (module docs for the keys).
+        path : str
+            Where the data came from, named in error messages (default ``"<dict>"``).
+
+        Returns
+        -------
+        GuidewayScenario
+            The scenario, its time grid and run specification checked to build.
+
+        Raises
+        ------
+        ScenarioError
+            For a missing ``name``, an unknown key, a value of the wrong type or out of
+            range, or settings the models reject.
+        """
         _validate(data, _SCHEMA, "", path)
         if "name" not in data:
             raise ScenarioError(f"{path}: missing required key 'name'")
@@ -222,11 +268,33 @@ class GuidewayScenario:
         return out
 
     def grid(self):
+        """The ``[simulation]`` time grid.
+
+        Returns
+        -------
+        TimeGrid
+            From ``duration_s``, ``dt_s``, ``controller_rate_Hz`` and ``record_every``
+            (the engine's defaults where not given).
+        """
         from ..engine import TimeGrid
 
         return TimeGrid(**self.data.get("simulation", {}))
 
     def delay(self):
+        """The ``[delay]`` model.
+
+        Returns
+        -------
+        DelayModel or list of DelayModel
+            ``ConstantDelay(0.0)`` for ``"none"``; for ``"constant"`` a ``ConstantDelay``
+            (one per point when ``delay_s`` differs between points); ``UniformDelay``; or
+            ``CanBusDelay`` with its traffic seeded by ``seed``.
+
+        Raises
+        ------
+        ScenarioError
+            For a key the model does not take.
+        """
         from ..delay import ConstantDelay, UniformDelay
 
         d = dict(self.data.get("delay", {}))
@@ -252,17 +320,40 @@ class GuidewayScenario:
         return CanBusDelay(traffic_seed=self.seed, **d)
 
     def initial_state(self) -> np.ndarray:
+        """The plant's equilibrium start with ``[run] push_m`` [m] added to the rear
+        magnet's displacement (down-positive).
+
+        Returns
+        -------
+        ndarray
+            The validated state, shape ``(plant.n_state,)`` (gaps derived).
+        """
         x = self.plant.initial_state()
         x[0] += float(self.data.get("run", {}).get("push_m", 0.0))
         return self.plant.check_initial_state(x)
 
     def run_spec(self):
+        """The run this scenario describes.
+
+        Returns
+        -------
+        RunSpec
+            The controllers, plant, initial state, delay and seed.
+        """
         from ..engine import RunSpec
 
         return RunSpec(controller=self.controllers, plant=self.plant,
                        initial_state=self.initial_state(), delay=self.delay(), seed=self.seed)
 
     def describe(self) -> dict[str, Any]:
+        """Settings for result metadata.
+
+        Returns
+        -------
+        dict
+            ``name``, ``title``, ``file``, ``seed``, ``case``, ``law`` and ``plant`` (the
+            plant's :meth:`GirderPlant.describe`).
+        """
         return {"name": self.name, "title": self.title, "file": self.path, "seed": self.seed,
                 "case": self.data.get("case", "li2015-two-point"), "law": self._law(),
                 "plant": self.plant.describe()}
@@ -272,13 +363,54 @@ _PACKAGE = "maglev_control.guideway.scenarios"
 
 
 def load_guideway_scenario(path: str | Path) -> GuidewayScenario:
-    """Read and validate a guideway scenario file (a path, or a shipped name)."""
+    """Read and validate a guideway scenario file (a path, or a shipped name).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        A TOML file, or the name of a shipped scenario (e.g. ``"li2015-ride"``; used when
+        no such file exists and the path has no suffix).
+
+    Returns
+    -------
+    GuidewayScenario
+        The validated scenario.
+
+    Raises
+    ------
+    ScenarioError
+        For a file that is missing, unreadable or invalid.
+    """
     return load_file(path, GuidewayScenario.from_dict, _PACKAGE, "guideway scenario")
 
 
 def shipped_guideway_scenarios() -> list[str]:
+    """Names of the guideway scenario files shipped with the package.
+
+    Returns
+    -------
+    list of str
+        The names, sorted, without ``.toml``.
+    """
     return shipped_in(_PACKAGE)
 
 
 def guideway_scenario_path(name: str) -> Path:
+    """Path of a shipped guideway scenario file.
+
+    Parameters
+    ----------
+    name : str
+        The shipped scenario's name, without ``.toml``.
+
+    Returns
+    -------
+    pathlib.Path
+        The file's path.
+
+    Raises
+    ------
+    ScenarioError
+        When no scenario of that name is shipped.
+    """
     return shipped_path(_PACKAGE, name, "guideway scenario")

@@ -159,29 +159,84 @@ class PlantPlug(ABC):
 
     @abstractmethod
     def pack(self) -> np.ndarray:
-        """The float parameter vector the kernel reads."""
+        """The float parameter vector the kernel reads.
+
+        Returns
+        -------
+        numpy.ndarray
+            1-D float parameters (one row ``pp`` of the kernel's input).
+        """
 
     @abstractmethod
     def output_rows(self) -> np.ndarray:
-        """``(P, K)`` integers: the state rows point ``p``'s measured outputs read."""
+        """The state rows each point's measured outputs read.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(P, K)`` integers: row ``p`` holds the state rows point ``p`` reads.
+        """
 
     @abstractmethod
     def initial_state(self, start: Any = ...) -> np.ndarray:
-        """A state vector ``(N,)`` for a named start."""
+        """A state vector ``(N,)`` for a named start.
+
+        Parameters
+        ----------
+        start : Any
+            The start, e.g. a name such as :attr:`default_start` (the plug defines
+            which it accepts).
+
+        Returns
+        -------
+        numpy.ndarray
+            The state vector, ``(N,)``.
+        """
 
     @abstractmethod
     def check_initial_state(self, x0: np.ndarray) -> np.ndarray:
-        """A validated state vector ``(N,)``."""
+        """A validated state vector ``(N,)``.
+
+        Parameters
+        ----------
+        x0 : numpy.ndarray
+            A state vector given by the user.
+
+        Returns
+        -------
+        numpy.ndarray
+            The validated state vector, ``(N,)``.
+        """
 
     @abstractmethod
     def point_plant(self, p: int) -> Any:
-        """The single-magnet model a controller of point ``p`` is designed against
-        (a :class:`~maglev_control.plants.PlantModel` with one point)."""
+        """The single-magnet model a controller of point ``p`` is designed against.
+
+        Parameters
+        ----------
+        p : int
+            Levitation point, ``0 <= p < n_points``.
+
+        Returns
+        -------
+        PlantModel
+            A :class:`~maglev_control.plants.PlantModel` with one point.
+        """
 
     @abstractmethod
     def outputs_from_states(self, states: np.ndarray) -> dict[str, np.ndarray]:
-        """``gap``, ``velocity``, ``current``, each ``(n, P)``, from recorded states
-        ``(n, N)``."""
+        """Each point's gap, velocity and current from recorded states.
+
+        Parameters
+        ----------
+        states : numpy.ndarray
+            Recorded states ``(n, N)``.
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+            ``gap`` [m], ``velocity`` [m/s] and ``current`` [A], each ``(n, P)``.
+        """
 
     @property
     def batch_key(self) -> Any:
@@ -206,10 +261,28 @@ class PlantPlug(ABC):
         return 0.0
 
     def step_warnings(self, dt_s: float) -> list[str]:
-        """Reasons the engine's step ``dt_s`` is too coarse for this plant (warned once
-        per batch; default none)."""
+        """Reasons the engine's step ``dt_s`` is too coarse for this plant.
+
+        The engine warns them once per batch; the default has none.
+
+        Parameters
+        ----------
+        dt_s : float
+            The engine's RK4 step [s].
+
+        Returns
+        -------
+        list of str
+            One message per reason; empty when the step is fine.
+        """
         return []
 
     def describe(self) -> dict[str, Any]:
-        """Settings for result metadata."""
+        """Settings for result metadata.
+
+        Returns
+        -------
+        dict
+            JSON-serialisable settings; the default names the plug's class.
+        """
         return {"plant": type(self).__name__}

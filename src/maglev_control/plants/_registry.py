@@ -16,13 +16,54 @@ _SEALED = False
 
 
 def register_plant_kernel(kernel: PlantKernel) -> PlantKernel:
-    """Add a plant model's compiled half to the dispatch (before the first compiled run)."""
+    """Add a plant model's compiled half to the dispatch (before the first compiled run).
+
+    Registering a kernel again is harmless (it keeps its id).
+
+    Parameters
+    ----------
+    kernel : PlantKernel
+        The compiled half; every hook must be a numba ``njit`` function.
+
+    Returns
+    -------
+    PlantKernel
+        ``kernel`` itself (so a module can write ``K = register_plant_kernel(...)``).
+
+    Raises
+    ------
+    ParameterError
+        When ``kernel`` is not a :class:`PlantKernel` or a hook is not compiled.
+    ConfigurationError
+        When a new kernel arrives after the first compiled run sealed the table.
+    """
     plant_id(kernel)
     return kernel
 
 
 def plant_id(kernel: Any) -> int:
-    """The id of a plant kernel, assigning the next one to a new kernel."""
+    """The id of a plant kernel, assigning the next one to a new kernel.
+
+    Kernels are looked up by identity; a new one is validated and registered as by
+    :func:`register_plant_kernel`.
+
+    Parameters
+    ----------
+    kernel : PlantKernel
+        The compiled half of a plant model.
+
+    Returns
+    -------
+    int
+        Its id, the index in :func:`plant_kernels`.
+
+    Raises
+    ------
+    ParameterError
+        When a new ``kernel`` is not a :class:`PlantKernel` or a hook is not compiled.
+    ConfigurationError
+        When a new kernel arrives after the table was sealed.
+    """
     for k, known in enumerate(_KERNELS):
         if known is kernel:
             return k
@@ -42,7 +83,13 @@ def plant_id(kernel: Any) -> int:
 
 
 def plant_kernels() -> tuple[PlantKernel, ...]:
-    """The registered plant kernels in id order."""
+    """The registered plant kernels in id order.
+
+    Returns
+    -------
+    tuple of PlantKernel
+        Every registered kernel; entry ``k`` has id ``k``.
+    """
     return tuple(_KERNELS)
 
 

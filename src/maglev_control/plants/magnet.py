@@ -154,25 +154,87 @@ class ElectromagnetParams:
         return self.mass_kg * self.gravity_m_per_s2
 
     def inductance(self, gap_m: float | None = None) -> float:
-        """Gap-dependent coil inductance ``L(x) = mu0 N^2 A / (2 x)`` [H] (Eq. 6)."""
+        """Gap-dependent coil inductance ``L(x) = mu0 N^2 A / (2 x)`` [H] (Eq. 6).
+
+        Parameters
+        ----------
+        gap_m : float, optional
+            Air gap ``x`` [m], > 0; default: the target gap.
+
+        Returns
+        -------
+        float
+            Coil inductance [H].
+        """
         x = self.target_gap_m if gap_m is None else check_positive("gap_m", gap_m, "m")
         return self.inductance_constant / x
 
     def force(self, current_A: np.ndarray | float, gap_m: np.ndarray | float) -> np.ndarray:
-        """Attractive magnetic force ``F = k_F (i/x)^2`` [N] (magnitude of Eq. 4)."""
+        """Attractive magnetic force ``F = k_F (i/x)^2`` [N] (magnitude of Eq. 4).
+
+        No gap floor is applied here (the engine's force law uses
+        :data:`FORCE_GAP_FLOOR_M`): a zero gap gives inf or NaN.
+
+        Parameters
+        ----------
+        current_A : float or array_like
+            Coil current ``i`` [A].
+        gap_m : float or array_like
+            Air gap ``x`` [m] (broadcast against ``current_A``).
+
+        Returns
+        -------
+        numpy.ndarray
+            Force [N], the broadcast shape of the inputs (0-d for scalars).
+        """
         i = np.asarray(current_A, dtype=float)
         x = np.asarray(gap_m, dtype=float)
         return self.force_constant * (i / x) ** 2
 
     def equilibrium_current(self, gap_m: float | None = None,
                             mass_kg: float | None = None) -> float:
-        """Current ``i0`` [A] whose force balances the weight at ``gap_m`` (Eq. 12)."""
+        """Current ``i0`` [A] whose force balances the weight at ``gap_m`` (Eq. 12).
+
+        Parameters
+        ----------
+        gap_m : float, optional
+            Air gap [m], > 0; default: the target gap.
+        mass_kg : float, optional
+            Levitated mass [kg], > 0; default: the nominal mass.
+
+        Returns
+        -------
+        float
+            ``i0 = x sqrt(m g / k_F)`` [A].
+        """
         x = self.target_gap_m if gap_m is None else check_positive("gap_m", gap_m, "m")
         m = self.mass_kg if mass_kg is None else check_positive("mass_kg", mass_kg, "kg")
         return x * math.sqrt(m * self.gravity_m_per_s2 / self.force_constant)
 
     def current_for_force(self, force_N: float, gap_m: float) -> float:
-        """Eq. 12: the current that produces ``force_N`` (>= 0) at ``gap_m`` [A]."""
+        """Eq. 12: the current that produces ``force_N`` (>= 0) at ``gap_m`` [A].
+
+        Parameters
+        ----------
+        force_N : float
+            Demanded attractive force [N]; a negative demand gives no current (the
+            magnet cannot push).
+        gap_m : float
+            Air gap [m]; a non-positive gap gives no current.
+
+        Returns
+        -------
+        float
+            ``i = x sqrt(F / k_F)`` [A], >= 0.
+
+        Examples
+        --------
+        >>> p = ElectromagnetParams()
+        >>> round(p.current_for_force(p.weight_N, p.target_gap_m), 2)
+        9.98
+        >>> p.current_for_force(-10.0, p.target_gap_m)
+        0.0
+        """
         return float(M.force_to_current.py_func(float(force_N), float(gap_m),
                                                 self.force_constant))
 
@@ -185,10 +247,22 @@ class ElectromagnetParams:
         poles are ``+-sqrt(2 g / x0)`` (about +-48 1/s at 8.5 mm).
         ``input="voltage"``: states ``(x, v, i)``, input coil voltage ``u`` (Eq. 10).
 
+        Parameters
+        ----------
+        gap_m : float, optional
+            Equilibrium air gap ``x0`` [m], > 0; default: the target gap.
+        input : {"current", "voltage"}, default "current"
+            Plant input of the linear model: coil current [A] or coil voltage [V].
+
         Returns
         -------
         A, B : ndarray
             ``d(dX)/dt = A dX + B du``, shapes ``(n, n)`` and ``(n, 1)``.
+
+        Raises
+        ------
+        ParameterError
+            When ``input`` is neither ``"current"`` nor ``"voltage"``.
         """
         x0 = self.target_gap_m if gap_m is None else check_positive("gap_m", gap_m, "m")
         i0 = self.equilibrium_current(x0)
@@ -255,6 +329,20 @@ class StateDelayTerm:
 
         ``randi(n)`` is MATLAB's uniform integer in ``1..n``; the draw comes from
         ``seed`` (an int or a :class:`numpy.random.Generator`).
+
+        Parameters
+        ----------
+        seed : int or numpy.random.Generator
+            Seed of a new generator, or a generator to draw from (advanced by the draw).
+        tau_s : float
+            The delay ``tau`` [s], >= 0.
+        form : {"deviation", "absolute"}, default "deviation"
+            How the term acts (see the class docs).
+
+        Returns
+        -------
+        StateDelayTerm
+            The term with the drawn diagonal ``A2`` [1/s].
         """
         rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
         a = int(rng.integers(1, 11))
@@ -373,7 +461,18 @@ class PlantModel(PlantPlug):
                 raise ConfigurationError(f"{what} must stay > 0 kg, got {total} kg")
 
     def replace(self, **changes) -> PlantModel:
-        """A copy with ``changes`` applied (``dataclasses.replace``)."""
+        """A copy with ``changes`` applied (``dataclasses.replace``).
+
+        Parameters
+        ----------
+        **changes
+            Fields of :class:`PlantModel` to change, by name (validated again).
+
+        Returns
+        -------
+        PlantModel
+            The changed copy.
+        """
         return replace(self, **changes)
 
     @property
@@ -420,23 +519,64 @@ class PlantModel(PlantPlug):
         return M.n_q(self.points)
 
     def output_rows(self) -> np.ndarray:
-        """Point ``p`` reads its own magnet's rows ``3p .. 3p+2``."""
+        """Point ``p`` reads its own magnet's rows ``3p .. 3p+2``.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(P, 3)`` int64 state rows of each point's gap, velocity and current.
+        """
         return np.arange(3 * self.points, dtype=np.int64).reshape(self.points, 3)
 
     def point_plant(self, p: int) -> PlantModel:
-        """The single magnet a controller of point ``p`` is designed against."""
+        """The single magnet a controller of point ``p`` is designed against.
+
+        Parameters
+        ----------
+        p : int
+            Levitation point, ``0 <= p < points``.
+
+        Returns
+        -------
+        PlantModel
+            This plant with ``points=1`` (itself when it has one point).
+
+        Raises
+        ------
+        ParameterError
+            When ``p`` is not a point of the plant.
+        """
         if not 0 <= p < self.points:
             raise ParameterError(f"point must lie in [0, {self.points - 1}], got {p}")
         return self if self.points == 1 else replace(self, points=1)
 
     def outputs_from_states(self, states: np.ndarray) -> dict[str, np.ndarray]:
+        """Each point's gap, velocity and current from recorded states.
+
+        Parameters
+        ----------
+        states : numpy.ndarray
+            Recorded states ``(n, 3 P)``, point ``p`` in columns ``3p .. 3p+2``.
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+            ``gap`` [m], ``velocity`` [m/s] and ``current`` [A], each ``(n, P)``.
+        """
         s = np.asarray(states)
         return {"gap": s[:, 0::3], "velocity": s[:, 1::3], "current": s[:, 2::3]}
 
     def electrical_time_constant_s(self) -> float | None:
-        """The input model's fastest electrical time constant [s]: ``L(δ)/(R + K_c)`` at
-        the skid gap (the largest gap, smallest inductance) for ``"voltage"``, ``T`` for
-        ``"current_lag"``; None for the ideal current source."""
+        """The input model's fastest electrical time constant [s].
+
+        ``L(δ)/(R + K_c)`` at the skid gap (the largest gap, smallest inductance) for
+        ``"voltage"``, ``T`` for ``"current_lag"``; None for the ideal current source.
+
+        Returns
+        -------
+        float or None
+            Time constant [s], or None for the ``"current"`` input model.
+        """
         if self.input == "voltage":
             ep = self.params
             return ep.inductance_constant / (self.skid_gap_m * (ep.coil_resistance_ohm
@@ -446,11 +586,25 @@ class PlantModel(PlantPlug):
         return None
 
     def step_warnings(self, dt_s: float) -> list[str]:
-        """Why ``dt_s`` is too coarse for this plant (empty when it is not): RK4 wants
-        ``dt <= tau/10`` for the electrical time constant ``tau`` (it stays stable to
-        about 2.8 tau, but the current loop's transients and the chopper's clip are not
-        resolved; measured on the voltage model, PD, 30 ms delay, before the contact
-        step was integrated finely: negative currents and 1e7 A records at 250 us)."""
+        """Why ``dt_s`` is too coarse for this plant (empty when it is not).
+
+        RK4 wants ``dt <= tau/10`` for the electrical time constant ``tau`` (it stays
+        stable to about 2.8 tau, but the current loop's transients and the chopper's clip
+        are not resolved; measured on the voltage model, PD, 30 ms delay, before the
+        contact step was integrated finely: negative currents and 1e7 A records at
+        250 us).
+
+        Parameters
+        ----------
+        dt_s : float
+            The engine's RK4 step [s].
+
+        Returns
+        -------
+        list of str
+            One warning when ``dt_s > tau/10`` (see
+            :meth:`electrical_time_constant_s`), else empty.
+        """
         tau = self.electrical_time_constant_s()
         if tau is None or dt_s <= tau / 10.0:
             return []
@@ -465,6 +619,15 @@ class PlantModel(PlantPlug):
         return self.state_delay.tau_s if self.state_delay.is_active else 0.0
 
     def describe(self) -> dict:
+        """Settings for result metadata.
+
+        Returns
+        -------
+        dict
+            The input model, points, ``mass_kg`` and ``mass_offset_kg`` [kg],
+            ``current_limit_A`` [A], ``rail_gap_m`` [m], the inductance model, the
+            disturbance's fields and the state-delay term.
+        """
         return {"input": self.input, "points": self.points, "mass_kg": self.params.mass_kg,
                 "mass_offset_kg": self.mass_offset_kg, "current_limit_A": self.current_limit_A,
                 "rail_gap_m": self.rail_gap_m,
@@ -479,10 +642,31 @@ class PlantModel(PlantPlug):
     ) -> np.ndarray:
         """An initial state ``(x, v, i)``.
 
-        ``"skids"`` (default) rests the magnet on its skids (the reading of the paper's
-        ``X0 = [0.0016, 0]`` as 16 mm); ``"target"`` starts at the target gap;
-        ``"paper-literal"`` starts at 1.6 mm exactly as printed; a float is a gap in m.
-        With several points every magnet starts so (shape ``(3 P,)``).
+        With several points every magnet starts so (shape ``(3 P,)``). The state is not
+        checked against the gap and current limits here (:meth:`check_initial_state`
+        does that).
+
+        Parameters
+        ----------
+        start : {"skids", "target", "paper-literal"} or float, default "skids"
+            ``"skids"`` rests the magnet on its skids (the reading of the paper's
+            ``X0 = [0.0016, 0]`` as 16 mm); ``"target"`` starts at the target gap;
+            ``"paper-literal"`` starts at 1.6 mm exactly as printed; a float is a gap [m].
+        velocity_m_s : float, default 0
+            Initial gap velocity [m/s] (positive: gap opening).
+        current_A : float, default 0
+            Initial coil current [A], >= 0.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(gap_m, velocity_m_s, current_A)`` repeated for every point, ``(3 P,)``.
+
+        Raises
+        ------
+        ParameterError
+            For an unknown named start, a non-finite gap or velocity, or a negative
+            current.
         """
         if isinstance(start, str):
             gaps = {"skids": self.skid_gap_m, "target": self.params.target_gap_m,
@@ -499,8 +683,26 @@ class PlantModel(PlantPlug):
         return np.tile(one, self.points)
 
     def check_initial_state(self, x0: np.ndarray) -> np.ndarray:
-        """Validate an initial state ``(x, v, i)`` (every point) or ``(3 P,)`` against
-        the gap limits; returns shape ``(3 P,)``."""
+        """Validate an initial state against the gap and current limits.
+
+        Parameters
+        ----------
+        x0 : array_like
+            ``(gap_m, velocity_m_s, current_A)`` for every point, shape ``(3,)``, or one
+            triple per point, ``(3 P,)``. Each gap must lie in ``(rail_gap_m,
+            skid_gap_m]`` [m], the velocity on the skids must not be positive [m/s], the
+            current must lie in ``[0, current_limit_A]`` [A].
+
+        Returns
+        -------
+        numpy.ndarray
+            The state as floats, shape ``(3 P,)``.
+
+        Raises
+        ------
+        ParameterError
+            When the shape is wrong, an entry is not finite, or a limit is broken.
+        """
         x0 = np.asarray(x0, dtype=float)
         P = self.points
         if x0.shape == (3,) and P > 1:
@@ -526,7 +728,14 @@ class PlantModel(PlantPlug):
         return x0
 
     def pack(self) -> np.ndarray:
-        """The parameter vector read by the compiled kernel (layout in ``_magnet``)."""
+        """The parameter vector read by the compiled kernel (layout in ``_magnet``).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(N_PLANT,)`` floats: force and inductance constants, actual mass, limits,
+            disturbance, state-delay term, gap floor, lift-off gap and input model code.
+        """
         p = np.zeros(M.N_PLANT)
         ep, d, sd = self.params, self.disturbance, self.state_delay
         p[M.KF] = ep.force_constant

@@ -234,3 +234,43 @@ def test_the_laws_constants_name_the_rows_of_their_tables():
                             (current_observer, "CH0", "change0_t_s")):
         names = [r[0] for r in mod.PACKED_ROWS]
         assert getattr(mod, const) == names.index(row), (mod.__name__, const)
+
+
+def _is_quantity(v) -> bool:
+    """A number, a vector of numbers or a default left to the design (None), not an
+    option (a string or a bool)."""
+    if isinstance(v, (bool, str)):
+        return False
+    return v is None or isinstance(v, (int, float, tuple, list))
+
+
+@pytest.mark.parametrize("name", mc.controller_names())
+def test_every_quantity_parameter_has_a_unit(name):
+    """``maglev controllers`` prints a unit beside every quantity: each built-in law
+    gives one for each of its numeric parameters (options have none)."""
+    cls = mc.controllers.controller_class(name)
+    units = cls().parameter_units()
+    quantities = {k for k, v in cls.params_spec.items() if _is_quantity(v)}
+    assert quantities <= set(units), sorted(quantities - set(units))
+    assert set(units) <= set(cls.params_spec)
+    assert all(isinstance(u, str) and u for u in units.values())
+
+
+def test_units_follow_the_options_that_set_them():
+    """The paper's symbols keep their names; their units follow ``structure``/``units``."""
+    assert mc.get_controller("pid").parameter_units()["kp"] == "N/m"
+    assert mc.get_controller("pid", structure="current-mm").parameter_units() == {
+        "kp": "A/mm", "ki": "A/(mm s)", "kd": "A s/mm", "derivative_filter_s": "s"}
+    assert mc.get_controller("smc", units="mm").parameter_units()["k_smc"] == "mm/s^2"
+    assert mc.get_controller("smc", surface="pid").parameter_units()["c2"] == "1/s^2"
+    assert mc.get_controller("arc", units="si").parameter_units()["K2"] == "N/m, N s/m"
+    assert mc.get_controller("arc").parameter_units()["K2"] == "N/mm, N s/mm"
+
+
+def test_the_controller_listing_prints_units(capsys):
+    from maglev_control.cli import main
+
+    assert main(["controllers"]) == 0
+    out = capsys.readouterr().out
+    assert "kp=1800.0 [N/m]" in out and "k_smc=15.0 [m/s^2]" in out
+    assert "K2=(35.4, 8.12) [N/mm, N s/mm]" in out and "structure=force-si," in out

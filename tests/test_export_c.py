@@ -321,7 +321,7 @@ int main(void) {
         double g = 0.016 - 7.5e-3 * (1.0 - 1.0 / (1.0 + 0.002 * k));
         double v = -3.0e-3 / (1.0 + 0.01 * k);
         double u = smc_step(&st, &prm, k * 1e-4, g, v, 9.0, 0.0085, &sig);
-        printf("%a %a\\n", u, sig.s);
+        printf("%a %a\\n", u, sig.sliding_variable);
     }
     return 0;
 }
@@ -338,7 +338,7 @@ int main(void) {
         v = -3.0e-3 / (1.0 + 0.01 * k)
         u = run.step(k * 1e-4, g, v, 9.0, 0.0085)
         cu, cs = (float.fromhex(x) for x in lines[k].split())
-        assert (cu, cs) == (u, run.signals()["s"]), k
+        assert (cu, cs) == (u, run.signals()["sliding_variable"]), k
 
 
 def test_export_c_writes_both_files_from_a_scenario(tmp_path):

@@ -1328,8 +1328,12 @@ def _cmd_controllers(args: argparse.Namespace) -> int:
 
     for name in controller_names():
         cls = controller_class(name)
-        params = ", ".join(f"{k}={v}" for k, v in cls.params_spec.items()) or "-"
+        units = cls().parameter_units()
+        params = ", ".join(f"{k}={v}" + (f" [{units[k]}]" if k in units else "")
+                           for k, v in cls.params_spec.items()) or "-"
         print(f"{name:12s} {cls.description}\n{'':12s} parameters: {params}")
+    print("\nunits are those of the default options; the paper's symbols (kp, c1, K2 ...) "
+          "keep their names, and their units follow the options 'structure'/'units'")
     return 0
 
 

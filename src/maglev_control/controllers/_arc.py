@@ -30,7 +30,7 @@ parameter):
   kept only with ``reference_terms=True``.
 
 The adaptive law is integrated with explicit Euler at the controller rate.
-Exposed signals: ``eta_hat_N``, ``s``, ``force_cmd_N``.
+Exposed signals: ``eta_hat_N``, ``sliding_variable`` (s), ``force_cmd_N``.
 """
 
 from __future__ import annotations
@@ -95,12 +95,28 @@ def arc_kernel(p, s, sig, t, y, ref, cmd):
 class ArcBase(Controller):
     """What ``arc`` and ``arc-paper`` share: the law, the design, the packing."""
 
-    signal_names = ("eta_hat_N", "s", "force_cmd_N")
+    signal_names = ("eta_hat_N", "sliding_variable", "force_cmd_N")
     n_state = 1
     kernel = staticmethod(arc_kernel)
     packed_rows = PACKED_ROWS
     state_rows = (("eta_hat_N", "N", "the adaptive gain"),)
     absolute_state = 0.0
+
+    def parameter_units(self) -> dict[str, str]:
+        """Units under ``units`` (the design's length unit l, 1 mm by default): the
+        gains act on the normalised state ``E = (x - x_d, v) / l``.
+
+        Returns
+        -------
+        dict of str to str
+            Parameter name to unit (the adaptive law's ``xi`` per unit of s).
+        """
+        l = "mm" if self.params["units"] == "mm" else "m"
+        out = {"K2": f"N/{l}, N s/{l}", "K3": "N", "sigma": "1", "xi": "N/(s unit of s)",
+               "Q": "1", "J": "1", "A2": "1/s", "eta0_N": "N"}
+        extra = {"boundary_layer": "unit of s", "leakage_per_s": "1/s", "eta_max_N": "N"}
+        out.update({k: u for k, u in extra.items() if k in self.params_spec})
+        return out
 
     def _validate(self, params: dict[str, Any]) -> dict[str, Any]:
         out = dict(params)

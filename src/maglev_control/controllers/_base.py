@@ -95,6 +95,15 @@ class ControllerState:
 
     ``params`` is fixed for a run; ``values`` changes at every update (a new
     object each time).
+
+    Attributes
+    ----------
+    params : numpy.ndarray
+        The packed parameter vector the law reads (:meth:`Controller.pack`).
+    values : numpy.ndarray
+        The law's state vector, shape ``(n_state,)``.
+    period_s : float
+        Controller period [s].
     """
 
     params: np.ndarray
@@ -104,7 +113,22 @@ class ControllerState:
 
 def force_law_tf(Fn, Fd, plant: PlantModel) -> tuple[np.ndarray, np.ndarray]:
     """``C(s)`` of a force law ``dF = Fn/Fd E_m`` through Eq. 12 linearised:
-    ``dI = (i0/x0) dx_m + i0/(2 m g) dF``."""
+    ``dI = (i0/x0) dx_m + i0/(2 m g) dF``.
+
+    Parameters
+    ----------
+    Fn, Fd : array_like
+        Numerator and denominator (highest power first) of the force law from the
+        measured gap deviation [m] to the force deviation [N].
+    plant : PlantModel
+        The plant whose equilibrium (current i0 at the target gap x0, weight m g)
+        linearises Eq. 12.
+
+    Returns
+    -------
+    num, den : numpy.ndarray
+        ``C(s)`` from the measured gap deviation [m] to the current command [A].
+    """
     ep = plant.params
     i0, x0 = ep.equilibrium_current(), ep.target_gap_m
     Fn, Fd = np.atleast_1d(np.asarray(Fn, float)), np.atleast_1d(np.asarray(Fd, float))
@@ -118,6 +142,25 @@ def current_from_force(force_N: float, gap_m: float, force_constant: float) -> f
     A negative demand (which an attracting magnet cannot produce) gives zero
     current; so does a non-positive measured gap. The same function as the compiled
     laws use (:func:`force_to_current`), run as Python.
+
+    Parameters
+    ----------
+    force_N : float
+        Force demand [N].
+    gap_m : float
+        Measured air gap [m].
+    force_constant : float
+        ``k_F`` of Eq. 12, ``F = k_F (i / x)^2`` [N m^2/A^2].
+
+    Returns
+    -------
+    float
+        Coil current [A], ``x sqrt(F / k_F)``.
+
+    Examples
+    --------
+    >>> current_from_force(4.0, 0.01, 1.0e-4)
+    2.0
     """
     return float(force_to_current.py_func(float(force_N), float(gap_m), float(force_constant)))
 
@@ -161,6 +204,11 @@ class Controller(ABC):
     packed_rows: ClassVar[tuple[tuple[str, str, str], ...] | None] = None
     #: names of the state rows, the same way (None: ``s0, s1, ...``)
     state_rows: ClassVar[tuple[tuple[str, str, str], ...] | None] = None
+    #: unit of each quantity in ``params_spec`` (``"1"``: dimensionless); an option
+    #: (a string or bool choice) has none. A law whose units follow one of its options
+    #: (the paper's symbols ``kp``, ``c1``, ``K2`` keep their names, so their units come
+    #: from ``structure``/``units``) overrides :meth:`parameter_units` instead.
+    param_units: ClassVar[dict[str, str]] = {}
 
     def __init__(self, **params: Any) -> None:
         unknown = sorted(set(params) - set(self.params_spec))
@@ -194,6 +242,17 @@ class Controller(ABC):
         raise TypeError(f"{type(self).__name__} must set kernel or override _update_impl")
 
     # ---- public API ---------------------------------------------------------------
+    def parameter_units(self) -> dict[str, str]:
+        """The unit of every quantity among this controller's parameters, under its
+        options (``maglev controllers`` prints them beside the defaults).
+
+        Returns
+        -------
+        dict of str to str
+            Parameter name to unit (``"1"``: dimensionless); options are left out.
+        """
+        return {k: u for k, u in self.param_units.items() if k in self.params_spec}
+
     @property
     def second_channel(self) -> str | None:
         """What the law needs on the second measured row (``y[1]``): None — whatever the
@@ -217,14 +276,40 @@ class Controller(ABC):
         return law_id(type(self).kernel, who=f"controller {self.name!r}")
 
     def pack(self, plant: PlantModel, period_s: float) -> np.ndarray:
-        """Packed parameter vector for ``plant`` at controller period ``period_s`` [s]."""
+        """Packed parameter vector for ``plant`` at controller period ``period_s`` [s].
+
+        Parameters
+        ----------
+        plant : PlantModel
+            The nominal plant the law is built for (mass, force constant, target gap).
+        period_s : float
+            Controller period [s].
+
+        Returns
+        -------
+        numpy.ndarray
+            The finite float vector the law reads (rows: ``packed_rows``).
+        """
         p = np.asarray(self._pack(plant, float(period_s)), dtype=float)
         if not np.all(np.isfinite(p)):
             raise ParameterError(f"controller {self.name!r} packed non-finite parameters {p}")
         return p
 
     def init(self, plant: PlantModel | None = None, period_s: float = 1e-4) -> ControllerState:
-        """Initial state for ``plant`` (default plant) at period ``period_s`` [s]."""
+        """Initial state for ``plant`` (default plant) at period ``period_s`` [s].
+
+        Parameters
+        ----------
+        plant : PlantModel, optional
+            The nominal plant (default: the paper's Table 1 magnet).
+        period_s : float
+            Controller period [s] (default 0.1 ms).
+
+        Returns
+        -------
+        ControllerState
+            Packed parameters and the initial state vector.
+        """
         plant = PlantModel() if plant is None else plant
         p = self.pack(plant, period_s)
         s = np.asarray(self._init_values(plant, period_s, p), dtype=float).copy()
@@ -269,18 +354,38 @@ class Controller(ABC):
                   ) -> tuple[np.ndarray, np.ndarray, list[str]]:
         """The law linearised about the target gap: ``dI = C(s) E_m``.
 
-        Returns ``(num, den, notes)``, polynomial coefficients of ``C(s)`` (highest
-        power first) from the measured gap deviation [m] to the current command [A]
-        (the velocity measurement enters as ``s E_m``), and notes on what the
-        linearisation left out. Controllers that cannot be linearised raise
+        Controllers that cannot be linearised raise
         :class:`~maglev_control.errors.ConfigurationError`.
+
+        Parameters
+        ----------
+        plant : PlantModel
+            The plant whose equilibrium the law is linearised about.
+        period_s : float
+            Controller period [s] (the linear model is continuous; the period only
+            enters laws whose constants depend on it).
+
+        Returns
+        -------
+        num, den : numpy.ndarray
+            Polynomial coefficients of ``C(s)`` (highest power first) from the measured
+            gap deviation [m] to the current command [A] (the velocity measurement
+            enters as ``s E_m``).
+        notes : list of str
+            What the linearisation left out.
         """
         from ..errors import ConfigurationError
 
         raise ConfigurationError(f"controller {self.name!r} has no linearisation")
 
     def describe(self) -> dict[str, Any]:
-        """Name, parameters and description, for reports and JSON summaries."""
+        """Name, parameters and description, for reports and JSON summaries.
+
+        Returns
+        -------
+        dict
+            ``controller`` (the registry name), ``description`` and ``params``.
+        """
         return {"controller": self.name, "description": self.description,
                 "params": dict(self.params)}
 

@@ -163,6 +163,8 @@ class ArcYT(Controller):
     n_state = 5
     params_spec = {"k1_per_s": 8.0, "ks_N_s_per_m": 5500.0, "gamma_m": 400.0, "gamma_d": 0.0,
                    "mass_bounds_kg": None, "d_max_N": 300.0, "lift_time_s": 0.6}
+    param_units = {"k1_per_s": "1/s", "ks_N_s_per_m": "N s/m", "gamma_m": "kg s^2/m^2",
+                   "gamma_d": "N/m", "mass_bounds_kg": "kg", "d_max_N": "N", "lift_time_s": "s"}
     kernel = staticmethod(arc_yt_kernel)
     packed_rows = PACKED_ROWS
     state_rows = (("m_hat_kg", "kg", "mass estimate"), ("d_hat_N", "N", "force estimate"),
@@ -195,7 +197,20 @@ class ArcYT(Controller):
 
     def gains(self, plant: PlantModel) -> dict[str, float]:
         """The gains for ``plant``: k1, k_s, gamma_m (its default resolved), gamma_d,
-        K_I and the mass bounds."""
+        K_I and the mass bounds.
+
+        Parameters
+        ----------
+        plant : PlantModel
+            The nominal plant (its mass resolves the defaults of ``gamma_m`` and the
+            mass bounds).
+
+        Returns
+        -------
+        dict of str to float
+            ``k1`` [1/s], ``ks`` [N s/m], ``gamma_m`` [kg s^2/m^2], ``gamma_d`` [N/m],
+            ``K_I`` [N/(m s)], ``m_min`` and ``m_max`` [kg].
+        """
         ep = plant.params
         m, g = ep.mass_kg, ep.gravity_m_per_s2
         ks = self.params["ks_N_s_per_m"]

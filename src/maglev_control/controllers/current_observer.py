@@ -101,7 +101,22 @@ def current_observer_kernel(p, s, sig, t, y, ref, cmd):
 
 def observer_matrices(omega_rad_s: float, zeta: float, period_s: float):
     """``(Phi, Gamma)`` of the observer discretised for inputs ``[a_m, g_f]`` held over
-    ``period_s``: ``x_{k+1} = Phi x_k + Gamma u_k``, ``x = [z_hat, v_hat]``."""
+    ``period_s``: ``x_{k+1} = Phi x_k + Gamma u_k``, ``x = [z_hat, v_hat]``.
+
+    Parameters
+    ----------
+    omega_rad_s : float
+        The observer's natural frequency [rad/s].
+    zeta : float
+        Its damping ratio [1].
+    period_s : float
+        Controller period [s] (zero-order hold of the inputs).
+
+    Returns
+    -------
+    Phi, Gamma : numpy.ndarray
+        The 2x2 transition and input matrices (exact, by the matrix exponential).
+    """
     from scipy.linalg import expm
 
     l1, l2 = 2.0 * zeta * omega_rad_s, omega_rad_s ** 2
@@ -144,6 +159,9 @@ class CurrentObserver(Controller):
     params_spec = {"k_p_A_per_m": 5500.0, "k_d_A_s_per_m": 50.0, "k_a_A_s2_per_m": 0.0,
                    "observer_omega_rad_s": 400.0 * math.pi, "observer_zeta": 0.707,
                    "gap_filter_s": 80e-6, "velocity_source": "gap", "gain_changes": ()}
+    param_units = {"k_p_A_per_m": "A/m", "k_d_A_s_per_m": "A s/m", "k_a_A_s2_per_m": "A s^2/m",
+                   "observer_omega_rad_s": "rad/s", "observer_zeta": "1", "gap_filter_s": "s",
+                   "gain_changes": "(s, A/m, A s/m, A s^2/m) rows"}
     kernel = staticmethod(current_observer_kernel)
     packed_rows = PACKED_ROWS
     state_rows = (("gap_filtered_m", "m", "low-passed gap"), ("z_hat_m", "m", "observer gap"),

@@ -51,12 +51,13 @@ class CurrentPD(Controller):
     --------
     >>> c = CurrentPD()
     >>> round(c.update(c.init(), 0.0, (0.0085, 0.0, 0.0), 0.0085)[0], 4)  # i_0 at 8.5 mm
-    9.9824
+    9.9786
     """
 
     name = "current-pd"
     description = "current law i0 + kp e + kd v (EMS industrial law; chopper gain in the plant)"
     params_spec = {"k_p_A_per_m": 5500.0, "k_d_A_s_per_m": 50.0}
+    param_units = {"k_p_A_per_m": "A/m", "k_d_A_s_per_m": "A s/m"}
     kernel = staticmethod(current_pd_kernel)
     packed_rows = (("k_p_A_per_m", "A/m", "gap gain"), ("k_d_A_s_per_m", "A s/m", "velocity gain"),
                    ("i0_per_gap_A_per_m", "A/m", "sqrt(m g / k_F): i_0 = x_ref * this"))

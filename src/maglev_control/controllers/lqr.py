@@ -35,7 +35,26 @@ def lqr_kernel(p, s, sig, t, y, ref, cmd):
 
 def lqr_gain(plant: PlantModel, q_gap: float, q_vel: float, q_int: float, r: float,
              ) -> np.ndarray:
-    """LQR gain ``[K_e, K_v, K_int]`` (``K_int = 0`` when ``q_int == 0``)."""
+    """LQR gain ``[K_e, K_v, K_int]`` (``K_int = 0`` when ``q_int == 0``).
+
+    Parameters
+    ----------
+    plant : PlantModel
+        The plant whose current-driven linearisation ``(A, B)`` is used.
+    q_gap : float
+        Weight of the gap error [1/m^2].
+    q_vel : float
+        Weight of the velocity [s^2/m^2].
+    q_int : float
+        Weight of the error's integral [1/(m^2 s^2)]; 0 leaves the integrator out.
+    r : float
+        Weight of the current deviation [1/A^2], > 0.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``[K_e, K_v, K_int]`` [A/m, A s/m, A/(m s)] of ``dI = -(K_e e + K_v v + K_int int e)``.
+    """
     A, B = plant.params.linearise()
     if q_int > 0.0:
         A = np.block([[A, np.zeros((2, 1))], [np.array([[1.0, 0.0, 0.0]])]])
@@ -66,6 +85,8 @@ class LQRController(Controller):
     n_state = 1
     params_spec = {"q_gap_per_m2": 1e6, "q_vel_per_m2_s2": 400.0, "q_int_per_m2_s2": 0.0,
                    "r_per_A2": 0.25}
+    param_units = {"q_gap_per_m2": "1/m^2", "q_vel_per_m2_s2": "s^2/m^2",
+                   "q_int_per_m2_s2": "1/(m^2 s^2)", "r_per_A2": "1/A^2"}
     kernel = staticmethod(lqr_kernel)
     packed_rows = (("k_e_A_per_m", "A/m", "LQR gain on the gap error"),
                    ("k_v_A_s_per_m", "A s/m", "LQR gain on the velocity"),
@@ -83,7 +104,18 @@ class LQRController(Controller):
         return out
 
     def gain(self, plant: PlantModel | None = None) -> np.ndarray:
-        """``[K_e, K_v, K_int]`` for ``plant`` [A/m, A s/m, A/(m s)]."""
+        """``[K_e, K_v, K_int]`` for ``plant`` [A/m, A s/m, A/(m s)].
+
+        Parameters
+        ----------
+        plant : PlantModel, optional
+            The plant (default: the paper's Table 1 magnet).
+
+        Returns
+        -------
+        numpy.ndarray
+            The gains, as :func:`lqr_gain` gives them.
+        """
         plant = PlantModel() if plant is None else plant
         try:
             return lqr_gain(plant, self.params["q_gap_per_m2"], self.params["q_vel_per_m2_s2"],

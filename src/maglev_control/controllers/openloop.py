@@ -39,6 +39,7 @@ class ConstantCurrent(Controller):
     name = "constant"
     description = "open loop: constant current command"
     params_spec = {"current_A": 0.0}
+    param_units = {"current_A": "A"}
     kernel = staticmethod(constant_kernel)
     packed_rows = (("current_A", "A", "the commanded current"),)
 

@@ -61,6 +61,7 @@ class PDController(Controller):
     name = "pd"
     description = "PD on gap error with gravity feed-forward; force to current by Eq. 12"
     signal_names = ("force_cmd_N",)
+    param_units = {"kp_N_per_m": "N/m", "kd_N_s_per_m": "N s/m"}
     n_state = 0
     params_spec = {"kp_N_per_m": 9.0e4, "kd_N_s_per_m": 5.4e3, "feedforward": True}
     kernel = staticmethod(pd_kernel)

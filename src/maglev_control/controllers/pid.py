@@ -126,6 +126,20 @@ class PIDController(Controller):
                    "feedforward": True, "derivative": "filtered", "derivative_filter_s": 1e-3,
                    "anti_windup": True}
     kernel = staticmethod(pid_kernel)
+
+    def parameter_units(self) -> dict[str, str]:
+        """Units of ``kp``, ``ki``, ``kd`` under ``structure`` (output N or A, error in m
+        or mm) and of ``derivative_filter_s``.
+
+        Returns
+        -------
+        dict of str to str
+            Parameter name to unit.
+        """
+        out, _, err = self.params["structure"].partition("-")
+        y, e = ("N" if out == "force" else "A"), ("m" if err == "si" else "mm")
+        return {"kp": f"{y}/{e}", "ki": f"{y}/({e} s)", "kd": f"{y} s/{e}",
+                "derivative_filter_s": "s"}
     packed_rows = PACKED_ROWS
     state_rows = (("integral_e", "unit s", "integral of the error"),
                   ("derivative_filtered", "", "filtered derivative term"),

@@ -14,7 +14,8 @@ The force follows from the nominal model; for ``"pd"``
 ``F = m_hat (g + (c1 de/dt + k psi(s) + xi s) / c2)``, for ``"pid"``
 ``F = m_hat (g + c1 de/dt + c2 e + k psi(s) + xi s)``; current by Eq. 12.
 ``units="si"`` (default) measures e in m: then ``k_smc/c2 = 3 m/s^2`` of switching
-(300 N, chattering); ``units="mm"`` makes it 0.3 N. Signals: ``s``, ``force_cmd_N``.
+(300 N, chattering); ``units="mm"`` makes it 0.3 N. Signals: ``sliding_variable`` (s),
+``force_cmd_N``.
 """
 
 from __future__ import annotations
@@ -91,11 +92,25 @@ class SMCController(Controller):
 
     name = "smc"
     description = "sliding-mode control with the paper's c1, c2, k_smc, xi_smc"
-    signal_names = ("s", "force_cmd_N")
+    signal_names = ("sliding_variable", "force_cmd_N")
     n_state = 1
     params_spec = {"c1": 20.0, "c2": 5.0, "k_smc": 15.0, "xi_smc": 20.0, "surface": "pd",
                    "switching": "sgn", "boundary_layer": 0.01, "units": "si"}
     kernel = staticmethod(smc_kernel)
+
+    def parameter_units(self) -> dict[str, str]:
+        """Units of the surface and reaching-law gains under ``surface`` and ``units``
+        (the error e in m or mm; ``c2`` of the ``pd`` surface is dimensionless).
+
+        Returns
+        -------
+        dict of str to str
+            Parameter name to unit.
+        """
+        e = "m" if self.params["units"] == "si" else "mm"
+        pd = self.params["surface"] == "pd"
+        return {"c1": "1/s", "c2": "1" if pd else "1/s^2", "k_smc": f"{e}/s^2",
+                "xi_smc": "1/s", "boundary_layer": f"{e}/s"}
     packed_rows = PACKED_ROWS
     state_rows = (("integral_e", "unit s", "integral of the error (pid surface)"),)
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import warnings
 
 import numpy as np
@@ -93,6 +94,20 @@ def test_stuffing_against_an_independent_stuffer():
         assert stuffed_frame_bits(cid, data, ext) == len(stream) + 13
         assert stuffed_body_bits(cid, data, ext) == len(stream)  # compiled twin
         assert len(stream) + 13 <= worst_case_bits(len(data), ext)
+
+
+def test_the_compiled_stuffer_refuses_what_frame_bits_refuses():
+    """Its compiled twin writes into a classic-CAN buffer: a 9-byte payload or an
+    identifier out of range is refused before it runs (it wrote past the buffer)."""
+    for cid, data, ext, match in ((1, bytes(9), False, "0..8 bytes"),
+                                  (1, bytes(13), True, "0..8 bytes"),
+                                  (2048, b"", False, "11-bit identifier"),
+                                  (1 << 29, b"", True, "29-bit identifier"),
+                                  (-1, b"", False, "11-bit identifier")):
+        with pytest.raises(ParameterError, match=match):
+            stuffed_body_bits(cid, data, ext)
+        with pytest.raises(ParameterError):
+            frame_bits(cid, data, ext)
 
 
 def test_uniform_payloads_stuff_most():
@@ -195,6 +210,10 @@ def test_response_times_hand_example():
     assert rt["hi"].schedulable and rt["lo"].schedulable
     over = [Message(f"m{k}", k, 8, period_s=0.5e-3) for k in range(3)]  # 3 x 0.27 ms / 0.5 ms
     assert not response_times(over, rate)["m2"].schedulable
+    # an iteration cut off before it converges proves no bound: inf, not its last value
+    cut = response_times([hi, lo], rate, max_iterations=1)
+    assert cut["lo"].R_s == math.inf and not cut["lo"].schedulable
+    assert response_times([hi, lo], rate, max_iterations=3)["lo"].R_s == pytest.approx(2 * C)
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])

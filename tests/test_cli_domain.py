@@ -99,6 +99,10 @@ def test_sweep_rows_round_trip_through_csv(tmp_path):
     assert json.loads(back[0]["a2"]) == [0.3, 0.02]  # a list stays one cell
     assert back[1]["a2"] == "null" and back[0]["settling_s"] == ""
     assert float(back[1]["iae"]) == 2.5
+    # a generator (read once) gives the same file: its rows are not used up by the
+    # scan for the columns
+    again = write_runs_csv((r for r in rows), tmp_path / "gen.csv")
+    assert again.read_text() == path.read_text()
 
 
 def test_cli_options_abbreviated_or_not_override_the_scenario(tmp_path, capsys):

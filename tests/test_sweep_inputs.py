@@ -64,6 +64,8 @@ def _with(**over):
     (_with(params={"controller.kp_N_per_m": {"dist": "constant", "value": 1e300}}), "allowed"),
     (_with(params={"gap_noise_m": {"dist": "normal", "mean": 1e-5, "std": 2e-3, "min": 0.0}}),
      "give min and max"),
+    (_with(params={"gap_noise_m": {"dist": "normal", "mean": 1e-5, "std": 1e-6, "min": 2e-5,
+                                   "max": 1e-5}}), "min \\(2e-05\\) must be <= max"),
 ])
 def test_what_the_fuzzing_pass_found_is_refused_with_the_key(data, match):
     with pytest.raises(SweepError, match=match):

@@ -15,7 +15,32 @@ _MARK = {"yes": "✔", "partly": "≈", "no": "✘", "n/a": "–"}
 
 
 def fmt_value(x: Any, nd: int = 3, unit: str = "") -> str:
-    """A number for a table: 3 significant digits, "not settled" for inf, "—" for None."""
+    """A number for a table: 3 significant digits, "not settled" for inf, "—" for None.
+
+    Parameters
+    ----------
+    x : float, int, bool or None
+        The value. None gives ``"—"``; a boolean ``"yes"`` / ``"none"``; a non-finite
+        float (inf, NaN) ``"not settled"``.
+    nd : int, default 3
+        Significant digits (``g`` format).
+    unit : str, default ""
+        Appended to a number as given (include the leading space, e.g. ``" mm"``).
+
+    Returns
+    -------
+    str
+        The formatted cell.
+
+    Examples
+    --------
+    >>> fmt_value(0.24813, 3, " mm")
+    '0.248 mm'
+    >>> fmt_value(float("inf"), 3, " s")
+    'not settled'
+    >>> fmt_value(None)
+    '—'
+    """
     if x is None:
         return "—"
     if isinstance(x, bool):
@@ -55,11 +80,25 @@ def _tuned_cell(t: dict | None, key: str, nd: int = 3, unit: str = "") -> str:
 
 
 def table2_markdown(rows: list, figures: dict[str, list[str]] | None = None) -> str:
-    """Table 2, reproduced (ours | tuned | paper | verdict per cell), one table per case
-    (``figures``: Markdown image lines to put under each case's table).
+    """Table 2, reproduced (ours | tuned | paper | verdict per cell), one table per case.
+
     The tuned value (our design: the controller tuned to the paper's specification by
     ``maglev tune``) appears where the row has one; the verdicts compare ours with the
-    paper only."""
+    paper only.
+
+    Parameters
+    ----------
+    rows : list of Table2Row
+        The rows (:class:`maglev_control.reproduce.Table2Row`), grouped by case in the
+        order they first appear.
+    figures : dict of str to list of str, optional
+        Case -> Markdown image lines to put under that case's table.
+
+    Returns
+    -------
+    str
+        The Markdown tables with their legend, ending in a newline.
+    """
     out = []
     tuned = any(getattr(r, "tuned", None) for r in rows)
     col = "ours / tuned / paper" if tuned else "ours / paper"
@@ -125,7 +164,20 @@ def table2_markdown(rows: list, figures: dict[str, list[str]] | None = None) -> 
 
 
 def summary_table(study) -> str:
-    """A compact text table for the terminal."""
+    """A compact text table for the terminal.
+
+    Parameters
+    ----------
+    study : StudyResult
+        The study (:class:`maglev_control.reproduce.StudyResult`): its ``table`` and
+        ``metrics``.
+
+    Returns
+    -------
+    str
+        One header line and one line per Table 2 row (settling time [s], overshoot [%],
+        error [mm], chattering, verdict).
+    """
     lines = [f"{'case':15s} {'controller':10s} {'status':13s} {'settling':>11s} "
              f"{'overshoot':>9s} {'error':>10s} {'chatter':>7s}  verdict   (settling: about "
              f"the target; * about the final value, the convention the paper's pair needs)"]
@@ -238,7 +290,19 @@ def _scale(v, k: float):
 
 
 def tuned_markdown(study) -> list[str]:
-    """The section on the controllers tuned to the paper's specification (our design)."""
+    """The section on the controllers tuned to the paper's specification (our design).
+
+    Parameters
+    ----------
+    study : StudyResult
+        The study (:class:`maglev_control.reproduce.StudyResult`): its ``tuning``
+        summaries and ``tuned`` runs.
+
+    Returns
+    -------
+    list of str
+        Markdown lines of the section; empty when the study has no tuning.
+    """
     tuning = getattr(study, "tuning", None) or {}
     if not tuning:
         return []
@@ -303,7 +367,21 @@ def tuned_markdown(study) -> list[str]:
 
 
 def caption(name: str, titles: dict[str, str] | None = None) -> str:
-    """A figure's caption from its file name (the study's naming scheme)."""
+    """A figure's caption from its file name (the study's naming scheme).
+
+    Parameters
+    ----------
+    name : str
+        The figure's file name or path (e.g. ``overlay_case1.png``,
+        ``fig_case2_arc.png``, ``sweep_delay.png``).
+    titles : dict of str to str, optional
+        Case -> scenario title, used in place of the case name.
+
+    Returns
+    -------
+    str
+        The caption; for a name outside the scheme, the stem with ``_`` as spaces.
+    """
     titles = titles or {}
     stem = Path(name).stem
     parts = stem.split("_")
@@ -322,7 +400,7 @@ def caption(name: str, titles: dict[str, str] | None = None) -> str:
             return (f"{head}: the controllers tuned to the paper's specification (our design), "
                     f"air gap, velocity and current")
         return f"{head}: every controller with the paper's gains, air gap, velocity and current"
-    if parts[0] == "fig" and parts[1] == "bench":
+    if parts[0] == "fig" and len(parts) >= 2 and parts[1] == "bench":
         return (f"Real-time bench, {'_'.join(parts[2:])}: the run (solid) and its offline "
                 f"replay with the recorded latencies (dotted)")
     if parts[0] == "fig" and len(parts) >= 3:
@@ -339,8 +417,27 @@ def _fig(p: Path, titles: dict[str, str]) -> str:
 
 
 def write_report(study, scenarios: dict, interpretations: list) -> list[Path]:
-    """Write report.md and the self-contained report.html; return their paths. Each
-    figure sits in the section it belongs to, with a caption."""
+    """Write report.md and the self-contained report.html; return their paths.
+
+    Each figure sits in the section it belongs to, with a caption; the HTML embeds the
+    figures (base64).
+
+    Parameters
+    ----------
+    study : StudyResult
+        The study (:class:`maglev_control.reproduce.StudyResult`); the report goes to
+        ``study.out`` and shows the PNG files of ``study.files``.
+    scenarios : dict of str to Scenario
+        Case name -> its :class:`~maglev_control.scenario.Scenario` (titles,
+        descriptions, seeds, A2 draws).
+    interpretations : list of tuple of str
+        ``(what, chosen, why)`` rows of the interpretations table.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The paths of ``report.md`` and ``report.html``.
+    """
     out: Path = study.out
     figs = [p for p in study.files if p.suffix == ".png"]
     titles = {name: sc.title for name, sc in scenarios.items()}

@@ -135,7 +135,39 @@ def _support(spec: dict[str, Any]) -> tuple[float, float] | None:
 
 @dataclass(frozen=True)
 class Sweep:
-    """A validated sweep (see the module docs)."""
+    """A validated sweep (see the module docs).
+
+    Build one with :func:`load_sweep` or :meth:`Sweep.from_dict`, which validate every
+    value and compute the digest; the constructor itself checks nothing.
+
+    Parameters
+    ----------
+    name : str
+        Name of the sweep (the file's ``name``).
+    scenario : str
+        Base scenario of every run: a shipped scenario name or a scenario file's path.
+    controller : str or None
+        Controller name that overrides the scenario's; None: the scenario's controller.
+    runs : int
+        Number of runs, in [1, 10000000].
+    seed : int
+        Base seed, in [0, 2**63 - 1]: run ``k`` draws from
+        ``numpy.random.default_rng([seed, k])`` and is simulated with seed ``seed + k``.
+    params : dict of str to dict
+        Distribution of each drawn parameter: ``{name: {"dist": ..., <its keys>}}``.
+    duration_s : float or None, optional
+        Simulated duration of every run [s]; None (default): the scenario's.
+    failure_sse_m : float or None, optional
+        Steady-state error [m], in (0, 0.1], above which a completed run also counts
+        as failed; None (default): only a run that does not complete fails.
+    record_every : int or None, optional
+        Record one controller tick in N; None (default): the scenario's setting.
+    path : str, optional
+        Where the sweep came from, used in error messages (default ``"<dict>"``).
+    digest : str, optional
+        SHA-1 hex digest of the sweep table, the resolved base scenario and the package
+        version, which keys a :class:`SweepStore` (default ``""``).
+    """
 
     name: str
     scenario: str
@@ -151,6 +183,29 @@ class Sweep:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], path: str = "<dict>") -> Sweep:
+        """Validate a sweep table (a parsed sweep file) and build the sweep.
+
+        Checks every key, value and distribution range (see the module docs), loads the
+        base scenario and builds run 0 and every parameter at both ends of its range.
+
+        Parameters
+        ----------
+        data : dict
+            The sweep table, with the keys of a sweep file.
+        path : str, optional
+            Name of the source, used in error messages (default ``"<dict>"``).
+
+        Returns
+        -------
+        Sweep
+            The validated sweep, with its store digest.
+
+        Raises
+        ------
+        SweepError
+            A key is unknown or missing, a value is of the wrong type or out of range, or
+            the base scenario or a run cannot be built.
+        """
         for k in data:
             if k not in _TOP:
                 raise SweepError(f"{path}: unknown key '{k}'; allowed: {', '.join(sorted(_TOP))}")
@@ -224,6 +279,9 @@ class Sweep:
                 raise SweepError(f"{path}: '{where}': loguniform needs low > 0")
             if dist == "normal" and spec["std"] < 0:
                 raise SweepError(f"{path}: '{where}': std must be >= 0")
+            if dist == "normal" and spec.get("min", -math.inf) > spec.get("max", math.inf):
+                raise SweepError(f"{path}: '{where}': min ({spec['min']}) must be <= max "
+                                 f"({spec['max']})")
             if (dist == "paper") != (name == "a2"):
                 raise SweepError(f"{path}: '{where}': dist 'paper' is for 'a2' only, and 'a2' "
                                  f"takes only dist 'paper'")
@@ -272,7 +330,19 @@ class Sweep:
 
     # ---- one run ------------------------------------------------------------------------
     def draw(self, k: int) -> dict[str, Any]:
-        """The parameters of run ``k`` (a pure function of the file and ``k``)."""
+        """The parameters of run ``k`` (a pure function of the file and ``k``).
+
+        Parameters
+        ----------
+        k : int
+            Run index (draws from ``numpy.random.default_rng([seed, k])``).
+
+        Returns
+        -------
+        dict of str to Any
+            The drawn value of each parameter, by name: a float, a ``choice`` or
+            ``constant`` value, or ``[a, b]`` (two integers) for ``a2``.
+        """
         rng = np.random.default_rng([self.seed, int(k)])
         out: dict[str, Any] = {}
         for name in sorted(self.params):
@@ -298,6 +368,14 @@ class Sweep:
         return load_scenario(self.scenario)
 
     def grid(self):
+        """The time grid of every run.
+
+        Returns
+        -------
+        TimeGrid
+            The base scenario's grid with the sweep's ``duration_s`` and
+            ``record_every``, where set.
+        """
         over = {}
         if self.duration_s is not None:
             over["duration_s"] = self.duration_s
@@ -306,11 +384,45 @@ class Sweep:
         return self._base().grid(**over)
 
     def build(self, k: int, base=None):
-        """RunSpec of run ``k``."""
+        """RunSpec of run ``k``: its drawn parameters, simulated with seed ``seed + k``.
+
+        Parameters
+        ----------
+        k : int
+            Run index.
+        base : Scenario, optional
+            The loaded base scenario (saves loading it again); default: load
+            ``self.scenario``.
+
+        Returns
+        -------
+        RunSpec
+            The run, for :func:`maglev_control.engine.simulate_batch`.
+        """
         return self.build_from(self.draw(k), base, seed=self.seed + int(k))
 
     def build_from(self, p: dict[str, Any], base=None, seed: int | None = None):
-        """RunSpec with the drawn parameters ``p``."""
+        """RunSpec with the drawn parameters ``p``.
+
+        Parameters
+        ----------
+        p : dict of str to Any
+            Parameter values by name, as :meth:`draw` returns them.
+        base : Scenario, optional
+            The loaded base scenario; default: load ``self.scenario``.
+        seed : int, optional
+            Seed of the run; default: ``self.seed``.
+
+        Returns
+        -------
+        RunSpec
+            The base scenario's run with the values of ``p`` applied.
+
+        Raises
+        ------
+        SweepError
+            Neither the sweep nor the scenario names a controller.
+        """
         from .canbus import CanBusDelay
         from .delay import ConstantDelay, UniformDelay
         from .plants import StateDelayTerm
@@ -377,6 +489,23 @@ def _version() -> str:
 
 
 def load_sweep(path: str | Path) -> Sweep:
+    """Read and validate a sweep file (TOML; see the module docs).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        Path of the sweep file.
+
+    Returns
+    -------
+    Sweep
+        The validated sweep.
+
+    Raises
+    ------
+    SweepError
+        The file cannot be read, is not valid TOML or is not a valid sweep.
+    """
     p = Path(path)
     data = read_toml(p, SweepError, "sweep")
     try:
@@ -387,7 +516,21 @@ def load_sweep(path: str | Path) -> Sweep:
 
 # ---- executing blocks ---------------------------------------------------------------------
 def run_block(sweep: Sweep, indices: list[int]) -> list[tuple[int, dict, dict]]:
-    """Simulate runs ``indices``; return ``(k, params, metrics)`` rows (any process)."""
+    """Simulate runs ``indices``; return ``(k, params, metrics)`` rows (any process).
+
+    Parameters
+    ----------
+    sweep : Sweep
+        The sweep.
+    indices : list of int
+        Run indices to simulate, in one batch.
+
+    Returns
+    -------
+    list of tuple
+        One ``(k, params, metrics)`` per run, in the order of ``indices``: the drawn
+        parameters and the metrics of the store (with ``failed``), JSON-safe.
+    """
     from .engine import simulate_batch
 
     base = sweep._base()
@@ -412,7 +555,25 @@ def _failed(sweep: Sweep, m: dict) -> bool:
 
 
 class SweepStore:
-    """SQLite store of a sweep's results, keyed by run index."""
+    """SQLite store of a sweep's results, keyed by run index.
+
+    Opening it takes a lock file beside it (``<name>.lock``): one process per store.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        Path of the SQLite file (created when it does not exist).
+    sweep : Sweep
+        The sweep; its digest is stored with a new store and must match an existing one.
+    resume : bool
+        Open an existing store; False: an existing file is an error.
+
+    Raises
+    ------
+    SweepError
+        The file exists without ``resume``, is empty, unreadable or holds another sweep's
+        results, or another process holds the store.
+    """
 
     def __init__(self, path: str | Path, sweep: Sweep, resume: bool) -> None:
         self.path = Path(path)
@@ -480,32 +641,76 @@ class SweepStore:
                              f"{row[0][:8]} != {sweep.digest[:8]}): refusing to mix them")
 
     def done(self) -> set[int]:
+        """Indices of the stored runs.
+
+        Returns
+        -------
+        set of int
+            The run indices that have a row.
+
+        Raises
+        ------
+        SweepError
+            The store cannot be read.
+        """
         try:
             return {r[0] for r in self.db.execute("SELECT idx FROM runs")}
         except sqlite3.DatabaseError as exc:
             raise SweepError(self._corrupt(exc)) from None
 
     def write(self, rows: Iterable[tuple[int, dict, dict]]) -> None:
+        """Store rows in one transaction (a row replaces a stored one of the same index).
+
+        Parameters
+        ----------
+        rows : iterable of tuple
+            ``(k, params, metrics)`` rows, as :func:`run_block` returns them.
+        """
         with self.db:
             self.db.executemany("INSERT OR REPLACE INTO runs VALUES (?, ?, ?)",
                                 [(k, json.dumps(p), json.dumps(m)) for k, p, m in rows])
 
     def rows(self) -> list[tuple[int, dict, dict]]:
-        """Every stored row in memory (small sweeps; see :meth:`iter_rows`)."""
+        """Every stored row in memory (small sweeps; see :meth:`iter_rows`).
+
+        Returns
+        -------
+        list of tuple
+            ``(k, params, metrics)`` rows in run order.
+        """
         return list(self.iter_rows())
 
     def iter_rows(self, batch: int = 4096) -> Iterator[tuple[int, dict, dict]]:
         """The stored rows in run order, read ``batch`` at a time (a 10-million-run
-        store never sits in memory at once)."""
+        store never sits in memory at once).
+
+        Parameters
+        ----------
+        batch : int, optional
+            Rows fetched from the database per read (default 4096).
+
+        Yields
+        ------
+        tuple of (int, dict, dict)
+            ``(k, params, metrics)`` of each stored run.
+        """
         cur = self.db.execute("SELECT idx, params, metrics FROM runs ORDER BY idx")
         while chunk := cur.fetchmany(batch):
             for k, p, m in chunk:
                 yield k, json.loads(p), json.loads(m)
 
     def count(self) -> int:
+        """Number of stored runs.
+
+        Returns
+        -------
+        int
+            The number of rows.
+        """
         return int(self.db.execute("SELECT COUNT(*) FROM runs").fetchone()[0])
 
     def close(self) -> None:
+        """Close the database and release the lock file."""
         self.db.close()
         if self._lock is not None:
             self._lock.close()
@@ -513,7 +718,20 @@ class SweepStore:
 
 
 def default_block_size(runs: int, cores: int | None = None) -> int:
-    """Runs per block: ``min(128 x cores, max(16 x cores, ceil(runs / 10)))``."""
+    """Runs per block: ``min(128 x cores, max(16 x cores, ceil(runs / 10)))``.
+
+    Parameters
+    ----------
+    runs : int
+        Number of runs of the sweep.
+    cores : int, optional
+        Number of cores; default: ``os.cpu_count()``.
+
+    Returns
+    -------
+    int
+        Runs per block.
+    """
     cores = cores or os.cpu_count() or 1
     return int(min(128 * cores, max(16 * cores, -(-int(runs) // 10))))
 
@@ -531,17 +749,49 @@ def run_sweep(sweep: Sweep, out: str | Path, *, resume: bool = False,
               stop_after_blocks: int | None = None) -> Path:
     """Run (or resume) ``sweep`` into ``out/results.sqlite``; return the store's path.
 
-    ``block_size``: runs per unit of work, written to the store together (an
-    interruption loses at most the blocks in flight). Default
-    (:func:`default_block_size`): 128 per core, so that the engine's batch path gets
+    Parameters
+    ----------
+    sweep : Sweep
+        The sweep to run.
+    out : str or pathlib.Path
+        Output directory (created if missing); the store is ``out/results.sqlite``.
+    resume : bool, optional
+        Continue an existing store, computing only the missing runs (default False: an
+        existing store is an error).
+    executor : {"inprocess", "processes", "dask"}, optional
+        ``"inprocess"`` (default: batches on the engine's parallel path),
+        ``"processes"`` (``workers`` local processes) or ``"dask"`` (an existing
+        dask.distributed cluster at ``scheduler``).
+    workers : int, optional
+        Number of local processes for ``"processes"``, >= 1 (default 2).
+    scheduler : str or dask.distributed.Client, optional
+        Scheduler address, or a ``Client`` object; required by ``"dask"``.
+    block_size : int, optional
+        Runs per unit of work, written to the store together (an interruption loses at
+        most the blocks in flight), >= 1; default: :func:`default_block_size` (Notes).
+    progress : bool or callable, optional
+        True (default): a progress bar and a time estimate on stderr; False: silent; a
+        callable ``progress(done, total)`` is called at the start and after each block.
+    stop_after_blocks : int, optional
+        Stop after this many blocks (what an interruption does; for tests).
+
+    Returns
+    -------
+    pathlib.Path
+        Path of the store, ``out/results.sqlite``.
+
+    Raises
+    ------
+    SweepError
+        ``block_size``, ``executor`` or ``workers`` is invalid, ``"dask"`` has no
+        ``scheduler``, or the store is refused (see :class:`SweepStore`).
+
+    Notes
+    -----
+    The default block size is 128 runs per core, so that the engine's batch path gets
     chunks of about 128 runs per thread (measured: chunks of 32 cost 1.8x the step time
     of chunks of 128), but at most a tenth of the sweep (at least 16 per core), so that
     the progress bar moves on a small sweep too.
-
-    ``executor``: ``"inprocess"`` (batches on the engine's parallel path),
-    ``"processes"`` (``workers`` local processes) or ``"dask"`` (an existing
-    dask.distributed cluster at ``scheduler``; a ``Client`` object also works).
-    ``stop_after_blocks`` stops early (what an interruption does; for tests).
     """
     if block_size is None:
         block_size = default_block_size(sweep.runs)
@@ -695,7 +945,30 @@ def _printer():
 
 # ---- summary --------------------------------------------------------------------------------
 def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion (95 % by default)."""
+    """Wilson score interval of a binomial proportion (95 % by default).
+
+    Parameters
+    ----------
+    k : int
+        Number of events (e.g. failed runs), 0 <= k <= n.
+    n : int
+        Number of trials (runs).
+    z : float, optional
+        Standard normal quantile of the confidence level (default 1.95996...: 95 %).
+
+    Returns
+    -------
+    tuple of (float, float)
+        Lower and upper bound of the proportion, within [0, 1]; ``(0.0, 1.0)`` for
+        ``n == 0``.
+
+    Examples
+    --------
+    >>> [round(x, 4) for x in wilson_interval(0, 10)]
+    [0.0, 0.2775]
+    >>> [round(x, 4) for x in wilson_interval(5, 10)]
+    [0.2366, 0.7634]
+    """
     if n == 0:
         return 0.0, 1.0
     p = k / n
@@ -716,6 +989,21 @@ def summarize(rows: Iterable[tuple[int, dict, dict]]) -> dict[str, Any]:
     Streaming: the rows are read once and their finite metric values go to a private
     on-disk SQLite table, where the order statistics are read off an index, so memory
     does not grow with the number of runs (a store's :meth:`SweepStore.iter_rows`).
+
+    Parameters
+    ----------
+    rows : iterable of tuple
+        ``(k, params, metrics)`` rows; each ``metrics`` needs ``failed`` and may hold
+        the metrics of ``SUMMARY_METRICS`` (missing, None or non-finite values are left
+        out of that metric's statistics).
+
+    Returns
+    -------
+    dict of str to Any
+        ``runs``, ``failures``, ``failure_probability`` (NaN without rows),
+        ``failure_ci95`` (``[low, high]``, :func:`wilson_interval`) and ``metrics``:
+        per metric ``n``, ``mean``, ``std`` (population, ddof 0), ``min``, ``p05``,
+        ``p50``, ``p95`` and ``max`` in the metric's unit, or only ``{"n": 0}``.
     """
     db = sqlite3.connect("")  # a temporary database on disk, deleted on close
     try:
@@ -767,11 +1055,28 @@ def write_runs_csv(rows: Iterable[tuple[int, dict, dict]] | Callable[[], Iterabl
     """One CSV row per run: its index, its drawn parameters (JSON values, so a list
     stays one cell), its metrics; columns sorted by name, a header row. ``rows`` may be
     a function returning a fresh iterator (a store's ``iter_rows``): it is read twice,
-    for the columns and for the rows, and never held in memory."""
+    for the columns and for the rows, and never held in memory.
+
+    Parameters
+    ----------
+    rows : iterable of tuple, or callable
+        ``(k, params, metrics)`` rows: a function returning a fresh iterator of them
+        (read twice, never held), or any iterable (a one-pass iterator such as a
+        generator is read once into a list).
+    path : str or pathlib.Path
+        Path of the CSV file (overwritten).
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
     import csv
     import json
 
     path = Path(path)
+    if not callable(rows) and iter(rows) is rows:
+        rows = list(rows)  # a one-pass iterator: the column scan would use it up
     again = rows if callable(rows) else (lambda: rows)
     pk: set[str] = set()
     mk: set[str] = set()

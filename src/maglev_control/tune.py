@@ -137,7 +137,27 @@ class TuneError(MaglevError, ValueError):
 
 @dataclass(frozen=True)
 class TunedParameter:
-    """One tuned controller parameter, searched in [0, 1] on its scale."""
+    """One tuned controller parameter, searched in [0, 1] on its scale.
+
+    Parameters
+    ----------
+    name : str
+        Controller parameter name, or ``P[i]`` for element ``i`` of the vector
+        parameter ``P``.
+    low : float
+        Lower end of the range, in the parameter's unit (<= ``high``).
+    high : float
+        Upper end of the range, in the parameter's unit.
+    scale : {"linear", "log"}, optional
+        Scale of the search (default ``"linear"``); ``"log"`` needs ``low > 0``.
+
+    Examples
+    --------
+    >>> TunedParameter("kp", 0.0, 2.0).value(0.25)
+    0.5
+    >>> TunedParameter("kp", 1e4, 1e6, "log").unit(1e5)
+    0.5
+    """
 
     name: str
     low: float
@@ -145,6 +165,18 @@ class TunedParameter:
     scale: str = "linear"
 
     def value(self, u: float) -> float:
+        """The parameter's value at the unit-interval point ``u``.
+
+        Parameters
+        ----------
+        u : float
+            Point in [0, 1] (clipped to it): 0 gives ``low``, 1 gives ``high``.
+
+        Returns
+        -------
+        float
+            ``low + u (high - low)``, or its geometric counterpart on a log scale.
+        """
         u = float(u)
         if u <= 0.0 or u >= 1.0:  # the range's ends exactly (and clipped to them)
             return self.low if u <= 0.0 else self.high
@@ -154,6 +186,18 @@ class TunedParameter:
         return float(self.low + u * (self.high - self.low))
 
     def unit(self, v: float) -> float:
+        """The unit-interval point of the value ``v`` (the inverse of :meth:`value`).
+
+        Parameters
+        ----------
+        v : float
+            Parameter value, in its unit (> 0 on a log scale).
+
+        Returns
+        -------
+        float
+            Point in [0, 1] (clipped to it); 0.5 when ``low == high``.
+        """
         if self.high == self.low:
             return 0.5
         if self.scale == "log":
@@ -165,7 +209,25 @@ class TunedParameter:
 
 @dataclass(frozen=True)
 class Requirements:
-    """What every run of a case must hold (limits in SI units; inf: not required)."""
+    """What every run of a case must hold (limits in SI units; inf: not required).
+
+    Parameters
+    ----------
+    settling_s : float, optional
+        Largest settling time (2 % band) [s]; default inf: not required.
+    settling_about : {"target", "final"}, optional
+        Settle about the target gap (default) or about the final value (python-control's
+        convention): the metric ``settling_time_s`` or ``settling_time_final_value_s``.
+    overshoot_percent : float, optional
+        Largest overshoot [%]; default inf: not required.
+    steady_state_error_m : float, optional
+        Largest steady-state error [m]; default inf: not required.
+    peak_current_A : float, optional
+        Largest peak current [A]; default inf: not required.
+    no_chattering : bool, optional
+        Require no chattering (:func:`maglev_control.metrics.chattering`'s verdict);
+        default False.
+    """
 
     settling_s: float = math.inf
     settling_about: str = "target"
@@ -175,7 +237,22 @@ class Requirements:
     no_chattering: bool = False
 
     def checks(self, m: dict[str, Any]) -> dict[str, tuple[bool, float]]:
-        """``{requirement: (held, relative excess)}`` for the metrics ``m`` of one run."""
+        """``{requirement: (held, relative excess)}`` for the metrics ``m`` of one run.
+
+        Parameters
+        ----------
+        m : dict of str to Any
+            Metrics of one run, as :func:`maglev_control.metrics.performance_metrics`
+            returns them.
+
+        Returns
+        -------
+        dict of str to tuple of (bool, float)
+            ``levitation`` and each required limit (and ``no_chattering`` if required):
+            whether it held, and the relative excess ``(value - limit) / limit``, 0 when
+            held, capped at :data:`EXCESS_CAP` (the cap for a lost run, a non-finite
+            value or chattering).
+        """
         lost = m["status"] != "completed"
         out = {"levitation": (not lost, EXCESS_CAP if lost else 0.0)}
         settle = m["settling_time_s"] if self.settling_about == "target" \
@@ -200,6 +277,13 @@ class Requirements:
         return out
 
     def to_dict(self) -> dict[str, Any]:
+        """The requirements as a table.
+
+        Returns
+        -------
+        dict of str to Any
+            Every field by name.
+        """
         return {k: getattr(self, k) for k in ("settling_s", "settling_about",
                                               "overshoot_percent", "steady_state_error_m",
                                               "peak_current_A", "no_chattering")}
@@ -207,6 +291,20 @@ class Requirements:
 
 @dataclass(frozen=True)
 class TuneCase:
+    """One case of a specification: a sweep's base scenario and distributions, with the
+    requirements its runs must hold.
+
+    Parameters
+    ----------
+    name : str
+        Name of the case (its ``name`` key; default: the scenario).
+    sweep : Sweep
+        The validated sweep of the case (the specification's controller and seed); its
+        run ``k`` is the case's draw ``k``.
+    requirements : Requirements
+        The specification's requirements with the case's overrides.
+    """
+
     name: str
     sweep: Sweep
     requirements: Requirements
@@ -214,7 +312,54 @@ class TuneCase:
 
 @dataclass(frozen=True)
 class TuneSpec:
-    """A validated specification (see the module docs)."""
+    """A validated specification (see the module docs).
+
+    Build one with :func:`load_spec` or :meth:`TuneSpec.from_dict`, which validate every
+    value; the constructor itself checks nothing.
+
+    Parameters
+    ----------
+    name : str
+        Name of the specification.
+    controller : str
+        Name of a registered controller.
+    parameters : tuple of TunedParameter
+        The tuned parameters with their ranges.
+    cases : tuple of TuneCase
+        The cases every candidate runs.
+    controller_params : dict of str to Any, optional
+        Fixed (not tuned) controller parameters.
+    seed : int, optional
+        Seed of CMA-ES and of the cases' draws, in [1, 2**31 - 1] (default 1).
+    generations : int, optional
+        CMA-ES generations, in [1, 10000] (default 20).
+    population : int, optional
+        Candidates per generation (CMA-ES's lambda), in [2, 1000] (default 10).
+    draws : int, optional
+        Tuning draws per case and candidate (draws ``0 .. draws - 1``), in [1, 10000]
+        (default 4).
+    held_out_runs : int, optional
+        Verification runs on fresh draws, split over the cases, in [0, 10000000]
+        (default 1000; 0: no held-out check).
+    objective : {"p95_iae", "mean_iae", "p95_settling"}, optional
+        What the cost minimises (default ``"p95_iae"``; see the module docs).
+    penalty : float, optional
+        Weight of the requirements' violations in the cost, in [0, 1e9] (default 100).
+    bench_s : float, optional
+        Duration of the real-time bench check [s], in [0, 3600] (default 20; 0: none).
+    bench_rate_Hz : float, optional
+        Control rate of the bench check [Hz], in [10, 20000] (default 1000).
+    bench_bus_load : float, optional
+        CAN bus load of the bench's CAN-like delay (fraction), in [0, 0.95] (default 0.6).
+    min_delay_margin_s : float, optional
+        Required exact linear delay margin [s], in [0, 10] (default 0: none).
+    sigma0 : float, optional
+        Initial CMA-ES step size in the unit cube, in (0, 1] (default 0.25).
+    path : str, optional
+        Where the specification came from, used in messages (default ``"<dict>"``).
+    data : dict of str to Any, optional
+        The specification table as given (:meth:`with_overrides` validates it again).
+    """
 
     name: str
     controller: str
@@ -239,6 +384,30 @@ class TuneSpec:
     # ---- loading -----------------------------------------------------------------------
     @classmethod
     def from_dict(cls, data: dict[str, Any], path: str = "<dict>") -> TuneSpec:
+        """Validate a specification table (a parsed specification file) and build it.
+
+        Every case is validated as a sweep, and the controller is built with the tuned
+        parameters at both ends of their ranges.
+
+        Parameters
+        ----------
+        data : dict of str to Any
+            The specification table, with the keys of a specification file.
+        path : str, optional
+            Name of the source, used in error messages (default ``"<dict>"``).
+
+        Returns
+        -------
+        TuneSpec
+            The validated specification.
+
+        Raises
+        ------
+        TuneError
+            A key is unknown or missing, a value is of the wrong type or out of range,
+            the controller is not registered or refuses the parameters, or a case is
+            not a valid sweep.
+        """
         if not isinstance(data, dict):
             raise TuneError(f"{path}: a specification is a table")
         unknown = sorted(set(data) - _TOP)
@@ -398,7 +567,24 @@ class TuneSpec:
 
     def with_overrides(self, **over: Any) -> TuneSpec:
         """This specification with top-level values replaced, validated again as a file
-        would be (the command line's overrides go through here)."""
+        would be (the command line's overrides go through here).
+
+        Parameters
+        ----------
+        **over : Any
+            Top-level keys of a specification file and their new values (a table such as
+            ``cases`` is replaced whole).
+
+        Returns
+        -------
+        TuneSpec
+            The new, validated specification.
+
+        Raises
+        ------
+        TuneError
+            The result is not a valid specification.
+        """
         return TuneSpec.from_dict({**self.data, **over}, self.path)
 
     @staticmethod
@@ -430,21 +616,62 @@ class TuneSpec:
 
     # ---- candidates ----------------------------------------------------------------------
     def values(self, u) -> dict[str, float]:
-        """The tuned parameters' values at the unit-cube point ``u``."""
+        """The tuned parameters' values at the unit-cube point ``u``.
+
+        Parameters
+        ----------
+        u : sequence of float
+            One coordinate in [0, 1] per tuned parameter, in the order of ``parameters``.
+
+        Returns
+        -------
+        dict of str to float
+            Each tuned parameter's value, by name.
+        """
         return {p.name: p.value(x) for p, x in zip(self.parameters, u, strict=True)}
 
     def params_of(self, values: dict[str, float]) -> dict[str, Any]:
         """The controller's keyword parameters: the fixed ones with the tuned ``values``
-        (an element ``K2[1]`` set inside its vector)."""
+        (an element ``K2[1]`` set inside its vector).
+
+        Parameters
+        ----------
+        values : dict of str to float
+            The tuned parameters' values, by name (as :meth:`values` returns them).
+
+        Returns
+        -------
+        dict of str to Any
+            Keyword parameters for the controller.
+        """
         return _assemble(self.controller, self.controller_params, values)
 
     def controller_of(self, values: dict[str, float]):
+        """The controller with the tuned ``values``.
+
+        Parameters
+        ----------
+        values : dict of str to float
+            The tuned parameters' values, by name.
+
+        Returns
+        -------
+        Controller
+            A new controller instance (:meth:`params_of` as its parameters).
+        """
         from .controllers import get_controller
 
         return get_controller(self.controller, **self.params_of(values))
 
     def start(self) -> list[float]:
-        """Unit-cube start: the controller's own defaults where they lie in range."""
+        """Unit-cube start: the controller's own defaults where they lie in range.
+
+        Returns
+        -------
+        list of float
+            One coordinate in [0, 1] per tuned parameter; 0.5 where the default is not
+            a number in the range.
+        """
         from .controllers import get_controller
 
         defaults = get_controller(self.controller, **self.controller_params).params
@@ -462,7 +689,13 @@ _SHIPPED = "maglev_control.specs"
 
 
 def shipped_specs() -> list[str]:
-    """Names of the shipped specifications (``maglev tune NAME``)."""
+    """Names of the shipped specifications (``maglev tune NAME``).
+
+    Returns
+    -------
+    list of str
+        The names, sorted.
+    """
     from .scenario import shipped_in
 
     return shipped_in(_SHIPPED)
@@ -497,7 +730,24 @@ def _assemble(controller: str, fixed: dict[str, Any], values: dict[str, float]
 
 def load_spec(path: str | Path) -> TuneSpec:
     """Read and validate a specification file (a path, or the name of a shipped one:
-    :func:`shipped_specs`)."""
+    :func:`shipped_specs`).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        Path of a specification file (TOML), or the name of a shipped one (when no such
+        file exists and the name has no suffix).
+
+    Returns
+    -------
+    TuneSpec
+        The validated specification.
+
+    Raises
+    ------
+    TuneError
+        No such file or shipped specification, or the file is not a valid specification.
+    """
     from .scenario import ScenarioError, shipped_path
 
     p = Path(path)
@@ -516,7 +766,39 @@ def load_spec(path: str | Path) -> TuneSpec:
 # ---- evaluation ----------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Evaluation:
-    """One candidate over a set of draws."""
+    """One candidate over a set of draws.
+
+    Attributes
+    ----------
+    values : dict of str to float
+        The tuned parameters' values, by name.
+    cost : float
+        The cost that CMA-ES minimises (see the module docs).
+    objective : float
+        The objective's value ([mm s] for the IAE objectives, [s] for ``p95_settling``).
+    violation : float
+        Mean summed relative excess of the requirements, plus the margin shortfall.
+    delay_margin_s : float
+        Exact linear delay margin [s], the smallest over the cases (NaN: a case's loop
+        could not be analysed, or the candidate is invalid).
+    runs : int
+        Number of runs.
+    held : int
+        Runs that hold every requirement.
+    held_by : dict of str to float
+        Fraction of the runs that hold each requirement.
+    p95_settling_s : float
+        95th percentile of the settling time [s], over the cases that require one.
+    p95_peak_current_A : float
+        95th percentile of the peak current [A].
+    p95_iae_mm_s : float
+        95th percentile of the IAE [mm s].
+    per_case : dict of str to dict
+        ``{"runs": ..., "held": ...}`` per case.
+    invalid : str
+        Why the controller could not be built (then nothing was simulated); ``""``
+        otherwise.
+    """
 
     values: dict[str, float]
     cost: float
@@ -558,8 +840,26 @@ def evaluate(spec: TuneSpec, candidates: list[dict[str, float]], draws: range | 
              *, rows: list | None = None) -> list[Evaluation]:
     """Cost and requirement table of each candidate on draws ``draws`` of every case:
     one batch per case holds every candidate's runs (in batches of at most
-    :data:`_BATCH` runs). ``rows``: a list to which each run's
-    ``(candidate, case, k, metrics, checks)`` is appended."""
+    :data:`_BATCH` runs).
+
+    Parameters
+    ----------
+    spec : TuneSpec
+        The specification.
+    candidates : list of dict of str to float
+        The candidates: the tuned parameters' values by name (:meth:`TuneSpec.values`).
+    draws : range or list of int
+        The draw indices ``k`` of every case to run.
+    rows : list, optional
+        A list to which each run's ``(candidate, case, k, metrics, checks)`` is
+        appended (not for a candidate that cannot be built).
+
+    Returns
+    -------
+    list of Evaluation
+        One per candidate, in order; a candidate whose controller cannot be built for
+        some drawn plant costs :data:`INVALID_COST` and says why in ``invalid``.
+    """
     from .engine import simulate_batch
 
     draws = list(draws)
@@ -670,7 +970,24 @@ def _quantile(x, q: float) -> float:
 
 
 def pareto_front(points: list[tuple[float, ...]]) -> list[int]:
-    """Indices of the non-dominated points (every coordinate minimised)."""
+    """Indices of the non-dominated points (every coordinate minimised).
+
+    Parameters
+    ----------
+    points : list of tuple of float
+        The points, all of one length.
+
+    Returns
+    -------
+    list of int
+        Indices of the points no other point dominates, in increasing order (equal
+        points do not dominate each other).
+
+    Examples
+    --------
+    >>> pareto_front([(1.0, 3.0), (2.0, 2.0), (2.0, 3.0), (3.0, 1.0)])
+    [0, 1, 3]
+    """
     pts = [tuple(float(x) for x in p) for p in points]
     front = []
     for i, p in enumerate(pts):
@@ -736,6 +1053,31 @@ def _from_dict(d: dict) -> Evaluation:
 # ---- the tuner ---------------------------------------------------------------------------
 @dataclass(frozen=True)
 class TuneResult:
+    """What :func:`tune` found.
+
+    Parameters
+    ----------
+    spec : TuneSpec
+        The specification.
+    best : Evaluation
+        The lowest-cost candidate of all generations.
+    history : list of dict
+        Per generation: ``generation``, ``best_cost`` (so far), ``generation_best_cost``,
+        ``best_held``, ``runs``, ``computed`` (candidates evaluated, not read from the
+        store) and ``wall_s`` (since the start [s]).
+    population : list of Evaluation
+        The final generation.
+    pareto : list of int
+        Indices into ``population`` of its non-dominated buildable candidates (p95
+        settling time and p95 peak current minimised, delay margin maximised).
+    held_out : dict or None
+        The held-out check's results; None when it was not run.
+    bench : dict or None
+        The bench check's results; None when it was not run.
+    out : pathlib.Path or None
+        Output directory; None when nothing was written.
+    """
+
     spec: TuneSpec
     best: Evaluation
     history: list[dict[str, Any]]  # per generation: best cost so far, best held, wall
@@ -746,6 +1088,15 @@ class TuneResult:
     out: Path | None
 
     def summary(self) -> dict[str, Any]:
+        """The result as JSON-safe data (what ``tune.json`` holds).
+
+        Returns
+        -------
+        dict of str to Any
+            The specification, the tuned and fixed parameters, the best candidate, the
+            history, the final population with its Pareto front, the held-out and bench
+            checks and the requirements.
+        """
         return json_safe({
             "name": self.spec.name, "controller": self.spec.controller,
             "label": "our design: tuned by maglev tune to the specification, not the paper's",
@@ -774,7 +1125,37 @@ def _cma(spec: TuneSpec):
 def tune(spec: TuneSpec, out: str | Path | None = None, *, resume: bool = False,
          progress: bool | Callable[[dict], None] = True, verify: bool = True,
          bench: bool = True) -> TuneResult:
-    """Tune ``spec`` (see the module docs); with ``out``, store and write the results."""
+    """Tune ``spec`` (see the module docs); with ``out``, store and write the results.
+
+    Parameters
+    ----------
+    spec : TuneSpec
+        The specification.
+    out : str or pathlib.Path, optional
+        Output directory (created if missing): the store ``tune.sqlite``, ``tune.json``,
+        ``tuned.toml``, ``tune.png``, ``report.md`` and ``report.html``; None (default):
+        nothing is stored or written.
+    resume : bool, optional
+        Continue the store in ``out`` (default False: an existing store is an error).
+    progress : bool or callable, optional
+        True (default): a progress bar and notes on stderr; False: silent; a callable
+        is called with each generation's history entry.
+    verify : bool, optional
+        Run the held-out check (default True; only when ``spec.held_out_runs > 0``).
+    bench : bool, optional
+        Run the real-time bench check (default True; only when ``spec.bench_s > 0``).
+
+    Returns
+    -------
+    TuneResult
+        The best candidate, the history, the final population and the checks.
+
+    Raises
+    ------
+    TuneError
+        The store in ``out`` exists without ``resume``, or is unreadable or made by
+        another specification.
+    """
     out_p = Path(out) if out is not None else None
     store = None
     if out_p is not None:
@@ -901,17 +1282,22 @@ def _bench(spec: TuneSpec, values: dict[str, float], out: Path | None) -> dict[s
     cfg = BenchConfig(controller=spec.controller, controller_params=spec.params_of(values),
                       duration_s=spec.bench_s, rate_Hz=spec.bench_rate_Hz,
                       bus_load=spec.bench_bus_load, live=False)
-    where = out / "bench" if out is not None else Path(tempfile.mkdtemp(prefix="tune-bench-"))
+    scratch = None if out is not None else tempfile.TemporaryDirectory(prefix="tune-bench-")
+    where = out / "bench" if out is not None else Path(scratch.name)
     try:
         r = run_bench(cfg, where)
     except (MaglevError, OSError) as exc:
         return {"ok": False, "error": str(exc)}
+    finally:
+        if scratch is not None:  # the run's files were asked not to be kept
+            scratch.cleanup()
     m = metrics.performance_metrics(r.run)
     return {"ok": r.run.ok, "status": r.run.status, "duration_s": spec.bench_s,
             "rate_Hz": spec.bench_rate_Hz, "bus_load": spec.bench_bus_load,
             "settling_time_s": m["settling_time_s"],
             "steady_state_error_m": m["steady_state_error_m"],
-            "peak_current_A": m["peak_current_A"], "dir": str(where)}
+            "peak_current_A": m["peak_current_A"],
+            "dir": str(where) if scratch is None else None}
 
 
 def _printer(spec: TuneSpec):

@@ -30,7 +30,7 @@ class BenchConfig:
     controller : str
         Registered controller name, or ``"package.module:Class"``.
     controller_params : dict
-        Its parameters.
+        Parameters of that controller (default: none, its defaults).
     duration_s : float
         Wall-clock length of the run [s] (0.2 .. 3600).
     rate_Hz : float
@@ -63,16 +63,17 @@ class BenchConfig:
         (the discrete-event bus model), applied at the sensor before transmission.
     background_frames : bool
         Send the background frames for real (default True; with ``bus_load`` > 0).
-    plant_input : str
+    plant_input : {"current_lag", "current", "voltage"}
         Plant input model (default ``current_lag``: the chopper's current loop).
     current_lag_s : float
-        Its time constant [s].
+        Time constant of the ``current_lag`` input [s] (default 1 ms; > 0).
     mass_offset_kg : float
         Mass uncertainty of the emulated magnet [kg].
     gap_noise_m, velocity_noise_m_s, current_noise_A : float
-        Sensor noise standard deviations (seeded).
+        Sensor noise standard deviations of gap [m], velocity [m/s] and coil current [A]
+        (seeded; default 0, >= 0).
     dt_s : float
-        Emulator RK4 step [s].
+        Emulator RK4 step [s] (default 10 us).
     watchdog_s : float
         The plant lands when no command arrived for this long [s] (default 50 ms).
     safe_band_m : (float, float)
@@ -105,8 +106,10 @@ class BenchConfig:
         C (:mod:`maglev_control.export`, compiled by the system compiler) in float64 or
         float32 — the deployed code, in the real-time loop.
     live : bool
-        Print a live status line.
+        Print a live status line (default False).
     seed : int
+        Seeds the injected delays, the emulated bus, the background frames and the
+        sensor noise (an integer >= 0).
     """
 
     controller: str = "pd"
@@ -203,17 +206,20 @@ class BenchConfig:
             raise ParameterError(f"spin_s={self.spin_s} s must stay below half a controller "
                                  f"period ({0.5 / r} s) with scheduling='realtime': a "
                                  f"real-time node that spins that long would hold a core")
-        for name in ("gap_noise_m", "velocity_noise_m_s", "current_noise_A", "current_lag_s"):
+        for name in ("gap_noise_m", "velocity_noise_m_s", "current_noise_A"):
             check_nonnegative(name, getattr(self, name))
+        check_positive("current_lag_s", self.current_lag_s, "s")  # the plant needs a lag > 0
         if not isinstance(self.seed, int) or self.seed < 0:
             raise ParameterError(f"seed must be an integer >= 0, got {self.seed!r}")
 
     @property
     def period_s(self) -> float:
+        """Controller period [s] (``1 / rate_Hz``)."""
         return 1.0 / self.rate_Hz
 
     @property
     def sensor_period_s(self) -> float:
+        """Gap-sensor frame period [s] (``1 / sensor_rate_Hz``, else the controller's)."""
         return 1.0 / (self.sensor_rate_Hz or self.rate_Hz)
 
     @property
@@ -222,20 +228,42 @@ class BenchConfig:
         return self.interface != "virtual"
 
     def plant_model(self):
+        """The emulated plant of this run.
+
+        Returns
+        -------
+        PlantModel
+            One magnet with ``plant_input``, ``current_lag_s`` and ``mass_offset_kg``.
+        """
         from ..plants import PlantModel
 
-        return PlantModel(input=self.plant_input, current_lag_s=self.current_lag_s or 1e-3,
+        return PlantModel(input=self.plant_input, current_lag_s=self.current_lag_s,
                           mass_offset_kg=self.mass_offset_kg)
 
     def can_model(self):
         """The CAN bus model behind ``bus_load``: the loop's sensor and command frames
-        plus background traffic (no hop latency: the real software path adds its own)."""
+        plus background traffic (no hop latency: the real software path adds its own).
+
+        Returns
+        -------
+        CanBusDelay
+            At ``bus_load`` and ``bitrate``, with the command frame, background traffic
+            seeded by ``seed``.
+        """
         from ..canbus.delaymodel import CanBusDelay
 
         return CanBusDelay(load=self.bus_load, bitrate=self.bitrate, command_frame=True,
                            hop_latency_s=0.0, traffic_seed=self.seed)
 
     def to_dict(self) -> dict[str, Any]:
+        """The settings as a JSON-ready dictionary.
+
+        Returns
+        -------
+        dict
+            Field name to value, ``safe_band_m`` as a list (as written to
+            ``raw/config.json``).
+        """
         d = asdict(self)
         d["safe_band_m"] = list(self.safe_band_m)
         return d

@@ -58,7 +58,31 @@ _IFS_BITS = 3
 
 
 def parse_bitrate(spec: str | int | float, allowed: dict[str, int] = BITRATES) -> int:
-    """A bit rate from ``"500k"``, ``"1M"``, ``500000`` ... [bit/s]; must be a standard one."""
+    """A bit rate from ``"500k"``, ``"1M"``, ``500000`` ... [bit/s]; must be a standard one.
+
+    Parameters
+    ----------
+    spec : str, int or float
+        A number [bit/s], or a string such as ``"500k"``, ``"1M"``, ``"250kbit/s"``
+        (suffix ``k``/``K`` = 1e3, ``m``/``M`` = 1e6; ``bit/s`` or ``bps`` optional).
+    allowed : dict of str to int
+        The accepted rates, name to bit rate [bit/s] (default :data:`BITRATES`).
+
+    Returns
+    -------
+    int
+        The bit rate [bit/s].
+
+    Raises
+    ------
+    ParameterError
+        For a string that is not a bit rate, or a rate not in ``allowed``.
+
+    Examples
+    --------
+    >>> parse_bitrate("500k"), parse_bitrate("1M"), parse_bitrate(250_000)
+    (500000, 1000000, 250000)
+    """
     if isinstance(spec, str):
         m = re.fullmatch(r"\s*(\d+(?:\.\d+)?)\s*([kKmM]?)(?:bit/s|bps)?\s*", spec)
         if not m:
@@ -83,19 +107,73 @@ def _g(extended: bool) -> int:
 
 
 def unstuffed_bits(n_bytes: int, extended: bool = False) -> int:
-    """Bits on the bus without stuffing, interframe space included: ``g + 8n + 13``."""
+    """Bits on the bus without stuffing, interframe space included: ``g + 8n + 13``.
+
+    Parameters
+    ----------
+    n_bytes : int
+        Data bytes, 0..8.
+    extended : bool
+        29-bit identifier (``g = 54``; default False: 11-bit, ``g = 34``).
+
+    Returns
+    -------
+    int
+        Frame length [bit].
+
+    Raises
+    ------
+    ParameterError
+        For ``n_bytes`` outside 0..8.
+    """
     return _g(extended) + 8 * _check_payload(n_bytes) + _TAIL_BITS
 
 
 def worst_case_bits(n_bytes: int, extended: bool = False) -> int:
-    """Worst-case bits with stuffing (Davis et al. 2007): ``g + 8n + 13 + floor((g+8n-1)/4)``."""
+    """Worst-case bits with stuffing (Davis et al. 2007): ``g + 8n + 13 + floor((g+8n-1)/4)``.
+
+    Parameters
+    ----------
+    n_bytes : int
+        Data bytes, 0..8.
+    extended : bool
+        29-bit identifier (``g = 54``; default False: 11-bit, ``g = 34``).
+
+    Returns
+    -------
+    int
+        Longest possible frame length [bit], interframe space included.
+
+    Raises
+    ------
+    ParameterError
+        For ``n_bytes`` outside 0..8.
+
+    Examples
+    --------
+    An 8-byte frame with an 11-bit identifier, without and with worst-case stuffing:
+
+    >>> unstuffed_bits(8), worst_case_bits(8)
+    (111, 135)
+    """
     n = _check_payload(n_bytes)
     g = _g(extended)
     return g + 8 * n + _TAIL_BITS + (g + 8 * n - 1) // 4
 
 
 def crc15(bits: list[int]) -> int:
-    """CAN's CRC-15 (polynomial 0x4599) over a bit sequence, MSB first."""
+    """CAN's CRC-15 (polynomial 0x4599) over a bit sequence, MSB first.
+
+    Parameters
+    ----------
+    bits : list of int
+        The bits (0 or 1), first transmitted first.
+
+    Returns
+    -------
+    int
+        The 15-bit CRC (0 .. 0x7FFF).
+    """
     crc = 0
     for b in bits:
         nxt = b ^ ((crc >> 14) & 1)
@@ -110,7 +188,28 @@ def _bits(value: int, width: int) -> list[int]:
 
 
 def frame_bits(can_id: int, data: bytes, extended: bool = False) -> list[int]:
-    """The unstuffed bits from SOF through the CRC sequence of a data frame."""
+    """The unstuffed bits from SOF through the CRC sequence of a data frame.
+
+    Parameters
+    ----------
+    can_id : int
+        Identifier: 11-bit, or 29-bit when ``extended``.
+    data : bytes
+        The payload, 0..8 bytes.
+    extended : bool
+        29-bit identifier (CAN 2.0B; default False: 11-bit, CAN 2.0A).
+
+    Returns
+    -------
+    list of int
+        The bits (0 or 1) in transmission order: SOF, arbitration and control fields,
+        data, CRC-15.
+
+    Raises
+    ------
+    ParameterError
+        For more than 8 data bytes or an identifier out of range.
+    """
     data = bytes(data)
     n = _check_payload(len(data))
     if extended:
@@ -129,7 +228,18 @@ def frame_bits(can_id: int, data: bytes, extended: bool = False) -> list[int]:
 
 
 def count_stuff_bits(bits: list[int]) -> int:
-    """Stuff bits a transmitter inserts into ``bits`` (runs of five, stuff bits count)."""
+    """Stuff bits a transmitter inserts into ``bits`` (runs of five, stuff bits count).
+
+    Parameters
+    ----------
+    bits : list of int
+        The unstuffed bits (0 or 1), e.g. from :func:`frame_bits`.
+
+    Returns
+    -------
+    int
+        Number of stuff bits.
+    """
     stuffed = 0
     run_val, run_len = -1, 0
     for b in bits:
@@ -144,7 +254,27 @@ def count_stuff_bits(bits: list[int]) -> int:
 
 
 def stuffed_frame_bits(can_id: int, data: bytes, extended: bool = False) -> int:
-    """Exact bus bits of this frame, stuffing and interframe space included."""
+    """Exact bus bits of this frame, stuffing and interframe space included.
+
+    Parameters
+    ----------
+    can_id : int
+        Identifier: 11-bit, or 29-bit when ``extended``.
+    data : bytes
+        The payload, 0..8 bytes.
+    extended : bool
+        29-bit identifier (CAN 2.0B; default False: 11-bit, CAN 2.0A).
+
+    Returns
+    -------
+    int
+        Frame length [bit], SOF through the interframe space.
+
+    Raises
+    ------
+    ParameterError
+        For more than 8 data bytes or an identifier out of range.
+    """
     bits = frame_bits(can_id, data, extended)
     return len(bits) + count_stuff_bits(bits) + _TAIL_BITS
 
@@ -157,6 +287,30 @@ def fd_frame_time(n_bytes: int, nominal_bps: int, data_bps: int, extended: bool 
     (17 bits, 37 with a 29-bit id) with worst-case dynamic stuffing; data phase: ESI,
     DLC, data, stuff count (4), CRC-17 (payloads <= 16 bytes) or CRC-21 with its
     fixed stuff bits, and the CRC delimiter; then ACK, EOF and IFS at the nominal rate.
+
+    Parameters
+    ----------
+    n_bytes : int
+        Data bytes, one of :data:`FD_PAYLOADS` (0..8, 12, 16, 20, 24, 32, 48, 64).
+    nominal_bps : int
+        Nominal (arbitration-phase) bit rate [bit/s].
+    data_bps : int
+        Data-phase bit rate [bit/s] (used when ``brs``).
+    extended : bool
+        29-bit identifier (default False).
+    brs : bool
+        Bit-rate switch: the data phase at ``data_bps`` (default True); False: the
+        whole frame at ``nominal_bps``.
+
+    Returns
+    -------
+    float
+        Worst-case frame duration [s], interframe space included.
+
+    Raises
+    ------
+    ParameterError
+        For an ``n_bytes`` that is not a CAN FD payload size.
     """
     if n_bytes not in FD_PAYLOADS:
         raise ParameterError(f"a CAN FD frame carries one of {FD_PAYLOADS} bytes, "
@@ -225,7 +379,32 @@ def _stuffed_body_bits_jit(can_id, extended, data):
 
 def stuffed_body_bits(can_id: int, data: bytes | np.ndarray, extended: bool = False) -> int:
     """Fast exact SOF..CRC length with stuffing (compiled); equals
-    ``len(frame_bits) + count_stuff_bits(frame_bits)``."""
+    ``len(frame_bits) + count_stuff_bits(frame_bits)``.
+
+    The identifier and the payload size are checked as :func:`frame_bits` checks them
+    (the compiled twin writes into a fixed classic-CAN buffer).
+
+    Parameters
+    ----------
+    can_id : int
+        Identifier: 11-bit, or 29-bit when ``extended``.
+    data : bytes or numpy.ndarray
+        The payload, 0..8 bytes (an array is taken as ``uint8``).
+    extended : bool
+        29-bit identifier (default False).
+
+    Returns
+    -------
+    int
+        Bits from SOF through the CRC sequence, stuff bits included (no CRC
+        delimiter, ACK, EOF or interframe space).
+    """
     arr = np.frombuffer(bytes(data), dtype=np.uint8) if not isinstance(data, np.ndarray) \
         else data.astype(np.uint8)
+    if arr.ndim != 1 or arr.size > 8:
+        raise ParameterError(f"a classic CAN payload has 0..8 bytes, got {arr.size}")
+    limit = 1 << (29 if extended else 11)
+    if not 0 <= int(can_id) < limit:
+        raise ParameterError(f"a {29 if extended else 11}-bit identifier must lie in "
+                             f"[0, {limit}), got {can_id}")
     return int(_stuffed_body_bits_jit(int(can_id), bool(extended), arr))

@@ -30,7 +30,28 @@ __all__ = ["ResponseTime", "response_times"]
 
 @dataclass(frozen=True)
 class ResponseTime:
-    """Worst-case response time of one message."""
+    """Worst-case response time of one message.
+
+    Attributes
+    ----------
+    name : str
+        Message name.
+    can_id : int
+        Its identifier (its priority: lower wins).
+    C_s : float
+        Worst-case frame time ``C_m`` [s], interframe space included.
+    blocking_s : float
+        Blocking ``B_m`` by a lower-priority frame already on the bus [s].
+    busy_period_s : float
+        Length of the priority level-m busy period ``t_m`` [s] (inf: unbounded).
+    instances : int
+        Instances ``Q_m`` in the busy period (0 when it is unbounded).
+    R_s : float
+        Worst-case response time ``R_m`` [s], activation to the end of the frame's
+        interframe space (inf: unbounded).
+    deadline_s : float
+        Deadline ``D_m`` [s] (default: the period).
+    """
 
     name: str
     can_id: int
@@ -43,6 +64,7 @@ class ResponseTime:
 
     @property
     def schedulable(self) -> bool:
+        """True when ``R_s <= deadline_s``."""
         return self.R_s <= self.deadline_s
 
 
@@ -53,6 +75,24 @@ def response_times(messages: list[Message], bitrate: int,
 
     A set whose utilisation reaches 1 has unbounded busy periods: those messages
     get ``R_s = inf`` and are unschedulable.
+
+    Parameters
+    ----------
+    messages : list of Message
+        The message set (priorities from the identifiers; periodic messages at the
+        period their clock drift gives, sporadic ones at their mean inter-arrival time).
+    bitrate : int
+        Bit rate [bit/s].
+    deadlines : dict of str to float or None
+        Deadline per message name [s]; a message not named gets its period.
+    max_iterations : int
+        Cap on each fixed-point iteration (default 100 000); an iteration that does not
+        converge within it proves no bound, and the message gets ``inf``.
+
+    Returns
+    -------
+    dict of str to ResponseTime
+        Each message's analysis, by name.
     """
     tau_bit = 1.0 / bitrate
     # a fast clock (negative drift) shortens the period: use the period the bus sees
@@ -77,6 +117,9 @@ def response_times(messages: list[Message], bitrate: int,
             if nt <= t + 1e-15:
                 break
             t = nt
+        else:  # not converged within max_iterations: no bound is proven
+            out[m.name] = ResponseTime(m.name, m.can_id, C[m.name], B, math.inf, 0, math.inf, D)
+            continue
         Q = math.ceil((t + m.jitter_s) / m.period_s)
         R = 0.0
         for q in range(Q):
@@ -87,6 +130,9 @@ def response_times(messages: list[Message], bitrate: int,
                 if nw <= w + 1e-15:
                     break
                 w = nw
+            else:  # not converged: no bound is proven
+                R = math.inf
+                break
             R = max(R, m.jitter_s + w - q * m.period_s + C[m.name])
         out[m.name] = ResponseTime(m.name, m.can_id, C[m.name], B, t, Q, R, D)
     return out

@@ -66,6 +66,13 @@ def test_cli_margin_and_design(tmp_path, capsys):
     assert "linear delay margin (exact): 14.88" in out
     assert (tmp_path / "roots_pd.png").stat().st_size > 0
     assert (tmp_path / "stability_pd.png").stat().st_size > 0
+    before = (tmp_path / "roots_pd.png").read_bytes()
+    # the delayed-state study writes its own figures beside, not over, these
+    assert main(["margin", "--controller", "pd", "--linear-only", "--delay-location", "state",
+                 "--a2", "-30", "-5", "--out", str(tmp_path)]) == 0  # a finite margin
+    assert (tmp_path / "roots_pd_state_delay.png").stat().st_size > 0
+    assert (tmp_path / "stability_pd_state_delay.png").stat().st_size > 0
+    assert (tmp_path / "roots_pd.png").read_bytes() == before
     assert main(["design"]) == 0
     assert "-76.577" in capsys.readouterr().out
     assert main(["design", "--units", "si", "--a2", "0.3", "0.02"]) == 1

@@ -590,16 +590,18 @@ def _cmd_margin(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     figs = []
+    # the state-delay figures are named apart, so that both studies fit in one --out
+    tag = ctrl.name + ("_state_delay" if args.delay_location == "state" else "")
     if np.isfinite(dm.tau_s):
         taus = np.linspace(0.0, 1.5 * dm.tau_s, 61)
         roots = rightmost_roots(loop, taus, n=4)
-        p = out / f"roots_{ctrl.name}.png"
+        p = out / f"roots_{tag}.png"
         plot_roots(taus, roots, dm, p, title=f"{ctrl.name}: rightmost roots against the delay")
         figs.append(p)
         gains = np.linspace(0.2, 3.0, 57)
         tgrid = np.linspace(0.0, 3.0 * dm.tau_s, 121)
         chart = stability_chart(loop, gains, tgrid)
-        p = out / f"stability_{ctrl.name}.png"
+        p = out / f"stability_{tag}.png"
         plot_stability_chart(gains, tgrid, chart, p,
                              title=f"{ctrl.name}: stability over loop gain and delay")
         figs.append(p)

@@ -45,3 +45,19 @@ def test_the_package_closure_holds_the_kernel_and_the_laws_but_not_the_cli():
     for outside in ("cli.py", "report.py", "reproduce.py", "sweep.py",
                     "analysis/critical.py", "bench/supervisor.py"):
         assert outside not in got, outside
+
+
+def test_a_cold_cache_is_told_apart_from_a_warm_one(tmp_path, monkeypatch):
+    """``maglev`` announces the first compile: the cache is cold until numba has written
+    an index file (``*.nbi``) into it; a user's NUMBA_CACHE_DIR is theirs (never cold)."""
+    import numba
+
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setattr(numba.config, "CACHE_DIR", str(tmp_path / "numba-x"))
+    assert _cache.is_cold()  # no directory yet
+    (tmp_path / "numba-x" / "maglev_control" / "engine").mkdir(parents=True)
+    assert _cache.is_cold()  # a directory without an index
+    (tmp_path / "numba-x" / "maglev_control" / "engine" / "k.f-1.py311.nbi").write_bytes(b"")
+    assert not _cache.is_cold()
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "elsewhere"))
+    assert not _cache.is_cold()

@@ -153,13 +153,19 @@ def test_table_numbers_are_the_metrics_of_the_runs(study):
         assert row["chattering"] == m["chattering"]
 
 
-def test_reproduce_is_deterministic(study, tmp_path):
-    again = reproduce(tmp_path, quick=True, quiet=True,
+def test_reproduce_is_deterministic(study, tmp_path, capsys):
+    again = reproduce(tmp_path, quick=True, quiet=False,
                       cases=(("case1", "case1", "paper"),), controllers=(("smc", "smc"),),
                       bench=False)
     a = study.runs[("case1", "smc")]
     b = again.runs[("case1", "smc")]
     np.testing.assert_array_equal(a.gap, b.gap)
+    # its progress: one bar over the steps (the run, the tuned runs, figures, sweeps,
+    # report), ending full, with the log lines on stderr beside it, none on stdout
+    cap = capsys.readouterr()
+    assert "reproduce: 100%" in cap.err and "5/5" in cap.err
+    assert "[ 1/1] case1" in cap.err and "sweeps: bus load" in cap.err
+    assert "case1" not in cap.out
 
 
 def test_study_results_are_typed_and_written_as_they_are(study):

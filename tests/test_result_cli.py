@@ -208,3 +208,19 @@ def test_a_missing_can_device_is_one_message_and_leaves_nothing(tmp_path, capsys
     assert rc == 2 and "cannot open CAN interface 'socketcan'" in err
     assert "Traceback" not in err and err.count("error:") == 1
     assert not out.exists()  # no raw/ logs, no empty directory
+
+
+def test_a_cold_kernel_cache_is_announced(tmp_path, capsys, monkeypatch):
+    """The first compiled run of a version takes minutes: the CLI says so before it
+    starts (and not for work that compiles nothing, such as a linear-only margin)."""
+    from maglev_control.engine import _cache
+
+    monkeypatch.setattr(_cache, "is_cold", lambda: True)
+    assert main(["simulate", "--duration", "0.01", "--out", str(tmp_path / "s")]) == 0
+    assert "compiling the simulation kernels" in capsys.readouterr().err
+    assert main(["margin", "--controller", "pd", "--linear-only", "--out",
+                 str(tmp_path / "m")]) == 0
+    assert "compiling" not in capsys.readouterr().err
+    monkeypatch.setattr(_cache, "is_cold", lambda: False)
+    assert main(["simulate", "--duration", "0.01", "--out", str(tmp_path / "w")]) == 0
+    assert "compiling" not in capsys.readouterr().err

@@ -265,7 +265,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                 "--priority": ("priority", "lowest"), "--sensor-period": ("sensor_period", 1e-3)}
     given = [flag for flag, (name, _) in can_opts.items() if getattr(args, name) is not None]
     if args.delay != "can" and given:
-        raise ConfigurationError(f"{', '.join(given)} only apply with --delay can (the CAN-bus "
+        verb = "applies" if len(given) == 1 else "apply"
+        raise ConfigurationError(f"{', '.join(given)} only {verb} with --delay can (the CAN-bus "
                                  f"delay model); this run has a constant delay")
     for name, default in can_opts.values():
         if getattr(args, name) is None:
@@ -1647,6 +1648,10 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+#: the commands that run the compiled engine (a cold kernel cache is announced)
+_COMPILES = frozenset({"simulate", "reproduce", "margin", "sweep", "tune", "bench"})
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``maglev`` console script."""
     ap = build_parser()
@@ -1671,6 +1676,14 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if getattr(args, "out", None) is not None and args.command not in _READS_OUT:
             created = _check_out(args.out)
+        if args.command in _COMPILES and not getattr(args, "linear_only", False) \
+                and getattr(args, "engine", "compiled") != "python":
+            from .engine import _cache
+
+            if _cache.is_cold():  # else the first progress line would seem to hang
+                print(f"maglev {args.command}: compiling the simulation kernels (the first "
+                      f"run of this version takes a few minutes, once; they are cached)",
+                      file=sys.stderr)
         return int(args.func(args) or 0)
     except (MaglevError, ValueError, ImportError) as exc:
         _drop_if_empty(created)

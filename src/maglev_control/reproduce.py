@@ -750,16 +750,42 @@ def reproduce(out: str | Path = "out", *, quick: bool = False, quiet: bool = Fal
     StudyResult
         The runs, metrics, table, sweeps, bench and the paths of the files written.
     """
-    from . import plotting
 
     t0 = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    say = progress or (lambda s: _progress(s, quiet))
     study = StudyResult(out=out, quick=quick)
     duration = 1.5 if quick else 5.0
     scenarios: dict[str, Scenario] = {}
     total = len(cases) * len(controllers)
+    # one bar over the study's steps (each run, the tuned runs of each case, the
+    # figures, the sweeps, the bench, the report); the log lines print above it
+    steps = total + (len(cases) if tuned else 0) + 3 + (1 if bench else 0)
+    bar = _bar(steps) if progress is None and not quiet else None
+    say = progress or ((lambda s: bar.write(s, file=sys.stderr)) if bar is not None
+                       else (lambda s: _progress(s, quiet)))
+    step = bar.update if bar is not None else (lambda n=1: None)
+    try:
+        return _study(out, quick, cases, controllers, bench, bench_duration_s, tuned,
+                      study, duration, scenarios, total, say, step, t0)
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def _bar(steps: int):
+    """The study's progress bar (tqdm on stderr: rate and time left from the first step)."""
+    from tqdm import tqdm
+
+    return tqdm(total=steps, unit="step", desc="  reproduce", file=sys.stderr,
+                dynamic_ncols=True, mininterval=0.5, smoothing=0.1)
+
+
+def _study(out, quick, cases, controllers, bench, bench_duration_s, tuned, study, duration,
+           scenarios, total, say, step, t0) -> StudyResult:
+    """The body of :func:`reproduce` (``say`` logs a line, ``step`` advances the bar)."""
+    from . import plotting
+
     k = 0
     for case, paper_case, role in cases:
         sc = load_scenario(case)
@@ -778,9 +804,10 @@ def reproduce(out: str | Path = "out", *, quick: bool = False, quiet: bool = Fal
             say(f"[{k:2d}/{total}] {case:15s} {ctrl:10s} {r.status:13s} settling "
                 f"{fmt_value(m['settling_time_s'], 3, ' s'):>12s}  overshoot "
                 f"{m['overshoot_percent']:6.2f} %  ({time.perf_counter() - t1:.1f} s)")
+            step()
     # ---- the controllers tuned to the paper's specification (our design) -------------
     if tuned:
-        _tuned_runs(study, cases, scenarios, duration, say)
+        _tuned_runs(study, cases, scenarios, duration, say, step)
     # ---- figures of the runs --------------------------------------------------------
     for (case, ctrl), r in study.runs.items():
         p = out / f"fig_{case}_{ctrl}.png"
@@ -798,6 +825,7 @@ def reproduce(out: str | Path = "out", *, quick: bool = False, quiet: bool = Fal
             plotting.plot_overlay(tuned_runs, p, title=f"{scenarios[case].title}\ntuned to the "
                                   f"paper's specification (our design, maglev tune)")
             study.files.append(p)
+    step()
     # ---- beyond the paper -----------------------------------------------------------
     say("sweeps: bus load, constant delay, sensor noise ...")
     study.sweeps = _sweeps(scenarios[cases[0][0]], quick, say)
@@ -807,21 +835,24 @@ def reproduce(out: str | Path = "out", *, quick: bool = False, quiet: bool = Fal
         p = out / f"{name}.png"
         fig(study.sweeps, p)
         study.files.append(p)
+    step()
     if bench:
         study.bench = _bench_study(out / "bench", bench_duration_s or (2.0 if quick else 20.0),
                                    say)
         study.files += [Path(p) for p in study.bench.figures]
+        step()
     # ---- tables and report ----------------------------------------------------------
     study.files += _write_tables(study, out)
     study.wall_s = time.perf_counter() - t0
     study.files += report.write_report(study, scenarios, INTERPRETATIONS)
+    step()
     say(report.summary_table(study))
     say(f"wrote {len(study.files)} files to {out}/ in {study.wall_s:.1f} s")
     return study
 
 
 def _tuned_runs(study: StudyResult, cases: tuple, scenarios: dict[str, Scenario],
-                duration: float, say) -> None:
+                duration: float, say, step=lambda n=1: None) -> None:
     """Every case with each shipped tuned controller (one batch per controller: a batch
     runs one law, the cases' grids differ); the rows of Table 2 get the tuned values
     beside theirs."""
@@ -832,6 +863,7 @@ def _tuned_runs(study: StudyResult, cases: tuple, scenarios: dict[str, Scenario]
 
     study.tuning = shipped_tuning()
     if not study.tuning:
+        step(len(cases))
         return
     reqs = {}
     for ctrl in study.tuning:
@@ -856,6 +888,7 @@ def _tuned_runs(study: StudyResult, cases: tuple, scenarios: dict[str, Scenario]
         say(f"tuned (our design) {case:15s} " + "  ".join(
             f"{c} {study.tuned[(case, c)].status} "
             f"{fmt_value(study.tuned[(case, c)].time_s, 3, ' s')}" for c in ctrls))
+        step()
     beside = dict(TUNED_CONTROLLERS)
     for i, row in enumerate(study.table):
         for c, r in beside.items():

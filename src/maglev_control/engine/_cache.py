@@ -111,6 +111,24 @@ def source_hash() -> str:
     return h.hexdigest()[:16]
 
 
+def is_cold() -> bool:
+    """True when the kernel cache holds no compiled function yet (the first use of these
+    sources: the first compiled run then takes minutes, once).
+
+    Returns
+    -------
+    bool
+        No numba index file (``*.nbi``) in the cache directory; False when the user's
+        ``NUMBA_CACHE_DIR`` is in use (its state is theirs).
+    """
+    import numba
+
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return False
+    root = Path(numba.config.CACHE_DIR or "")
+    return not (root.is_dir() and any(root.rglob("*.nbi")))
+
+
 def configure() -> str | None:
     """Point numba's cache at a directory keyed by :func:`source_hash`; return it."""
     if os.environ.get("NUMBA_CACHE_DIR"):

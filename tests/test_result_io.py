@@ -84,3 +84,48 @@ print("ok")
                          timeout=600)
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "a.png").stat().st_size > 10_000
+
+
+def test_a_thinned_series_keeps_every_extreme_in_time_order():
+    """Figures draw a long record as each bucket's minimum and maximum: the peaks and
+    the envelope of a chattering current survive, the time order too."""
+    from maglev_control.plotting import _thin
+
+    rng = np.random.default_rng(4)
+    t = np.linspace(0.0, 5.0, 50_001)
+    y = np.sin(7 * t) + 0.3 * rng.standard_normal(t.size)
+    tt, yy = _thin(t, y, buckets=500)
+    assert 1000 <= tt.size <= 1000 + 2 + 50_001 % 500
+    assert np.all(np.diff(tt) > 0) and tt[0] == t[0] and tt[-1] == t[-1]
+    assert yy.max() == y.max() and yy.min() == y.min()
+    # every kept point is a sample, and each bucket's extremes are among them
+    k = np.searchsorted(t, tt)
+    np.testing.assert_array_equal(y[k], yy)
+    m = t.size // 500
+    for b in (0, 123, 499):
+        seg = y[b * m:(b + 1) * m]
+        assert seg.max() in yy and seg.min() in yy
+    short_t, short_y = _thin(t[:100], y[:100], buckets=500)
+    np.testing.assert_array_equal(short_y, y[:100])  # short: drawn as it is
+
+
+def test_figures_drawn_on_two_cores_are_the_files_drawn_on_one(run, tmp_path, monkeypatch):
+    """plotting.draw_all hands half of the figures to a helper interpreter: the files are
+    byte for byte those drawn one by one; a helper that fails costs no figure."""
+    from maglev_control import plotting
+
+    def jobs(d):
+        d.mkdir()
+        return [("plot_result", (run, d / f"f{k}.png"), {"title": f"run {k}"})
+                for k in range(6)] + [("plot_overlay", ({"a": run}, d / "o.png"), {})]
+
+    plotting.draw_all(jobs(tmp_path / "one"), workers=1)
+    plotting.draw_all(jobs(tmp_path / "two"), workers=2)
+    names = sorted(p.name for p in (tmp_path / "one").iterdir())
+    assert len(names) == 7 and names == sorted(p.name for p in (tmp_path / "two").iterdir())
+    for n in names:
+        assert (tmp_path / "one" / n).read_bytes() == (tmp_path / "two" / n).read_bytes(), n
+    monkeypatch.setattr(sys, "executable", "/bin/false")  # the helper cannot start
+    with pytest.warns(UserWarning, match="figure helper process failed"):
+        plotting.draw_all(jobs(tmp_path / "fallback"), workers=2)
+    assert sorted(p.name for p in (tmp_path / "fallback").iterdir()) == names

@@ -11,7 +11,7 @@ import numpy as np
 if TYPE_CHECKING:  # pragma: no cover
     from .engine.result import SimulationResult
 
-__all__ = ["plot_result"]
+__all__ = ["plot_result", "draw_all"]
 
 
 class _Figures:
@@ -38,6 +38,46 @@ def _plt() -> _Figures:
     except ImportError as exc:  # pragma: no cover
         raise ImportError("plotting needs matplotlib: pip install matplotlib") from exc
     return _Figures()
+
+
+#: buckets of a thinned time series: a figure 7.5 in wide at 120 dpi is 900 pixels, so
+#: 2000 buckets keep several per pixel column
+THIN_BUCKETS = 2000
+
+
+def _thin(t, y, buckets: int = THIN_BUCKETS):
+    """A long time series reduced to each bucket's minimum and maximum, in time order
+    (what Agg draws inside a pixel column anyway: peaks, chattering and the envelope
+    stay; a 5 s run's 50 000 records draw in a twelfth of the time).
+
+    Parameters
+    ----------
+    t, y : array_like
+        Times [s] and values (same length); returned as they are when shorter than
+        four points per bucket.
+    buckets : int
+        Number of buckets (default :data:`THIN_BUCKETS`).
+
+    Returns
+    -------
+    t, y : numpy.ndarray
+        The kept points: the first and last, and per bucket its extremes.
+    """
+    t = np.asarray(t)
+    y = np.asarray(y)
+    n = min(t.shape[0], y.shape[0])
+    if n <= 4 * buckets:
+        return t[:n], y[:n]
+    m = n // buckets
+    body = y[:buckets * m].reshape(buckets, m)
+    base = np.arange(buckets) * m
+    with np.errstate(invalid="ignore"):
+        a = base + np.argmin(body, axis=1)
+        b = base + np.argmax(body, axis=1)
+    idx = np.concatenate(([0], np.column_stack((np.minimum(a, b), np.maximum(a, b))).ravel(),
+                          np.arange(buckets * m, n), [n - 1]))
+    idx = idx[np.concatenate(([True], np.diff(idx) > 0))]
+    return t[idx], y[idx]
 
 
 def _save(fig, path: str | Path, dpi: int = 110) -> None:
@@ -92,13 +132,15 @@ def plot_result(result: SimulationResult, path: str | Path | None = None,
         r = result.point(j)
         lab = "" if P == 1 else f" p{j}"
         color = None if P > 1 else "tab:blue"
-        line, = axes[0].plot(t, r.gap * 1e3, lw=1.2, color=color, label=f"air gap{lab}")
+        line, = axes[0].plot(*_thin(t, r.gap * 1e3), lw=1.2, color=color,
+                             label=f"air gap{lab}")
         axes[0].axhline(r.reference * 1e3, ls="--", lw=1.0,
                         color="k" if P == 1 else line.get_color(),
                         label="reference" if j == 0 else None)
-        axes[1].plot(t, r.velocity * 1e3, lw=1.0, color="tab:green" if P == 1 else
+        axes[1].plot(*_thin(t, r.velocity * 1e3), lw=1.0, color="tab:green" if P == 1 else
                      line.get_color(), label=f"p{j}" if P > 1 else None)
-        axes[2].plot(t, r.current, lw=1.0, color="tab:red" if P == 1 else line.get_color(),
+        axes[2].plot(*_thin(t, r.current), lw=1.0,
+                     color="tab:red" if P == 1 else line.get_color(),
                      label=f"p{j}" if P > 1 else None)
     axes[0].set_ylabel("air gap [mm]")
     axes[0].legend(loc="best", fontsize=8, ncol=1 if P == 1 else min(P + 1, 4))
@@ -136,7 +178,7 @@ def plot_signals(result: SimulationResult, path: str | Path, title: str | None =
     t = result.time
     for ax, n in zip(axes[:, 0], names, strict=True):
         v = np.asarray(result.signals[n])
-        ax.plot(t[:v.shape[0]], v, lw=1.0, label=n)
+        ax.plot(*_thin(t[:v.shape[0]], v), lw=1.0, label=n)
         if n == "m_hat_kg" and true_mass_kg is not None:
             tt, mm = true_mass_kg
             ax.step(tt, mm, where="post", ls="--", color="k", lw=1.0, label="plant mass")
@@ -156,8 +198,8 @@ def plot_overlay(results: dict, path: str | Path, title: str = ""):
     ref = None
     for name, r in results.items():
         lab = name if r.ok else f"{name} ({r.status} at {r.t_end:.2f} s)"
-        axes[0].plot(r.time, r.gap * 1e3, lw=1.1, label=lab)
-        axes[1].plot(r.time, r.current, lw=0.8, label=name)
+        axes[0].plot(*_thin(r.time, r.gap * 1e3), lw=1.1, label=lab)
+        axes[1].plot(*_thin(r.time, r.current), lw=0.8, label=name)
         ref = r.reference
     if ref is not None:
         axes[0].axhline(ref * 1e3, ls="--", color="k", lw=1.0, label="reference")
@@ -371,14 +413,14 @@ def plot_bench(bench, path: str | Path, offline=None, title: str | None = None):
     ok = np.concatenate([[True], np.diff(r.time) > 0])  # the final record may repeat a time
     if ok.sum() > 2:
         acc[ok] = np.gradient(r.velocity[ok], r.time[ok])
-    axes[0].plot(r.time, r.gap * 1e3, lw=1.1, label="bench")
+    axes[0].plot(*_thin(r.time, r.gap * 1e3), lw=1.1, label="bench")
     axes[0].axhline(r.reference * 1e3, ls="--", color="k", lw=0.9, label="reference")
-    axes[1].plot(r.time, r.current, lw=0.9, color="tab:red", label="bench")
-    axes[2].plot(r.time, acc, lw=0.7, color="tab:purple", label="bench")
+    axes[1].plot(*_thin(r.time, r.current), lw=0.9, color="tab:red", label="bench")
+    axes[2].plot(*_thin(r.time, acc), lw=0.7, color="tab:purple", label="bench")
     if offline is not None:
-        axes[0].plot(offline.time, offline.gap * 1e3, ls=":", lw=1.2, color="tab:orange",
+        axes[0].plot(*_thin(offline.time, offline.gap * 1e3), ls=":", lw=1.2, color="tab:orange",
                      label="offline replay")
-        axes[1].plot(offline.time, offline.current, ls=":", lw=1.0, color="tab:orange",
+        axes[1].plot(*_thin(offline.time, offline.current), ls=":", lw=1.0, color="tab:orange",
                      label="offline replay")
     axes[0].set_ylabel("air gap [mm]")
     axes[1].set_ylabel("coil current [A]")
@@ -779,3 +821,67 @@ def plot_nyquist(curves: dict, path: str | Path, title: str = "", margins: dict 
     ax.set_title(title + "\n(dotted: the circle of radius 1/Ms about -1)", fontsize=9)
     ax.legend(fontsize=8)
     _save(fig, path)
+
+
+# ---- drawing many figures on two cores ---------------------------------------------------
+
+
+def _draw(job) -> None:
+    name, args, kw = job
+    globals()[name](*args, **kw)
+
+
+def draw_all(jobs: list, workers: int | None = None) -> None:
+    """Draw many figures, a share of them in a second interpreter when there is a core
+    to spare (matplotlib draws on one core; a 5 s run's three panels take about 0.3 s).
+
+    The helper is a plain ``python -m maglev_control.plotting`` process fed a pickle, not
+    ``multiprocessing``: a spawned child would re-run the caller's main script. If the
+    helper fails, the parent draws its share too, so no figure is lost.
+
+    Parameters
+    ----------
+    jobs : list of (str, tuple, dict)
+        ``(function name in this module, args, kwargs)`` per figure, e.g.
+        ``("plot_result", (result, path), {"title": "..."})``.
+    workers : int, optional
+        Processes in all, the caller's included (default: 2 where there are 2 cores or
+        more, else 1); 1 draws everything here.
+    """
+    import os
+    import pickle
+    import subprocess
+    import sys
+    import tempfile
+
+    n = workers if workers is not None else min(2, os.cpu_count() or 1)
+    if n < 2 or len(jobs) < 6:
+        for job in jobs:
+            _draw(job)
+        return
+    mine, theirs = jobs[0::2], jobs[1::2]
+    with tempfile.TemporaryDirectory(prefix="maglev-figures-") as tmp:
+        path = Path(tmp) / "jobs.pickle"
+        path.write_bytes(pickle.dumps(theirs, protocol=pickle.HIGHEST_PROTOCOL))
+        helper = subprocess.Popen([sys.executable, "-m", "maglev_control.plotting", str(path)],
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        try:
+            for job in mine:
+                _draw(job)
+        finally:
+            _, err = helper.communicate()
+        if helper.returncode != 0:  # draw its share here: nothing lost, the error kept
+            import warnings
+
+            warnings.warn(f"the figure helper process failed ({err.decode(errors='replace')[-300:]}"
+                          f"); drawing its {len(theirs)} figures here", stacklevel=2)
+            for job in theirs:
+                _draw(job)
+
+
+if __name__ == "__main__":  # the helper of draw_all
+    import pickle
+    import sys
+
+    for _job in pickle.loads(Path(sys.argv[1]).read_bytes()):
+        _draw(_job)

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from . import metrics, report
-from .engine import simulate_batch
+from .engine import TimeGrid, simulate_batch
 from .engine.result import SimulationResult
 from .engine.result import json_safe as _json_safe
 from .report import fmt_value
@@ -786,45 +786,60 @@ def _study(out, quick, cases, controllers, bench, bench_duration_s, tuned, study
     """The body of :func:`reproduce` (``say`` logs a line, ``step`` advances the bar)."""
     from . import plotting
 
+    for case, _, _ in cases:
+        scenarios[case] = load_scenario(case)
+    # one batch per controller over the cases that share a grid: a run of a batch equals
+    # the run alone, bit for bit (tests/test_engine.py), and a batch keeps both cores busy
+    done: dict[tuple[str, str], SimulationResult] = {}
+    measured: dict[tuple[str, str], dict] = {}
     k = 0
-    for case, paper_case, role in cases:
-        sc = load_scenario(case)
-        scenarios[case] = sc
-        grid = sc.grid(duration_s=duration)
-        for ctrl, col in controllers:
+    for ctrl, _ in controllers:
+        t1 = time.perf_counter()
+        for grid, names in _by_grid(cases, scenarios, duration):
+            specs = [scenarios[c].run_spec(scenarios[c].controller(ctrl)) for c in names]
+            done.update({(c, ctrl): r for c, r in zip(names, simulate_batch(specs, grid),
+                                                      strict=True)})
+        for case, _, _ in cases:
             k += 1
-            t1 = time.perf_counter()
-            r = simulate_batch([sc.run_spec(sc.controller(ctrl))], grid)[0]
-            r.meta["scenario"] = sc.describe()
-            m = metrics.performance_metrics(r)
-            study.runs[(case, ctrl)] = r
-            study.metrics[(case, ctrl)] = m
-            study.table.append(_table_rows(case, paper_case, role, ctrl, col, m,
-                                           abs(float(r.gap[0]) - float(r.reference))))
+            r = done[(case, ctrl)]
+            r.meta["scenario"] = scenarios[case].describe()
+            m = measured[(case, ctrl)] = metrics.performance_metrics(r)
             say(f"[{k:2d}/{total}] {case:15s} {ctrl:10s} {r.status:13s} settling "
                 f"{fmt_value(m['settling_time_s'], 3, ' s'):>12s}  overshoot "
-                f"{m['overshoot_percent']:6.2f} %  ({time.perf_counter() - t1:.1f} s)")
+                f"{m['overshoot_percent']:6.2f} %")
             step()
+        say(f"        {ctrl}: {len(cases)} cases in {time.perf_counter() - t1:.1f} s")
+    for case, paper_case, role in cases:  # the table and the runs in the paper's order
+        for ctrl, col in controllers:
+            r = study.runs[(case, ctrl)] = done[(case, ctrl)]
+            study.metrics[(case, ctrl)] = measured[(case, ctrl)]
+            study.table.append(_table_rows(case, paper_case, role, ctrl, col,
+                                           measured[(case, ctrl)],
+                                           abs(float(r.gap[0]) - float(r.reference))))
     # ---- the controllers tuned to the paper's specification (our design) -------------
     if tuned:
         _tuned_runs(study, cases, scenarios, duration, say, step)
     # ---- figures of the runs --------------------------------------------------------
+    jobs = []  # drawn on both cores (plotting.draw_all), the same files as one by one
     for (case, ctrl), r in study.runs.items():
         p = out / f"fig_{case}_{ctrl}.png"
-        plotting.plot_result(r, p, title=f"{scenarios[case].title}\n{ctrl}: {r.message}")
+        jobs.append(("plot_result", (r, p),
+                     {"title": f"{scenarios[case].title}\n{ctrl}: {r.message}"}))
         study.files.append(p)
     for case, _, _ in cases:
         p = out / f"overlay_{case}.png"
-        plotting.plot_overlay({c: study.runs[(case, c)] for c, _ in controllers}, p,
-                              title=scenarios[case].title)
+        jobs.append(("plot_overlay", ({c: study.runs[(case, c)] for c, _ in controllers}, p),
+                     {"title": scenarios[case].title}))
         study.files.append(p)
         tuned_runs = {f"{c}-tuned": study.runs[(case, f"{c}-tuned")]
                       for c in study.tuning if (case, f"{c}-tuned") in study.runs}
         if tuned_runs:
             p = out / f"overlay_{case}_tuned.png"
-            plotting.plot_overlay(tuned_runs, p, title=f"{scenarios[case].title}\ntuned to the "
-                                  f"paper's specification (our design, maglev tune)")
+            jobs.append(("plot_overlay", (tuned_runs, p),
+                         {"title": f"{scenarios[case].title}\ntuned to the paper's "
+                                   f"specification (our design, maglev tune)"}))
             study.files.append(p)
+    plotting.draw_all(jobs)
     step()
     # ---- beyond the paper -----------------------------------------------------------
     say("sweeps: bus load, constant delay, sensor noise ...")
@@ -851,11 +866,20 @@ def _study(out, quick, cases, controllers, bench, bench_duration_s, tuned, study
     return study
 
 
+def _by_grid(cases: tuple, scenarios: dict[str, Scenario], duration: float
+             ) -> list[tuple[TimeGrid, list[str]]]:
+    """The cases grouped by their time grid (one batch each), in the cases' order."""
+    groups: dict[TimeGrid, list[str]] = {}
+    for case, _, _ in cases:
+        groups.setdefault(scenarios[case].grid(duration_s=duration), []).append(case)
+    return list(groups.items())
+
+
 def _tuned_runs(study: StudyResult, cases: tuple, scenarios: dict[str, Scenario],
                 duration: float, say, step=lambda n=1: None) -> None:
-    """Every case with each shipped tuned controller (one batch per controller: a batch
-    runs one law, the cases' grids differ); the rows of Table 2 get the tuned values
-    beside theirs."""
+    """Every case with each shipped tuned controller (one batch per controller over the
+    cases that share a grid: a batch runs one law); the rows of Table 2 get the tuned
+    values beside theirs."""
     from dataclasses import replace
 
     from .controllers import get_controller
@@ -869,12 +893,17 @@ def _tuned_runs(study: StudyResult, cases: tuple, scenarios: dict[str, Scenario]
     for ctrl in study.tuning:
         spec = load_spec(f"table2-{ctrl}")
         reqs[ctrl] = {c.name: c.requirements for c in spec.cases}
+    ctrls = list(study.tuning)
+    done = {}
+    for c in ctrls:  # one batch per tuned controller over the cases that share a grid
+        for grid, names in _by_grid(cases, scenarios, duration):
+            specs = [scenarios[n].run_spec(get_controller(
+                c, **study.tuning[c]["controller_params"])) for n in names]
+            done.update({(n, c): r for n, r in zip(names, simulate_batch(specs, grid),
+                                                   strict=True)})
     for case, _, _ in cases:
         sc = scenarios[case]
-        ctrls = list(study.tuning)
-        grid = sc.grid(duration_s=duration)
-        res = [simulate_batch([sc.run_spec(get_controller(
-            c, **study.tuning[c]["controller_params"]))], grid)[0] for c in ctrls]
+        res = [done[(case, c)] for c in ctrls]
         for c, r in zip(ctrls, res, strict=True):
             r.meta["scenario"] = sc.describe()
             r.meta["tuned"] = {"label": "our design: tuned to the paper's specification",

@@ -531,3 +531,47 @@ def test_a_shared_bus_in_the_engine_gives_each_point_its_own_frames_ages():
     a = mc.simulate("pd", delay=CanBusDelay(load=0.5, shared_bus=True), **kw)
     b = mc.simulate("pd", delay=CanBusDelay(load=0.5), **kw)
     assert np.array_equal(a.delay, b.delay)
+
+
+def test_background_drift_is_drawn_apart_from_the_periods_and_phases():
+    """Drift comes from its own stream: the messages drawn with drift are those drawn
+    without, plus a drift within the bound; out-of-range drift is refused."""
+    loop = loop_messages(1e-3, "lowest")
+    plain = background_messages(500_000, 0.6, reserved=loop, seed=3)
+    drifted = background_messages(500_000, 0.6, reserved=loop, seed=3, drift_ppm=50.0)
+    assert [(m.name, m.can_id, m.period_s, m.phase_s) for m in plain] == \
+        [(m.name, m.can_id, m.period_s, m.phase_s) for m in drifted]
+    d = np.array([m.drift_ppm for m in drifted])
+    assert np.all(np.abs(d) <= 50.0) and np.unique(d).size == d.size and np.all(
+        [m.drift_ppm == 0.0 for m in plain])
+    with pytest.raises(ParameterError, match="drift_ppm"):
+        background_messages(500_000, 0.6, reserved=loop, drift_ppm=-1.0)
+
+
+def test_the_canbus_command_reports_each_traffic_draw_and_their_spread(tmp_path, capsys):
+    """maglev canbus runs several background draws (drifting clocks, release jitter) and
+    gives each draw's statistics, the pooled ones and the spread; the files agree with
+    what it printed (pooled statistics recomputed from the CSV)."""
+    import json
+
+    from maglev_control.cli import main
+
+    out = tmp_path / "cb"
+    assert main(["canbus", "--duration", "2s", "--traffic-seeds", "3", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "per traffic seed" in text and "spread across seeds" in text
+    s = json.loads((out / "summary.json").read_text())
+    assert s["traffic_seeds"] == [0, 1, 2] and len(s["per_seed"]) == 3
+    assert s["drift_ppm"] == 50.0 and s["jitter_fraction"] == 0.05
+    rows = np.loadtxt(out / "delays.csv", delimiter=",", skiprows=1)
+    assert set(rows[:, 0].astype(int)) == {0, 1, 2}
+    ok = rows[:, 3] == 0
+    assert s["delay_s"]["mean"] == pytest.approx(rows[ok, 2].mean(), rel=1e-6)
+    assert s["delay_s"]["max"] == pytest.approx(rows[ok, 2].max(), rel=1e-6)
+    means = [p["delay_s"]["mean"] for p in s["per_seed"]]
+    assert min(means) <= s["delay_s"]["mean"] <= max(means)
+    assert s["samples"] == sum(p["samples"] for p in s["per_seed"]) == rows.shape[0]
+    assert all(p["delay_s"]["max"] <= p["analytic_bound_s"] + 1e-12 for p in s["per_seed"]
+               if math.isfinite(p["analytic_bound_s"]))
+    assert main(["canbus", "--traffic-seeds", "0", "--out", str(tmp_path / "x")]) == 2
+    assert "--traffic-seeds must be in [1, 100], got 0" in capsys.readouterr().err

@@ -108,37 +108,79 @@ def _cmd_canbus(args: argparse.Namespace) -> int:
     import numpy as np
 
     from .canbus import CanBus, background_messages, loop_messages, parse_bitrate, response_times
+    from .errors import ConfigurationError
     from .plotting import plot_can_delays
 
+    if not 1 <= args.traffic_seeds <= 100:
+        raise ConfigurationError(f"--traffic-seeds must be in [1, 100], got "
+                                 f"{args.traffic_seeds}")
     rate = parse_bitrate(args.bitrate)
     loop = loop_messages(args.period, args.priority, command=args.command_frame,
                          buffer=args.buffer)
-    bg = background_messages(rate, args.load, reserved=loop, seed=args.traffic_seed,
-                             jitter_fraction=args.jitter)
-    bus = CanBus(loop + bg, rate, bit_error_rate=args.ber, hop_latency_s=args.hop_latency,
-                 seed=args.seed)
-    print(f"maglev canbus: {rate} bit/s, target load {args.load:g}, {len(bg)} background "
-          f"messages, sensor frame id 0x{loop[0].can_id:03X} every {args.period * 1e3:g} ms, "
-          f"{args.seconds:g} s of traffic ...", file=sys.stderr)
-    res = bus.run(args.seconds)
-    rt = response_times(bus.messages, rate)
     sensor = loop[0].name
-    d = res.delays(sensor)
-    log = res.logs[sensor]
-    st = res.delay_statistics(sensor)
-    bound = rt[sensor].R_s + res.hop_latency_s
-    unsched = [r.name for r in rt.values() if not r.schedulable]
-    print(f"achieved load: offered {res.offered_load:.4f}, carried {res.load:.4f} (target "
-          f"{args.load:g}); frames sent {res.frames_sent}, "
-          f"error frames {res.error_frames}; {res.frames_sent / max(res.wall_s, 1e-9):.0f} "
-          f"frames per second of wall time ({res.wall_s:.2f} s)")
-    if st["max"] is not None:
-        print(f"{sensor} delay [ms]: mean {st['mean'] * 1e3:.4f}  p50 {st['p50'] * 1e3:.4f}  "
-              f"p99 {st['p99'] * 1e3:.4f}  max {st['max'] * 1e3:.4f}")
-    print(f"analytic worst case (Davis et al. 2007, incl. {res.hop_latency_s * 1e3:g} ms of "
-          f"hops): {bound * 1e3:.4f} ms" + ("" if np.isfinite(bound) else " (unschedulable: the "
-                                            "busy period does not end within the period)"))
-    print(f"samples lost or overwritten: {st['lost']} of {st['samples']}")
+    seeds = list(range(args.traffic_seed, args.traffic_seed + args.traffic_seeds))
+    print(f"maglev canbus: {rate} bit/s, target load {args.load:g}, sensor frame id "
+          f"0x{loop[0].can_id:03X} every {args.period * 1e3:g} ms, {args.seconds:g} s of "
+          f"traffic on each of {len(seeds)} background draws (traffic seeds "
+          f"{seeds[0]}..{seeds[-1]}; node clocks within +-{args.drift_ppm:g} ppm, release "
+          f"jitter {args.jitter:g} of the period) ...", file=sys.stderr)
+    runs = []  # (seed, messages, result, bound)
+    for ts in seeds:
+        bg = background_messages(rate, args.load, reserved=loop, seed=ts,
+                                 jitter_fraction=args.jitter, drift_ppm=args.drift_ppm)
+        bus = CanBus(loop + bg, rate, bit_error_rate=args.ber, hop_latency_s=args.hop_latency,
+                     seed=args.seed)
+        res = bus.run(args.seconds)
+        rt = response_times(bus.messages, rate)
+        runs.append((ts, bus.messages, res, rt[sensor].R_s + res.hop_latency_s,
+                     [r.name for r in rt.values() if not r.schedulable]))
+    per_seed = []
+    for ts, msgs, res, bound, unsched in runs:
+        st = res.delay_statistics(sensor)
+        per_seed.append({"traffic_seed": ts, "background_messages": len(msgs) - len(loop),
+                         "offered_load": res.offered_load, "carried_load": res.load,
+                         "frames_sent": res.frames_sent, "error_frames": res.error_frames,
+                         "delay_s": {k: st[k] for k in ("mean", "p50", "p99", "max")},
+                         "samples": st["samples"], "lost": st["lost"],
+                         "analytic_bound_s": bound, "unschedulable": unsched,
+                         "wall_s": res.wall_s})
+    delays = [res.delays(sensor) for _, _, res, _, _ in runs]
+    lost = [res.logs[sensor].lost for _, _, res, _, _ in runs]
+    pooled_d = np.concatenate([d[~lo] for d, lo in zip(delays, lost, strict=True)])
+    bound = max(r[3] for r in runs)
+    frames = sum(r[2].frames_sent for r in runs)
+    wall = sum(r[2].wall_s for r in runs)
+    print(f"achieved load: offered {min(p['offered_load'] for p in per_seed):.4f}.."
+          f"{max(p['offered_load'] for p in per_seed):.4f}, carried "
+          f"{min(p['carried_load'] for p in per_seed):.4f}.."
+          f"{max(p['carried_load'] for p in per_seed):.4f} (target {args.load:g}); "
+          f"{frames} frames, {frames / max(wall, 1e-9):.0f} per second of wall time")
+    if len(seeds) > 1:
+        print(f"{sensor} delay [ms] per traffic seed:")
+        for p in per_seed:
+            d = p["delay_s"]
+            if d["max"] is not None:
+                print(f"  seed {p['traffic_seed']:3d}: mean {d['mean'] * 1e3:.4f}  p99 "
+                      f"{d['p99'] * 1e3:.4f}  max {d['max'] * 1e3:.4f}")
+    pooled = None
+    if pooled_d.size:
+        pooled = {"mean": float(pooled_d.mean()), "p50": float(np.median(pooled_d)),
+                  "p99": float(np.percentile(pooled_d, 99)), "max": float(pooled_d.max())}
+        means = [p["delay_s"]["mean"] for p in per_seed if p["delay_s"]["mean"] is not None]
+        p99s = [p["delay_s"]["p99"] for p in per_seed if p["delay_s"]["p99"] is not None]
+        print(f"{sensor} delay [ms], {'pooled over the seeds' if len(seeds) > 1 else 'all'}: "
+              f"mean {pooled['mean'] * 1e3:.4f}  p50 {pooled['p50'] * 1e3:.4f}  p99 "
+              f"{pooled['p99'] * 1e3:.4f}  max {pooled['max'] * 1e3:.4f}"
+              + (f"; spread across seeds: mean {min(means) * 1e3:.4f}..{max(means) * 1e3:.4f}, "
+                 f"p99 {min(p99s) * 1e3:.4f}..{max(p99s) * 1e3:.4f}" if len(seeds) > 1 else ""))
+    print(f"analytic worst case (Davis et al. 2007, incl. {args.hop_latency * 1e3:g} ms of "
+          f"hops; the largest over the seeds): {bound * 1e3:.4f} ms"
+          + ("" if np.isfinite(bound) else " (unschedulable: the busy period does not end "
+             "within the period)"))
+    n_samples = sum(p["samples"] for p in per_seed)
+    n_lost = sum(p["lost"] for p in per_seed)
+    print(f"samples lost or overwritten: {n_lost} of {n_samples}")
+    unsched = sorted({n for p in per_seed for n in p["unschedulable"]})
     if unsched:
         print(f"unschedulable by the analysis (the worst-case response time bound exceeds "
               f"the message's period or deadline; the simulated bus may still deliver "
@@ -147,17 +189,19 @@ def _cmd_canbus(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     csv = out / "delays.csv"
-    np.savetxt(csv, np.column_stack([log.activation, d, log.lost.astype(int)]), delimiter=",",
-               header="sample_time_s,delay_s,lost", comments="", fmt="%.9g")
+    rows = np.concatenate([np.column_stack([np.full(d.size, ts), r.logs[sensor].activation, d,
+                                            lo.astype(int)])
+                           for (ts, _, r, _, _), d, lo in zip(runs, delays, lost, strict=True)])
+    np.savetxt(csv, rows, delimiter=",", header="traffic_seed,sample_time_s,delay_s,lost",
+               comments="", fmt=("%d", "%.9g", "%.9g", "%d"))
     png = out / "delays.png"
-    plot_can_delays(d[~log.lost], bound, png,
-                    f"{sensor} over {rate // 1000} kbit/s, load {res.load:.2f}")
-    summary = {"bitrate": rate, "target_load": args.load, "offered_load": res.offered_load,
-               "carried_load": res.load,
-               "frames_sent": res.frames_sent, "error_frames": res.error_frames,
-               "delay_s": {k: st[k] for k in ("mean", "p50", "p99", "max")},
-               "analytic_bound_s": bound, "samples": st["samples"], "lost": st["lost"],
-               "unschedulable": unsched, "wall_s": res.wall_s}
+    plot_can_delays(pooled_d, bound, png,
+                    f"{sensor} over {rate // 1000} kbit/s, load {args.load:g}, "
+                    f"{len(seeds)} traffic seed{'s' if len(seeds) > 1 else ''}")
+    summary = {"bitrate": rate, "target_load": args.load, "traffic_seeds": seeds,
+               "drift_ppm": args.drift_ppm, "jitter_fraction": args.jitter,
+               "delay_s": pooled, "analytic_bound_s": bound, "samples": n_samples,
+               "lost": n_lost, "unschedulable": unsched, "per_seed": per_seed, "wall_s": wall}
     (out / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2))
     print(f"wrote {csv}\n      {png}\n      {out / 'summary.json'}")
     return 0
@@ -1437,8 +1481,16 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--buffer", default="overwrite", choices=["overwrite", "fifo"])
     b.add_argument("--command-frame", action="store_true", help="also send the command frame")
     b.add_argument("--ber", type=float, default=0.0, help="bit error rate")
-    b.add_argument("--jitter", type=float, default=0.0,
-                   help="background release jitter as a fraction of the period")
+    # a real bus's nodes run on their own clocks with release jitter, so the sensor
+    # frame's phase against the background wanders: with neither (the library's default)
+    # the statistics depend on the drawn phases (our choice of values, not the paper's)
+    b.add_argument("--jitter", type=float, default=0.05,
+                   help="background release jitter as a fraction of the period (0.05)")
+    b.add_argument("--drift-ppm", type=float, default=50.0,
+                   help="background node clocks drawn within +-this drift [ppm] (50)")
+    b.add_argument("--traffic-seeds", type=int, default=5,
+                   help="background draws to run, from --traffic-seed on; the statistics "
+                        "are given per draw, pooled, and as the spread across draws (5)")
     b.add_argument("--hop-latency", type=_time, default=20e-6, help="software latency per hop")
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--traffic-seed", type=int, default=0)

@@ -14,6 +14,7 @@ target; the simulated load is reported by the bus and tested to lie within
 
 from __future__ import annotations
 
+from dataclasses import replace
 from functools import lru_cache
 from importlib import resources
 from typing import Literal
@@ -223,14 +224,18 @@ def loop_messages(period_s: float, priority: str | int = "lowest", *, command: b
 def background_messages(bitrate: int, target_load: float, *, reserved: list[Message] = (),
                         periods_s: tuple[float, ...] = DEFAULT_PERIODS_S, n_bytes: int = 8,
                         kind: Literal["periodic", "sporadic"] = "periodic",
-                        jitter_fraction: float = 0.0, seed: int = 0) -> list[Message]:
+                        jitter_fraction: float = 0.0, seed: int = 0,
+                        drift_ppm: float = 0.0) -> list[Message]:
     """Background messages that bring the bus to ``target_load`` with ``reserved`` on it.
 
     Periods are drawn (seeded) from ``periods_s``; identifiers are assigned
     rate-monotonically in 0x020..0x7E0, between the loop's "highest" and "lowest"
     slots; the last message's period is tuned so the expected load meets the
     target. ``jitter_fraction`` gives each message a release jitter of that
-    fraction of its period.
+    fraction of its period; ``drift_ppm`` gives each sending node a clock drift drawn
+    uniformly in ``[-drift_ppm, drift_ppm]`` (from its own stream of ``seed``, so the
+    periods and phases are those drawn without drift), so that the sensor frame's phase
+    against the background wanders as on a real bus.
 
     Parameters
     ----------
@@ -251,7 +256,10 @@ def background_messages(bitrate: int, target_load: float, *, reserved: list[Mess
     jitter_fraction : float
         Release jitter as a fraction of each message's period (default 0).
     seed : int
-        Seeds the periods and phases (default 0).
+        Seeds the periods, phases and drifts (default 0).
+    drift_ppm : float
+        Largest clock drift of a background node [ppm], in [0, 1000] (default 0: every
+        node on the nominal clock, the sensor-to-background phase frozen).
 
     Returns
     -------
@@ -271,6 +279,9 @@ def background_messages(bitrate: int, target_load: float, *, reserved: list[Mess
     if not 0.0 <= target_load < 1.0:
         raise ParameterError(f"target bus load must lie in [0, 1), got {target_load} "
                              f"(a bus cannot carry more than its bit rate)")
+    drift_ppm = float(drift_ppm)
+    if not 0.0 <= drift_ppm <= 1000.0:
+        raise ParameterError(f"drift_ppm must lie in [0, 1000] ppm, got {drift_ppm}")
     used = sum(message_frame_bits(m) / bitrate / m.period_s for m in reserved)
     if used > target_load + 1e-12:
         periods = sorted({m.period_s for m in reserved})
@@ -318,4 +329,7 @@ def background_messages(bitrate: int, target_load: float, *, reserved: list[Mess
             out[-1] = Message(last.name, last.can_id, n_bytes, period_s=p,
                               phase_s=min(last.phase_s, p), kind=kind,
                               jitter_s=jitter_fraction * p)
+    if drift_ppm > 0.0:  # its own stream: the draws above stay those without drift
+        drifts = np.random.default_rng([seed, 13]).uniform(-drift_ppm, drift_ppm, len(out))
+        out = [replace(m, drift_ppm=float(d)) for m, d in zip(out, drifts, strict=True)]
     return out

@@ -119,3 +119,43 @@ def test_a_crossover_whose_wrapped_phase_margin_is_negative_still_gives_the_exac
     assert exact.stable_without_delay and m.stable
     assert min(m.phase_margins_deg) < 0  # the wrapped reading
     assert m.delay_margin_s == pytest.approx(exact.tau_s, rel=1e-9)
+
+
+def test_the_margins_of_every_run_of_a_sweep(tmp_path, capsys):
+    """maglev loop --sweep: one row per run with the margins of its own loop (its drawn
+    gain and constant delay), equal to loop_margins on that loop; the summary agrees."""
+    import csv
+    import json
+
+    from maglev_control.analysis import loop_model
+    from maglev_control.analysis.frequency import loop_margins
+    from maglev_control.cli import main
+    from maglev_control.plants import PlantModel
+    from maglev_control.sweep import load_sweep
+
+    f = tmp_path / "s.toml"
+    f.write_text('name = "m"\nscenario = "nominal"\ncontroller = "pd"\nruns = 6\nseed = 3\n'
+                 '[params."controller.kp_N_per_m"]\ndist = "uniform"\nlow = 6e4\nhigh = 1.2e5\n'
+                 '[params.delay_s]\ndist = "uniform"\nlow = 0.0\nhigh = 0.004\n')
+    out = tmp_path / "o"
+    assert main(["loop", "--sweep", str(f), "--out", str(out)]) == 0
+    with (out / "loop_sweep.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 6
+    sw = load_sweep(str(f))
+    for k in (0, 5):
+        spec = sw.build(k)
+        m = loop_margins(loop_model(spec.controller, PlantModel(), 1e-4),
+                         spec.delay.constant_value)
+        assert float(rows[k]["delay_margin_s"]) == pytest.approx(m.delay_margin_s, rel=1e-12)
+        assert float(rows[k]["ms"]) == pytest.approx(m.ms, rel=1e-12)
+        assert float(rows[k]["delay_s"]) == spec.delay.constant_value
+    dms = sorted(float(r["delay_margin_s"]) for r in rows)
+    assert len(set(dms)) == 6  # each run its own loop
+    s = json.loads((out / "loop_sweep.json").read_text())
+    assert s["delay_margin_s"]["min"] == pytest.approx(dms[0]) and s["linearised"] == 6
+    assert s["stable"] == sum(r["status"] == "stable" for r in rows)
+    assert (out / "loop_sweep.png").stat().st_size > 5_000
+    assert main(["loop", "--sweep", str(f), "--param", "kp_N_per_m=1", "--out",
+                 str(tmp_path / "x")]) == 2
+    assert "--sweep takes the controller" in capsys.readouterr().err

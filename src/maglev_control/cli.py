@@ -453,6 +453,9 @@ def _delay_list(text: str) -> tuple[float, ...]:
 def _cmd_loop(args: argparse.Namespace) -> int:
     import numpy as np
 
+    if args.sweep is not None:
+        return _loop_sweep(args)
+
     from .analysis import loop_model
     from .analysis.frequency import frequency_grid, loop_margins, open_loop, to_control
     from .controllers import get_controller
@@ -512,6 +515,98 @@ def _cmd_loop(args: argparse.Namespace) -> int:
     if loop.notes:
         print("linear model: " + "; ".join(loop.notes))
     print(f"wrote {out / 'bode.png'}\n      {out / 'nyquist.png'}\n      {out / 'loop.json'}")
+    return 0
+
+
+def _loop_sweep(args: argparse.Namespace) -> int:
+    """``maglev loop --sweep FILE``: the frequency-domain margins of every run of a sweep
+    (its drawn controller parameters, mass and constant delay), one CSV row each."""
+    import csv
+
+    import numpy as np
+    from tqdm import tqdm
+
+    from .analysis import loop_model
+    from .analysis.frequency import loop_margins
+    from .errors import ConfigurationError
+    from .plants import PlantModel
+    from .plotting import plot_loop_sweep
+    from .sweep import load_sweep
+
+    if args.scenario or args.param or args.pade is not None:
+        raise ConfigurationError("--sweep takes the controller, plant and delay from the "
+                                 "sweep file: drop --scenario, --param and --pade")
+    sw = load_sweep(args.sweep)
+    n = sw.runs if args.runs is None else args.runs
+    if not 1 <= n <= 100_000:
+        raise ConfigurationError(f"--runs must be an integer in [1, 100000], got {n}")
+    base = sw._base()
+    T = 1.0 / args.rate
+    print(f"maglev loop: {n} runs of the sweep {sw.name!r} ({sw.scenario}), each loop "
+          f"linearised with its drawn parameters, sampled at {args.rate:g} Hz (about T/2 = "
+          f"{T / 2 * 1e3:g} ms more delay, not in the model); a run's constant delay is its "
+          f"loop's delay (exact), a random or CAN delay is left out (margins at zero delay: "
+          f"compare the delay margin with that model's delays); the loop is linearised about "
+          f"the nominal plant, so a drawn mass offset and the delayed-state term A2 are not "
+          f"in it", file=sys.stderr)
+    rows, notes = [], set()
+    for k in tqdm(range(n), unit="run", desc="  margins", file=sys.stderr, dynamic_ncols=True,
+                  mininterval=0.5):
+        drawn = sw.draw(k)
+        spec = sw.build_from(drawn, base, seed=sw.seed + k)
+        plant = spec.plant if spec.plant.input in ("current", "current_lag") else PlantModel(
+            params=spec.plant.params)
+        tau = spec.delay.constant_value
+        row = {"run": k, "params": json.dumps(_json_safe(drawn), sort_keys=True),
+               "delay_s": tau if tau is not None else float("nan")}
+        try:
+            loop = loop_model(spec.controller, plant, T)
+            m = loop_margins(loop, tau or 0.0)
+        except (MaglevError, ValueError) as exc:
+            row.update(status=f"no linear model: {exc}")
+            rows.append(row)
+            continue
+        notes.update(loop.notes)
+        row.update(status="stable" if m.stable else "unstable",
+                   phase_margin_deg=m.phase_margin_deg, delay_margin_s=m.delay_margin_s,
+                   gain_factor_low=m.gain_margin_low, gain_factor_high=m.gain_margin_high,
+                   ms=m.ms)
+        rows.append(row)
+    done = [r for r in rows if "ms" in r]
+    if not done:
+        raise ConfigurationError(f"no run of {sw.name!r} has a linear model: "
+                                 f"{rows[0]['status']}")
+    out = Path(args.out)
+    cols = ["run", "status", "delay_s", "phase_margin_deg", "delay_margin_s",
+            "gain_factor_low", "gain_factor_high", "ms", "params"]
+    with (out / "loop_sweep.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=cols, extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow({c: r.get(c, "") for c in cols})
+    dm = np.array([r["delay_margin_s"] for r in done])
+    ms = np.array([r["ms"] for r in done])
+    stable = sum(r["status"] == "stable" for r in done)
+
+    def pct(a, q):
+        f = a[np.isfinite(a)]
+        return float(np.percentile(f, q)) if f.size else float("nan")
+
+    summary = {"sweep": sw.name, "runs": n, "linearised": len(done), "stable": stable,
+               "delay_margin_s": {"min": pct(dm, 0), "p5": pct(dm, 5), "p50": pct(dm, 50)},
+               "ms": {"p50": pct(ms, 50), "p95": pct(ms, 95), "max": pct(ms, 100)},
+               "rate_Hz": args.rate, "notes": sorted(notes)}
+    (out / "loop_sweep.json").write_text(json.dumps(_json_safe(summary), indent=1))
+    plot_loop_sweep(dm, ms, out / "loop_sweep.png",
+                    title=f"{sw.name}: {len(done)} linearised loops of {n} runs")
+    print(f"stable (linear, with each run's constant delay): {stable} of {len(done)} "
+          f"linearised runs ({n - len(done)} without a linear model)")
+    print(f"delay margin [ms]: min {pct(dm, 0) * 1e3:.4f}  p5 {pct(dm, 5) * 1e3:.4f}  "
+          f"median {pct(dm, 50) * 1e3:.4f}")
+    print(f"sensitivity peak Ms: median {pct(ms, 50):.3f}  p95 {pct(ms, 95):.3f}  "
+          f"max {pct(ms, 100):.3f}")
+    print(f"wrote {out / 'loop_sweep.csv'}\n      {out / 'loop_sweep.json'}\n      "
+          f"{out / 'loop_sweep.png'}")
     return 0
 
 
@@ -1533,6 +1628,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the loop's delay, or several: 0,1ms,2ms (default 0)")
     lp.add_argument("--pade", type=int, default=None,
                     help="also build the python-control loop with a Pade delay of this order")
+    lp.add_argument("--sweep", default=None, metavar="FILE",
+                    help="the margins of every run of a sweep file (its drawn controller, "
+                         "mass and constant delay) instead of one loop")
+    lp.add_argument("--runs", type=int, default=None,
+                    help="with --sweep: the first N runs (default the file's)")
     lp.add_argument("--out", default="out/loop")
     lp.set_defaults(func=_cmd_loop)
 

@@ -770,6 +770,51 @@ def plot_poles(sets: dict, path: str | Path, title: str = ""):
     _save(fig, path)
 
 
+def plot_loop_sweep(delay_margin_s, ms, path: str | Path, title: str = "") -> Path:
+    """Histograms of the runs' exact delay margins and sensitivity peaks
+    (``maglev loop --sweep``).
+
+    Parameters
+    ----------
+    delay_margin_s : array_like
+        Each run's delay margin [s] (``inf``: stable for every delay, counted apart).
+    ms : array_like
+        Each run's sensitivity peak Ms [1].
+    path : str or pathlib.Path
+        Where to write the PNG.
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
+    plt = _plt()
+    dm = np.asarray(delay_margin_s, dtype=float)
+    m = np.asarray(ms, dtype=float)
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
+    fin = dm[np.isfinite(dm)]
+    if fin.size:
+        a.hist(fin * 1e3, bins=min(40, max(5, fin.size // 5)), color="tab:blue")
+    a.set_xlabel("exact delay margin [ms]")
+    a.set_ylabel("runs")
+    a.set_title(f"delay margin ({dm.size - fin.size} runs stable for every delay)"
+                if dm.size > fin.size else "delay margin", fontsize=9)
+    mf = m[np.isfinite(m)]
+    if mf.size:
+        b.hist(mf, bins=min(40, max(5, mf.size // 5)), color="tab:orange")
+    b.axvline(2.0, ls="--", color="k", lw=1.0, label="Ms = 2 (a common limit)")
+    b.set_xlabel("sensitivity peak Ms [1]")
+    b.set_title("sensitivity peak", fontsize=9)
+    b.legend(fontsize=8)
+    for ax in (a, b):
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(title, fontsize=10)
+    _save(fig, path)
+    return Path(path)
+
+
 def plot_bode(curves: dict, path: str | Path, title: str = "", margins: dict | None = None):
     """Bode diagram of open loops ``{label: (w [rad/s], L(jw))}`` (the delay exact);
     ``margins``: ``{label: LoopMargins}`` marks each gain crossover and its phase margin."""

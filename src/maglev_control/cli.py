@@ -124,7 +124,7 @@ def _cmd_canbus(args: argparse.Namespace) -> int:
           f"traffic on each of {len(seeds)} background draws (traffic seeds "
           f"{seeds[0]}..{seeds[-1]}; node clocks within +-{args.drift_ppm:g} ppm, release "
           f"jitter {args.jitter:g} of the period) ...", file=sys.stderr)
-    runs = []  # (seed, messages, result, bound)
+    runs = []  # (traffic seed, messages, result, analytic bound, unschedulable names)
     for ts in seeds:
         bg = background_messages(rate, args.load, reserved=loop, seed=ts,
                                  jitter_fraction=args.jitter, drift_ppm=args.drift_ppm)

@@ -48,7 +48,7 @@ THIN_BUCKETS = 2000
 def _thin(t, y, buckets: int = THIN_BUCKETS):
     """A long time series reduced to each bucket's minimum and maximum, in time order
     (what Agg draws inside a pixel column anyway: peaks, chattering and the envelope
-    stay; a 5 s run's 50 000 records draw in a twelfth of the time).
+    stay; measured, a 5 s SMC run's figure takes about 8 % less time to draw).
 
     Parameters
     ----------

@@ -19,7 +19,9 @@ Subclass :class:`Controller`, decorate it with
 1. set ``name`` (the registry key), ``signal_names`` (the internals it exposes,
    recorded in the result) and ``n_state`` (length of its state vector);
 2. declare its parameters as ``params_spec = {"kp_N_per_m": default, ...}``
-   (units in the names) and validate them in :meth:`_validate` (raise
+   and their units as ``param_units = {"kp_N_per_m": "N/m", ...}`` (``maglev
+   controllers`` prints them; override :meth:`parameter_units` where a unit follows an
+   option), and validate them in :meth:`_validate` (raise
    :class:`~maglev_control.errors.ParameterError` naming the value and range);
 3. implement :meth:`_pack` (parameters -> float vector, may use the nominal plant
    and the controller period) and, if the state does not start at zero,

@@ -108,6 +108,7 @@ def _cmd_canbus(args: argparse.Namespace) -> int:
     import numpy as np
 
     from .canbus import CanBus, background_messages, loop_messages, parse_bitrate, response_times
+    from .canbus.bus import delay_summary
     from .errors import ConfigurationError
     from .plotting import plot_can_delays
 
@@ -162,10 +163,8 @@ def _cmd_canbus(args: argparse.Namespace) -> int:
             if d["max"] is not None:
                 print(f"  seed {p['traffic_seed']:3d}: mean {d['mean'] * 1e3:.4f}  p99 "
                       f"{d['p99'] * 1e3:.4f}  max {d['max'] * 1e3:.4f}")
-    pooled = None
-    if pooled_d.size:
-        pooled = {"mean": float(pooled_d.mean()), "p50": float(np.median(pooled_d)),
-                  "p99": float(np.percentile(pooled_d, 99)), "max": float(pooled_d.max())}
+    pooled = delay_summary(pooled_d) if pooled_d.size else None
+    if pooled is not None:
         means = [p["delay_s"]["mean"] for p in per_seed if p["delay_s"]["mean"] is not None]
         p99s = [p["delay_s"]["p99"] for p in per_seed if p["delay_s"]["p99"] is not None]
         print(f"{sensor} delay [ms], {'pooled over the seeds' if len(seeds) > 1 else 'all'}: "
@@ -466,8 +465,7 @@ def _cmd_loop(args: argparse.Namespace) -> int:
         from .scenario import load_scenario
 
         sc = load_scenario(args.scenario)
-        plant = sc.plant if sc.plant.input in ("current", "current_lag") else PlantModel(
-            params=sc.plant.params)
+        plant = _linear_plant(sc.plant)
         ctrl = sc.controller(args.controller, **dict(args.param or []))
     else:
         plant = PlantModel()
@@ -518,6 +516,16 @@ def _cmd_loop(args: argparse.Namespace) -> int:
     return 0
 
 
+def _linear_plant(plant):
+    """The plant the frequency-domain loop is built on: its own where its input model
+    has a linearisation (ideal current source or current loop), else the same magnet
+    with the ideal current source."""
+    from .plants import PlantModel
+
+    return plant if plant.input in ("current", "current_lag") else PlantModel(
+        params=plant.params)
+
+
 def _loop_sweep(args: argparse.Namespace) -> int:
     """``maglev loop --sweep FILE``: the frequency-domain margins of every run of a sweep
     (its drawn controller parameters, mass and constant delay), one CSV row each."""
@@ -529,7 +537,6 @@ def _loop_sweep(args: argparse.Namespace) -> int:
     from .analysis import loop_model
     from .analysis.frequency import loop_margins
     from .errors import ConfigurationError
-    from .plants import PlantModel
     from .plotting import plot_loop_sweep
     from .sweep import load_sweep
 
@@ -554,8 +561,7 @@ def _loop_sweep(args: argparse.Namespace) -> int:
                   mininterval=0.5):
         drawn = sw.draw(k)
         spec = sw.build_from(drawn, base, seed=sw.seed + k)
-        plant = spec.plant if spec.plant.input in ("current", "current_lag") else PlantModel(
-            params=spec.plant.params)
+        plant = _linear_plant(spec.plant)
         tau = spec.delay.constant_value
         row = {"run": k, "params": json.dumps(_json_safe(drawn), sort_keys=True),
                "delay_s": tau if tau is not None else float("nan")}

@@ -795,10 +795,8 @@ def _study(out, quick, cases, controllers, bench, bench_duration_s, tuned, study
     k = 0
     for ctrl, _ in controllers:
         t1 = time.perf_counter()
-        for grid, names in _by_grid(cases, scenarios, duration):
-            specs = [scenarios[c].run_spec(scenarios[c].controller(ctrl)) for c in names]
-            done.update({(c, ctrl): r for c, r in zip(names, simulate_batch(specs, grid),
-                                                      strict=True)})
+        done.update({(c, ctrl): r for c, r in _over_cases(
+            cases, scenarios, duration, lambda sc, ctrl=ctrl: sc.controller(ctrl)).items()})
         for case, _, _ in cases:
             k += 1
             r = done[(case, ctrl)]
@@ -866,13 +864,24 @@ def _study(out, quick, cases, controllers, bench, bench_duration_s, tuned, study
     return study
 
 
-def _by_grid(cases: tuple, scenarios: dict[str, Scenario], duration: float
-             ) -> list[tuple[TimeGrid, list[str]]]:
-    """The cases grouped by their time grid (one batch each), in the cases' order."""
+def _over_cases(cases: tuple, scenarios: dict[str, Scenario], duration: float,
+                controller) -> dict[str, SimulationResult]:
+    """One law on every case: one batch per time grid the cases share (a run of a batch
+    equals the run alone, bit for bit), ``controller(scenario)`` giving the law.
+
+    Returns
+    -------
+    dict of str to SimulationResult
+        The run of each case, by case name.
+    """
     groups: dict[TimeGrid, list[str]] = {}
     for case, _, _ in cases:
         groups.setdefault(scenarios[case].grid(duration_s=duration), []).append(case)
-    return list(groups.items())
+    out: dict[str, SimulationResult] = {}
+    for grid, names in groups.items():
+        specs = [scenarios[n].run_spec(controller(scenarios[n])) for n in names]
+        out.update(zip(names, simulate_batch(specs, grid), strict=True))
+    return out
 
 
 def _tuned_runs(study: StudyResult, cases: tuple, scenarios: dict[str, Scenario],
@@ -896,11 +905,10 @@ def _tuned_runs(study: StudyResult, cases: tuple, scenarios: dict[str, Scenario]
     ctrls = list(study.tuning)
     done = {}
     for c in ctrls:  # one batch per tuned controller over the cases that share a grid
-        for grid, names in _by_grid(cases, scenarios, duration):
-            specs = [scenarios[n].run_spec(get_controller(
-                c, **study.tuning[c]["controller_params"])) for n in names]
-            done.update({(n, c): r for n, r in zip(names, simulate_batch(specs, grid),
-                                                   strict=True)})
+        params = study.tuning[c]["controller_params"]
+        done.update({(n, c): r for n, r in _over_cases(
+            cases, scenarios, duration, lambda sc, c=c, kw=params: get_controller(c, **kw))
+            .items()})
     for case, _, _ in cases:
         sc = scenarios[case]
         res = [done[(case, c)] for c in ctrls]

@@ -247,16 +247,31 @@ class BusResult:
             ``mean``, ``p50``, ``p99``, ``max`` [s] (float or None), ``samples`` (the
             instances) and ``lost`` (int).
         """
-        d = self.delays(name)
         ok = ~self.logs[name].lost
-        dl = d[ok]
+        return {**delay_summary(self.delays(name)[ok]), "samples": int(ok.size),
+                "lost": int((~ok).sum())}
 
-        def stat(f):
-            return float(f(dl)) if dl.size else None
 
-        return {"mean": stat(np.mean), "p50": stat(np.median),
-                "p99": stat(lambda a: np.percentile(a, 99)), "max": stat(np.max),
-                "samples": int(ok.size), "lost": int((~ok).sum())}
+def delay_summary(delays_s: np.ndarray) -> dict[str, float | None]:
+    """Mean, median, 99th percentile and maximum of delays that arrived.
+
+    Parameters
+    ----------
+    delays_s : numpy.ndarray
+        Delays [s] (no lost samples among them).
+
+    Returns
+    -------
+    dict
+        ``mean``, ``p50``, ``p99``, ``max`` [s], each None when there are none.
+    """
+    d = np.asarray(delays_s, dtype=float)
+
+    def stat(f):
+        return float(f(d)) if d.size else None
+
+    return {"mean": stat(np.mean), "p50": stat(np.median),
+            "p99": stat(lambda a: np.percentile(a, 99)), "max": stat(np.max)}
 
 
 class CanBus:

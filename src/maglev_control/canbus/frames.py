@@ -102,6 +102,14 @@ def _check_payload(n_bytes: int) -> int:
     return int(n_bytes)
 
 
+def _check_id(can_id: int, extended: bool) -> int:
+    if extended and not 0 <= can_id < 1 << 29:
+        raise ParameterError(f"a 29-bit identifier must lie in [0, 2^29), got {can_id}")
+    if not extended and not 0 <= can_id < 1 << 11:
+        raise ParameterError(f"an 11-bit identifier must lie in [0, 2048), got {can_id}")
+    return int(can_id)
+
+
 def _g(extended: bool) -> int:
     return 54 if extended else 34
 
@@ -212,14 +220,11 @@ def frame_bits(can_id: int, data: bytes, extended: bool = False) -> list[int]:
     """
     data = bytes(data)
     n = _check_payload(len(data))
+    _check_id(can_id, extended)
     if extended:
-        if not 0 <= can_id < 1 << 29:
-            raise ParameterError(f"a 29-bit identifier must lie in [0, 2^29), got {can_id}")
         head = ([0] + _bits(can_id >> 18, 11) + [1, 1] + _bits(can_id & 0x3FFFF, 18)
                 + [0, 0, 0])  # SOF, base id, SRR, IDE, ext id, RTR, r1, r0
     else:
-        if not 0 <= can_id < 1 << 11:
-            raise ParameterError(f"an 11-bit identifier must lie in [0, 2048), got {can_id}")
         head = [0] + _bits(can_id, 11) + [0, 0, 0]  # SOF, id, RTR, IDE, r0
     bits = head + _bits(n, 4)
     for byte in data:
@@ -403,8 +408,4 @@ def stuffed_body_bits(can_id: int, data: bytes | np.ndarray, extended: bool = Fa
         else data.astype(np.uint8)
     if arr.ndim != 1 or arr.size > 8:
         raise ParameterError(f"a classic CAN payload has 0..8 bytes, got {arr.size}")
-    limit = 1 << (29 if extended else 11)
-    if not 0 <= int(can_id) < limit:
-        raise ParameterError(f"a {29 if extended else 11}-bit identifier must lie in "
-                             f"[0, {limit}), got {can_id}")
-    return int(_stuffed_body_bits_jit(int(can_id), bool(extended), arr))
+    return int(_stuffed_body_bits_jit(_check_id(int(can_id), extended), bool(extended), arr))

@@ -107,8 +107,9 @@ def response_times(messages: list[Message], bitrate: int,
         B = max((C[k.name] for k in lp), default=0.0)
         D = (deadlines or {}).get(m.name, m.period_s)
         util = sum(C[k.name] / k.period_s for k in hp + [m])
+        unbounded = ResponseTime(m.name, m.can_id, C[m.name], B, math.inf, 0, math.inf, D)
         if util >= 1.0:
-            out[m.name] = ResponseTime(m.name, m.can_id, C[m.name], B, math.inf, 0, math.inf, D)
+            out[m.name] = unbounded
             continue
         # busy period
         t = C[m.name] + B
@@ -118,7 +119,7 @@ def response_times(messages: list[Message], bitrate: int,
                 break
             t = nt
         else:  # not converged within max_iterations: no bound is proven
-            out[m.name] = ResponseTime(m.name, m.can_id, C[m.name], B, math.inf, 0, math.inf, D)
+            out[m.name] = unbounded
             continue
         Q = math.ceil((t + m.jitter_s) / m.period_s)
         R = 0.0

@@ -575,3 +575,57 @@ def test_the_canbus_command_reports_each_traffic_draw_and_their_spread(tmp_path,
                if math.isfinite(p["analytic_bound_s"]))
     assert main(["canbus", "--traffic-seeds", "0", "--out", str(tmp_path / "x")]) == 2
     assert "--traffic-seeds must be in [1, 100], got 0" in capsys.readouterr().err
+
+
+def test_a_default_bus_model_drifts_and_jitters_its_background():
+    """CanBusDelay's default background has drifting clocks and release jitter (the same
+    defaults as maglev canbus): its frame set is background_messages with them, every
+    instance with the same settings shares one planned set, replace() keeps every other
+    setting, and bad drifts and traffic seeds are refused with the name."""
+    from maglev_control.canbus import DEFAULT_DRIFT_PPM, DEFAULT_JITTER_FRACTION
+
+    d = CanBusDelay(load=0.6, traffic_seed=4)
+    assert (d.drift_ppm, d.jitter_fraction) == (DEFAULT_DRIFT_PPM, DEFAULT_JITTER_FRACTION)
+    assert DEFAULT_DRIFT_PPM > 0.0 and DEFAULT_JITTER_FRACTION > 0.0
+    loop, bg = d.messages(1e-3)
+    want = background_messages(d.bitrate, 0.6, reserved=loop_messages(1e-3, "lowest"),
+                               jitter_fraction=DEFAULT_JITTER_FRACTION, seed=4,
+                               drift_ppm=DEFAULT_DRIFT_PPM)
+    assert bg == want and all(m.drift_ppm != 0.0 and m.jitter_s > 0.0 for m in bg)
+    again = CanBusDelay(load=0.6, traffic_seed=4).messages(1e-3)[1]
+    assert all(a is b for a, b in zip(again, bg, strict=True))  # planned once
+    desc = d.describe()
+    assert desc["drift_ppm"] == DEFAULT_DRIFT_PPM
+    assert desc["jitter_fraction"] == DEFAULT_JITTER_FRACTION
+    shared = CanBusDelay(load=0.5, shared_bus=True, buffer="fifo", drift_ppm=10.0)
+    moved = shared.replace(traffic_seed=9)
+    assert moved.describe() == {**shared.describe(), "traffic_seed": 9}
+    frozen = CanBusDelay(load=0.6, traffic_seed=4, drift_ppm=0.0, jitter_fraction=0.0)
+    assert all(m.drift_ppm == 0.0 and m.jitter_s == 0.0 for m in frozen.messages(1e-3)[1])
+    for bad, match in (({"drift_ppm": 1001.0}, "drift_ppm must lie in \\[0, 1000\\]"),
+                       ({"traffic_seed": -1}, "traffic_seed must be an integer >= 0"),
+                       ({"traffic_seed": 1.5}, "traffic_seed must be an integer >= 0")):
+        with pytest.raises(ParameterError, match=match):
+            CanBusDelay(**bad)
+    with pytest.raises(ParameterError, match="no setting \\['speed'\\]"):
+        d.replace(speed=1.0)
+
+
+def test_a_scenario_sets_the_bus_background_and_its_ranges_are_checked():
+    """[delay] of model "can" takes jitter_fraction, drift_ppm and traffic_seed (default:
+    the scenario's seed); values outside the schema's ranges are refused with the key."""
+    import json
+
+    from maglev_control.scenario import Scenario, ScenarioError, load_scenario
+
+    d = json.loads(json.dumps(load_scenario("case1").data))
+    assert load_scenario("case1").delay_model().traffic_seed == load_scenario("case1").seed
+    d["delay"].update(jitter_fraction=0.1, drift_ppm=20.0, traffic_seed=7)
+    bus = Scenario.from_dict(d, "s.toml").delay_model()
+    assert (bus.jitter_fraction, bus.drift_ppm, bus.traffic_seed) == (0.1, 20.0, 7)
+    for key, value in (("drift_ppm", 2000.0), ("jitter_fraction", -0.1), ("traffic_seed", -3),
+                       ("traffic_seed", 1.5)):
+        bad = json.loads(json.dumps(d))
+        bad["delay"][key] = value
+        with pytest.raises(ScenarioError, match=f"delay.{key}"):
+            Scenario.from_dict(bad, "s.toml")

@@ -123,10 +123,49 @@ def test_summary_and_interval(sweep, reference, tmp_path):
     ({"colour": "red"}, "unknown key 'colour'"),
     ({"scenario": "case9"}, "case9"),
     ({"params": {"controller.kq": {"dist": "constant", "value": 1.0}}}, "kq"),
+    ({"params": {"traffic_seed": {"dist": "uniform", "low": 0, "high": 9}}},
+     "takes an integer distribution"),
+    ({"params": {"traffic_seed": {"dist": "integers", "low": 0.5, "high": 9}}},
+     "traffic_seed.low' must be an integer"),
+    ({"params": {"traffic_seed": {"dist": "choice", "values": [1, 2.5]}}},
+     "traffic_seed.values' must be an integer"),
+    ({"params": {"traffic_seed": {"dist": "integers", "low": -1, "high": 9}}},
+     "outside the allowed \\[0,"),
+    ({"params": {"traffic_seed": {"dist": "integers", "low": 0, "high": 9},
+                 "delay_s": {"dist": "constant", "value": 0.001}}}, "does not go with delay_s"),
+    ({"scenario": "nominal",
+      "params": {"traffic_seed": {"dist": "constant", "value": 1}}}, "needs a CAN delay"),
 ])
 def test_bad_sweep_files(change, match):
     with pytest.raises(SweepError, match=match):
         Sweep.from_dict(dict(BASE, **change))
+
+
+def test_a_drawn_traffic_seed_gives_each_run_its_own_background_and_keeps_the_bus():
+    """params.traffic_seed (integers low..high, both included) sets the CAN model's
+    background set per run; every other setting of the scenario's bus stays, with or
+    without a drawn load."""
+    from maglev_control.scenario import load_scenario
+
+    bus = load_scenario("case1").delay_model()
+    for extra in ({}, {"bus_load": {"dist": "uniform", "low": 0.3, "high": 0.9}}):
+        sw = Sweep.from_dict({"name": "ts", "scenario": "case1", "runs": 400, "seed": 5,
+                              "params": {"traffic_seed": {"dist": "integers", "low": 2,
+                                                          "high": 4}, **extra}})
+        seeds = set()
+        for k in range(60):
+            p = sw.draw(k)
+            d = sw.build_from(p).delay
+            assert isinstance(p["traffic_seed"], int) and d.traffic_seed == p["traffic_seed"]
+            want = {**bus.describe(), "traffic_seed": p["traffic_seed"]}
+            if extra:
+                want["target_load"] = p["bus_load"]
+            assert d.describe() == want
+            seeds.add(p["traffic_seed"])
+        assert seeds == {2, 3, 4}
+        assert sw.build_from(sw.draw(0)).delay.messages(1e-3)[1] != \
+            sw.build_from(sw.draw(next(k for k in range(60) if sw.draw(k)["traffic_seed"]
+                                       != sw.draw(0)["traffic_seed"]))).delay.messages(1e-3)[1]
 
 
 def test_load_sweep_from_file(tmp_path):

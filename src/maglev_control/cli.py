@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from .canbus.delaymodel import DEFAULT_DRIFT_PPM, DEFAULT_JITTER_FRACTION
 from .engine.result import json_safe as _json_safe
 from .errors import MaglevError
 
@@ -1583,12 +1584,14 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--command-frame", action="store_true", help="also send the command frame")
     b.add_argument("--ber", type=float, default=0.0, help="bit error rate")
     # a real bus's nodes run on their own clocks with release jitter, so the sensor
-    # frame's phase against the background wanders: with neither (the library's default)
-    # the statistics depend on the drawn phases (our choice of values, not the paper's)
-    b.add_argument("--jitter", type=float, default=0.05,
-                   help="background release jitter as a fraction of the period (0.05)")
-    b.add_argument("--drift-ppm", type=float, default=50.0,
-                   help="background node clocks drawn within +-this drift [ppm] (50)")
+    # frame's phase against the background wanders: with neither the statistics depend
+    # on the drawn phases (our choice of values, not the paper's; CanBusDelay's defaults)
+    b.add_argument("--jitter", type=float, default=DEFAULT_JITTER_FRACTION,
+                   help="background release jitter as a fraction of the period "
+                        f"({DEFAULT_JITTER_FRACTION:g})")
+    b.add_argument("--drift-ppm", type=float, default=DEFAULT_DRIFT_PPM,
+                   help="background node clocks drawn within +-this drift [ppm] "
+                        f"({DEFAULT_DRIFT_PPM:g})")
     b.add_argument("--traffic-seeds", type=int, default=5,
                    help="background draws to run, from --traffic-seed on; the statistics "
                         "are given per draw, pooled, and as the spread across draws (5)")

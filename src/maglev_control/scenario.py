@@ -19,8 +19,8 @@ Sections and keys (every key optional unless marked; unknown keys are errors)::
     [target]       gap_m
     [delay]        model = "none" | "constant" | "uniform" | "can" | "trace";
                    delay_s (constant), min_s/max_s (uniform), load/bitrate/priority/
-                   period_s/buffer/hop_latency_s/bit_error_rate/command_frame (can),
-                   file (trace)
+                   period_s/buffer/hop_latency_s/bit_error_rate/command_frame/
+                   jitter_fraction/drift_ppm/traffic_seed (can), file (trace)
     [sensor]       the fields of SensorModel
     [simulation]   duration_s, dt_s, controller_rate_Hz, actuation_delay_s, record_every
     [controller]   name; [controller.params] its parameters
@@ -94,7 +94,8 @@ _SCHEMA: dict[str, Any] = {
         "priority": ((str, int), None), "period_s": (_NUM, (1e-5, 1.0)),
         "buffer": (str, ("overwrite", "fifo")), "hop_latency_s": (_NUM, (0.0, 0.1)),
         "bit_error_rate": (_NUM, (0.0, 0.1)), "file": (str, None),
-        "command_frame": (bool, None),
+        "command_frame": (bool, None), "jitter_fraction": (_NUM, (0.0, 0.5)),
+        "drift_ppm": (_NUM, (0.0, 1000.0)), "traffic_seed": (int, (0, 2**63 - 1)),
     },
     "sensor": {
         "gap_noise_m": (_NUM, (0.0, 0.01)), "velocity_noise_m_s": (_NUM, (0.0, 10.0)),
@@ -304,7 +305,7 @@ class Scenario:
         :class:`~maglev_control.delay.UniformDelay`, ``trace`` a
         :class:`~maglev_control.delay.TraceDelay` (a relative file is read relative to
         the scenario file), ``can`` a :class:`~maglev_control.canbus.CanBusDelay` whose
-        background traffic is seeded by :attr:`seed`.
+        background traffic is seeded by ``traffic_seed``, default :attr:`seed`.
 
         Returns
         -------
@@ -320,7 +321,8 @@ class Scenario:
         model = d.pop("model", "none")
         allowed = {"none": set(), "constant": {"delay_s"}, "uniform": {"min_s", "max_s"},
                    "can": {"load", "bitrate", "priority", "period_s", "buffer",
-                           "hop_latency_s", "bit_error_rate", "command_frame"},
+                           "hop_latency_s", "bit_error_rate", "command_frame",
+                           "jitter_fraction", "drift_ppm", "traffic_seed"},
                    "trace": {"file"}}[model]
         extra = set(d) - allowed
         if extra:
@@ -341,7 +343,7 @@ class Scenario:
             return TraceDelay(f)
         from .canbus import CanBusDelay
 
-        return CanBusDelay(traffic_seed=self.seed, **d)
+        return CanBusDelay(**{"traffic_seed": self.seed, **d})
 
     def initial_state(self) -> np.ndarray:
         """The initial state of the ``[initial]`` table (default: on the skids, at rest).

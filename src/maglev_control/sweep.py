@@ -18,13 +18,16 @@ A sweep file (TOML)::
     [params.delay_s]          dist = "uniform", low = 0.0, high = 0.01     # constant delay
     [params.gap_noise_m]      dist = "normal", mean = 1e-5, std = 3e-6, min = 0.0
     [params.a2]               dist = "paper"          # diag(0.03 randi(10), 0.001 randi(20))
+    [params.traffic_seed]     dist = "integers", low = 0, high = 999   # CAN background set
     [params."controller.xi"]  dist = "loguniform", low = 10.0, high = 200.0
 
 Distributions: ``uniform`` (low, high), ``loguniform`` (low, high > 0), ``normal``
-(mean, std, optional min/max clipping), ``choice`` (values), ``constant`` (value) and
-``paper`` (for ``a2`` only). Parameters: ``mass_offset_kg``, ``bus_load``,
-``delay_s``, ``delay_min_s``/``delay_max_s`` (a uniform per-sample delay range; give
-both), ``gap_noise_m``, ``velocity_noise_m_s``, ``current_noise_A``, ``a2`` and
+(mean, std, optional min/max clipping), ``integers`` (integers low .. high, both
+included), ``choice`` (values), ``constant`` (value) and ``paper`` (for ``a2`` only).
+Parameters: ``mass_offset_kg``, ``bus_load``, ``delay_s``, ``delay_min_s``/``delay_max_s``
+(a uniform per-sample delay range; give both), ``gap_noise_m``, ``velocity_noise_m_s``,
+``current_noise_A``, ``a2``, ``traffic_seed`` (the CAN bus's background message set:
+periods, phases and clock drifts; an integer distribution, with a CAN delay) and
 ``controller.<name>`` for any controller parameter.
 
 Run ``k`` draws its parameters from ``numpy.random.default_rng([seed, k])`` and is
@@ -70,9 +73,10 @@ __all__ = ["SweepError", "Sweep", "load_sweep", "run_sweep", "SweepStore", "summ
            "wilson_interval", "write_runs_csv"]
 
 _PARAMS = {"mass_offset_kg", "bus_load", "delay_s", "delay_min_s", "delay_max_s",
-           "gap_noise_m", "velocity_noise_m_s", "current_noise_A", "a2"}
+           "gap_noise_m", "velocity_noise_m_s", "current_noise_A", "a2", "traffic_seed"}
 _DISTS = {"uniform": {"low", "high"}, "loguniform": {"low", "high"},
-          "normal": {"mean", "std", "min", "max"}, "choice": {"values"},
+          "normal": {"mean", "std", "min", "max"}, "integers": {"low", "high"},
+          "choice": {"values"},
           "constant": {"value"}, "paper": set()}
 _TOP = {"name", "scenario", "controller", "runs", "seed", "duration_s", "params",
         "failure_sse_m", "description", "record_every"}
@@ -91,7 +95,10 @@ _SCHEMA_KEYS = {"mass_offset_kg": ("plant", "mass_offset_kg"), "bus_load": ("del
                 "delay_s": ("delay", "delay_s"), "delay_min_s": ("delay", "min_s"),
                 "delay_max_s": ("delay", "max_s"), "gap_noise_m": ("sensor", "gap_noise_m"),
                 "velocity_noise_m_s": ("sensor", "velocity_noise_m_s"),
-                "current_noise_A": ("sensor", "current_noise_A")}
+                "current_noise_A": ("sensor", "current_noise_A"),
+                "traffic_seed": ("delay", "traffic_seed")}
+#: parameters that take integers only (and so only the integer distributions)
+_INTEGER_PARAMS = {"traffic_seed"}
 _RANGES = {name: _SCHEMA[a][b][1] for name, (a, b) in _SCHEMA_KEYS.items()}
 #: controller parameters have no schema range: finite and at most this in magnitude (the
 #: controller's own validation then decides)
@@ -121,7 +128,7 @@ def _support(spec: dict[str, Any]) -> tuple[float, float] | None:
     """Smallest and largest value a distribution draws (normal: within 6 std), or None
     for a non-numeric choice or constant."""
     d = spec["dist"]
-    if d in ("uniform", "loguniform"):
+    if d in ("uniform", "loguniform", "integers"):
         return float(spec["low"]), float(spec["high"])
     if d == "normal":
         m, sd = float(spec["mean"]), float(spec["std"])
@@ -248,7 +255,8 @@ class Sweep:
             if extra:
                 raise SweepError(f"{path}: '{where}' ({dist}) does not take {sorted(extra)}")
             need = {"uniform": {"low", "high"}, "loguniform": {"low", "high"},
-                    "normal": {"mean", "std"}, "choice": {"values"},
+                    "normal": {"mean", "std"}, "integers": {"low", "high"},
+                    "choice": {"values"},
                     "constant": {"value"}, "paper": set()}[dist]
             missing = need - set(spec)
             if missing:
@@ -272,7 +280,19 @@ class Sweep:
                 elif not isinstance(v, (str, bool)):
                     raise SweepError(f"{path}: '{where}.value' must be a number, a string or "
                                      f"true/false, got {v!r}")
-            if dist in ("uniform", "loguniform") and not spec["low"] <= spec["high"]:
+            integer = name in _INTEGER_PARAMS
+            if integer and dist not in ("integers", "choice", "constant"):
+                raise SweepError(f"{path}: '{where}' takes an integer distribution "
+                                 f"('integers', 'choice' or 'constant'), got {dist!r}")
+            if dist == "integers" or integer:
+                for key in ("low", "high", "value"):
+                    if key in spec:
+                        _number(path, f"{where}.{key}", spec[key], -math.inf, math.inf,
+                                integer=True)
+                for v in spec.get("values", []):
+                    _number(path, f"{where}.values", v, -math.inf, math.inf, integer=True)
+            if dist in ("uniform", "loguniform", "integers") \
+                    and not spec["low"] <= spec["high"]:
                 raise SweepError(f"{path}: '{where}': low ({spec['low']}) must be <= high "
                                  f"({spec['high']})")
             if dist == "loguniform" and spec["low"] <= 0:
@@ -298,6 +318,9 @@ class Sweep:
         exclusive = [p for p in ("bus_load", "delay_s", "delay_min_s") if p in params]
         if len(exclusive) > 1:
             raise SweepError(f"{path}: {exclusive} each set the delay model: choose one")
+        if "traffic_seed" in params and ("delay_s" in params or "delay_min_s" in params):
+            raise SweepError(f"{path}: params.traffic_seed is the CAN bus's: it does not go "
+                             f"with {exclusive[0]}")
         try:
             base = load_scenario(str(data["scenario"]))
         except (MaglevError, ValueError) as exc:
@@ -318,7 +341,8 @@ class Sweep:
         for name, spec in params.items():
             sup = _support(spec)
             if sup is not None:
-                trials += [(f"params.{name} = {v:g}", {**p0, name: v}) for v in sup]
+                ends = [int(v) for v in sup] if name in _INTEGER_PARAMS else sup
+                trials += [(f"params.{name} = {v:g}", {**p0, name: v}) for v in ends]
         for what, p in trials:
             try:
                 sw.build_from(p, base)
@@ -340,8 +364,8 @@ class Sweep:
         Returns
         -------
         dict of str to Any
-            The drawn value of each parameter, by name: a float, a ``choice`` or
-            ``constant`` value, or ``[a, b]`` (two integers) for ``a2``.
+            The drawn value of each parameter, by name: a float, an int (``integers``),
+            a ``choice`` or ``constant`` value, or ``[a, b]`` (two integers) for ``a2``.
         """
         rng = np.random.default_rng([self.seed, int(k)])
         out: dict[str, Any] = {}
@@ -355,6 +379,8 @@ class Sweep:
             elif d == "normal":
                 v = float(rng.normal(spec["mean"], spec["std"]))
                 v = min(max(v, spec.get("min", -math.inf)), spec.get("max", math.inf))
+            elif d == "integers":
+                v = int(rng.integers(spec["low"], spec["high"] + 1))
             elif d == "choice":
                 v = spec["values"][int(rng.integers(0, len(spec["values"])))]
             elif d == "constant":
@@ -451,16 +477,14 @@ class Sweep:
                 raise SweepError(f"{self.path}: the scenario has no controller; set 'controller'")
         delay = sc.delay_model()
         if "bus_load" in p:
-            if isinstance(delay, CanBusDelay):
-                delay = CanBusDelay(load=p["bus_load"], bitrate=delay.bitrate,
-                                    priority=delay.priority, period_s=delay.period_s,
-                                    command_frame=delay.command_frame, buffer=delay.buffer,
-                                    hop_latency_s=delay.hop_latency_s,
-                                    bit_error_rate=delay.bit_error_rate,
-                                    jitter_fraction=delay.jitter_fraction,
-                                    traffic_seed=delay.traffic_seed)
-            else:
-                delay = CanBusDelay(load=p["bus_load"], traffic_seed=sc.seed)
+            # every other setting of the scenario's bus stays (a default bus otherwise)
+            delay = (delay if isinstance(delay, CanBusDelay)
+                     else CanBusDelay(traffic_seed=sc.seed)).replace(load=p["bus_load"])
+        if "traffic_seed" in p:
+            if not isinstance(delay, CanBusDelay):
+                raise SweepError(f"{self.path}: params.traffic_seed needs a CAN delay: the "
+                                 f"scenario's delay model 'can', or params.bus_load")
+            delay = delay.replace(traffic_seed=p["traffic_seed"])
         if "delay_s" in p:
             delay = ConstantDelay(p["delay_s"])
         if "delay_min_s" in p:

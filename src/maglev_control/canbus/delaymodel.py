@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numbers
 from typing import Any, Literal
 
 import numpy as np
@@ -13,7 +14,18 @@ from .frames import BITRATES, parse_bitrate
 from .rta import response_times
 from .traffic import background_messages, loop_messages, sensor_name
 
-__all__ = ["CanBusDelay"]
+__all__ = ["CanBusDelay", "DEFAULT_DRIFT_PPM", "DEFAULT_JITTER_FRACTION"]
+
+#: the background nodes' clock drift bound [ppm] of a default :class:`CanBusDelay` (and
+#: of ``maglev canbus``): crystal oscillators hold some tens of ppm
+DEFAULT_DRIFT_PPM = 50.0
+#: the background messages' release jitter, as a fraction of their period, by default
+DEFAULT_JITTER_FRACTION = 0.05
+#: planned frame sets, shared by every instance with the same settings (a sweep builds
+#: one instance per run: planning and the analytic bound cost more than a short bus run)
+_PLANNED: dict[tuple, tuple[list, list]] = {}
+_PLANNED_MAX = 256
+_BOUNDS: dict[tuple, float] = {}  # the analytic bound of a frame set's sensor frame
 
 
 class CanBusDelay(DelayModel):
@@ -55,9 +67,16 @@ class CanBusDelay(DelayModel):
         retransmitted.
     jitter_fraction : float
         Release jitter of the background messages, as a fraction of their period
-        (default 0; >= 0).
+        (default :data:`DEFAULT_JITTER_FRACTION`, 0.05; >= 0).
     traffic_seed : int
-        Seeds the background message set (the bus run itself uses the run's seed).
+        Seeds the background message set: periods, phases and clock drifts (>= 0; the
+        bus run itself uses the run's seed). A sweep may draw it per run
+        (``params.traffic_seed``).
+    drift_ppm : float
+        Each background node's clock drift is drawn within +-this [ppm], in [0, 1000]
+        (default :data:`DEFAULT_DRIFT_PPM`, 50: a crystal's tolerance). With 0 and no
+        jitter the sensor frame's phase against the background is frozen for the whole
+        run, and a run's statistics depend on the phases that ``traffic_seed`` drew.
     shared_bus : bool
         For a plant of several levitation points given this one instance for every
         point: one bus carries every point's sensor frame (identifiers in point order,
@@ -69,7 +88,8 @@ class CanBusDelay(DelayModel):
     ------
     ParameterError
         For a ``load`` outside [0, 1), an unknown bit rate, a negative
-        ``hop_latency_s`` or ``jitter_fraction``, or a ``shared_bus`` that is not a bool.
+        ``hop_latency_s`` or ``jitter_fraction``, a ``drift_ppm`` outside [0, 1000], a
+        negative ``traffic_seed`` or a ``shared_bus`` that is not a bool.
     """
 
     name = "can"
@@ -79,8 +99,8 @@ class CanBusDelay(DelayModel):
                  period_s: float | None = 1e-3, command_frame: bool = False,
                  buffer: Literal["overwrite", "fifo"] = "overwrite",
                  hop_latency_s: float = 20e-6, bit_error_rate: float = 0.0,
-                 jitter_fraction: float = 0.0, traffic_seed: int = 0,
-                 shared_bus: bool = False) -> None:
+                 jitter_fraction: float = DEFAULT_JITTER_FRACTION, traffic_seed: int = 0,
+                 shared_bus: bool = False, drift_ppm: float = DEFAULT_DRIFT_PPM) -> None:
         self.bitrate = parse_bitrate(bitrate, BITRATES)
         self.load = float(load)
         if not 0.0 <= self.load < 1.0:
@@ -92,7 +112,13 @@ class CanBusDelay(DelayModel):
         self.hop_latency_s = check_nonnegative("hop_latency_s", hop_latency_s, "s")
         self.bit_error_rate = float(bit_error_rate)
         self.jitter_fraction = check_nonnegative("jitter_fraction", jitter_fraction)
+        if isinstance(traffic_seed, bool) or not isinstance(traffic_seed, numbers.Integral) \
+                or traffic_seed < 0:
+            raise ParameterError(f"traffic_seed must be an integer >= 0, got {traffic_seed!r}")
         self.traffic_seed = int(traffic_seed)
+        self.drift_ppm = float(drift_ppm)
+        if not 0.0 <= self.drift_ppm <= 1000.0:
+            raise ParameterError(f"drift_ppm must lie in [0, 1000] ppm, got {drift_ppm}")
         if not isinstance(shared_bus, bool):
             raise ParameterError(f"shared_bus = {shared_bus!r} must be True or False")
         self.shared_bus = shared_bus
@@ -127,25 +153,53 @@ class CanBusDelay(DelayModel):
         """
         key = (float(period_s), self.bitrate, self.load, str(self.priority),
                self.command_frame, self.buffer, self.jitter_fraction, self.traffic_seed,
-               int(points))
-        cache = self.__dict__.setdefault("_planned", {})
-        if key not in cache:
+               self.drift_ppm, int(points))
+        if key not in _PLANNED:
             loop = loop_messages(period_s, self.priority, command=self.command_frame,
                                  buffer=self.buffer, points=points)
             bg = background_messages(self.bitrate, self.load, reserved=loop,
                                      jitter_fraction=self.jitter_fraction,
-                                     seed=self.traffic_seed)
-            cache[key] = (loop, bg)
-        loop, bg = cache[key]
+                                     seed=self.traffic_seed, drift_ppm=self.drift_ppm)
+            if len(_PLANNED) >= _PLANNED_MAX:
+                _PLANNED.pop(next(iter(_PLANNED)))  # the oldest
+            _PLANNED[key] = (tuple(loop), tuple(bg))
+        loop, bg = _PLANNED[key]
         return list(loop), list(bg)
+
+    def replace(self, **changes: Any) -> CanBusDelay:
+        """A copy with some settings changed (validated like the constructor's).
+
+        Parameters
+        ----------
+        **changes
+            Constructor arguments by name (e.g. ``load=0.8``, ``traffic_seed=3``).
+
+        Returns
+        -------
+        CanBusDelay
+            Every other setting as in this model.
+
+        Raises
+        ------
+        ParameterError
+            For a name the constructor does not take, or a value it refuses.
+        """
+        names = ("load", "bitrate", "priority", "period_s", "command_frame", "buffer",
+                 "hop_latency_s", "bit_error_rate", "jitter_fraction", "traffic_seed",
+                 "shared_bus", "drift_ppm")
+        bad = sorted(set(changes) - set(names))
+        if bad:
+            raise ParameterError(f"CanBusDelay has no setting {bad}; it has {list(names)}")
+        return CanBusDelay(**{**{n: getattr(self, n) for n in names}, **changes})
 
     def _bound(self, bus: CanBus, name: str) -> float:
         """A sensor frame's analytic worst-case response time (kept per frame set)."""
-        key = (tuple(bus.messages), name)
-        cache = self.__dict__.setdefault("_bounds", {})
-        if key not in cache:
-            cache[key] = response_times(bus.messages, bus.bitrate)[name].R_s
-        return cache[key]
+        key = (tuple(bus.messages), bus.bitrate, name)
+        if key not in _BOUNDS:
+            if len(_BOUNDS) >= _PLANNED_MAX:
+                _BOUNDS.pop(next(iter(_BOUNDS)))
+            _BOUNDS[key] = response_times(bus.messages, bus.bitrate)[name].R_s
+        return _BOUNDS[key]
 
     def bus(self, period_s: float, seed: int, points: int = 1) -> CanBus:
         """The bus of one run: the planned frame set (:meth:`messages`), seeded.
@@ -232,11 +286,13 @@ class CanBusDelay(DelayModel):
         dict
             ``delay_model`` (``"can"``) and the settings: bit rate [bit/s], target
             load, priority, ``period_s`` [s], command frame, buffer, ``hop_latency_s``
-            [s], bit-error rate, traffic seed and ``shared_bus``.
+            [s], bit-error rate, traffic seed, background release jitter (fraction of
+            the period), clock drift bound [ppm] and ``shared_bus``.
         """
         d = {"delay_model": self.name, "bitrate": self.bitrate, "target_load": self.load,
              "priority": self.priority, "period_s": self.period_s,
              "command_frame": self.command_frame, "buffer": self.buffer,
              "hop_latency_s": self.hop_latency_s, "bit_error_rate": self.bit_error_rate,
-             "traffic_seed": self.traffic_seed, "shared_bus": self.shared_bus}
+             "traffic_seed": self.traffic_seed, "jitter_fraction": self.jitter_fraction,
+             "drift_ppm": self.drift_ppm, "shared_bus": self.shared_bus}
         return d

@@ -415,6 +415,75 @@ def _midpoint(y0, d0, y1, d1, h8):
     return 0.5 * y0 + h8 * d0 + 0.5 * y1 + (-h8) * d1
 
 
+@njit(**_INL)
+def _whole_steps(tau, inv_dt):
+    """``tau`` in steps if it is a whole number of them (within 1e-7 of a step), else -1:
+    the rule by which :func:`_delayed_state` takes its node-reading path."""
+    steps = tau * inv_dt
+    d = math.floor(steps + 0.5)
+    return int(d) if abs(steps - d) <= 1e-7 else -1
+
+
+@njit(**_INL)
+def _delayed_nodes(mid, pp, s0, M, h8, S, Q, XA, H, jumped, N, P):
+    """The delayed-state term of every run at once when their delay is one whole number
+    of steps ``d``: its stage times ``t``, ``t + dt/2`` and ``t + dt`` fall on nodes
+    ``n - d`` (ring slot ``s0``) and ``n - d + 1`` and their midpoint, whose Hermite
+    weights are fixed (1/2, dt/8, 1/2, -dt/8: the general ones at theta = 1/2, bit for
+    bit). The delayed states of all runs are row copies (vectorised) and the plug's
+    lanes hook takes them at once; the hook writes only the runs whose term is on."""
+    D = 2 * N
+    R = S.shape[1]
+    s1 = s0 + 1
+    if s1 == M:
+        s1 = 0
+    b0 = N if jumped[s0] else 0
+    for c in range(N):
+        src = H[s0, c]
+        dst = XA[c]
+        for r in range(R):
+            dst[r] = src[r]
+    plant_sd_lanes(mid, pp, 0, XA, Q, S, P)
+    for c in range(N):
+        y0 = H[s0, b0 + c]
+        d0 = H[s0, b0 + D + c]
+        y1 = H[s1, c]
+        d1 = H[s1, D + c]
+        dst = XA[c]
+        for r in range(R):
+            dst[r] = _midpoint(y0[r], d0[r], y1[r], d1[r], h8)
+    plant_sd_lanes(mid, pp, 1, XA, Q, S, P)
+    for c in range(N):
+        src = H[s1, c]
+        dst = XA[c]
+        for r in range(R):
+            dst[r] = src[r]
+    plant_sd_lanes(mid, pp, 2, XA, Q, S, P)
+
+
+@njit(**_INL)
+def _delayed_nodes_one(mid, pp, s0, M, h8, S, Q, XA, H, jumped, N, P):
+    """:func:`_delayed_nodes` for a single run, on scalars (inlined into the step loop:
+    the same values, bit for bit). As a call, with the delay found afresh in every
+    step, the term cost a 5 s run more than the rest of its step (measured, PD with A2
+    at 1 ms: 41 -> 101 ms; this way about 1.45x the run without the term)."""
+    D = 2 * N
+    s1 = s0 + 1
+    if s1 == M:
+        s1 = 0
+    b0 = N if jumped[s0] else 0
+    for c in range(N):
+        XA[c, 0] = H[s0, c, 0]
+    plant_sd_lanes(mid, pp, 0, XA, Q, S, P)
+    for c in range(N):
+        XA[c, 0] = _midpoint(H[s0, b0 + c, 0], H[s0, b0 + D + c, 0], H[s1, c, 0],
+                             H[s1, D + c, 0], h8)
+    plant_sd_lanes(mid, pp, 1, XA, Q, S, P)
+    for c in range(N):
+        XA[c, 0] = H[s1, c, 0]
+    plant_sd_lanes(mid, pp, 2, XA, Q, S, P)
+
+
 @njit(**_PHASE)
 def _delayed_state(mid, n, inv_dt, dt, pp, S, Q, xd, XA, x0T, H, jumped, M, N, P):
     """The delayed-state term's inputs at the step's three stage times, for every run
@@ -425,8 +494,7 @@ def _delayed_state(mid, n, inv_dt, dt, pp, S, Q, xd, XA, x0T, H, jumped, M, N, P
     h8 = 0.125 * dt
     R = S.shape[1]
     # the usual case: every run whose term is on now has the same delay, a whole number
-    # of steps. Then the delayed states of all runs are row copies (vectorised) and the
-    # plug's lanes hook takes them at once (measured, a batch of 256 PD runs with A2 at
+    # of steps: :func:`_delayed_nodes` (measured, a batch of 256 PD runs with A2 at
     # 1 ms: the run-by-run path below cost 11 ms of a run's 14.6)
     d_all = -1.0
     mixed = False
@@ -443,32 +511,7 @@ def _delayed_state(mid, n, inv_dt, dt, pp, S, Q, xd, XA, x0T, H, jumped, M, N, P
         if d_all < 0.0:
             return  # no run has the term on yet
         if n - d_all >= 1:
-            s0 = int(n - d_all) % M
-            s1 = s0 + 1
-            if s1 == M:
-                s1 = 0
-            b0 = N if jumped[s0] else 0
-            for c in range(N):
-                src = H[s0, c]
-                dst = XA[c]
-                for r in range(R):
-                    dst[r] = src[r]
-            plant_sd_lanes(mid, pp, 0, XA, Q, S, P)
-            for c in range(N):
-                y0 = H[s0, b0 + c]
-                d0 = H[s0, b0 + D + c]
-                y1 = H[s1, c]
-                d1 = H[s1, D + c]
-                dst = XA[c]
-                for r in range(R):
-                    dst[r] = _midpoint(y0[r], d0[r], y1[r], d1[r], h8)
-            plant_sd_lanes(mid, pp, 1, XA, Q, S, P)
-            for c in range(N):
-                src = H[s1, c]
-                dst = XA[c]
-                for r in range(R):
-                    dst[r] = src[r]
-            plant_sd_lanes(mid, pp, 2, XA, Q, S, P)
+            _delayed_nodes(mid, pp, int(n - d_all) % M, M, h8, S, Q, XA, H, jumped, N, P)
             return
     for r in range(R):
         tau = plant_sd_tau(mid, pp, r, S, Q, P)
@@ -658,6 +701,9 @@ def _run_ticks(mid, cid, G, I, O, pl, ctl, hist, rec, found, cnt):
     QL = ctl.queue.shape[0]
     Wk = hist.H if dense else hist.B
     slot = 0
+    sd_tau = 0.0  # a single run's delayed-state delay as last found (0: off), and in
+    sd_d = -1  # steps (-1: not a whole number of them, or off)
+    h8 = 0.125 * dt
     next_switch = G.k_act
     jq = 0  # j % QL, kept as counters: integer division is slow in this loop
     jj = 0  # queue slot of the next command to take effect
@@ -712,8 +758,23 @@ def _run_ticks(mid, cid, G, I, O, pl, ctl, hist, rec, found, cnt):
             if any_tv:
                 plant_coeffs(mid, I.pp, t, dt, Q)
             if any_sd:
-                _delayed_state(mid, n, inv_dt, dt, I.pp, S, Q, pl.xd, pl.XA, pl.x0T, hist.H,
-                               hist.jumped, M, N, P)
+                if R == 1:  # one run: its delay in steps is found again only if it changes
+                    tau = plant_sd_tau(mid, I.pp, 0, S, Q, P)
+                    if tau != sd_tau:
+                        sd_tau = tau
+                        sd_d = _whole_steps(tau, inv_dt) if tau > 0.0 else -1
+                    if sd_d >= 0 and n - sd_d >= 1:
+                        s0 = slot - sd_d  # the ring slot of node n - d (slot is n mod M)
+                        if s0 < 0:
+                            s0 += M
+                        _delayed_nodes_one(mid, I.pp, s0, M, h8, S, Q, pl.XA, hist.H,
+                                           hist.jumped, N, P)
+                    elif tau > 0.0:  # a fraction of a step, or the first steps
+                        _delayed_state(mid, n, inv_dt, dt, I.pp, S, Q, pl.xd, pl.XA, pl.x0T,
+                                       hist.H, hist.jumped, M, N, P)
+                else:
+                    _delayed_state(mid, n, inv_dt, dt, I.pp, S, Q, pl.xd, pl.XA, pl.x0T,
+                                   hist.H, hist.jumped, M, N, P)
             node_jump = switch
             if cnt[_PINNED] > 0:  # resting points whose force now exceeds their weight lift
                 n_up = plant_unpin(mid, S, Q, P, pl.flag)

@@ -1,0 +1,74 @@
+"""The paper's case 1 against the simple run, one 5 s run each, and what each part costs.
+
+``.venv/bin/python benchmarks/bench_case1.py [--reps 9]``
+
+Every variant is the ``case1`` scenario's run (5 s, dt = 10 us, 10 kHz, from the skids)
+through ``simulate_batch([spec])``, changed one part at a time:
+
+* ``pd const``: PD, 1 ms constant delay, no A2 term (the reference of the ratios);
+* ``pd +A2``: the same with the scenario's A2 X(t - tau) term (tau = 1 ms);
+* ``arc const`` / ``arc +A2`` / ``arc +CAN``: ARC, each part alone;
+* ``case1``: ARC, the gap-sensor frame on a 500 kbit/s bus at 60 %, and the A2 term.
+
+The variants are timed in turns (one of each per round) so that the machine's drift
+hits them alike; medians over ``--reps`` rounds; ratios in this one process. Issue 14's
+targets: case 1 at most 1.5x the PD run; the A2 term adds at most 20 % to a run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import statistics
+import time
+
+from maglev_control import get_controller, simulate_batch
+from maglev_control.delay import ConstantDelay
+from maglev_control.plants import StateDelayTerm
+from maglev_control.scenario import load_scenario
+
+
+def variants() -> tuple[dict, object]:
+    """The specs by name, and the grid they share."""
+    sc = load_scenario("case1")
+    base = sc.run_spec()
+    no_a2 = dataclasses.replace(base.plant, state_delay=StateDelayTerm())
+    pd = get_controller("pd")
+    const = ConstantDelay(1e-3)
+    return {
+        "pd const": dataclasses.replace(base, controller=pd, plant=no_a2, delay=const),
+        "pd +A2": dataclasses.replace(base, controller=pd, delay=const),
+        "arc const": dataclasses.replace(base, plant=no_a2, delay=const),
+        "arc +A2": dataclasses.replace(base, delay=const),
+        "arc +CAN": dataclasses.replace(base, plant=no_a2),
+        "case1": base,
+    }, sc.grid()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--reps", type=int, default=9, help="rounds (default 9)")
+    args = ap.parse_args()
+    specs, grid = variants()
+    for s in specs.values():  # compile or load the kernels, draw nothing twice
+        simulate_batch([s], grid)
+    times: dict[str, list[float]] = {k: [] for k in specs}
+    for _ in range(args.reps):
+        for k, s in specs.items():
+            t0 = time.perf_counter()
+            r = simulate_batch([s], grid)[0]
+            times[k].append(time.perf_counter() - t0)
+            assert r.status == "completed", (k, r.status)
+    med = {k: statistics.median(v) for k, v in times.items()}
+    ref = med["pd const"]
+    print(f"one 5 s run each, median of {args.reps} rounds (this process):")
+    for k, v in med.items():
+        print(f"  {k:10s} {v * 1e3:7.1f} ms  {v / ref:5.2f}x pd const")
+    print(f"A2 term: +{(med['pd +A2'] / ref - 1) * 100:.0f} % on PD, "
+          f"+{(med['arc +A2'] / med['arc const'] - 1) * 100:.0f} % on ARC (target <= 20 %)")
+    print(f"case1 / pd const = {med['case1'] / ref:.2f} (target <= 1.5)")
+
+
+if __name__ == "__main__":
+    main()

@@ -406,6 +406,21 @@ def test_a_step_too_coarse_for_the_coil_is_warned_once_per_batch():
         simulate("pd", duration_s=0.01, dt_s=1e-4)  # the ideal source has no coil
 
 
+@pytest.mark.parametrize("tau", [1e-3, 1.0337e-3])
+def test_a_single_run_with_the_term_on_from_its_first_step_equals_the_reference(tau):
+    """A run that starts free (9.5 mm) has the term on from step 0: its first steps read
+    the initial history (the general path), then (a whole number of steps) the nodes
+    inline; either way the reference to 1e-12."""
+    plant = PlantModel(state_delay=StateDelayTerm.paper_draw(3, tau_s=tau))
+    kw = dict(duration_s=0.05, delay=1e-3, start=0.0095, seed=1)
+    fast = simulate("pd", plant, **kw)
+    ref = simulate("pd", plant, engine="python", **kw)
+    np.testing.assert_allclose(fast.gap, ref.gap, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(fast.current, ref.current, rtol=1e-12, atol=1e-12)
+    off = simulate("pd", PlantModel(), **kw)
+    assert np.max(np.abs(fast.gap - off.gap)) > 1e-9  # the term acts
+
+
 def test_a_batch_with_the_delayed_state_term_equals_its_runs_alone():
     """Runs that share a whole-step tau take the term's lanes path together; a batch with
     an off-grid tau or a run without the term takes the run-by-run path. Either way each

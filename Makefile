@@ -42,6 +42,7 @@ bench: $(STAMP_RUN)
 	$(PY) benchmarks/bench_engine.py
 	$(PY) benchmarks/bench_canbus.py
 	$(PY) benchmarks/controller_table.py
+	$(PY) benchmarks/bench_case1.py
 	$(PY) benchmarks/bench_sweep.py --case1
 	$(PY) benchmarks/bench_floor.py
 	$(PY) benchmarks/bench_realtime.py

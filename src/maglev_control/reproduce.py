@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from . import metrics, report
+from .canbus.delaymodel import DEFAULT_DRIFT_PPM, DEFAULT_JITTER_FRACTION
 from .engine import TimeGrid, simulate_batch
 from .engine.result import SimulationResult
 from .engine.result import json_safe as _json_safe
@@ -89,8 +90,13 @@ INTERPRETATIONS = [
      "controller fail, as the paper reports for PID"),
     ("CAN settings", "500 kbit/s, 60 % load of periodic background traffic, the gap-sensor frame "
      "(8 bytes, DBC) at the lowest priority every 1 ms, overwrite-latest mailbox, 20 us software "
-     "latency per hop; the controller runs at 10 kHz on the newest received sample",
-     "the paper gives no numbers for its SimEvents CAN model"),
+     "latency per hop; the background nodes' clocks drift within +-"
+     f"{DEFAULT_DRIFT_PPM:g} ppm and their frames are released with a jitter of "
+     f"{DEFAULT_JITTER_FRACTION:g} of the period, from the traffic seed = the scenario's seed; "
+     "the controller runs at 10 kHz on the newest received sample",
+     "the paper gives no numbers for its SimEvents CAN model; with neither drift nor jitter the "
+     "sensor frame's phase against the background would stay frozen for a whole run, and its "
+     "delays would depend on the drawn phases"),
     ("A2 and tau", "A2 = diag(0.03 randi(10), 0.001 randi(20)) drawn from the scenario seed, "
      "acting on X(t - tau) - X_d with tau = 1 ms, once the magnet has lifted",
      "the paper gives no tau; the deviation form keeps the target an equilibrium"),

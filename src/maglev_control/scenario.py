@@ -95,7 +95,7 @@ _SCHEMA: dict[str, Any] = {
         "buffer": (str, ("overwrite", "fifo")), "hop_latency_s": (_NUM, (0.0, 0.1)),
         "bit_error_rate": (_NUM, (0.0, 0.1)), "file": (str, None),
         "command_frame": (bool, None), "jitter_fraction": (_NUM, (0.0, 0.5)),
-        "drift_ppm": (_NUM, (0.0, 1000.0)), "traffic_seed": (int, (0, 2**63 - 1)),
+        "drift_ppm": (_NUM, (0.0, 1000.0)), "traffic_seed": (int, (0, 2**32 - 1)),
     },
     "sensor": {
         "gap_noise_m": (_NUM, (0.0, 0.01)), "velocity_noise_m_s": (_NUM, (0.0, 10.0)),

@@ -380,7 +380,7 @@ class Sweep:
                 v = float(rng.normal(spec["mean"], spec["std"]))
                 v = min(max(v, spec.get("min", -math.inf)), spec.get("max", math.inf))
             elif d == "integers":
-                v = int(rng.integers(spec["low"], spec["high"] + 1))
+                v = int(rng.integers(spec["low"], spec["high"], endpoint=True))
             elif d == "choice":
                 v = spec["values"][int(rng.integers(0, len(spec["values"])))]
             elif d == "constant":

@@ -23,7 +23,7 @@ DEFAULT_DRIFT_PPM = 50.0
 DEFAULT_JITTER_FRACTION = 0.05
 #: planned frame sets, shared by every instance with the same settings (a sweep builds
 #: one instance per run: planning and the analytic bound cost more than a short bus run)
-_PLANNED: dict[tuple, tuple[list, list]] = {}
+_PLANNED: dict[tuple, tuple[tuple, tuple]] = {}  # (loop frames, background frames)
 _PLANNED_MAX = 256
 _BOUNDS: dict[tuple, float] = {}  # the analytic bound of a frame set's sensor frame
 

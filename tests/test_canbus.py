@@ -629,3 +629,36 @@ def test_a_scenario_sets_the_bus_background_and_its_ranges_are_checked():
         bad["delay"][key] = value
         with pytest.raises(ScenarioError, match=f"delay.{key}"):
             Scenario.from_dict(bad, "s.toml")
+
+
+def test_the_planned_frame_sets_are_shared_safely_by_drawing_threads():
+    """A batch draws its buses in threads; with a drawn load every run plans a new set and
+    the shared cache evicts. Eight threads planning 400 distinct settings at once: no
+    error, every returned set is the one planned for its setting, the cache stays bounded."""
+    import threading
+
+    from maglev_control.canbus import delaymodel
+
+    errors, sets = [], {}
+
+    def plan(k0):
+        try:
+            for k in range(k0, 400, 8):
+                d = CanBusDelay(load=0.3 + k * 1e-4, traffic_seed=k)
+                sets[k] = (d.load, d.messages(1e-3)[1])
+                d._bound(d.bus(1e-3, 1), "GapSensor")
+        except Exception as exc:  # noqa: BLE001 - collected and asserted below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=plan, args=(k,)) for k in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == [] and len(sets) == 400
+    assert len(delaymodel._PLANNED) <= delaymodel._PLANNED_MAX
+    assert len(delaymodel._BOUNDS) <= delaymodel._PLANNED_MAX
+    for k in (0, 199, 399):
+        load, bg = sets[k]
+        assert bg == background_messages(500_000, load, reserved=loop_messages(1e-3, "lowest"),
+                                         jitter_fraction=0.05, seed=k, drift_ppm=50.0)

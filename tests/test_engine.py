@@ -435,7 +435,7 @@ def test_a_batch_with_the_delayed_state_term_equals_its_runs_alone():
     same = [spec(k, 1e-3) for k in range(4)]
     mixed = [spec(0, 1e-3), spec(1, 1.0337e-3), spec(2, None), spec(3, 2e-3)]
     for specs in (same, mixed):
-        batch = simulate_batch(specs, grid)
+        batch = simulate_batch(specs, grid, chunk=len(specs))  # one chunk: the lanes path
         for s, r in zip(specs, batch, strict=True):
             alone = simulate_batch([s], grid)[0]
             for name in ("gap", "velocity", "current"):

@@ -209,6 +209,22 @@ def test_a_resume_refuses_an_edited_base_scenario(tmp_path):
         run_sweep(sw2, tmp_path / "o", resume=True, progress=False)
 
 
+def test_the_store_key_covers_the_resolved_delay_model(monkeypatch):
+    """Two sweeps whose files and scenario are the same but whose delay model resolves
+    differently (a library default changed between a run and --resume) get different
+    store digests; the same resolution gives the same digest."""
+    from maglev_control.canbus import CanBusDelay
+
+    data = {"name": "k", "scenario": "case1", "runs": 4,
+            "params": {"bus_load": {"dist": "uniform", "low": 0.3, "high": 0.9}}}
+    first = Sweep.from_dict(data).digest
+    assert Sweep.from_dict(data).digest == first
+    described = CanBusDelay.describe
+    monkeypatch.setattr(CanBusDelay, "describe",
+                        lambda self: {**described(self), "drift_ppm": 0.0})
+    assert Sweep.from_dict(data).digest != first
+
+
 def test_a_killed_sweep_resumes_to_the_same_results(tmp_path):
     """SIGKILL a sweep process once a block is stored; ``resume`` completes it, and every
     stored value equals an uninterrupted run's."""

@@ -325,15 +325,10 @@ class Sweep:
             base = load_scenario(str(data["scenario"]))
         except (MaglevError, ValueError) as exc:
             raise SweepError(f"{path}: scenario: {exc}") from exc
-        # the store's key: the sweep file, the resolved base scenario and the package
-        # version (a scenario edited between a run and --resume would mix two models)
-        digest = hashlib.sha1(json.dumps(
-            {"sweep": data, "scenario": base.data, "version": _version()}, sort_keys=True,
-            default=str).encode()).hexdigest()
         sw = cls(name=str(data["name"]), scenario=str(data["scenario"]),
                  controller=data.get("controller"), runs=runs, seed=seed, params=params,
                  duration_s=data.get("duration_s"), failure_sse_m=data.get("failure_sse_m"),
-                 record_every=data.get("record_every"), path=path, digest=digest)
+                 record_every=data.get("record_every"), path=path)
         # the base scenario, one draw and every parameter at the ends of its range must
         # build (a mass offset that makes the mass negative, a gain the law refuses)
         p0 = sw.draw(0)
@@ -345,12 +340,21 @@ class Sweep:
                 trials += [(f"params.{name} = {v:g}", {**p0, name: v}) for v in ends]
         for what, p in trials:
             try:
-                sw.build_from(p, base)
+                run = sw.build_from(p, base)
             except SweepError:
                 raise
             except (MaglevError, ValueError, TypeError) as exc:
                 raise SweepError(f"{path}: with {what}: {exc}") from exc
-        return sw
+            if what == "run 0":
+                delays = [d.describe() for d in run.delays]
+        # the store's key: the sweep file, the resolved base scenario, run 0's delay models
+        # as resolved (their defaults included: a default changed between a run and
+        # --resume would mix two bus models) and the package version (a scenario edited
+        # between a run and --resume would mix two models)
+        digest = hashlib.sha1(json.dumps(
+            {"sweep": data, "scenario": base.data, "delays": delays, "version": _version()},
+            sort_keys=True, default=str).encode()).hexdigest()
+        return replace(sw, digest=digest)
 
     # ---- one run ------------------------------------------------------------------------
     def draw(self, k: int) -> dict[str, Any]:

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import inspect
 import numbers
+import threading
 from typing import Any, Literal
 
 import numpy as np
 
 from ..delay import DelayDraw, DelayModel, ages_from_arrivals
-from ..errors import ParameterError, check_nonnegative
+from ..errors import ParameterError, check_nonnegative, check_range
 from .bus import CanBus
 from .frames import BITRATES, parse_bitrate
 from .rta import response_times
@@ -26,6 +28,15 @@ DEFAULT_JITTER_FRACTION = 0.05
 _PLANNED: dict[tuple, tuple[tuple, tuple]] = {}  # (loop frames, background frames)
 _PLANNED_MAX = 256
 _BOUNDS: dict[tuple, float] = {}  # the analytic bound of a frame set's sensor frame
+_LOCK = threading.Lock()  # both caches: a batch draws its runs' buses in threads
+
+
+def _remember(cache: dict, key: tuple, value: Any) -> None:
+    """Keep ``value`` under ``key``, the oldest entry going once the cache is full."""
+    with _LOCK:
+        if key not in cache and len(cache) >= _PLANNED_MAX:
+            cache.pop(next(iter(cache)))
+        cache[key] = value
 
 
 class CanBusDelay(DelayModel):
@@ -116,9 +127,7 @@ class CanBusDelay(DelayModel):
                 or traffic_seed < 0:
             raise ParameterError(f"traffic_seed must be an integer >= 0, got {traffic_seed!r}")
         self.traffic_seed = int(traffic_seed)
-        self.drift_ppm = float(drift_ppm)
-        if not 0.0 <= self.drift_ppm <= 1000.0:
-            raise ParameterError(f"drift_ppm must lie in [0, 1000] ppm, got {drift_ppm}")
+        self.drift_ppm = check_range("drift_ppm", drift_ppm, 0.0, 1000.0, "ppm")
         if not isinstance(shared_bus, bool):
             raise ParameterError(f"shared_bus = {shared_bus!r} must be True or False")
         self.shared_bus = shared_bus
@@ -151,20 +160,20 @@ class CanBusDelay(DelayModel):
         ConfigurationError
             When the loop's own frames already exceed ``load``.
         """
-        key = (float(period_s), self.bitrate, self.load, str(self.priority),
+        key = (float(period_s), self.bitrate, self.load, repr(self.priority),
                self.command_frame, self.buffer, self.jitter_fraction, self.traffic_seed,
                self.drift_ppm, int(points))
-        if key not in _PLANNED:
+        with _LOCK:  # a batch draws its buses in threads
+            got = _PLANNED.get(key)
+        if got is None:
             loop = loop_messages(period_s, self.priority, command=self.command_frame,
                                  buffer=self.buffer, points=points)
             bg = background_messages(self.bitrate, self.load, reserved=loop,
                                      jitter_fraction=self.jitter_fraction,
                                      seed=self.traffic_seed, drift_ppm=self.drift_ppm)
-            if len(_PLANNED) >= _PLANNED_MAX:
-                _PLANNED.pop(next(iter(_PLANNED)))  # the oldest
-            _PLANNED[key] = (tuple(loop), tuple(bg))
-        loop, bg = _PLANNED[key]
-        return list(loop), list(bg)
+            got = (tuple(loop), tuple(bg))
+            _remember(_PLANNED, key, got)
+        return list(got[0]), list(got[1])
 
     def replace(self, **changes: Any) -> CanBusDelay:
         """A copy with some settings changed (validated like the constructor's).
@@ -184,22 +193,21 @@ class CanBusDelay(DelayModel):
         ParameterError
             For a name the constructor does not take, or a value it refuses.
         """
-        names = ("load", "bitrate", "priority", "period_s", "command_frame", "buffer",
-                 "hop_latency_s", "bit_error_rate", "jitter_fraction", "traffic_seed",
-                 "shared_bus", "drift_ppm")
+        names = [n for n in inspect.signature(type(self).__init__).parameters if n != "self"]
         bad = sorted(set(changes) - set(names))
         if bad:
-            raise ParameterError(f"CanBusDelay has no setting {bad}; it has {list(names)}")
-        return CanBusDelay(**{**{n: getattr(self, n) for n in names}, **changes})
+            raise ParameterError(f"{type(self).__name__} has no setting {bad}; it has {names}")
+        return type(self)(**{**{n: getattr(self, n) for n in names}, **changes})
 
     def _bound(self, bus: CanBus, name: str) -> float:
         """A sensor frame's analytic worst-case response time (kept per frame set)."""
         key = (tuple(bus.messages), bus.bitrate, name)
-        if key not in _BOUNDS:
-            if len(_BOUNDS) >= _PLANNED_MAX:
-                _BOUNDS.pop(next(iter(_BOUNDS)))
-            _BOUNDS[key] = response_times(bus.messages, bus.bitrate)[name].R_s
-        return _BOUNDS[key]
+        with _LOCK:
+            got = _BOUNDS.get(key)
+        if got is None:
+            got = response_times(bus.messages, bus.bitrate)[name].R_s
+            _remember(_BOUNDS, key, got)
+        return got
 
     def bus(self, period_s: float, seed: int, points: int = 1) -> CanBus:
         """The bus of one run: the planned frame set (:meth:`messages`), seeded.

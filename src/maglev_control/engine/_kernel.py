@@ -418,7 +418,7 @@ def _midpoint(y0, d0, y1, d1, h8):
 @njit(**_INL)
 def _whole_steps(tau, inv_dt):
     """``tau`` in steps if it is a whole number of them (within 1e-7 of a step), else -1:
-    the rule by which :func:`_delayed_state` takes its node-reading path."""
+    the one rule by which every path of the delayed-state term reads nodes directly."""
     steps = tau * inv_dt
     d = math.floor(steps + 0.5)
     return int(d) if abs(steps - d) <= 1e-7 else -1
@@ -496,29 +496,28 @@ def _delayed_state(mid, n, inv_dt, dt, pp, S, Q, xd, XA, x0T, H, jumped, M, N, P
     # the usual case: every run whose term is on now has the same delay, a whole number
     # of steps: :func:`_delayed_nodes` (measured, a batch of 256 PD runs with A2 at
     # 1 ms: the run-by-run path below cost 11 ms of a run's 14.6)
-    d_all = -1.0
+    d_all = -1
     mixed = False
     for r in range(R):
         tau = plant_sd_tau(mid, pp, r, S, Q, P)
         if tau > 0.0:
-            steps = tau * inv_dt
-            d = math.floor(steps + 0.5)
-            if abs(steps - d) > 1e-7 or (d_all >= 0.0 and d != d_all):
+            d = _whole_steps(tau, inv_dt)
+            if d < 0 or (d_all >= 0 and d != d_all):
                 mixed = True
                 break
             d_all = d
     if not mixed:
-        if d_all < 0.0:
+        if d_all < 0:
             return  # no run has the term on yet
         if n - d_all >= 1:
-            _delayed_nodes(mid, pp, int(n - d_all) % M, M, h8, S, Q, XA, H, jumped, N, P)
+            _delayed_nodes(mid, pp, (n - d_all) % M, M, h8, S, Q, XA, H, jumped, N, P)
             return
     for r in range(R):
         tau = plant_sd_tau(mid, pp, r, S, Q, P)
         if tau > 0.0:
             steps = tau * inv_dt
-            d = math.floor(steps + 0.5)
-            if abs(steps - d) <= 1e-7 and n - d >= 1:
+            d = _whole_steps(tau, inv_dt)
+            if d >= 0 and n - d >= 1:
                 # a whole number of steps (the usual case: tau = 1 ms at dt = 10 us): the
                 # stage times t and t + dt fall on nodes n - d and n - d + 1, and t + dt/2
                 # on their midpoint, whose Hermite weights are fixed (1/2, dt/8, 1/2,

@@ -425,6 +425,16 @@ def _whole_steps(tau, inv_dt):
 
 
 @njit(**_INL)
+def _node_values(XA, H, slot, N, R):
+    """The values (before any jump) of ring node ``slot`` of every run into ``XA``."""
+    for c in range(N):
+        src = H[slot, c]
+        dst = XA[c]
+        for r in range(R):
+            dst[r] = src[r]
+
+
+@njit(**_INL)
 def _delayed_nodes(mid, pp, s0, M, h8, S, Q, XA, H, jumped, N, P):
     """The delayed-state term of every run at once when their delay is one whole number
     of steps ``d``: its stage times ``t``, ``t + dt/2`` and ``t + dt`` fall on nodes
@@ -438,11 +448,7 @@ def _delayed_nodes(mid, pp, s0, M, h8, S, Q, XA, H, jumped, N, P):
     if s1 == M:
         s1 = 0
     b0 = N if jumped[s0] else 0
-    for c in range(N):
-        src = H[s0, c]
-        dst = XA[c]
-        for r in range(R):
-            dst[r] = src[r]
+    _node_values(XA, H, s0, N, R)
     plant_sd_lanes(mid, pp, 0, XA, Q, S, P)
     for c in range(N):
         y0 = H[s0, b0 + c]
@@ -453,11 +459,7 @@ def _delayed_nodes(mid, pp, s0, M, h8, S, Q, XA, H, jumped, N, P):
         for r in range(R):
             dst[r] = _midpoint(y0[r], d0[r], y1[r], d1[r], h8)
     plant_sd_lanes(mid, pp, 1, XA, Q, S, P)
-    for c in range(N):
-        src = H[s1, c]
-        dst = XA[c]
-        for r in range(R):
-            dst[r] = src[r]
+    _node_values(XA, H, s1, N, R)
     plant_sd_lanes(mid, pp, 2, XA, Q, S, P)
 
 

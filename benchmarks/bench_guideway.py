@@ -2,7 +2,9 @@
 
 Issue 13's target: a 10 s run of the two-point unit on a 2-mode girder at dt = 10 us
 with 10 kHz control costs at most 3x per simulated second what the single magnet
-costs (ratio in one run); a 1000-run batch goes parallel like the magnet's.
+costs (ratio in one run); a 1000-run batch goes parallel like the magnet's. Also
+times the same run on the generic step (the kernel's fast step for the unit at rest on
+one span of two modes switched off), which moving units and other shapes take.
 
 Prints medians of repeated runs (this machine is shared: compare the ratios).
 
@@ -12,6 +14,7 @@ Prints medians of repeated runs (this machine is shared: compare the ratios).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import statistics
 import time
 
@@ -31,6 +34,18 @@ def _median(fn, repeat):
     return statistics.median(out)
 
 
+@dataclasses.dataclass(frozen=True)
+class _GenericStep(GirderPlant):
+    """The unit with the kernel's fast step switched off."""
+
+    def pack(self):
+        from maglev_control.plants import _girder as G
+
+        p = super().pack()
+        p[G.FAST] = 0.0
+        return p
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=1000)
@@ -43,15 +58,19 @@ def main() -> None:
     x0 = plant.initial_state()
     x0[0] += 1e-4
     gw = RunSpec(controller=current_pd_for(case), plant=plant, initial_state=x0, delay=2e-4)
+    gen = dataclasses.replace(gw, plant=_GenericStep(case))
     mag = RunSpec(controller=mc.get_controller("pd"), plant=mc.PlantModel(), delay=2e-4)
-    simulate_batch([gw], TimeGrid(duration_s=0.01))  # compile / load
-    simulate_batch([mag], TimeGrid(duration_s=0.01))
+    for spec in (gw, gen, mag):
+        simulate_batch([spec], TimeGrid(duration_s=0.01))  # compile / load
     t_gw = _median(lambda: simulate_batch([gw], grid), a.repeat)
+    t_gen = _median(lambda: simulate_batch([gen], grid), a.repeat)
     t_mag = _median(lambda: simulate_batch([mag], grid), a.repeat)
     print(f"one {a.duration:g} s run, dt 10 us, 10 kHz control, 0.2 ms delay:")
     print(f"  single magnet (pd):          {t_mag / a.duration * 1e3:7.2f} ms per simulated s")
     print(f"  two-point unit, 2 modes:     {t_gw / a.duration * 1e3:7.2f} ms per simulated s")
     print(f"  ratio {t_gw / t_mag:.2f} (target <= 3)")
+    print(f"  the same on the generic step:{t_gen / a.duration * 1e3:7.2f} ms per simulated s "
+          f"(ratio {t_gen / t_mag:.2f})")
     short = TimeGrid(duration_s=1.0, dt_s=1e-5, controller_rate_Hz=1e4, record_every=10)
     rng = np.random.default_rng(0)
     specs_gw, specs_mag = [], []

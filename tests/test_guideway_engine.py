@@ -131,6 +131,72 @@ def test_the_unrolled_two_point_step_is_the_generic_one():
     assert np.max(np.abs(a - b) / scale) < 1e-11
 
 
+def _generic(plant):
+    """``plant`` with the kernel's fast step switched off (the generic step instead)."""
+    from dataclasses import dataclass
+
+    from maglev_control.plants import _girder as G
+
+    @dataclass(frozen=True)
+    class Generic(type(plant)):
+        def pack(self):
+            p = super().pack()
+            p[G.FAST] = 0.0
+            return p
+
+    return Generic(**{f: getattr(plant, f) for f in plant.__dataclass_fields__})
+
+
+def test_the_fast_step_is_the_generic_one_bit_for_bit():
+    """The two-point unit at rest on one span of two modes (flexible and rigid) runs the
+    kernel's fast step on scalars; the generic step gives the same runs to the bit: one
+    run and a batch of three, with delays, gains that hold and gains that lose the
+    unit (its contact at the same time)."""
+    from maglev_control.plants import _girder as G
+
+    grid = TimeGrid(duration_s=0.3, dt_s=1e-5, controller_rate_Hz=1e4)
+    for flexible, flag in ((True, G.FAST_FLEX), (False, G.FAST_RIGID)):
+        for weak in (False, True):  # k_p = 100 A/m: too weak to hold the unit
+            case = CASE.with_(k_I_V_A=80.0, **({"k_p_A_m": 100.0} if weak else {}))
+            fast = GirderPlant(case, flexible=flexible)
+            assert fast.pack()[G.FAST] == flag
+            slow = _generic(fast)
+            assert slow.pack()[G.FAST] == 0.0
+            specs = {}
+            for name, plant in (("fast", fast), ("slow", slow)):
+                specs[name] = []
+                for k, push in enumerate((2e-4, -3e-4, 1e-4)):
+                    x0 = plant.initial_state()
+                    x0[0] += push
+                    x0[7] += 1e-5 * k
+                    specs[name].append(RunSpec(controller=current_pd_for(case), plant=plant,
+                                               initial_state=plant.check_initial_state(x0),
+                                               delay=1e-4 * (k + 1)))
+            for chunk in (specs["fast"][:1], specs["fast"]):
+                a = simulate_batch(chunk, grid)
+                b = simulate_batch(specs["slow"][:len(chunk)], grid)
+                for ra, rb in zip(a, b, strict=True):
+                    assert ra.status == rb.status and ra.t_end == rb.t_end
+                    assert np.array_equal(ra.states, rb.states)
+                    assert np.array_equal(ra.command, rb.command)
+            if weak:  # each run ends on its skids or the rail, within 0.3 s
+                assert all(r.status in ("skid_contact", "rail_contact") for r in a)
+
+
+def test_the_fast_step_is_taken_only_where_it_holds():
+    from maglev_control.guideway.irregularity import synthesize
+    from maglev_control.plants import _girder as G
+
+    assert GirderPlant(CASE).pack()[G.FAST] == G.FAST_FLEX
+    prof = synthesize(0.1, 3.0, 0.05, seed=1)
+    for plant in (GirderPlant(CASE, speed_m_s=10.0), GirderPlant(CASE, spans=2),
+                  GirderPlant(CASE, profile=prof), GirderPlant(CASES["four-point-bogie"]),
+                  GirderPlant(CASES["seed-one-point"]),
+                  GirderPlant(CASE.with_(n_modes=3)),
+                  GirderPlant(CASE, girder_alone_forces_N=(1e4, 1e4))):
+        assert plant.pack()[G.FAST] == 0.0, plant
+
+
 def test_rk4_is_fourth_order_on_the_unit():
     plant = GirderPlant(CASE)
     x0 = plant.initial_state()

@@ -409,11 +409,25 @@ class GirderPlant(PlantPlug):
             p[fs + j] = ce * rr * rr
         p[x0:x0 + P] = self.start_positions_m()
         p[px:px + P] = alone if alone is not None else 0.0
+        p[G.FAST] = self._fast_flag(p)
         if self.profile is None:
             return p
         xt, r, dr = self._profile_table(self.max_duration_s)
         p[G.IRR_N], p[G.IRR_X0], p[G.IRR_H] = r.size, xt, self.profile_step_m
         return np.concatenate([p, r, dr])
+
+    def _fast_flag(self, p: np.ndarray) -> float:
+        """The kernel's fast step (``G.FAST``): the two-point unit at rest on one span of
+        two modes with its magnets' force on the girder, both points on the span
+        (``FAST_FLEX``) or a rigid guideway (``FAST_RIGID``); 0 otherwise."""
+        J, K, _, _ = self._sizes()
+        if not (p[G.UNIT2] == 1.0 and J == 2 and K == 1 and self.speed_m_s == 0.0
+                and self.profile is None and self.girder_alone_forces_N is None):
+            return 0.0
+        if not self.flexible:
+            return G.FAST_RIGID
+        L = self.case.girder.span_m
+        return G.FAST_FLEX if all(0.0 < x < L for x in self.start_positions_m()) else 0.0
 
     def output_rows(self) -> np.ndarray:
         """The state rows each point's measured outputs read.

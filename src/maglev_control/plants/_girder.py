@@ -52,10 +52,13 @@ from ..engine import _layout as EL
 # (D), K (D x D, row-major), C (D x D), F* (P), x_j0 (P), P_j (P); then the profile
 # table: r at x0 + k h (IRR_N values), then r' there (IRR_N values)
 (CE, D0, KI, ZETA, MN, NJ, IMAX, SKID, VEL, XMIN, NK, SPAN, SPEED, LOADREF, MAG, IRR_N,
- IRR_X0, IRR_H, FLEX, IMN, KI2CE, ND, NP, ACC, UNIT2) = range(25)
+ IRR_X0, IRR_H, FLEX, IMN, KI2CE, ND, NP, ACC, UNIT2, FAST) = range(26)
 # IMN = 1 / M_n, KI2CE = k_I / (2 C_e); UNIT2 = 1: the two-point unit's layout (two
-# magnets each linked to the common mass only), whose right-hand side is unrolled
-HEAD0 = 25
+# magnets each linked to the common mass only), whose right-hand side is unrolled;
+# FAST: the two-point unit at rest on one span of two modes, stepped on scalars
+# (FAST_FLEX: on the girder, FAST_RIGID: a rigid guideway; 0: the generic step)
+HEAD0 = 26
+FAST_FLEX, FAST_RIGID = 1.0, 2.0
 VEL_MAGNET, VEL_GAP = 0.0, 1.0
 
 _JIT = dict(cache=True, error_model="numpy", inline="always")
@@ -396,6 +399,164 @@ def _step_run(dt, S, Q, r):
     return _events(Q, S, r)
 
 
+# ---- the two-point unit at rest on one span of two modes: the fast step ----------------
+# (FAST, set by the Python half: the configuration of the stability studies.) Its
+# coefficients are constant, so the whole RK4 step runs on scalars: the 14 states and
+# their first stage in registers, the constants read once per step. The same arithmetic
+# in the same order as :func:`_rk4` with :func:`_rhs_unit2`, so the same bits (tested);
+# measured 402 -> 118 ns a step of the plant alone.
+
+
+@njit(**_JIT)
+def _fast_consts(Q, r):
+    """The constants of the fast step of run ``r`` (J = 2, D = 3, P = 2)."""
+    b = 1
+    om0, im0, km0, cm0, fs0, _, px0 = offsets(2, 3, 2)
+    k = b + km0
+    c = b + cm0
+    c1 = _stage_row(2, 3, 2, 0, 0)
+    c2 = c1 + stage_width(2)
+    mag = Q[b + MAG, r]
+    om1 = Q[b + om0, r]
+    om2 = Q[b + om0 + 1, r]
+    z2w = 2.0 * Q[b + ZETA, r]
+    u = _u_row(2, 3, 2)
+    return (Q[b + CE, r], Q[b + SPEED, r], mag, Q[b + XMIN, r], Q[b + fs0, r],
+            Q[b + fs0 + 1, r], Q[k, r], Q[k + 2, r], Q[k + 4, r], Q[k + 5, r], Q[k + 6, r],
+            Q[k + 7, r], Q[k + 8, r], Q[c, r], Q[c + 2, r], Q[c + 4, r], Q[c + 5, r],
+            Q[c + 6, r], Q[c + 7, r], Q[c + 8, r], Q[b + im0, r], Q[b + im0 + 1, r],
+            Q[b + im0 + 2, r], z2w * om1, om1 * om1, z2w * om2, om2 * om2,
+            (1.0 - Q[b + LOADREF, r]) * mag, Q[b + IMN, r], Q[b + KI2CE, r],
+            Q[b + px0, r], Q[b + px0 + 1, r], Q[u, r], Q[u + 1, r],
+            Q[c1 + 1, r], Q[c1 + 2, r], Q[c1 + 3, r], Q[c1 + 4, r], Q[c1 + 5, r],
+            Q[c2 + 1, r], Q[c2 + 2, r], Q[c2 + 3, r], Q[c2 + 4, r], Q[c2 + 5, r],
+            Q[b + SKID, r])
+
+
+@njit(**_JIT)
+def _fast_rhs(flex, c, x):
+    """:func:`_rhs_unit2` for J = 2, K = 1 on scalars (``flex``: both points on the
+    span, else none)."""
+    (ce, V, mag, xmin, fs1, fs2, k0, k2, k4, k5, k6, k7, k8, c0, c2, c4, c5, c6, c7, c8,
+     im1, im2, im3, cp1, w1, cp2, w2, unl, imn, kc, px1, px2, u1, u2,
+     a10, a11, s10, s11, rs1, a20, a21, s20, s21, rs2, _) = c
+    z1, z2, zc, v1, v2, vc, q1, q2, p1, p2, i1, i2, g1, g2 = x
+    d1 = max(g1, xmin)
+    d2 = max(g2, xmin)
+    r1 = i1 * (1.0 / d1)
+    r2 = i2 * (1.0 / d2)
+    dF1 = mag * (ce * r1 * r1 - fs1)
+    dF2 = mag * (ce * r2 * r2 - fs2)
+    f3 = -(k0 * z1 + k2 * zc + c0 * v1 + c2 * vc + dF1) * im1
+    f4 = -(k4 * z2 + k5 * zc + c4 * v2 + c5 * vc + dF2) * im2
+    f5 = -(k6 * z1 + k7 * z2 + k8 * zc + c6 * v1 + c7 * v2 + c8 * vc) * im3
+    f8 = -cp1 * p1 - w1 * q1
+    f9 = -cp2 * p2 - w2 * q2
+    if flex:
+        l1 = (dF1 + unl * fs1 + px1) * imn
+        l2 = (dF2 + unl * fs2 + px2) * imn
+        wd = 0.0
+        wd += a10 * p1 + V * s10 * q1
+        f8 += a10 * l1
+        wd += a11 * p2 + V * s11 * q2
+        f9 += a11 * l1
+        rate1 = v1 - wd - V * rs1
+        wd = 0.0
+        wd += a20 * p1 + V * s20 * q1
+        f8 += a20 * l2
+        wd += a21 * p2 + V * s21 * q2
+        f9 += a21 * l2
+        rate2 = v2 - wd - V * rs2
+    else:
+        rate1 = v1 - 0.0 - V * rs1
+        rate2 = v2 - 0.0 - V * rs2
+    f10 = kc * d1 * (u1 - i1) + i1 * (1.0 / d1) * rate1
+    f11 = kc * d2 * (u2 - i2) + i2 * (1.0 / d2) * rate2
+    return (v1, v2, vc, f3, f4, f5, p1, p2, f8, f9, f10, f11, rate1, rate2)
+
+
+@njit(**_JIT)
+def _axpy(x, h, k):
+    return (x[0] + h * k[0], x[1] + h * k[1], x[2] + h * k[2], x[3] + h * k[3],
+            x[4] + h * k[4], x[5] + h * k[5], x[6] + h * k[6], x[7] + h * k[7],
+            x[8] + h * k[8], x[9] + h * k[9], x[10] + h * k[10], x[11] + h * k[11],
+            x[12] + h * k[12], x[13] + h * k[13])
+
+
+@njit(**_JIT)
+def _comb(x, h6, a, b, c, d):
+    return (x[0] + h6 * (a[0] + 2.0 * b[0] + 2.0 * c[0] + d[0]),
+            x[1] + h6 * (a[1] + 2.0 * b[1] + 2.0 * c[1] + d[1]),
+            x[2] + h6 * (a[2] + 2.0 * b[2] + 2.0 * c[2] + d[2]),
+            x[3] + h6 * (a[3] + 2.0 * b[3] + 2.0 * c[3] + d[3]),
+            x[4] + h6 * (a[4] + 2.0 * b[4] + 2.0 * c[4] + d[4]),
+            x[5] + h6 * (a[5] + 2.0 * b[5] + 2.0 * c[5] + d[5]),
+            x[6] + h6 * (a[6] + 2.0 * b[6] + 2.0 * c[6] + d[6]),
+            x[7] + h6 * (a[7] + 2.0 * b[7] + 2.0 * c[7] + d[7]),
+            x[8] + h6 * (a[8] + 2.0 * b[8] + 2.0 * c[8] + d[8]),
+            x[9] + h6 * (a[9] + 2.0 * b[9] + 2.0 * c[9] + d[9]),
+            x[10] + h6 * (a[10] + 2.0 * b[10] + 2.0 * c[10] + d[10]),
+            x[11] + h6 * (a[11] + 2.0 * b[11] + 2.0 * c[11] + d[11]),
+            x[12] + h6 * (a[12] + 2.0 * b[12] + 2.0 * c[12] + d[12]),
+            x[13] + h6 * (a[13] + 2.0 * b[13] + 2.0 * c[13] + d[13]))
+
+
+@njit(**_JIT)
+def _fast_rk4(flex, dt, c, x, k1):
+    """One RK4 step and the first stage at its end (``(x_new, rhs(x_new))``)."""
+    h2 = 0.5 * dt
+    k2 = _fast_rhs(flex, c, _axpy(x, h2, k1))
+    k3 = _fast_rhs(flex, c, _axpy(x, h2, k2))
+    k4 = _fast_rhs(flex, c, _axpy(x, dt, k3))
+    xn = _comb(x, dt / 6.0, k1, k2, k3, k4)
+    return xn, _fast_rhs(flex, c, xn)
+
+
+@njit(**_JIT)
+def _fast_events(sk, g1, g2):
+    """The points off ``(0, sk)`` (NaN counts), as :func:`_events`."""
+    return (0 if 0.0 < g1 < sk else 1) + (0 if 0.0 < g2 < sk else 1)
+
+
+@njit(**_JIT)
+def _fast_one(flex, dt, S, Q, r):
+    """The fast step of run ``r`` in place; returns the points that flagged an event."""
+    c = _fast_consts(Q, r)
+    x = (S[0, r], S[1, r], S[2, r], S[3, r], S[4, r], S[5, r], S[6, r], S[7, r], S[8, r],
+         S[9, r], S[10, r], S[11, r], S[12, r], S[13, r])
+    k1 = (S[14, r], S[15, r], S[16, r], S[17, r], S[18, r], S[19, r], S[20, r], S[21, r],
+          S[22, r], S[23, r], S[24, r], S[25, r], S[26, r], S[27, r])
+    xn, e = _fast_rk4(flex, dt, c, x, k1)
+    for a in range(14):
+        S[a, r] = xn[a]
+        S[14 + a, r] = e[a]
+    return _fast_events(c[44], xn[12], xn[13])
+
+
+@njit(**_CALL)
+def _fast_flex(dt, S, Q, r):
+    return _fast_one(True, dt, S, Q, r)
+
+
+@njit(**_CALL)
+def _fast_rigid(dt, S, Q, r):
+    return _fast_one(False, dt, S, Q, r)
+
+
+@njit(**_JIT)
+def _step_any(dt, S, Q, r):
+    """One step of run ``r`` by the fast step where its flag allows, else the generic
+    one; returns the points that flagged an event."""
+    if Q[EL.Q_LIVE, r] != 1.0:
+        return 0
+    f = Q[1 + FAST, r]
+    if f == FAST_FLEX:
+        return _fast_flex(dt, S, Q, r)
+    if f == FAST_RIGID:
+        return _fast_rigid(dt, S, Q, r)
+    return _step_run(dt, S, Q, r)
+
+
 @njit(**_CALL)
 def _profile(pp, r, x):
     """The track profile and its slope at ``x`` (cubic Hermite on the table)."""
@@ -528,27 +689,45 @@ def unpin(v, S, Q, P, flag):
     return 0
 
 
+@njit(**_CALL)
+def _first_any(S, Q, r):
+    """The first stage of run ``r`` into rows N..2N-1 (by the fast step's right-hand
+    side where its flag allows: the same bits)."""
+    f = Q[1 + FAST, r]
+    if f == 0.0:
+        _rhs(Q, S, r, 0, _dims(Q, r)[4], 0)
+        return
+    x = (S[0, r], S[1, r], S[2, r], S[3, r], S[4, r], S[5, r], S[6, r], S[7, r], S[8, r],
+         S[9, r], S[10, r], S[11, r], S[12, r], S[13, r])
+    e = _fast_rhs(f == FAST_FLEX, _fast_consts(Q, r), x)
+    for a in range(14):
+        S[14 + a, r] = e[a]
+
+
 @njit(**_JIT)
 def first_stage(v, S, Q, P, r):
-    _rhs(Q, S, r, 0, _dims(Q, r)[4], 0)
+    _first_any(S, Q, r)
 
 
 @njit(**_JIT)
 def first_stage_lanes(v, S, Q, P):
     for r in range(S.shape[1]):
-        _rhs(Q, S, r, 0, _dims(Q, r)[4], 0)
+        _first_any(S, Q, r)
 
 
 @njit(**_JIT)
 def step_one(v, plain, dt, S, Q, P):
-    return _step_run(dt, S, Q, 0)
+    return _step_any(dt, S, Q, 0)
 
 
 @njit(**_JIT)
 def step_lanes(v, plain, dt, S, Q, P):
+    """Every run of the chunk in turn (its rows are columns: lane-major). Not vectorised
+    across runs: LLVM declines the loop of the fast step (28 state rows and 44 rows of
+    constants, each a separate stride from one base), so each run is a scalar step."""
     n = 0
     for r in range(S.shape[1]):
-        n += _step_run(dt, S, Q, r)
+        n += _step_any(dt, S, Q, r)
     return n
 
 

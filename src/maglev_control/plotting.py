@@ -153,9 +153,10 @@ def plot_result(result: SimulationResult, path: str | Path | None = None,
     ctrl = (ctrl[0] if isinstance(ctrl, list) and ctrl else ctrl)
     ctrl = ctrl.get("controller", "") if isinstance(ctrl, dict) else ""
     head = title or f"{ctrl}: {result.message}"
-    if own:
+    if own:  # fixed margins, not tight_layout: its text measuring pass took 0.2 of a
+        # figure's 0.5 s (profiled in reproduce: 16 of these); they fit a 7.5 in figure
         fig.suptitle(head, fontsize=10)
-        fig.tight_layout()
+        fig.subplots_adjust(left=0.12, right=0.97, top=0.915, bottom=0.07, hspace=0.1)
     else:  # the caller's figure: its title and layout stay theirs
         axes[0].set_title(head, fontsize=9)
     if path is not None:

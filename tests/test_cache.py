@@ -61,3 +61,33 @@ def test_a_cold_cache_is_told_apart_from_a_warm_one(tmp_path, monkeypatch):
     assert not _cache.is_cold()
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "elsewhere"))
     assert not _cache.is_cold()
+
+
+def test_old_kernel_caches_are_pruned(tmp_path):
+    """The directory in use stays; of the others the KEEP most recently used stay, and
+    any unused for MAX_AGE days goes; other names are not touched."""
+    import os
+    import time
+
+    now = time.time()
+    cur = tmp_path / "numba-00000000000000ff"
+    cur.mkdir()
+    os.utime(cur, (now - 400 * 86400, now - 400 * 86400))  # old, but in use
+    dirs = []
+    for k in range(6):  # used 0, 1, ..., 5 days ago
+        d = tmp_path / f"numba-{k:016x}"
+        (d / "sub").mkdir(parents=True)
+        (d / "sub" / "kernel.nbi").write_bytes(b"x")
+        os.utime(d, (now - k * 86400, now - k * 86400))
+        dirs.append(d)
+    stale = tmp_path / "numba-aaaaaaaaaaaaaaaa"
+    stale.mkdir()
+    os.utime(stale, (now - 31 * 86400, now - 31 * 86400))
+    other = tmp_path / "numba-notahash"
+    other.mkdir()
+    os.utime(other, (now - 99 * 86400, now - 99 * 86400))
+    removed = _cache.prune(tmp_path, cur, keep=4, max_age_days=30)
+    assert sorted(removed) == sorted(dirs[4:] + [stale])
+    assert all(d.is_dir() for d in dirs[:4]) and cur.is_dir() and other.is_dir()
+    assert not any(d.exists() for d in dirs[4:] + [stale])
+    assert _cache.prune(tmp_path / "missing", cur) == []

@@ -13,6 +13,11 @@ tuner or the analysis does not, and unchanged sources load in well under a secon
 
 A user's ``NUMBA_CACHE_DIR`` is respected (then it is their job to clear it).
 Called once from ``engine/__init__`` before any kernel module is imported.
+
+Every source change leaves its directory behind (about 10-100 MB each), so
+:func:`configure` marks the one it uses as used now and removes the others beyond
+the :data:`KEEP_DIRS` most recently used or unused for :data:`MAX_AGE_DAYS` days
+(:func:`prune`).
 """
 
 from __future__ import annotations
@@ -20,7 +25,15 @@ from __future__ import annotations
 import hashlib
 import os
 import re
+import shutil
+import time
 from pathlib import Path
+
+#: kernel cache directories kept beside the one in use (the most recently used first)
+KEEP_DIRS = 8
+#: a kernel cache directory unused for this many days is removed
+MAX_AGE_DAYS = 30
+_DIR_NAME = re.compile(r"numba-[0-9a-f]{16}")
 
 #: a module that compiles something: numba's decorators or their calls (a mention in a
 #: docstring counts too: erring towards a larger closure is safe)
@@ -129,6 +142,51 @@ def is_cold() -> bool:
     return not (root.is_dir() and any(root.rglob("*.nbi")))
 
 
+def prune(base: Path, current: Path, keep: int = KEEP_DIRS,
+          max_age_days: float = MAX_AGE_DAYS) -> list[Path]:
+    """Remove the kernel cache directories under ``base`` other than ``current`` beyond
+    the ``keep`` most recently used (by modification time) or unused for
+    ``max_age_days``; only directories named like :func:`configure`'s are touched.
+
+    Parameters
+    ----------
+    base : pathlib.Path
+        The directory that holds them (``~/.cache/maglev-control``).
+    current : pathlib.Path
+        The directory in use (never removed).
+    keep : int
+        How many others to keep at most, >= 0.
+    max_age_days : float
+        Days after which an unused one goes, > 0.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The directories removed (a failure to remove one is ignored: another process
+        may be using it).
+    """
+    if not base.is_dir():
+        return []
+    now = time.time()
+    found = []
+    for d in base.iterdir():
+        if d.name == current.name or not _DIR_NAME.fullmatch(d.name):
+            continue
+        try:
+            if d.is_dir() and not d.is_symlink():
+                found.append((d.stat().st_mtime, d))
+        except OSError:
+            continue
+    found.sort(key=lambda e: e[0], reverse=True)
+    removed = []
+    for k, (mtime, d) in enumerate(found):
+        if k >= keep or now - mtime > max_age_days * 86400.0:
+            shutil.rmtree(d, ignore_errors=True)
+            if not d.exists():
+                removed.append(d)
+    return removed
+
+
 def configure() -> str | None:
     """Point numba's cache at a directory keyed by :func:`source_hash`; return it."""
     if os.environ.get("NUMBA_CACHE_DIR"):
@@ -142,6 +200,8 @@ def configure() -> str | None:
         path.mkdir(parents=True, exist_ok=True)
         if not os.access(path, os.W_OK):
             raise PermissionError(f"{path} is not writable")
+        os.utime(path)  # used now: what prune() keeps
+        prune(path.parent, path)
     except (OSError, RuntimeError) as exc:  # no writable home: a temporary directory
         import tempfile
         import warnings

@@ -49,6 +49,10 @@ def test_shipped_guideway_scenarios_load_and_build_what_the_api_builds():
     ({"delay": {"model": "constant", "delay_s": [1e-3, -1e-3]}}, ">= 0"),
     ({"delay": {"model": "uniform", "load": 0.5}}, "does not take"),
     ({"irregularity": {"scale": 2.0}}, "level 'none' takes no other keys"),
+    ({"delay": {"model": "can", "jitter_fraction": 0.6}}, "delay.jitter_fraction"),
+    ({"delay": {"model": "can", "drift_ppm": -1.0}}, "delay.drift_ppm"),
+    ({"delay": {"model": "can", "traffic_seed": 2**32}}, "delay.traffic_seed"),
+    ({"delay": {"model": "constant", "drift_ppm": 5.0}}, "does not take"),
     ({"run": {"speed_m_s": 500.0}}, "run.speed_m_s"),
     ({"run": {"spans": 2}, "controller": {"velocity": "gap"}}, "velocity='gap'"),
 ])
@@ -57,6 +61,19 @@ def test_bad_guideway_scenarios_name_the_key(patch, match):
     data.update(patch)
     with pytest.raises(ScenarioError, match=match):
         GuidewayScenario.from_dict(data, "t.toml")
+
+
+def test_a_guideway_scenarios_can_bus_takes_the_traffic_settings():
+    base = {"name": "t", "case": "li2015-two-point", "seed": 5}
+    d = GuidewayScenario.from_dict({**base, "delay": {
+        "model": "can", "load": 0.5, "jitter_fraction": 0.1, "drift_ppm": 20.0,
+        "traffic_seed": 7, "shared_bus": True}}, "t.toml").delay()
+    assert (d.jitter_fraction, d.drift_ppm, d.traffic_seed, d.shared_bus) == (0.1, 20.0, 7, True)
+    d = GuidewayScenario.from_dict({**base, "delay": {"model": "can"}}, "t.toml").delay()
+    assert d.traffic_seed == 5  # the scenario's seed
+    from maglev_control.canbus import DEFAULT_DRIFT_PPM, DEFAULT_JITTER_FRACTION
+
+    assert (d.drift_ppm, d.jitter_fraction) == (DEFAULT_DRIFT_PPM, DEFAULT_JITTER_FRACTION)
 
 
 def test_per_point_gains_and_delays_from_a_file(tmp_path):

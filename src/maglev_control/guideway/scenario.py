@@ -21,8 +21,9 @@ Sections and keys (every key optional unless marked; unknown keys are errors)::
                   wavelength_max_m, step_rad_m
     [delay]       model = "none" | "constant" | "uniform" | "can"; delay_s (a number or
                   one per point), min_s/max_s, load/bitrate/priority/period_s/
-                  hop_latency_s/bit_error_rate/shared_bus (can; shared_bus: one bus for
-                  every point's frame)
+                  hop_latency_s/bit_error_rate/shared_bus/jitter_fraction/drift_ppm/
+                  traffic_seed (can; shared_bus: one bus for every point's frame;
+                  traffic_seed default: the scenario's seed)
     [simulation]  duration_s, dt_s, controller_rate_Hz, record_every
 
 ``current-observer`` reads the magnets' accelerometers (the plant's
@@ -76,7 +77,8 @@ _SCHEMA: dict[str, Any] = {
         "load": (_NUM, (0.0, 0.999)), "bitrate": ((str, int), None),
         "priority": ((str, int), None), "period_s": (_NUM, (1e-5, 1.0)),
         "hop_latency_s": (_NUM, (0.0, 0.1)), "bit_error_rate": (_NUM, (0.0, 0.1)),
-        "shared_bus": (bool, None),
+        "shared_bus": (bool, None), "jitter_fraction": (_NUM, (0.0, 0.5)),
+        "drift_ppm": (_NUM, (0.0, 1000.0)), "traffic_seed": (int, (0, 2**32 - 1)),
     },
     "simulation": {
         "duration_s": (_NUM, (1e-4, 3600.0)), "dt_s": (_NUM, (1e-8, 1e-2)),
@@ -288,7 +290,8 @@ class GuidewayScenario:
         DelayModel or list of DelayModel
             ``ConstantDelay(0.0)`` for ``"none"``; for ``"constant"`` a ``ConstantDelay``
             (one per point when ``delay_s`` differs between points); ``UniformDelay``; or
-            ``CanBusDelay`` with its traffic seeded by ``seed``.
+            ``CanBusDelay`` with its traffic seeded by ``traffic_seed``, default
+            ``seed``.
 
         Raises
         ------
@@ -301,7 +304,8 @@ class GuidewayScenario:
         model = d.pop("model", "none")
         allowed = {"none": set(), "constant": {"delay_s"}, "uniform": {"min_s", "max_s"},
                    "can": {"load", "bitrate", "priority", "period_s", "hop_latency_s",
-                           "bit_error_rate", "shared_bus"}}[model]
+                           "bit_error_rate", "shared_bus", "jitter_fraction", "drift_ppm",
+                           "traffic_seed"}}[model]
         extra = set(d) - allowed
         if extra:
             raise ScenarioError(f"{self.path}: delay model '{model}' does not take "
@@ -317,7 +321,7 @@ class GuidewayScenario:
             return UniformDelay(d.get("min_s", 0.0), d.get("max_s", 0.0))
         from ..canbus import CanBusDelay
 
-        return CanBusDelay(traffic_seed=self.seed, **d)
+        return CanBusDelay(**{"traffic_seed": self.seed, **d})
 
     def initial_state(self) -> np.ndarray:
         """The plant's equilibrium start with ``[run] push_m`` [m] added to the rear

@@ -89,7 +89,9 @@ def test_local_processes_give_identical_results(sweep, reference, tmp_path):
 def test_dask_cluster_gives_identical_results(sweep, reference, tmp_path):
     distributed = pytest.importorskip("dask.distributed")
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
-                                  dashboard_address=None, protocol="tcp://",
+                                  # None still serves the dashboard on port 8787
+                                  # (taken when two suites run at once): a free one
+                                  dashboard_address="127.0.0.1:0", protocol="tcp://",
                                   host="127.0.0.1") as cluster:
         assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
         path = run_sweep(sweep, tmp_path, block_size=4, executor="dask",

@@ -65,7 +65,7 @@ def test_a_cold_cache_is_told_apart_from_a_warm_one(tmp_path, monkeypatch):
 
 def test_old_kernel_caches_are_pruned(tmp_path):
     """The directory in use stays; of the others the KEEP most recently used stay, and
-    any unused for MAX_AGE days goes; other names are not touched."""
+    any unused for MAX_AGE days goes; other names and symbolic links are not touched."""
     import os
     import time
 
@@ -86,8 +86,17 @@ def test_old_kernel_caches_are_pruned(tmp_path):
     other = tmp_path / "numba-notahash"
     other.mkdir()
     os.utime(other, (now - 99 * 86400, now - 99 * 86400))
+    target = tmp_path.parent / f"{tmp_path.name}-elsewhere"
+    target.mkdir()
+    link = tmp_path / "numba-bbbbbbbbbbbbbbbb"
+    link.symlink_to(target, target_is_directory=True)
+    # by age alone: room for all of them, only the one unused for 31 days goes
+    assert _cache.prune(tmp_path, cur, keep=10, max_age_days=30) == [stale]
+    assert all(d.is_dir() for d in dirs)
+    # by count: the four most recently used stay
     removed = _cache.prune(tmp_path, cur, keep=4, max_age_days=30)
-    assert sorted(removed) == sorted(dirs[4:] + [stale])
+    assert sorted(removed) == sorted(dirs[4:])
     assert all(d.is_dir() for d in dirs[:4]) and cur.is_dir() and other.is_dir()
     assert not any(d.exists() for d in dirs[4:] + [stale])
+    assert link.is_symlink() and target.is_dir()  # a link is not followed nor removed
     assert _cache.prune(tmp_path / "missing", cur) == []

@@ -151,14 +151,16 @@ def test_the_fast_step_is_the_generic_one_bit_for_bit():
     """The two-point unit at rest on one span of two modes (flexible and rigid) runs the
     kernel's fast step on scalars; the generic step gives the same runs to the bit: one
     run and a batch of three, with delays, gains that hold and gains that lose the
-    unit (its contact at the same time)."""
+    unit (its contact at the same time), girder coordinates about the loaded
+    equilibrium or absolute."""
     from maglev_control.plants import _girder as G
 
     grid = TimeGrid(duration_s=0.3, dt_s=1e-5, controller_rate_Hz=1e4)
-    for flexible, flag in ((True, G.FAST_FLEX), (False, G.FAST_RIGID)):
+    for flexible, flag, ref in ((True, G.FAST_FLEX, "loaded"), (False, G.FAST_RIGID, "loaded"),
+                                (True, G.FAST_FLEX, "unloaded")):
         for weak in (False, True):  # k_p = 100 A/m: too weak to hold the unit
             case = CASE.with_(k_I_V_A=80.0, **({"k_p_A_m": 100.0} if weak else {}))
-            fast = GirderPlant(case, flexible=flexible)
+            fast = GirderPlant(case, flexible=flexible, girder_reference=ref)
             assert fast.pack()[G.FAST] == flag
             slow = _generic(fast)
             assert slow.pack()[G.FAST] == 0.0
@@ -177,7 +179,7 @@ def test_the_fast_step_is_the_generic_one_bit_for_bit():
                 b = simulate_batch(specs["slow"][:len(chunk)], grid)
                 for ra, rb in zip(a, b, strict=True):
                     assert ra.status == rb.status and ra.t_end == rb.t_end
-                    assert np.array_equal(ra.states, rb.states)
+                    assert np.array_equal(ra.states, rb.states, equal_nan=True)
                     assert np.array_equal(ra.command, rb.command)
             if weak:  # each run ends on its skids or the rail, within 0.3 s
                 assert all(r.status in ("skid_contact", "rail_contact") for r in a)
@@ -190,6 +192,7 @@ def test_the_fast_step_is_taken_only_where_it_holds():
     assert GirderPlant(CASE).pack()[G.FAST] == G.FAST_FLEX
     prof = synthesize(0.1, 3.0, 0.05, seed=1)
     for plant in (GirderPlant(CASE, speed_m_s=10.0), GirderPlant(CASE, spans=2),
+                  GirderPlant(CASE, spans=2, flexible=False),
                   GirderPlant(CASE, profile=prof), GirderPlant(CASES["four-point-bogie"]),
                   GirderPlant(CASES["seed-one-point"]),
                   GirderPlant(CASE.with_(n_modes=3)),

@@ -163,7 +163,8 @@ def prune(base: Path, current: Path, keep: int = KEEP_DIRS,
     -------
     list of pathlib.Path
         The directories removed (a failure to remove one is ignored: another process
-        may be using it).
+        may be using it). A process still running on a removed directory's sources
+        compiles afresh where it needs a kernel it has not loaded yet.
     """
     if not base.is_dir():
         return []
@@ -201,7 +202,6 @@ def configure() -> str | None:
         if not os.access(path, os.W_OK):
             raise PermissionError(f"{path} is not writable")
         os.utime(path)  # used now: what prune() keeps
-        prune(path.parent, path)
     except (OSError, RuntimeError) as exc:  # no writable home: a temporary directory
         import tempfile
         import warnings
@@ -211,5 +211,10 @@ def configure() -> str | None:
         warnings.warn(f"the compiled-kernel cache cannot live under the home directory "
                       f"({exc}); using {path} (set NUMBA_CACHE_DIR to choose the place)",
                       stacklevel=2)
+    else:
+        try:  # a failure here must not cost the cache in use
+            prune(path.parent, path)
+        except OSError:
+            pass
     numba.config.CACHE_DIR = str(path)
     return str(path)

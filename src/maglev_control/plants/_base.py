@@ -44,7 +44,8 @@ of levitation points; a lane of the controllers is ``l = p R + r``):
 ``first_stage``     ``(S, Q, P, r)``; ``first_stage_lanes (S, Q, P)``: the first stage
                     afresh after a jump (one run; every run)
 ``step_one``        ``(plain, dt, S, Q, P) -> n``: one step of run 0, inlined
-``step_lanes``      the same for every run: a specialised, vectorised function; both
+``step_lanes``      the same for every run (lane-major: the magnet's is vectorised
+                    across runs, the girder's a scalar step per run); both
                     return how many points flagged an event (``plain``: no
                     time-varying coefficients, no delayed-state term)
 ``flags``           ``(dt, W, ws, b0, S, Q, P, flag)``: which runs flagged (``W[ws]``

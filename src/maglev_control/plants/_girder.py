@@ -31,13 +31,16 @@ force).
 Lanes (one column per run)::
 
     S rows 0..N-1 the state, N..2N-1 its first stage (FSAL), 2N..3N-1 a stage's state,
-           3N.. 4N.. 5N.. the stages k2, k3, k4
+           3N.. 4N.. 5N.. the stages k2, k3, k4 (the generic step's scratch: only rows
+           0..2N-1 are read outside a step)
     Q row 0 live, rows 1..HEAD the packed head, then per coefficient block (the step's
            three stage times; a sub-step's three) and point j the span index,
            phi_1..J, phi'_1..J, r, r', x, then the P commands
 
 Any number of modes, spans, points and degrees of freedom runs through one compiled
-step (loops over the rows).
+generic step (loops over the rows). The two-point unit at rest on one span of two modes
+(flag ``FAST``, set by the Python half) runs a second one on scalars: the same
+arithmetic in the same order, so the same bits, at a third of the cost.
 """
 
 from __future__ import annotations
@@ -409,7 +412,8 @@ def _step_run(dt, S, Q, r):
 
 @njit(**_JIT)
 def _fast_consts(Q, r):
-    """The constants of the fast step of run ``r`` (J = 2, D = 3, P = 2)."""
+    """The constants of the fast step of run ``r`` (J = 2, D = 3, P = 2; each point's
+    coefficient rows c + 1 .. c + 4 are phi_1, phi_2, phi'_1, phi'_2, c + 6 is r')."""
     b = 1
     om0, im0, km0, cm0, fs0, _, px0 = offsets(2, 3, 2)
     k = b + km0
@@ -428,8 +432,8 @@ def _fast_consts(Q, r):
             Q[b + im0 + 2, r], z2w * om1, om1 * om1, z2w * om2, om2 * om2,
             (1.0 - Q[b + LOADREF, r]) * mag, Q[b + IMN, r], Q[b + KI2CE, r],
             Q[b + px0, r], Q[b + px0 + 1, r], Q[u, r], Q[u + 1, r],
-            Q[c1 + 1, r], Q[c1 + 2, r], Q[c1 + 3, r], Q[c1 + 4, r], Q[c1 + 5, r],
-            Q[c2 + 1, r], Q[c2 + 2, r], Q[c2 + 3, r], Q[c2 + 4, r], Q[c2 + 5, r],
+            Q[c1 + 1, r], Q[c1 + 2, r], Q[c1 + 3, r], Q[c1 + 4, r], Q[c1 + 6, r],
+            Q[c2 + 1, r], Q[c2 + 2, r], Q[c2 + 3, r], Q[c2 + 4, r], Q[c2 + 6, r],
             Q[b + SKID, r])
 
 

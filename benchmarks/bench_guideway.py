@@ -25,13 +25,18 @@ from maglev_control.engine.api import RunSpec, TimeGrid, simulate_batch
 from maglev_control.guideway import LI2015_TWO_POINT, GirderPlant, current_pd_for
 
 
-def _median(fn, repeat):
-    out = []
+def _medians(fns, repeat):
+    """Median time of each function, timed in turns (so that the machine's load
+    drifting over the run falls on all of them alike), and the median of the per-turn
+    ratios to the last function."""
+    out = [[] for _ in fns]
     for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t)
-    return statistics.median(out)
+        for k, fn in enumerate(fns):
+            t = time.perf_counter()
+            fn()
+            out[k].append(time.perf_counter() - t)
+    ratios = [statistics.median(a / b for a, b in zip(o, out[-1], strict=True)) for o in out]
+    return [statistics.median(o) for o in out], ratios
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,15 +67,15 @@ def main() -> None:
     mag = RunSpec(controller=mc.get_controller("pd"), plant=mc.PlantModel(), delay=2e-4)
     for spec in (gw, gen, mag):
         simulate_batch([spec], TimeGrid(duration_s=0.01))  # compile / load
-    t_gw = _median(lambda: simulate_batch([gw], grid), a.repeat)
-    t_gen = _median(lambda: simulate_batch([gen], grid), a.repeat)
-    t_mag = _median(lambda: simulate_batch([mag], grid), a.repeat)
-    print(f"one {a.duration:g} s run, dt 10 us, 10 kHz control, 0.2 ms delay:")
+    (t_gw, t_gen, t_mag), (r_gw, r_gen, _) = _medians(
+        [lambda s=s: simulate_batch([s], grid) for s in (gw, gen, mag)], a.repeat)
+    print(f"one {a.duration:g} s run, dt 10 us, 10 kHz control, 0.2 ms delay "
+          f"(medians of {a.repeat}, timed in turns; ratios: medians of the turns'):")
     print(f"  single magnet (pd):          {t_mag / a.duration * 1e3:7.2f} ms per simulated s")
     print(f"  two-point unit, 2 modes:     {t_gw / a.duration * 1e3:7.2f} ms per simulated s")
-    print(f"  ratio {t_gw / t_mag:.2f} (target <= 3)")
+    print(f"  ratio {r_gw:.2f} (target <= 3)")
     print(f"  the same on the generic step:{t_gen / a.duration * 1e3:7.2f} ms per simulated s "
-          f"(ratio {t_gen / t_mag:.2f})")
+          f"(ratio {r_gen:.2f})")
     short = TimeGrid(duration_s=1.0, dt_s=1e-5, controller_rate_Hz=1e4, record_every=10)
     rng = np.random.default_rng(0)
     specs_gw, specs_mag = [], []
@@ -81,12 +86,12 @@ def main() -> None:
                                 delay=float(rng.uniform(0, 4e-4))))
         specs_mag.append(RunSpec(controller=mc.get_controller("pd"), plant=mc.PlantModel(),
                                  delay=float(rng.uniform(0, 4e-4))))
-    tb_gw = _median(lambda: simulate_batch(specs_gw, short), max(1, a.repeat // 2))
-    tb_mag = _median(lambda: simulate_batch(specs_mag, short), max(1, a.repeat // 2))
+    (tb_gw, tb_mag), (rb, _) = _medians(
+        [lambda: simulate_batch(specs_gw, short), lambda: simulate_batch(specs_mag, short)],
+        max(1, a.repeat // 2))
     print(f"batch of {a.runs} runs of 1 s (both cores):")
     print(f"  single magnet: {tb_mag / a.runs * 1e3:6.3f} ms per run")
-    print(f"  two-point unit: {tb_gw / a.runs * 1e3:6.3f} ms per run  (ratio "
-          f"{tb_gw / tb_mag:.2f})")
+    print(f"  two-point unit: {tb_gw / a.runs * 1e3:6.3f} ms per run  (ratio {rb:.2f})")
 
 
 if __name__ == "__main__":

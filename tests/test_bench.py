@@ -499,12 +499,17 @@ def test_injected_delay_and_bus_load_show_in_the_latency(tmp_path):
 def test_ctrl_c_stops_the_bench_and_keeps_the_data(tmp_path):
     # the interrupt 1 s after the nodes run (a fixed 1.2 s from the call once landed
     # before the run had started: the supervisor's garbage collection in a large test
-    # process, and the summary was never written)
+    # process, and the summary was never written). The magnet stays on its skids under
+    # a constant 2 A, with a 2 s watchdog: nothing but the interrupt can end the run (with
+    # PD and the 50 ms watchdog, two suites at once on 2 cores once starved the
+    # controller at its start: "watchdog_landing" before the interrupt came)
     def arm(nodes):
         threading.Timer(1.0, _thread.interrupt_main).start()
 
+    cfg = BenchConfig(controller="constant", controller_params={"current_A": 2.0},
+                      duration_s=10.0, watchdog_s=2.0)
     with pytest.raises(KeyboardInterrupt):
-        run_bench(BenchConfig(controller="pd", duration_s=10.0), tmp_path, _after_start=arm)
+        run_bench(cfg, tmp_path, _after_start=arm)
     summary = json.loads((tmp_path / "bench_summary.json").read_text())
     assert summary["status"] == "interrupted"
     data = np.genfromtxt(tmp_path / "bench_trajectory.csv", delimiter=",", names=True)

@@ -55,6 +55,11 @@ class ScenarioError(MaglevError, ValueError):
 
 
 _NUM = (int, float)
+#: the CAN background traffic's keys of a ``[delay]`` table (magnet and guideway scenarios)
+CAN_TRAFFIC_KEYS: dict[str, Any] = {
+    "jitter_fraction": (_NUM, (0.0, 0.5)), "drift_ppm": (_NUM, (0.0, 1000.0)),
+    "traffic_seed": (int, (0, 2**32 - 1)),
+}
 # key -> (types, (lo, hi) or None)
 _SCHEMA: dict[str, Any] = {
     "name": (str, None), "title": (str, None), "description": (str, None),
@@ -94,8 +99,7 @@ _SCHEMA: dict[str, Any] = {
         "priority": ((str, int), None), "period_s": (_NUM, (1e-5, 1.0)),
         "buffer": (str, ("overwrite", "fifo")), "hop_latency_s": (_NUM, (0.0, 0.1)),
         "bit_error_rate": (_NUM, (0.0, 0.1)), "file": (str, None),
-        "command_frame": (bool, None), "jitter_fraction": (_NUM, (0.0, 0.5)),
-        "drift_ppm": (_NUM, (0.0, 1000.0)), "traffic_seed": (int, (0, 2**32 - 1)),
+        "command_frame": (bool, None), **CAN_TRAFFIC_KEYS,
     },
     "sensor": {
         "gap_noise_m": (_NUM, (0.0, 0.01)), "velocity_noise_m_s": (_NUM, (0.0, 10.0)),
@@ -322,7 +326,7 @@ class Scenario:
         allowed = {"none": set(), "constant": {"delay_s"}, "uniform": {"min_s", "max_s"},
                    "can": {"load", "bitrate", "priority", "period_s", "buffer",
                            "hop_latency_s", "bit_error_rate", "command_frame",
-                           "jitter_fraction", "drift_ppm", "traffic_seed"},
+                           *CAN_TRAFFIC_KEYS},
                    "trace": {"file"}}[model]
         extra = set(d) - allowed
         if extra:

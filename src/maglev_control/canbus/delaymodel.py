@@ -31,12 +31,19 @@ _BOUNDS: dict[tuple, float] = {}  # the analytic bound of a frame set's sensor f
 _LOCK = threading.Lock()  # both caches: a batch draws its runs' buses in threads
 
 
-def _remember(cache: dict, key: tuple, value: Any) -> None:
-    """Keep ``value`` under ``key``, the oldest entry going once the cache is full."""
+def _cached(cache: dict, key: tuple, make: Any) -> Any:
+    """The value under ``key``, made by ``make()`` and kept when missing (the oldest entry
+    going once the cache is full). Made outside the lock: two threads may both make one
+    value, which is the same."""
     with _LOCK:
-        if key not in cache and len(cache) >= _PLANNED_MAX:
-            cache.pop(next(iter(cache)))
-        cache[key] = value
+        got = cache.get(key)
+    if got is None:
+        got = make()
+        with _LOCK:
+            if key not in cache and len(cache) >= _PLANNED_MAX:
+                cache.pop(next(iter(cache)))
+            cache[key] = got
+    return got
 
 
 class CanBusDelay(DelayModel):
@@ -163,16 +170,15 @@ class CanBusDelay(DelayModel):
         key = (float(period_s), self.bitrate, self.load, repr(self.priority),
                self.command_frame, self.buffer, self.jitter_fraction, self.traffic_seed,
                self.drift_ppm, int(points))
-        with _LOCK:  # a batch draws its buses in threads
-            got = _PLANNED.get(key)
-        if got is None:
+        def plan() -> tuple[tuple, tuple]:
             loop = loop_messages(period_s, self.priority, command=self.command_frame,
                                  buffer=self.buffer, points=points)
             bg = background_messages(self.bitrate, self.load, reserved=loop,
                                      jitter_fraction=self.jitter_fraction,
                                      seed=self.traffic_seed, drift_ppm=self.drift_ppm)
-            got = (tuple(loop), tuple(bg))
-            _remember(_PLANNED, key, got)
+            return tuple(loop), tuple(bg)
+
+        got = _cached(_PLANNED, key, plan)
         return list(got[0]), list(got[1])
 
     def replace(self, **changes: Any) -> CanBusDelay:
@@ -202,12 +208,7 @@ class CanBusDelay(DelayModel):
     def _bound(self, bus: CanBus, name: str) -> float:
         """A sensor frame's analytic worst-case response time (kept per frame set)."""
         key = (tuple(bus.messages), bus.bitrate, name)
-        with _LOCK:
-            got = _BOUNDS.get(key)
-        if got is None:
-            got = response_times(bus.messages, bus.bitrate)[name].R_s
-            _remember(_BOUNDS, key, got)
-        return got
+        return _cached(_BOUNDS, key, lambda: response_times(bus.messages, bus.bitrate)[name].R_s)
 
     def bus(self, period_s: float, seed: int, points: int = 1) -> CanBus:
         """The bus of one run: the planned frame set (:meth:`messages`), seeded.

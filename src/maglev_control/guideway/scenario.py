@@ -40,7 +40,14 @@ from typing import Any
 import numpy as np
 
 from ..errors import MaglevError
-from ..scenario import ScenarioError, _validate, load_file, shipped_in, shipped_path
+from ..scenario import (
+    CAN_TRAFFIC_KEYS,
+    ScenarioError,
+    _validate,
+    load_file,
+    shipped_in,
+    shipped_path,
+)
 
 __all__ = ["GuidewayScenario", "load_guideway_scenario", "shipped_guideway_scenarios",
            "guideway_scenario_path"]
@@ -77,8 +84,7 @@ _SCHEMA: dict[str, Any] = {
         "load": (_NUM, (0.0, 0.999)), "bitrate": ((str, int), None),
         "priority": ((str, int), None), "period_s": (_NUM, (1e-5, 1.0)),
         "hop_latency_s": (_NUM, (0.0, 0.1)), "bit_error_rate": (_NUM, (0.0, 0.1)),
-        "shared_bus": (bool, None), "jitter_fraction": (_NUM, (0.0, 0.5)),
-        "drift_ppm": (_NUM, (0.0, 1000.0)), "traffic_seed": (int, (0, 2**32 - 1)),
+        "shared_bus": (bool, None), **CAN_TRAFFIC_KEYS,
     },
     "simulation": {
         "duration_s": (_NUM, (1e-4, 3600.0)), "dt_s": (_NUM, (1e-8, 1e-2)),
@@ -304,8 +310,7 @@ class GuidewayScenario:
         model = d.pop("model", "none")
         allowed = {"none": set(), "constant": {"delay_s"}, "uniform": {"min_s", "max_s"},
                    "can": {"load", "bitrate", "priority", "period_s", "hop_latency_s",
-                           "bit_error_rate", "shared_bus", "jitter_fraction", "drift_ppm",
-                           "traffic_seed"}}[model]
+                           "bit_error_rate", "shared_bus", *CAN_TRAFFIC_KEYS}}[model]
         extra = set(d) - allowed
         if extra:
             raise ScenarioError(f"{self.path}: delay model '{model}' does not take "

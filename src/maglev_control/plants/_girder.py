@@ -438,6 +438,27 @@ def _fast_consts(Q, r):
 
 
 @njit(**_JIT)
+def _fast_point(ph1, ph2, sl1, sl2, rs, load, vj, V, q1, q2, p1, p2, f8, f9):
+    """:func:`_point` on scalars: the point's gap rate, and the modes' rates ``f8``,
+    ``f9`` with its ``load`` added (the same operations in the same order)."""
+    wd = 0.0
+    wd += ph1 * p1 + V * sl1 * q1
+    f8 += ph1 * load
+    wd += ph2 * p2 + V * sl2 * q2
+    f9 += ph2 * load
+    return vj - wd - V * rs, f8, f9
+
+
+@njit(**_JIT)
+def _rows14(S, r, a0):
+    """Rows ``a0 .. a0 + 13`` of run ``r`` as a tuple (the fast step's state, or its
+    first stage)."""
+    return (S[a0, r], S[a0 + 1, r], S[a0 + 2, r], S[a0 + 3, r], S[a0 + 4, r], S[a0 + 5, r],
+            S[a0 + 6, r], S[a0 + 7, r], S[a0 + 8, r], S[a0 + 9, r], S[a0 + 10, r],
+            S[a0 + 11, r], S[a0 + 12, r], S[a0 + 13, r])
+
+
+@njit(**_JIT)
 def _fast_rhs(flex, c, x):
     """:func:`_rhs_unit2` for J = 2, K = 1 on scalars (``flex``: both points on the
     span, else none)."""
@@ -457,20 +478,10 @@ def _fast_rhs(flex, c, x):
     f8 = -cp1 * p1 - w1 * q1
     f9 = -cp2 * p2 - w2 * q2
     if flex:
-        l1 = (dF1 + unl * fs1 + px1) * imn
-        l2 = (dF2 + unl * fs2 + px2) * imn
-        wd = 0.0
-        wd += a10 * p1 + V * s10 * q1
-        f8 += a10 * l1
-        wd += a11 * p2 + V * s11 * q2
-        f9 += a11 * l1
-        rate1 = v1 - wd - V * rs1
-        wd = 0.0
-        wd += a20 * p1 + V * s20 * q1
-        f8 += a20 * l2
-        wd += a21 * p2 + V * s21 * q2
-        f9 += a21 * l2
-        rate2 = v2 - wd - V * rs2
+        rate1, f8, f9 = _fast_point(a10, a11, s10, s11, rs1, (dF1 + unl * fs1 + px1) * imn,
+                                    v1, V, q1, q2, p1, p2, f8, f9)
+        rate2, f8, f9 = _fast_point(a20, a21, s20, s21, rs2, (dF2 + unl * fs2 + px2) * imn,
+                                    v2, V, q1, q2, p1, p2, f8, f9)
     else:
         rate1 = v1 - 0.0 - V * rs1
         rate2 = v2 - 0.0 - V * rs2
@@ -526,11 +537,7 @@ def _fast_events(sk, g1, g2):
 def _fast_one(flex, dt, S, Q, r):
     """The fast step of run ``r`` in place; returns the points that flagged an event."""
     c = _fast_consts(Q, r)
-    x = (S[0, r], S[1, r], S[2, r], S[3, r], S[4, r], S[5, r], S[6, r], S[7, r], S[8, r],
-         S[9, r], S[10, r], S[11, r], S[12, r], S[13, r])
-    k1 = (S[14, r], S[15, r], S[16, r], S[17, r], S[18, r], S[19, r], S[20, r], S[21, r],
-          S[22, r], S[23, r], S[24, r], S[25, r], S[26, r], S[27, r])
-    xn, e = _fast_rk4(flex, dt, c, x, k1)
+    xn, e = _fast_rk4(flex, dt, c, _rows14(S, r, 0), _rows14(S, r, 14))
     for a in range(14):
         S[a, r] = xn[a]
         S[14 + a, r] = e[a]
@@ -701,9 +708,7 @@ def _first_any(S, Q, r):
     if f == 0.0:
         _rhs(Q, S, r, 0, _dims(Q, r)[4], 0)
         return
-    x = (S[0, r], S[1, r], S[2, r], S[3, r], S[4, r], S[5, r], S[6, r], S[7, r], S[8, r],
-         S[9, r], S[10, r], S[11, r], S[12, r], S[13, r])
-    e = _fast_rhs(f == FAST_FLEX, _fast_consts(Q, r), x)
+    e = _fast_rhs(f == FAST_FLEX, _fast_consts(Q, r), _rows14(S, r, 0))
     for a in range(14):
         S[14 + a, r] = e[a]
 

@@ -37,3 +37,30 @@ def test_bad_delay_settings():
         UniformDelay(2e-3, 1e-3)
     with pytest.raises(ParameterError, match="delays must be >= 0"):
         ages_from_arrivals(np.array([0.0]), np.array([-1.0]), np.array([0.0]))
+
+
+def _ages_by_definition(s, d, ticks):
+    """The rule written out: at each tick, the newest sample among those arrived."""
+    out = []
+    for tj in ticks:
+        got = [si for si, di in zip(s, d, strict=True)
+               if np.isfinite(di) and si + di <= tj + 1e-12]
+        out.append(max(tj - (max(got) if got else 0.0), 0.0))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("ordered", [True, False])
+def test_ages_follow_the_rule_on_random_timelines(ordered):
+    # on a coarse lattice, so that arrivals fall exactly on ticks and overtake each other;
+    # ordered ticks take the fast path, shuffled ones the general one
+    rng = np.random.default_rng(14)
+    for _ in range(300):
+        k, j = rng.integers(0, 25), rng.integers(0, 30)
+        s = np.sort(rng.integers(0, 20, k) * 0.5e-3)
+        d = rng.integers(0, 8, k) * 0.25e-3
+        d[rng.random(k) < 0.2] = np.nan
+        ticks = np.sort(rng.integers(0, 50, j) * 0.25e-3)
+        if not ordered:
+            rng.shuffle(ticks)
+        np.testing.assert_array_equal(ages_from_arrivals(s, d, ticks),
+                                      _ages_by_definition(s, d, ticks))

@@ -82,7 +82,23 @@ def ages_from_arrivals(sample_times: np.ndarray, delays: np.ndarray,
     arrival, st = arrival[order], st[order]
     newest = np.maximum.accumulate(st) if st.size else st
     # arrivals within 1e-12 s of a tick count as arrived (float noise of k*T)
-    count = np.searchsorted(arrival, t + 1e-12, side="right")
+    tt = t + 1e-12
+    if t.ndim == 1 and st.size and np.all(tt[1:] >= tt[:-1]):
+        # ticks in order (every engine grid): each arrival's first tick, found for the
+        # few arrivals rather than the many ticks (a CAN run: 5 000 samples, 50 000
+        # ticks; measured 1.0 -> 0.4 ms), then the newest sample from each such tick on,
+        # held to the next (a step function: newest is non-decreasing). The same
+        # comparisons, so the same ages, bit for bit
+        first = np.searchsorted(tt, arrival, side="left")  # non-decreasing
+        last = np.empty(first.size, dtype=bool)  # the last arrival counted from its tick
+        last[:-1] = first[1:] != first[:-1]
+        last[-1] = True
+        last &= first < t.size
+        at = first[last]
+        held = np.concatenate(([0.0], newest[last]))  # before any arrival: s_j = 0
+        used = np.repeat(held, np.diff(at, prepend=0, append=t.size))
+        return np.maximum(t - used, 0.0)
+    count = np.searchsorted(arrival, tt, side="right")
     have = count > 0
     used = np.zeros_like(t)
     used[have] = newest[count[have] - 1]

@@ -60,6 +60,23 @@ def test_riccati_closed_forms():
         solve_delay_riccati(A, np.zeros((2, 2)), -np.eye(2), np.eye(2))
 
 
+def test_riccati_solutions_are_kept_and_handed_out_as_copies():
+    from maglev_control import design
+
+    A = np.array([[0.0, 1.0], [-354.0, -81.2]])
+    A2 = np.array([[0.09, 0.0], [0.0, 0.007]])
+    fresh = design._solve(A, A2, np.eye(2), np.eye(2))
+    P1, r1 = solve_delay_riccati(A, A2, np.eye(2), np.eye(2))
+    P1[0, 0] = -1.0  # the caller's copy: the kept solution is not touched
+    P2, r2 = solve_delay_riccati(A.tolist(), A2, np.eye(2), np.eye(2))
+    np.testing.assert_array_equal(P2, fresh[0])
+    assert r2 == r1 == fresh[1]
+    # another A2 is another solution, not the kept one
+    P3, _ = solve_delay_riccati(A, 2 * A2, np.eye(2), np.eye(2))
+    assert not np.array_equal(P3, P2)
+    np.testing.assert_array_equal(P3, design._solve(A, 2 * A2, np.eye(2), np.eye(2))[0])
+
+
 def test_reference_model_gains_recover_k1_k3():
     A1 = np.array([[0.0, 1.0], [0.0, 0.0]])
     B = np.array([0.0, 10.0])

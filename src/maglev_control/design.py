@@ -27,6 +27,7 @@ Eq. 15 (a double integrator in the force): ``B = [0, 1/m]^T`` here.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -81,12 +82,40 @@ def solve_delay_riccati(A: np.ndarray, A2: np.ndarray, Q: np.ndarray, J: np.ndar
     ------
     RiccatiError
         When no stabilising symmetric positive definite solution exists.
+
+    Notes
+    -----
+    Solutions are kept (up to :data:`_SOLVED_MAX`, keyed by the inputs' bytes): a batch
+    designs the controller of every run, mostly for the same matrices (a sweep over the
+    mass, the bus load or the paper's 200 drawn A2), and a solve costs about 1 ms.
     """
-    n = A.shape[0]
+    n = np.shape(A)[0]
     A = _as_matrix("A", A, (n, n))
     A2 = _as_matrix("A2", A2, (n, n))
     Q = _as_matrix("Q", Q, (n, n))
     J = _as_matrix("J", J, (n, n))
+    key = (n, A.tobytes(), A2.tobytes(), Q.tobytes(), J.tobytes())
+    with _SOLVED_LOCK:
+        got = _SOLVED.get(key)
+    if got is None:
+        got = _solve(A, A2, Q, J)
+        with _SOLVED_LOCK:
+            if len(_SOLVED) >= _SOLVED_MAX:
+                _SOLVED.pop(next(iter(_SOLVED)))
+            _SOLVED[key] = got
+    return got[0].copy(), got[1]
+
+
+#: the most Riccati solutions :func:`solve_delay_riccati` keeps (the oldest goes first)
+_SOLVED_MAX = 1024
+_SOLVED: dict[tuple, tuple[np.ndarray, float]] = {}
+_SOLVED_LOCK = threading.Lock()  # a batch designs its runs' controllers in threads
+
+
+def _solve(A: np.ndarray, A2: np.ndarray, Q: np.ndarray, J: np.ndarray,
+           ) -> tuple[np.ndarray, float]:
+    """:func:`solve_delay_riccati` on validated matrices (not kept)."""
+    n = A.shape[0]
     for name, m in (("Q", Q), ("J", J)):
         if not np.allclose(m, m.T, rtol=0, atol=1e-12 * max(1.0, np.abs(m).max())):
             raise ParameterError(f"{name} must be symmetric, got {m.tolist()}")

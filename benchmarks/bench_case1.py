@@ -1,6 +1,6 @@
 """The paper's case 1 against the simple run, one 5 s run each, and what each part costs.
 
-``.venv/bin/python benchmarks/bench_case1.py [--reps 9]``
+``.venv/bin/python benchmarks/bench_case1.py [--reps 9] [--batch N]``
 
 Every variant is the ``case1`` scenario's run (5 s, dt = 10 us, 10 kHz, from the skids)
 through ``simulate_batch([spec])``, changed one part at a time:
@@ -13,6 +13,8 @@ through ``simulate_batch([spec])``, changed one part at a time:
 The variants are timed in turns (one of each per round) so that the machine's drift
 hits them alike; medians over ``--reps`` rounds; ratios in this one process. Issue 14's
 targets: case 1 at most 1.5x the PD run; the A2 term adds at most 20 % to a run.
+``--batch N`` times each variant as one ``simulate_batch`` of N runs instead (seeds
+1000 .. 1000 + N - 1, so that every run draws its own bus), per run.
 """
 
 from __future__ import annotations
@@ -49,20 +51,29 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--reps", type=int, default=9, help="rounds (default 9)")
+    ap.add_argument("--batch", type=int, default=1,
+                    help="runs per variant, one simulate_batch call (default 1)")
     args = ap.parse_args()
+    if args.reps < 1 or args.batch < 1:
+        ap.error(f"--reps and --batch must be >= 1, got {args.reps} and {args.batch}")
     specs, grid = variants()
-    for s in specs.values():  # compile or load the kernels, draw nothing twice
-        simulate_batch([s], grid)
+    n = args.batch
+    runs = {k: [s] if n == 1 else [dataclasses.replace(s, seed=1000 + i) for i in range(n)]
+            for k, s in specs.items()}
+    for b in runs.values():  # compile or load the kernels (a batch's and a single run's)
+        simulate_batch(b[:2], grid)
     times: dict[str, list[float]] = {k: [] for k in specs}
     for _ in range(args.reps):
-        for k, s in specs.items():
+        for k, b in runs.items():
             t0 = time.perf_counter()
-            r = simulate_batch([s], grid)[0]
-            times[k].append(time.perf_counter() - t0)
-            assert r.status == "completed", (k, r.status)
+            res = simulate_batch(b, grid)
+            times[k].append((time.perf_counter() - t0) / n)
+            bad = [r.status for r in res if r.status != "completed"]
+            assert not bad, (k, bad)
     med = {k: statistics.median(v) for k, v in times.items()}
     ref = med["pd const"]
-    print(f"one 5 s run each, median of {args.reps} rounds (this process):")
+    what = "one 5 s run each" if n == 1 else f"batches of {n} runs of 5 s, per run"
+    print(f"{what}, median of {args.reps} rounds (this process):")
     for k, v in med.items():
         print(f"  {k:10s} {v * 1e3:7.1f} ms  {v / ref:5.2f}x pd const")
     print(f"A2 term: +{(med['pd +A2'] / ref - 1) * 100:.0f} % on PD, "

@@ -82,7 +82,10 @@ Q_LIVE = EL.Q_LIVE  # 1 while the run goes on (the engine's convention: row 0)
 Q_GE0, Q_KM0, Q_GE1, Q_KM1, Q_GE2, Q_KM2 = 1, 2, 3, 4, 5, 6  # at t, t + dt/2, t + dt
 Q_XMIN, Q_INVT, Q_RES, Q_KC, Q_UMAX, Q_INVLC = 7, 8, 9, 10, 11, 12
 Q_RAIL, Q_SKID, Q_LIFT, Q_IMAX, Q_MODEL = 13, 14, 15, 16, 17
-Q_SHARED = 18
+# the A2 term's matrix, its reference offset (``A2_XREF (1 - A2_FORM)``) and 1 where the
+# run has the term: lane rows, so that :func:`sd_lanes` reads no parameter row per run
+Q_A11, Q_A12, Q_A21, Q_A22, Q_A2X, Q_A2ON = 18, 19, 20, 21, 22, 23
+Q_SHARED = 24
 # per point p, at Q_SHARED + QP p: the held command, resting (0) or free (1), and the
 # A2 term's rows at the step's three stage times
 QP_U, QP_FREE, QP_AX0, QP_AV0, QP_AXH, QP_AVH, QP_AX1, QP_AV1 = range(8)
@@ -523,6 +526,12 @@ def init(v, pp, x0, S, Q, P):
         Q[Q_LIFT, r] = p[LIFT]
         Q[Q_IMAX, r] = p[IMAX]
         Q[Q_MODEL, r] = p[MODEL]
+        Q[Q_A11, r] = p[A2_11]
+        Q[Q_A12, r] = p[A2_12]
+        Q[Q_A21, r] = p[A2_21]
+        Q[Q_A22, r] = p[A2_22]
+        Q[Q_A2X, r] = p[A2_XREF] * (1.0 - p[A2_FORM])
+        Q[Q_A2ON, r] = 1.0 if p[A2_TAU] > 0.0 else 0.0
         if is_time_varying(p):
             any_tv = True
         if p[A2_TAU] > 0.0:
@@ -620,12 +629,53 @@ def sd_input(v, pp, r, k, xd, Q, S, P):
             Q[b + 1, r] = av
 
 
+@njit(**_OPTS)
+def _sd_rows(k, XD, Q, S, P):
+    """:func:`sd_lanes` for a batch: :func:`a2_terms` written out on the lane rows
+    ``Q_A11 ..`` (the same operations in the same order, so the same bits) and stored
+    through a select: a magnet without the term gets 0, the value its rows hold until
+    it lifts (nothing else writes them, and a lifted magnet stays lifted: ``gmin`` only
+    falls). Branch-free and reading no parameter row, its loop vectorises across runs
+    (the branch on ``pp[r, A2_TAU]`` and the reads of ``pp[r]`` kept it scalar):
+    measured, a batch of 128 PD runs with the term 8.2 -> 6.1 ms per 5 s run. A call,
+    not inlined: inlined, its vectorised loops also land in the single run's step loop
+    (:func:`sd_lanes` is inlined there), which then ran the plain 5 s PD run about 15 %
+    slower (measured over several processes; that loop's speed moves with its code)."""
+    N = 3 * P
+    lift = Q[Q_LIFT]
+    a11 = Q[Q_A11]
+    a12 = Q[Q_A12]
+    a21 = Q[Q_A21]
+    a22 = Q[Q_A22]
+    xoff = Q[Q_A2X]
+    on = Q[Q_A2ON]
+    for p in range(P):
+        b = Q_SHARED + QP * p + QP_AX0 + 2 * k
+        gmin = S[2 * N + p]
+        xd = XD[3 * p]
+        vd = XD[3 * p + 1]
+        ax = Q[b]
+        av = Q[b + 1]
+        for r in range(ax.shape[0]):
+            ex = xd[r] - xoff[r]
+            nx = a11[r] * ex + a12[r] * vd[r]
+            nv = a21[r] * ex + a22[r] * vd[r]
+            lit = (gmin[r] < lift[r]) & (on[r] > 0.0)
+            ax[r] = nx if lit else 0.0
+            av[r] = nv if lit else 0.0
+
+
 @njit(**_JIT)
 def sd_lanes(v, pp, k, XD, Q, S, P):
     """:func:`sd_input` for every run at once (stage ``k`` from the delayed states
-    ``XD (N, R)``): a magnet gets the term once it lifted, in a run whose term is on."""
+    ``XD (N, R)``): a magnet gets the term once it lifted, in a run whose term is on.
+    A batch calls :func:`_sd_rows`; a single run (inlined into the kernel's step loop)
+    keeps its scalar loop."""
     N = 3 * P
     R = S.shape[1]
+    if R > 1:
+        _sd_rows(k, XD, Q, S, P)
+        return
     lift = Q[Q_LIFT]
     for p in range(P):
         b = Q_SHARED + QP * p + QP_AX0 + 2 * k

@@ -14,7 +14,9 @@ The variants are timed in turns (one of each per round) so that the machine's dr
 hits them alike; medians over ``--reps`` rounds; ratios in this one process. Issue 14's
 targets: case 1 at most 1.5x the PD run; the A2 term adds at most 20 % to a run.
 ``--batch N`` times each variant as one ``simulate_batch`` of N runs instead (seeds
-1000 .. 1000 + N - 1, so that every run draws its own bus), per run.
+1000 .. 1000 + N - 1, so that every run draws its own bus): wall time over N, the
+batch's chunks running on every numba thread (so not comparable with the single-run
+figures; take N of some hundreds, so that each chunk holds many runs).
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ import argparse
 import dataclasses
 import statistics
 import time
+
+import numba
 
 from maglev_control import get_controller, simulate_batch
 from maglev_control.delay import ConstantDelay
@@ -60,7 +64,7 @@ def main() -> None:
     n = args.batch
     runs = {k: [s] if n == 1 else [dataclasses.replace(s, seed=1000 + i) for i in range(n)]
             for k, s in specs.items()}
-    for b in runs.values():  # compile or load the kernels (a batch's and a single run's)
+    for b in runs.values():  # compile or load the kernel, draw the designs once
         simulate_batch(b[:2], grid)
     times: dict[str, list[float]] = {k: [] for k in specs}
     for _ in range(args.reps):
@@ -72,7 +76,8 @@ def main() -> None:
             assert not bad, (k, bad)
     med = {k: statistics.median(v) for k, v in times.items()}
     ref = med["pd const"]
-    what = "one 5 s run each" if n == 1 else f"batches of {n} runs of 5 s, per run"
+    what = "one 5 s run each" if n == 1 else \
+        f"batches of {n} runs of 5 s on {numba.get_num_threads()} threads, wall time / {n}"
     print(f"{what}, median of {args.reps} rounds (this process):")
     for k, v in med.items():
         print(f"  {k:10s} {v * 1e3:7.1f} ms  {v / ref:5.2f}x pd const")

@@ -60,9 +60,18 @@ def test_riccati_closed_forms():
         solve_delay_riccati(A, np.zeros((2, 2)), -np.eye(2), np.eye(2))
 
 
-def test_riccati_solutions_are_kept_and_handed_out_as_copies():
+def test_riccati_solutions_are_kept_and_handed_out_as_copies(monkeypatch):
     from maglev_control import design
 
+    solves = []
+
+    def counted(*args):
+        solves.append(1)
+        return solve(*args)
+
+    solve = design._solve
+    monkeypatch.setattr(design, "_SOLVED", {})
+    monkeypatch.setattr(design, "_solve", counted)
     A = np.array([[0.0, 1.0], [-354.0, -81.2]])
     A2 = np.array([[0.09, 0.0], [0.0, 0.007]])
     fresh = design._solve(A, A2, np.eye(2), np.eye(2))
@@ -74,7 +83,13 @@ def test_riccati_solutions_are_kept_and_handed_out_as_copies():
     # another A2 is another solution, not the kept one
     P3, _ = solve_delay_riccati(A, 2 * A2, np.eye(2), np.eye(2))
     assert not np.array_equal(P3, P2)
-    np.testing.assert_array_equal(P3, design._solve(A, 2 * A2, np.eye(2), np.eye(2))[0])
+    np.testing.assert_array_equal(P3, solve(A, 2 * A2, np.eye(2), np.eye(2))[0])
+    assert len(solves) == 3  # fresh, the first call, the other A2: the second call is kept
+    # a failure is not kept: asked again, it is solved (and fails) again
+    for _ in range(2):
+        with pytest.raises(RiccatiError, match="Hurwitz"):
+            solve_delay_riccati(-A, A2, np.eye(2), np.eye(2))
+    assert len(solves) == 5 and len(design._SOLVED) == 2
 
 
 def test_reference_model_gains_recover_k1_k3():

@@ -422,9 +422,10 @@ def test_a_single_run_with_the_term_on_from_its_first_step_equals_the_reference(
 
 
 def test_a_batch_with_the_delayed_state_term_equals_its_runs_alone():
-    """Runs that share a whole-step tau take the term's lanes path together; a batch with
-    an off-grid tau or a run without the term takes the run-by-run path. Either way each
-    run equals itself alone bit for bit, and the reference to 1e-12."""
+    """Runs that share a whole-step tau take the term's lanes path together, and so does
+    a run without the term among them; a batch with an off-grid tau or two whole-step
+    taus takes the run-by-run path. Either way each run equals itself alone bit for bit,
+    and the reference to 1e-12."""
     grid = TimeGrid(duration_s=0.15)
 
     def spec(k, tau):
@@ -434,7 +435,8 @@ def test_a_batch_with_the_delayed_state_term_equals_its_runs_alone():
 
     same = [spec(k, 1e-3) for k in range(4)]
     mixed = [spec(0, 1e-3), spec(1, 1.0337e-3), spec(2, None), spec(3, 2e-3)]
-    for specs in (same, mixed):
+    with_off = [spec(0, 1e-3), spec(2, None), spec(1, 1e-3)]  # the lanes path, one run off
+    for specs in (same, mixed, with_off):
         batch = simulate_batch(specs, grid, chunk=len(specs))  # one chunk: the lanes path
         for s, r in zip(specs, batch, strict=True):
             alone = simulate_batch([s], grid)[0]

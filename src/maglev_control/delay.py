@@ -86,7 +86,7 @@ def ages_from_arrivals(sample_times: np.ndarray, delays: np.ndarray,
     if t.ndim == 1 and st.size and np.all(tt[1:] >= tt[:-1]):
         # ticks in order (every engine grid): each arrival's first tick, found for the
         # few arrivals rather than the many ticks (a CAN run: 5 000 samples, 50 000
-        # ticks; measured 1.0 -> 0.4 ms), then the newest sample from each such tick on,
+        # ticks; measured 1.0 -> 0.45 ms), then the newest sample from each such tick on,
         # held to the next (a step function: newest is non-decreasing). The same
         # comparisons, so the same ages, bit for bit
         first = np.searchsorted(tt, arrival, side="left")  # non-decreasing

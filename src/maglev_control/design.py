@@ -99,6 +99,7 @@ def solve_delay_riccati(A: np.ndarray, A2: np.ndarray, Q: np.ndarray, J: np.ndar
         got = _SOLVED.get(key)
     if got is None:
         got = _solve(A, A2, Q, J)
+        got[0].setflags(write=False)  # the kept solution; callers get copies
         with _SOLVED_LOCK:
             if len(_SOLVED) >= _SOLVED_MAX:
                 _SOLVED.pop(next(iter(_SOLVED)))
@@ -114,7 +115,7 @@ _SOLVED_LOCK = threading.Lock()  # a batch designs its runs' controllers in thre
 
 def _solve(A: np.ndarray, A2: np.ndarray, Q: np.ndarray, J: np.ndarray,
            ) -> tuple[np.ndarray, float]:
-    """:func:`solve_delay_riccati` on validated matrices (not kept)."""
+    """:func:`solve_delay_riccati` on matrices of the right shape, finite (not kept)."""
     n = A.shape[0]
     for name, m in (("Q", Q), ("J", J)):
         if not np.allclose(m, m.T, rtol=0, atol=1e-12 * max(1.0, np.abs(m).max())):

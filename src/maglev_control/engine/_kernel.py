@@ -441,7 +441,7 @@ def _delayed_nodes(mid, pp, s0, M, h8, S, Q, XA, H, jumped, N, P):
     ``n - d`` (ring slot ``s0``) and ``n - d + 1`` and their midpoint, whose Hermite
     weights are fixed (1/2, dt/8, 1/2, -dt/8: the general ones at theta = 1/2, bit for
     bit). The delayed states of all runs are row copies (vectorised) and the plug's
-    lanes hook takes them at once; the hook writes only the runs whose term is on."""
+    lanes hook takes them at once; the hook changes only the runs whose term is on."""
     D = 2 * N
     R = S.shape[1]
     s1 = s0 + 1

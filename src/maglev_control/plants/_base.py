@@ -38,7 +38,8 @@ of levitation points; a lane of the controllers is ``l = p R + r``):
                     ``XD (N, R)`` (the engine calls it when every run whose term is
                     on has the same delay, a whole number of steps); it must give
                     what ``sd_input`` gives where ``sd_tau`` is on, and leave the
-                    other runs as they are
+                    other runs' inputs as they are (it may write them again with
+                    the value they hold: the engine's ``Q`` starts zeroed)
 ``unpin``           ``(S, Q, P, flag) -> n``: release resting points before a step
                     (each with its first stage afresh)
 ``first_stage``     ``(S, Q, P, r)``; ``first_stage_lanes (S, Q, P)``: the first stage

@@ -21,11 +21,10 @@ division and no transcendental function and the step vectorises across runs.
 Lanes. The engine keeps a chunk's plant in two matrices with one column per run:
 ``S`` (state ``x, v, i`` of point ``p`` in rows ``3p .. 3p+2``, their first stage in
 rows ``N + 3p ..``, ``N = 3P``, and the smallest gap so far of point ``p`` in row
-``2N + p``) and ``Q`` (row 0: the run is live; rows 1-17: coefficients, limits and the
-model
-shared by its points; then :data:`QP` rows per point). Every function here is
-``njit``; the plain-Python reference engine calls :func:`rhs` and the small helpers
-through ``.py_func``, so both evaluate the same formulas.
+``2N + p``) and ``Q`` (row 0: the run is live; rows 1-23: coefficients, limits, the
+model and the A2 term's matrix, shared by its points; then :data:`QP` rows per point).
+Every function here is ``njit``; the plain-Python reference engine calls :func:`rhs`
+and the small helpers through ``.py_func``, so both evaluate the same formulas.
 """
 
 from __future__ import annotations
@@ -83,7 +82,8 @@ Q_GE0, Q_KM0, Q_GE1, Q_KM1, Q_GE2, Q_KM2 = 1, 2, 3, 4, 5, 6  # at t, t + dt/2, t
 Q_XMIN, Q_INVT, Q_RES, Q_KC, Q_UMAX, Q_INVLC = 7, 8, 9, 10, 11, 12
 Q_RAIL, Q_SKID, Q_LIFT, Q_IMAX, Q_MODEL = 13, 14, 15, 16, 17
 # the A2 term's matrix, its reference offset (``A2_XREF (1 - A2_FORM)``) and 1 where the
-# run has the term: lane rows, so that :func:`sd_lanes` reads no parameter row per run
+# run has the term: lane rows, so that a batch's :func:`sd_lanes` (:func:`_sd_rows`)
+# reads no parameter row per run
 Q_A11, Q_A12, Q_A21, Q_A22, Q_A2X, Q_A2ON = 18, 19, 20, 21, 22, 23
 Q_SHARED = 24
 # per point p, at Q_SHARED + QP p: the held command, resting (0) or free (1), and the
@@ -634,9 +634,11 @@ def _sd_rows(k, XD, Q, S, P):
     """:func:`sd_lanes` for a batch: :func:`a2_terms` written out on the lane rows
     ``Q_A11 ..`` (the same operations in the same order, so the same bits) and stored
     through a select: a magnet without the term gets 0, the value its rows hold until
-    it lifts (nothing else writes them, and a lifted magnet stays lifted: ``gmin`` only
-    falls). Branch-free and reading no parameter row, its loop vectorises across runs
-    (the branch on ``pp[r, A2_TAU]`` and the reads of ``pp[r]`` kept it scalar):
+    it lifts (the engine's ``Q`` starts zeroed; only :func:`sd_input` and this hook
+    write those rows, both only for a lifted magnet whose run has the term; and a lifted
+    magnet stays lifted: ``gmin`` only falls). Branch-free and reading no parameter
+    row, its loop vectorises across runs (the branch on ``pp[r, A2_TAU]`` and the reads
+    of ``pp[r]`` kept it scalar):
     measured, a batch of 128 PD runs with the term 8.2 -> 6.1 ms per 5 s run. A call,
     not inlined: inlined, its vectorised loops also land in the single run's step loop
     (:func:`sd_lanes` is inlined there), which then ran the plain 5 s PD run about 15 %
@@ -670,7 +672,7 @@ def sd_lanes(v, pp, k, XD, Q, S, P):
     """:func:`sd_input` for every run at once (stage ``k`` from the delayed states
     ``XD (N, R)``): a magnet gets the term once it lifted, in a run whose term is on.
     A batch calls :func:`_sd_rows`; a single run (inlined into the kernel's step loop)
-    keeps its scalar loop."""
+    keeps its scalar loop (the call stays in that loop's code, never taken there)."""
     N = 3 * P
     R = S.shape[1]
     if R > 1:

@@ -623,6 +623,10 @@ def test_a_scenario_sets_the_bus_background_and_its_ranges_are_checked():
     d["delay"].update(jitter_fraction=0.1, drift_ppm=20.0, traffic_seed=7)
     bus = Scenario.from_dict(d, "s.toml").delay_model()
     assert (bus.jitter_fraction, bus.drift_ppm, bus.traffic_seed) == (0.1, 20.0, 7)
+    # the default is the scenario's seed, so any seed a scenario takes is a traffic seed
+    big = json.loads(json.dumps(d))
+    big["delay"]["traffic_seed"] = 2**63 - 1
+    assert Scenario.from_dict(big, "s.toml").delay_model().traffic_seed == 2**63 - 1
     for key, value in (("drift_ppm", 2000.0), ("jitter_fraction", -0.1), ("traffic_seed", -3),
                        ("traffic_seed", 1.5)):
         bad = json.loads(json.dumps(d))

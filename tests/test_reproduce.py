@@ -35,6 +35,22 @@ def test_integral_metrics_on_an_exponential():
     assert metrics.gap_fluctuation_percent(lost) == math.inf
 
 
+def test_control_effort_takes_the_runs_coil_resistance():
+    """The default R is the run's plant's (its description in ``meta``), else Table 1's;
+    an explicit R wins, a bad one is refused."""
+    params = mc.ElectromagnetParams(coil_resistance_ohm=0.84)
+    run = mc.simulate("pd", mc.PlantModel(params=params), duration_s=0.02, delay=1e-3)
+    assert run.meta["plant"]["params"]["coil_resistance_ohm"] == 0.84
+    i2 = float(np.trapezoid(run.current**2, run.time))
+    assert metrics.control_effort(run) == pytest.approx(0.84 * i2, rel=1e-12)
+    assert metrics.control_effort(run, 0.42) == pytest.approx(0.42 * i2, rel=1e-12)
+    t = np.linspace(0.0, 1.0, 101)
+    bare = make_result(t, np.full_like(t, 0.0085), 0.0085, current=np.full_like(t, 2.0))
+    assert metrics.control_effort(bare) == pytest.approx(metrics.TABLE1_RESISTANCE_OHM * 4.0)
+    with pytest.raises(mc.ParameterError, match="resistance_ohm"):
+        metrics.control_effort(bare, -1.0)
+
+
 def test_verdict_rules():
     assert verdict(2.10, 2.3) == "yes" and verdict(2.10, 3.0) == "partly"
     assert verdict(2.10, 4.0) == "no" and verdict(2.10, math.inf) == "no"

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from .engine.result import SimulationResult
+from .errors import check_positive
 
 __all__ = [
     "performance_metrics",
@@ -463,21 +464,40 @@ def rms_current(result: SimulationResult) -> float:
     return math.sqrt(_integral(result.time, result.current**2) / span) if span > 0 else 0.0
 
 
-def control_effort(result: SimulationResult, resistance_ohm: float = 0.420) -> float:
-    """Energy dissipated in the coil, integral of R i^2 dt [J] (default Table 1's R).
+#: the coil resistance [ohm] of Table 1: :func:`control_effort`'s when a run's metadata
+#: does not name its plant's
+TABLE1_RESISTANCE_OHM = 0.420
+
+
+def control_effort(result: SimulationResult, resistance_ohm: float | None = None) -> float:
+    """Energy dissipated in the coil, integral of R i^2 dt [J].
 
     Parameters
     ----------
     result : SimulationResult
         One run (a single levitation point, see :meth:`SimulationResult.point`).
     resistance_ohm : float, optional
-        Coil resistance [ohm]; default 0.420 (Table 1), not taken from the run's plant.
+        Coil resistance [ohm] (> 0). Default: the run's plant's
+        (``meta["plant"]["params"]["coil_resistance_ohm"]``), or Table 1's 0.420 where
+        the metadata has none (a result saved before plants recorded it, a plant
+        without that parameter).
 
     Returns
     -------
     float
         Dissipated energy [J].
+
+    Raises
+    ------
+    ParameterError
+        For a resistance that is not a positive finite number.
     """
+    if resistance_ohm is None:
+        plant = result.meta.get("plant")
+        params = plant.get("params") if isinstance(plant, dict) else None
+        resistance_ohm = params.get("coil_resistance_ohm", TABLE1_RESISTANCE_OHM) \
+            if isinstance(params, dict) else TABLE1_RESISTANCE_OHM
+    resistance_ohm = check_positive("resistance_ohm", resistance_ohm, "ohm")
     return resistance_ohm * _integral(result.time, result.current**2)
 
 

@@ -58,7 +58,7 @@ _NUM = (int, float)
 #: the CAN background traffic's keys of a ``[delay]`` table (magnet and guideway scenarios)
 CAN_TRAFFIC_KEYS: dict[str, Any] = {
     "jitter_fraction": (_NUM, (0.0, 0.5)), "drift_ppm": (_NUM, (0.0, 1000.0)),
-    "traffic_seed": (int, (0, 2**32 - 1)),
+    "traffic_seed": (int, (0, 2**63 - 1)),  # the scenario seed's range: its default
 }
 # key -> (types, (lo, hi) or None)
 _SCHEMA: dict[str, Any] = {

@@ -48,7 +48,7 @@ exceeds its weight plus any downward disturbance.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Literal
 
 import numpy as np
@@ -625,12 +625,22 @@ class PlantModel(PlantPlug):
         -------
         dict
             The input model, points, ``mass_kg`` and ``mass_offset_kg`` [kg],
-            ``current_limit_A`` [A], ``rail_gap_m`` [m], the inductance model, the
+            ``current_limit_A`` [A], ``rail_gap_m``, ``skid_gap_m`` and
+            ``liftoff_margin_m`` [m], every electromagnet parameter (``params``: the
+            fields of :class:`ElectromagnetParams`, in their units), the input models'
+            settings (``current_lag_s`` [s] of ``"current_lag"``,
+            ``chopper_gain_V_per_A`` [V/A] and ``voltage_limit_V`` [V] of
+            ``"voltage"``; each given whatever the input), the inductance model, the
             disturbance's fields and the state-delay term.
         """
         return {"input": self.input, "points": self.points, "mass_kg": self.params.mass_kg,
                 "mass_offset_kg": self.mass_offset_kg, "current_limit_A": self.current_limit_A,
-                "rail_gap_m": self.rail_gap_m,
+                "rail_gap_m": self.rail_gap_m, "skid_gap_m": self.skid_gap_m,
+                "liftoff_margin_m": self.liftoff_margin_m,
+                "params": asdict(self.params),
+                "current_lag_s": self.current_lag_s,
+                "chopper_gain_V_per_A": self.chopper_gain_V_per_A,
+                "voltage_limit_V": self.voltage_limit_V,
                 "inductance_model": "L(x) = mu0 N^2 A / (2 x), Eq. 6",
                 "disturbance": vars(self.disturbance).copy(),
                 "state_delay": {"a2": self.state_delay.a2, "tau_s": self.state_delay.tau_s,

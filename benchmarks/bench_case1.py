@@ -1,6 +1,6 @@
 """The paper's case 1 against the simple run, one 5 s run each, and what each part costs.
 
-``.venv/bin/python benchmarks/bench_case1.py [--reps 9] [--batch N]``
+``.venv/bin/python benchmarks/bench_case1.py [--reps 9] [--batch N] [--processes K]``
 
 Every variant is the ``case1`` scenario's run (5 s, dt = 10 us, 10 kHz, from the skids)
 through ``simulate_batch([spec])``, changed one part at a time:
@@ -17,13 +17,22 @@ targets: case 1 at most 1.5x the PD run; the A2 term adds at most 20 % to a run.
 1000 .. 1000 + N - 1, so that every run draws its own bus): wall time over N, the
 batch's chunks running on every numba thread (so not comparable with the single-run
 figures; take N of some hundreds, so that each chunk holds many runs).
+
+A single run's times move by up to 20 % from one process to the next on the same
+compiled code (measured here: the same kernel ran the plain PD run in 37 ms in one
+process and in 47-48 ms in the next two), so one process's ratio can mislead.
+``--processes K`` runs the whole measurement in K fresh processes, one after the
+other, and prints each one's ratios and their median and range.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import statistics
+import subprocess
+import sys
 import time
 
 import numba
@@ -57,9 +66,15 @@ def main() -> None:
     ap.add_argument("--reps", type=int, default=9, help="rounds (default 9)")
     ap.add_argument("--batch", type=int, default=1,
                     help="runs per variant, one simulate_batch call (default 1)")
+    ap.add_argument("--processes", type=int, default=1,
+                    help="repeat the measurement in this many fresh processes (default 1)")
+    ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)  # (a child's)
     args = ap.parse_args()
-    if args.reps < 1 or args.batch < 1:
-        ap.error(f"--reps and --batch must be >= 1, got {args.reps} and {args.batch}")
+    if args.reps < 1 or args.batch < 1 or args.processes < 1:
+        ap.error(f"--reps, --batch and --processes must be >= 1, got {args.reps}, "
+                 f"{args.batch} and {args.processes}")
+    if args.processes > 1:
+        return _in_processes(args)
     specs, grid = variants()
     n = args.batch
     runs = {k: [s] if n == 1 else [dataclasses.replace(s, seed=1000 + i) for i in range(n)]
@@ -75,6 +90,9 @@ def main() -> None:
             bad = [r.status for r in res if r.status != "completed"]
             assert not bad, (k, bad)
     med = {k: statistics.median(v) for k, v in times.items()}
+    if args.json:
+        print(json.dumps(med))
+        return
     ref = med["pd const"]
     what = "one 5 s run each" if n == 1 else \
         f"batches of {n} runs of 5 s on {numba.get_num_threads()} threads, wall time / {n}"
@@ -84,6 +102,32 @@ def main() -> None:
     print(f"A2 term: +{(med['pd +A2'] / ref - 1) * 100:.0f} % on PD, "
           f"+{(med['arc +A2'] / med['arc const'] - 1) * 100:.0f} % on ARC (target <= 20 %)")
     print(f"case1 / pd const = {med['case1'] / ref:.2f} (target <= 1.5)")
+
+
+def _ratios(med: dict[str, float]) -> dict[str, float]:
+    ref = med["pd const"]
+    return {"case1 / pd const": med["case1"] / ref, "A2 on PD": med["pd +A2"] / ref - 1,
+            "A2 on ARC": med["arc +A2"] / med["arc const"] - 1}
+
+
+def _in_processes(args: argparse.Namespace) -> None:
+    """The measurement in ``args.processes`` fresh processes, one after the other."""
+    cmd = [sys.executable, __file__, "--reps", str(args.reps), "--batch", str(args.batch),
+           "--json"]
+    meds = []
+    for k in range(args.processes):
+        out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+        meds.append(json.loads(out.strip().splitlines()[-1]))
+        r = _ratios(meds[-1])
+        print(f"process {k + 1}: pd const {meds[-1]['pd const'] * 1e3:.1f} ms, case1 / pd "
+              f"{r['case1 / pd const']:.2f}, A2 +{r['A2 on PD'] * 100:.0f} % on PD, "
+              f"+{r['A2 on ARC'] * 100:.0f} % on ARC", flush=True)
+    for name, target, pct in (("case1 / pd const", "<= 1.5", False),
+                              ("A2 on PD", "<= +20 %", True), ("A2 on ARC", "<= +20 %", True)):
+        v = sorted(_ratios(m)[name] for m in meds)
+        f = (lambda x: f"+{x * 100:.0f} %") if pct else (lambda x: f"{x:.2f}")
+        print(f"{name}: median {f(statistics.median(v))}, range {f(v[0])} .. {f(v[-1])} over "
+              f"{len(v)} processes (target {target})")
 
 
 if __name__ == "__main__":

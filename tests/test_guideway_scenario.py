@@ -51,7 +51,7 @@ def test_shipped_guideway_scenarios_load_and_build_what_the_api_builds():
     ({"irregularity": {"scale": 2.0}}, "level 'none' takes no other keys"),
     ({"delay": {"model": "can", "jitter_fraction": 0.6}}, "delay.jitter_fraction"),
     ({"delay": {"model": "can", "drift_ppm": -1.0}}, "delay.drift_ppm"),
-    ({"delay": {"model": "can", "traffic_seed": 2**32}}, "delay.traffic_seed"),
+    ({"delay": {"model": "can", "traffic_seed": 2**63}}, "delay.traffic_seed"),
     ({"delay": {"model": "constant", "drift_ppm": 5.0}}, "does not take"),
     ({"run": {"speed_m_s": 500.0}}, "run.speed_m_s"),
     ({"run": {"spans": 2}, "controller": {"velocity": "gap"}}, "velocity='gap'"),

@@ -168,11 +168,15 @@ def test_a_drawn_traffic_seed_gives_each_run_its_own_background_and_keeps_the_bu
         assert sw.build_from(sw.draw(0)).delay.messages(1e-3)[1] != \
             sw.build_from(sw.draw(next(k for k in range(60) if sw.draw(k)["traffic_seed"]
                                        != sw.draw(0)["traffic_seed"]))).delay.messages(1e-3)[1]
-    top = 2**32 - 1  # the largest seed the schema allows
+    top = 2**63 - 1  # the largest seed the schema allows (an exact bound: not a float's)
     sw = Sweep.from_dict({"name": "ts", "scenario": "case1", "runs": 3,
                           "params": {"traffic_seed": {"dist": "integers", "low": top - 1,
                                                       "high": top}}})
     assert {sw.draw(k)["traffic_seed"] for k in range(40)} == {top - 1, top}
+    with pytest.raises(SweepError, match="outside the allowed"):
+        Sweep.from_dict({"name": "ts", "scenario": "case1", "runs": 3,
+                         "params": {"traffic_seed": {"dist": "integers", "low": 0,
+                                                     "high": top + 1}}})
 
 
 def test_load_sweep_from_file(tmp_path):

@@ -126,9 +126,12 @@ def _number(path: str, key: str, v: Any, lo: float, hi: float, *, integer: bool 
 
 def _support(spec: dict[str, Any]) -> tuple[float, float] | None:
     """Smallest and largest value a distribution draws (normal: within 6 std), or None
-    for a non-numeric choice or constant."""
+    for a non-numeric choice or constant. Integers stay integers (compared exactly with
+    a range's bounds: ``float(2**63 - 1)`` is ``2**63``)."""
     d = spec["dist"]
-    if d in ("uniform", "loguniform", "integers"):
+    if d == "integers":
+        return spec["low"], spec["high"]
+    if d in ("uniform", "loguniform"):
         return float(spec["low"]), float(spec["high"])
     if d == "normal":
         m, sd = float(spec["mean"]), float(spec["std"])
@@ -136,6 +139,8 @@ def _support(spec: dict[str, Any]) -> tuple[float, float] | None:
                 min(spec.get("max", math.inf), m + _NORMAL_SIGMAS * sd))
     vals = spec["values"] if d == "choice" else [spec["value"]] if d == "constant" else []
     if vals and all(_is_number(v) for v in vals):
+        if all(isinstance(v, int) for v in vals):
+            return min(vals), max(vals)
         return float(min(vals)), float(max(vals))
     return None
 

@@ -31,6 +31,7 @@ from maglev_control.bench import (
     run_bench,
 )
 from maglev_control.bench.link import Codec, Unwrapper, resolve_channel
+from maglev_control.bench.result import STALL_WARN_S
 
 # ---- emulator -----------------------------------------------------------------------
 
@@ -225,16 +226,33 @@ def _check_levitates(res, duration):
         assert os.path.exists(res.files[name]), name
 
 
+def _stalled(res):
+    """The nodes' own record of being held off the CPU for STALL_WARN_S or more."""
+    return {n: st for n, st in res.timing.get("stalls", {}).items()
+            if (st.get("max_s") or 0.0) >= STALL_WARN_S}
+
+
 def test_bench_over_the_virtual_bus_levitates_and_replays(tmp_path):
-    res = _bench(BenchConfig(controller="pd", duration_s=2.0), tmp_path, "completed")
-    _check_levitates(res, 2.0)
+    """The recorded trace replays offline and the trajectories agree closely. A run whose
+    replay strays *and* whose nodes recorded being held off the CPU is repeated once (a
+    fresh-clone CI run with two suites on 2 cores once strayed 26 % of the lift in the
+    lift's transient); a second miss, or a miss without a recorded stall, fails."""
+    for attempt in (1, 2):
+        res = _bench(BenchConfig(controller="pd", duration_s=2.0), tmp_path / f"a{attempt}",
+                     "completed")
+        _check_levitates(res, 2.0)
+        off = replay_offline(res)
+        cmp = compare_offline(res, off, settle_after_s=1.0)
+        close = (off.status == "completed" and cmp["gap_rms_diff_after_settle_um"] < 20.0
+                 and cmp["gap_max_diff_pct_of_lift"] < 10.0)
+        if close or attempt == 2 or not _stalled(res):
+            break
+        print(f"repeating once: the replay strayed ({cmp}) after recorded stalls "
+              f"{_stalled(res)}")
     tmp_path = Path(res.files["summary_json"]).parent
-    # the recorded trace replays offline; the trajectories agree closely
-    off = replay_offline(res)
-    cmp = compare_offline(res, off, settle_after_s=1.0)
     assert off.status == "completed"
-    assert cmp["gap_rms_diff_after_settle_um"] < 20.0
-    assert cmp["gap_max_diff_pct_of_lift"] < 10.0
+    assert cmp["gap_rms_diff_after_settle_um"] < 20.0, (cmp, _stalled(res))
+    assert cmp["gap_max_diff_pct_of_lift"] < 10.0, (cmp, _stalled(res))
     # ... also from the files alone: the raw logs and the CSV trace
     again = assemble(tmp_path / "raw")
     np.testing.assert_array_equal(again.run.gap, res.run.gap)

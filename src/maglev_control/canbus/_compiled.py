@@ -7,9 +7,10 @@ per simulation run: some 13 000 frames per 5 s). What is written again, and how 
 kept equal (``tests/test_canbus.py`` compares every log of both, bit for bit, over
 buffers, sporadic traffic, jitter, drift and bit errors):
 
-* the heap: five parallel arrays ordered by ``(time, kind, sequence)`` as the tuples
-  ``(t, kind, seq, k, inst)`` of the reference are (``seq`` is unique, so ``k`` and
-  ``inst`` never decide);
+* the heap: three parallel arrays, the time, ``kind << 56 | seq`` and ``(k + 1) << 40 |
+  row``, ordered by the first two as the tuples ``(t, kind, seq, k, inst)`` of the
+  reference are (``seq`` is unique, so ``k`` and ``inst`` never decide), sifted through
+  a hole (measured with the frame length below, 90 % load: 380 -> 248 ns a frame);
 * the random draws: numba's ``np.random.Generator`` methods give NumPy's streams (checked
   for ``uniform``, ``exponential``, ``random``, scalar ``integers``, ``uint8`` arrays and
   ``normal``), called in the reference's order on the generator the reference makes;
@@ -17,9 +18,10 @@ buffers, sporadic traffic, jitter, drift and bit errors):
   ``CurrentCommand`` of the shipped ``maglev.dbc``) encoded here as cantools does (scale,
   round half to even, little-endian signals) from the same normal draws. A message with
   any other payload function runs on the reference (:meth:`CanBus.run` decides);
-* the stuffed length: header, data and CRC-15 fed bit by bit through the CRC register and
-  the stuff counter at once (no bit array: the frame-length function of :mod:`.frames`
-  allocates one per call).
+* the stuffed length: the header fed bit by bit through the CRC register and the stuff
+  counter at once, once per message (it is the same for every instance), then each
+  instance's data bytes and its CRC sequence through tables (no bit array: the
+  frame-length function of :mod:`.frames` allocates one per call).
 
 Instances live in one flat log in the order they are activated (a row per instance; its
 number within its message in ``num``); events carry the row.
@@ -70,30 +72,32 @@ def _feed(st, value, width, crc_on):
 
 def _tables():
     """CRC-15 of a byte fed MSB first into a zero register, and the stuff counter's step
-    over a byte from each state (last bit, run length 0..5): ``(stuffed << 8) | (value <<
-    4) | length`` after the byte. Built with :func:`_feed` itself, bit by bit."""
+    over 8 (and over 7) bits from each state (last bit, run length 0..5): ``(stuffed <<
+    8) | (value << 4) | length`` after them. Built with :func:`_feed` itself, bit by
+    bit."""
     crc = np.zeros(256, np.int64)
     stuff = np.zeros((2, 6, 256), np.int64)
+    stuff7 = np.zeros((2, 6, 128), np.int64)
     for v in range(256):
         crc[v] = _feed.py_func((0, -1, 0, 0), v, 8, True)[0]
         for rv in range(2):
             for rl in range(6):
-                _c, nv, nl, ns = _feed.py_func((0, rv if rl else -1, rl, 0), v, 8, False)
-                stuff[rv, rl, v] = (ns << 8) | (nv << 4) | nl
-    return crc, stuff
+                for width, table in ((8, stuff), (7, stuff7)):
+                    if v < 1 << width:
+                        _c, nv, nl, ns = _feed.py_func((0, rv if rl else -1, rl, 0), v, width,
+                                                       False)
+                        table[rv, rl, v] = (ns << 8) | (nv << 4) | nl
+    return crc, stuff, stuff7
 
 
-_CRC_T, _STUFF_T = _tables()
+_CRC_T, _STUFF_T, _STUFF7_T = _tables()
 
 
 @njit(**_J)
-def body_bits(can_id, extended, word, n):
-    """Stuffed SOF..CRC bits of a data frame whose ``n`` data bytes are ``word``'s bytes
-    0 .. n-1 (byte 0 first on the bus); equals ``frames._stuffed_body_bits_jit``. The
-    header and the CRC sequence go bit by bit, the data bytes through two tables (CRC and
-    stuff counter: bit by bit over the data the frame length cost about 480 ns, most of
-    the bus's time). Scalars only: an array argument brought reference counting into the
-    bus loop."""
+def header_state(can_id, extended, n):
+    """The CRC register and stuff counter after a data frame's SOF..DLC (``n`` data
+    bytes), and the header's unstuffed bits: ``(crc, run_value, run_length, stuffed,
+    bits)``. The same for every instance of a message, so the bus computes it once."""
     st = (0, -1, 0, 0)
     st = _feed(st, 0, 1, True)  # SOF
     if extended:
@@ -106,18 +110,40 @@ def body_bits(can_id, extended, word, n):
         nbits = 1 + 11
     st = _feed(st, 0, 3, True)  # RTR, (r1,) r0 / RTR, IDE, r0
     st = _feed(st, n, 4, True)  # DLC
-    nbits += 3 + 4
-    crc, rv, rl, stuffed = st
+    return st[0], st[1], st[2], st[3], nbits + 3 + 4
+
+
+@njit(**_J)
+def _stuff_step(table, rv, rl, v):
+    e = table[max(rv, 0), rl, v]
+    return (e >> 4) & 0xF, e & 0xF, e >> 8
+
+
+@njit(**_J)
+def data_bits(crc, rv, rl, stuffed, hbits, word, n):
+    """Stuffed SOF..CRC bits of a frame from its header's state (:func:`header_state`)
+    and ``n`` data bytes, ``word``'s bytes 0 .. n-1 (byte 0 first on the bus): the bytes
+    and the CRC sequence through the tables (CRC register, stuff counter)."""
     for b in range(n):
         v = np.int64((word >> np.uint64(8 * b)) & np.uint64(0xFF))
         crc = ((crc << 8) & 0x7FFF) ^ _CRC_T[((crc >> 7) ^ v) & 0xFF]
-        e = _STUFF_T[max(rv, 0), rl, v]
-        stuffed += e >> 8
-        rv = (e >> 4) & 0xF
-        rl = e & 0xF
-    nbits += 8 * n
-    st = _feed((crc, rv, rl, stuffed), crc, 15, False)  # the CRC sequence itself
-    return nbits + 15 + st[3]
+        rv, rl, s = _stuff_step(_STUFF_T, rv, rl, v)
+        stuffed += s
+    rv, rl, s = _stuff_step(_STUFF7_T, rv, rl, crc >> 8)  # the CRC sequence: 7 bits, 8 bits
+    stuffed += s
+    rv, rl, s = _stuff_step(_STUFF_T, rv, rl, crc & 0xFF)
+    return hbits + 8 * n + 15 + stuffed + s
+
+
+@njit(**_J)
+def body_bits(can_id, extended, word, n):
+    """Stuffed SOF..CRC bits of a data frame whose ``n`` data bytes are ``word``'s bytes
+    0 .. n-1 (byte 0 first on the bus); equals ``frames._stuffed_body_bits_jit``. The
+    header bit by bit, the data bytes and the CRC sequence through tables (bit by bit
+    over the data the frame length cost about 480 ns, most of the bus's time). Scalars
+    only: an array argument brought reference counting into the bus loop."""
+    crc, rv, rl, stuffed, hbits = header_state(can_id, extended, n)
+    return data_bits(crc, rv, rl, stuffed, hbits, word, n)
 
 
 # ---- the loop's DBC frames --------------------------------------------------------------
@@ -209,12 +235,17 @@ def run_bus(ids, ext, nbytes, period, phase, jitter, drift, sporadic, overwrite,
     q_head = np.zeros(M, np.int64)
     q_n = np.zeros(M, np.int64)
     counters = np.zeros(M, np.int64)
+    h_crc = np.empty(M, np.int64)  # each message's header, fed once
+    h_rv = np.empty(M, np.int64)
+    h_rl = np.empty(M, np.int64)
+    h_st = np.empty(M, np.int64)
+    h_bits = np.empty(M, np.int64)
+    for k in range(M):
+        h_crc[k], h_rv[k], h_rl[k], h_st[k], h_bits[k] = header_state(ids[k], ext[k], nbytes[k])
     hc = cap_heap
     H = np.empty(hc)
     HK = np.empty(hc, np.int64)
-    HS = np.empty(hc, np.int64)
-    HM = np.empty(hc, np.int64)
-    HI = np.empty(hc, np.int64)
+    HP = np.empty(hc, np.int64)
     n = 0
     seq = 0
     # the events an iteration schedules (at most two), pushed at its end
@@ -239,60 +270,56 @@ def run_bus(ids, ext, nbytes, period, phase, jitter, drift, sporadic, overwrite,
         if n + n_new > H.shape[0]:  # out of room: the caller runs again with more
             return _overflow(L_msg, L_num, L_act, L_rel, L_start, L_recv, L_lost, L_retx)
         for e in range(n_new):
-            H[n] = e_t[e]
-            HK[n] = e_kind[e]
-            HS[n] = seq
-            HM[n] = e_k[e]
-            HI[n] = e_row[e]
+            ht = e_t[e]
+            hk = (e_kind[e] << 56) | seq
+            hp = ((e_k[e] + 1) << 40) | e_row[e]
             seq += 1
             c = n
             n += 1
-            while c > 0:
+            while c > 0:  # sift up: move the parents down, the new event into the hole
                 p = (c - 1) >> 1
-                if H[c] < H[p] or (H[c] == H[p] and (HK[c] < HK[p] or (
-                        HK[c] == HK[p] and HS[c] < HS[p]))):
-                    H[c], H[p] = H[p], H[c]
-                    HK[c], HK[p] = HK[p], HK[c]
-                    HS[c], HS[p] = HS[p], HS[c]
-                    HM[c], HM[p] = HM[p], HM[c]
-                    HI[c], HI[p] = HI[p], HI[c]
+                if ht < H[p] or (ht == H[p] and hk < HK[p]):
+                    H[c] = H[p]
+                    HK[c] = HK[p]
+                    HP[c] = HP[p]
                     c = p
                 else:
                     break
+            H[c] = ht
+            HK[c] = hk
+            HP[c] = hp
         n_new = 0
         if n == 0:
             break
         # pop the earliest
         t = H[0]
-        kind = HK[0]
-        k = HM[0]
-        row = HI[0]
+        kind = HK[0] >> 56
+        k = (HP[0] >> 40) - 1
+        row = HP[0] & ((1 << 40) - 1)
         n -= 1
-        H[0] = H[n]
-        HK[0] = HK[n]
-        HS[0] = HS[n]
-        HM[0] = HM[n]
-        HI[0] = HI[n]
+        ht = H[n]
+        hk = HK[n]
+        hp = HP[n]
         c = 0
-        while True:
+        while True:  # sift the last event down from the root's hole
             a = 2 * c + 1
             if a >= n:
                 break
             b = a + 1
             m = a
-            if b < n and (H[b] < H[a] or (H[b] == H[a] and (HK[b] < HK[a] or (
-                    HK[b] == HK[a] and HS[b] < HS[a])))):
+            if b < n and (H[b] < H[a] or (H[b] == H[a] and HK[b] < HK[a])):
                 m = b
-            if H[m] < H[c] or (H[m] == H[c] and (HK[m] < HK[c] or (
-                    HK[m] == HK[c] and HS[m] < HS[c]))):
-                H[m], H[c] = H[c], H[m]
-                HK[m], HK[c] = HK[c], HK[m]
-                HS[m], HS[c] = HS[c], HS[m]
-                HM[m], HM[c] = HM[c], HM[m]
-                HI[m], HI[c] = HI[c], HI[m]
+            if H[m] < ht or (H[m] == ht and HK[m] < hk):
+                H[c] = H[m]
+                HK[c] = HK[m]
+                HP[c] = HP[m]
                 c = m
             else:
                 break
+        if n > 0:
+            H[c] = ht
+            HK[c] = hk
+            HP[c] = hp
         if t > duration:
             break
         if kind == 0:  # activation: the sample, the release after its jitter
@@ -325,8 +352,8 @@ def run_bus(ids, ext, nbytes, period, phase, jitter, drift, sporadic, overwrite,
             n_new = 2
         elif kind == 1:  # release into the transmit buffer
             L_rel[row] = t
-            body = body_bits(ids[k], ext[k], payload_word(pay[k], nbytes[k], L_num[row], rng),
-                             nbytes[k])
+            body = data_bits(h_crc[k], h_rv[k], h_rl[k], h_st[k], h_bits[k],
+                             payload_word(pay[k], nbytes[k], L_num[row], rng), nbytes[k])
             offered += (body + _TAIL_NO_IFS + _IFS) * bit_t
             if overwrite[k]:
                 if q_n[k] > 0:

@@ -185,6 +185,71 @@ def test_the_fast_step_is_the_generic_one_bit_for_bit():
                 assert all(r.status in ("skid_contact", "rail_contact") for r in a)
 
 
+def test_a_batch_steps_the_fast_runs_across_runs_bit_for_bit():
+    """A batch runs the fast step vectorised across its runs; every run of a batch (one
+    chunk, so the vector loop and its remainder both run) equals the same run alone
+    (the scalar step) to the bit: a chunk of flexible runs only (the unmasked loop), and
+    a mixed chunk (the masked loops): flexible, rigid and generic-step runs, some too
+    weak to hold the unit, so that they end inside the batch while the others go on."""
+    from maglev_control.plants import _girder as G
+
+    grid = TimeGrid(duration_s=0.3, dt_s=1e-5, controller_rate_Hz=1e4)
+    hold = CASE.with_(k_I_V_A=80.0)
+    weak = CASE.with_(k_I_V_A=80.0, k_p_A_m=100.0)
+
+    def spec(case, k, **kw):
+        plant = GirderPlant(case, **kw)
+        x0 = plant.initial_state()
+        x0[0] += 1e-4 * (1 + k % 3) * (-1) ** k
+        x0[7] += 1e-6 * k
+        return RunSpec(controller=current_pd_for(case), plant=plant,
+                       initial_state=plant.check_initial_state(x0),
+                       delay=5e-5 * (k % 4))
+
+    flex_only = [spec(hold, k) for k in range(9)]
+    mixed = [spec(hold, 0), spec(weak, 1), spec(hold, 2, flexible=False),
+             RunSpec(controller=current_pd_for(hold), plant=_generic(GirderPlant(hold)),
+                     delay=1e-4),
+             spec(weak, 4, flexible=False), spec(hold, 5), spec(hold, 6, flexible=False),
+             spec(weak, 7), spec(hold, 8), spec(hold, 9, flexible=False), spec(hold, 10)]
+    flags = [s.plant.pack()[G.FAST] for s in mixed]
+    assert flags.count(G.FAST_FLEX) == 6 and flags.count(G.FAST_RIGID) == 4
+    assert flags.count(0.0) == 1
+    for specs in (flex_only, mixed):
+        batch = simulate_batch(specs, grid, chunk=len(specs))
+        for s, rb in zip(specs, batch, strict=True):
+            ra = simulate_batch([s], grid)[0]
+            assert ra.status == rb.status and ra.t_end == rb.t_end
+            assert np.array_equal(ra.states, rb.states, equal_nan=True)
+            assert np.array_equal(ra.command, rb.command)
+        ended = [r.status for r in batch if r.status != "completed"]
+        assert len(ended) == (0 if specs is flex_only else 3), ended
+
+
+def test_the_fast_steps_batch_loop_is_compiled_vectorised():
+    """The fast step's batch loop is compiled with noalias pointer arguments and LLVM
+    vectorises it (a ``vector.body``): without noalias it needs more run-time overlap
+    checks than LLVM allows and stays scalar (a fresh compile of the same function,
+    not the cached one, whose IR cannot be inspected)."""
+    from numba import jit
+
+    from maglev_control.plants import _girder as G
+
+    plant = GirderPlant(CASE)
+    S = np.zeros((plant.n_srows, 8))
+    Q = np.zeros((plant.n_q, 8))
+    Q[0] = 1.0  # live
+    Q[1 + G.FAST] = G.FAST_RIGID
+    rows = tuple(S[a] for a in range(28))
+    for fn in (G._lanes_flex, G._lanes_rigid_masked):
+        fresh = jit(**{**G._LANES, "cache": False})(fn.py_func)
+        assert fresh(1e-5, rows, Q) == 16  # zero gaps: both points of all 8 runs flag
+        ir = next(iter(fresh.inspect_llvm().values()))
+        head = ir[ir.index("define"):]
+        assert "ptr noalias" in head[:head.index("{")]
+        assert "vector.body" in ir, fn
+
+
 def test_the_fast_step_is_taken_only_where_it_holds():
     from maglev_control.guideway.irregularity import synthesize
     from maglev_control.plants import _girder as G

@@ -40,14 +40,16 @@ Lanes (one column per run)::
 Any number of modes, spans, points and degrees of freedom runs through one compiled
 generic step (loops over the rows). The two-point unit at rest on one span of two modes
 (flag ``FAST``, set by the Python half) runs a second one on scalars: the same
-arithmetic in the same order, so the same bits, at a third of the cost.
+arithmetic in the same order, so the same bits, at a third of the cost; a batch runs
+that step vectorised across its runs (:func:`step_lanes`).
 """
 
 from __future__ import annotations
 
 import math
 
-from numba import njit
+from numba import jit, njit
+from numba.core.compiler import Compiler
 
 from ..engine import _layout as EL
 
@@ -69,6 +71,25 @@ _JIT = dict(cache=True, error_model="numpy", inline="always")
 # kernel phase: inlined, the right-hand side's copies made the engine's cold compile
 # 6.5 instead of about 2 minutes
 _CALL = dict(cache=True, error_model="numpy", _nrt=False)  # no refcounting per call
+
+
+class _NoAliasCompiler(Compiler):
+    """numba's own pipeline, with every pointer argument of the compiled function marked
+    ``noalias`` (the flag numba sets for its gufunc kernels). A loop over runs that
+    writes the fast step's 28 lane rows then vectorises with no run-time overlap
+    checks: LLVM wanted 1638 of them (28 written rows against each other and against
+    45 rows of constants), over its limit of 128, and with the limit raised the
+    checks cost so much that it entered the vector loop only from about 70 runs."""
+
+    def define_pipelines(self):
+        self.state.flags.noalias = True
+        return super().define_pipelines()
+
+
+# the fast step's batch loops: every pointer argument is a distinct array (the 28 lane
+# rows are passed as 28 views, Q only read), which is what noalias promises
+_LANES = dict(nopython=True, cache=True, error_model="numpy", _nrt=False,
+              pipeline_class=_NoAliasCompiler)
 
 
 @njit(**_JIT)
@@ -568,6 +589,142 @@ def _step_any(dt, S, Q, r):
     return _step_run(dt, S, Q, r)
 
 
+# ---- the fast step across a batch's runs ----------------------------------------------
+# The same scalar functions in a loop over runs, the runs' 28 rows passed as views to a
+# function whose pointer arguments are noalias (_NoAliasCompiler): LLVM vectorises the
+# loop across runs (4 runs to a vector with AVX2), and each run's arithmetic is still
+# the scalar step's, so its bits are (tested against runs alone). Measured on the step
+# alone, 125 runs: 126 -> 32 ns a step and run (all of a chunk's runs fast), 48 where
+# some runs are masked out (ended, or on another step); the scalar loop over the same
+# views, without noalias: 106.
+
+
+@njit(**_JIT)
+def _rows28(S):
+    """The fast step's lane rows as views: the 14 states, then their first stage."""
+    return (S[0], S[1], S[2], S[3], S[4], S[5], S[6], S[7], S[8], S[9], S[10], S[11],
+            S[12], S[13], S[14], S[15], S[16], S[17], S[18], S[19], S[20], S[21], S[22],
+            S[23], S[24], S[25], S[26], S[27])
+
+
+@njit(**_JIT)
+def _at(V, r):
+    """Run ``r``'s values in the 14 row views ``V``."""
+    return (V[0][r], V[1][r], V[2][r], V[3][r], V[4][r], V[5][r], V[6][r], V[7][r],
+            V[8][r], V[9][r], V[10][r], V[11][r], V[12][r], V[13][r])
+
+
+@njit(**_JIT)
+def _put(V, r, m, y):
+    """Store ``y`` into run ``r`` of the 14 row views ``V`` where ``m``; elsewhere the
+    rows keep what they hold (a select, not a branch: the loop stays vectorised; the
+    indices are constants: a tuple indexed at run time is a switch)."""
+    V[0][r] = y[0] if m else V[0][r]
+    V[1][r] = y[1] if m else V[1][r]
+    V[2][r] = y[2] if m else V[2][r]
+    V[3][r] = y[3] if m else V[3][r]
+    V[4][r] = y[4] if m else V[4][r]
+    V[5][r] = y[5] if m else V[5][r]
+    V[6][r] = y[6] if m else V[6][r]
+    V[7][r] = y[7] if m else V[7][r]
+    V[8][r] = y[8] if m else V[8][r]
+    V[9][r] = y[9] if m else V[9][r]
+    V[10][r] = y[10] if m else V[10][r]
+    V[11][r] = y[11] if m else V[11][r]
+    V[12][r] = y[12] if m else V[12][r]
+    V[13][r] = y[13] if m else V[13][r]
+
+
+@njit(**_JIT)
+def _step_rows(flex, masked, want, dt, X, Q):
+    """The fast step of every run of the chunk (``masked``: only the live runs whose
+    flag is ``want``); returns the points that flagged an event."""
+    xs = X[:14]
+    es = X[14:]
+    live = Q[EL.Q_LIVE]
+    fast = Q[1 + FAST]
+    n = 0
+    for r in range(X[0].shape[0]):
+        m = (live[r] == 1.0) & (fast[r] == want) if masked else True
+        c = _fast_consts(Q, r)
+        xn, e = _fast_rk4(flex, dt, c, _at(xs, r), _at(es, r))
+        _put(xs, r, m, xn)
+        _put(es, r, m, e)
+        n += _fast_events(c[44], xn[12], xn[13]) if m else 0
+    return n
+
+
+@jit(**_LANES)
+def _lanes_flex(dt, X, Q):
+    return _step_rows(True, False, FAST_FLEX, dt, X, Q)
+
+
+@jit(**_LANES)
+def _lanes_rigid(dt, X, Q):
+    return _step_rows(False, False, FAST_RIGID, dt, X, Q)
+
+
+@jit(**_LANES)
+def _lanes_flex_masked(dt, X, Q):
+    return _step_rows(True, True, FAST_FLEX, dt, X, Q)
+
+
+@jit(**_LANES)
+def _lanes_rigid_masked(dt, X, Q):
+    return _step_rows(False, True, FAST_RIGID, dt, X, Q)
+
+
+@njit(**_JIT)
+def _first_rows(flex, masked, want, X, Q):
+    """The first stage of every run whose flag is ``want`` (all: not ``masked``)."""
+    xs = X[:14]
+    es = X[14:]
+    fast = Q[1 + FAST]
+    for r in range(X[0].shape[0]):
+        e = _fast_rhs(flex, _fast_consts(Q, r), _at(xs, r))
+        _put(es, r, fast[r] == want if masked else True, e)
+
+
+@jit(**_LANES)
+def _first_flex(X, Q):
+    _first_rows(True, False, FAST_FLEX, X, Q)
+
+
+@jit(**_LANES)
+def _first_rigid(X, Q):
+    _first_rows(False, False, FAST_RIGID, X, Q)
+
+
+@jit(**_LANES)
+def _first_flex_masked(X, Q):
+    _first_rows(True, True, FAST_FLEX, X, Q)
+
+
+@jit(**_LANES)
+def _first_rigid_masked(X, Q):
+    _first_rows(False, True, FAST_RIGID, X, Q)
+
+
+@njit(**_JIT)
+def _census(Q, live_only):
+    """How many runs take the fast step on the girder, on rigid ground, and the generic
+    step (``live_only``: count only the live runs)."""
+    nf = 0
+    nr = 0
+    ng = 0
+    for r in range(Q.shape[1]):
+        if live_only and Q[EL.Q_LIVE, r] != 1.0:
+            continue
+        f = Q[1 + FAST, r]
+        if f == FAST_FLEX:
+            nf += 1
+        elif f == FAST_RIGID:
+            nr += 1
+        else:
+            ng += 1
+    return nf, nr, ng
+
+
 @njit(**_CALL)
 def _profile(pp, r, x):
     """The track profile and its slope at ``x`` (cubic Hermite on the table)."""
@@ -720,8 +877,22 @@ def first_stage(v, S, Q, P, r):
 
 @njit(**_JIT)
 def first_stage_lanes(v, S, Q, P):
-    for r in range(S.shape[1]):
-        _first_any(S, Q, r)
+    """The first stage of every run: the fast step's runs vectorised across runs (every
+    run, live or not, as :func:`_first_any` does for one), the others one by one."""
+    R = S.shape[1]
+    nf, nr, ng = _census(Q, False)
+    if nf == R:
+        _first_flex(_rows28(S), Q)
+    elif nr == R:
+        _first_rigid(_rows28(S), Q)
+    else:
+        if nf > 0:
+            _first_flex_masked(_rows28(S), Q)
+        if nr > 0:
+            _first_rigid_masked(_rows28(S), Q)
+        for r in range(R):
+            if Q[1 + FAST, r] == 0.0:
+                _first_any(S, Q, r)
 
 
 @njit(**_JIT)
@@ -731,12 +902,25 @@ def step_one(v, plain, dt, S, Q, P):
 
 @njit(**_JIT)
 def step_lanes(v, plain, dt, S, Q, P):
-    """Every run of the chunk in turn (its rows are columns: lane-major). Not vectorised
-    across runs: LLVM declines the loop of the fast step (28 state rows and 44 rows of
-    constants, each a separate stride from one base), so each run is a scalar step."""
+    """Every live run of the chunk (its rows are columns: lane-major): the fast step's
+    runs vectorised across runs (unmasked where every run of the chunk is live and on
+    the same one), the generic step's one by one."""
+    R = S.shape[1]
+    nf, nr, ng = _census(Q, True)
     n = 0
-    for r in range(S.shape[1]):
-        n += _step_any(dt, S, Q, r)
+    if nf == R:
+        n += _lanes_flex(dt, _rows28(S), Q)
+    elif nr == R:
+        n += _lanes_rigid(dt, _rows28(S), Q)
+    else:
+        if nf > 0:
+            n += _lanes_flex_masked(dt, _rows28(S), Q)
+        if nr > 0:
+            n += _lanes_rigid_masked(dt, _rows28(S), Q)
+        if ng > 0:
+            for r in range(R):
+                if Q[EL.Q_LIVE, r] == 1.0 and Q[1 + FAST, r] == 0.0:
+                    n += _step_run(dt, S, Q, r)
     return n
 
 

@@ -188,9 +188,10 @@ def test_the_fast_step_is_the_generic_one_bit_for_bit():
 def test_a_batch_steps_the_fast_runs_across_runs_bit_for_bit():
     """A batch runs the fast step vectorised across its runs; every run of a batch (one
     chunk, so the vector loop and its remainder both run) equals the same run alone
-    (the scalar step) to the bit: a chunk of flexible runs only (the unmasked loop), and
-    a mixed chunk (the masked loops): flexible, rigid and generic-step runs, some too
-    weak to hold the unit, so that they end inside the batch while the others go on."""
+    (the scalar step) to the bit: a chunk of flexible runs only and one of rigid runs
+    only (the unmasked loops), and a mixed chunk (the masked loops): flexible, rigid
+    and generic-step runs, some too weak to hold the unit, so that they end inside the
+    batch while the others go on."""
     from maglev_control.plants import _girder as G
 
     grid = TimeGrid(duration_s=0.3, dt_s=1e-5, controller_rate_Hz=1e4)
@@ -207,6 +208,7 @@ def test_a_batch_steps_the_fast_runs_across_runs_bit_for_bit():
                        delay=5e-5 * (k % 4))
 
     flex_only = [spec(hold, k) for k in range(9)]
+    rigid_only = [spec(hold, k, flexible=False) for k in range(6)]
     mixed = [spec(hold, 0), spec(weak, 1), spec(hold, 2, flexible=False),
              RunSpec(controller=current_pd_for(hold), plant=_generic(GirderPlant(hold)),
                      delay=1e-4),
@@ -215,7 +217,7 @@ def test_a_batch_steps_the_fast_runs_across_runs_bit_for_bit():
     flags = [s.plant.pack()[G.FAST] for s in mixed]
     assert flags.count(G.FAST_FLEX) == 6 and flags.count(G.FAST_RIGID) == 4
     assert flags.count(0.0) == 1
-    for specs in (flex_only, mixed):
+    for specs in (flex_only, rigid_only, mixed):
         batch = simulate_batch(specs, grid, chunk=len(specs))
         for s, rb in zip(specs, batch, strict=True):
             ra = simulate_batch([s], grid)[0]
@@ -223,14 +225,18 @@ def test_a_batch_steps_the_fast_runs_across_runs_bit_for_bit():
             assert np.array_equal(ra.states, rb.states, equal_nan=True)
             assert np.array_equal(ra.command, rb.command)
         ended = [r.status for r in batch if r.status != "completed"]
-        assert len(ended) == (0 if specs is flex_only else 3), ended
+        assert len(ended) == (3 if specs is mixed else 0), ended
 
 
 def test_the_fast_steps_batch_loop_is_compiled_vectorised():
-    """The fast step's batch loop is compiled with noalias pointer arguments and LLVM
-    vectorises it (a ``vector.body``): without noalias it needs more run-time overlap
-    checks than LLVM allows and stays scalar (a fresh compile of the same function,
-    not the cached one, whose IR cannot be inspected)."""
+    """The fast step's batch loops are compiled with noalias data pointers and LLVM
+    vectorises them (a ``vector.body``); the same function compiled by numba's own
+    pipeline has no noalias on them and stays scalar (too many run-time overlap checks).
+    Fresh compiles, not the cached ones, whose IR cannot be inspected. No reference
+    counting in them: the views' shared meminfo pointers are noalias too, which is
+    sound only while nothing goes through them."""
+    import re
+
     from numba import jit
 
     from maglev_control.plants import _girder as G
@@ -241,13 +247,28 @@ def test_the_fast_steps_batch_loop_is_compiled_vectorised():
     Q[0] = 1.0  # live
     Q[1 + G.FAST] = G.FAST_RIGID
     rows = tuple(S[a] for a in range(28))
+
+    def compiled(fn, noalias):
+        opts = {**G._LANES, "cache": False}
+        if not noalias:
+            del opts["pipeline_class"]
+        f = jit(**opts)(fn.py_func)
+        assert f(1e-5, rows, Q) == 16  # zero gaps: both points of all 8 runs flag
+        ir = next(iter(f.inspect_llvm().values()))
+        name = fn.py_func.__name__
+        line = re.search(r"define [^\n]*" + name + r"[^\n]*", ir).group(0)
+        data = re.findall(r"(ptr[^,]*) %arg\.X\.\d+\.4\b", line)  # each view's data
+        assert len(data) == 28, line[:400]
+        return ir, data
+
     for fn in (G._lanes_flex, G._lanes_rigid_masked):
-        fresh = jit(**{**G._LANES, "cache": False})(fn.py_func)
-        assert fresh(1e-5, rows, Q) == 16  # zero gaps: both points of all 8 runs flag
-        ir = next(iter(fresh.inspect_llvm().values()))
-        head = ir[ir.index("define"):]
-        assert "ptr noalias" in head[:head.index("{")]
+        ir, data = compiled(fn, True)
+        assert all("noalias" in d for d in data), data
         assert "vector.body" in ir, fn
+        assert "NRT_" not in ir
+    ir, data = compiled(G._lanes_flex, False)
+    assert not any("noalias" in d for d in data), data
+    assert "vector.body" not in ir
 
 
 def test_the_fast_step_is_taken_only_where_it_holds():

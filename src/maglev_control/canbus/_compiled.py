@@ -72,7 +72,8 @@ def _feed(st, value, width, crc_on):
 
 def _tables():
     """CRC-15 of a byte fed MSB first into a zero register, and the stuff counter's step
-    over 8 (and over 7) bits from each state (last bit, run length 0..5): ``(stuffed <<
+    over 8 (and over 7) bits from each state (last bit, run length: 0 only before the
+    first bit, then 1..4; the table also has rows for 5, never reached): ``(stuffed <<
     8) | (value << 4) | length`` after them. Built with :func:`_feed` itself, bit by
     bit."""
     crc = np.zeros(256, np.int64)
@@ -115,6 +116,8 @@ def header_state(can_id, extended, n):
 
 @njit(**_J)
 def _stuff_step(table, rv, rl, v):
+    """The stuff counter's step over a table's bits (``table`` is a module global: numba
+    freezes it into the code as a constant, so no reference counting)."""
     e = table[max(rv, 0), rl, v]
     return (e >> 4) & 0xF, e & 0xF, e >> 8
 
@@ -271,6 +274,9 @@ def run_bus(ids, ext, nbytes, period, phase, jitter, drift, sporadic, overwrite,
             return _overflow(L_msg, L_num, L_act, L_rel, L_start, L_recv, L_lost, L_retx)
         for e in range(n_new):
             ht = e_t[e]
+            # fields: kind 0..2 above a sequence < 2**56; message + 1 (0: the bus-idle
+            # event's -1) above a log row < 2**40 (rows are `cap`, messages far fewer
+            # than 2**23)
             hk = (e_kind[e] << 56) | seq
             hp = ((e_k[e] + 1) << 40) | e_row[e]
             seq += 1

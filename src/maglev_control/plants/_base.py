@@ -46,7 +46,7 @@ of levitation points; a lane of the controllers is ``l = p R + r``):
                     afresh after a jump (one run; every run)
 ``step_one``        ``(plain, dt, S, Q, P) -> n``: one step of run 0, inlined
 ``step_lanes``      the same for every run (lane-major: the magnet's is vectorised
-                    across runs, the girder's a scalar step per run); both
+                    across runs, and so is the girder's fast step); both
                     return how many points flagged an event (``plain``: no
                     time-varying coefficients, no delayed-state term)
 ``flags``           ``(dt, W, ws, b0, S, Q, P, flag)``: which runs flagged (``W[ws]``

@@ -86,8 +86,12 @@ class _NoAliasCompiler(Compiler):
         return super().define_pipelines()
 
 
-# the fast step's batch loops: every pointer argument is a distinct array (the 28 lane
-# rows are passed as 28 views, Q only read), which is what noalias promises
+# the fast step's batch loops: the memory they read and write through each pointer
+# argument is reached through no other (the 28 lane rows are 28 distinct rows of one
+# chunk's S, passed as views; Q is only read), which is what noalias promises. The
+# views' meminfo and parent pointers are all S's own: that holds only because nothing
+# goes through them, so the loops must stay free of reference counting (_nrt=False; a
+# test checks their IR for NRT calls)
 _LANES = dict(nopython=True, cache=True, error_model="numpy", _nrt=False,
               pipeline_class=_NoAliasCompiler)
 
@@ -881,6 +885,8 @@ def first_stage_lanes(v, S, Q, P):
     run, live or not, as :func:`_first_any` does for one), the others one by one."""
     R = S.shape[1]
     nf, nr, ng = _census(Q, False)
+    if R == 0:
+        return
     if nf == R:
         _first_flex(_rows28(S), Q)
     elif nr == R:
@@ -891,7 +897,8 @@ def first_stage_lanes(v, S, Q, P):
         if nr > 0:
             _first_rigid_masked(_rows28(S), Q)
         for r in range(R):
-            if Q[1 + FAST, r] == 0.0:
+            f = Q[1 + FAST, r]
+            if f != FAST_FLEX and f != FAST_RIGID:  # (what _census counts as generic)
                 _first_any(S, Q, r)
 
 
@@ -908,6 +915,8 @@ def step_lanes(v, plain, dt, S, Q, P):
     R = S.shape[1]
     nf, nr, ng = _census(Q, True)
     n = 0
+    if R == 0:
+        return n
     if nf == R:
         n += _lanes_flex(dt, _rows28(S), Q)
     elif nr == R:
@@ -919,7 +928,8 @@ def step_lanes(v, plain, dt, S, Q, P):
             n += _lanes_rigid_masked(dt, _rows28(S), Q)
         if ng > 0:
             for r in range(R):
-                if Q[EL.Q_LIVE, r] == 1.0 and Q[1 + FAST, r] == 0.0:
+                f = Q[1 + FAST, r]
+                if Q[EL.Q_LIVE, r] == 1.0 and f != FAST_FLEX and f != FAST_RIGID:
                     n += _step_run(dt, S, Q, r)
     return n
 

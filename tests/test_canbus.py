@@ -198,6 +198,20 @@ def test_the_offered_load_stays_within_two_percent_and_below_one_near_saturation
         assert res.offered_load < 1.0, (load, res.offered_load)
 
 
+def test_response_times_of_some_messages_equal_those_of_the_whole_analysis():
+    rate = 500_000
+    loop = loop_messages(1e-3)
+    msgs = loop + background_messages(rate, 0.7, reserved=loop, seed=2, jitter_fraction=0.05,
+                                      drift_ppm=50.0)
+    full = response_times(msgs, rate)
+    for names in ([msgs[0].name], [msgs[-1].name, msgs[3].name], [m.name for m in loop]):
+        part = response_times(msgs, rate, names=names)
+        assert sorted(part) == sorted(names)
+        assert all(part[n] == full[n] for n in names)
+    with pytest.raises(ParameterError, match="nope"):
+        response_times(msgs, rate, names=["nope"])
+
+
 def test_response_times_hand_example():
     rate = 500_000
     hi = Message("hi", 1, 8, period_s=10e-3)

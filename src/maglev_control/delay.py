@@ -97,7 +97,8 @@ def ages_from_arrivals(sample_times: np.ndarray, delays: np.ndarray,
         at = first[last]
         held = np.concatenate(([0.0], newest[last]))  # before any arrival: s_j = 0
         used = np.repeat(held, np.diff(at, prepend=0, append=t.size))
-        return np.maximum(t - used, 0.0)
+        np.subtract(t, used, out=used)  # in place: a 5 s run's 50 000 ticks are 400 kB
+        return np.maximum(used, 0.0, out=used)
     count = np.searchsorted(arrival, tt, side="right")
     have = count > 0
     used = np.zeros_like(t)

@@ -208,7 +208,8 @@ class CanBusDelay(DelayModel):
     def _bound(self, bus: CanBus, name: str) -> float:
         """A sensor frame's analytic worst-case response time (kept per frame set)."""
         key = (tuple(bus.messages), bus.bitrate, name)
-        return _cached(_BOUNDS, key, lambda: response_times(bus.messages, bus.bitrate)[name].R_s)
+        return _cached(_BOUNDS, key, lambda: response_times(bus.messages, bus.bitrate,
+                                                            names=(name,))[name].R_s)
 
     def bus(self, period_s: float, seed: int, points: int = 1) -> CanBus:
         """The bus of one run: the planned frame set (:meth:`messages`), seeded.

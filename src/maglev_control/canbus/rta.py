@@ -21,8 +21,10 @@ enter with their mean inter-arrival time as the period, which is not a bound.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, replace
 
+from ..errors import ParameterError
 from .bus import Message
 
 __all__ = ["ResponseTime", "response_times"]
@@ -70,8 +72,10 @@ class ResponseTime:
 
 def response_times(messages: list[Message], bitrate: int,
                    deadlines: dict[str, float] | None = None,
-                   max_iterations: int = 100_000) -> dict[str, ResponseTime]:
-    """Davis et al.'s revised analysis for every message; ``inf`` where it diverges.
+                   max_iterations: int = 100_000,
+                   names: Iterable[str] | None = None) -> dict[str, ResponseTime]:
+    """Davis et al.'s revised analysis for every message (or those ``names``); ``inf``
+    where it diverges.
 
     A set whose utilisation reaches 1 has unbounded busy periods: those messages
     get ``R_s = inf`` and are unschedulable.
@@ -88,20 +92,35 @@ def response_times(messages: list[Message], bitrate: int,
     max_iterations : int
         Cap on each fixed-point iteration (default 100 000); an iteration that does not
         converge within it proves no bound, and the message gets ``inf``.
+    names : iterable of str or None
+        Analyse only these messages (default: all). Each message's analysis depends on
+        the whole set, not on the others' analyses, so a subset gives the same values
+        (a CAN delay model asks for its sensor frame's bound once per planned bus).
 
     Returns
     -------
     dict of str to ResponseTime
-        Each message's analysis, by name.
+        Each analysed message's analysis, by name.
+
+    Raises
+    ------
+    ParameterError
+        When ``names`` holds a name that is not in ``messages``.
     """
     tau_bit = 1.0 / bitrate
     # a fast clock (negative drift) shortens the period: use the period the bus sees
     msgs = [replace(m, period_s=m.period_s * (1.0 + 1e-6 * m.drift_ppm), drift_ppm=0.0)
             if m.kind == "periodic" and m.drift_ppm else m
             for m in sorted(messages, key=lambda m: m.can_id)]
+    wanted = None if names is None else set(names)
+    if wanted is not None and not wanted <= {m.name for m in msgs}:
+        raise ParameterError(f"names {sorted(wanted - {m.name for m in msgs})} are not "
+                             f"messages of the set")
     C = {m.name: m.worst_case_time(bitrate) for m in msgs}
     out: dict[str, ResponseTime] = {}
     for idx, m in enumerate(msgs):
+        if wanted is not None and m.name not in wanted:
+            continue
         hp = msgs[:idx]
         lp = msgs[idx + 1:]
         B = max((C[k.name] for k in lp), default=0.0)

@@ -287,8 +287,11 @@ class _Packed:
     delay_stats: tuple[dict[str, Any], ...] = ()  # (P,) what each point's draw measured
 
 
-def _pack_run(spec: RunSpec, grid: TimeGrid) -> _Packed:
+def _pack_run(spec: RunSpec, grid: TimeGrid, ticks: np.ndarray | None = None) -> _Packed:
+    """One run's inputs (``ticks``: the grid's tick times, computed once for a batch)."""
     P = spec.n_points
+    if ticks is None:
+        ticks = grid.tick_times()
     cps, css, ages, stats = [], [], [], []
     shared = None
     d0 = spec.delays[0]
@@ -297,7 +300,7 @@ def _pack_run(spec: RunSpec, grid: TimeGrid) -> _Packed:
             raise ConfigurationError("a shared bus (shared_bus=True) carries every point's "
                                      "frame: give the run one delay model instance for all "
                                      "its points")
-        shared = d0.draw_points(grid.tick_times(), np.random.default_rng([spec.seed, 1]), P)
+        shared = d0.draw_points(ticks, np.random.default_rng([spec.seed, 1]), P)
     for p in range(P):
         st = spec.controllers[p].init(spec.plant.point_plant(p), grid.period_s)
         cps.append(st.params)
@@ -308,7 +311,7 @@ def _pack_run(spec: RunSpec, grid: TimeGrid) -> _Packed:
         if shared is not None:
             drawn = shared[p]
         else:
-            drawn = d.draw(grid.tick_times(), rng) if const is None else None
+            drawn = d.draw(ticks, rng) if const is None else None
         ages.append(np.array([const]) if drawn is None else drawn.ages)
         stats.append({} if drawn is None else drawn.stats)
     tau = spec.plant.state_delay_s
@@ -330,14 +333,16 @@ def _pack_all(specs: Sequence[RunSpec], grid: TimeGrid) -> list[_Packed]:
     its own generator, so the result does not depend on the order)."""
     threaded = len(specs) > 1 and any(getattr(d, "draws_in_threads", False)
                                       for s in specs for d in s.delays)
+    ticks = grid.tick_times()  # once (a 5 s grid at 10 kHz: 400 kB, fresh pages each time)
+    ticks.flags.writeable = False  # shared by every run's draw
     if not threaded:
-        return [_pack_run(s, grid) for s in specs]
+        return [_pack_run(s, grid, ticks) for s in specs]
     from concurrent.futures import ThreadPoolExecutor
 
     import numba
 
     with ThreadPoolExecutor(max(1, numba.get_num_threads())) as pool:
-        return list(pool.map(lambda s: _pack_run(s, grid), specs))
+        return list(pool.map(lambda s: _pack_run(s, grid, ticks), specs))
 
 
 def _ring_size(packed: Sequence[_Packed], specs: Sequence[RunSpec], grid: TimeGrid) -> int:

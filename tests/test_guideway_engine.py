@@ -257,7 +257,7 @@ def test_the_fast_steps_batch_loop_is_compiled_vectorised():
         ir = next(iter(f.inspect_llvm().values()))
         name = fn.py_func.__name__
         line = re.search(r"define [^\n]*" + name + r"[^\n]*", ir).group(0)
-        data = re.findall(r"(ptr[^,]*) %arg\.X\.\d+\.4\b", line)  # each view's data
+        data = re.findall(r"([^,]*) %arg\.X\.\d+\.4\b", line)  # each view's data pointer
         assert len(data) == 28, line[:400]
         return ir, data
 

@@ -423,20 +423,25 @@ def test_a_single_run_with_the_term_on_from_its_first_step_equals_the_reference(
 
 def test_a_batch_with_the_delayed_state_term_equals_its_runs_alone():
     """Runs that share a whole-step tau take the term's lanes path together, and so does
-    a run without the term among them; a batch with an off-grid tau or two whole-step
-    taus takes the run-by-run path. Either way each run equals itself alone bit for bit,
-    and the reference to 1e-12."""
+    a run without the term among them (their delay fixed: read from the nodes in every
+    step, whether a run's term is on yet or not); a batch with an off-grid tau or two
+    whole-step taus takes the run-by-run path. Runs that start free have the term on
+    from step 0: their first steps read the initial history, then the nodes. Either way
+    each run equals itself alone bit for bit, and the reference to 1e-12."""
     grid = TimeGrid(duration_s=0.15)
 
-    def spec(k, tau):
+    def spec(k, tau, start=None):
         sd = StateDelayTerm() if tau is None else StateDelayTerm.paper_draw(k, tau_s=tau)
+        plant = PlantModel(state_delay=sd)
+        x0 = None if start is None else plant.initial_state(start)
         return RunSpec(controller=mc.get_controller("pd", kp_N_per_m=8e4 + 1e4 * k),
-                       plant=PlantModel(state_delay=sd), delay=1e-3, seed=k)
+                       plant=plant, delay=1e-3, seed=k, initial_state=x0)
 
     same = [spec(k, 1e-3) for k in range(4)]
     mixed = [spec(0, 1e-3), spec(1, 1.0337e-3), spec(2, None), spec(3, 2e-3)]
     with_off = [spec(0, 1e-3), spec(2, None), spec(1, 1e-3)]  # the lanes path, one run off
-    for specs in (same, mixed, with_off):
+    free = [spec(0, 1e-3, 0.0095), spec(1, 1e-3), spec(2, 1e-3, 0.0092)]
+    for specs in (same, mixed, with_off, free):
         batch = simulate_batch(specs, grid, chunk=len(specs))  # one chunk: the lanes path
         for s, r in zip(specs, batch, strict=True):
             alone = simulate_batch([s], grid)[0]
@@ -444,5 +449,7 @@ def test_a_batch_with_the_delayed_state_term_equals_its_runs_alone():
                 np.testing.assert_array_equal(getattr(r, name), getattr(alone, name))
     ref = simulate_batch(same[1:2], grid, engine="python")[0]
     np.testing.assert_allclose(simulate_batch(same, grid)[1].gap, ref.gap, rtol=1e-12, atol=0)
+    ref = simulate_batch(free[:1], grid, engine="python")[0]
+    np.testing.assert_allclose(simulate_batch(free, grid)[0].gap, ref.gap, rtol=1e-12, atol=0)
     assert not np.array_equal(simulate_batch(mixed[2:3], grid)[0].gap,
                               simulate_batch([spec(2, 1e-3)], grid)[0].gap)  # the term acts

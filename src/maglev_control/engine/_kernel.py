@@ -107,8 +107,9 @@ SEALED = ("run_chunk", "_run_ticks", "_measure", "_control", "_delayed_state", "
           "run_parallel", "plant_setup", "plant_command", "plant_advance")
 
 controller_update = plant_init = plant_commands = plant_coeffs = plant_sd_tau = \
-    plant_sd_input = plant_sd_lanes = plant_unpin = plant_first_stage = plant_first_stage_lanes = \
-    plant_step_one = plant_step_lanes = plant_flags = plant_resolve = plant_outputs = _unsealed
+    plant_sd_fixed = plant_sd_input = plant_sd_lanes = plant_unpin = plant_first_stage = \
+    plant_first_stage_lanes = plant_step_one = plant_step_lanes = plant_flags = \
+    plant_resolve = plant_outputs = _unsealed
 
 
 # ---- history --------------------------------------------------------------------------
@@ -425,31 +426,22 @@ def _whole_steps(tau, inv_dt):
 
 
 @njit(**_INL)
-def _node_values(XA, H, slot, N, R):
-    """The values (before any jump) of ring node ``slot`` of every run into ``XA``."""
-    for c in range(N):
-        src = H[slot, c]
-        dst = XA[c]
-        for r in range(R):
-            dst[r] = src[r]
-
-
-@njit(**_INL)
 def _delayed_nodes(mid, pp, s0, M, h8, S, Q, XA, H, jumped, N, P):
     """The delayed-state term of every run at once when their delay is one whole number
     of steps ``d``: its stage times ``t``, ``t + dt/2`` and ``t + dt`` fall on nodes
     ``n - d`` (ring slot ``s0``) and ``n - d + 1`` and their midpoint, whose Hermite
     weights are fixed (1/2, dt/8, 1/2, -dt/8: the general ones at theta = 1/2, bit for
-    bit). The delayed states of all runs are row copies (vectorised) and the plug's
-    lanes hook takes them at once; the hook changes only the runs whose term is on."""
+    bit). The nodes' values (before any jump) go to the plug as views of the ring, the
+    midpoint of all runs is computed into ``XA`` (vectorised), and the plug's lanes hook
+    takes the three stages of every run at once; it changes only the runs whose term is
+    on. (As three calls, one per stage, on copies of the nodes: about 1.5 ns more a step
+    and run, 128 runs.)"""
     D = 2 * N
     R = S.shape[1]
     s1 = s0 + 1
     if s1 == M:
         s1 = 0
     b0 = N if jumped[s0] else 0
-    _node_values(XA, H, s0, N, R)
-    plant_sd_lanes(mid, pp, 0, XA, Q, S, P)
     for c in range(N):
         y0 = H[s0, b0 + c]
         d0 = H[s0, b0 + D + c]
@@ -458,9 +450,7 @@ def _delayed_nodes(mid, pp, s0, M, h8, S, Q, XA, H, jumped, N, P):
         dst = XA[c]
         for r in range(R):
             dst[r] = _midpoint(y0[r], d0[r], y1[r], d1[r], h8)
-    plant_sd_lanes(mid, pp, 1, XA, Q, S, P)
-    _node_values(XA, H, s1, N, R)
-    plant_sd_lanes(mid, pp, 2, XA, Q, S, P)
+    plant_sd_lanes(mid, pp, H[s0, 0:N], XA, H[s1, 0:N], Q, S, P)
 
 
 @njit(**_INL)
@@ -475,26 +465,28 @@ def _delayed_nodes_one(mid, pp, s0, M, h8, S, Q, XA, H, jumped, N, P):
         s1 = 0
     b0 = N if jumped[s0] else 0
     for c in range(N):
-        XA[c, 0] = H[s0, c, 0]
-    plant_sd_lanes(mid, pp, 0, XA, Q, S, P)
-    for c in range(N):
         XA[c, 0] = _midpoint(H[s0, b0 + c, 0], H[s0, b0 + D + c, 0], H[s1, c, 0],
                              H[s1, D + c, 0], h8)
-    plant_sd_lanes(mid, pp, 1, XA, Q, S, P)
-    for c in range(N):
-        XA[c, 0] = H[s1, c, 0]
-    plant_sd_lanes(mid, pp, 2, XA, Q, S, P)
+    plant_sd_lanes(mid, pp, H[s0, 0:N], XA, H[s1, 0:N], Q, S, P)
 
 
 @njit(**_PHASE)
-def _delayed_state(mid, n, inv_dt, dt, pp, S, Q, xd, XA, x0T, H, jumped, M, N, P):
+def _delayed_state(mid, n, inv_dt, dt, pp, S, Q, xd, XA, x0T, H, jumped, M, N, P, d_fix):
     """The delayed-state term's inputs at the step's three stage times, for every run
     that has it now (read from the dense history). Called every step, so it takes the
     arrays it reads, not the tuples that hold them (a call passes every field of every
-    array: measured, PD with A2 at 1 ms, the tuples cost about 20 ns a step)."""
+    array: measured, PD with A2 at 1 ms, the tuples cost about 20 ns a step). ``d_fix``:
+    the chunk's delay in whole steps where every run's term has one fixed delay (the
+    plug's ``sd_fixed``) and those on share it, else -1."""
     D = 2 * N
     h8 = 0.125 * dt
     R = S.shape[1]
+    if d_fix >= 0 and n - d_fix >= 1:
+        # every run's term, when on, reads nodes n - d and n - d + 1: no need to ask each
+        # run for its delay now (measured, 128 runs: that scan cost about 3 ns a step and
+        # run, a quarter of what the term added to a batch's step)
+        _delayed_nodes(mid, pp, (n - d_fix) % M, M, h8, S, Q, XA, H, jumped, N, P)
+        return
     # the usual case: every run whose term is on now has the same delay, a whole number
     # of steps: :func:`_delayed_nodes` (measured, a batch of 256 PD runs with A2 at
     # 1 ms: the run-by-run path below cost 11 ms of a run's 14.6)
@@ -629,6 +621,24 @@ def _history(ring, ages, S, N, R, P, dense, spt, n_ticks, inv_dt):
     return hist, M, look
 
 
+@njit(**_INL)
+def _fixed_steps(mid, pp, R, inv_dt):
+    """The chunk's delayed-state delay in whole steps where every run's term has one
+    fixed delay (the plug's ``sd_fixed``) and the runs with the term share it, else -1
+    (also where no run has it)."""
+    d_all = -1
+    for r in range(R):
+        tau = plant_sd_fixed(mid, pp, r)
+        if tau < 0.0:
+            return -1
+        if tau > 0.0:
+            d = _whole_steps(tau, inv_dt)
+            if d < 0 or (d_all >= 0 and d != d_all):
+                return -1
+            d_all = d
+    return d_all
+
+
 @njit(**_OPTS)
 def run_chunk(mid, cid, G, I, O):
     """Simulate the chunk's runs in lockstep; see the module docstring. ``mid``: the plant
@@ -670,7 +680,8 @@ def run_chunk(mid, cid, G, I, O):
                np.zeros(R, dtype=np.int64))
     # the set-up's findings travel in an array: as arguments numba compiled the tick loop
     # once more for each combination of literal and run-time values (four times, measured)
-    found = np.array([M, look, dense, plain, any_tv, any_sd, any_noise], dtype=np.int64)
+    found = np.array([M, look, dense, plain, any_tv, any_sd, any_noise,
+                      _fixed_steps(mid, I.pp, R, inv_dt) if any_sd else -1], dtype=np.int64)
     cnt = np.zeros(3, dtype=np.int64)
     cnt[_LIVE] = R
     cnt[_PINNED] = n_pinned
@@ -687,6 +698,7 @@ def _run_ticks(mid, cid, G, I, O, pl, ctl, hist, rec, found, cnt):
     any_tv = found[4] != 0
     any_sd = found[5] != 0
     any_noise = found[6] != 0
+    d_fix = found[7]
 
     R = I.pp.shape[0]
     P = G.n_points
@@ -772,10 +784,10 @@ def _run_ticks(mid, cid, G, I, O, pl, ctl, hist, rec, found, cnt):
                                            hist.jumped, N, P)
                     elif tau > 0.0:  # a fraction of a step, or the first steps
                         _delayed_state(mid, n, inv_dt, dt, I.pp, S, Q, pl.xd, pl.XA, pl.x0T,
-                                       hist.H, hist.jumped, M, N, P)
+                                       hist.H, hist.jumped, M, N, P, -1)
                 else:
                     _delayed_state(mid, n, inv_dt, dt, I.pp, S, Q, pl.xd, pl.XA, pl.x0T,
-                                   hist.H, hist.jumped, M, N, P)
+                                   hist.H, hist.jumped, M, N, P, d_fix)
             node_jump = switch
             if cnt[_PINNED] > 0:  # resting points whose force now exceeds their weight lift
                 n_up = plant_unpin(mid, S, Q, P, pl.flag)

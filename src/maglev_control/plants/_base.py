@@ -34,8 +34,14 @@ of levitation points; a lane of the controllers is ``l = p R + r``):
                     (0: none); the engine then reads the state at ``t_k - tau`` from
                     its history for the three stage times ``k``
 ``sd_input``        ``(pp, r, k, xd, Q, S, P)``: stage ``k``'s delayed-state input
-``sd_lanes``        ``(pp, k, XD, Q, S, P)``: the same for every run at once from
-                    ``XD (N, R)`` (the engine calls it when every run whose term is
+``sd_fixed``        ``(pp, r) -> tau``: the delay run ``r``'s term has whenever it is
+                    on, where that is the same throughout the run (0: never on), or
+                    -1.0 where it may change; where every run of a chunk has one and
+                    those on share a whole number of steps, the engine reads their
+                    nodes directly in every step and asks ``sd_tau`` no more
+``sd_lanes``        ``(pp, X0, XH, X1, Q, S, P)``: all three stages for every run at
+                    once from the delayed states ``X0, XH, X1 (N, R)`` at
+                    ``t_k - tau`` (the engine calls it when every run whose term is
                     on has the same delay, a whole number of steps); it must give
                     what ``sd_input`` gives where ``sd_tau`` is on, and leave the
                     other runs' inputs as they are (it may write them again with
@@ -71,13 +77,13 @@ Shapes (``R`` runs in the chunk, ``L = P R`` lanes): ``pp (R, len(pack()))``,
 ``x0 (R, N)``, ``cmd (L,)``, ``Y (3, L)``, ``XD (N, R)``, ``flag`` int64 ``(R,)``,
 ``W (slots, 4N, R)`` with ``b0`` 0 or ``N`` (after a jump). Every plug's hook sits in
 one generated ``if``/``elif`` chain per hook, so return types must be the magnet's:
-``init -> (bool, bool, int)``, ``resolve -> (int, float, int)``, ``sd_tau -> float``,
-``unpin``/``step_*`` ``-> int``. The engine's history keeps rows ``0..2N-1`` of ``S``;
-after a non-finite step it restores rows ``0..N-1`` only (the plug's own rows are its
-business). ``init``, ``unpin`` and a landing in ``resolve`` refresh the first stage
-themselves; after ``commands`` the engine does (``first_stage*``). A point reports
-three measured channels (gap, gap rate, current: the sensor model's noise and
-quantisation apply to these).
+``init -> (bool, bool, int)``, ``resolve -> (int, float, int)``, ``sd_tau`` and
+``sd_fixed -> float``, ``unpin``/``step_*`` ``-> int``. The engine's history keeps
+rows ``0..2N-1`` of ``S``; after a non-finite step it restores rows ``0..N-1`` only (the
+plug's own rows are its business). ``init``, ``unpin`` and a landing in ``resolve``
+refresh the first stage themselves; after ``commands`` the engine does
+(``first_stage*``). A point reports three measured channels (gap, gap rate, current:
+the sensor model's noise and quantisation apply to these).
 
 Register the kernel with :func:`maglev_control.plants.register_plant_kernel` before
 the first compiled run (the engine seals its dispatch then, as for controllers); the
@@ -103,7 +109,8 @@ HOOKS: dict[str, tuple[str, bool]] = {
     "coeffs": ("pp, t, dt, Q", False),
     "sd_tau": ("pp, r, S, Q, P", True),
     "sd_input": ("pp, r, k, xd, Q, S, P", False),
-    "sd_lanes": ("pp, k, XD, Q, S, P", False),
+    "sd_fixed": ("pp, r", True),
+    "sd_lanes": ("pp, X0, XH, X1, Q, S, P", False),
     "unpin": ("S, Q, P, flag", True),
     "first_stage": ("S, Q, P, r", False),
     "first_stage_lanes": ("S, Q, P", False),

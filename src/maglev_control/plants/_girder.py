@@ -49,9 +49,9 @@ from __future__ import annotations
 import math
 
 from numba import jit, njit
-from numba.core.compiler import Compiler
 
 from ..engine import _layout as EL
+from ..engine._noalias import LANES
 
 # ---- the packed parameter head (GirderPlant.pack): scalars, then omega_n (J), 1/mass
 # (D), K (D x D, row-major), C (D x D), F* (P), x_j0 (P), P_j (P); then the profile
@@ -73,27 +73,17 @@ _JIT = dict(cache=True, error_model="numpy", inline="always")
 _CALL = dict(cache=True, error_model="numpy", _nrt=False)  # no refcounting per call
 
 
-class _NoAliasCompiler(Compiler):
-    """numba's own pipeline, with every pointer argument of the compiled function marked
-    ``noalias`` (the flag numba sets for its gufunc kernels). A loop over runs that
-    writes the fast step's 28 lane rows then vectorises with no run-time overlap
-    checks: LLVM wanted 1638 of them (28 written rows against each other and against
-    45 rows of constants), over its limit of 128, and with the limit raised the
-    checks cost so much that it entered the vector loop only from about 70 runs."""
-
-    def define_pipelines(self):
-        self.state.flags.noalias = True
-        return super().define_pipelines()
-
-
 # the fast step's batch loops: the memory they read and write through each pointer
 # argument is reached through no other (the 28 lane rows are 28 distinct rows of one
 # chunk's S, passed as views; Q is only read), which is what noalias promises. The
 # views' meminfo and parent pointers are all S's own: that holds only because nothing
 # goes through them, so the loops must stay free of reference counting (_nrt=False; a
 # test checks their IR for NRT calls)
-_LANES = dict(nopython=True, cache=True, error_model="numpy", _nrt=False,
-              pipeline_class=_NoAliasCompiler)
+# (engine._noalias.NoAliasCompiler: without it LLVM wanted 1638 run-time overlap checks,
+# 28 written rows against each other and against 45 rows of constants, over its limit of
+# 128; with the limit raised the checks cost so much that it entered the vector loop only
+# from about 70 runs)
+_LANES = LANES
 
 
 @njit(**_JIT)
@@ -595,8 +585,8 @@ def _step_any(dt, S, Q, r):
 
 # ---- the fast step across a batch's runs ----------------------------------------------
 # The same scalar functions in a loop over runs, the runs' 28 rows passed as views to a
-# function whose pointer arguments are noalias (_NoAliasCompiler): LLVM vectorises the
-# loop across runs (4 runs to a vector with AVX2), and each run's arithmetic is still
+# function whose pointer arguments are noalias (engine._noalias.NoAliasCompiler): LLVM
+# vectorises the loop across runs (4 runs to a vector with AVX2), and each run's arithmetic is still
 # the scalar step's, so its bits are (tested against runs alone). Measured on the step
 # alone, 125 runs: 126 -> 32 ns a step and run (all of a chunk's runs fast), 48 where
 # some runs are masked out (ended, or on another step); the scalar loop over the same
@@ -850,7 +840,12 @@ def sd_input(v, pp, r, k, xd, Q, S, P):
 
 
 @njit(**_JIT)
-def sd_lanes(v, pp, k, XD, Q, S, P):
+def sd_fixed(v, pp, r):
+    return 0.0
+
+
+@njit(**_JIT)
+def sd_lanes(v, pp, X0, XH, X1, Q, S, P):
     pass
 
 

@@ -32,9 +32,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import jit, njit
 
 from ..engine import _layout as EL
+from ..engine._noalias import LANES
 from ..engine._rk4 import rk4_for
 
 # ---- the packed parameter vector of one run (PlantModel.pack) -----------------------
@@ -629,66 +630,83 @@ def sd_input(v, pp, r, k, xd, Q, S, P):
             Q[b + 1, r] = av
 
 
-@njit(**_OPTS)
-def _sd_rows(k, XD, Q, S, P):
-    """:func:`sd_lanes` for a batch: :func:`a2_terms` written out on the lane rows
-    ``Q_A11 ..`` (the same operations in the same order, so the same bits) and stored
-    through a select: a magnet without the term gets 0, the value its rows hold until
-    it lifts (the engine's ``Q`` starts zeroed; only :func:`sd_input` and this hook
-    write those rows, both only for a lifted magnet whose run has the term; and a lifted
-    magnet stays lifted: ``gmin`` only falls). Branch-free and reading no parameter
-    row, its loop vectorises across runs (the branch on ``pp[r, A2_TAU]`` and the reads
-    of ``pp[r]`` kept it scalar):
-    measured, a batch of 128 PD runs with the term 8.2 -> 6.1 ms per 5 s run. A call,
-    not inlined: inlined, its vectorised loops also land in the single run's step loop
-    (:func:`sd_lanes` is inlined there), which then ran the plain 5 s PD run about 15 %
-    slower (measured over several processes; that loop's speed moves with its code)."""
-    N = 3 * P
-    lift = Q[Q_LIFT]
-    a11 = Q[Q_A11]
-    a12 = Q[Q_A12]
-    a21 = Q[Q_A21]
-    a22 = Q[Q_A22]
-    xoff = Q[Q_A2X]
-    on = Q[Q_A2ON]
-    for p in range(P):
-        b = Q_SHARED + QP * p + QP_AX0 + 2 * k
-        gmin = S[2 * N + p]
-        xd = XD[3 * p]
-        vd = XD[3 * p + 1]
-        ax = Q[b]
-        av = Q[b + 1]
-        for r in range(ax.shape[0]):
-            ex = xd[r] - xoff[r]
-            nx = a11[r] * ex + a12[r] * vd[r]
-            nv = a21[r] * ex + a22[r] * vd[r]
-            lit = (gmin[r] < lift[r]) & (on[r] > 0.0)
-            ax[r] = nx if lit else 0.0
-            av[r] = nv if lit else 0.0
+@njit(**_JIT)
+def sd_fixed(v, pp, r):
+    """Run ``r``'s delayed-state delay whenever its term is on (0: never): the parameter
+    itself, the same throughout the run (:func:`sd_tau` is it or 0)."""
+    tau = pp[r, A2_TAU]
+    return tau if tau > 0.0 else 0.0
+
+
+@jit(**LANES)
+def _sd_rows(x0, v0, xh, vh, x1, v1, gmin, lift, a11, a12, a21, a22, xoff, on,
+             ax0, av0, axh, avh, ax1, av1):
+    """The A2 term of one magnet of every run at the three stage times: :func:`a2_terms`
+    written out on the lane rows (the same operations in the same order, so the same
+    bits), each row a view of its own (noalias: the six written rows are Q's, the rows
+    read are other rows of Q, S and the engine's history; see ``engine._noalias``),
+    stored through a select: a magnet without the term gets 0, the value its rows hold
+    until it lifts (the engine's ``Q`` starts zeroed; only :func:`sd_input` and
+    :func:`sd_lanes` write those rows, both only for a lifted magnet whose run has the
+    term; and a lifted magnet stays lifted: ``gmin`` only falls). Branch-free and
+    reading no parameter row, the loop vectorises across runs. The three stages in one
+    pass read the coefficient rows once (as three calls, one per stage, the hook cost a
+    batch about 2.5 ns a step and run, 128 runs, measured alone)."""
+    for r in range(ax0.shape[0]):
+        lit = (gmin[r] < lift[r]) & (on[r] > 0.0)
+        c11 = a11[r]
+        c12 = a12[r]
+        c21 = a21[r]
+        c22 = a22[r]
+        xo = xoff[r]
+        ex = x0[r] - xo
+        nx = c11 * ex + c12 * v0[r]
+        nv = c21 * ex + c22 * v0[r]
+        ax0[r] = nx if lit else 0.0
+        av0[r] = nv if lit else 0.0
+        ex = xh[r] - xo
+        nx = c11 * ex + c12 * vh[r]
+        nv = c21 * ex + c22 * vh[r]
+        axh[r] = nx if lit else 0.0
+        avh[r] = nv if lit else 0.0
+        ex = x1[r] - xo
+        nx = c11 * ex + c12 * v1[r]
+        nv = c21 * ex + c22 * v1[r]
+        ax1[r] = nx if lit else 0.0
+        av1[r] = nv if lit else 0.0
 
 
 @njit(**_JIT)
-def sd_lanes(v, pp, k, XD, Q, S, P):
-    """:func:`sd_input` for every run at once (stage ``k`` from the delayed states
-    ``XD (N, R)``): a magnet gets the term once it lifted, in a run whose term is on.
-    A batch calls :func:`_sd_rows`; a single run (inlined into the kernel's step loop)
-    keeps its scalar loop (the call stays in that loop's code, never taken there)."""
+def _sd_one(pp, k, X, Q, S, P):
+    """Stage ``k`` of :func:`sd_lanes` for a single run, on scalars."""
     N = 3 * P
-    R = S.shape[1]
-    if R > 1:
-        _sd_rows(k, XD, Q, S, P)
-        return
-    lift = Q[Q_LIFT]
     for p in range(P):
-        b = Q_SHARED + QP * p + QP_AX0 + 2 * k
-        gmin = S[2 * N + p]
-        xd = XD[3 * p]
-        vd = XD[3 * p + 1]
-        ax = Q[b]
-        av = Q[b + 1]
-        for r in range(R):
-            if gmin[r] < lift[r] and pp[r, A2_TAU] > 0.0:
-                ax[r], av[r] = a2_terms(pp[r], xd[r], vd[r])
+        if S[2 * N + p, 0] < Q[Q_LIFT, 0] and pp[0, A2_TAU] > 0.0:
+            b = Q_SHARED + QP * p + QP_AX0 + 2 * k
+            Q[b, 0], Q[b + 1, 0] = a2_terms(pp[0], X[3 * p, 0], X[3 * p + 1, 0])
+
+
+@njit(**_JIT)
+def sd_lanes(v, pp, X0, XH, X1, Q, S, P):
+    """:func:`sd_input` for every run at once, all three stages, from the delayed states
+    ``X0, XH, X1 (N, R)`` at ``t - tau``, ``t + dt/2 - tau``, ``t + dt - tau``: a magnet
+    gets the term once it lifted, in a run whose term is on. A batch calls
+    :func:`_sd_rows`; a single run (inlined into the kernel's step loop) keeps its scalar
+    code (the call stays in that loop's code, never taken there: inlined, the vectorised
+    loops in that loop ran the plain 5 s PD run about 15 % slower, measured over several
+    processes)."""
+    N = 3 * P
+    if S.shape[1] > 1:
+        for p in range(P):
+            b = Q_SHARED + QP * p + QP_AX0
+            _sd_rows(X0[3 * p], X0[3 * p + 1], XH[3 * p], XH[3 * p + 1], X1[3 * p],
+                     X1[3 * p + 1], S[2 * N + p], Q[Q_LIFT], Q[Q_A11], Q[Q_A12], Q[Q_A21],
+                     Q[Q_A22], Q[Q_A2X], Q[Q_A2ON], Q[b], Q[b + 1], Q[b + 2], Q[b + 3],
+                     Q[b + 4], Q[b + 5])
+        return
+    _sd_one(pp, 0, X0, Q, S, P)
+    _sd_one(pp, 1, XH, Q, S, P)
+    _sd_one(pp, 2, X1, Q, S, P)
 
 
 @njit(**_JIT)

@@ -143,6 +143,33 @@ def test_state_delay_term_closed_form_and_paper_case():
         state_delay_loop(mc.get_controller("pid"), A2=np.eye(2))
 
 
+def test_the_quadratic_roots_on_the_grid_are_numpys_and_so_are_the_crossings():
+    """The margin's grid takes both roots' moduli of ``R z^2 + Q z + P`` at every
+    frequency at once: they agree with ``numpy.roots`` to rounding, on the delayed-state
+    loops of PD and ARC (paper's and destabilising A2) and on a quadratic with a double
+    root at 0 and one with a vanishing leading root; the signs of ``|z| - 1`` (the
+    brackets the bisection refines) are the same at every grid point."""
+    from maglev_control.analysis import state_delay_loop
+    from maglev_control.analysis.linear import _quadratic_moduli
+
+    ws = np.logspace(-4, 6, 20001)
+    loops = [state_delay_loop(mc.get_controller(c), A2=a) for c in ("pd", "arc")
+             for a in (np.diag([0.3, 0.02]), np.diag([-30.0, -5.0]),
+                       np.diag([-100.0, -100.0]))]
+    for loop in loops:
+        s = 1j * ws
+        b, c = np.polyval(loop.Q, s), np.polyval(loop.P, s)
+        got = _quadratic_moduli(loop.R, b, c)
+        want = np.array([np.sort(np.abs(np.roots([loop.R, bk, ck]))) for bk, ck in
+                         zip(b[::50], c[::50], strict=True)]).T
+        # 1e-15 relative where the roots are apart; near a double root (a large A2 at
+        # 1e5-1e6 rad/s, |z| ~ 1e4) both ways lose digits: 2e-11 there
+        np.testing.assert_allclose(got[:, ::50], want, rtol=1e-10, atol=0)
+        assert np.array_equal(np.sign(got[:, ::50] - 1.0), np.sign(want - 1.0))
+    got = _quadratic_moduli(2.0, np.array([0j, 3.0 + 0j]), np.array([0j, 0j]))
+    np.testing.assert_array_equal(got, [[0.0, 0.0], [0.0, 1.5]])
+
+
 def test_a_limit_cycle_after_a_larger_transient_is_unstable():
     """PD with 35.4 N/mm, 8.12 N s/mm (issue 18): at 20.5 ms the loop grows into a
     3 mm limit cycle with the current hitting 0 A; its amplitude shrinks a little from

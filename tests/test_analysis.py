@@ -145,27 +145,29 @@ def test_state_delay_term_closed_form_and_paper_case():
 
 def test_the_quadratic_roots_on_the_grid_are_numpys_and_so_are_the_crossings():
     """The margin's grid takes both roots' moduli of ``R z^2 + Q z + P`` at every
-    frequency at once: they agree with ``numpy.roots`` to rounding, on the delayed-state
-    loops of PD and ARC (paper's and destabilising A2) and on a quadratic with a double
-    root at 0 and one with a vanishing leading root; the signs of ``|z| - 1`` (the
-    brackets the bisection refines) are the same at every grid point."""
+    frequency at once: they agree with ``numpy.roots`` to rounding on the delayed-state
+    loops of PD and ARC, and on the loops whose roots cross ``|z| = 1`` (a destabilising
+    A2) the signs of ``|z| - 1`` (the brackets the bisection refines) are numpy's at
+    every grid point (the closed-form test above checks the margins themselves). Also a
+    double root at 0 and a vanishing root."""
     from maglev_control.analysis import state_delay_loop
     from maglev_control.analysis.linear import _quadratic_moduli
 
     ws = np.logspace(-4, 6, 20001)
-    loops = [state_delay_loop(mc.get_controller(c), A2=a) for c in ("pd", "arc")
-             for a in (np.diag([0.3, 0.02]), np.diag([-30.0, -5.0]),
-                       np.diag([-100.0, -100.0]))]
-    for loop in loops:
-        s = 1j * ws
-        b, c = np.polyval(loop.Q, s), np.polyval(loop.P, s)
-        got = _quadratic_moduli(loop.R, b, c)
-        want = np.array([np.sort(np.abs(np.roots([loop.R, bk, ck]))) for bk, ck in
-                         zip(b[::50], c[::50], strict=True)]).T
-        # 1e-15 relative where the roots are apart; near a double root (a large A2 at
-        # 1e5-1e6 rad/s, |z| ~ 1e4) both ways lose digits: 2e-11 there
-        np.testing.assert_allclose(got[:, ::50], want, rtol=1e-10, atol=0)
-        assert np.array_equal(np.sign(got[:, ::50] - 1.0), np.sign(want - 1.0))
+    for c in ("pd", "arc"):
+        for a2, crosses in ((np.diag([0.3, 0.02]), False), (np.diag([-30.0, -5.0]), True),
+                            (np.diag([-100.0, -100.0]), True)):
+            loop = state_delay_loop(mc.get_controller(c), A2=a2)
+            w = ws if crosses else ws[::50]
+            b, cc = np.polyval(loop.Q, 1j * w), np.polyval(loop.P, 1j * w)
+            got = _quadratic_moduli(loop.R, b, cc)
+            want = np.array([np.sort(np.abs(np.roots([loop.R, bk, ck])))
+                             for bk, ck in zip(b, cc, strict=True)]).T
+            # 1e-15 relative where the roots are apart; near a double root (a large A2
+            # at 1e5-1e6 rad/s, |z| ~ 1e4) both ways lose digits: 3.5e-11 there
+            np.testing.assert_allclose(got, want, rtol=1e-10, atol=0)
+            assert np.array_equal(np.sign(got - 1.0), np.sign(want - 1.0))
+            assert (delay_margin(loop).tau_s < 1.0) == crosses
     got = _quadratic_moduli(2.0, np.array([0j, 3.0 + 0j]), np.array([0j, 0j]))
     np.testing.assert_array_equal(got, [[0.0, 0.0], [0.0, 1.5]])
 

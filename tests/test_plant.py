@@ -148,6 +148,40 @@ def test_paper_a2_draw_is_seeded_and_in_range():
     assert all(d[0, 1] == 0.0 and d[1, 0] == 0.0 for d in draws)
 
 
+def test_the_batch_a2_hook_is_the_term_on_every_lane_noalias_and_vectorised():
+    """The magnet's batch A2 loop (``_sd_rows``, the three stages of every run at once)
+    gives ``A2 (X(t_k - tau) - X_off)`` where a lifted magnet's run has the term and 0
+    elsewhere, bit for bit as written out in numpy; compiled fresh (the cached code's IR
+    cannot be read), its 20 rows' data pointers are noalias, LLVM vectorises the loop
+    and nothing in it counts references (the views share their parent's meminfo)."""
+    import re
+
+    from numba import jit
+
+    from maglev_control.plants import _magnet as M
+
+    rng = np.random.default_rng(3)
+    R = 11
+    x0, v0, xh, vh, x1, v1, a11, a12, a21, a22, xoff = rng.normal(size=(11, R))
+    gmin = np.where(np.arange(R) % 3 == 0, 0.02, 0.01)  # every third still on its skids
+    lift = np.full(R, 0.015)
+    on = np.where(np.arange(R) % 4 == 1, 0.0, 1.0)  # some runs without the term
+    out = np.full((6, R), 7.0)
+    f = jit(**{**M.LANES, "cache": False})(M._sd_rows.py_func)
+    f(x0, v0, xh, vh, x1, v1, gmin, lift, a11, a12, a21, a22, xoff, on, *out)
+    lit = (gmin < lift) & (on > 0.0)
+    for k, (x, v) in enumerate(((x0, v0), (xh, vh), (x1, v1))):
+        ex = x - xoff
+        np.testing.assert_array_equal(out[2 * k], np.where(lit, a11 * ex + a12 * v, 0.0))
+        np.testing.assert_array_equal(out[2 * k + 1], np.where(lit, a21 * ex + a22 * v, 0.0))
+    ir = next(iter(f.inspect_llvm().values()))
+    line = re.search(r"define [^\n]*_sd_rows[^\n]*", ir).group(0)
+    data = re.findall(r"([^,]*) %arg\.\w+\.4\b", line)  # each view's data pointer
+    assert len(data) == 20 and all("noalias" in d for d in data), line[:400]
+    assert "vector.body" in ir
+    assert "NRT_" not in ir
+
+
 def test_paper_disturbance_is_tiny_against_the_weight():
     d = Disturbance.paper()
     t = np.linspace(0, 10, 100001)

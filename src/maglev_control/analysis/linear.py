@@ -196,7 +196,9 @@ def _margin_quadratic(loop: LoopModel) -> DelayMargin:
     crossing is where one has ``|z| = 1`` (found by sign changes of ``|z| - 1`` on a
     fine logarithmic grid, refined by bisection); there ``tau = -arg(z) / w``. The grid
     takes the roots' moduli from :func:`_quadratic_moduli` at every frequency at once;
-    the bisection and the crossing's ``z`` take ``numpy.roots``.
+    the bisection and the crossing's ``z`` take ``numpy.roots`` (where the two disagree
+    on the sign of ``|z| - 1`` at an end of a bracket, ``|z| = 1`` there to rounding:
+    that end is the crossing).
     """
     from scipy.optimize import brentq
 
@@ -212,7 +214,14 @@ def _margin_quadratic(loop: LoopModel) -> DelayMargin:
     for k in range(2):
         f = moduli[k] - 1.0
         for i in np.nonzero(np.sign(f[:-1]) * np.sign(f[1:]) < 0)[0]:
-            w = brentq(lambda x, k=k: abs(zroots(x)[k]) - 1.0, ws[i], ws[i + 1], xtol=1e-14)
+            def g(x, k=k):
+                return abs(zroots(x)[k]) - 1.0
+
+            ga, gb = g(ws[i]), g(ws[i + 1])
+            if ga * gb < 0.0:
+                w = brentq(g, ws[i], ws[i + 1], xtol=1e-14)
+            else:  # |z| = 1 to rounding at an end (the two ways' signs differ there)
+                w = ws[i] if abs(ga) <= abs(gb) else ws[i + 1]
             z = zroots(w)[k]
             crossings.append((float(w), float(((-np.angle(z)) % (2 * math.pi)) / w)))
     if not crossings:

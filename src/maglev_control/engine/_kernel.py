@@ -477,7 +477,9 @@ def _delayed_state(mid, n, inv_dt, dt, pp, S, Q, xd, XA, x0T, H, jumped, M, N, P
     arrays it reads, not the tuples that hold them (a call passes every field of every
     array: measured, PD with A2 at 1 ms, the tuples cost about 20 ns a step). ``d_fix``:
     the chunk's delay in whole steps where every run's term has one fixed delay (the
-    plug's ``sd_fixed``) and those on share it, else -1."""
+    plug's ``sd_fixed``) and the runs with a nonzero one share it, else -1 (from step
+    ``d + 1`` the nodes are then read in every step, whether a run's term is on yet or
+    not: a chunk whose magnets never lift computes zeros)."""
     D = 2 * N
     h8 = 0.125 * dt
     R = S.shape[1]

@@ -35,17 +35,20 @@ of levitation points; a lane of the controllers is ``l = p R + r``):
                     its history for the three stage times ``k``
 ``sd_input``        ``(pp, r, k, xd, Q, S, P)``: stage ``k``'s delayed-state input
 ``sd_fixed``        ``(pp, r) -> tau``: the delay run ``r``'s term has whenever it is
-                    on, where that is the same throughout the run (0: never on), or
-                    -1.0 where it may change; where every run of a chunk has one and
-                    those on share a whole number of steps, the engine reads their
-                    nodes directly in every step and asks ``sd_tau`` no more
+                    on, where that is the same throughout the run (0: never on; then
+                    ``sd_tau`` must be 0 or this value in every step), or -1.0 where
+                    it may change; where every run of a chunk has one and the runs
+                    with a nonzero one share a whole number of steps ``d``, the engine
+                    calls ``sd_lanes`` in every step from step ``d + 1`` on (whether
+                    a run's term is on yet or not) and asks ``sd_tau`` no more
 ``sd_lanes``        ``(pp, X0, XH, X1, Q, S, P)``: all three stages for every run at
                     once from the delayed states ``X0, XH, X1 (N, R)`` at
-                    ``t_k - tau`` (the engine calls it when every run whose term is
-                    on has the same delay, a whole number of steps); it must give
-                    what ``sd_input`` gives where ``sd_tau`` is on, and leave the
-                    other runs' inputs as they are (it may write them again with
-                    the value they hold: the engine's ``Q`` starts zeroed)
+                    ``t_k - tau`` (``X0``, ``X1``: read-only views of the engine's
+                    history; the engine calls it when every run whose term is on has
+                    the same delay, a whole number of steps); it must give what
+                    ``sd_input`` gives where ``sd_tau`` is on, and leave the other
+                    runs' inputs as they are (it may write them again with the value
+                    they hold: the engine's ``Q`` starts zeroed)
 ``unpin``           ``(S, Q, P, flag) -> n``: release resting points before a step
                     (each with its first stage afresh)
 ``first_stage``     ``(S, Q, P, r)``; ``first_stage_lanes (S, Q, P)``: the first stage
@@ -84,6 +87,11 @@ plug's own rows are its business). ``init``, ``unpin`` and a landing in ``resolv
 refresh the first stage themselves; after ``commands`` the engine does
 (``first_stage*``). A point reports three measured channels (gap, gap rate, current:
 the sensor model's noise and quantisation apply to these).
+
+(``sd_fixed`` and the three-stage ``sd_lanes`` are new in this version: a plug written
+before needs ``sd_fixed``, returning -1.0 to keep the engine asking ``sd_tau`` in every
+step, and its ``sd_lanes`` in the new form; a :class:`PlantKernel` is built from the
+hooks in :data:`HOOKS` order, so build it by keyword or from that list.)
 
 Register the kernel with :func:`maglev_control.plants.register_plant_kernel` before
 the first compiled run (the engine seals its dispatch then, as for controllers); the

@@ -434,8 +434,9 @@ def _delayed_nodes(mid, pp, s0, M, h8, S, Q, XA, H, jumped, N, P):
     bit). The nodes' values (before any jump) go to the plug as views of the ring, the
     midpoint of all runs is computed into ``XA`` (vectorised), and the plug's lanes hook
     takes the three stages of every run at once; it changes only the runs whose term is
-    on. (As three calls, one per stage, on copies of the nodes: about 1.5 ns more a step
-    and run, 128 runs.)"""
+    on. (Before, three calls, one per stage, on copies of the nodes; with the per-step
+    scan of the runs' delays gone too, a batch of 128 PD runs with the term, one thread,
+    saved about 5 ns a step and run, the scan alone about 3, measured apart.)"""
     D = 2 * N
     R = S.shape[1]
     s1 = s0 + 1

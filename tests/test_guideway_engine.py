@@ -249,7 +249,7 @@ def test_the_fast_steps_batch_loop_is_compiled_vectorised():
     rows = tuple(S[a] for a in range(28))
 
     def compiled(fn, noalias):
-        opts = {**G._LANES, "cache": False}
+        opts = {**G.LANES, "cache": False}
         if not noalias:
             del opts["pipeline_class"]
         f = jit(**opts)(fn.py_func)

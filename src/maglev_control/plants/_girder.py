@@ -73,19 +73,6 @@ _JIT = dict(cache=True, error_model="numpy", inline="always")
 _CALL = dict(cache=True, error_model="numpy", _nrt=False)  # no refcounting per call
 
 
-# the fast step's batch loops: the memory they read and write through each pointer
-# argument is reached through no other (the 28 lane rows are 28 distinct rows of one
-# chunk's S, passed as views; Q is only read), which is what noalias promises. The
-# views' meminfo and parent pointers are all S's own: that holds only because nothing
-# goes through them, so the loops must stay free of reference counting (_nrt=False; a
-# test checks their IR for NRT calls)
-# (engine._noalias.NoAliasCompiler: without it LLVM wanted 1638 run-time overlap checks,
-# 28 written rows against each other and against 45 rows of constants, over its limit of
-# 128; with the limit raised the checks cost so much that it entered the vector loop only
-# from about 70 runs)
-_LANES = LANES
-
-
 @njit(**_JIT)
 def head_len(J, D, P):
     """Length of the packed head (before the profile table)."""
@@ -585,12 +572,16 @@ def _step_any(dt, S, Q, r):
 
 # ---- the fast step across a batch's runs ----------------------------------------------
 # The same scalar functions in a loop over runs, the runs' 28 rows passed as views to a
-# function whose pointer arguments are noalias (engine._noalias.NoAliasCompiler): LLVM
-# vectorises the loop across runs (4 runs to a vector with AVX2), and each run's arithmetic is still
-# the scalar step's, so its bits are (tested against runs alone). Measured on the step
-# alone, 125 runs: 126 -> 32 ns a step and run (all of a chunk's runs fast), 48 where
-# some runs are masked out (ended, or on another step); the scalar loop over the same
-# views, without noalias: 106.
+# function whose pointer arguments are noalias (engine._noalias.LANES): LLVM vectorises
+# the loop across runs (4 runs to a vector with AVX2), and each run's arithmetic is
+# still the scalar step's, so its bits are (tested against runs alone). Sound: the 28
+# rows are distinct rows of one chunk's S and Q is only read; the loops count no
+# references (a test checks their IR). Without noalias LLVM wanted 1638 run-time overlap
+# checks (28 written rows against each other and 45 rows of constants), over its limit
+# of 128; with the limit raised it entered the vector loop only from about 70 runs.
+# Measured on the step alone, 125 runs: 126 -> 32 ns a step and run (all of a chunk's
+# runs fast), 48 where some runs are masked out (ended, or on another step); the scalar
+# loop over the same views, without noalias: 106.
 
 
 @njit(**_JIT)
@@ -648,22 +639,24 @@ def _step_rows(flex, masked, want, dt, X, Q):
     return n
 
 
-@jit(**_LANES)
+# one compiled entry point per (model, mask) pair, its flags constants of the inlined
+# body (numba caches functions on disk, not closures a factory would make)
+@jit(**LANES)
 def _lanes_flex(dt, X, Q):
     return _step_rows(True, False, FAST_FLEX, dt, X, Q)
 
 
-@jit(**_LANES)
+@jit(**LANES)
 def _lanes_rigid(dt, X, Q):
     return _step_rows(False, False, FAST_RIGID, dt, X, Q)
 
 
-@jit(**_LANES)
+@jit(**LANES)
 def _lanes_flex_masked(dt, X, Q):
     return _step_rows(True, True, FAST_FLEX, dt, X, Q)
 
 
-@jit(**_LANES)
+@jit(**LANES)
 def _lanes_rigid_masked(dt, X, Q):
     return _step_rows(False, True, FAST_RIGID, dt, X, Q)
 
@@ -679,22 +672,22 @@ def _first_rows(flex, masked, want, X, Q):
         _put(es, r, fast[r] == want if masked else True, e)
 
 
-@jit(**_LANES)
+@jit(**LANES)
 def _first_flex(X, Q):
     _first_rows(True, False, FAST_FLEX, X, Q)
 
 
-@jit(**_LANES)
+@jit(**LANES)
 def _first_rigid(X, Q):
     _first_rows(False, False, FAST_RIGID, X, Q)
 
 
-@jit(**_LANES)
+@jit(**LANES)
 def _first_flex_masked(X, Q):
     _first_rows(True, True, FAST_FLEX, X, Q)
 
 
-@jit(**_LANES)
+@jit(**LANES)
 def _first_rigid_masked(X, Q):
     _first_rows(False, True, FAST_RIGID, X, Q)
 
@@ -891,10 +884,11 @@ def first_stage_lanes(v, S, Q, P):
             _first_flex_masked(_rows28(S), Q)
         if nr > 0:
             _first_rigid_masked(_rows28(S), Q)
-        for r in range(R):
-            f = Q[1 + FAST, r]
-            if f != FAST_FLEX and f != FAST_RIGID:  # (what _census counts as generic)
-                _first_any(S, Q, r)
+        if ng > 0:
+            for r in range(R):
+                f = Q[1 + FAST, r]
+                if f != FAST_FLEX and f != FAST_RIGID:  # (what _census counts as generic)
+                    _first_any(S, Q, r)
 
 
 @njit(**_JIT)

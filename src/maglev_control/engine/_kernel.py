@@ -60,12 +60,16 @@ _INL = dict(cache=True, error_model="numpy", inline="always")
 # could not prune across the phases' loops (measured: a phase taking a tuple of 8 arrays,
 # 91 ns per call with, 1.5 ns without). They allocate nothing, so they need none: the
 # arrays are made by run_chunk, which owns them (a compiled law must not allocate
-# either). The phases are functions of their own rather than inlined into one loop:
-# inlined (tried: inline="always" for measure, control and record) the kernel took
-# 88 instead of 81 s to compile cold and the batch step was no faster (within the
-# noise of this machine). A call's cost grows with its array arguments (numba passes
-# each array's fields): negligible per run of a chunk, but recording a single run
-# through ``_record`` cost 50 ns a tick, so that path is inlined.
+# either). Measure and control are inlined into the tick loop; the rarer phases (a
+# batch's records, events, the delayed-state term's general path, a run ending on a bad
+# command) are functions of their own. A call's cost grows with its array arguments
+# (numba passes each array's fields): negligible per run of a chunk of many, not for a
+# single run. Measured on the 5 s PD run (dt 10 us, 10 kHz): recording through
+# ``_record`` cost it 50 ns a tick, so that path is inlined; with measure and control
+# calls, the ticks' share of the run (the run at 10 kHz less the run at 100 Hz, minimum
+# of 25 in a process, three processes in turns) was 15-16 ms, inlined 5.5-5.8 ms; the
+# run 39-41 -> 26-27 ms. (Inlining them had once been tried for the batch, which was no
+# faster, and compiled 88 instead of 81 s cold.)
 _PHASE = dict(cache=True, error_model="numpy", nogil=True, _nrt=False)
 
 _STAGE = 32  # records staged per block before they are copied out (see _record)
@@ -334,9 +338,10 @@ def _end_run(O, r, t, code, where, S, N, ctl, P, R, nsig, rec, nfill):
 
 
 # ---- the phases of a tick ---------------------------------------------------------------
-@njit(**_PHASE)
+@njit(**_INL)
 def _measure(mid, j, n0, dt, inv_dt, I, pl, ctl, hist, M, N, P, R, any_noise):
-    """Phase 1: every lane's measurement (delayed state -> outputs, noise, quantisation)."""
+    """Phase 1: every lane's measurement (delayed state -> outputs, noise, quantisation).
+    Inlined into the tick loop (see ``_PHASE``)."""
     ages = I.ages
     Ra = ages.shape[0]
     jt = j if ages.shape[2] > 1 else 0
@@ -380,18 +385,25 @@ def _measure(mid, j, n0, dt, inv_dt, I, pl, ctl, hist, M, N, P, R, any_noise):
                     Y[c, lane] = y
 
 
-@njit(**_PHASE)
+@njit(**_INL)
 def _control(cid, tj, ctl, O, pl, N, P, R, nsig, rec, cnt):
     """Phase 2: the law on every lane. A run with a non-finite command (no law, or a
-    law that divided by zero) ends here, recorded with no command and no signals."""
+    law that divided by zero) ends here, recorded with no command and no signals.
+    Inlined into the tick loop (see ``_PHASE``); the rare ending is a call of its own."""
     controller_update(cid, ctl.cp, ctl.cs, ctl.sig, tj, ctl.Y, ctl.ref, ctl.cmd)
-    live = pl.Q[EL.Q_LIVE]
     n_bad = 0
     for lane in range(ctl.cmd.shape[0]):
         if not math.isfinite(ctl.cmd[lane]):
             n_bad += 1
-    if n_bad == 0:
-        return
+    if n_bad > 0:
+        _bad_commands(tj, ctl, O, pl, N, P, R, nsig, rec, cnt)
+
+
+@njit(**_PHASE)
+def _bad_commands(tj, ctl, O, pl, N, P, R, nsig, rec, cnt):
+    """End every live run of the chunk whose command is not finite (see
+    :func:`_control`)."""
+    live = pl.Q[EL.Q_LIVE]
     for r in range(R):
         bad = False
         for p in range(P):

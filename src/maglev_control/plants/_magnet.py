@@ -677,13 +677,32 @@ def _sd_rows(x0, v0, xh, vh, x1, v1, gmin, lift, a11, a12, a21, a22, xoff, on,
 
 
 @njit(**_JIT)
-def _sd_one(pp, k, X, Q, S, P):
-    """Stage ``k`` of :func:`sd_lanes` for a single run, on scalars."""
+def _sd_one(X0, XH, X1, Q, S, P):
+    """:func:`sd_lanes` for a single run, on scalars: :func:`_sd_rows`'s arithmetic (so
+    :func:`a2_terms`'s bits), the three stages in one pass, each coefficient read once
+    (with three passes of :func:`a2_terms`, the kernel's read of the delayed nodes and
+    this hook took 19.5 ns a step, this way 16.5, measured alone). A magnet still on
+    its skids keeps the zeros its rows hold (see :func:`_sd_rows`)."""
     N = 3 * P
-    for p in range(P):
-        if S[2 * N + p, 0] < Q[Q_LIFT, 0] and pp[0, A2_TAU] > 0.0:
-            b = Q_SHARED + QP * p + QP_AX0 + 2 * k
-            Q[b, 0], Q[b + 1, 0] = a2_terms(pp[0], X[3 * p, 0], X[3 * p + 1, 0])
+    if Q[Q_A2ON, 0] > 0.0:
+        for p in range(P):
+            if S[2 * N + p, 0] < Q[Q_LIFT, 0]:
+                c11 = Q[Q_A11, 0]
+                c12 = Q[Q_A12, 0]
+                c21 = Q[Q_A21, 0]
+                c22 = Q[Q_A22, 0]
+                xo = Q[Q_A2X, 0]
+                b = Q_SHARED + QP * p + QP_AX0
+                x = 3 * p
+                ex = X0[x, 0] - xo
+                Q[b, 0] = c11 * ex + c12 * X0[x + 1, 0]
+                Q[b + 1, 0] = c21 * ex + c22 * X0[x + 1, 0]
+                ex = XH[x, 0] - xo
+                Q[b + 2, 0] = c11 * ex + c12 * XH[x + 1, 0]
+                Q[b + 3, 0] = c21 * ex + c22 * XH[x + 1, 0]
+                ex = X1[x, 0] - xo
+                Q[b + 4, 0] = c11 * ex + c12 * X1[x + 1, 0]
+                Q[b + 5, 0] = c21 * ex + c22 * X1[x + 1, 0]
 
 
 @njit(**_JIT)
@@ -704,9 +723,7 @@ def sd_lanes(v, pp, X0, XH, X1, Q, S, P):
                      Q[Q_A22], Q[Q_A2X], Q[Q_A2ON], Q[b], Q[b + 1], Q[b + 2], Q[b + 3],
                      Q[b + 4], Q[b + 5])
         return
-    _sd_one(pp, 0, X0, Q, S, P)
-    _sd_one(pp, 1, XH, Q, S, P)
-    _sd_one(pp, 2, X1, Q, S, P)
+    _sd_one(X0, XH, X1, Q, S, P)
 
 
 @njit(**_JIT)
@@ -744,8 +761,20 @@ def first_stage_lanes(v, S, Q, P):
 
 @njit(**_JIT)
 def step_one(v, plain, dt, S, Q, P):
-    """One RK4 step of run 0 (a single-run chunk: inlined, no call per step)."""
-    return _step_run(_model(Q), plain, dt, S, Q, P, 0)
+    """One RK4 step of run 0 (a single-run chunk: inlined, no call per step). The ideal
+    current source, the commonest model, has a step of its own for either value of
+    ``plain``, compiled for it (the same operations, so the same bits: the generic step
+    adds -0.0 where ``plain``, which changes no bit): with the model and ``plain`` read at
+    run time, the step alone took 22.7 ms for 500 000 steps, compiled for them 17.0 ms
+    (plain) and 17.8 ms (A2 term), measured alone, one magnet; the steps of a 5 s PD
+    run (the run at 100 Hz) took 23.6-24.5 ms before, 20.4-23.0 after (minimum of 25
+    runs, processes in turns)."""
+    model = _model(Q)
+    if model == MODEL_CURRENT:
+        if plain:
+            return _step_run(MODEL_CURRENT, True, dt, S, Q, P, 0)
+        return _step_run(MODEL_CURRENT, False, dt, S, Q, P, 0)
+    return _step_run(model, plain, dt, S, Q, P, 0)
 
 
 @njit(**_JIT)

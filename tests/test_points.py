@@ -24,6 +24,7 @@ from maglev_control import (
     simulate_batch,
 )
 from maglev_control.bench import PlantEmulator
+from maglev_control.plants import StateDelayTerm
 from maglev_control.plotting import plot_result
 
 GRID = TimeGrid(duration_s=0.15, record_every=3)
@@ -164,3 +165,30 @@ def test_the_emulator_and_the_kernel_agree_on_contact_and_landing(case, plant_in
         assert em.state[0] == plant.skid_gap_m
     else:
         assert em.state[0] == plant.rail_gap_m
+
+
+def test_a_two_point_run_with_the_delayed_state_term_equals_two_single_runs():
+    """The A2 term per point: one point starts on its skids (its term off until it
+    lifts), the other free at 12 mm (on from the first step). Alone (the single-run
+    hook's loop over points) and in a batch with a second run (the lanes path), every
+    point equals its single-point run bit for bit."""
+    sd = StateDelayTerm.paper_draw(3, tau_s=1e-3)
+    pd, _, targets, x0 = _points()
+    delays = [1.2e-3, 1e-3]
+    two = RunSpec(controller=pd, plant=PlantModel(points=2, state_delay=sd), delay=delays,
+                  target_gap_m=targets, initial_state=np.concatenate(x0))
+    other = RunSpec(controller=pd, plant=PlantModel(points=2, state_delay=sd),
+                    delay=[1e-3, 1e-3], target_gap_m=targets,
+                    initial_state=np.concatenate(x0[::-1]))
+    alone = simulate_batch([two], GRID)[0]
+    batch = simulate_batch([other, two], GRID, chunk=2)[1]  # one chunk: the lanes path
+    assert alone.status == batch.status == "completed"
+    for j in range(2):
+        one = simulate_batch([RunSpec(controller=pd[j], plant=PlantModel(state_delay=sd),
+                                      delay=delays[j], target_gap_m=targets[j],
+                                      initial_state=x0[j])], GRID)[0]
+        _assert_same(alone, j, one)
+        _assert_same(batch, j, one)
+        off = simulate_batch([RunSpec(controller=pd[j], delay=delays[j],
+                                      target_gap_m=targets[j], initial_state=x0[j])], GRID)[0]
+        assert np.max(np.abs(one.gap - off.gap)) > 1e-9  # the term acts on both points

@@ -60,16 +60,21 @@ _INL = dict(cache=True, error_model="numpy", inline="always")
 # could not prune across the phases' loops (measured: a phase taking a tuple of 8 arrays,
 # 91 ns per call with, 1.5 ns without). They allocate nothing, so they need none: the
 # arrays are made by run_chunk, which owns them (a compiled law must not allocate
-# either). Measure and control are inlined into the tick loop; the rarer phases (a
-# batch's records, events, the delayed-state term's general path, a run ending on a bad
-# command) are functions of their own. A call's cost grows with its array arguments
-# (numba passes each array's fields): negligible per run of a chunk of many, not for a
-# single run. Measured on the 5 s PD run (dt 10 us, 10 kHz): recording through
-# ``_record`` cost it 50 ns a tick, so that path is inlined; with measure and control
-# calls, the ticks' share of the run (the run at 10 kHz less the run at 100 Hz, minimum
-# of 25 in a process, three processes in turns) was 15-16 ms, inlined 5.5-5.8 ms; the
-# run 39-41 -> 26-27 ms. (Inlining them had once been tried for the batch, which was no
-# faster, and compiled 88 instead of 81 s cold.)
+# either). Measure and control are inlined into the tick loop (a run ending on a bad
+# command is a call of its own, ``_bad_commands``); a batch's records (``_record``) and
+# history stores (``_store``), events and the delayed-state term's general path
+# (``_delayed_state``) are functions of their own. A call's cost grows with its array
+# arguments (numba passes each array's fields): negligible per run of a chunk of many,
+# not for a single run. Measured on the 5 s PD run (dt 10 us, 10 kHz): recording
+# through ``_record`` cost it 50 ns a tick, so a single run's record is inlined; with
+# measure and control as calls (about 30 arrays each), the ticks' share of the run (the
+# run at 10 kHz less the run at 100 Hz, minimum of 25 in a process, three processes in
+# turns) was 15-16 ms, inlined 5.5-5.8 ms (the whole run 39-41 -> 26-27 ms, with the
+# magnet's single-run step compiled for its model, see ``plants._magnet.step_one``). A
+# batch of 128 PD runs on one thread was unchanged (3.74-4.24 against 4.07-4.22 ms a
+# run, minimum of 9, three processes each), and the first compile grew by 6 % (508
+# against 481 s, both compiling at once). (Inlining measure, control and record had
+# once been tried for the batch, which was no faster, and compiled 88 instead of 81 s.)
 _PHASE = dict(cache=True, error_model="numpy", nogil=True, _nrt=False)
 
 _STAGE = 32  # records staged per block before they are copied out (see _record)
@@ -106,7 +111,9 @@ def _unsealed(*args):  # pragma: no cover - replaced before any compilation
     raise RuntimeError("the compiled kernel is used through engine._dispatch.sealed_kernel()")
 
 
-#: the kernel's functions that inline the generated dispatch (cached per registry tables)
+#: the kernel's compiled entry points and phases that inline the generated dispatch
+#: (cached per registry tables; ``_measure`` and ``_control`` are inlined into
+#: ``_run_ticks`` and listed as they were phases of their own)
 SEALED = ("run_chunk", "_run_ticks", "_measure", "_control", "_delayed_state", "_events",
           "run_parallel", "plant_setup", "plant_command", "plant_advance")
 

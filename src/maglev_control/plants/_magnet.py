@@ -680,9 +680,9 @@ def _sd_rows(x0, v0, xh, vh, x1, v1, gmin, lift, a11, a12, a21, a22, xoff, on,
 def _sd_one(X0, XH, X1, Q, S, P):
     """:func:`sd_lanes` for a single run, on scalars: :func:`_sd_rows`'s arithmetic (so
     :func:`a2_terms`'s bits), the three stages in one pass, each coefficient read once
-    (with three passes of :func:`a2_terms`, the kernel's read of the delayed nodes and
-    this hook took 19.5 ns a step, this way 16.5, measured alone). A magnet still on
-    its skids keeps the zeros its rows hold (see :func:`_sd_rows`)."""
+    per point (with three passes of :func:`a2_terms`, the kernel's read of the delayed
+    nodes and this hook took 19.5 ns a step, this way 16.5, measured alone). A magnet
+    that has not lifted yet keeps the zeros its rows hold (see :func:`_sd_rows`)."""
     N = 3 * P
     if Q[Q_A2ON, 0] > 0.0:
         for p in range(P):
@@ -766,9 +766,11 @@ def step_one(v, plain, dt, S, Q, P):
     ``plain``, compiled for it (the same operations, so the same bits: the generic step
     adds -0.0 where ``plain``, which changes no bit): with the model and ``plain`` read at
     run time, the step alone took 22.7 ms for 500 000 steps, compiled for them 17.0 ms
-    (plain) and 17.8 ms (A2 term), measured alone, one magnet; the steps of a 5 s PD
-    run (the run at 100 Hz) took 23.6-24.5 ms before, 20.4-23.0 after (minimum of 25
-    runs, processes in turns)."""
+    (plain) and 17.8 ms (not plain: here the A2 term), measured alone, one magnet; the
+    steps of a 5 s PD run (the run at 100 Hz) took 23.6-24.5 ms before, 20.4-23.0 after
+    (minimum of 25 runs, processes in turns). The price: two more copies of the
+    held-current step in the compiled code (see :func:`_point_rk4`), part of the 6 %
+    the engine's first compile grew with this change and the inlined tick phases."""
     model = _model(Q)
     if model == MODEL_CURRENT:
         if plain:

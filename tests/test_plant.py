@@ -182,6 +182,27 @@ def test_the_batch_a2_hook_is_the_term_on_every_lane_noalias_and_vectorised():
     assert "NRT_" not in ir
 
 
+def test_a_resting_magnet_and_an_ended_run_have_exactly_zero_gap_and_velocity_rates():
+    """The magnet's right-hand side holds a magnet on its skids (``free`` 0) or an ended
+    run (``live`` 0) by a select: its gap and velocity rates are +0.0 whatever the rest
+    would give, even non-finite A2 inputs (a product with the 0/1 flags gave NaN or -0.0
+    there); a free magnet in a live run gets the closed form ``v + a2x`` and
+    ``g_e - k_m (i / x)^2 + a2v``."""
+    from maglev_control.plants import _magnet as M
+
+    ge, km, xmin, x, v, i = 9.81, 2.5e-3, 1e-3, 0.012, -0.3, 17.0
+    for a2x, a2v in ((0.0, 0.0), (np.inf, np.nan), (-1.0, -2.0)):
+        for free, live in ((0.0, 1.0), (1.0, 0.0), (0.0, 0.0)):
+            dx, dv, di = M.rhs(M.MODEL_CURRENT, ge, km, xmin, 0.0, 0.0, 0.0, 0.0, 0.0, x, v, i,
+                               i, a2x, a2v, free, live)
+            assert (dx, dv, di) == (0.0, 0.0, 0.0)
+            assert math.copysign(1.0, dx) == 1.0 and math.copysign(1.0, dv) == 1.0
+    dx, dv, _ = M.rhs(M.MODEL_CURRENT, ge, km, xmin, 0.0, 0.0, 0.0, 0.0, 0.0, x, v, i, i,
+                      0.25, -0.5, 1.0, 1.0)
+    assert dx == v + 0.25
+    assert dv == ge - km * (i * (1.0 / x)) * (i * (1.0 / x)) + -0.5
+
+
 def test_paper_disturbance_is_tiny_against_the_weight():
     d = Disturbance.paper()
     t = np.linspace(0, 10, 100001)

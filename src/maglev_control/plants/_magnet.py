@@ -145,11 +145,12 @@ def rhs(model, ge, km, xmin, inv_t, res, kc, umax, inv_lc,
     xf = max(x, xmin)
     ix = 1.0 / xf
     r = i * ix
-    # free and live are 0 or 1, so grouping them changes no bit; as one factor the
-    # compiler computes it once for all four stages of a step
-    fl = free * live
-    dx = (v + a2x) * fl
-    dv = (ge - km * r * r + a2v) * fl
+    # free and live are 0 or 1: a select, not a product, holds a resting magnet or an
+    # ended run (a product put a multiply on the step's critical path, four cycles in
+    # each of its four stages; the values are the same, save the sign of a zero)
+    on = free * live > 0.0
+    dx = (v + a2x) if on else 0.0
+    dv = (ge - km * r * r + a2v) if on else 0.0
     if model == MODEL_CURRENT:
         di = 0.0
     elif model == MODEL_CURRENT_LAG:

@@ -145,9 +145,11 @@ def rhs(model, ge, km, xmin, inv_t, res, kc, umax, inv_lc,
     xf = max(x, xmin)
     ix = 1.0 / xf
     r = i * ix
-    # free and live are 0 or 1: a select, not a product, holds a resting magnet or an
-    # ended run (a product put a multiply on the step's critical path, four cycles in
-    # each of its four stages; the values are the same, save the sign of a zero)
+    # free and live are 0 or 1: a select, not a product, holds a resting magnet and an
+    # ended run still (a product put a multiply on the step's critical path, four cycles
+    # in each of its four stages; the values are the same for finite inputs, save the
+    # sign of a zero, and non-finite ones give 0, not NaN). The current rates of the
+    # other input models keep their products (measured only for the ideal source)
     on = free * live > 0.0
     dx = (v + a2x) if on else 0.0
     dv = (ge - km * r * r + a2v) if on else 0.0
@@ -768,8 +770,9 @@ def step_one(v, plain, dt, S, Q, P):
     adds -0.0 where ``plain``, which changes no bit): with the model and ``plain`` read at
     run time, the step alone took 22.7 ms for 500 000 steps, compiled for them 17.0 ms
     (plain) and 17.8 ms (not plain: here the A2 term), measured alone, one magnet; the
-    steps of a 5 s PD run (the run at 100 Hz) took 23.6-24.5 ms before, 20.4-23.0 after
-    (minimum of 25 runs, processes in turns). The price: two more copies of the
+    steps of the 5 s PD run from 9 mm (that run with the law at 100 Hz, so that its steps
+    dominate) took 23.6-24.5 ms before, 20.4-23.0 after (minimum of 25 runs, processes
+    in turns; 18.9-19.6 ms with the select of :func:`rhs`). The price: two more copies of the
     held-current step in the compiled code (see :func:`_point_rk4`), part of the 6 %
     the engine's first compile grew with this change and the inlined tick phases."""
     model = _model(Q)

@@ -152,7 +152,9 @@ def rhs(model, ge, km, xmin, inv_t, res, kc, umax, inv_lc,
     # other input models keep their products (measured only for the ideal source)
     on = free * live > 0.0
     dx = (v + a2x) if on else 0.0
-    dv = (ge - km * r * r + a2v) if on else 0.0
+    # the A2 input joins g_e first, off the critical path (a run without it adds -0.0:
+    # the same bits; with it, the last bit of a rate may round otherwise)
+    dv = ((ge + a2v) - km * r * r) if on else 0.0
     if model == MODEL_CURRENT:
         di = 0.0
     elif model == MODEL_CURRENT_LAG:

@@ -34,8 +34,10 @@ chromium:
 	    DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -q \
 	      chromium >/dev/null; }
 
+# the suite on every core (pytest-xdist; a test's own processes and threads come on top):
+# on this 2-core machine a fresh clone's suite is mostly the kernel's first compile
 test: $(STAMP_TEST) chromium
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto --dist worksteal
 
 bench: $(STAMP_RUN)
 	$(PY) -m pip install --quiet -e ".[bench]"

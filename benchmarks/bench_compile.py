@@ -3,14 +3,14 @@
 ``.venv/bin/python benchmarks/bench_compile.py [--copies shared,numba] [--scenario case1]``
 
 Each measurement is a fresh process with an empty cache directory of its own
-(``XDG_CACHE_HOME``): it imports the package, then times its first compiled batch run
-of the scenario (``simulate_batch([spec])``: the kernel's batch entry, the tick loop,
-every plant's and law's dispatch, compiled once) and then its first single run
-(``simulate(spec)``: the single entry, on what the batch compiled). ``--copies`` names
+(``XDG_CACHE_HOME``): it imports the package, then times its first compiled run of the
+scenario (``simulate_batch([spec])``: the kernel, its tick loop with every plant's and
+law's dispatch, compiled once), then a batch of two of it (the plants' lane steps, on
+what the first compiled) and the one run again (the kernel loaded). ``--copies`` names
 the inliner's copy for each process in turn (``engine/_inline_copy.py``: ``shared``
 copies a callee's variable table once per call site, ``numba`` once per block, as numba
-does); both give the same machine code. The run after the first compile is timed too
-(the kernel loaded, a warm run). Minutes per process on this machine: run it alone.
+does); both give the same machine code. Minutes per process on this machine: run it
+alone.
 """
 
 from __future__ import annotations
@@ -31,11 +31,11 @@ from maglev_control.scenario import load_scenario, scenario_path
 from maglev_control.engine import _inline_copy
 t_import = time.perf_counter() - t0
 spec = load_scenario(scenario_path(sys.argv[1])).run_spec()
-t0 = time.perf_counter(); mc.simulate_batch([spec]); t_batch = time.perf_counter() - t0
-t0 = time.perf_counter(); mc.simulate(spec); t_single = time.perf_counter() - t0
+t0 = time.perf_counter(); mc.simulate_batch([spec]); t_first = time.perf_counter() - t0
+t0 = time.perf_counter(); mc.simulate_batch([spec, spec]); t_two = time.perf_counter() - t0
 t0 = time.perf_counter(); mc.simulate_batch([spec]); t_warm = time.perf_counter() - t0
 print(json.dumps({"wrapped": _inline_copy.installed(), "import": t_import,
-                  "batch": t_batch, "single": t_single, "warm": t_warm}))
+                  "first": t_first, "two": t_two, "warm": t_warm}))
 """
 
 
@@ -67,13 +67,13 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--copies: {args.copies!r}: each one of shared, numba")
     print(f"cold compile, scenario {args.scenario!r}, one fresh process and cache each "
           f"({os.cpu_count()} cores)")
-    print(f"{'copy':8s} {'first batch':>12s} {'then single':>12s} {'warm batch':>11s} "
+    print(f"{'copy':8s} {'first run':>10s} {'then two':>10s} {'warm run':>9s} "
           f"{'process':>9s}")
     for mode in modes:
         r = measure(mode, args.scenario)
         if r["wrapped"] != (mode == "shared"):
             raise SystemExit(f"the {mode} process ran with the wrap {r['wrapped']}")
-        print(f"{mode:8s} {r['batch']:11.1f}s {r['single']:11.1f}s {r['warm']:10.3f}s "
+        print(f"{mode:8s} {r['first']:9.1f}s {r['two']:9.1f}s {r['warm']:8.3f}s "
               f"{r['process']:8.1f}s", flush=True)
     return 0
 

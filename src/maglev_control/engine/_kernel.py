@@ -5,8 +5,9 @@ controller period, actuation delay, duration), the plant model and the controlle
 law, and differ in everything else (parameters, initial state, targets, gains,
 delays, noise). A run has ``P >= 1`` levitation points, each with its own
 controller instance, measurement delay and actuation: the controllers work on
-*lanes* ``l = p R + r``. :func:`run_parallel` splits a batch into chunks and runs
-them on all cores; a single simulation is a chunk of one.
+*lanes* ``l = p R + r``. The engine (``api._run_compiled``) splits a batch into chunks
+and runs them on numba's thread count of Python threads (the kernel lets go of the
+GIL); a single simulation is a chunk of one.
 
 One controller tick ``j`` (time ``t_j = j T``), in named phases:
 
@@ -47,7 +48,7 @@ import math
 from collections import namedtuple
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from . import _layout as EL
 from ._rng import normal
@@ -115,7 +116,7 @@ def _unsealed(*args):  # pragma: no cover - replaced before any compilation
 #: (cached per registry tables; ``_measure`` and ``_control`` are inlined into
 #: ``_run_ticks`` and listed as they were phases of their own)
 SEALED = ("run_chunk", "_run_ticks", "_measure", "_control", "_delayed_state", "_events",
-          "run_parallel", "plant_setup", "plant_command", "plant_advance")
+          "plant_setup", "plant_command", "plant_advance")
 
 controller_update = plant_init = plant_commands = plant_coeffs = plant_sd_tau = \
     plant_sd_fixed = plant_sd_input = plant_sd_lanes = plant_unpin = plant_first_stage = \
@@ -805,8 +806,10 @@ def _run_ticks(mid, cid, G, I, O, pl, ctl, hist, rec, found, cnt):
                         _delayed_nodes_one(mid, I.pp, s0, M, h8, S, Q, pl.XA, hist.H,
                                            hist.jumped, N, P)
                     elif tau > 0.0:  # a fraction of a step, or the first steps
+                        # (an int64, not the literal -1: numba would compile the phase
+                        # once more for it)
                         _delayed_state(mid, n, inv_dt, dt, I.pp, S, Q, pl.xd, pl.XA, pl.x0T,
-                                       hist.H, hist.jumped, M, N, P, -1)
+                                       hist.H, hist.jumped, M, N, P, np.int64(-1))
                 else:
                     _delayed_state(mid, n, inv_dt, dt, I.pp, S, Q, pl.xd, pl.XA, pl.x0T,
                                    hist.H, hist.jumped, M, N, P, d_fix)
@@ -856,22 +859,6 @@ def _run_ticks(mid, cid, G, I, O, pl, ctl, hist, rec, found, cnt):
         for p in range(P):
             for c in range(I.cs.shape[2]):
                 I.cs[r, p, c] = ctl.cs[c, p * R + r]
-
-
-@njit(cache=True, parallel=True, error_model="numpy")
-def run_parallel(mid, cid, G, I, O, bounds):
-    """Run chunks ``bounds[c] .. bounds[c+1]`` of a batch in parallel."""
-    n_chunks = bounds.shape[0] - 1
-    per_run_ages = I.ages.shape[0] > 1
-    for c in prange(n_chunks):
-        a = bounds[c]
-        b = bounds[c + 1]
-        ag = I.ages[a:b] if per_run_ages else I.ages[0:1]
-        Ic = Inputs(I.pp[a:b], I.x0[a:b], I.cp[a:b], I.cs[a:b], I.ref[a:b], ag, I.sens[a:b],
-                    I.seeds[a:b], I.orow)
-        Oc = Outputs(O.time[a:b], O.state[a:b], O.meas[a:b], O.cmd[a:b], O.age[a:b],
-                     O.sig[a:b], O.status[a:b], O.t_end[a:b], O.n_valid[a:b], O.where[a:b])
-        run_chunk(mid, cid, G, Ic, Oc)
 
 
 # ---- the plant alone, advanced under a held command (the bench's emulator) --------------

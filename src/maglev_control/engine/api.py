@@ -24,6 +24,8 @@ import os
 import time as _time
 import warnings
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -337,8 +339,6 @@ def _pack_all(specs: Sequence[RunSpec], grid: TimeGrid) -> list[_Packed]:
     ticks.flags.writeable = False  # shared by every run's draw
     if not threaded:
         return [_pack_run(s, grid, ticks) for s in specs]
-    from concurrent.futures import ThreadPoolExecutor
-
     import numba
 
     with ThreadPoolExecutor(max(1, numba.get_num_threads())) as pool:
@@ -490,6 +490,8 @@ def _grid(specs: Sequence[RunSpec], grid: TimeGrid, packed: Sequence[_Packed]) -
 
 def _run_compiled(specs: Sequence[RunSpec], grid: TimeGrid, packed: Sequence[_Packed],
                   progress: Callable[[int, int], None] | None, chunk: int) -> Outputs:
+    import numba
+
     from ._dispatch import sealed_kernel
 
     kern = sealed_kernel()
@@ -502,26 +504,35 @@ def _run_compiled(specs: Sequence[RunSpec], grid: TimeGrid, packed: Sequence[_Pa
     mid = plant_id(first.plant.kernel)
     cid = first.controllers[0].kernel_id
     if R == 1:
-        # through run_parallel, one chunk: the kernel is then compiled once for single
-        # runs and batches alike (called directly it has other array layouts: a second
-        # compilation of every phase); the parallel region costs microseconds
-        kern.run_parallel(mid, cid, G, I, out, np.array([0, 1], dtype=np.int64))
+        kern.run_chunk(mid, cid, G, I, out)
         return out
+    # the chunks of a block run on numba's thread count of threads (the kernel lets go of
+    # the GIL): a prange over the chunks in the kernel cost the first compile a minute
+    # (its gufunc's lowering re-optimised the whole kernel), and the kernel is compiled for
+    # one set of argument types, a chunk's and a single run's alike
     per_run_ages = I.ages.shape[0] > 1
     # blocks of chunks so that long batches can report progress
     block = max(chunk * (os.cpu_count() or 1) * 2, chunk)
-    for a in range(0, R, block):
-        b = min(R, a + block)
-        bounds = np.arange(0, b - a + chunk, chunk, dtype=np.int64)
-        bounds[-1] = b - a
-        bounds = np.unique(bounds)
-        Ib = I._replace(**{k: getattr(I, k)[a:b] for k in I._fields
+    threads = max(1, min(numba.get_num_threads(), math.ceil(R / chunk)))
+
+    def run(a: int, b: int) -> None:
+        Ic = I._replace(**{k: getattr(I, k)[a:b] for k in I._fields
                            if k not in ("orow", "ages")},
                         ages=I.ages[a:b] if per_run_ages else I.ages)
-        Ob = Outputs(*(v[a:b] for v in out))
-        kern.run_parallel(mid, cid, G, Ib, Ob, bounds)
-        if progress is not None:
-            progress(b, R)
+        kern.run_chunk(mid, cid, G, Ic, Outputs(*(v[a:b] for v in out)))
+
+    with ThreadPoolExecutor(threads) if threads > 1 else nullcontext() as pool:
+        for a in range(0, R, block):
+            b = min(R, a + block)
+            starts = range(a, b, chunk)
+            ends = [min(b, c + chunk) for c in starts]
+            if pool is None:
+                for c, e in zip(starts, ends, strict=True):
+                    run(c, e)
+            else:
+                list(pool.map(run, starts, ends))
+            if progress is not None:
+                progress(b, R)
     return out
 
 

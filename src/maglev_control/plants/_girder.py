@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import jit, njit
 
 from ..engine import _layout as EL
@@ -71,6 +72,12 @@ _JIT = dict(cache=True, error_model="numpy", inline="always")
 # kernel phase: inlined, the right-hand side's copies made the engine's cold compile
 # 6.5 instead of about 2 minutes
 _CALL = dict(cache=True, error_model="numpy", _nrt=False)  # no refcounting per call
+# Their integer arguments are passed as int64 (``np.int64(0)``, not ``0``; a bool as
+# ``np.bool_``): numba compiles a called function once more for every literal value a
+# call site passes (the right-hand side had 14 versions, 30 s of the cold compile). The
+# run index stays a literal 0 where a single run's hook passes it: two versions. Measured
+# (bench_guideway, the single run on the generic step, two processes each): 48.1-49.7 ms
+# per simulated second with every literal, 49.9-51.0 with none, 44.0-44.3 as here
 
 
 @njit(**_JIT)
@@ -294,7 +301,7 @@ def _rk4(Q, S, r, N, h, b0, b1, b2, fresh):
     ``b1`` (midpoint), ``b2`` (end); ``fresh``: compute the first stage (else rows
     N..2N-1 hold it)."""
     if fresh:
-        _rhs(Q, S, r, 0, N, b0)
+        _rhs(Q, S, r, np.int64(0), N, b0)
     h2 = 0.5 * h
     for a in range(N):
         S[2 * N + a, r] = S[a, r] + h2 * S[N + a, r]
@@ -385,7 +392,7 @@ def _step_run(dt, S, Q, r):
         for j in range(P):
             first = min(first, _crossing(Q, r, J, D, P, j))
     if first > 1.0:
-        _rk4(Q, S, r, N, dt, 0, 1, 2, False)
+        _rk4(Q, S, r, N, dt, np.int64(0), np.int64(1), np.int64(2), np.bool_(False))
     else:
         a = 0.0
         while a < 1.0:  # sub-steps between the crossings, in their order
@@ -395,12 +402,12 @@ def _step_run(dt, S, Q, r):
                 if a < sj < b:
                     b = sj
             m = 0.5 * (a + b)
-            _sub_block(Q, r, J, D, P, 3, a, m)
-            _sub_block(Q, r, J, D, P, 4, m, m)
-            _sub_block(Q, r, J, D, P, 5, b, m)
-            _rk4(Q, S, r, N, (b - a) * dt, 3, 4, 5, True)
+            _sub_block(Q, r, J, D, P, np.int64(3), a, m)
+            _sub_block(Q, r, J, D, P, np.int64(4), m, m)
+            _sub_block(Q, r, J, D, P, np.int64(5), b, m)
+            _rk4(Q, S, r, N, (b - a) * dt, np.int64(3), np.int64(4), np.int64(5), np.bool_(True))
             a = b
-    _rhs(Q, S, r, 0, N, 2)
+    _rhs(Q, S, r, np.int64(0), N, np.int64(2))
     return _events(Q, S, r)
 
 
@@ -789,7 +796,7 @@ def init(v, pp, x0, S, Q, P):
             S[a, r] = x0[r, a]
         for j in range(NP_):  # held: the start currents
             Q[u + j, r] = min(max(x0[r, N - 2 * NP_ + j], 0.0), pp[r, IMAX])
-        _rhs(Q, S, r, 0, N, 0)
+        _rhs(Q, S, np.int64(r), np.int64(0), N, np.int64(0))
     return any_tv, False, 0
 
 
@@ -818,8 +825,8 @@ def coeffs(v, pp, t, dt, Q):
             c2 = _stage_row(J, D, NP_, 2, 0)
             for a in range(NP_ * stage_width(J)):  # every point's rows
                 Q[c0 + a, r] = Q[c2 + a, r]
-            _set_stage(pp, r, Q, 1, t + 0.5 * dt)
-            _set_stage(pp, r, Q, 2, t + dt)
+            _set_stage(pp, r, Q, np.int64(1), t + 0.5 * dt)
+            _set_stage(pp, r, Q, np.int64(2), t + dt)
 
 
 @njit(**_JIT)
@@ -855,7 +862,7 @@ def _first_any(S, Q, r):
     side where its flag allows: the same bits)."""
     f = Q[1 + FAST, r]
     if f == 0.0:
-        _rhs(Q, S, r, 0, _dims(Q, r)[4], 0)
+        _rhs(Q, S, r, np.int64(0), _dims(Q, r)[4], np.int64(0))
         return
     e = _fast_rhs(f == FAST_FLEX, _fast_consts(Q, r), _rows14(S, r, 0))
     for a in range(14):

@@ -34,10 +34,12 @@ chromium:
 	    DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -q \
 	      chromium >/dev/null; }
 
-# the suite on every core (pytest-xdist; a test's own processes and threads come on top):
-# on this 2-core machine a fresh clone's suite is mostly the kernel's first compile
+# the suite on every core (pytest-xdist; a test's own processes and threads come on top),
+# then the tests of the real-time bench's nodes, one at a time (marked realtime: held to
+# deadlines, they do not share this 2-core machine with another worker's tests)
 test: $(STAMP_TEST) chromium
-	$(PY) -m pytest -q -n auto --dist worksteal
+	$(PY) -m pytest -q -n auto --dist worksteal -m "not realtime"
+	$(PY) -m pytest -q -m realtime
 
 bench: $(STAMP_RUN)
 	$(PY) -m pip install --quiet -e ".[bench]"

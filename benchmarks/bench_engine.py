@@ -80,7 +80,7 @@ def main() -> None:
     grid = TimeGrid(duration_s=5.0, dt_s=1e-5, controller_rate_Hz=1e4, record_every=10)
     specs = [RunSpec(controller=mc.get_controller("pd", kp_N_per_m=9e4 * (0.8 + 0.4 * k / n_batch)),
                      delay=1e-3) for k in range(n_batch)]
-    simulate_batch(specs[:32], grid)  # warm the parallel kernel
+    simulate_batch(specs[:32], grid)  # load the kernel (and start its threads)
     med_b, ts_b = _median_time(lambda: simulate_batch(specs, grid), 5)
     print(f"batch of {n_batch} runs (5 s each, differing kp), all cores: median {med_b:.2f} s "
           f"over 5 (min {min(ts_b):.2f}); {med_b / n_batch * 1e3:.2f} ms/run, "

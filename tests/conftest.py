@@ -15,6 +15,21 @@ def plant() -> PlantModel:
     return PlantModel()
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _kernel_compiled_before_the_first_test():
+    """Every test process (each pytest-xdist worker) compiles or loads the engine's kernel
+    and the bench emulator's entry points before its first test: with a cold cache (a
+    fresh clone) that takes minutes, and no test's own deadline (a child process given
+    two minutes, a real-time node) may depend on which test happened to come first."""
+    import maglev_control as mc
+    from maglev_control.bench.emulator import PlantEmulator
+
+    mc.simulate("pd", duration_s=1e-3)
+    mc.simulate_batch([mc.RunSpec(controller=mc.get_controller("pd"))] * 2,
+                      mc.TimeGrid(duration_s=1e-3))
+    PlantEmulator(PlantModel())
+
+
 @pytest.fixture(autouse=True)
 def _quiet_python_engine_warning():
     with warnings.catch_warnings():

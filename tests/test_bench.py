@@ -33,6 +33,10 @@ from maglev_control.bench import (
 from maglev_control.bench.link import Codec, Unwrapper, resolve_channel
 from maglev_control.bench.result import STALL_WARN_S
 
+# real-time nodes, held to their deadlines: make test runs this file after the rest of the
+# suite, one test at a time (not beside another worker's tests on this 2-core machine)
+pytestmark = pytest.mark.realtime
+
 # ---- emulator -----------------------------------------------------------------------
 
 

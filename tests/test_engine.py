@@ -453,3 +453,35 @@ def test_a_batch_with_the_delayed_state_term_equals_its_runs_alone():
     np.testing.assert_allclose(simulate_batch(free, grid)[0].gap, ref.gap, rtol=1e-12, atol=0)
     assert not np.array_equal(simulate_batch(mixed[2:3], grid)[0].gap,
                               simulate_batch([spec(2, 1e-3)], grid)[0].gap)  # the term acts
+
+
+def test_single_runs_and_batch_chunks_share_one_compiled_kernel():
+    """A single run and the chunks of a batch (an uneven last one, threads) call the
+    kernel's entry with the same argument types: one compiled version, and the batch's
+    runs equal the single runs bit for bit (in a fresh process, so that the count is
+    this call's own)."""
+    import json
+    import subprocess
+    import sys
+    import textwrap
+
+    code = textwrap.dedent("""
+        import json
+        import numpy as np
+        import maglev_control as mc
+        from maglev_control.engine._dispatch import sealed_kernel
+        grid = mc.TimeGrid(duration_s=0.05)
+        specs = [mc.RunSpec(controller=mc.get_controller("pd", kp_N_per_m=8e4 + 2e3 * k),
+                            delay=1e-3) for k in range(5)]
+        one = [mc.simulate_batch([s], grid)[0] for s in specs]
+        many = mc.simulate_batch(specs, grid, chunk=2)
+        same = all(np.array_equal(a.gap, b.gap) and np.array_equal(a.current, b.current)
+                   for a, b in zip(one, many, strict=True))
+        print(json.dumps({"versions": len(sealed_kernel().run_chunk.signatures),
+                          "same": same}))
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=900)
+    assert out.returncode == 0, out.stderr[-3000:]
+    d = json.loads(out.stdout.strip().splitlines()[-1])
+    assert d == {"versions": 1, "same": True}

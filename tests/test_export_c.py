@@ -456,6 +456,7 @@ def test_cli_export_c_prints_what_it_wrote(tmp_path, capsys):
     assert "controller period 0.0002 s" in text
 
 
+@pytest.mark.realtime  # real-time nodes: run after the rest, alone (see test_bench.py)
 def test_bench_runs_the_c_controller_and_its_commands_are_the_numba_laws(tmp_path):
     """The bench's controller node runs the exported C in real time. What its own log
     proves, whatever the machine's load did to the timing: every command it sent is,

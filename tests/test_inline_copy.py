@@ -68,7 +68,7 @@ else:
     f = numba.njit(error_model="numpy", nogil=True, _nrt=False)(_magnet._lanes_current.py_func)
     sig = (numba.float64, numba.float64[:, ::1], numba.float64[:, ::1], numba.int64)
 f.compile(sig)
-print(json.dumps({"wrapped": _inline_copy.installed(),
+print(json.dumps({"wrapped": _inline_copy.installed(), **_inline_copy.stats(),
                   "llvm": hashlib.sha256(f.inspect_llvm(sig).encode()).hexdigest(),
                   "asm": hashlib.sha256(f.inspect_asm(sig).encode()).hexdigest()}))
 """
@@ -90,6 +90,8 @@ def test_the_compiled_code_is_numbas_own_to_the_byte(what, tmp_path):
     theirs = _compiled(what, "numba", tmp_path)
     ours = _compiled(what, "shared", tmp_path)
     assert theirs["wrapped"] is False and ours["wrapped"] is True
+    assert theirs["inlines"] == theirs["shared"] == 0
+    assert ours["inlines"] >= 3 and ours["shared"] > ours["inlines"]  # it did share
     assert ours["llvm"] == theirs["llvm"]
     assert ours["asm"] == theirs["asm"]
 
@@ -102,23 +104,36 @@ def _ir_of_nested(tmp_path):
     return run_frontend(ns["middle"].py_func)
 
 
-def _copy_blocks(func_ir):
-    """Each block copied by a deepcopy of its own, as numba's inliner does."""
-    return {label: copy.deepcopy(block) for label, block in func_ir.blocks.items()}
+def copy_ir(blocks):
+    """Each block copied by a deepcopy of its own, as numba's inliner does (and by that
+    name: only ``copy_ir``'s copies share their scope copy)."""
+    out = {}
+    for label, block in blocks.items():
+        out[label] = copy.deepcopy(block)
+    return out
 
 
+def _other_copy(blocks):
+    out = {}
+    for label, block in blocks.items():
+        out[label] = copy.deepcopy(block)
+    return out
+
+
+@pytest.mark.skipif(IC.choice() != "shared", reason="the suite runs with numba's own copy")
 def test_a_copy_shares_one_scope_copy_is_equal_to_numbas_and_independent(tmp_path):
     func_ir = _ir_of_nested(tmp_path)
     assert len(func_ir.blocks) > 5  # enough blocks for the sharing to show
     scope = next(iter(func_ir.blocks.values())).scope
-    theirs = _copy_blocks(func_ir)  # outside a session: numba's copies
+    theirs = copy_ir(func_ir.blocks)  # outside a session: numba's copies
     assert len({id(b.scope) for b in theirs.values()}) == len(theirs)  # a scope per block
 
     IC._state["session"] = {}
     ir.Block.__deepcopy__ = IC._block_deepcopy
     try:
-        first = _copy_blocks(func_ir)
-        second = {label: copy.deepcopy(block) for label, block in first.items()}
+        first = copy_ir(func_ir.blocks)
+        second = copy_ir(first)
+        elsewhere = _other_copy(func_ir.blocks)  # not copy_ir: numba's copies, also in a session
     finally:
         del ir.Block.__deepcopy__
         IC._state["session"] = None
@@ -126,19 +141,25 @@ def test_a_copy_shares_one_scope_copy_is_equal_to_numbas_and_independent(tmp_pat
     scopes = {id(b.scope) for b in first.values()}
     assert len(scopes) == 1 and id(scope) not in scopes  # one copy, not the original
     assert len({id(b.scope) for b in second.values()}) == 1
-    assert second[next(iter(second))].scope is not first[next(iter(first))].scope
+    assert next(iter(second.values())).scope is not next(iter(first.values())).scope
+    assert len({id(b.scope) for b in elsewhere.values()}) == len(elsewhere)
+    one = next(iter(first.values())).scope
+    assert one == scope and sorted(one.localvars._con) == sorted(scope.localvars._con)
     for label, block in func_ir.blocks.items():  # the same contents as numba's copy
         assert first[label] == theirs[label] == block
         assert second[label] == block
         assert first[label] is not block and first[label].body[0] is not block.body[0]
+        for stmt in first[label].body:  # every variable points to the one copy
+            for v in stmt.list_vars():
+                assert v.scope is one
     # independent: renaming in one copy's scope leaves the original and the other alone
     n_vars = len(scope.localvars._con)
-    one = next(iter(first.values())).scope
     one.redefine("renamed_by_the_test", loc=ir.Loc("test", 0))
     assert len(scope.localvars._con) == n_vars
     assert "renamed_by_the_test" not in next(iter(second.values())).scope.localvars._con
 
 
+@pytest.mark.skipif(IC.choice() != "shared", reason="the suite runs with numba's own copy")
 def test_the_wrap_is_installed_and_leaves_numbas_block_as_it_was():
     assert IC.installed()
     assert "__deepcopy__" not in vars(ir.Block)  # only while an inline_ir runs
@@ -156,6 +177,7 @@ def test_the_environment_chooses_the_copy_and_a_bad_value_is_named(monkeypatch):
         IC.choice()
 
 
+@pytest.mark.skipif(IC.choice() != "shared", reason="the suite runs with numba's own copy")
 def test_uninstall_and_install_again(monkeypatch):
     from numba.core import inline_closurecall as icc
 

@@ -521,10 +521,16 @@ def _run_compiled(specs: Sequence[RunSpec], grid: TimeGrid, packed: Sequence[_Pa
                         ages=I.ages[a:b] if per_run_ages else I.ages)
         kern.run_chunk(mid, cid, G, Ic, Outputs(*(v[a:b] for v in out)))
 
+    # a process's first chunk runs in the calling thread: it compiles or loads the kernel,
+    # which a Ctrl-C can then interrupt (in a pool thread the interpreter would wait for
+    # a cold compile, minutes, before it exits)
+    head = 0 if kern.run_chunk.signatures else min(R, chunk)
+    if head:
+        run(0, head)
     with ThreadPoolExecutor(threads) if threads > 1 else nullcontext() as pool:
         for a in range(0, R, block):
             b = min(R, a + block)
-            starts = range(a, b, chunk)
+            starts = range(max(a, head), b, chunk)
             ends = [min(b, c + chunk) for c in starts]
             if pool is None:
                 for c, e in zip(starts, ends, strict=True):

@@ -114,13 +114,13 @@ def copy_ir(blocks):
 
 
 def _other_copy(blocks):
+    """:func:`copy_ir` under another name (the wrap tells its copies by the name)."""
     out = {}
     for label, block in blocks.items():
         out[label] = copy.deepcopy(block)
     return out
 
 
-@pytest.mark.skipif(IC.choice() != "shared", reason="the suite runs with numba's own copy")
 def test_a_copy_shares_one_scope_copy_is_equal_to_numbas_and_independent(tmp_path):
     func_ir = _ir_of_nested(tmp_path)
     assert len(func_ir.blocks) > 5  # enough blocks for the sharing to show
@@ -159,9 +159,26 @@ def test_a_copy_shares_one_scope_copy_is_equal_to_numbas_and_independent(tmp_pat
     assert "renamed_by_the_test" not in next(iter(second.values())).scope.localvars._con
 
 
-@pytest.mark.skipif(IC.choice() != "shared", reason="the suite runs with numba's own copy")
-def test_the_wrap_is_installed_and_leaves_numbas_block_as_it_was():
-    assert IC.installed()
+@pytest.fixture
+def wrapped(monkeypatch):
+    """The wrap installed for the test (also where the suite runs with
+    ``MAGLEV_CONTROL_INLINE_COPY=numba``), and left as it was found."""
+    was = IC.installed()
+    if not was:
+        monkeypatch.delenv(IC.ENV, raising=False)
+        assert IC.install() is True
+    yield
+    if not was:
+        IC.uninstall()
+
+
+def test_a_compile_under_the_wrap_leaves_numbas_block_as_it_was(wrapped, tmp_path):
+    before = IC.stats()
+    ns: dict = {}
+    exec(compile(_NESTED, "nested_inline_here", "exec"), ns)
+    ns["outer"].compile("float64(float64[::1], float64)")
+    after = IC.stats()
+    assert after["inlines"] > before["inlines"] and after["shared"] > before["shared"]
     assert "__deepcopy__" not in vars(ir.Block)  # only while an inline_ir runs
     assert IC._state["session"] is None
 
@@ -177,8 +194,7 @@ def test_the_environment_chooses_the_copy_and_a_bad_value_is_named(monkeypatch):
         IC.choice()
 
 
-@pytest.mark.skipif(IC.choice() != "shared", reason="the suite runs with numba's own copy")
-def test_uninstall_and_install_again(monkeypatch):
+def test_uninstall_and_install_again(wrapped, monkeypatch):
     from numba.core import inline_closurecall as icc
 
     assert icc.InlineWorker.inline_ir is IC._inline_ir

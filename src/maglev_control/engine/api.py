@@ -43,6 +43,7 @@ from ..errors import (
 from ..plants import PlantModel, PlantPlug, plant_id
 from ..sensors import SensorModel
 from . import _layout as EL
+from ._compile_lock import first_call
 from ._kernel import Grid, Inputs, Outputs
 from ._rng import run_seeds
 from .result import BatchResult, SimulationResult
@@ -504,7 +505,8 @@ def _run_compiled(specs: Sequence[RunSpec], grid: TimeGrid, packed: Sequence[_Pa
     mid = plant_id(first.plant.kernel)
     cid = first.controllers[0].kernel_id
     if R == 1:
-        kern.run_chunk(mid, cid, G, I, out)
+        with first_call(kern.run_chunk):  # a cold cache: one process compiles, others wait
+            kern.run_chunk(mid, cid, G, I, out)
         return out
     # the chunks of a block run on numba's thread count of threads (the kernel lets go of
     # the GIL): a prange over the chunks in the kernel cost the first compile a minute
@@ -526,7 +528,8 @@ def _run_compiled(specs: Sequence[RunSpec], grid: TimeGrid, packed: Sequence[_Pa
     # a cold compile, minutes, before it exits)
     head = 0 if kern.run_chunk.signatures else min(R, chunk)
     if head:
-        run(0, head)
+        with first_call(kern.run_chunk):  # a cold cache: one process compiles, others wait
+            run(0, head)
     with ThreadPoolExecutor(threads) if threads > 1 else nullcontext() as pool:
         for a in range(0, R, block):
             b = min(R, a + block)

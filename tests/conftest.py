@@ -19,6 +19,8 @@ def plant() -> PlantModel:
 #: of ``examples/user_pid.py`` run it in fresh processes): the second pytest-xdist worker
 _USER_LAW_WARMER = "gw1"
 _USER_LAW_RUN = "import maglev_control as mc; mc.simulate('user_pid:UserPID', duration_s=1e-3)"
+#: how long that compile may take (under pytest-timeout's 1200 s, which covers the set-up)
+_USER_LAW_WAIT_S = 900
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -28,8 +30,8 @@ def _kernel_compiled_before_the_first_test():
     fresh clone) that takes minutes, and no test's own deadline (a child process given
     two minutes, a real-time node) may depend on which test happened to come first.
 
-    On a cold cache the first worker to get there compiles each entry point and the
-    others wait for it (``engine/_compile_lock.py``), then load it; the second worker
+    On a cold cache the first worker to get to an entry point compiles it and the others
+    wait for it (``engine/_compile_lock.py``), then load it; the second worker
     meanwhile compiles, in a child process, the kernel with the example's user law (a law
     table of its own, so a lock of its own), which the tests of ``user_pid.py`` would
     otherwise compile later, each worker its own copy at once (106 s each, measured)."""
@@ -44,16 +46,23 @@ def _kernel_compiled_before_the_first_test():
     warm = None
     if os.environ.get("PYTEST_XDIST_WORKER") == _USER_LAW_WARMER:
         examples = Path(__file__).resolve().parent.parent / "examples"
-        env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-            [str(examples), os.environ.get("PYTHONPATH", "")]))
-        warm = subprocess.Popen([sys.executable, "-c", _USER_LAW_RUN], env=env,
+        path = [str(examples), *filter(None, [os.environ.get("PYTHONPATH")])]
+        warm = subprocess.Popen([sys.executable, "-c", _USER_LAW_RUN],
+                                env=dict(os.environ, PYTHONPATH=os.pathsep.join(path)),
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    mc.simulate("pd", duration_s=1e-3)
-    mc.simulate_batch([mc.RunSpec(controller=mc.get_controller("pd"))] * 2,
-                      mc.TimeGrid(duration_s=1e-3))
-    PlantEmulator(PlantModel())
-    if warm is not None:  # a failure here is the user-law tests' to report
-        warm.wait(timeout=1800)
+    try:
+        mc.simulate("pd", duration_s=1e-3)
+        mc.simulate_batch([mc.RunSpec(controller=mc.get_controller("pd"))] * 2,
+                          mc.TimeGrid(duration_s=1e-3))
+        PlantEmulator(PlantModel())
+        if warm is not None:  # a failure or a hang here is the user-law tests' to report
+            warm.wait(timeout=_USER_LAW_WAIT_S)
+    except subprocess.TimeoutExpired:
+        pass
+    finally:
+        if warm is not None and warm.poll() is None:
+            warm.kill()
+            warm.wait()
 
 
 @pytest.fixture(autouse=True)

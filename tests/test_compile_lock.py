@@ -3,7 +3,9 @@ process holds it, then loads what that one stored; a compiled process takes no l
 
 from __future__ import annotations
 
+import errno
 import fcntl
+import json
 import os
 import queue
 import subprocess
@@ -13,6 +15,7 @@ import time
 from pathlib import Path
 
 import numba
+import numpy as np
 import pytest
 
 import maglev_control as mc
@@ -21,13 +24,25 @@ from maglev_control.engine._dispatch import sealed_kernel
 
 
 class _Cold:
-    """A stand-in entry point that was never compiled, cached in ``where``."""
+    """A stand-in entry point never compiled in this process, cached in ``where``; its
+    ``compile`` runs ``on_compile`` (with the lock file's state) and records the types."""
 
-    def __init__(self, where=None):
+    def __init__(self, where=None, on_compile=None):
         self.signatures = []
         self.py_func = _Cold
+        self.compiled = []
+        self._on_compile = on_compile
         if where is not None:
-            self._cache = type("Cache", (), {"_cache_path": str(where)})()
+            self._cache = type("Cache", (), {"cache_path": str(where)})()
+
+    def typeof_pyval(self, value):
+        return numba.typeof(value)
+
+    def compile(self, sig):
+        if self._on_compile is not None:
+            self._on_compile()
+        self.compiled.append(sig)
+        self.signatures.append(sig)
 
 
 def _hold(path):
@@ -59,21 +74,31 @@ def own_cache_dir(cold):
     return _compile_lock.lock_path(cold)
 
 
+_CHILD = """
+import json
+import maglev_control as mc
+from maglev_control.engine._dispatch import sealed_kernel
+status = mc.simulate("pd", duration_s=1e-3).status
+st = sealed_kernel().run_chunk.stats
+print(json.dumps({"status": status, "hits": sum(st.cache_hits.values()),
+                  "misses": sum(st.cache_misses.values())}))
+"""
+
+
 def test_a_fresh_process_waits_for_the_holder_then_loads_the_kernel():
     kern = sealed_kernel()
     path = _compile_lock.lock_path(kern.run_chunk)  # beside the kernel's cached code
-    assert path is not None and path.parent == Path(kern.run_chunk._cache._cache_path)
+    assert path is not None and path.parent == Path(kern.run_chunk._cache.cache_path)
     assert path.parent.is_relative_to(numba.config.CACHE_DIR)
     assert path.name == "run_chunk.compile.lock"
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd = _hold(path)  # as a process compiling the kernels would
+    child = None
+    fd = _hold(path)  # as a process compiling the kernel would
     try:
         os.ftruncate(fd, 0)
         os.pwrite(fd, b"4242", 0)
-        child = subprocess.Popen(
-            [sys.executable, "-c", "import maglev_control as mc\n"
-             "print(mc.simulate('pd', duration_s=1e-3).status)"],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        child = subprocess.Popen([sys.executable, "-c", _CHILD], stdout=subprocess.PIPE,
+                                 stderr=subprocess.PIPE, text=True)
         lines: queue.Queue[str] = queue.Queue()
         threading.Thread(target=lambda: [lines.put(ln) for ln in child.stderr],
                          daemon=True).start()
@@ -84,15 +109,30 @@ def test_a_fresh_process_waits_for_the_holder_then_loads_the_kernel():
                 seen += lines.get(timeout=1.0)
             except queue.Empty:
                 assert child.poll() is None, "the child ended without waiting for the lock"
-        assert "waiting for process 4242, which is compiling the kernels" in seen, seen
+        assert "waiting for process 4242, which is compiling into" in seen, seen
         time.sleep(0.5)
         assert child.poll() is None  # still waiting: the lock is held
-    finally:
         fcntl.flock(fd, fcntl.LOCK_UN)
+        out, _ = child.communicate(timeout=300)
+    finally:
         os.close(fd)
-    out, _ = child.communicate(timeout=300)
-    assert child.returncode == 0 and out.strip() == "completed"
-    assert _free(path)  # and it let go of the lock when its first call returned
+        if child is not None and child.poll() is None:
+            child.kill()
+            child.wait()
+    assert child.returncode == 0, out
+    d = json.loads(out.strip().splitlines()[-1])
+    assert d == {"status": "completed", "hits": 1, "misses": 0}  # it loaded what was stored
+
+
+def test_the_lock_is_held_while_compiling_only_and_the_call_runs_after(cold, own_cache_dir):
+    states = []
+    cold._on_compile = lambda: states.append(_free(own_cache_dir))
+    _compile_lock.ensure_compiled(cold, 1, 2.0, np.zeros(3))
+    assert states == [False]  # held while compiling
+    assert _free(own_cache_dir)  # let go before the call
+    assert cold.compiled == [(numba.int64, numba.float64, numba.typeof(np.zeros(3)))]
+    _compile_lock.ensure_compiled(cold, 1, 2.0, np.zeros(3))  # compiled now: nothing
+    assert len(cold.compiled) == 1 and states == [False]
 
 
 def test_a_process_whose_kernel_is_compiled_takes_no_lock():
@@ -109,12 +149,17 @@ def test_a_process_whose_kernel_is_compiled_takes_no_lock():
         os.close(fd)
 
 
-def test_the_holder_writes_its_pid_and_lets_go_even_when_its_call_raises(cold, own_cache_dir):
-    with pytest.raises(ZeroDivisionError):
-        with _compile_lock.first_call(cold, _Cold()):
-            assert not _free(own_cache_dir)
-            assert own_cache_dir.read_text() == str(os.getpid())
-            raise ZeroDivisionError("the first call failed")
+def test_the_holder_writes_its_pid_and_lets_go_even_when_its_compile_fails(cold,
+                                                                           own_cache_dir):
+    def fail():
+        assert not _free(own_cache_dir)
+        assert own_cache_dir.read_text() == str(os.getpid())
+        raise ZeroDivisionError("the compile failed")
+
+    cold._on_compile = fail
+    with pytest.raises(ZeroDivisionError, match="the compile failed") as info:
+        _compile_lock.ensure_compiled(cold)
+    assert info.value.__context__ is None  # not chained to anything of the lock's
     assert _free(own_cache_dir)
 
 
@@ -125,20 +170,28 @@ def test_a_wait_past_the_limit_warns_and_goes_on_alone(cold, own_cache_dir, monk
     fd = _hold(own_cache_dir)
     try:
         t0 = time.monotonic()
-        ran = False
-        with pytest.warns(RuntimeWarning, match="compiling here instead"):
-            with _compile_lock.first_call(cold):
-                ran = True
-        assert ran and time.monotonic() - t0 >= 0.3
+        with pytest.warns(RuntimeWarning, match="compiling \\(or loading\\) here instead"):
+            _compile_lock.ensure_compiled(cold)
+        assert cold.compiled == [()] and time.monotonic() - t0 >= 0.3
     finally:
         os.close(fd)
     assert "waiting for another process" in capsys.readouterr().err  # no pid written
 
 
+def test_a_file_system_without_flock_compiles_unlocked(cold, monkeypatch):
+    def no_flock(fd, op):
+        raise OSError(errno.ENOLCK, "no locks available")
+
+    monkeypatch.setattr(fcntl, "flock", no_flock)
+    _compile_lock.ensure_compiled(cold, 1)
+    assert cold.compiled == [(numba.int64,)]
+
+
 def test_an_entry_point_cached_nowhere_has_no_lock(tmp_path):
     assert _compile_lock.lock_path(_Cold()) is None
-    with _compile_lock.first_call(_Cold()):
-        pass
+    nowhere = _Cold()
+    _compile_lock.ensure_compiled(nowhere, 1.0)
+    assert nowhere.compiled == [(numba.float64,)]
     assert _compile_lock.lock_path(_Cold(tmp_path)) == tmp_path / "_Cold.compile.lock"
 
 

@@ -21,7 +21,7 @@ import math
 import numpy as np
 
 from ..engine import _layout as EL
-from ..engine._compile_lock import first_call
+from ..engine._compile_lock import ensure_compiled
 from ..errors import ConfigurationError
 from ..plants import PlantModel, plant_id
 from ..plants import _magnet as M
@@ -73,20 +73,24 @@ class PlantEmulator:
         self._Q = np.zeros((plant.n_q, 1))
         self._W = np.zeros((1, 4 * plant.n_state, 1))
         self._flag = np.zeros(1, dtype=np.int64)
-        k = self._k  # its entry points compiled or loaded now, not in the real-time loop
-        # (a cold cache: one process compiles, the others wait, then load)
-        with first_call(k.plant_setup, k.plant_command, k.plant_advance):
-            any_tv, _, n_pinned = k.plant_setup(self._mid, self._p[np.newaxis],
-                                                x0[np.newaxis], self._S, self._Q, 1)
-            self._any_tv = bool(any_tv)
-            self._pinned = int(n_pinned)
-            self._t = 0.0
-            self._status = EL.ST_COMPLETED
-            self._cmd = np.zeros(1)
-            self.command_A = 0.0
-            self.steps = 0
-            k.plant_advance(self._mid, self._p[np.newaxis], self._S, self._Q, 1, self._W,
-                            0.0, 0, self.dt_s, self._any_tv, self._pinned, self._flag)
+        k = self._k  # its entry points are compiled or loaded now, not in the real-time
+        # loop (a cold cache: one process compiles each, the others wait for it, then load)
+        p1 = self._p[np.newaxis]
+        ensure_compiled(k.plant_setup, self._mid, p1, x0[np.newaxis], self._S, self._Q, 1)
+        any_tv, _, n_pinned = k.plant_setup(self._mid, p1, x0[np.newaxis], self._S, self._Q,
+                                            1)
+        self._any_tv = bool(any_tv)
+        self._pinned = int(n_pinned)
+        self._t = 0.0
+        self._status = EL.ST_COMPLETED
+        self._cmd = np.zeros(1)
+        ensure_compiled(k.plant_command, self._mid, self._cmd, self._S, self._Q, 1)
+        self.command_A = 0.0
+        self.steps = 0
+        advance = (self._mid, p1, self._S, self._Q, 1, self._W, 0.0, 0, self.dt_s,
+                   self._any_tv, self._pinned, self._flag)
+        ensure_compiled(k.plant_advance, *advance)
+        k.plant_advance(*advance)
 
     @property
     def command_A(self) -> float:

@@ -20,9 +20,9 @@ Which file does what:
 ``_cache.py``        where numba keeps the compiled kernels (keyed by the sources)
 ``_inline_copy.py``  numba's inliner without its quadratic copies (the first compile
                      in half the time, the same machine code)
-``_compile_lock.py`` one first compile at a time per cache directory: processes that
-                     start together on a cold cache wait for the one compiling, then
-                     load what it stored
+``_compile_lock.py`` an entry point's first compile one process at a time: those that
+                     start together on a cold cache wait for the one compiling it,
+                     then load what it stored
 ==================== =============================================================
 
 What a plug author touches: a controller is a class with a compiled law

@@ -1,30 +1,31 @@
-"""One first compile at a time per kernel cache: the others wait, then load it.
+"""One first compile of an entry point at a time: the other processes wait, then load it.
 
 numba keeps what it compiled on disk but does not coordinate processes: on a cold cache
 (a new version, a fresh clone) every process that starts at once compiles the whole
 kernel itself, minutes each, all of them the same code. That is what a process-pool
 sweep does on its first run, what a user's own worker pool does, and what the test
-suite's workers did (on this 2-core machine two concurrent compiles took 276 s each
-where one alone takes about 190 s; numba's callees, the plant steps, are most of it and
-are shared by every kernel variant).
+suite's workers did.
 
-So the first compiled call of a process takes an exclusive lock for as long as that
-call runs: a file beside the entry point's cached code (``<name>.compile.lock`` in the
-directory numba caches it in: the kernel's own per law table, see ``_dispatch``). The
-one process that holds it compiles and stores, the others wait, then find the compiled
-code in the cache and load it in a second. Other entry points (the bench emulator's)
-and other kernels (another law table: a user's own law) have locks of their own and
-compile beside it. A process whose entry points are already compiled (every later
-call) takes no lock. The lock is ``flock``'s: the operating system releases it when its
-holder exits or dies, so a crashed compile leaves nothing behind. A wait longer than
-:data:`WAIT_LIMIT_S` gives up with a warning and the process compiles on its own (a
-holder that hangs blocks no one forever). Where there is no ``fcntl`` (Windows) or no
-cache, nothing is locked and nothing changes.
+So before a process first calls an entry point (:func:`ensure_compiled`), it compiles
+or loads it for the call's argument types while holding an exclusive lock: a file
+beside the entry point's cached code (``<name>.compile.lock`` in the directory numba
+caches it in: the kernel's own per law table, see ``_dispatch``). The one process that
+holds it compiles and stores, the others wait, then find the compiled code in the cache
+and load it (well under a second, one after another); the call itself runs after the
+lock is let go, so the processes' runs overlap. Other entry points (the bench
+emulator's) and other kernels (another law table: a user's own law) have locks of their
+own and compile beside it. An entry point already compiled or loaded in this process
+takes no lock. The lock is ``flock``'s: the operating system releases it when its holder
+exits or dies, so a crashed compile leaves nothing behind. A wait longer than
+:data:`WAIT_LIMIT_S` gives up with a warning and the process compiles (or loads) on its
+own: a holder that hangs blocks no one forever. Where there is no ``fcntl`` (Windows),
+no cache, or a lock file that cannot be opened or locked (a read-only cache, a file
+system without ``flock``), nothing is locked and nothing else changes.
 
-What it saves is the waiting processes' cores and memory, not time: measured here (two
-fresh processes on an empty cache, each compiling the kernel and the emulator's entry
-points), 223 and 227 s with the lock, one of them waiting, against 226 and 228 s with
-both compiling.
+On a cold cache what it saves is the waiting processes' cores and memory, not time:
+measured here (two fresh processes on an empty cache, each compiling the kernel and the
+emulator's entry points), 223 and 227 s with the lock, one of them waiting, against
+226 and 228 s with both compiling.
 """
 
 from __future__ import annotations
@@ -50,7 +51,7 @@ WAIT_LIMIT_S = 1800.0
 #: seconds between two tries while another process holds the lock
 POLL_S = 0.1
 
-__all__ = ["first_call", "lock_path", "LOCK_NAME", "WAIT_LIMIT_S"]
+__all__ = ["ensure_compiled", "lock_path", "LOCK_NAME", "WAIT_LIMIT_S"]
 
 
 def lock_path(dispatcher: Any) -> Path | None:
@@ -58,8 +59,7 @@ def lock_path(dispatcher: Any) -> Path | None:
     in (None: it is not cached, or this platform has no ``flock``)."""
     if fcntl is None:
         return None
-    cache = getattr(dispatcher, "_cache", None)
-    where = getattr(cache, "_cache_path", None)  # numba's FunctionCache; NullCache: none
+    where = getattr(getattr(dispatcher, "_cache", None), "cache_path", None)  # None: no cache
     name = getattr(getattr(dispatcher, "py_func", None), "__name__", None)
     if not where or not name:
         return None
@@ -75,27 +75,11 @@ def _holder(fd: int) -> str:
 
 
 @contextmanager
-def first_call(*dispatchers: Any) -> Iterator[None]:
-    """Hold the kernel cache's compile lock around the call that follows, if it is the
-    first of any of ``dispatchers`` in this process (none of them compiled or loaded
-    yet); else do nothing.
-
-    Parameters
-    ----------
-    *dispatchers : numba dispatcher
-        The compiled entry points the call will use; the first one's lock is taken.
-    """
-    if not dispatchers or all(d.signatures for d in dispatchers):
-        yield
-        return
-    path = lock_path(dispatchers[0])
-    if path is None:
-        yield
-        return
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
-    except OSError:  # a read-only cache: numba will not store there either
+def _held(path: Path | None) -> Iterator[None]:
+    """Hold the lock at ``path`` for the block (waiting for its holder, at most
+    :data:`WAIT_LIMIT_S`); where it cannot be opened or locked, run the block unlocked."""
+    fd = _open(path) if path is not None else None
+    if fd is None:
         yield
         return
     locked = False
@@ -109,24 +93,62 @@ def first_call(*dispatchers: Any) -> Iterator[None]:
                 break
             except BlockingIOError:
                 pass
+            except OSError:  # no flock on this file system: unlocked
+                break
             waited = time.monotonic() - start
             if waited >= WAIT_LIMIT_S:
                 warnings.warn(
-                    f"maglev-control: waited {waited:.0f} s for {_holder(fd)} compiling the "
-                    f"kernels into {path.parent}; compiling here instead", RuntimeWarning,
-                    stacklevel=3)
+                    f"maglev-control: waited {waited:.0f} s for {_holder(fd)} compiling "
+                    f"into {path.parent}; compiling (or loading) here instead",
+                    RuntimeWarning, stacklevel=4)
                 break
             if not told:
-                print(f"maglev-control: waiting for {_holder(fd)}, which is compiling the "
-                      f"kernels into {path.parent} (then they load from there)",
+                print(f"maglev-control: waiting for {_holder(fd)}, which is compiling into "
+                      f"{path.parent} (then this process loads what it stored)",
                       file=sys.stderr, flush=True)
                 told = True
             time.sleep(POLL_S)
         if locked:
-            os.ftruncate(fd, 0)
-            os.pwrite(fd, str(os.getpid()).encode(), 0)
+            try:
+                os.ftruncate(fd, 0)
+                os.pwrite(fd, str(os.getpid()).encode(), 0)
+            except OSError:  # a read-only descriptor, a full disk: the pid is a courtesy
+                pass
         yield
     finally:
         if locked:
             fcntl.flock(fd, fcntl.LOCK_UN)
         os.close(fd)
+
+
+def _open(path: Path) -> int | None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    for flags in (os.O_RDWR | os.O_CREAT, os.O_RDONLY):  # another user's file: read-only
+        try:
+            return os.open(path, flags, 0o666)
+        except OSError:
+            continue
+    return None
+
+
+def ensure_compiled(dispatcher: Any, *args: Any) -> None:
+    """Compile or load ``dispatcher`` for the types of ``args`` (the arguments of the
+    call that follows), holding its compile lock, unless it is compiled or loaded in
+    this process already; the call itself is the caller's, after this returns.
+
+    Parameters
+    ----------
+    dispatcher : numba dispatcher
+        The compiled entry point (compiled for one set of argument types, as the
+        engine's are).
+    *args
+        The arguments it is about to be called with.
+    """
+    if dispatcher.signatures:
+        return
+    sig = tuple(dispatcher.typeof_pyval(a) for a in args)
+    with _held(lock_path(dispatcher)):
+        dispatcher.compile(sig)

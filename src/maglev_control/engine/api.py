@@ -43,7 +43,7 @@ from ..errors import (
 from ..plants import PlantModel, PlantPlug, plant_id
 from ..sensors import SensorModel
 from . import _layout as EL
-from ._compile_lock import first_call
+from ._compile_lock import ensure_compiled
 from ._kernel import Grid, Inputs, Outputs
 from ._rng import run_seeds
 from .result import BatchResult, SimulationResult
@@ -505,8 +505,9 @@ def _run_compiled(specs: Sequence[RunSpec], grid: TimeGrid, packed: Sequence[_Pa
     mid = plant_id(first.plant.kernel)
     cid = first.controllers[0].kernel_id
     if R == 1:
-        with first_call(kern.run_chunk):  # a cold cache: one process compiles, others wait
-            kern.run_chunk(mid, cid, G, I, out)
+        # (a cold cache: one process compiles, the others wait for it, then load)
+        ensure_compiled(kern.run_chunk, mid, cid, G, I, out)
+        kern.run_chunk(mid, cid, G, I, out)
         return out
     # the chunks of a block run on numba's thread count of threads (the kernel lets go of
     # the GIL): a prange over the chunks in the kernel cost the first compile a minute
@@ -517,23 +518,23 @@ def _run_compiled(specs: Sequence[RunSpec], grid: TimeGrid, packed: Sequence[_Pa
     block = max(chunk * (os.cpu_count() or 1) * 2, chunk)
     threads = max(1, min(numba.get_num_threads(), math.ceil(R / chunk)))
 
-    def run(a: int, b: int) -> None:
+    def args(a: int, b: int) -> tuple:
         Ic = I._replace(**{k: getattr(I, k)[a:b] for k in I._fields
                            if k not in ("orow", "ages")},
                         ages=I.ages[a:b] if per_run_ages else I.ages)
-        kern.run_chunk(mid, cid, G, Ic, Outputs(*(v[a:b] for v in out)))
+        return mid, cid, G, Ic, Outputs(*(v[a:b] for v in out))
 
-    # a process's first chunk runs in the calling thread: it compiles or loads the kernel,
-    # which a Ctrl-C can then interrupt (in a pool thread the interpreter would wait for
-    # a cold compile, minutes, before it exits)
-    head = 0 if kern.run_chunk.signatures else min(R, chunk)
-    if head:
-        with first_call(kern.run_chunk):  # a cold cache: one process compiles, others wait
-            run(0, head)
+    def run(a: int, b: int) -> None:
+        kern.run_chunk(*args(a, b))
+
+    # the kernel is compiled or loaded here, in the calling thread, which a Ctrl-C can
+    # interrupt (in a pool thread the interpreter would wait for a cold compile, minutes,
+    # before it exits); on a cold cache one process compiles, the others wait, then load
+    ensure_compiled(kern.run_chunk, *args(0, min(R, chunk)))
     with ThreadPoolExecutor(threads) if threads > 1 else nullcontext() as pool:
         for a in range(0, R, block):
             b = min(R, a + block)
-            starts = range(max(a, head), b, chunk)
+            starts = range(a, b, chunk)
             ends = [min(b, c + chunk) for c in starts]
             if pool is None:
                 for c, e in zip(starts, ends, strict=True):

@@ -18,11 +18,13 @@ that what one part of a scenario costs shows as where its extra samples fall.
 Needs ``perf`` (with permission to sample this process: ``perf_event_paranoid`` <= 2)
 and ``objdump`` (binutils). Sampling skids: a stalled instruction's samples often land
 on the one after it, and a jump target collects the samples of a front-end stall.
-Measured with it (this machine, one run of the variant ``pd +A2`` against ``pd const``):
-the delayed-state term's extra samples fall on the scalar term code of the tick loop
-(the midpoint of the delayed nodes, the magnet's products), which reloads its loop
-counter, row offsets and strides from the stack in every step (the tick loop, with
-every law and plant hook inlined, spills), and on the magnet's per-step ``sd_tau`` scan.
+Measured with it (this machine, 101 runs each of ``pd +A2`` and ``pd const``): the tick
+loop took 160 against 101 samples per run. Of the 59 more, about 15 fell on the magnet's
+products of the delayed-state term (``_sd_one``: its row offsets and strides reloaded
+from the stack in every step; the tick loop, with every law and plant hook inlined,
+spills), about 12 on the midpoints of the delayed nodes (each index a multiply by a
+stride), 2.5 on the magnet's per-step ``sd_tau`` scan, and about 5 on the step itself
+(the non-plain step: 62 against 57).
 """
 
 from __future__ import annotations

@@ -76,9 +76,9 @@ class PlantEmulator:
         k = self._k  # its entry points are compiled or loaded now, not in the real-time
         # loop (a cold cache: one process compiles each, the others wait for it, then load)
         p1 = self._p[np.newaxis]
-        ensure_compiled(k.plant_setup, self._mid, p1, x0[np.newaxis], self._S, self._Q, 1)
-        any_tv, _, n_pinned = k.plant_setup(self._mid, p1, x0[np.newaxis], self._S, self._Q,
-                                            1)
+        setup = (self._mid, p1, x0[np.newaxis], self._S, self._Q, 1)
+        ensure_compiled(k.plant_setup, *setup)
+        any_tv, _, n_pinned = k.plant_setup(*setup)
         self._any_tv = bool(any_tv)
         self._pinned = int(n_pinned)
         self._t = 0.0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 
@@ -453,6 +454,73 @@ def test_a_batch_with_the_delayed_state_term_equals_its_runs_alone():
     np.testing.assert_allclose(simulate_batch(free, grid)[0].gap, ref.gap, rtol=1e-12, atol=0)
     assert not np.array_equal(simulate_batch(mixed[2:3], grid)[0].gap,
                               simulate_batch([spec(2, 1e-3)], grid)[0].gap)  # the term acts
+
+
+@pytest.mark.parametrize("tau", [5e-5, 1e-4, 1e-3])
+def test_a_single_run_takes_the_term_a_period_at_a_time_with_the_same_bits(tau):
+    """A single run whose term's delay is a whole number of steps no shorter than the
+    controller period (10 steps here: tau 0.1 and 1 ms) takes each period's inputs at
+    once once its magnet has lifted (before: step by step); a shorter one (5 steps)
+    takes them step by step throughout. From the skids (the term off until lift-off) and
+    free (on from the first step), the run alone equals itself in a batch (the lanes
+    path, step by step) bit for bit, and the reference to 1e-12."""
+    grid = TimeGrid(duration_s=0.08)
+    assert grid.steps_per_tick == 10
+    plant = PlantModel(state_delay=StateDelayTerm.paper_draw(2, tau_s=tau))
+    for start in (None, 0.0095):
+        x0 = None if start is None else plant.initial_state(start)
+        specs = [RunSpec(controller=mc.get_controller("pd", kp_N_per_m=kp), plant=plant,
+                         delay=1e-3, initial_state=x0) for kp in (9e4, 8e4)]
+        alone = simulate_batch(specs[:1], grid)[0]
+        batch = simulate_batch(specs, grid, chunk=2)[0]
+        assert alone.status == "completed"
+        assert np.min(alone.gap) < plant.skid_gap_m - plant.liftoff_margin_m  # lifted
+        for name in ("gap", "velocity", "current"):
+            np.testing.assert_array_equal(getattr(alone, name), getattr(batch, name))
+        ref = simulate_batch(specs[:1], grid, engine="python")[0]
+        np.testing.assert_allclose(alone.gap, ref.gap, rtol=1e-12, atol=0)
+        off = simulate_batch([dataclasses.replace(specs[0], plant=PlantModel())], grid)[0]
+        assert np.max(np.abs(alone.gap - off.gap)) > 1e-9
+
+
+def test_the_magnets_block_form_of_the_term_equals_its_step_form():
+    """The magnet's ``sd_block`` writes, for each of K steps, what its ``sd_lanes``
+    writes into the run's rows in that step (bit for bit), and ``sd_take`` puts it there;
+    where a magnet still rests or the run has no term it refuses and writes nothing."""
+    from maglev_control.plants import _magnet as M
+
+    rng = np.random.default_rng(7)
+    P, K = 2, 10
+    N = 3 * P
+    plant = PlantModel(points=2, state_delay=StateDelayTerm.paper_draw(5, tau_s=1e-3))
+    pp = plant.pack()[np.newaxis]
+    x0 = plant.initial_state(0.0095)[np.newaxis]
+    S = np.zeros((M.n_srows(P), 1))
+    Q = np.zeros((M.n_q(P), 1))
+    M.init(0, pp, x0, S, Q, P)
+    XN = 0.009 + 1e-3 * rng.standard_normal((N, K + 1))  # the nodes
+    XH = 0.009 + 1e-3 * rng.standard_normal((N, K))  # between them
+    B = np.full((Q.shape[0], K), -7.0)
+    assert M.sd_block(0, pp, XN, XH, B, S, Q, P)
+    rows = [M.Q_SHARED + M.QP * p + M.QP_AX0 + i for p in range(P) for i in range(6)]
+    for k in range(K):
+        step = Q.copy()
+        cols = [np.ascontiguousarray(x[:, c:c + 1]) for x, c in ((XN, k), (XH, k), (XN, k + 1))]
+        M.sd_lanes(0, pp, *cols, step, S, P)
+        took = Q.copy()
+        M.sd_take(0, B, k, took, P)
+        np.testing.assert_array_equal(took, step)  # every row: the term's, and only those
+        assert np.all(step[rows] != 0.0)
+    others = np.setdiff1d(np.arange(B.shape[0]), rows)
+    assert np.all(B[others] == -7.0)
+    rest = S.copy()
+    rest[2 * N + 1, 0] = plant.skid_gap_m  # point 1 has not lifted yet
+    off = Q.copy()
+    off[M.Q_A2ON, 0] = 0.0
+    for s_, q_ in ((rest, Q), (S, off)):
+        B2 = np.full_like(B, -7.0)
+        assert not M.sd_block(0, pp, XN, XH, B2, s_, q_, P)
+        assert np.all(B2 == -7.0)
 
 
 def test_single_runs_and_batch_chunks_share_one_compiled_kernel():

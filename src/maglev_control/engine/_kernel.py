@@ -98,7 +98,8 @@ Inputs = namedtuple("Inputs", ["pp", "x0", "cp", "cs", "ref", "ages", "sens", "s
 Outputs = namedtuple("Outputs", ["time", "state", "meas", "cmd", "age", "sig", "status",
                                  "t_end", "n_valid", "where"])
 # working arrays (made inside the kernel)
-_Plant = namedtuple("_Plant", ["S", "Q", "flag", "x0T", "XD", "xd", "XA"])
+_Plant = namedtuple("_Plant", ["S", "Q", "flag", "x0T", "XD", "xd", "XA", "XN", "XH",
+                               "QB"])
 _Ctl = namedtuple("_Ctl", ["cp", "cs", "sig", "Y", "cmd", "age", "ref", "queue"])
 _Hist = namedtuple("_Hist", ["H", "B", "jumped", "need"])
 _Rec = namedtuple("_Rec", ["stg", "stg_t", "ridx"])
@@ -119,7 +120,8 @@ SEALED = ("run_chunk", "_run_ticks", "_measure", "_control", "_delayed_state", "
           "plant_setup", "plant_command", "plant_advance")
 
 controller_update = plant_init = plant_commands = plant_coeffs = plant_sd_tau = \
-    plant_sd_fixed = plant_sd_input = plant_sd_lanes = plant_unpin = plant_first_stage = \
+    plant_sd_fixed = plant_sd_input = plant_sd_lanes = plant_sd_block = plant_sd_take = \
+    plant_unpin = plant_first_stage = \
     plant_first_stage_lanes = plant_step_one = plant_step_lanes = plant_flags = \
     plant_resolve = plant_outputs = _unsealed
 
@@ -491,6 +493,33 @@ def _delayed_nodes_one(mid, pp, s0, M, h8, S, Q, XA, H, jumped, N, P):
     plant_sd_lanes(mid, pp, H[s0, 0:N], XA, H[s1, 0:N], Q, S, P)
 
 
+@njit(**_INL)
+def _delayed_block(s0, M, h8, H, jumped, N, XN, XH):
+    """The delayed states of a single run's next ``K`` steps, its delay a whole number
+    ``d`` of steps no shorter than the period (so that every node they read is stored
+    already): ``XN (N, K + 1)`` the nodes ``n - d`` from the first step's on (ring slot
+    ``s0``: step ``k``'s stage times ``t`` and ``t + dt`` fall on columns ``k`` and
+    ``k + 1``), ``XH (N, K)`` the midpoints between them, as :func:`_delayed_nodes_one`
+    reads them step by step (the same bits)."""
+    D = 2 * N
+    s = s0
+    h0 = H[s]  # the slots' rows as views (N, 1): an index is one add, not a product
+    for c in range(N):
+        XN[c, 0] = h0[c, 0]
+    for k in range(XH.shape[1]):
+        s1 = s + 1
+        if s1 == M:
+            s1 = 0
+        h1 = H[s1]
+        b0 = N if jumped[s] else 0
+        for c in range(N):
+            XH[c, k] = _midpoint(h0[b0 + c, 0], h0[b0 + D + c, 0], h1[c, 0], h1[D + c, 0],
+                                 h8)
+            XN[c, k + 1] = h1[c, 0]
+        s = s1
+        h0 = h1
+
+
 @njit(**_PHASE)
 def _delayed_state(mid, n, inv_dt, dt, pp, S, Q, xd, XA, x0T, H, jumped, M, N, P, d_fix):
     """The delayed-state term's inputs at the step's three stage times, for every run
@@ -679,8 +708,12 @@ def run_chunk(mid, cid, G, I, O):
     Q = np.zeros((G.n_q, R))
     any_tv, any_sd, n_pinned = plant_init(mid, I.pp, I.x0, S, Q, P)
     plain = not any_tv and not any_sd  # constant coefficients, no delayed-state term
+    # a single run with the delayed-state term: its inputs a controller period at a time
+    # (see _run_ticks), in buffers of one column per step
+    K = spt if R == 1 and any_sd else 1
     pl = _Plant(S, Q, np.zeros(R, dtype=np.int64), np.ascontiguousarray(I.x0.T),
-                np.zeros((N, R)), np.zeros(N), np.zeros((N, R)))
+                np.zeros((N, R)), np.zeros(N), np.zeros((N, R)), np.zeros((N, K + 1)),
+                np.zeros((N, K)), np.zeros((G.n_q, K)))
     ctl = _controller_lanes(I, P, R, nsig, G.k_act // spt + 2)
     any_noise = False
     for r in range(R):
@@ -772,6 +805,19 @@ def _run_ticks(mid, cid, G, I, O, pl, ctl, hist, rec, found, cnt):
             else:
                 _record(O, tj, S, N, ctl, P, R, nsig, rec, cnt, live)
         # ---- 4: advance one controller period ------------------------------------------
+        # A single run whose term has one delay of d >= spt whole steps: the period's
+        # delayed nodes are all stored by now, so its inputs are made for the whole period
+        # at once where the plug can (every magnet lifted: the term stays on), and each
+        # step takes its own (the same bits as step by step, in a loop of their own: step
+        # by step, inside the step loop, the term cost the 5 s PD run about 40 % more)
+        blk = False
+        if any_sd and R == 1 and d_fix >= spt and n0 - d_fix >= 1:
+            if plant_sd_tau(mid, I.pp, 0, S, Q, P) > 0.0:
+                s0 = slot - d_fix
+                if s0 < 0:
+                    s0 += M
+                _delayed_block(s0, M, h8, hist.H, hist.jumped, N, pl.XN, pl.XH)
+                blk = plant_sd_block(mid, I.pp, pl.XN, pl.XH, pl.QB, S, Q, P)
         for k in range(spt):
             n = n0 + k
             t = n * dt
@@ -793,7 +839,9 @@ def _run_ticks(mid, cid, G, I, O, pl, ctl, hist, rec, found, cnt):
                     jj = 0
             if any_tv:
                 plant_coeffs(mid, I.pp, t, dt, Q)
-            if any_sd:
+            if blk:
+                plant_sd_take(mid, pl.QB, k, Q, P)
+            elif any_sd:
                 if R == 1:  # one run: its delay in steps is found again only if it changes
                     tau = plant_sd_tau(mid, I.pp, 0, S, Q, P)
                     if tau != sd_tau:

@@ -49,6 +49,22 @@ of levitation points; a lane of the controllers is ``l = p R + r``):
                     ``sd_input`` gives where ``sd_tau`` is on, and leave the other
                     runs' inputs as they are (it may write them again with the value
                     they hold: the engine's ``Q`` starts zeroed)
+``sd_block``        ``(pp, XN, XH, B, S, Q, P) -> bool``: a single run's inputs for the
+                    ``K`` steps of a controller period at once, where its fixed delay
+                    (``sd_fixed``) is a whole number of steps no shorter than the
+                    period and its term is on (``sd_tau``) at the period's start:
+                    ``XN (N, K + 1)`` the delayed nodes (step ``k``'s stage times
+                    ``t_k - tau`` and ``t_k + dt - tau`` are columns ``k`` and
+                    ``k + 1``), ``XH (N, K)`` the states between (copies); the plug
+                    writes what ``sd_lanes`` would write into run 0's rows of ``Q`` in
+                    step ``k`` into column ``k`` of ``B (n_q, K)``, the same rows, and
+                    returns True, only where that holds for every one of the steps
+                    whatever the state does meanwhile (else False: the engine calls
+                    ``sd_lanes`` step by step; a plug without a block form returns
+                    False)
+``sd_take``         ``(B, k, Q, P)``: step ``k``'s inputs from column ``k`` of ``B`` into
+                    run 0's rows of ``Q`` (called in each of those steps where
+                    ``sd_lanes`` would be)
 ``unpin``           ``(S, Q, P, flag) -> n``: release resting points before a step
                     (each with its first stage afresh)
 ``first_stage``     ``(S, Q, P, r)``; ``first_stage_lanes (S, Q, P)``: the first stage
@@ -81,17 +97,19 @@ Shapes (``R`` runs in the chunk, ``L = P R`` lanes): ``pp (R, len(pack()))``,
 ``W (slots, 4N, R)`` with ``b0`` 0 or ``N`` (after a jump). Every plug's hook sits in
 one generated ``if``/``elif`` chain per hook, so return types must be the magnet's:
 ``init -> (bool, bool, int)``, ``resolve -> (int, float, int)``, ``sd_tau`` and
-``sd_fixed -> float``, ``unpin``/``step_*`` ``-> int``. The engine's history keeps
-rows ``0..2N-1`` of ``S``; after a non-finite step it restores rows ``0..N-1`` only (the
-plug's own rows are its business). ``init``, ``unpin`` and a landing in ``resolve``
-refresh the first stage themselves; after ``commands`` the engine does
-(``first_stage*``). A point reports three measured channels (gap, gap rate, current:
-the sensor model's noise and quantisation apply to these).
+``sd_fixed -> float``, ``sd_block -> bool``, ``unpin``/``step_*`` ``-> int``. The
+engine's history keeps rows ``0..2N-1`` of ``S``; after a non-finite step it restores
+rows ``0..N-1`` only (the plug's own rows are its business). ``init``, ``unpin`` and a
+landing in ``resolve`` refresh the first stage themselves; after ``commands`` the
+engine does (``first_stage*``). A point reports three measured channels (gap, gap
+rate, current: the sensor model's noise and quantisation apply to these).
 
-(``sd_fixed`` and the three-stage ``sd_lanes`` are new in this version: a plug written
-before needs ``sd_fixed``, returning -1.0 to keep the engine asking ``sd_tau`` in every
-step, and its ``sd_lanes`` in the new form; a :class:`PlantKernel` is built from the
-hooks in :data:`HOOKS` order, so build it by keyword or from that list.)
+(``sd_block`` and ``sd_take`` are new in this version, as ``sd_fixed`` and the
+three-stage ``sd_lanes`` were in the one before: a plug written before needs
+``sd_fixed``, returning -1.0 to keep the engine asking ``sd_tau`` in every step, its
+``sd_lanes`` in the new form, and an ``sd_block`` that returns False with an
+``sd_take`` that does nothing; a :class:`PlantKernel` is built from the hooks in
+:data:`HOOKS` order, so build it by keyword or from that list.)
 
 Register the kernel with :func:`maglev_control.plants.register_plant_kernel` before
 the first compiled run (the engine seals its dispatch then, as for controllers); the
@@ -119,6 +137,8 @@ HOOKS: dict[str, tuple[str, bool]] = {
     "sd_input": ("pp, r, k, xd, Q, S, P", False),
     "sd_fixed": ("pp, r", True),
     "sd_lanes": ("pp, X0, XH, X1, Q, S, P", False),
+    "sd_block": ("pp, XN, XH, B, S, Q, P", True),
+    "sd_take": ("B, k, Q, P", False),
     "unpin": ("S, Q, P, flag", True),
     "first_stage": ("S, Q, P, r", False),
     "first_stage_lanes": ("S, Q, P", False),

@@ -850,6 +850,16 @@ def sd_lanes(v, pp, X0, XH, X1, Q, S, P):
 
 
 @njit(**_JIT)
+def sd_block(v, pp, XN, XH, B, S, Q, P):
+    return False
+
+
+@njit(**_JIT)
+def sd_take(v, B, k, Q, P):
+    pass
+
+
+@njit(**_JIT)
 def unpin(v, S, Q, P, flag):
     for r in range(S.shape[1]):
         flag[r] = 0

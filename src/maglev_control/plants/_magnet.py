@@ -732,6 +732,66 @@ def sd_lanes(v, pp, X0, XH, X1, Q, S, P):
 
 
 @njit(**_JIT)
+def sd_block(v, pp, XN, XH, B, S, Q, P):
+    """The A2 term of run 0 for ``K`` steps at once (``XN (N, K + 1)`` the delayed nodes,
+    ``XH (N, K)`` the states between) into column ``k`` of ``B`` (``Q``'s rows): done,
+    and True, only where every magnet has lifted and the run has the term, so that each
+    of the steps gets it whole (a lifted magnet stays lifted: ``gmin`` only falls); else
+    False, nothing written (the engine then asks :func:`sd_lanes` step by step).
+    :func:`_sd_one`'s arithmetic, so the same bits; a node's product serves the step
+    that ends on it and the one that starts there."""
+    N = 3 * P
+    if not Q[Q_A2ON, 0] > 0.0:
+        return False
+    for p in range(P):
+        if not S[2 * N + p, 0] < Q[Q_LIFT, 0]:
+            return False
+    c11 = Q[Q_A11, 0]
+    c12 = Q[Q_A12, 0]
+    c21 = Q[Q_A21, 0]
+    c22 = Q[Q_A22, 0]
+    xo = Q[Q_A2X, 0]
+    K = XH.shape[1]
+    for p in range(P):
+        b = Q_SHARED + QP * p + QP_AX0
+        x = 3 * p
+        ax0 = B[b]
+        av0 = B[b + 1]
+        axh = B[b + 2]
+        avh = B[b + 3]
+        ax1 = B[b + 4]
+        av1 = B[b + 5]
+        xn = XN[x]
+        vn = XN[x + 1]
+        xh = XH[x]
+        vh = XH[x + 1]
+        ex = xn[0] - xo
+        nx = c11 * ex + c12 * vn[0]
+        nv = c21 * ex + c22 * vn[0]
+        for k in range(K):
+            ax0[k] = nx
+            av0[k] = nv
+            ex = xh[k] - xo
+            axh[k] = c11 * ex + c12 * vh[k]
+            avh[k] = c21 * ex + c22 * vh[k]
+            ex = xn[k + 1] - xo
+            nx = c11 * ex + c12 * vn[k + 1]
+            nv = c21 * ex + c22 * vn[k + 1]
+            ax1[k] = nx
+            av1[k] = nv
+    return True
+
+
+@njit(**_JIT)
+def sd_take(v, B, k, Q, P):
+    """Step ``k``'s A2 inputs, as :func:`sd_block` wrote them, into run 0's rows."""
+    for p in range(P):
+        b = Q_SHARED + QP * p + QP_AX0
+        for i in range(6):
+            Q[b + i, 0] = B[b + i, k]
+
+
+@njit(**_JIT)
 def unpin(v, S, Q, P, flag):
     """Free the resting magnets whose force now exceeds their weight (before a step),
     each with its first stage afresh; flags their runs and returns how many lifted off."""

@@ -485,12 +485,16 @@ def test_a_single_run_takes_the_term_a_period_at_a_time_with_the_same_bits(tau):
 
 def test_the_magnets_block_form_of_the_term_equals_its_step_form():
     """The magnet's ``sd_block`` writes, for each of K steps, what its ``sd_lanes``
-    writes into the run's rows in that step (bit for bit), and ``sd_take`` puts it there;
-    where a magnet still rests or the run has no term it refuses and writes nothing."""
+    writes into the run's rows in that step (bit for bit) given the delayed states the
+    engine reads from its ring step by step (nodes, and the Hermite midpoint from a
+    node's after-jump rows where it jumped; across the ring's wrap here), and
+    ``sd_take`` puts it there; where a magnet still rests or the run has no term it
+    refuses and writes nothing."""
+    from maglev_control.engine._rk4 import midpoint
     from maglev_control.plants import _magnet as M
 
     rng = np.random.default_rng(7)
-    P, K = 2, 10
+    P, K, Ms, h8 = 2, 10, 16, 0.125e-5
     N = 3 * P
     plant = PlantModel(points=2, state_delay=StateDelayTerm.paper_draw(5, tau_s=1e-3))
     pp = plant.pack()[np.newaxis]
@@ -498,15 +502,19 @@ def test_the_magnets_block_form_of_the_term_equals_its_step_form():
     S = np.zeros((M.n_srows(P), 1))
     Q = np.zeros((M.n_q(P), 1))
     M.init(0, pp, x0, S, Q, P)
-    XN = 0.009 + 1e-3 * rng.standard_normal((N, K + 1))  # the nodes
-    XH = 0.009 + 1e-3 * rng.standard_normal((N, K))  # between them
+    H = 0.009 + 1e-3 * rng.standard_normal((Ms, 4 * N, 1))  # the ring
+    jumped = rng.random(Ms) < 0.5
+    s0 = Ms - 4  # the period's nodes wrap around the ring's end
     B = np.full((Q.shape[0], K), -7.0)
-    assert M.sd_block(0, pp, XN, XH, B, S, Q, P)
+    assert M.sd_block(0, pp, H, s0, Ms, jumped, h8, B, S, Q, P)
     rows = [M.Q_SHARED + M.QP * p + M.QP_AX0 + i for p in range(P) for i in range(6)]
     for k in range(K):
+        a, b = (s0 + k) % Ms, (s0 + k + 1) % Ms
+        j = N if jumped[a] else 0
+        xh = np.array([[midpoint.py_func(H[a, j + c, 0], H[a, j + 2 * N + c, 0], H[b, c, 0],
+                                         H[b, 2 * N + c, 0], h8)] for c in range(N)])
         step = Q.copy()
-        cols = [np.ascontiguousarray(x[:, c:c + 1]) for x, c in ((XN, k), (XH, k), (XN, k + 1))]
-        M.sd_lanes(0, pp, *cols, step, S, P)
+        M.sd_lanes(0, pp, H[a, :N].copy(), xh, H[b, :N].copy(), step, S, P)
         took = Q.copy()
         M.sd_take(0, B, k, took, P)
         np.testing.assert_array_equal(took, step)  # every row: the term's, and only those
@@ -519,7 +527,7 @@ def test_the_magnets_block_form_of_the_term_equals_its_step_form():
     off[M.Q_A2ON, 0] = 0.0
     for s_, q_ in ((rest, Q), (S, off)):
         B2 = np.full_like(B, -7.0)
-        assert not M.sd_block(0, pp, XN, XH, B2, s_, q_, P)
+        assert not M.sd_block(0, pp, H, s0, Ms, jumped, h8, B2, s_, q_, P)
         assert np.all(B2 == -7.0)
 
 

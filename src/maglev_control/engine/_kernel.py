@@ -51,6 +51,7 @@ import numpy as np
 from numba import njit
 
 from . import _layout as EL
+from ._rk4 import midpoint
 from ._rng import normal
 
 _OPTS = dict(cache=True, error_model="numpy", nogil=True)
@@ -98,8 +99,7 @@ Inputs = namedtuple("Inputs", ["pp", "x0", "cp", "cs", "ref", "ages", "sens", "s
 Outputs = namedtuple("Outputs", ["time", "state", "meas", "cmd", "age", "sig", "status",
                                  "t_end", "n_valid", "where"])
 # working arrays (made inside the kernel)
-_Plant = namedtuple("_Plant", ["S", "Q", "flag", "x0T", "XD", "xd", "XA", "XN", "XH",
-                               "QB"])
+_Plant = namedtuple("_Plant", ["S", "Q", "flag", "x0T", "XD", "xd", "XA", "QB"])
 _Ctl = namedtuple("_Ctl", ["cp", "cs", "sig", "Y", "cmd", "age", "ref", "queue"])
 _Hist = namedtuple("_Hist", ["H", "B", "jumped", "need"])
 _Rec = namedtuple("_Rec", ["stg", "stg_t", "ridx"])
@@ -431,14 +431,6 @@ def _bad_commands(tj, ctl, O, pl, N, P, R, nsig, rec, cnt):
 
 
 @njit(**_INL)
-def _midpoint(y0, d0, y1, d1, h8):
-    """The Hermite interpolant at the middle of a step (``h8 = dt/8``): the general
-    weights at theta = 1/2 (1/2, dt/8, 1/2, -dt/8), bit for bit. One function for the
-    batch and the run-by-run paths, so that both give the same bits."""
-    return 0.5 * y0 + h8 * d0 + 0.5 * y1 + (-h8) * d1
-
-
-@njit(**_INL)
 def _whole_steps(tau, inv_dt):
     """``tau`` in steps if it is a whole number of them (within 1e-7 of a step), else -1:
     the one rule by which every path of the delayed-state term reads nodes directly."""
@@ -472,7 +464,7 @@ def _delayed_nodes(mid, pp, s0, M, h8, S, Q, XA, H, jumped, N, P):
         d1 = H[s1, D + c]
         dst = XA[c]
         for r in range(R):
-            dst[r] = _midpoint(y0[r], d0[r], y1[r], d1[r], h8)
+            dst[r] = midpoint(y0[r], d0[r], y1[r], d1[r], h8)
     plant_sd_lanes(mid, pp, H[s0, 0:N], XA, H[s1, 0:N], Q, S, P)
 
 
@@ -488,36 +480,9 @@ def _delayed_nodes_one(mid, pp, s0, M, h8, S, Q, XA, H, jumped, N, P):
         s1 = 0
     b0 = N if jumped[s0] else 0
     for c in range(N):
-        XA[c, 0] = _midpoint(H[s0, b0 + c, 0], H[s0, b0 + D + c, 0], H[s1, c, 0],
+        XA[c, 0] = midpoint(H[s0, b0 + c, 0], H[s0, b0 + D + c, 0], H[s1, c, 0],
                              H[s1, D + c, 0], h8)
     plant_sd_lanes(mid, pp, H[s0, 0:N], XA, H[s1, 0:N], Q, S, P)
-
-
-@njit(**_INL)
-def _delayed_block(s0, M, h8, H, jumped, N, XN, XH):
-    """The delayed states of a single run's next ``K`` steps, its delay a whole number
-    ``d`` of steps no shorter than the period (so that every node they read is stored
-    already): ``XN (N, K + 1)`` the nodes ``n - d`` from the first step's on (ring slot
-    ``s0``: step ``k``'s stage times ``t`` and ``t + dt`` fall on columns ``k`` and
-    ``k + 1``), ``XH (N, K)`` the midpoints between them, as :func:`_delayed_nodes_one`
-    reads them step by step (the same bits)."""
-    D = 2 * N
-    s = s0
-    h0 = H[s]  # the slots' rows as views (N, 1): an index is one add, not a product
-    for c in range(N):
-        XN[c, 0] = h0[c, 0]
-    for k in range(XH.shape[1]):
-        s1 = s + 1
-        if s1 == M:
-            s1 = 0
-        h1 = H[s1]
-        b0 = N if jumped[s] else 0
-        for c in range(N):
-            XH[c, k] = _midpoint(h0[b0 + c, 0], h0[b0 + D + c, 0], h1[c, 0], h1[D + c, 0],
-                                 h8)
-            XN[c, k + 1] = h1[c, 0]
-        s = s1
-        h0 = h1
 
 
 @njit(**_PHASE)
@@ -578,7 +543,7 @@ def _delayed_state(mid, n, inv_dt, dt, pp, S, Q, xd, XA, x0T, H, jumped, M, N, P
                     xd[c] = H[s0, c, r]
                 plant_sd_input(mid, pp, r, 0, xd, Q, S, P)
                 for c in range(N):
-                    xd[c] = _midpoint(H[s0, b0 + c, r], H[s0, b0 + D + c, r], H[s1, c, r],
+                    xd[c] = midpoint(H[s0, b0 + c, r], H[s0, b0 + D + c, r], H[s1, c, r],
                                       H[s1, D + c, r], h8)
                 plant_sd_input(mid, pp, r, 1, xd, Q, S, P)
                 for c in range(N):
@@ -709,11 +674,10 @@ def run_chunk(mid, cid, G, I, O):
     any_tv, any_sd, n_pinned = plant_init(mid, I.pp, I.x0, S, Q, P)
     plain = not any_tv and not any_sd  # constant coefficients, no delayed-state term
     # a single run with the delayed-state term: its inputs a controller period at a time
-    # (see _run_ticks), in buffers of one column per step
+    # (see _run_ticks), one column per step
     K = spt if R == 1 and any_sd else 1
     pl = _Plant(S, Q, np.zeros(R, dtype=np.int64), np.ascontiguousarray(I.x0.T),
-                np.zeros((N, R)), np.zeros(N), np.zeros((N, R)), np.zeros((N, K + 1)),
-                np.zeros((N, K)), np.zeros((G.n_q, K)))
+                np.zeros((N, R)), np.zeros(N), np.zeros((N, R)), np.zeros((G.n_q, K)))
     ctl = _controller_lanes(I, P, R, nsig, G.k_act // spt + 2)
     any_noise = False
     for r in range(R):
@@ -806,18 +770,19 @@ def _run_ticks(mid, cid, G, I, O, pl, ctl, hist, rec, found, cnt):
                 _record(O, tj, S, N, ctl, P, R, nsig, rec, cnt, live)
         # ---- 4: advance one controller period ------------------------------------------
         # A single run whose term has one delay of d >= spt whole steps: the period's
-        # delayed nodes are all stored by now, so its inputs are made for the whole period
-        # at once where the plug can (every magnet lifted: the term stays on), and each
-        # step takes its own (the same bits as step by step, in a loop of their own: step
-        # by step, inside the step loop, the term cost the 5 s PD run about 40 % more)
+        # delayed nodes are all stored by now, so the plug makes its inputs for the whole
+        # period at once where it can (the magnet: every magnet lifted, so the term stays
+        # on), reading the ring itself, and each step takes its own (the same bits as
+        # step by step, in a loop of their own: step by step, inside the step loop, the
+        # term cost the 5 s PD run about 40 % more)
         blk = False
         if any_sd and R == 1 and d_fix >= spt and n0 - d_fix >= 1:
             if plant_sd_tau(mid, I.pp, 0, S, Q, P) > 0.0:
                 s0 = slot - d_fix
                 if s0 < 0:
                     s0 += M
-                _delayed_block(s0, M, h8, hist.H, hist.jumped, N, pl.XN, pl.XH)
-                blk = plant_sd_block(mid, I.pp, pl.XN, pl.XH, pl.QB, S, Q, P)
+                blk = plant_sd_block(mid, I.pp, hist.H, s0, M, hist.jumped, h8, pl.QB, S,
+                                     Q, P)
         for k in range(spt):
             n = n0 + k
             t = n * dt

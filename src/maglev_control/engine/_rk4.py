@@ -31,7 +31,7 @@ from functools import cache
 
 from numba import njit
 
-__all__ = ["rk4_for", "hermite"]
+__all__ = ["rk4_for", "hermite", "midpoint"]
 
 _TEMPLATE = """
 def rk4_{n}(dt, ch, c1, x, k1):
@@ -81,3 +81,12 @@ def hermite(y0, d0, y1, d1, h, th):
     h01 = -2.0 * th3 + 3.0 * th2
     h11 = th3 - th2
     return h00 * y0 + h10 * h * d0 + h01 * y1 + h11 * h * d1
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def midpoint(y0, d0, y1, d1, h8):
+    """The cubic Hermite interpolant at the middle of a step (``h8 = dt/8``): the general
+    weights at theta = 1/2 (1/2, dt/8, 1/2, -dt/8), bit for bit. The one formula by which
+    the engine and a plug's ``sd_block`` read the history between two nodes, so that all
+    their paths give the same bits."""
+    return 0.5 * y0 + h8 * d0 + 0.5 * y1 + (-h8) * d1

@@ -49,19 +49,24 @@ of levitation points; a lane of the controllers is ``l = p R + r``):
                     ``sd_input`` gives where ``sd_tau`` is on, and leave the other
                     runs' inputs as they are (it may write them again with the value
                     they hold: the engine's ``Q`` starts zeroed)
-``sd_block``        ``(pp, XN, XH, B, S, Q, P) -> bool``: a single run's inputs for the
-                    ``K`` steps of a controller period at once, where its fixed delay
-                    (``sd_fixed``) is a whole number of steps no shorter than the
-                    period and its term is on (``sd_tau``) at the period's start:
-                    ``XN (N, K + 1)`` the delayed nodes (step ``k``'s stage times
-                    ``t_k - tau`` and ``t_k + dt - tau`` are columns ``k`` and
-                    ``k + 1``), ``XH (N, K)`` the states between (copies); the plug
-                    writes what ``sd_lanes`` would write into run 0's rows of ``Q`` in
-                    step ``k`` into column ``k`` of ``B (n_q, K)``, the same rows, and
-                    returns True, only where that holds for every one of the steps
-                    whatever the state does meanwhile (else False: the engine calls
-                    ``sd_lanes`` step by step; a plug without a block form returns
-                    False)
+``sd_block``        ``(pp, H, s0, M, jumped, h8, B, S, Q, P) -> bool``: a single run's
+                    inputs for the ``K`` steps of a controller period at once, where its
+                    fixed delay (``sd_fixed``) is a whole number of steps no shorter
+                    than the period and its term is on (``sd_tau``) at the period's
+                    start. The delayed nodes are slots ``s0, s0 + 1, ..`` (mod ``M``)
+                    of the history ``H (M, 4N, 1)`` (read-only; its layout is the
+                    kernel's, see ``engine._kernel``): step ``k``'s stage times
+                    ``t - tau`` and ``t + dt - tau`` fall on slots ``s0 + k`` and
+                    ``s0 + k + 1`` (rows ``0..N-1``), ``t + dt/2 - tau`` between them,
+                    at ``engine._rk4.midpoint`` of the first slot's values and
+                    derivatives (rows ``b0..``, ``b0 + 2N..``; ``b0 = N`` where
+                    ``jumped[slot]``, else 0) and the second's (rows ``0..``,
+                    ``2N..``), ``h8 = dt/8``. The plug writes what ``sd_lanes`` would
+                    write into run 0's rows of ``Q`` in step ``k`` into column ``k`` of
+                    ``B (n_q, K)``, the same rows, and returns True, only where that
+                    holds for every one of the steps whatever the state does meanwhile
+                    (else False: the engine calls ``sd_lanes`` step by step; a plug
+                    without a block form returns False)
 ``sd_take``         ``(B, k, Q, P)``: step ``k``'s inputs from column ``k`` of ``B`` into
                     run 0's rows of ``Q`` (called in each of those steps where
                     ``sd_lanes`` would be)
@@ -137,7 +142,7 @@ HOOKS: dict[str, tuple[str, bool]] = {
     "sd_input": ("pp, r, k, xd, Q, S, P", False),
     "sd_fixed": ("pp, r", True),
     "sd_lanes": ("pp, X0, XH, X1, Q, S, P", False),
-    "sd_block": ("pp, XN, XH, B, S, Q, P", True),
+    "sd_block": ("pp, H, s0, M, jumped, h8, B, S, Q, P", True),
     "sd_take": ("B, k, Q, P", False),
     "unpin": ("S, Q, P, flag", True),
     "first_stage": ("S, Q, P, r", False),

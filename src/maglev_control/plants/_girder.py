@@ -850,7 +850,7 @@ def sd_lanes(v, pp, X0, XH, X1, Q, S, P):
 
 
 @njit(**_JIT)
-def sd_block(v, pp, XN, XH, B, S, Q, P):
+def sd_block(v, pp, H, s0, M, jumped, h8, B, S, Q, P):
     return False
 
 

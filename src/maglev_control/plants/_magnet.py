@@ -36,7 +36,7 @@ from numba import jit, njit
 
 from ..engine import _layout as EL
 from ..engine._noalias import LANES
-from ..engine._rk4 import rk4_for
+from ..engine._rk4 import midpoint, rk4_for
 
 # ---- the packed parameter vector of one run (PlantModel.pack) -----------------------
 KF = 0  # force constant mu0*A*N^2/4                [N m^2 / A^2]
@@ -732,15 +732,17 @@ def sd_lanes(v, pp, X0, XH, X1, Q, S, P):
 
 
 @njit(**_JIT)
-def sd_block(v, pp, XN, XH, B, S, Q, P):
-    """The A2 term of run 0 for ``K`` steps at once (``XN (N, K + 1)`` the delayed nodes,
-    ``XH (N, K)`` the states between) into column ``k`` of ``B`` (``Q``'s rows): done,
+def sd_block(v, pp, H, s0, M, jumped, h8, B, S, Q, P):
+    """The A2 term of run 0 for ``K`` steps at once, read from the history's slots
+    ``s0, s0 + 1, ..`` (see the contract) into column ``k`` of ``B`` (``Q``'s rows): done,
     and True, only where every magnet has lifted and the run has the term, so that each
     of the steps gets it whole (a lifted magnet stays lifted: ``gmin`` only falls); else
-    False, nothing written (the engine then asks :func:`sd_lanes` step by step).
-    :func:`_sd_one`'s arithmetic, so the same bits; a node's product serves the step
-    that ends on it and the one that starts there."""
+    False, nothing written (the engine then asks :func:`sd_lanes` step by step). The
+    engine's midpoint and :func:`_sd_one`'s arithmetic, so the same bits; only the gap
+    and its rate are read, and a node's product serves the step that ends on it and the
+    one that starts there."""
     N = 3 * P
+    D = 2 * N
     if not Q[Q_A2ON, 0] > 0.0:
         return False
     for p in range(P):
@@ -751,7 +753,7 @@ def sd_block(v, pp, XN, XH, B, S, Q, P):
     c21 = Q[Q_A21, 0]
     c22 = Q[Q_A22, 0]
     xo = Q[Q_A2X, 0]
-    K = XH.shape[1]
+    K = B.shape[1]
     for p in range(P):
         b = Q_SHARED + QP * p + QP_AX0
         x = 3 * p
@@ -761,24 +763,31 @@ def sd_block(v, pp, XN, XH, B, S, Q, P):
         avh = B[b + 3]
         ax1 = B[b + 4]
         av1 = B[b + 5]
-        xn = XN[x]
-        vn = XN[x + 1]
-        xh = XH[x]
-        vh = XH[x + 1]
-        ex = xn[0] - xo
-        nx = c11 * ex + c12 * vn[0]
-        nv = c21 * ex + c22 * vn[0]
+        s = s0
+        h0 = H[s]  # a slot's rows as a view (4N, 1): an index is one add, not a product
+        ex = h0[x, 0] - xo
+        nx = c11 * ex + c12 * h0[x + 1, 0]
+        nv = c21 * ex + c22 * h0[x + 1, 0]
         for k in range(K):
+            s1 = s + 1
+            if s1 == M:
+                s1 = 0
+            h1 = H[s1]
+            j = x + N if jumped[s] else x
+            xh = midpoint(h0[j, 0], h0[j + D, 0], h1[x, 0], h1[x + D, 0], h8)
+            vh = midpoint(h0[j + 1, 0], h0[j + 1 + D, 0], h1[x + 1, 0], h1[x + 1 + D, 0], h8)
             ax0[k] = nx
             av0[k] = nv
-            ex = xh[k] - xo
-            axh[k] = c11 * ex + c12 * vh[k]
-            avh[k] = c21 * ex + c22 * vh[k]
-            ex = xn[k + 1] - xo
-            nx = c11 * ex + c12 * vn[k + 1]
-            nv = c21 * ex + c22 * vn[k + 1]
+            ex = xh - xo
+            axh[k] = c11 * ex + c12 * vh
+            avh[k] = c21 * ex + c22 * vh
+            ex = h1[x, 0] - xo
+            nx = c11 * ex + c12 * h1[x + 1, 0]
+            nv = c21 * ex + c22 * h1[x + 1, 0]
             ax1[k] = nx
             av1[k] = nv
+            s = s1
+            h0 = h1
     return True
 
 

@@ -24,7 +24,9 @@ products of the delayed-state term (``_sd_one``: its row offsets and strides rel
 from the stack in every step; the tick loop, with every law and plant hook inlined,
 spills), about 12 on the midpoints of the delayed nodes (each index a multiply by a
 stride), 2.5 on the magnet's per-step ``sd_tau`` scan, and about 5 on the step itself
-(the non-plain step: 62 against 57).
+(the non-plain step: 62 against 57). Since the term is taken a controller period at a
+time (the plug's ``sd_block``), the same comparison gives about 25 more samples per run
+(140 against 115, and 165 against 139, on a slower day: 19-22 %).
 """
 
 from __future__ import annotations

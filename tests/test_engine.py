@@ -464,9 +464,16 @@ def test_a_single_run_takes_the_term_a_period_at_a_time_with_the_same_bits(tau):
     takes them step by step throughout. From the skids (the term off until lift-off) and
     free (on from the first step), the run alone equals itself in a batch (the lanes
     path, step by step) bit for bit, and the reference to 1e-12."""
+    from maglev_control.engine._dispatch import sealed_kernel
+    from maglev_control.plants import MAGNET_KERNEL, plant_id
+
     grid = TimeGrid(duration_s=0.08)
     assert grid.steps_per_tick == 10
     plant = PlantModel(state_delay=StateDelayTerm.paper_draw(2, tau_s=tau))
+    # the period-at-a-time path's gate: the run's fixed delay in whole steps (d >= 10)
+    d = sealed_kernel()._fixed_steps(plant_id(MAGNET_KERNEL), plant.pack()[np.newaxis], 1,
+                                     1.0 / grid.dt_s)
+    assert d == round(tau / grid.dt_s)
     for start in (None, 0.0095):
         x0 = None if start is None else plant.initial_state(start)
         specs = [RunSpec(controller=mc.get_controller("pd", kp_N_per_m=kp), plant=plant,

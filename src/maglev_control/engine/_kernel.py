@@ -21,7 +21,8 @@ One controller tick ``j`` (time ``t_j = j T``), in named phases:
 4. **advance**: ``T/dt`` steps (the inner loop of :func:`_run_ticks`), each: the
    command queued ``k_act`` steps earlier takes effect when its time comes (zero-order
    hold, actuation delay) with the plant's first stage afresh, time-varying
-   coefficients, the delayed-state term (:func:`_delayed_state`), supports released,
+   coefficients, the delayed-state term (:func:`_delayed_state`; a single run's a
+   period at a time where it can, see the plug's ``sd_block``), supports released,
    history stores, the plant's RK4 step, and **events**
    (:func:`_events`): a contact located inside the step ends its run; a non-finite
    state restores the step start and ends it ``diverged``.

@@ -38,9 +38,11 @@ of levitation points; a lane of the controllers is ``l = p R + r``):
                     on, where that is the same throughout the run (0: never on; then
                     ``sd_tau`` must be 0 or this value in every step), or -1.0 where
                     it may change; where every run of a chunk has one and the runs
-                    with a nonzero one share a whole number of steps ``d``, the engine
+                    with a nonzero one share a whole number of steps ``d``, a batch
                     calls ``sd_lanes`` in every step from step ``d + 1`` on (whether
-                    a run's term is on yet or not) and asks ``sd_tau`` no more
+                    a run's term is on yet or not) and asks ``sd_tau`` no more; a
+                    single run with ``d`` no shorter than a controller period asks it
+                    at each period's start and offers the period to ``sd_block``
 ``sd_lanes``        ``(pp, X0, XH, X1, Q, S, P)``: all three stages for every run at
                     once from the delayed states ``X0, XH, X1 (N, R)`` at
                     ``t_k - tau`` (``X0``, ``X1``: read-only views of the engine's
@@ -51,11 +53,12 @@ of levitation points; a lane of the controllers is ``l = p R + r``):
                     they hold: the engine's ``Q`` starts zeroed)
 ``sd_block``        ``(pp, H, s0, M, jumped, h8, B, S, Q, P) -> bool``: a single run's
                     inputs for the ``K`` steps of a controller period at once, where its
-                    fixed delay (``sd_fixed``) is a whole number of steps no shorter
-                    than the period and its term is on (``sd_tau``) at the period's
-                    start. The delayed nodes are slots ``s0, s0 + 1, ..`` (mod ``M``)
-                    of the history ``H (M, 4N, 1)`` (read-only; its layout is the
-                    kernel's, see ``engine._kernel``): step ``k``'s stage times
+                    fixed delay (``sd_fixed``) is a whole number ``d`` of steps no
+                    shorter than the period, the period starts at step ``d + 1`` or
+                    later and the term is on (``sd_tau``) at its start. The delayed
+                    nodes are slots ``s0, s0 + 1, ..`` (mod ``M``) of the history
+                    ``H (M, 4N, 1)`` (read-only; its layout is the kernel's, see
+                    ``engine._kernel``): step ``k``'s stage times
                     ``t - tau`` and ``t + dt - tau`` fall on slots ``s0 + k`` and
                     ``s0 + k + 1`` (rows ``0..N-1``), ``t + dt/2 - tau`` between them,
                     at ``engine._rk4.midpoint`` of the first slot's values and

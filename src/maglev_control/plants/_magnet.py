@@ -651,9 +651,9 @@ def _sd_rows(x0, v0, xh, vh, x1, v1, gmin, lift, a11, a12, a21, a22, xoff, on,
     bits), each row a view of its own (noalias: the six written rows are Q's, the rows
     read are other rows of Q, S and the engine's history; see ``engine._noalias``),
     stored through a select: a magnet without the term gets 0, the value its rows hold
-    until it lifts (the engine's ``Q`` starts zeroed; only :func:`sd_input` and
-    :func:`sd_lanes` write those rows, both only for a lifted magnet whose run has the
-    term; and a lifted magnet stays lifted: ``gmin`` only falls). Branch-free and
+    until it lifts (the engine's ``Q`` starts zeroed; only :func:`sd_input`,
+    :func:`sd_lanes` and :func:`sd_take` write those rows, each only for a lifted magnet
+    whose run has the term; and a lifted magnet stays lifted: ``gmin`` only falls). Branch-free and
     reading no parameter row, the loop vectorises across runs. The three stages in one
     pass read the coefficient rows once (as three calls, one per stage, the hook cost a
     batch about 2.5 ns a step and run, 128 runs, measured alone)."""

@@ -482,7 +482,7 @@ def _delayed_nodes_one(mid, pp, s0, M, h8, S, Q, XA, H, jumped, N, P):
     b0 = N if jumped[s0] else 0
     for c in range(N):
         XA[c, 0] = midpoint(H[s0, b0 + c, 0], H[s0, b0 + D + c, 0], H[s1, c, 0],
-                             H[s1, D + c, 0], h8)
+                            H[s1, D + c, 0], h8)
     plant_sd_lanes(mid, pp, H[s0, 0:N], XA, H[s1, 0:N], Q, S, P)
 
 
@@ -545,7 +545,7 @@ def _delayed_state(mid, n, inv_dt, dt, pp, S, Q, xd, XA, x0T, H, jumped, M, N, P
                 plant_sd_input(mid, pp, r, 0, xd, Q, S, P)
                 for c in range(N):
                     xd[c] = midpoint(H[s0, b0 + c, r], H[s0, b0 + D + c, r], H[s1, c, r],
-                                      H[s1, D + c, r], h8)
+                                     H[s1, D + c, r], h8)
                 plant_sd_input(mid, pp, r, 1, xd, Q, S, P)
                 for c in range(N):
                     xd[c] = H[s1, c, r]

@@ -58,9 +58,9 @@ of levitation points; a lane of the controllers is ``l = p R + r``):
                     later and the term is on (``sd_tau``) at its start. The delayed
                     nodes are slots ``s0, s0 + 1, ..`` (mod ``M``) of the history
                     ``H (M, 4N, 1)`` (read-only; its layout is the kernel's, see
-                    ``engine._kernel``): step ``k``'s stage times
-                    ``t - tau`` and ``t + dt - tau`` fall on slots ``s0 + k`` and
-                    ``s0 + k + 1`` (rows ``0..N-1``), ``t + dt/2 - tau`` between them,
+                    ``engine._kernel``): step ``k``'s stage times ``t - tau`` and
+                    ``t + dt - tau`` fall on slots ``s0 + k`` and ``s0 + k + 1``
+                    (rows ``0..N-1``), ``t + dt/2 - tau`` between them,
                     at ``engine._rk4.midpoint`` of the first slot's values and
                     derivatives (rows ``b0..``, ``b0 + 2N..``; ``b0 = N`` where
                     ``jumped[slot]``, else 0) and the second's (rows ``0..``,

@@ -653,10 +653,10 @@ def _sd_rows(x0, v0, xh, vh, x1, v1, gmin, lift, a11, a12, a21, a22, xoff, on,
     stored through a select: a magnet without the term gets 0, the value its rows hold
     until it lifts (the engine's ``Q`` starts zeroed; only :func:`sd_input`,
     :func:`sd_lanes` and :func:`sd_take` write those rows, each only for a lifted magnet
-    whose run has the term; and a lifted magnet stays lifted: ``gmin`` only falls). Branch-free and
-    reading no parameter row, the loop vectorises across runs. The three stages in one
-    pass read the coefficient rows once (as three calls, one per stage, the hook cost a
-    batch about 2.5 ns a step and run, 128 runs, measured alone)."""
+    whose run has the term; and a lifted magnet stays lifted: ``gmin`` only falls).
+    Branch-free and reading no parameter row, the loop vectorises across runs. The three
+    stages in one pass read the coefficient rows once (as three calls, one per stage, the
+    hook cost a batch about 2.5 ns a step and run, 128 runs, measured alone)."""
     for r in range(ax0.shape[0]):
         lit = (gmin[r] < lift[r]) & (on[r] > 0.0)
         c11 = a11[r]

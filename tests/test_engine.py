@@ -470,7 +470,7 @@ def test_a_single_run_takes_the_term_a_period_at_a_time_with_the_same_bits(tau):
     grid = TimeGrid(duration_s=0.08)
     assert grid.steps_per_tick == 10
     plant = PlantModel(state_delay=StateDelayTerm.paper_draw(2, tau_s=tau))
-    # the period-at-a-time path's gate: the run's fixed delay in whole steps (d >= 10)
+    # the gate's input: the run's fixed delay in whole steps (a period at a time: d >= 10)
     d = sealed_kernel()._fixed_steps(plant_id(MAGNET_KERNEL), plant.pack()[np.newaxis], 1,
                                      1.0 / grid.dt_s)
     assert d == round(tau / grid.dt_s)

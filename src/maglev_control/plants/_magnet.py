@@ -682,6 +682,15 @@ def _sd_rows(x0, v0, xh, vh, x1, v1, gmin, lift, a11, a12, a21, a22, xoff, on,
 
 
 @njit(**_JIT)
+def _a2_pair(c11, c12, c21, c22, xo, x, v):
+    """The rows of ``A2 (X - X_off)`` from a delayed gap ``x`` and rate ``v``:
+    :func:`a2_terms`' operations on the coefficients as read from ``Q`` (the scalar
+    paths of one run, :func:`_sd_one` and :func:`sd_block`, share it: the same bits)."""
+    ex = x - xo
+    return c11 * ex + c12 * v, c21 * ex + c22 * v
+
+
+@njit(**_JIT)
 def _sd_one(X0, XH, X1, Q, S, P):
     """:func:`sd_lanes` for a single run, on scalars: :func:`_sd_rows`'s arithmetic (so
     :func:`a2_terms`'s bits), the three stages in one pass, each coefficient read once
@@ -699,15 +708,11 @@ def _sd_one(X0, XH, X1, Q, S, P):
                 xo = Q[Q_A2X, 0]
                 b = Q_SHARED + QP * p + QP_AX0
                 x = 3 * p
-                ex = X0[x, 0] - xo
-                Q[b, 0] = c11 * ex + c12 * X0[x + 1, 0]
-                Q[b + 1, 0] = c21 * ex + c22 * X0[x + 1, 0]
-                ex = XH[x, 0] - xo
-                Q[b + 2, 0] = c11 * ex + c12 * XH[x + 1, 0]
-                Q[b + 3, 0] = c21 * ex + c22 * XH[x + 1, 0]
-                ex = X1[x, 0] - xo
-                Q[b + 4, 0] = c11 * ex + c12 * X1[x + 1, 0]
-                Q[b + 5, 0] = c21 * ex + c22 * X1[x + 1, 0]
+                Q[b, 0], Q[b + 1, 0] = _a2_pair(c11, c12, c21, c22, xo, X0[x, 0], X0[x + 1, 0])
+                Q[b + 2, 0], Q[b + 3, 0] = _a2_pair(c11, c12, c21, c22, xo, XH[x, 0],
+                                                    XH[x + 1, 0])
+                Q[b + 4, 0], Q[b + 5, 0] = _a2_pair(c11, c12, c21, c22, xo, X1[x, 0],
+                                                    X1[x + 1, 0])
 
 
 @njit(**_JIT)
@@ -738,9 +743,9 @@ def sd_block(v, pp, H, s0, M, jumped, h8, B, S, Q, P):
     and True, only where every magnet has lifted and the run has the term, so that each
     of the steps gets it whole (a lifted magnet stays lifted: ``gmin`` only falls); else
     False, nothing written (the engine then asks :func:`sd_lanes` step by step). The
-    engine's midpoint and :func:`_sd_one`'s arithmetic, so the same bits; only the gap
-    and its rate are read, and a node's product serves the step that ends on it and the
-    one that starts there."""
+    engine's midpoint and :func:`_sd_one`'s products (:func:`_a2_pair`), so the same
+    bits; only the gap and its rate are read, and a node's product serves the step that
+    ends on it and the one that starts there."""
     N = 3 * P
     D = 2 * N
     if not Q[Q_A2ON, 0] > 0.0:
@@ -765,9 +770,7 @@ def sd_block(v, pp, H, s0, M, jumped, h8, B, S, Q, P):
         av1 = B[b + 5]
         s = s0
         h0 = H[s]  # a slot's rows as a view (4N, 1): an index is one add, not a product
-        ex = h0[x, 0] - xo
-        nx = c11 * ex + c12 * h0[x + 1, 0]
-        nv = c21 * ex + c22 * h0[x + 1, 0]
+        nx, nv = _a2_pair(c11, c12, c21, c22, xo, h0[x, 0], h0[x + 1, 0])
         for k in range(K):
             s1 = s + 1
             if s1 == M:
@@ -778,12 +781,8 @@ def sd_block(v, pp, H, s0, M, jumped, h8, B, S, Q, P):
             vh = midpoint(h0[j + 1, 0], h0[j + 1 + D, 0], h1[x + 1, 0], h1[x + 1 + D, 0], h8)
             ax0[k] = nx
             av0[k] = nv
-            ex = xh - xo
-            axh[k] = c11 * ex + c12 * vh
-            avh[k] = c21 * ex + c22 * vh
-            ex = h1[x, 0] - xo
-            nx = c11 * ex + c12 * h1[x + 1, 0]
-            nv = c21 * ex + c22 * h1[x + 1, 0]
+            axh[k], avh[k] = _a2_pair(c11, c12, c21, c22, xo, xh, vh)
+            nx, nv = _a2_pair(c11, c12, c21, c22, xo, h1[x, 0], h1[x + 1, 0])
             ax1[k] = nx
             av1[k] = nv
             s = s1

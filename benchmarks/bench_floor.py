@@ -5,12 +5,14 @@
 The bare loop is the least any engine must do for this run: the ideal current source,
 RK4 at dt = 10 us on (gap, velocity), PD (Eq. 12) at 10 kHz under zero-order hold, the
 measurement 1 ms (ten ticks) old from a ring of tick states, no events, no records, no
-phases. The engine's run is ``simulate("pd", delay=1e-3)`` from 9 mm (no contact,
-nothing lands) recording every tick; the batch is ``simulate_batch`` of ``--batch``
-runs with kp varied, recording every 10th tick, against the bare loop vectorised across
-the same runs. Both anchors are checked to compute the same trajectory (final gap to
-1e-9 relative) before they are timed; medians, ratios in one run (issue 14: at most 1.3x
-for the single run, 1.5x for the batch).
+phases; the force term in the same arithmetic as the magnet plug's, so that the ratio
+measures what the engine adds, not how the force is written. The engine's run is
+``simulate("pd", delay=1e-3)`` from 9 mm (no contact, nothing lands) recording every
+tick; the batch is ``simulate_batch`` of ``--batch`` runs with kp varied, recording
+every 10th tick, against the bare loop vectorised across the same runs. Both anchors
+are checked to compute the same trajectory (final gap to 1e-9 relative) before they are
+timed; medians, ratios in one run (issue 14: at most 1.3x for the single run, 1.5x for
+the batch).
 """
 
 from __future__ import annotations
@@ -31,8 +33,8 @@ X0 = 0.009  # [m]: a start that lifts nothing and touches nothing
 
 @njit(cache=True, error_model="numpy")
 def _rhs(x, v, i, g, km, xmin):
-    r = i / max(x, xmin)
-    return v, g - km * r * r
+    xf = max(x, xmin)  # the force term as the magnet plug writes it (plants._magnet.rhs)
+    return v, g - (km * i * i) / (xf * xf)
 
 
 @njit(cache=True, error_model="numpy")

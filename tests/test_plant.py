@@ -187,7 +187,7 @@ def test_a_resting_magnet_and_an_ended_run_have_exactly_zero_gap_and_velocity_ra
     run (``live`` 0) by a select: its gap and velocity rates are +0.0 whatever the rest
     would give, even non-finite A2 inputs (a product with the 0/1 flags gave NaN or -0.0
     there); a free magnet in a live run gets the closed form ``v + a2x`` and
-    ``(g_e + a2v) - k_m (i / x)^2``."""
+    ``(g_e + a2v) - (k_m i^2) / x^2``."""
     from maglev_control.plants import _magnet as M
 
     ge, km, xmin, x, v, i = 9.81, 2.5e-3, 1e-3, 0.012, -0.3, 17.0
@@ -200,7 +200,8 @@ def test_a_resting_magnet_and_an_ended_run_have_exactly_zero_gap_and_velocity_ra
     dx, dv, _ = M.rhs(M.MODEL_CURRENT, ge, km, xmin, 0.0, 0.0, 0.0, 0.0, 0.0, x, v, i, i,
                       0.25, -0.5, 1.0, 1.0)
     assert dx == v + 0.25
-    assert dv == (ge + -0.5) - km * (i * (1.0 / x)) * (i * (1.0 / x))
+    assert dv == (ge + -0.5) - (km * i * i) / (x * x)
+    assert dv == pytest.approx((ge - 0.5) - km * (i / x) ** 2, rel=1e-14)
 
 
 def test_paper_disturbance_is_tiny_against_the_weight():

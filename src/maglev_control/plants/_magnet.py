@@ -143,8 +143,6 @@ def rhs(model, ge, km, xmin, inv_t, res, kc, umax, inv_lc,
     its skids, else 1; ``live`` is 0 once a run has ended (freezes the state).
     """
     xf = max(x, xmin)
-    ix = 1.0 / xf
-    r = i * ix
     # free and live are 0 or 1: a select, not a product, holds a resting magnet and an
     # ended run still (a product put a multiply on the step's critical path, four cycles
     # in each of its four stages; the values are the same for finite inputs, save the
@@ -153,8 +151,13 @@ def rhs(model, ge, km, xmin, inv_t, res, kc, umax, inv_lc,
     on = free * live > 0.0
     dx = (v + a2x) if on else 0.0
     # the A2 input joins g_e first, off the critical path (a run without it adds -0.0:
-    # the same bits; with it, the last bit of a rate may round otherwise)
-    dv = ((ge + a2v) - km * r * r) if on else 0.0
+    # the same bits; with it, the last bit of a rate may round otherwise). The force
+    # term as (k_m i^2) / x^2: with the current held over a step (the ideal source) the
+    # numerator is the same in every stage and leaves the step's dependency chain, which
+    # keeps one multiply and the divide; as k_m (i / x)^2 the chain had a divide and
+    # three multiplies (the same RK4 on this CPU: 11.0 against 12.7 ms for the 5 s PD
+    # loop of ``benchmarks/bench_floor.py``; the last bit of a rate rounds otherwise)
+    dv = ((ge + a2v) - (km * i * i) / (xf * xf)) if on else 0.0
     if model == MODEL_CURRENT:
         di = 0.0
     elif model == MODEL_CURRENT_LAG:
@@ -162,7 +165,7 @@ def rhs(model, ge, km, xmin, inv_t, res, kc, umax, inv_lc,
     else:
         u = res * icmd + kc * (icmd - i)
         u = min(max(u, -umax), umax)
-        di = (xf * inv_lc * (u - res * i) + v * free * r) * live
+        di = (xf * inv_lc * (u - res * i) + v * free * (i / xf)) * live
         if i <= 0.0:
             di = max(di, 0.0)
     return dx, dv, di
@@ -197,8 +200,8 @@ _rk4_held = rk4_for(2, _rhs_held)
 @njit(**_JIT)
 def skid_accel(ge, km, xmin, x, i):
     """Acceleration the magnet would have at rest on its skids (> 0: pressed down)."""
-    r = i / max(x, xmin)
-    return ge - km * r * r
+    xf = max(x, xmin)
+    return ge - (km * i * i) / (xf * xf)  # the force term exactly as in :func:`rhs`
 
 
 @njit(**_JIT)

@@ -155,8 +155,10 @@ def rhs(model, ge, km, xmin, inv_t, res, kc, umax, inv_lc,
     # term as (k_m i^2) / x^2: with the current held over a step (the ideal source) the
     # numerator is the same in every stage and leaves the step's dependency chain, which
     # keeps one multiply and the divide; as k_m (i / x)^2 the chain had a divide and
-    # three multiplies (the same RK4 on this CPU: 11.0 against 12.7 ms for the 5 s PD
-    # loop of ``benchmarks/bench_floor.py``; the last bit of a rate rounds otherwise)
+    # three multiplies (measured: the 5 s PD loop of ``benchmarks/bench_floor.py``
+    # alone 11.0 against 12.7 ms; the vectorised step of 160 runs 4.3 against 5.0-5.3 ns
+    # per step and run; the engine's single run within noise. The last bit of a rate
+    # rounds otherwise than before)
     dv = ((ge + a2v) - (km * i * i) / (xf * xf)) if on else 0.0
     if model == MODEL_CURRENT:
         di = 0.0

@@ -99,8 +99,8 @@ def main() -> None:
     print(f"{what}, median of {args.reps} rounds (this process):")
     for k, v in med.items():
         print(f"  {k:10s} {v * 1e3:7.1f} ms  {v / ref:5.2f}x pd const")
-    print(f"A2 term: +{(med['pd +A2'] / ref - 1) * 100:.0f} % on PD, "
-          f"+{(med['arc +A2'] / med['arc const'] - 1) * 100:.0f} % on ARC (target <= 20 %)")
+    print(f"A2 term: {(med['pd +A2'] / ref - 1) * 100:+.0f} % on PD, "
+          f"{(med['arc +A2'] / med['arc const'] - 1) * 100:+.0f} % on ARC (target <= 20 %)")
     print(f"case1 / pd const = {med['case1'] / ref:.2f} (target <= 1.5)")
 
 
@@ -120,12 +120,12 @@ def _in_processes(args: argparse.Namespace) -> None:
         meds.append(json.loads(out.strip().splitlines()[-1]))
         r = _ratios(meds[-1])
         print(f"process {k + 1}: pd const {meds[-1]['pd const'] * 1e3:.1f} ms, case1 / pd "
-              f"{r['case1 / pd const']:.2f}, A2 +{r['A2 on PD'] * 100:.0f} % on PD, "
-              f"+{r['A2 on ARC'] * 100:.0f} % on ARC", flush=True)
+              f"{r['case1 / pd const']:.2f}, A2 {r['A2 on PD'] * 100:+.0f} % on PD, "
+              f"{r['A2 on ARC'] * 100:+.0f} % on ARC", flush=True)
     for name, target, pct in (("case1 / pd const", "<= 1.5", False),
                               ("A2 on PD", "<= +20 %", True), ("A2 on ARC", "<= +20 %", True)):
         v = sorted(_ratios(m)[name] for m in meds)
-        f = (lambda x: f"+{x * 100:.0f} %") if pct else (lambda x: f"{x:.2f}")
+        f = (lambda x: f"{x * 100:+.0f} %") if pct else (lambda x: f"{x:.2f}")
         print(f"{name}: median {f(statistics.median(v))}, range {f(v[0])} .. {f(v[-1])} over "
               f"{len(v)} processes (target {target})")
 

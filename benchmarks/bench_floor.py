@@ -1,6 +1,6 @@
 """The engine against its floor: a bare numba RK4 of the same delayed PD loop.
 
-``.venv/bin/python benchmarks/bench_floor.py [--batch 1000] [--reps 7]``
+``.venv/bin/python benchmarks/bench_floor.py [--batch 1000] [--reps 7] [--processes K]``
 
 The bare loop is the least any engine must do for this run: the ideal current source,
 RK4 at dt = 10 us on (gap, velocity), PD (Eq. 12) at 10 kHz under zero-order hold, the
@@ -12,14 +12,18 @@ tick; the batch is ``simulate_batch`` of ``--batch`` runs with kp varied, record
 every 10th tick, against the bare loop vectorised across the same runs. Both anchors
 are checked to compute the same trajectory (final gap to 1e-9 relative) before they are
 timed; medians, ratios in one run (issue 14: at most 1.3x for the single run, 1.5x for
-the batch).
+the batch). ``--processes K`` repeats the whole measurement in K fresh processes, one
+after the other, and prints each one's ratios and their median and range.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import statistics
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -113,11 +117,9 @@ def bare_batch(x0, v0, kp, kd, ff, kf, km, g, xmin, xref, dt, spt, n_ticks, d_ti
     return out
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--batch", type=int, default=1000)
-    ap.add_argument("--reps", type=int, default=7)
-    args = ap.parse_args()
+def measure(reps: int, n: int) -> dict[str, float]:
+    """Median times [s] of the engine and the bare loop, single and batch, in this
+    process (each pair timed in turns)."""
     plant = mc.PlantModel()
     ep = plant.params
     kf, m, g = ep.force_constant, ep.mass_kg, ep.gravity_m_per_s2
@@ -136,18 +138,15 @@ def main() -> None:
     xb = bare_single(*common, 9.0e4, *consts)
     assert r.status == "completed" and abs(r.gap[-1] - xb) <= 1e-9 * xb, (r.gap[-1], xb)
     te, tb = [], []
-    for _ in range(args.reps):
+    for _ in range(reps):
         t0 = time.perf_counter()
         engine_single()
         te.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         bare_single(*common, 9.0e4, *consts)
         tb.append(time.perf_counter() - t0)
-    e1, b1 = statistics.median(te), statistics.median(tb)
-    print(f"single 5 s run: engine {e1 * 1e3:.1f} ms, bare RK4 loop {b1 * 1e3:.1f} ms; "
-          f"engine / bare = {e1 / b1:.2f} (target <= 1.3)")
+    out = {"single": statistics.median(te), "single bare": statistics.median(tb)}
 
-    n = args.batch
     kps = 9e4 * (0.8 + 0.4 * np.arange(n) / n)
     grid = TimeGrid(duration_s=T, dt_s=dt, controller_rate_Hz=1e4, record_every=10)
     specs = [RunSpec(controller=mc.get_controller("pd", kp_N_per_m=float(k)), delay=1e-3,
@@ -161,17 +160,69 @@ def main() -> None:
     got = np.array([r.gap[-1] for r in batch])
     assert np.all(np.abs(got - xs) <= 1e-9 * xs)
     te, tb = [], []
-    for _ in range(max(3, args.reps // 2)):
+    for _ in range(max(3, reps // 2)):
         t0 = time.perf_counter()
         simulate_batch(specs, grid)
         te.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         bare_batch(*common, kps, *consts, chunk)
         tb.append(time.perf_counter() - t0)
-    e2, b2 = statistics.median(te), statistics.median(tb)
+    out.update({"batch": statistics.median(te), "batch bare": statistics.median(tb)})
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--batch", type=int, default=1000, help="runs in the batch (1000)")
+    ap.add_argument("--reps", type=int, default=7, help="single runs timed (7)")
+    ap.add_argument("--processes", type=int, default=1,
+                    help="repeat the measurement in this many fresh processes (default 1)")
+    ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)  # (a child's)
+    args = ap.parse_args()
+    if args.batch < 1 or args.reps < 1 or args.processes < 1:
+        ap.error(f"--batch, --reps and --processes must be >= 1, got {args.batch}, "
+                 f"{args.reps} and {args.processes}")
+    if args.processes > 1:
+        return _in_processes(args)
+    d = measure(args.reps, args.batch)
+    if args.json:
+        print(json.dumps(d))
+        return
+    n = args.batch
+    e1, b1, e2, b2 = d["single"], d["single bare"], d["batch"], d["batch bare"]
+    print(f"single 5 s run: engine {e1 * 1e3:.1f} ms, bare RK4 loop {b1 * 1e3:.1f} ms; "
+          f"engine / bare = {e1 / b1:.2f} (target <= 1.3)")
     print(f"batch of {n}: engine {e2:.3f} s ({e2 / n * 1e3:.2f} ms/run), bare vectorised "
           f"{b2:.3f} s ({b2 / n * 1e3:.2f} ms/run); engine / bare = {e2 / b2:.2f} "
           f"(target <= 1.5)")
+
+
+def _in_processes(args: argparse.Namespace) -> None:
+    """The measurement in ``args.processes`` fresh processes, one after the other: a
+    single run's time moves by up to 20 % from one process to the next on the same
+    build, so one process's ratio can mislead. (Measured here: the bare loop took
+    10.8-10.9 ms in five processes in which the engine took 25.5-29.8; a process keeps
+    its level for 40 s; moving the heap's blocks, turning address randomisation off
+    (``setarch -R``), fixing the hash seed, running in a thread or recording less left
+    the spread as it was. So it is not this program's memory layout; a shared core's
+    other load hurting the engine's many-instruction loop more than the bare one's
+    short chain would fit, but that is not proven.)"""
+    cmd = [sys.executable, __file__, "--reps", str(args.reps), "--batch", str(args.batch),
+           "--json"]
+    ds = []
+    for k in range(args.processes):
+        out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+        d = json.loads(out.strip().splitlines()[-1])
+        ds.append(d)
+        print(f"process {k + 1}: single {d['single'] * 1e3:.1f} ms / bare "
+              f"{d['single bare'] * 1e3:.1f} ms = {d['single'] / d['single bare']:.2f}, "
+              f"batch {d['batch']:.3f} s / bare {d['batch bare']:.3f} s = "
+              f"{d['batch'] / d['batch bare']:.2f}", flush=True)
+    for key, target in (("single", "1.3"), ("batch", "1.5")):
+        v = sorted(d[key] / d[key + " bare"] for d in ds)
+        print(f"{key} engine / bare: median {statistics.median(v):.2f}, range {v[0]:.2f} .. "
+              f"{v[-1]:.2f} over {len(v)} processes (target <= {target})")
 
 
 if __name__ == "__main__":

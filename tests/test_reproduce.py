@@ -114,8 +114,12 @@ def test_each_shipped_scenario_runs_a_smoke_version(name):
 
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
+    """The quick study without the real-time bench: these tests run beside other
+    workers' tests, and the bench's nodes are held to deadlines (seen: a fresh-clone CI
+    run whose ARC bench run started 72 ms late and was landed by the watchdog); the
+    bench's section has a real-time test of its own below."""
     out = tmp_path_factory.mktemp("repro")
-    return reproduce(out, quick=True, quiet=True)
+    return reproduce(out, quick=True, quiet=True, bench=False)
 
 
 def test_reproduce_writes_every_promised_file(study):
@@ -138,17 +142,40 @@ def test_reproduce_writes_every_promised_file(study):
     assert "NOT reproduced" in md or "not reproduced" in md
 
 
-def test_report_has_the_bench_section(study):
+@pytest.mark.realtime
+def test_report_has_the_bench_section(tmp_path):
+    """The study with the bench (one case, one controller, so that the bench's two runs
+    are most of it), in the real-time part of the suite. A bench run that measured no
+    loop must carry the bench's own diagnosis of a stall (its summary's warnings), and
+    the report must then say that the outcome may be the machine's."""
+    study = reproduce(tmp_path, quick=True, quiet=True, cases=(("case1", "case1", "paper"),),
+                      controllers=(("pid", "pid"),), tuned=False)
     md = (study.out / "report.md").read_text()
     assert "## Bench: the hardware test, in software" in md
     for ctrl in ("pid", "arc"):
         assert (study.out / f"fig_bench_{ctrl}.png").stat().st_size > 0
         assert (study.out / "bench" / ctrl / "bench_trajectory.csv").exists()
         run = study.bench.runs[ctrl]
-        assert run.timing["loop_latency"]["n"] > 0
+        assert run.timing["loop_latency"]["n"] > 0 or run.summary["warnings"], run.summary
         assert f"| {ctrl} | {run.summary['status']}" in md
+    stalled = any(r.summary["warnings"] for r in study.bench.runs.values())
+    assert ("may be this machine's load" in md) == stalled
     data = json.loads((study.out / "bench" / "bench_study.json").read_text())
     assert set(data["runs"]) == {"pid", "arc"} and data["settings"]["bus_load"] == 0.6
+
+
+def test_a_bench_run_with_nothing_to_compare_is_reported_not_a_crash():
+    """The progress line of a bench run that a stall ended before its first loop: no
+    loop latency, no overlap with its replay (None in the comparison, NaN in the
+    timing); before, formatting None ended the whole study."""
+    from maglev_control.reproduce import _bench_line
+
+    line = _bench_line("arc", "watchdog_landing", 0.07096, None, None)
+    assert line == ("bench: arc watchdog_landing at 0.07 s; loop latency median n/a ms; "
+                    "offline replay gap RMS diff n/a um")
+    assert "median n/a ms" in _bench_line("arc", "completed", 2.0, math.nan, 1.0)
+    assert _bench_line("pid", "completed", 2.0, 2.5e-4, 3.14159).endswith(
+        "median 0.25 ms; offline replay gap RMS diff 3.14 um")
 
 
 def test_table_numbers_are_the_metrics_of_the_runs(study):
@@ -322,3 +349,57 @@ window.addEventListener('load', () => {
                     (study.out / "report.html").as_uri()], capture_output=True, timeout=300,
                    check=True)
     assert shot.stat().st_size > 50_000
+
+
+def test_a_node_that_starts_late_shows_a_stall_from_the_start():
+    """The stall record counts the run's start (t = 0) as a node's first record: the
+    controller of the CI run above ran its first tick at 72 ms (ticks 0, 72, 73, 74),
+    the plant logged one sample at 71 ms; neither showed a stall before, so the run's
+    watchdog landing carried no warning. A node on time from the start shows none."""
+    from maglev_control.bench.result import STALL_WARN_S, _stalls
+
+    T = 1e-3
+    late = _stalls(np.array([0.072266736, 0.072730335, 0.073502974, 0.074501908, 0.0767]), T)
+    assert late["max_s"] == pytest.approx(0.072266736 - T) and late["at_s"] == 0.0
+    assert late["n_over_warn"] == 1
+    one = _stalls(np.array([0.07096]), T)  # a single record: the pause before it
+    assert one["max_s"] == pytest.approx(0.07096 - T) and one["at_s"] == 0.0
+    on_time = _stalls((np.arange(200) + 0.5) * T, T)
+    assert on_time["max_s"] < 1e-12 and on_time["n_over_warn"] == 0
+    mid = (np.arange(200) + 0.5) * T
+    mid[100:] += 0.03  # a 30 ms pause after tick 99
+    st = _stalls(mid, T)
+    assert st["max_s"] == pytest.approx(0.03) and st["at_s"] == pytest.approx(99.5 * T)
+    assert st["max_s"] > STALL_WARN_S
+    assert _stalls(np.array([]), T) == {"max_s": 0.0, "at_s": None, "n_over_warn": 0}
+
+
+def test_the_bench_verdict_says_when_a_run_may_have_failed_for_the_machine():
+    """The report's bench section: a run whose own records name a stall before it ended
+    makes the hardware verdict say that its outcome may be the machine's load, and the
+    stall is listed; the values it could not measure show as dashes, not a crash."""
+    from maglev_control.report import _bench_text
+    from maglev_control.reproduce import BENCH_SETTINGS, BenchRun, BenchStudy
+
+    def run(status, t_end, warnings):
+        return BenchRun(summary={"status": status, "t_end_s": t_end, "warnings": warnings,
+                                 "jitter_p99_us": None, "missed_deadlines": 1},
+                        compare={"gap_rms_diff_um": None}, metrics={},
+                        timing={"loop_latency": {"n": 0}})
+
+    w = ("the controller node was held off the CPU for 71 ms from t = 0 s, 50 ms before "
+         "the run began landing (watchdog_landing): the outcome may be this machine's "
+         "load, not the controller's")
+    calm = BenchStudy(settings=dict(BENCH_SETTINGS), duration_s=2.0, figures=(),
+                      runs={"pid": run("completed", 2.0, []), "arc": run("completed", 2.0, [])})
+    md = "\n".join(_bench_text(calm))
+    assert "**not reproduced** on this bench: both held the gap," in md
+    assert "may be this machine's load" not in md and "Node stalls" not in md
+    stalled = BenchStudy(settings=dict(BENCH_SETTINGS), duration_s=2.0, figures=(),
+                         runs={"pid": run("completed", 2.0, []),
+                               "arc": run("watchdog_landing", 0.07096, [w])})
+    md = "\n".join(_bench_text(stalled))
+    assert "PID held, ARC did not (but the bench's own records say that a run's outcome " \
+           "may be this machine's load" in md
+    assert f"- arc: {w}" in md
+    assert "| arc | watchdog_landing (0.07 s) | — | — | — / — / — ms |" in md

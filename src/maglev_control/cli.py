@@ -833,8 +833,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
-def _num(v: float | None) -> str:
-    return "n/a" if v is None else f"{v:.3g}"
+def _num(v: float | None, fmt: str = ".3g") -> str:
+    return "n/a" if v is None else format(v, fmt)
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
@@ -965,8 +965,8 @@ def _bench_report(res, cfg, args: argparse.Namespace) -> int:
         off.to_csv(Path(args.out) / "offline_replay.csv")
         (Path(args.out) / "bench_vs_offline.json").write_text(json.dumps(cmp, indent=1))
         print(f"offline replay of the recorded latency trace: {off.message}; gap differs by "
-              f"{cmp['gap_rms_diff_um']:.3g} µm RMS, {cmp['gap_max_diff_um']:.3g} µm at most "
-              f"({cmp['gap_max_diff_pct_of_lift']:.2g} % of the lift), "
+              f"{_num(cmp['gap_rms_diff_um'])} µm RMS, {_num(cmp['gap_max_diff_um'])} µm at "
+              f"most ({_num(cmp['gap_max_diff_pct_of_lift'], '.2g')} % of the lift), "
               f"{_num(cmp['gap_rms_diff_after_settle_um'])} µm RMS after "
               f"{cmp['settle_after_s']:g} s")
     out = Path(args.out)

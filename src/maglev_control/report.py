@@ -274,6 +274,9 @@ def _bench_text(bench) -> list[str]:
              "**not reproduced** on this bench: " + ("both held the gap" if pid_ok and arc_ok
                                                      else "PID held, ARC did not" if pid_ok
                                                      else "neither held the gap"))
+    if any(r.summary.get("warnings") for r in runs.values()):
+        claim += (" (but the bench's own records say that a run's outcome may be this "
+                  "machine's load, not the controller's: see the stalls below)")
     md += ["", f"The paper's hardware claim (PID unstable after about 14 s, the proposed "
            f"controller stable): {claim}, with these settings and this machine's delays. "
            "The replay keeps each tick's sensor-to-actuation latency and puts the ticks on the "

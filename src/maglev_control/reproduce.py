@@ -609,6 +609,19 @@ class StudyResult:
     quick: bool = False
 
 
+def _bench_line(ctrl: str, status: str, t_end: float, latency_s: float | None,
+                rms_um: float | None) -> str:
+    """One bench run's progress line; "n/a" where the run left nothing to measure (a run
+    that a stall ended before its first loop has no loop latency and no overlap with its
+    replay: the comparison's values are None)."""
+    def num(v: float | None, fmt: str) -> str:
+        return "n/a" if v is None or not math.isfinite(v) else format(v, fmt)
+
+    lat = num(None if latency_s is None else latency_s * 1e3, ".2f")
+    return (f"bench: {ctrl} {status} at {t_end:.2f} s; loop latency median {lat} ms; "
+            f"offline replay gap RMS diff {num(rms_um, '.3g')} um")
+
+
 def _bench_study(out: Path, duration: float, say: Callable[[str], None]) -> BenchStudy:
     """PID and ARC on the real-time bench, each replayed offline."""
     from .bench import BenchConfig, compare_offline, replay_offline, run_bench
@@ -630,9 +643,8 @@ def _bench_study(out: Path, duration: float, say: Callable[[str], None]) -> Benc
         m = metrics.performance_metrics(res.run)
         rows[ctrl] = BenchRun(summary=res.summary(), compare=cmp, metrics=_json_safe(m),
                               timing=_json_safe(res.timing))
-        say(f"bench: {ctrl} {res.run.status} at {res.run.t_end:.2f} s; loop latency median "
-            f"{res.timing['loop_latency'].get('median', math.nan) * 1e3:.2f} ms; offline "
-            f"replay gap RMS diff {cmp['gap_rms_diff_um']:.3g} um")
+        say(_bench_line(ctrl, res.run.status, res.run.t_end,
+                        res.timing["loop_latency"].get("median"), cmp.get("gap_rms_diff_um")))
     (out / "bench_study.json").write_text(json.dumps(_json_safe(
         {"settings": BENCH_SETTINGS, "duration_s": duration,
          "runs": {k: asdict(v) for k, v in rows.items()}}), indent=1))

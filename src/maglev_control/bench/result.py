@@ -66,10 +66,15 @@ STALL_WARN_S = 0.01
 STALL_WINDOW_S = 0.25
 
 
-def _stalls(times: np.ndarray, period_s: float) -> dict[str, Any]:
-    """The loop's longest pause beyond its period (from consecutive record times)."""
+def _stalls(times: np.ndarray, period_s: float, start: float = 0.0) -> dict[str, Any]:
+    """The loop's longest pause beyond its period, from consecutive record times, with the
+    run's start (``start``, t = 0: when every node began) counted as the first of them: a
+    node held off the CPU before its first record paused too (seen: a run on a loaded
+    machine whose controller's first tick came 72 ms late and whose plant logged one
+    sample, landed by the watchdog, had no pause between records to show)."""
     t = np.asarray(times, float)
     t = t[np.isfinite(t)]
+    t = np.concatenate(([start], t[t >= start]))
     if t.size < 2:
         return {"max_s": 0.0, "at_s": None, "n_over_warn": 0}
     extra = np.diff(t) - period_s
@@ -411,10 +416,12 @@ def assemble(raw: str | Path, wall_s: float = 0.0, interrupted: bool = False,
     timing["stalls"] = {}
     if n and cfg.nodes != "controller":
         timing["stalls"]["plant"] = _stalls(s["t_sample"], cfg.sensor_period_s)
-    if tk:  # up to the loop's end: a pause the run ended in has no tick after it
-        t_end_loop = nstat.get("controller", {}).get("t_loop_end")
+    t_end_loop = nstat.get("controller", {}).get("t_loop_end")
+    if tk or t_end_loop is not None:  # up to the loop's end: a pause the run ended in
+        # has no tick after it (and a loop that ended before its first tick, none at all)
         timing["stalls"]["controller"] = _stalls(
-            np.append(tk["t_start"], [] if t_end_loop is None else [t_end_loop]), T)
+            np.append(tk["t_start"] if tk else [],
+                      [] if t_end_loop is None else [t_end_loop]), T)
     # -- the trajectory ------------------------------------------------------------------
     from ..controllers import get_controller
 

@@ -15,7 +15,8 @@ are timestamped by the nodes themselves):
 * missed deadlines: ticks whose command left after the next tick was due, plus
   ticks skipped because the node fell a whole period behind;
 * ``stalls``: each node loop's longest pause beyond its period (consecutive sensor
-  samples for the plant, tick starts for the controller) and how many exceeded
+  samples for the plant, tick starts for the controller, the run's start counted as
+  the first: a node late from the start paused too) and how many exceeded
   :data:`STALL_WARN_S`. A node held off the CPU shortly before a run failed is named
   in :meth:`BenchResult.warnings` (and the summary): a paused plant sent no samples
   (the controller worked on a stale one), a paused controller sent no commands.

@@ -31,11 +31,10 @@ import argparse
 import dataclasses
 import json
 import statistics
-import subprocess
-import sys
 import time
 
 import numba
+from _processes import add_options, check_counts, in_processes
 
 from maglev_control import get_controller, simulate_batch
 from maglev_control.delay import ConstantDelay
@@ -66,13 +65,9 @@ def main() -> None:
     ap.add_argument("--reps", type=int, default=9, help="rounds (default 9)")
     ap.add_argument("--batch", type=int, default=1,
                     help="runs per variant, one simulate_batch call (default 1)")
-    ap.add_argument("--processes", type=int, default=1,
-                    help="repeat the measurement in this many fresh processes (default 1)")
-    ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)  # (a child's)
+    add_options(ap)
     args = ap.parse_args()
-    if args.reps < 1 or args.batch < 1 or args.processes < 1:
-        ap.error(f"--reps, --batch and --processes must be >= 1, got {args.reps}, "
-                 f"{args.batch} and {args.processes}")
+    check_counts(ap, args, ("reps", "batch", "processes"))
     if args.processes > 1:
         return _in_processes(args)
     specs, grid = variants()
@@ -112,12 +107,10 @@ def _ratios(med: dict[str, float]) -> dict[str, float]:
 
 def _in_processes(args: argparse.Namespace) -> None:
     """The measurement in ``args.processes`` fresh processes, one after the other."""
-    cmd = [sys.executable, __file__, "--reps", str(args.reps), "--batch", str(args.batch),
-           "--json"]
     meds = []
-    for k in range(args.processes):
-        out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
-        meds.append(json.loads(out.strip().splitlines()[-1]))
+    argv = ["--reps", str(args.reps), "--batch", str(args.batch)]
+    for k, med in enumerate(in_processes(__file__, argv, args.processes)):
+        meds.append(med)
         r = _ratios(meds[-1])
         print(f"process {k + 1}: pd const {meds[-1]['pd const'] * 1e3:.1f} ms, case1 / pd "
               f"{r['case1 / pd const']:.2f}, A2 {r['A2 on PD'] * 100:+.0f} % on PD, "

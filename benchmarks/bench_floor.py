@@ -13,7 +13,8 @@ every 10th tick, against the bare loop vectorised across the same runs. Both anc
 are checked to compute the same trajectory (final gap to 1e-9 relative) before they are
 timed; medians, ratios in one run (issue 14: at most 1.3x for the single run, 1.5x for
 the batch). ``--processes K`` repeats the whole measurement in K fresh processes, one
-after the other, and prints each one's ratios and their median and range.
+after the other, and prints each one's ratios and their median and range (why:
+``_processes``).
 """
 
 from __future__ import annotations
@@ -22,11 +23,10 @@ import argparse
 import json
 import math
 import statistics
-import subprocess
-import sys
 import time
 
 import numpy as np
+from _processes import add_options, check_counts, in_processes
 from numba import njit, prange
 
 import maglev_control as mc
@@ -176,13 +176,9 @@ def main() -> None:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--batch", type=int, default=1000, help="runs in the batch (1000)")
     ap.add_argument("--reps", type=int, default=7, help="single runs timed (7)")
-    ap.add_argument("--processes", type=int, default=1,
-                    help="repeat the measurement in this many fresh processes (default 1)")
-    ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)  # (a child's)
+    add_options(ap)
     args = ap.parse_args()
-    if args.batch < 1 or args.reps < 1 or args.processes < 1:
-        ap.error(f"--batch, --reps and --processes must be >= 1, got {args.batch}, "
-                 f"{args.reps} and {args.processes}")
+    check_counts(ap, args, ("batch", "reps", "processes"))
     if args.processes > 1:
         return _in_processes(args)
     d = measure(args.reps, args.batch)
@@ -199,21 +195,10 @@ def main() -> None:
 
 
 def _in_processes(args: argparse.Namespace) -> None:
-    """The measurement in ``args.processes`` fresh processes, one after the other: a
-    single run's time moves by up to 20 % from one process to the next on the same
-    build, so one process's ratio can mislead. (Measured here: the bare loop took
-    10.8-10.9 ms in five processes in which the engine took 25.5-29.8; a process keeps
-    its level for 40 s; moving the heap's blocks, turning address randomisation off
-    (``setarch -R``), fixing the hash seed, running in a thread or recording less left
-    the spread as it was. So it is not this program's memory layout; a shared core's
-    other load hurting the engine's many-instruction loop more than the bare one's
-    short chain would fit, but that is not proven.)"""
-    cmd = [sys.executable, __file__, "--reps", str(args.reps), "--batch", str(args.batch),
-           "--json"]
+    """The measurement in ``args.processes`` fresh processes (see ``_processes``)."""
     ds = []
-    for k in range(args.processes):
-        out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
-        d = json.loads(out.strip().splitlines()[-1])
+    argv = ["--reps", str(args.reps), "--batch", str(args.batch)]
+    for k, d in enumerate(in_processes(__file__, argv, args.processes)):
         ds.append(d)
         print(f"process {k + 1}: single {d['single'] * 1e3:.1f} ms / bare "
               f"{d['single bare'] * 1e3:.1f} ms = {d['single'] / d['single bare']:.2f}, "

@@ -834,7 +834,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _num(v: float | None, fmt: str = ".3g") -> str:
-    return "n/a" if v is None else format(v, fmt)
+    from .report import fmt_or_na
+
+    return fmt_or_na(v, fmt)
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:

@@ -9,9 +9,28 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["table2_markdown", "tuned_markdown", "write_report", "summary_table",
-           "fmt_value", "caption"]
+           "fmt_value", "fmt_or_na", "caption"]
 
 _MARK = {"yes": "✔", "partly": "≈", "no": "✘", "n/a": "–"}
+
+
+def fmt_or_na(x: float | None, fmt: str = ".3g") -> str:
+    """A number for a line of text; "n/a" where there is none.
+
+    Parameters
+    ----------
+    x : float or None
+        The value. None or a non-finite value (a run that left nothing to measure)
+        gives ``"n/a"``.
+    fmt : str, default ".3g"
+        The format spec of a number (``format(x, fmt)``).
+
+    Returns
+    -------
+    str
+        The formatted number, or ``"n/a"``.
+    """
+    return "n/a" if x is None or not math.isfinite(x) else format(x, fmt)
 
 
 def fmt_value(x: Any, nd: int = 3, unit: str = "") -> str:

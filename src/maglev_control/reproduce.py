@@ -28,7 +28,7 @@ from .canbus.delaymodel import DEFAULT_DRIFT_PPM, DEFAULT_JITTER_FRACTION
 from .engine import TimeGrid, simulate_batch
 from .engine.result import SimulationResult
 from .engine.result import json_safe as _json_safe
-from .report import fmt_value
+from .report import fmt_or_na, fmt_value
 from .scenario import Scenario, load_scenario
 
 __all__ = ["PAPER_TABLE2", "CONTROLLERS", "CASES", "reproduce", "verdict", "StudyResult",
@@ -614,12 +614,9 @@ def _bench_line(ctrl: str, status: str, t_end: float, latency_s: float | None,
     """One bench run's progress line; "n/a" where the run left nothing to measure (a run
     that a stall ended before its first loop has no loop latency and no overlap with its
     replay: the comparison's values are None)."""
-    def num(v: float | None, fmt: str) -> str:
-        return "n/a" if v is None or not math.isfinite(v) else format(v, fmt)
-
-    lat = num(None if latency_s is None else latency_s * 1e3, ".2f")
+    lat = fmt_or_na(None if latency_s is None else latency_s * 1e3, ".2f")
     return (f"bench: {ctrl} {status} at {t_end:.2f} s; loop latency median {lat} ms; "
-            f"offline replay gap RMS diff {num(rms_um, '.3g')} um")
+            f"offline replay gap RMS diff {fmt_or_na(rms_um)} um")
 
 
 def _bench_study(out: Path, duration: float, say: Callable[[str], None]) -> BenchStudy:

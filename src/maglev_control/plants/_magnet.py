@@ -208,9 +208,20 @@ def skid_accel(ge, km, xmin, x, i):
 
 @njit(**_JIT)
 def a2_terms(p, xd, vd):
-    """Rows of ``A2 (X(t - tau) - X_d)`` (deviation form) or ``A2 X(t - tau)`` (absolute)."""
-    ex = xd - p[A2_XREF] * (1.0 - p[A2_FORM])
-    return p[A2_11] * ex + p[A2_12] * vd, p[A2_21] * ex + p[A2_22] * vd
+    """Rows of ``A2 (X(t - tau) - X_d)`` (deviation form) or ``A2 X(t - tau)`` (absolute),
+    from the packed parameters (the offset as :func:`init` stores it in ``Q_A2X``)."""
+    return _a2_pair(p[A2_11], p[A2_12], p[A2_21], p[A2_22],
+                    p[A2_XREF] * (1.0 - p[A2_FORM]), xd, vd)
+
+
+@njit(**_JIT)
+def _a2_pair(c11, c12, c21, c22, xo, x, v):
+    """The rows of ``A2 (X - X_off)`` from a delayed gap ``x`` and rate ``v``: the one
+    scalar form of the term's products (:func:`a2_terms` from the parameters;
+    :func:`_sd_one` and :func:`sd_block` from ``Q``; :func:`_sd_rows` writes the same
+    operations out on the lane rows), so that every path gives the same bits."""
+    ex = x - xo
+    return c11 * ex + c12 * v, c21 * ex + c22 * v
 
 
 @njit(**_JIT)
@@ -684,15 +695,6 @@ def _sd_rows(x0, v0, xh, vh, x1, v1, gmin, lift, a11, a12, a21, a22, xoff, on,
         nv = c21 * ex + c22 * v1[r]
         ax1[r] = nx if lit else 0.0
         av1[r] = nv if lit else 0.0
-
-
-@njit(**_JIT)
-def _a2_pair(c11, c12, c21, c22, xo, x, v):
-    """The rows of ``A2 (X - X_off)`` from a delayed gap ``x`` and rate ``v``:
-    :func:`a2_terms`' operations on the coefficients as read from ``Q`` (the scalar
-    paths of one run, :func:`_sd_one` and :func:`sd_block`, share it: the same bits)."""
-    ex = x - xo
-    return c11 * ex + c12 * v, c21 * ex + c22 * v
 
 
 @njit(**_JIT)

@@ -538,6 +538,57 @@ def test_the_magnets_block_form_of_the_term_equals_its_step_form():
         assert np.all(B2 == -7.0)
 
 
+def _stretch_cases():
+    """Single runs whose steps go through the plug's ``steps_one`` stretches, each with a
+    reason to stop one early or split it."""
+    plant = PlantModel()
+    a2 = StateDelayTerm(((0.3, 0.0), (0.0, 0.02)), tau_s=1e-3)
+    return {
+        # lifts off the skids (stretches only once nothing rests), levitates
+        "skids": dict(spec=RunSpec(controller=mc.get_controller("pd"), delay=1e-3)),
+        # hits the rail inside a stretch
+        "rail": dict(spec=RunSpec(controller=mc.get_controller("pd"), delay=1.23e-3,
+                                  initial_state=plant.initial_state(
+                                      0.003, velocity_m_s=-0.6, current_A=12.0))),
+        # the command takes effect 3 steps into each period: two stretches a period
+        "actuation": dict(spec=RunSpec(controller=mc.get_controller("pd"), delay=5e-4),
+                          grid=dict(actuation_delay_s=3e-5)),
+        # the A2 term taken a period at a time (sd_block): every node stored
+        "a2": dict(spec=RunSpec(controller=mc.get_controller("pd"), delay=1e-3,
+                                plant=PlantModel(state_delay=a2))),
+        # the general loop: another input model, two points
+        "voltage": dict(spec=RunSpec(controller=mc.get_controller("pd"), delay=1e-3,
+                                     plant=PlantModel(input="voltage"))),
+        "two points": dict(spec=RunSpec(controller=mc.get_controller("pd"), delay=1e-3,
+                                        plant=PlantModel(points=2))),
+    }
+
+
+@pytest.mark.parametrize("case", list(_stretch_cases()))
+def test_a_single_runs_stretches_equal_the_step_by_step_path_bit_for_bit(case):
+    """A single run takes the steps of a period in which nothing but the step happens in
+    the plug's ``steps_one`` loop (``engine._kernel._stretch``); in a chunk of two runs
+    every step goes through the step-by-step lanes path. The run must be the same bits
+    either way (status, event time, every recorded channel) and agree with the reference
+    engine to 1e-12 relative."""
+    c = _stretch_cases()[case]
+    grid = TimeGrid(duration_s=0.08, **c.get("grid", {}))
+    spec = c["spec"]
+    alone = simulate_batch([spec], grid)[0]
+    pair = simulate_batch([spec, spec], grid, chunk=2)[0]
+    ref = simulate_batch([spec], grid, engine="python")[0]
+    assert alone.status == pair.status and alone.t_end == pair.t_end
+    for name in ("gap", "velocity", "current", "command"):
+        np.testing.assert_array_equal(getattr(alone, name), getattr(pair, name))
+    np.testing.assert_array_equal(alone.measured["gap"], pair.measured["gap"])
+    assert ref.status == alone.status
+    np.testing.assert_allclose(alone.gap, ref.gap, rtol=1e-12, atol=0)
+    if case == "rail":
+        assert alone.status == "rail_contact"
+    else:
+        assert alone.status == "completed"
+
+
 def test_single_runs_and_batch_chunks_share_one_compiled_kernel():
     """A single run and the chunks of a batch (an uneven last one, threads) call the
     kernel's entry with the same argument types: one compiled version, and the batch's

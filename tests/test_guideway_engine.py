@@ -590,3 +590,21 @@ def test_rk4_keeps_its_order_across_span_joints():
     best = ends[1.25e-5]
     e = [np.max(np.abs(ends[dt] - best)[0:6]) for dt in (2e-4, 1e-4, 5e-5)]  # measured 16.3
     assert 10.0 < e[0] / e[1] < 22.0 and 10.0 < e[1] / e[2] < 22.0, e
+
+
+def test_a_single_girder_run_equals_itself_in_a_chunk_bit_for_bit():
+    """The girder plug gives no ``steps_one``: a single run's quiet steps go through the
+    engine's generated loop of its ``step_one``; in a chunk of two, step by step through
+    its lanes. The same bits either way."""
+    plant = GirderPlant(CASE)
+    x0 = plant.initial_state()
+    x0[0] += 2e-4  # 0.2 mm on the rear magnet
+    x0 = plant.check_initial_state(x0)
+    spec = RunSpec(controller=current_pd_for(CASE), plant=plant, initial_state=x0,
+                   delay=1e-3)
+    grid = TimeGrid(duration_s=0.05, dt_s=1e-5, controller_rate_Hz=1e4)
+    alone = simulate_batch([spec], grid)[0]
+    pair = simulate_batch([spec, spec], grid, chunk=2)[0]
+    assert alone.status == pair.status == "completed"
+    assert np.array_equal(alone.states, pair.states)
+    assert not np.array_equal(alone.states[-1], alone.states[0])  # it moved

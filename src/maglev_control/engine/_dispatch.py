@@ -74,6 +74,29 @@ def plant_dispatch_source(hook: str, variants: list[int]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def default_steps_one_source(k: int) -> str:
+    """Python source of plant ``k``'s ``steps_one`` where its plug gives none: a loop of
+    its own ``step_one`` (and ``sd_take``) with the end node's stores, the contract of
+    :mod:`maglev_control.plants._base`, generated per plant so that its steps stay
+    inside its branch of the dispatch."""
+    return f"""def k_{k}_steps_one(v, plain, dt, n, k, S, Q, P, B, blk, W, w, L):
+    N = W.shape[1] // 4
+    for i in range(n):
+        if blk:
+            k_{k}_sd_take(v, B, k + i, Q, P)
+        nflag = k_{k}_step_one(v, plain, dt, S, Q, P)
+        if nflag > 0:
+            return i, nflag
+        w += 1
+        if w == L:
+            w = 0
+        for q in range(N):
+            W[w, q, 0] = S[q, 0]
+            W[w, 2 * N + q, 0] = S[N + q, 0]
+    return n, np.int64(0)
+"""
+
+
 def _source_files(fn: Any, seen: set[str]) -> None:
     """Source files of the compiled function ``fn`` and the compiled helpers it calls
     (through its module globals), outside the package."""
@@ -100,7 +123,8 @@ def laws_key(laws: tuple[Any, ...], plants: tuple[Any, ...] = ()) -> str:
     fns = list(laws)
     for pk in plants:
         h.update(f"plant {pk.name} {pk.variant};".encode())
-        fns += [getattr(pk, hook) for hook in HOOKS]
+        fns += [getattr(pk, hook) for hook in HOOKS if getattr(pk, hook) is not None]
+        h.update(f"defaults {[hook for hook in HOOKS if getattr(pk, hook) is None]};".encode())
     for fn in fns:
         h.update(f"{fn.py_func.__module__}:{fn.py_func.__qualname__};".encode())
         _source_files(fn, files)
@@ -131,6 +155,10 @@ def sealed_kernel() -> Any:
     ns.update({f"law_{k}": law for k, law in enumerate(laws)})
     for k, pk in enumerate(plants):
         ns.update({f"k_{k}_{hook}": getattr(pk, hook) for hook in HOOKS})
+        if pk.steps_one is None:  # the engine's default loop (OPTIONAL_HOOKS)
+            exec(compile(default_steps_one_source(k), "<maglev_control: generated dispatch>",
+                         "exec"), ns)
+            ns[f"k_{k}_steps_one"] = numba.njit(inline="always")(ns[f"k_{k}_steps_one"])
     src = dispatch_source(len(laws)) + "\n" + "\n".join(
         plant_dispatch_source(hook, [pk.variant for pk in plants]) for hook in HOOKS)
     exec(compile(src, "<maglev_control: generated dispatch>", "exec"), ns)

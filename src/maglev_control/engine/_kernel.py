@@ -52,6 +52,7 @@ import numpy as np
 from numba import njit
 
 from . import _layout as EL
+from ._noalias import NoAliasCompiler
 from ._rk4 import midpoint
 from ._rng import normal
 
@@ -117,14 +118,14 @@ def _unsealed(*args):  # pragma: no cover - replaced before any compilation
 #: the kernel's compiled entry points and phases that inline the generated dispatch
 #: (cached per registry tables; ``_measure`` and ``_control`` are inlined into
 #: ``_run_ticks`` and listed as they were phases of their own)
-SEALED = ("run_chunk", "_run_ticks", "_measure", "_control", "_delayed_state", "_events",
-          "plant_setup", "plant_command", "plant_advance")
+SEALED = ("run_chunk", "_run_ticks", "_measure", "_control", "_stretch", "_delayed_state",
+          "_events", "plant_setup", "plant_command", "plant_advance")
 
 controller_update = plant_init = plant_commands = plant_coeffs = plant_sd_tau = \
     plant_sd_fixed = plant_sd_input = plant_sd_lanes = plant_sd_block = plant_sd_take = \
     plant_unpin = plant_first_stage = \
     plant_first_stage_lanes = plant_step_one = plant_step_lanes = plant_flags = \
-    plant_resolve = plant_outputs = _unsealed
+    plant_resolve = plant_outputs = plant_steps_one = _unsealed
 
 
 # ---- history --------------------------------------------------------------------------
@@ -709,6 +710,16 @@ def run_chunk(mid, cid, G, I, O):
     _run_ticks(mid, cid, G, I, O, pl, ctl, hist, rec, found, cnt)
 
 
+@njit(**_PHASE, pipeline_class=NoAliasCompiler)
+def _stretch(mid, plain, dt, m, k, S, Q, P, QB, blk, W, w, L):
+    """A single run's stretch of ``m`` steps from step ``k`` of a period in which nothing
+    but the step happens: the plug's ``steps_one`` (see :func:`_run_ticks`). A function
+    of its own, not inlined: inlined into the tick loop, whose registers every phase,
+    law and hook share, its loop still reloaded pointers and strides from the stack in
+    every step (callgrind: 300 instructions a step, against 327 in the step loop)."""
+    return plant_steps_one(mid, plain, dt, m, k, S, Q, P, QB, blk, W, w, L)
+
+
 @njit(**_PHASE)
 def _run_ticks(mid, cid, G, I, O, pl, ctl, hist, rec, found, cnt):
     """The ticks of :func:`run_chunk` (see the module docstring), then the final records."""
@@ -784,7 +795,8 @@ def _run_ticks(mid, cid, G, I, O, pl, ctl, hist, rec, found, cnt):
                     s0 += M
                 blk = plant_sd_block(mid, I.pp, hist.H, s0, M, hist.jumped, h8, pl.QB, S,
                                      Q, P)
-        for k in range(spt):
+        k = 0
+        while k < spt:
             n = n0 + k
             t = n * dt
             slot1 = slot + 1
@@ -848,7 +860,55 @@ def _run_ticks(mid, cid, G, I, O, pl, ctl, hist, rec, found, cnt):
                 if node_jump and hist.need[slot] == 2:
                     _copy_node(hist.H, slot, hist.B, ws, N, True, N)
                 hist.need[slot] = 0
-            if R == 1:  # the plant's step inlined: no call per step for one run
+            if R == 1 and not any_tv and (blk or not any_sd) and cnt[_PINNED] == 0:
+                # A single run: this step and those after it in which nothing but the
+                # step happens (no command takes effect, nothing rests, constant
+                # coefficients, the term a period at a time), up to the next command's
+                # step, the period's end or the first end node a measurement will read,
+                # in the plug's steps_one, a loop compiled for its model (here, where
+                # every phase, law and hook is inlined, a step reloaded its pointers and
+                # flags from the stack: callgrind, the 5 s PD run, 327 instructions a
+                # step, about 70 of them the RK4's; in the stretch 150)
+                m = (next_switch - n0 if next_switch < n0 + spt else spt) - k
+                if not dense:
+                    s1 = slot
+                    for i in range(m):  # the end node of step k + i is slot + i + 1
+                        s1 += 1
+                        if s1 == M:
+                            s1 = 0
+                        if hist.need[s1] > 0:
+                            m = i + 1
+                            break
+                done, nflag = _stretch(mid, plain, dt, m, k, S, Q, P, pl.QB, blk, Wk, ws,
+                                       M if dense else 2)
+                pl.flag[0] = nflag
+                if done > 0:  # steps k .. k + done - 1 made, their end nodes stored
+                    for i in range(done):
+                        if i > 0:
+                            hist.jumped[slot] = False
+                        slot += 1
+                        if slot == M:
+                            slot = 0
+                    k += done
+                    if nflag == 0:
+                        if not dense and hist.need[slot] > 0:  # the stretch's last node
+                            _copy_node(hist.H, slot, hist.B, (n0 + k) & 1, 0,
+                                       hist.need[slot] == 2, N)
+                        continue  # k is now the next command's step or the period's end
+                    n = n0 + k  # step k flagged: its events and stores below
+                    t = n * dt
+                    slot1 = slot + 1
+                    if slot1 == M:
+                        slot1 = 0
+                    if dense:
+                        ws = slot
+                        ws1 = slot1
+                    else:
+                        ws = n & 1
+                        ws1 = 1 - ws
+                    node_jump = False
+                    hist.jumped[slot] = False
+            elif R == 1:  # the plant's step inlined: no call per step for one run
                 nflag = plant_step_one(mid, plain, dt, S, Q, P)
                 pl.flag[0] = nflag
             else:
@@ -861,6 +921,7 @@ def _run_ticks(mid, cid, G, I, O, pl, ctl, hist, rec, found, cnt):
             if not dense and hist.need[slot1] > 0:
                 _copy_node(hist.H, slot1, hist.B, ws1, 0, hist.need[slot1] == 2, N)
             slot = slot1
+            k += 1
         if cnt[_LIVE] == 0:  # every run has ended: nothing left to integrate
             break
 

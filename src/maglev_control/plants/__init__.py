@@ -22,8 +22,8 @@ MAGNET_KERNEL = register_plant_kernel(PlantKernel("magnet", 0,
                                                   *(getattr(M, hook) for hook in HOOKS)))
 # the two-point levitation unit on a modal girder (its Python half:
 # maglev_control.guideway.GirderPlant)
-GIRDER_KERNEL = register_plant_kernel(PlantKernel("girder-two-point", 0,
-                                                  *(getattr(G, hook) for hook in HOOKS)))
+GIRDER_KERNEL = register_plant_kernel(PlantKernel("girder-two-point", 0, **{
+    hook: getattr(G, hook) for hook in HOOKS if hook != "steps_one"}))  # the engine's loop
 
 from .magnet import (  # noqa: E402 - the Python half reads MAGNET_KERNEL
     FORCE_GAP_FLOOR_M,

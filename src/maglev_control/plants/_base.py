@@ -98,6 +98,20 @@ of levitation points; a lane of the controllers is ``l = p R + r``):
                     current from the interpolated states ``XD`` (only the rows
                     :meth:`PlantPlug.output_rows` names are filled; ``Q`` for the
                     plug's coefficients, e.g. mode shapes) into lanes ``l0 ..`` of ``Y``
+``steps_one``       ``(plain, dt, n, k, S, Q, P, B, blk, W, w, L) -> (done, nflag)``
+                    (optional: ``None`` gives the engine's own loop of ``step_one``):
+                    up to ``n`` steps of run 0, steps ``k ..`` of a controller period
+                    in which nothing else happens (no command takes effect, no point
+                    rests, constant coefficients); with ``blk`` each step first takes
+                    its delayed-state inputs (``sd_take(B, k + i, Q, P)``). After each
+                    step it stores the end node as the engine's history does, rows
+                    ``0..N-1`` of ``S`` into ``W[w', 0..N-1, 0]`` and rows ``N..2N-1``
+                    into ``W[w', 2N..3N-1, 0]``, ``w'`` the slot after ``w`` (mod ``L``),
+                    and moves on to it; at the first step that flags it stops with that
+                    step made but not stored. ``done``: the steps made and stored;
+                    ``nflag``: what that step's ``step_one`` would have returned (0:
+                    none flagged). The same bits as ``step_one`` step by step; a loop
+                    of the plug's own can be compiled for its model (the magnet's is)
 ==================  ===================================================================
 
 Shapes (``R`` runs in the chunk, ``L = P R`` lanes): ``pp (R, len(pack()))``,
@@ -105,7 +119,8 @@ Shapes (``R`` runs in the chunk, ``L = P R`` lanes): ``pp (R, len(pack()))``,
 ``W (slots, 4N, R)`` with ``b0`` 0 or ``N`` (after a jump). Every plug's hook sits in
 one generated ``if``/``elif`` chain per hook, so return types must be the magnet's:
 ``init -> (bool, bool, int)``, ``resolve -> (int, float, int)``, ``sd_tau`` and
-``sd_fixed -> float``, ``sd_block -> bool``, ``unpin``/``step_*`` ``-> int``. The
+``sd_fixed -> float``, ``sd_block -> bool``, ``unpin``/``step_*`` ``-> int``,
+``steps_one -> (int, int)``. The
 engine's history keeps rows ``0..2N-1`` of ``S``; after a non-finite step it restores
 rows ``0..N-1`` only (the plug's own rows are its business). ``init``, ``unpin`` and a
 landing in ``resolve`` refresh the first stage themselves; after ``commands`` the
@@ -133,7 +148,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["PlantKernel", "PlantPlug", "HOOKS"]
+__all__ = ["PlantKernel", "PlantPlug", "HOOKS", "OPTIONAL_HOOKS"]
 
 #: hook name -> its arguments after ``variant`` (the generated dispatch's signatures),
 #: and whether it returns a value
@@ -155,11 +170,16 @@ HOOKS: dict[str, tuple[str, bool]] = {
     "flags": ("dt, W, ws, b0, S, Q, P, flag", False),
     "resolve": ("r, t, dt, W, ws, b0, S, Q, P", True),
     "outputs": ("j, XD, Q, Y, l0, P", False),
+    "steps_one": ("plain, dt, n, k, S, Q, P, B, blk, W, w, L", True),  # optional: last
 }
+#: hooks a plug may leave out (``None``): the engine generates a default (see
+#: ``engine._dispatch``)
+OPTIONAL_HOOKS = ("steps_one",)
 
 #: A plant model's compiled half: its name, its variant constant and one numba
 #: function per hook (``inline="always"``: the dispatch inlines them into the kernel).
-PlantKernel = namedtuple("PlantKernel", ["name", "variant", *HOOKS])
+PlantKernel = namedtuple("PlantKernel", ["name", "variant", *HOOKS],
+                         defaults=(None,) * len(OPTIONAL_HOOKS))
 
 
 class PlantPlug(ABC):

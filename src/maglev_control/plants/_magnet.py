@@ -861,6 +861,45 @@ def step_one(v, plain, dt, S, Q, P):
 
 
 @njit(**_JIT)
+def _steps(model, plain, blk, dt, n, k, S, Q, P, B, W, w, L):
+    """:func:`steps_one` for one input model, with or without the term's inputs and for
+    a number of points (constants where :func:`steps_one` calls it for the commonest
+    cases: then LLVM keeps no per-point loop and no dead pointers in the step)."""
+    N = 3 * P
+    for i in range(n):
+        if blk:
+            sd_take(0, B, k + i, Q, P)
+        nflag = _step_run(model, plain, dt, S, Q, P, 0)
+        if nflag > 0:
+            return i, nflag
+        w += 1
+        if w == L:
+            w = 0
+        for q in range(N):
+            W[w, q, 0] = S[q, 0]
+            W[w, 2 * N + q, 0] = S[N + q, 0]
+    return n, np.int64(0)
+
+
+@njit(**_JIT)
+def steps_one(v, plain, dt, n, k, S, Q, P, B, blk, W, w, L):
+    """Up to ``n`` steps of run 0 in which nothing but the step happens (the hook's
+    contract: :mod:`._base`), in loops compiled for the ideal current source with one
+    magnet (with and without the A2 term, and taking it a period at a time), so that no
+    other model's step shares their registers; every other case in one general loop.
+    Measured with callgrind on the 5 s PD run: inside the engine's step loop a step
+    executed 327 instructions, about 70 of them the RK4's arithmetic."""
+    model = _model(Q)
+    if model == MODEL_CURRENT and P == 1:
+        if plain:
+            return _steps(MODEL_CURRENT, True, False, dt, n, k, S, Q, 1, B, W, w, L)
+        if blk:
+            return _steps(MODEL_CURRENT, False, True, dt, n, k, S, Q, 1, B, W, w, L)
+        return _steps(MODEL_CURRENT, False, False, dt, n, k, S, Q, 1, B, W, w, L)
+    return _steps(model, plain, blk, dt, n, k, S, Q, P, B, W, w, L)
+
+
+@njit(**_JIT)
 def step_lanes(v, plain, dt, S, Q, P):
     """One RK4 step of every run of the chunk (the specialised, vectorised step);
     returns how many magnets flagged an event."""

@@ -7,7 +7,7 @@ from __future__ import annotations
 from typing import Any
 
 from ..errors import ConfigurationError, ParameterError
-from ._base import HOOKS, PlantKernel
+from ._base import HOOKS, OPTIONAL_HOOKS, PlantKernel
 
 __all__ = ["register_plant_kernel", "plant_id", "plant_kernels", "seal_plants"]
 
@@ -70,9 +70,13 @@ def plant_id(kernel: Any) -> int:
     if not isinstance(kernel, PlantKernel):
         raise ParameterError(f"a plant kernel must be a PlantKernel, got {type(kernel).__name__}")
     for hook in HOOKS:
-        if not hasattr(getattr(kernel, hook), "py_func"):
+        fn = getattr(kernel, hook)
+        if fn is None and hook in OPTIONAL_HOOKS:
+            continue  # the engine's default (see engine._dispatch)
+        if not hasattr(fn, "py_func"):
             raise ParameterError(f"plant kernel {kernel.name!r}: hook {hook!r} must be a numba "
-                                 f"njit function")
+                                 f"njit function" + (" or None" if hook in OPTIONAL_HOOKS
+                                                     else ""))
     if _SEALED:
         raise ConfigurationError(
             f"plant kernel {kernel.name!r} arrives after this process's compiled engine was "

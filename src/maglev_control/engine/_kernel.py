@@ -23,7 +23,8 @@ One controller tick ``j`` (time ``t_j = j T``), in named phases:
    hold, actuation delay) with the plant's first stage afresh, time-varying
    coefficients, the delayed-state term (:func:`_delayed_state`; a single run's a
    period at a time where it can, see the plug's ``sd_block``), supports released,
-   history stores, the plant's RK4 step, and **events**
+   history stores, the plant's RK4 step (a single run's steps in which nothing else
+   happens in stretches, :func:`_stretch`: the plug's ``steps_one`` loop), and **events**
    (:func:`_events`): a contact located inside the step ends its run; a non-finite
    state restores the step start and ends it ``diverged``.
 
@@ -118,8 +119,8 @@ def _unsealed(*args):  # pragma: no cover - replaced before any compilation
 #: the kernel's compiled entry points and phases that inline the generated dispatch
 #: (cached per registry tables; ``_measure`` and ``_control`` are inlined into
 #: ``_run_ticks`` and listed as they were phases of their own)
-SEALED = ("run_chunk", "_run_ticks", "_measure", "_control", "_stretch", "_delayed_state",
-          "_events", "plant_setup", "plant_command", "plant_advance")
+SEALED = ("run_chunk", "_run_ticks", "_measure", "_control", "_stretch", "_sd_block",
+          "_delayed_state", "_events", "plant_setup", "plant_command", "plant_advance")
 
 controller_update = plant_init = plant_commands = plant_coeffs = plant_sd_tau = \
     plant_sd_fixed = plant_sd_input = plant_sd_lanes = plant_sd_block = plant_sd_take = \
@@ -711,12 +712,26 @@ def run_chunk(mid, cid, G, I, O):
 
 
 @njit(**_PHASE, pipeline_class=NoAliasCompiler)
+def _sd_block(mid, pp, H, s0, M, jumped, h8, QB, S, Q, P):
+    """The plug's ``sd_block`` (a single run's delayed-state inputs for a period), as a
+    function of its own for the reason :func:`_stretch` is one (callgrind, the 1 s PD
+    run with the A2 term: the term added 850 instructions a tick to the tick loop, where
+    it was inlined). ``noalias``: ``pp``, ``H``, ``jumped``, ``QB``, ``S`` and ``Q`` are
+    distinct arrays."""
+    return plant_sd_block(mid, pp, H, s0, M, jumped, h8, QB, S, Q, P)
+
+
+@njit(**_PHASE, pipeline_class=NoAliasCompiler)
 def _stretch(mid, plain, dt, m, k, S, Q, P, QB, blk, W, w, L):
     """A single run's stretch of ``m`` steps from step ``k`` of a period in which nothing
     but the step happens: the plug's ``steps_one`` (see :func:`_run_ticks`). A function
     of its own, not inlined: inlined into the tick loop, whose registers every phase,
     law and hook share, its loop still reloaded pointers and strides from the stack in
-    every step (callgrind: 300 instructions a step, against 327 in the step loop)."""
+    every step (callgrind, the 1 s PD run: 300 instructions a step, against 327 in the
+    step loop; here 165, and 150 with ``noalias``). Compiled with every pointer argument
+    ``noalias`` (``engine._noalias``): sound, as ``S``, ``Q``, ``QB`` and ``W`` (the ring
+    or the working pair) are four distinct arrays of the chunk, and nothing here counts
+    references."""
     return plant_steps_one(mid, plain, dt, m, k, S, Q, P, QB, blk, W, w, L)
 
 
@@ -793,8 +808,7 @@ def _run_ticks(mid, cid, G, I, O, pl, ctl, hist, rec, found, cnt):
                 s0 = slot - d_fix
                 if s0 < 0:
                     s0 += M
-                blk = plant_sd_block(mid, I.pp, hist.H, s0, M, hist.jumped, h8, pl.QB, S,
-                                     Q, P)
+                blk = _sd_block(mid, I.pp, hist.H, s0, M, hist.jumped, h8, pl.QB, S, Q, P)
         k = 0
         while k < spt:
             n = n0 + k
@@ -883,12 +897,15 @@ def _run_ticks(mid, cid, G, I, O, pl, ctl, hist, rec, found, cnt):
                                        M if dense else 2)
                 pl.flag[0] = nflag
                 if done > 0:  # steps k .. k + done - 1 made, their end nodes stored
-                    for i in range(done):
-                        if i > 0:
-                            hist.jumped[slot] = False
-                        slot += 1
-                        if slot == M:
-                            slot = 0
+                    s1 = slot  # the starts of steps k + 1 .. (step k's is set above)
+                    for _ in range(done - 1):
+                        s1 += 1
+                        if s1 == M:
+                            s1 = 0
+                        hist.jumped[s1] = False
+                    slot = s1 + 1
+                    if slot == M:
+                        slot = 0
                     k += done
                     if nflag == 0:
                         if not dense and hist.need[slot] > 0:  # the stretch's last node

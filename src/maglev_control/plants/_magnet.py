@@ -322,6 +322,14 @@ def _point_rk4(model, plain, dt, ge1, km1, ge2, km2, xmin, invt, res, kc, umax, 
 def _step_point(model, plain, dt, S, Q, P, r, p):
     """One RK4 step of magnet ``p`` of run ``r`` in place; returns 1 if it flagged an
     event (also lowers its smallest gap). The scalar form (one run)."""
+    b = Q_SHARED + QP * p
+    return _step_point_in(model, plain, dt, S, Q, P, r, p, Q[b + QP_AXH, r], Q[b + QP_AVH, r],
+                          Q[b + QP_AX1, r], Q[b + QP_AV1, r])
+
+
+@njit(**_JIT)
+def _step_point_in(model, plain, dt, S, Q, P, r, p, axh, avh, ax1, av1):
+    """:func:`_step_point` with the step's A2 inputs at its middle and end given."""
     N = 3 * P
     b = Q_SHARED + QP * p
     x0 = 3 * p
@@ -330,8 +338,7 @@ def _step_point(model, plain, dt, S, Q, P, r, p):
     i0 = S[x0 + 2, r]
     xn, e = _point_rk4(model, plain, dt, Q[Q_GE1, r], Q[Q_KM1, r], Q[Q_GE2, r], Q[Q_KM2, r],
                        Q[Q_XMIN, r], Q[Q_INVT, r], Q[Q_RES, r], Q[Q_KC, r], Q[Q_UMAX, r],
-                       Q[Q_INVLC, r], Q[b + QP_U, r], Q[b + QP_AXH, r], Q[b + QP_AVH, r],
-                       Q[b + QP_AX1, r], Q[b + QP_AV1, r], fr, lv,
+                       Q[Q_INVLC, r], Q[b + QP_U, r], axh, avh, ax1, av1, fr, lv,
                        (S[x0, r], S[x0 + 1, r], S[x0 + 2, r]),
                        (S[N + x0, r], S[N + x0 + 1, r], S[N + x0 + 2, r]))
     S[x0, r] = xn[0]
@@ -778,20 +785,27 @@ def sd_block(v, pp, H, s0, M, jumped, h8, B, S, Q, P):
         s = s0
         h0 = H[s]  # a slot's rows as a view (4N, 1): an index is one add, not a product
         nx, nv = _a2_pair(c11, c12, c21, c22, xo, h0[x, 0], h0[x + 1, 0])
+        # a node's before-jump values and derivatives, carried to the step that starts
+        # there (read again only where something jumped at it)
+        y0x, d0x, y0v, d0v = h0[x, 0], h0[x + D, 0], h0[x + 1, 0], h0[x + 1 + D, 0]
         for k in range(K):
             s1 = s + 1
             if s1 == M:
                 s1 = 0
             h1 = H[s1]
-            j = x + N if jumped[s] else x
-            xh = midpoint(h0[j, 0], h0[j + D, 0], h1[x, 0], h1[x + D, 0], h8)
-            vh = midpoint(h0[j + 1, 0], h0[j + 1 + D, 0], h1[x + 1, 0], h1[x + 1 + D, 0], h8)
+            if jumped[s]:
+                j = x + N
+                y0x, d0x, y0v, d0v = h0[j, 0], h0[j + D, 0], h0[j + 1, 0], h0[j + 1 + D, 0]
+            y1x, d1x, y1v, d1v = h1[x, 0], h1[x + D, 0], h1[x + 1, 0], h1[x + 1 + D, 0]
+            xh = midpoint(y0x, d0x, y1x, d1x, h8)
+            vh = midpoint(y0v, d0v, y1v, d1v, h8)
             ax0[k] = nx
             av0[k] = nv
             axh[k], avh[k] = _a2_pair(c11, c12, c21, c22, xo, xh, vh)
-            nx, nv = _a2_pair(c11, c12, c21, c22, xo, h1[x, 0], h1[x + 1, 0])
+            nx, nv = _a2_pair(c11, c12, c21, c22, xo, y1x, y1v)
             ax1[k] = nx
             av1[k] = nv
+            y0x, d0x, y0v, d0v = y1x, d1x, y1v, d1v
             s = s1
             h0 = h1
     return True
@@ -866,10 +880,19 @@ def _steps(model, plain, blk, dt, n, k, S, Q, P, B, W, w, L):
     a number of points (constants where :func:`steps_one` calls it for the commonest
     cases: then LLVM keeps no per-point loop and no dead pointers in the step)."""
     N = 3 * P
+    b = Q_SHARED
     for i in range(n):
-        if blk:
-            sd_take(0, B, k + i, Q, P)
-        nflag = _step_run(model, plain, dt, S, Q, P, 0)
+        if blk and P == 1:  # one magnet: the step's inputs read where sd_block put them
+            # (their rows of Q are written only for a step that flags, for resolve)
+            nflag = _step_point_in(model, plain, dt, S, Q, 1, 0, 0, B[b + QP_AXH, k + i],
+                                   B[b + QP_AVH, k + i], B[b + QP_AX1, k + i],
+                                   B[b + QP_AV1, k + i])
+            if nflag > 0:
+                sd_take(0, B, k + i, Q, P)
+        else:
+            if blk:
+                sd_take(0, B, k + i, Q, P)
+            nflag = _step_run(model, plain, dt, S, Q, P, 0)
         if nflag > 0:
             return i, nflag
         w += 1

@@ -236,3 +236,23 @@ def test_the_dispatch_is_generated_from_the_law_table():
     laws = mc.controllers._registry.laws()
     assert laws_key(laws) != laws_key(laws + (user_pid_law,))
     assert inspect.getsourcefile(user_pid_law.py_func) == str(EXAMPLES / "user_pid.py")
+
+
+def test_a_plant_kernels_steps_one_is_optional_and_checked():
+    """``steps_one`` is the one optional hook: a kernel built without it has ``None`` (the
+    engine then generates a loop of the plug's ``step_one``: the girder runs on it, see
+    test_guideway_engine); one that is given must be compiled, and the registry says so
+    before it registers anything."""
+    from maglev_control.errors import ParameterError
+    from maglev_control.plants import HOOKS, MAGNET_KERNEL, PlantKernel, plant_kernels
+    from maglev_control.plants._registry import register_plant_kernel
+
+    bare = PlantKernel("no-steps", 0, **{h: getattr(MAGNET_KERNEL, h) for h in HOOKS
+                                         if h != "steps_one"})
+    assert bare.steps_one is None
+    before = plant_kernels()
+    with pytest.raises(ParameterError, match="'steps_one' must be a numba njit function or None"):
+        register_plant_kernel(bare._replace(steps_one=lambda *a: (0, 0)))
+    with pytest.raises(ParameterError, match="'step_one' must be a numba njit function$"):
+        register_plant_kernel(bare._replace(step_one=None))
+    assert plant_kernels() == before

@@ -881,7 +881,7 @@ def _run_ticks(mid, cid, G, I, O, pl, ctl, hist, rec, found, cnt):
                 # step, the period's end or the first end node a measurement will read,
                 # in the plug's steps_one, a loop compiled for its model (here, where
                 # every phase, law and hook is inlined, a step reloaded its pointers and
-                # flags from the stack: callgrind, the 5 s PD run, 327 instructions a
+                # flags from the stack: callgrind, the 1 s PD run, 327 instructions a
                 # step, about 70 of them the RK4's; in the stretch 150)
                 m = (next_switch - n0 if next_switch < n0 + spt else spt) - k
                 if not dense:

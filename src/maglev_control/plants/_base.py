@@ -132,7 +132,8 @@ three-stage ``sd_lanes`` were in the one before: a plug written before needs
 ``sd_fixed``, returning -1.0 to keep the engine asking ``sd_tau`` in every step, its
 ``sd_lanes`` in the new form, and an ``sd_block`` that returns False with an
 ``sd_take`` that does nothing; a :class:`PlantKernel` is built from the hooks in
-:data:`HOOKS` order, so build it by keyword or from that list.)
+:data:`HOOKS` order, so build it by keyword or from that list. ``steps_one``, newer
+still, is optional: the last field, ``None`` by default.)
 
 Register the kernel with :func:`maglev_control.plants.register_plant_kernel` before
 the first compiled run (the engine seals its dispatch then, as for controllers); the

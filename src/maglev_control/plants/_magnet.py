@@ -910,7 +910,7 @@ def steps_one(v, plain, dt, n, k, S, Q, P, B, blk, W, w, L):
     contract: :mod:`._base`), in loops compiled for the ideal current source with one
     magnet (with and without the A2 term, and taking it a period at a time), so that no
     other model's step shares their registers; every other case in one general loop.
-    Measured with callgrind on the 5 s PD run: inside the engine's step loop a step
+    Counted with callgrind on the 1 s PD run: inside the engine's step loop a step
     executed 327 instructions, about 70 of them the RK4's arithmetic."""
     model = _model(Q)
     if model == MODEL_CURRENT and P == 1:

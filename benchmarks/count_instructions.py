@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import glob
 import json
 import os
 import shutil
@@ -35,7 +34,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from profile_kernel import _short
+from profile_kernel import _short, kernel_object
 
 HERE = Path(__file__).resolve().parent
 
@@ -113,19 +112,7 @@ def count(variant: str, seconds: float, work: Path) -> dict:
     if r.returncode != 0 or line is None:
         sys.exit(f"count_instructions: the counted run failed:\n{r.stderr[-2000:]}")
     info = json.loads(line[4:])
-    entries = sorted(glob.glob(os.path.join(info["cache"], "*run_chunk-*.nbc")),
-                     key=os.path.getmtime)
-    blob = Path(entries[-1]).read_bytes()
-    obj = work / "kernel.o"
-    obj.write_bytes(blob[blob.index(b"\x7fELF"):])
-    funcs = []
-    for ln in subprocess.run(["objdump", "-t", str(obj)], capture_output=True,
-                             text=True).stdout.splitlines():
-        f = ln.split()
-        if len(f) >= 6 and f[-3] == ".ltext" and f[-4] == "F":
-            funcs.append((int(f[0], 16), int(f[-2], 16), f[-1]))
-    entry = next(s for s, _, n in funcs if n == info["name"])
-    load = info["base"] - entry
+    _, funcs, load = kernel_object(info, work)
     per: collections.Counter = collections.Counter()
     execs: collections.Counter = collections.Counter()  # executions -> instructions
     for a, c in _costs(out).items():

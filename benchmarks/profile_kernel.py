@@ -81,6 +81,29 @@ def _short(name: str) -> str:
     return ".".join(parts[-3:]) or name[:60]
 
 
+def kernel_object(info: dict, work: Path) -> tuple[Path, list[tuple[int, int, str]], int]:
+    """The kernel's object code from numba's cache entry of ``run_chunk`` (``info``: the
+    child's ``MAP`` line: entry address and name, cache directory), written to ``work``;
+    its functions ``(start, size, name)`` from the symbol table; and the offset at which
+    its code section was loaded in the child (an address less it is an offset into the
+    object)."""
+    entries = sorted(glob.glob(os.path.join(info["cache"], "*run_chunk-*.nbc")),
+                     key=os.path.getmtime)
+    if not entries:
+        sys.exit(f"no cache entry of run_chunk under {info['cache']}")
+    blob = Path(entries[-1]).read_bytes()
+    obj = work / "kernel.o"
+    obj.write_bytes(blob[blob.index(b"\x7fELF"):])
+    funcs = []
+    for ln in subprocess.run(["objdump", "-t", str(obj)], capture_output=True,
+                             text=True).stdout.splitlines():
+        f = ln.split()
+        if len(f) >= 6 and f[-3] == ".ltext" and f[-4] == "F":
+            funcs.append((int(f[0], 16), int(f[-2], 16), f[-1]))
+    entry = next(s for s, _, n in funcs if n == info["name"])
+    return obj, funcs, info["base"] - entry
+
+
 def profile(variant: str, runs: int, work: Path) -> dict:
     """Run the variant under perf; return the samples' offsets per function."""
     data = work / f"perf-{abs(hash(variant))}.data"
@@ -91,21 +114,7 @@ def profile(variant: str, runs: int, work: Path) -> dict:
     if r.returncode != 0 or line is None:
         sys.exit(f"profile_kernel: the profiled run failed:\n{r.stderr[-2000:]}")
     info = json.loads(line[4:])
-    entries = sorted(glob.glob(os.path.join(info["cache"], "*run_chunk-*.nbc")),
-                     key=os.path.getmtime)
-    if not entries:
-        sys.exit(f"profile_kernel: no cache entry of run_chunk under {info['cache']}")
-    blob = Path(entries[-1]).read_bytes()
-    obj = work / "kernel.o"
-    obj.write_bytes(blob[blob.index(b"\x7fELF"):])
-    funcs = []  # (start, size, name) in the object's code section
-    for ln in subprocess.run(["objdump", "-t", str(obj)], capture_output=True,
-                             text=True).stdout.splitlines():
-        f = ln.split()
-        if len(f) >= 6 and f[-3] == ".ltext" and f[-4] == "F":
-            funcs.append((int(f[0], 16), int(f[-2], 16), f[-1]))
-    entry = next(s for s, _, n in funcs if n == info["name"])
-    load = info["base"] - entry  # the code section's address in the profiled process
+    obj, funcs, load = kernel_object(info, work)
     ips = subprocess.run(["perf", "script", "-i", str(data), "-F", "ip"], capture_output=True,
                          text=True).stdout.split()
     per = collections.defaultdict(list)
